@@ -14,21 +14,15 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .errors import LiedtError
+
 SIGNATURE = b"POINTCACHE2\0"
 VERSION = 1
 _HEADER = struct.Struct("<12siiffi")
 HEADER_SIZE = _HEADER.size  # 32 bytes
 
-try:  # the core package defines the project's error base; keep this module importable alone
-    from .errors import LiedtError as _ErrorBase  # type: ignore[attr-defined]
-except ImportError:  # pragma: no cover - depends on the core layout
-    try:
-        from . import LiedtError as _ErrorBase  # type: ignore[attr-defined]
-    except ImportError:
-        _ErrorBase = ValueError
 
-
-class PC2Error(_ErrorBase):
+class PC2Error(LiedtError):
     """A PC2 file cannot be written or read (bad path, bad header, truncated data, bad shape)."""
 
 

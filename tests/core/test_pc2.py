@@ -65,13 +65,11 @@ def test_failed_write_leaves_existing_file_untouched_and_no_temp_files(tmp_path)
     path.write_bytes(b"old content")
     with pytest.raises(pc2.PC2Error, match="NaN"):
         pc2.write_pc2(path, np.full((2, 3, 3), np.nan))
-    with pytest.raises(pc2.PC2Error, match="shape"):
-        with pc2.PC2Writer(path, 3) as writer:
-            writer.write(np.zeros((2, 4, 3)))
-    with pytest.raises(RuntimeError):
-        with pc2.PC2Writer(path, 3) as writer:
-            writer.write(np.zeros((2, 3, 3)))
-            raise RuntimeError("interrupted")
+    with pytest.raises(pc2.PC2Error, match="shape"), pc2.PC2Writer(path, 3) as writer:
+        writer.write(np.zeros((2, 4, 3)))
+    with pytest.raises(RuntimeError), pc2.PC2Writer(path, 3) as writer:
+        writer.write(np.zeros((2, 3, 3)))
+        raise RuntimeError("interrupted")
     assert path.read_bytes() == b"old content"
     assert sorted(os.listdir(tmp_path)) == ["keep.pc2"]
 
@@ -100,7 +98,10 @@ def test_unwritable_paths_are_rejected_before_anything_is_created(tmp_path, kind
     assert sorted(os.listdir(tmp_path)) == ["plain_file"]
 
 
-def test_errors_are_value_errors(tmp_path):
+def test_errors_are_liedt_errors(tmp_path):
+    from liedt_addon.core.errors import LiedtError
+
+    assert issubclass(pc2.PC2Error, LiedtError)
     with pytest.raises(ValueError):
         pc2.check_writable(tmp_path / "missing" / "x.pc2")
 
