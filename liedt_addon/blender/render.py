@@ -1,0 +1,325 @@
+"""Headless rendering helpers: meshes side by side, labels, colour bar, camera, lights.
+
+Used by bench/evaluate.py for the figures in docs/ and by the demo. Everything is built in a scene of
+its own (``new_render_scene``), so the user's scenes are never touched; ``remove_render_scene`` deletes
+that scene and every datablock these helpers created for it.
+
+Engines measured with the bpy 5.0.1 module on a 2-core machine without a GPU: BLENDER_WORKBENCH
+(software OpenGL) and CYCLES on the CPU both render; BLENDER_EEVEE renders too but about 20x slower
+than Workbench. Workbench with a reflective matcap is the default: no sampling noise, and the matcap
+reflection shows normal errors (dents, creases, faceting) as clearly as a glossy material.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import bpy
+import numpy as np
+
+COLOR_ATTRIBUTE = "liedt_color"
+# Tag on every datablock made here, so cleanup removes exactly those.
+_OWNER_KEY = "liedt_render_scene"
+
+# sRGB control points of the error colour map (dark blue -> teal -> yellow -> red), evenly spaced.
+_ERROR_CMAP = np.array(
+    [
+        [0.05, 0.05, 0.35],
+        [0.10, 0.35, 0.75],
+        [0.10, 0.65, 0.70],
+        [0.45, 0.80, 0.35],
+        [0.95, 0.85, 0.20],
+        [0.95, 0.45, 0.10],
+        [0.70, 0.05, 0.05],
+    ]
+)
+
+
+def error_colors(values, vmin, vmax):
+    """Map scalars to sRGB RGBA rows (N, 4) float32; values outside [vmin, vmax] are clamped."""
+    values = np.asarray(values, dtype=np.float64)
+    if not vmax > vmin:
+        raise ValueError(f"colour range needs vmax > vmin, got vmin={vmin}, vmax={vmax}")
+    t = np.clip((values - vmin) / (vmax - vmin), 0.0, 1.0) * (len(_ERROR_CMAP) - 1)
+    lo = np.minimum(np.floor(t).astype(np.int64), len(_ERROR_CMAP) - 2)
+    frac = (t - lo)[:, None]
+    rgb = _ERROR_CMAP[lo] * (1.0 - frac) + _ERROR_CMAP[lo + 1] * frac
+    return np.hstack([rgb, np.ones((len(values), 1))]).astype(np.float32)
+
+
+def _tag(idblock, scene_name):
+    idblock[_OWNER_KEY] = scene_name
+    return idblock
+
+
+def new_render_scene(name="liedt_render", engine="BLENDER_WORKBENCH", resolution=(1600, 900),
+                     background=(1.0, 1.0, 1.0)):
+    """A fresh scene with a white background, Standard view transform and ``engine`` configured."""
+    scene = bpy.data.scenes.new(name)
+    _tag(scene, scene.name)
+    scene.render.engine = engine
+    scene.render.resolution_x, scene.render.resolution_y = resolution
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.image_settings.color_mode = "RGB"
+    scene.render.film_transparent = False
+    # Standard, not AgX/Filmic: colours on the meshes must match the colour bar.
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+    world = _tag(bpy.data.worlds.new(name + "_world"), scene.name)
+    world.color = background
+    scene.world = world
+    if engine == "BLENDER_WORKBENCH":
+        scene.display.render_aa = "8"
+    elif engine == "CYCLES":
+        scene.cycles.device = "CPU"
+        scene.cycles.samples = 32
+        scene.cycles.use_denoising = True
+        world.use_nodes = True
+        bg = world.node_tree.nodes.get("Background")
+        if bg is not None:
+            bg.inputs["Color"].default_value = (*background, 1.0)
+            bg.inputs["Strength"].default_value = 0.6
+    return scene
+
+
+def set_shading(scene, style="matcap", matcap="check_rim_light.exr", single_color=(0.8, 0.8, 0.8)):
+    """Workbench look. style: 'matcap' (reflective, shows normal errors), 'studio' (soft light with
+    specular), 'flat' (unlit colours). Meshes show their ``liedt_color`` attribute (see add_mesh)."""
+    if scene.render.engine != "BLENDER_WORKBENCH":
+        return
+    shading = scene.display.shading
+    shading.color_type = "VERTEX"
+    shading.single_color = single_color
+    shading.show_cavity = False
+    shading.show_shadows = False
+    shading.show_object_outline = False
+    if style == "matcap":
+        shading.light = "MATCAP"
+        shading.studio_light = matcap
+    elif style == "studio":
+        shading.light = "STUDIO"
+        shading.studio_light = "studio.sl"
+        shading.show_specular_highlight = True
+    elif style == "flat":
+        shading.light = "FLAT"
+    else:
+        raise ValueError(f"unknown shading style {style!r}; use 'matcap', 'studio' or 'flat'")
+
+
+def _cycles_material(scene, name, glossy):
+    mat = _tag(bpy.data.materials.new(name), scene.name)
+    mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    bsdf = nodes.get("Principled BSDF")
+    attr = nodes.new("ShaderNodeAttribute")
+    attr.attribute_name = COLOR_ATTRIBUTE
+    mat.node_tree.links.new(attr.outputs["Color"], bsdf.inputs["Base Color"])
+    bsdf.inputs["Roughness"].default_value = 0.25 if glossy else 0.8
+    bsdf.inputs["Metallic"].default_value = 0.0
+    return mat
+
+
+def add_mesh(scene, name, verts, faces, location=(0.0, 0.0, 0.0), colors=None,
+             color=(0.8, 0.8, 0.8), smooth=True, glossy=True):
+    """Add a mesh object to ``scene``. ``colors``: optional (V, 4) sRGB per-vertex colours; otherwise
+    every vertex gets ``color``. Stored as the point colour attribute ``liedt_color``."""
+    verts = np.asarray(verts, dtype=np.float32)
+    faces = np.asarray(faces, dtype=np.int32)
+    mesh = _tag(bpy.data.meshes.new(name), scene.name)
+    mesh.vertices.add(len(verts))
+    mesh.vertices.foreach_set("co", verts.ravel())
+    mesh.loops.add(faces.size)
+    mesh.loops.foreach_set("vertex_index", faces.ravel())
+    mesh.polygons.add(len(faces))
+    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, faces.shape[1], dtype=np.int32))
+    mesh.update()
+    if smooth:
+        mesh.shade_smooth()
+    if colors is None:
+        colors = np.tile(np.array([*color[:3], 1.0], dtype=np.float32), (len(verts), 1))
+    set_color_attribute(mesh, colors)
+    obj = _tag(bpy.data.objects.new(name, mesh), scene.name)
+    obj.location = location
+    scene.collection.objects.link(obj)
+    if scene.render.engine == "CYCLES":
+        mesh.materials.append(_cycles_material(scene, name + "_mat", glossy))
+    return obj
+
+
+def set_color_attribute(mesh, colors, name=COLOR_ATTRIBUTE):
+    """Write (V, 4) sRGB colours to a point FLOAT_COLOR attribute and make it the displayed one."""
+    colors = np.ascontiguousarray(colors, dtype=np.float32)
+    if colors.shape != (len(mesh.vertices), 4):
+        raise ValueError(f"colors must be ({len(mesh.vertices)}, 4), got {colors.shape}")
+    attr = mesh.color_attributes.get(name)
+    if attr is not None and (attr.domain != "POINT" or attr.data_type != "FLOAT_COLOR"):
+        mesh.color_attributes.remove(attr)
+        attr = None
+    if attr is None:
+        attr = mesh.color_attributes.new(name, "FLOAT_COLOR", "POINT")
+    attr.data.foreach_set("color_srgb", colors.ravel())
+    mesh.color_attributes.active_color_name = name
+    mesh.color_attributes.render_color_index = mesh.color_attributes.active_color_index
+    return attr
+
+
+def add_text(scene, text, location, size=0.1, color=(0.05, 0.05, 0.05), align="CENTER"):
+    """Text facing the front camera (-Y), converted to a mesh so it carries a flat colour."""
+    curve = bpy.data.curves.new("liedt_text_curve", type="FONT")
+    curve.body = text
+    curve.size = size
+    curve.align_x = align
+    curve.align_y = "CENTER"
+    tmp = bpy.data.objects.new("liedt_text_tmp", curve)
+    mesh = _tag(bpy.data.meshes.new_from_object(tmp), scene.name)
+    bpy.data.objects.remove(tmp)
+    bpy.data.curves.remove(curve)
+    colors = np.tile(np.array([*color, 1.0], dtype=np.float32), (len(mesh.vertices), 1))
+    set_color_attribute(mesh, colors)
+    obj = _tag(bpy.data.objects.new("liedt_text", mesh), scene.name)
+    obj.location = location
+    obj.rotation_euler = (math.pi / 2, 0.0, 0.0)  # text plane XY -> XZ, facing -Y
+    scene.collection.objects.link(obj)
+    if scene.render.engine == "CYCLES":
+        mesh.materials.append(_emission_material(scene, color))
+    return obj
+
+
+def _emission_material(scene, color):
+    mat = _tag(bpy.data.materials.new("liedt_flat"), scene.name)
+    mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    nodes.clear()
+    out = nodes.new("ShaderNodeOutputMaterial")
+    emit = nodes.new("ShaderNodeEmission")
+    attr = nodes.new("ShaderNodeAttribute")
+    attr.attribute_name = COLOR_ATTRIBUTE
+    mat.node_tree.links.new(attr.outputs["Color"], emit.inputs["Color"])
+    mat.node_tree.links.new(emit.outputs["Emission"], out.inputs["Surface"])
+    return mat
+
+
+def add_color_bar(scene, vmin, vmax, origin, width, height, label="", n_ticks=5, text_size=None,
+                  unit=""):
+    """Vertical colour bar (a strip of quads with vertex colours) with tick labels to its right."""
+    n = 64
+    z = np.linspace(0.0, height, n + 1)
+    verts = np.zeros((2 * (n + 1), 3), dtype=np.float32)
+    verts[0::2, 0] = 0.0
+    verts[1::2, 0] = width
+    verts[0::2, 2] = z
+    verts[1::2, 2] = z
+    i = np.arange(n)
+    quads = np.stack([2 * i, 2 * i + 1, 2 * i + 3, 2 * i + 2], axis=1)
+    values = np.repeat(np.linspace(vmin, vmax, n + 1), 2)
+    # Face the camera: the strip lies in the XZ plane with normal -Y.
+    bar = add_mesh(scene, "liedt_color_bar", verts, quads, location=origin,
+                   colors=error_colors(values, vmin, vmax), smooth=False, glossy=False)
+    if scene.render.engine == "CYCLES":
+        bar.data.materials.clear()
+        bar.data.materials.append(_emission_material(scene, (1.0, 1.0, 1.0)))
+    size = text_size if text_size is not None else height / 14
+    ox, oy, oz = origin
+    for k in range(n_ticks):
+        f = k / (n_ticks - 1)
+        value = vmin + f * (vmax - vmin)
+        add_text(scene, f"{value:g}{unit}", (ox + width * 1.25, oy, oz + f * height), size=size,
+                 align="LEFT")
+    if label:
+        add_text(scene, label, (ox + width / 2, oy, oz + height + 1.4 * size), size=size)
+    return bar
+
+
+def grid_layout(shapes, gap=0.15, yaw_deg=0.0):
+    """Place a rows x cols grid of vertex arrays in the XZ plane, feet on each row's baseline.
+
+    shapes[r][c]: (V, 3) array or None. Returns (placed, cell) where placed[r][c] are the moved
+    (V, 3) arrays (rotated by ``yaw_deg`` about Z first, so a 3/4 view shows more of the shape)
+    and cell = (width, height) of one grid cell in metres.
+    """
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    rotated = [[None if v is None else np.asarray(v, dtype=np.float64) @ yaw.T for v in row]
+               for row in shapes]
+    present = [v for row in rotated for v in row if v is not None]
+    width = max(np.ptp(v[:, 0]) for v in present) + gap
+    height = max(np.ptp(v[:, 2]) for v in present) + gap
+    placed = []
+    for r, row in enumerate(rotated):
+        out = []
+        for col, v in enumerate(row):
+            if v is None:
+                out.append(None)
+                continue
+            centre_x = 0.5 * (v[:, 0].min() + v[:, 0].max())
+            centre_y = 0.5 * (v[:, 1].min() + v[:, 1].max())
+            shift = np.array([col * width - centre_x, -centre_y, -r * height - v[:, 2].min()])
+            out.append(v + shift)
+        placed.append(out)
+    return placed, (width, height)
+
+
+def frame_camera(scene, bounds_min, bounds_max, margin=0.03):
+    """Orthographic camera on -Y looking at +Y, fitted to the XZ box [bounds_min, bounds_max]."""
+    cam_data = _tag(bpy.data.cameras.new("liedt_camera"), scene.name)
+    cam_data.type = "ORTHO"
+    cam = _tag(bpy.data.objects.new("liedt_camera", cam_data), scene.name)
+    scene.collection.objects.link(cam)
+    (x0, z0), (x1, z1) = bounds_min, bounds_max
+    w, h = (x1 - x0) * (1 + 2 * margin), (z1 - z0) * (1 + 2 * margin)
+    aspect = scene.render.resolution_x / scene.render.resolution_y
+    # Ortho scale spans the larger image side.
+    cam_data.ortho_scale = max(w, h * aspect) if aspect >= 1 else max(w / aspect, h)
+    cam_data.clip_start = 0.01
+    cam_data.clip_end = 100.0
+    cam.location = (0.5 * (x0 + x1), -20.0, 0.5 * (z0 + z1))
+    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)
+    scene.camera = cam
+    if scene.render.engine == "CYCLES":
+        _add_cycles_lights(scene, cam.location)
+    return cam
+
+
+def _add_cycles_lights(scene, target):
+    # Key, fill and rim area lights: highlights move with the surface normal, so dents show.
+    for name, offset, energy in (("key", (-4, -6, 4), 1500.0), ("fill", (5, -5, 1), 500.0),
+                                 ("rim", (0, 6, 5), 800.0)):
+        light = _tag(bpy.data.lights.new("liedt_" + name, "AREA"), scene.name)
+        light.energy = energy
+        light.size = 3.0
+        obj = _tag(bpy.data.objects.new("liedt_" + name, light), scene.name)
+        obj.location = (target[0] + offset[0], offset[1], target[2] + offset[2])
+        direction = np.array([target[0], 0.0, target[2]]) - np.array(obj.location)
+        obj.rotation_euler = _look_rotation(direction)
+        scene.collection.objects.link(obj)
+
+
+def _look_rotation(direction):
+    from mathutils import Vector
+
+    return Vector(direction).to_track_quat("-Z", "Y").to_euler()
+
+
+def render_to_file(scene, path):
+    """Render ``scene`` with its camera to a PNG at ``path``; returns the seconds the render took."""
+    if scene.camera is None:
+        raise ValueError(f"scene {scene.name!r} has no camera; call frame_camera first")
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    scene.render.filepath = os.path.abspath(path)
+    start = time.perf_counter()
+    bpy.ops.render.render(write_still=True, scene=scene.name)
+    return time.perf_counter() - start
+
+
+def remove_render_scene(scene):
+    """Delete ``scene`` and every datablock the helpers created for it."""
+    name = scene.name
+    collections = (bpy.data.objects, bpy.data.meshes, bpy.data.materials, bpy.data.cameras,
+                   bpy.data.lights, bpy.data.worlds)
+    for coll in collections:
+        for idblock in [b for b in coll if b.get(_OWNER_KEY) == name]:
+            coll.remove(idblock)
+    bpy.data.scenes.remove(scene)
