@@ -1,0 +1,18 @@
+"""liedt: deformation transfer (poses, shape keys, animation) between characters that share mesh
+connectivity, on the Lie-body manifold (Shabayek et al., ICIP 2018).
+
+``liedt_addon.core`` is pure numpy/scipy. Importing this package does not import bpy, so the core is
+usable (and testable) outside Blender; the Blender layer is imported by register().
+"""
+
+
+def register():
+    from . import blender
+
+    blender.register()
+
+
+def unregister():
+    from . import blender
+
+    blender.unregister()

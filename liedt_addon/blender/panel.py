@@ -1,0 +1,72 @@
+"""The Liedt tab in the 3D Viewport sidebar."""
+
+import bpy
+
+BAKE_OPERATOR = "liedt.bake_animation"
+
+
+def _operator_available(idname):
+    module, name = idname.split(".")
+    return hasattr(getattr(bpy.ops, module), name) and \
+        getattr(bpy.types, f"{module.upper()}_OT_{name}", None) is not None
+
+
+class VIEW3D_PT_liedt(bpy.types.Panel):
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Liedt"
+    bl_label = "Deformation Transfer"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.scene.liedt
+
+        col = layout.column(align=True)
+        col.prop(settings, "source_rest")
+        col.prop(settings, "source_pose_type", expand=True)
+        if settings.source_pose_type == "SHAPE_KEY":
+            rest = settings.source_rest
+            keys = rest.data.shape_keys if rest is not None else None
+            if keys is not None:
+                col.prop_search(settings, "source_shape_key", keys, "key_blocks",
+                                text="Source Pose")
+            else:
+                col.label(text="Source rest has no shape keys", icon="INFO")
+        else:
+            col.prop(settings, "source_pose")
+        col.prop(settings, "target")
+        row = layout.row(align=True)
+        row.operator("liedt.from_selection", icon="RESTRICT_SELECT_OFF")
+        row.operator("liedt.swap_sources", icon="FILE_REFRESH", text="Swap Sources")
+
+        layout.separator()
+        col = layout.column()
+        col.prop(settings, "method")
+        col.prop(settings, "strength", slider=True)
+        if settings.target is not None:
+            col.prop_search(settings, "mask_vertex_group", settings.target, "vertex_groups",
+                            text="Mask")
+        else:
+            col.prop(settings, "mask_vertex_group", text="Mask")
+        col.prop(settings, "use_modifiers")
+
+        layout.separator()
+        col = layout.column()
+        col.prop(settings, "output")
+        col.prop(settings, "output_name")
+        col.prop(settings, "overwrite")
+        layout.operator("liedt.transfer_pose", icon="ARMATURE_DATA")
+
+        layout.separator()
+        col = layout.column()
+        col.prop(settings, "name_filter")
+        col.operator("liedt.transfer_shape_keys", icon="SHAPEKEY_DATA")
+
+        if _operator_available(BAKE_OPERATOR):
+            layout.separator()
+            layout.operator(BAKE_OPERATOR, text="Bake Animation", icon="RENDER_ANIMATION")
+
+
+CLASSES = (VIEW3D_PT_liedt,)
