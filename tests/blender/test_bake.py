@@ -1,0 +1,341 @@
+"""Bake Animation operator: an armature-driven source baked onto another body.
+
+The expected result of every frame is computed here from the source evaluated by Blender and the
+core's one-shot ``transfer``; the bake must reproduce it through the Mesh Cache playback (PC2) or
+through the keyed shape keys, frame by frame.
+"""
+
+import os
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+
+import liedt_addon
+from liedt_addon.core import pc2, transfer
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "anny_lowres_1229v.npz"
+FIRST, LAST = 3, 10  # not starting at 1: Mesh Cache frame_start must follow the bake range
+ATOL = 2e-6  # float32 storage of metre-scale coordinates
+
+
+@pytest.fixture(scope="module")
+def anny():
+    data = np.load(DATA)
+    return data["verts"][:, 0].astype(np.float64), data["faces"].astype(np.int64)
+
+
+@pytest.fixture
+def blender():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    liedt_addon.register()
+    yield
+    liedt_addon.unregister()
+
+
+def add_mesh_object(name, verts, faces):
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(verts))
+    mesh.loops.add(faces.size)
+    mesh.polygons.add(len(faces))
+    mesh.vertices.foreach_set("co", np.asarray(verts, np.float32).ravel())
+    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
+    mesh.polygons.foreach_set("loop_total", np.full(len(faces), 3, dtype=np.int32))
+    mesh.loops.foreach_set("vertex_index", faces.astype(np.int32).ravel())
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def rig_by_height(obj, n_bones=3, n_frames=12):
+    """Chain of bones along Z; each vertex weighted to the two bones nearest its height;
+    bone rotations keyed on every other frame so that consecutive frames differ."""
+    positions = np.array([v.co for v in obj.data.vertices])
+    z_low, z_high = positions[:, 2].min(), positions[:, 2].max()
+    armature = bpy.data.armatures.new("rig")
+    rig = bpy.data.objects.new("rig", armature)
+    bpy.context.scene.collection.objects.link(rig)
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode="EDIT")
+    parent = None
+    for i in range(n_bones):
+        bone = armature.edit_bones.new(f"bone{i}")
+        bone.head = (0.0, 0.0, z_low + (z_high - z_low) * i / n_bones)
+        bone.tail = (0.0, 0.0, z_low + (z_high - z_low) * (i + 1) / n_bones)
+        if parent is not None:
+            bone.parent, bone.use_connect = parent, True
+        parent = bone
+    bpy.ops.object.mode_set(mode="OBJECT")
+
+    height = (positions[:, 2] - z_low) / (z_high - z_low) * n_bones - 0.5
+    for i in range(n_bones):
+        group = obj.vertex_groups.new(name=f"bone{i}")
+        weights = np.round(np.clip(1.0 - np.abs(height - i), 0.0, 1.0), 3)
+        if i == 0:
+            weights[height < 0] = 1.0
+        if i == n_bones - 1:
+            weights[height > n_bones - 1] = 1.0
+        for w in np.unique(weights[weights > 0]):
+            group.add(np.flatnonzero(weights == w).tolist(), float(w), "REPLACE")
+    modifier = obj.modifiers.new("Armature", "ARMATURE")
+    modifier.object = rig
+
+    for frame in range(1, n_frames + 1, 2):
+        for i, pose_bone in enumerate(rig.pose.bones):
+            pose_bone.rotation_mode = "XYZ"
+            pose_bone.rotation_euler = (0.35 * np.sin(0.6 * frame + i), 0.25 * np.cos(frame), 0.0)
+            pose_bone.keyframe_insert("rotation_euler", frame=frame)
+    return rig
+
+
+def evaluated_positions(obj):
+    mesh = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+    buf = np.empty(len(mesh.vertices) * 3, np.float32)
+    mesh.attributes["position"].data.foreach_get("vector", buf)
+    return buf.reshape(-1, 3).astype(np.float64)
+
+
+@pytest.fixture
+def scene_setup(blender, anny):
+    verts, faces = anny
+    rest = add_mesh_object("source_rest", verts[0], faces)
+    animated = add_mesh_object("source_anim", verts[0], faces)
+    target = add_mesh_object("target", verts[1], faces)
+    rig = rig_by_height(animated)
+    return {"rest": rest, "animated": animated, "target": target, "rig": rig,
+            "verts": verts, "faces": faces}
+
+
+def expected_frames(setup, frames, method="lie", strength=1.0):
+    """Core transfer of Blender's evaluated source, one frame at a time."""
+    scene = bpy.context.scene
+    keep = scene.frame_current
+    out = {}
+    for frame in frames:
+        scene.frame_set(frame)
+        posed = evaluated_positions(setup["animated"])
+        out[frame] = transfer(setup["verts"][0], posed, setup["verts"][1], setup["faces"],
+                              method=method, strength=strength)
+    scene.frame_set(keep)
+    return out
+
+
+def test_pc2_bake_plays_back_exactly_on_every_frame(scene_setup, tmp_path):
+    scene = bpy.context.scene
+    scene.frame_set(7)
+    path = tmp_path / "bake.pc2"
+    result = bpy.ops.liedt.bake_animation(
+        source_rest="source_rest", source_pose="source_anim", target="target",
+        frame_start=FIRST, frame_end=LAST, output="PC2", filepath=str(path), batch_size=3,
+    )
+    assert result == {"FINISHED"}
+    assert scene.frame_current == 7
+
+    target = scene_setup["target"]
+    caches = [m for m in target.modifiers if m.type == "MESH_CACHE"]
+    assert len(caches) == 1 and caches[0].cache_format == "PC2"
+    assert caches[0].frame_start == FIRST
+    samples, header = pc2.read_pc2(path)
+    assert header.num_samples == LAST - FIRST + 1 and header.num_points == 1229
+
+    expected = expected_frames(scene_setup, range(FIRST, LAST + 1))
+    moves = [np.abs(expected[f + 1] - expected[f]).max() for f in range(FIRST, LAST)]
+    assert min(moves) > 1000 * ATOL  # a playback one frame off could not pass
+    for frame in range(FIRST, LAST + 1):
+        scene.frame_set(frame)
+        played = evaluated_positions(target)
+        np.testing.assert_allclose(played, expected[frame], rtol=0, atol=ATOL,
+                                   err_msg=f"frame {frame}")
+        np.testing.assert_allclose(samples[frame - FIRST], expected[frame], rtol=0, atol=ATOL)
+    # Source objects are never modified.
+    assert len(scene_setup["animated"].modifiers) == 1
+    assert scene_setup["rest"].modifiers[:] == []
+
+
+def test_rebake_replaces_only_when_asked(scene_setup, tmp_path):
+    path = tmp_path / "bake.pc2"
+    kwargs = {"source_pose": "source_anim", "source_rest": "source_rest", "target": "target",
+              "frame_start": FIRST, "frame_end": LAST, "filepath": str(path)}
+    assert bpy.ops.liedt.bake_animation(**kwargs) == {"FINISHED"}
+    before = path.read_bytes()
+    with pytest.raises(RuntimeError, match="already exists"):
+        bpy.ops.liedt.bake_animation(**kwargs, strength=0.5)
+    assert path.read_bytes() == before
+
+    assert bpy.ops.liedt.bake_animation(**kwargs, strength=0.5, replace=True) == {"FINISHED"}
+    target = bpy.data.objects["target"]
+    assert [m.type for m in target.modifiers] == ["MESH_CACHE"]
+    expected = expected_frames(scene_setup, [FIRST + 2], strength=0.5)
+    bpy.context.scene.frame_set(FIRST + 2)
+    np.testing.assert_allclose(evaluated_positions(target), expected[FIRST + 2], atol=ATOL,
+                               rtol=0)
+
+    # A different file but the liedt modifier still there: also needs consent.
+    with pytest.raises(RuntimeError, match="Mesh Cache"):
+        bpy.ops.liedt.bake_animation(**{**kwargs, "filepath": str(tmp_path / "other.pc2")})
+    assert not (tmp_path / "other.pc2").exists()
+
+
+def test_liedt_modifier_goes_first_and_user_mesh_cache_is_left_alone(scene_setup, tmp_path):
+    target = scene_setup["target"]
+    user_cache = target.modifiers.new("My Cache", "MESH_CACHE")
+    user_cache.filepath = "/somewhere/else.pc2"
+    path = tmp_path / "b.pc2"
+    assert bpy.ops.liedt.bake_animation(
+        source_rest="source_rest", source_pose="source_anim", target="target",
+        frame_start=FIRST, frame_end=FIRST + 1, filepath=str(path),
+    ) == {"FINISHED"}
+    assert [m.name for m in target.modifiers][1:] == ["My Cache"]
+    assert target.modifiers[0].filepath == str(path)
+    assert user_cache.filepath == "/somewhere/else.pc2"
+
+
+def test_relative_path_next_to_saved_blend_file(scene_setup, tmp_path):
+    blend = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    assert bpy.ops.liedt.bake_animation(
+        source_rest="source_rest", source_pose="source_anim", target="target",
+        frame_start=FIRST, frame_end=FIRST + 2, filepath="//cache/../anim.pc2",
+    ) == {"FINISHED"}
+    assert pc2.read_pc2_header(tmp_path / "anim.pc2").num_samples == 3
+    # The modifier keeps the relative path so the .blend and its cache can move together.
+    assert bpy.data.objects["target"].modifiers[0].filepath == "//cache/../anim.pc2"
+
+
+def test_panel_pickers_and_own_rest_shape(scene_setup, tmp_path):
+    """Empty names: the panel's pickers; no source rest: the animated object's undeformed mesh."""
+    settings = bpy.context.scene.liedt
+    settings.source_pose = scene_setup["animated"]
+    settings.target = scene_setup["target"]
+    path = tmp_path / "panel.pc2"
+    assert bpy.ops.liedt.bake_animation(
+        frame_start=FIRST, frame_end=FIRST + 3, filepath=str(path)
+    ) == {"FINISHED"}
+    expected = expected_frames(scene_setup, range(FIRST, FIRST + 4))
+    samples, _ = pc2.read_pc2(path)
+    for i, frame in enumerate(range(FIRST, FIRST + 4)):
+        np.testing.assert_allclose(samples[i], expected[frame], rtol=0, atol=ATOL)
+
+
+def test_shape_key_bake_keys_each_frame_on_and_off(scene_setup):
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    result = bpy.ops.liedt.bake_animation(
+        source_rest="source_rest", source_pose="source_anim", target="target",
+        frame_start=FIRST, frame_end=LAST, output="SHAPE_KEYS", method="SUMNER", batch_size=4,
+    )
+    assert result == {"FINISHED"}
+    assert scene.frame_current == 1
+    target = scene_setup["target"]
+    key_blocks = target.data.shape_keys.key_blocks
+    names = [f"liedt_f{f:04d}" for f in range(FIRST, LAST + 1)]
+    assert [k.name for k in key_blocks] == ["Basis", *names]
+    np.testing.assert_array_equal(
+        np.array([p.co for p in key_blocks["Basis"].data]),
+        scene_setup["verts"][1].astype(np.float32),
+    )
+
+    expected = expected_frames(scene_setup, range(FIRST, LAST + 1), method="sumner")
+    for frame in range(FIRST - 1, LAST + 2):
+        scene.frame_set(frame)
+        values = {name: key_blocks[name].value for name in names}
+        on = f"liedt_f{frame:04d}"
+        assert values == {name: (1.0 if name == on else 0.0) for name in names}, frame
+        if frame in expected:
+            key = np.array([p.co for p in key_blocks[on].data])
+            np.testing.assert_allclose(key, expected[frame], rtol=0, atol=ATOL)
+            np.testing.assert_allclose(evaluated_positions(target), expected[frame],
+                                       rtol=0, atol=ATOL)
+        else:  # outside the range the target is back to its rest shape
+            np.testing.assert_allclose(evaluated_positions(target), scene_setup["verts"][1],
+                                       rtol=0, atol=ATOL)
+
+
+def test_shape_key_names_clash_needs_replace(scene_setup):
+    kwargs = {"source_rest": "source_rest", "source_pose": "source_anim", "target": "target",
+              "frame_start": FIRST, "frame_end": FIRST + 1, "output": "SHAPE_KEYS"}
+    assert bpy.ops.liedt.bake_animation(**kwargs) == {"FINISHED"}
+    keys = bpy.data.objects["target"].data.shape_keys.key_blocks
+    first_key = np.array([p.co for p in keys[1].data])
+    with pytest.raises(RuntimeError, match="liedt_f0003"):
+        bpy.ops.liedt.bake_animation(**kwargs, strength=0.3)
+    np.testing.assert_array_equal(np.array([p.co for p in keys[1].data]), first_key)
+    assert bpy.ops.liedt.bake_animation(**kwargs, strength=0.3, replace=True) == {"FINISHED"}
+    assert len(keys) == 3
+    assert np.abs(np.array([p.co for p in keys[1].data]) - first_key).max() > 1e-3
+
+
+# -- bad input: a specific message, CANCELLED, nothing created or changed ----------------------
+
+
+def snapshot(folder):
+    """Everything a failed bake could have touched."""
+    state = {"frame": bpy.context.scene.frame_current, "files": sorted(os.listdir(folder))}
+    for collection in ("objects", "meshes", "shape_keys", "actions", "armatures"):
+        state[collection] = sorted(item.name for item in getattr(bpy.data, collection))
+    state["modifiers"] = {o.name: [m.name for m in o.modifiers] for o in bpy.data.objects}
+    state["keys"] = {k.name: [b.name for b in k.key_blocks] for k in bpy.data.shape_keys}
+    state["target_positions"] = np.array(
+        [v.co for v in bpy.data.objects["target"].data.vertices]).tobytes()
+    return state
+
+
+def _make_mismatched_target(setup, kind):
+    verts, faces = setup["verts"], setup["faces"]
+    if kind == "vertex_count":
+        return add_mesh_object("small", verts[1][:-1], faces[(faces < 1228).all(axis=1)]).name
+    rewired = faces.copy()
+    rewired[17] = rewired[17][[0, 2, 1]]  # same vertex count, polygon 17 differs
+    return add_mesh_object("rewired", verts[1], rewired).name
+
+
+BAD_INPUTS = {
+    "frame_range": ({"frame_start": 10, "frame_end": 4}, "before frame start"),
+    "missing_folder": ({"filepath": "{tmp}/no/such/folder/x.pc2"}, "does not exist"),
+    "path_is_folder": ({"filepath": "{tmp}"}, "is a directory"),
+    "relative_unsaved": ({"filepath": "//x.pc2"}, "not saved"),
+    "existing_file": ({"filepath": "{tmp}/existing.pc2"}, "already exists"),
+    "vertex_count": ({"target": "<vertex_count>"}, "1228 vertices"),
+    "topology": ({"target": "<topology>"}, "polygon 17"),
+    "not_a_mesh": ({"target": "rig"}, "not a mesh"),
+    "source_not_a_mesh": ({"source_pose": "rig"}, "not a mesh"),
+    "same_object": ({"target": "source_anim"}, "both as source and as target"),
+    "no_such_object": ({"source_rest": "nobody"}, "no object named 'nobody'"),
+    "missing_mask": ({"mask_vertex_group": "nope"}, "no vertex group 'nope'"),
+    "no_target": ({"target": ""}, "Target is empty"),
+    "use_modifiers_off": ({"use_modifiers": False}, "use_modifiers"),
+    "key_prefix_empty": ({"output": "SHAPE_KEYS", "shape_key_prefix": ""}, "prefix is empty"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_INPUTS))
+def test_bad_input_is_cancelled_with_nothing_changed(scene_setup, tmp_path, case):
+    overrides, message = BAD_INPUTS[case]
+    (tmp_path / "existing.pc2").write_bytes(b"keep me")
+    kwargs = {"source_rest": "source_rest", "source_pose": "source_anim", "target": "target",
+              "frame_start": FIRST, "frame_end": LAST, "filepath": str(tmp_path / "new.pc2")}
+    for name, value in overrides.items():
+        if isinstance(value, str) and value.startswith("<"):
+            value = _make_mismatched_target(scene_setup, value.strip("<>"))
+        elif isinstance(value, str):
+            value = value.format(tmp=tmp_path)
+        kwargs[name] = value
+    bpy.context.scene.frame_set(5)
+    before = snapshot(tmp_path)
+    frames_visited = []
+
+    def count_frame_changes(scene, *_):
+        frames_visited.append(scene.frame_current)
+
+    bpy.app.handlers.frame_change_pre.append(count_frame_changes)
+    try:
+        with pytest.raises(RuntimeError, match=message):
+            bpy.ops.liedt.bake_animation(**kwargs)
+    finally:
+        bpy.app.handlers.frame_change_pre.remove(count_frame_changes)
+    assert frames_visited == []  # rejected before any frame was evaluated
+    after = snapshot(tmp_path)
+    assert after == before
+    assert (tmp_path / "existing.pc2").read_bytes() == b"keep me"
