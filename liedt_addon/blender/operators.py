@@ -183,6 +183,17 @@ def prepared_transfer(inputs):
                                      inputs.source_rest_co)
 
 
+def run_transfer(transfer, posed, source_rest, target_rest, strength, weights):
+    """Call a prepared core Transfer, naming a base only when it differs from the prepared one
+    (a named base makes the core recompute its per-triangle rest frames)."""
+    bases = {}
+    if not np.array_equal(source_rest, transfer.source_rest):
+        bases["source_rest"] = source_rest
+    if not np.array_equal(target_rest, transfer.target_rest):
+        bases["target_rest"] = target_rest
+    return transfer(posed, strength=strength, weights=weights, **bases)
+
+
 def _link_like(new_obj, template, context):
     collections = list(template.users_collection) or [context.scene.collection]
     for collection in collections:
@@ -190,19 +201,17 @@ def _link_like(new_obj, template, context):
 
 
 def _make_active(context, obj):
+    """Select the new object and make it active, as Blender does for added objects."""
     view_layer = context.view_layer
-    if view_layer is None or view_layer.objects.get(obj.name) is None:
+    if view_layer is None:
         return
-    for other in view_layer.objects:
-        if other.select_get(view_layer=view_layer):
-            other.select_set(False, view_layer=view_layer)
-    obj.select_set(True, view_layer=view_layer)
+    for other in context.selected_objects:
+        other.select_set(False, view_layer=view_layer)
+    try:
+        obj.select_set(True, view_layer=view_layer)
+    except RuntimeError:
+        return  # not in this view layer (e.g. its collection is excluded)
     view_layer.objects.active = obj
-
-
-def _reference_key(obj):
-    keys = obj.data.shape_keys
-    return None if keys is None else keys.reference_key
 
 
 def ensure_basis(obj):
@@ -259,8 +268,9 @@ class LIEDT_OT_transfer_pose(TransferOptions, bpy.types.Operator):
             try:
                 transfer = prepared_transfer(plan.inputs)
                 progress.update(1, "prepared")
-                result = transfer(plan.pose_co, source_rest=plan.inputs.source_rest_co,
-                                  strength=plan.inputs.strength, weights=plan.inputs.weights)
+                result = run_transfer(transfer, plan.pose_co, plan.inputs.source_rest_co,
+                                      plan.inputs.target_rest_co, plan.inputs.strength,
+                                      plan.inputs.weights)
             except core.LiedtError as err:
                 self.report({"ERROR"}, str(err))
                 return {"CANCELLED"}
@@ -522,9 +532,8 @@ class LIEDT_OT_transfer_shape_keys(TransferOptions, bpy.types.Operator):
             for start in range(0, len(group), SHAPE_KEY_BATCH):
                 chunk = group[start:start + SHAPE_KEY_BATCH]
                 posed = np.stack([mesh_io.read_shape_key(job.source_key) for job in chunk])
-                solved = transfer(posed.astype(np.float64), source_rest=source_base,
-                                  target_rest=target_base, strength=inputs.strength,
-                                  weights=inputs.weights)
+                solved = run_transfer(transfer, posed.astype(np.float64), source_base,
+                                      target_base, inputs.strength, inputs.weights)
                 for job, x in zip(chunk, solved):
                     results[job.source_key.name] = x
                 done += 1

@@ -1,0 +1,58 @@
+"""Helpers for the Blender-layer tests: mesh builders and a snapshot of bpy.data, read with plain
+per-item access (independent of the add-on's float32 fast paths)."""
+
+import hashlib
+
+import bpy
+import numpy as np
+
+
+def build_mesh_object(name, verts, polygons, collection=None):
+    """Mesh object from vertices and a list of polygons (any sizes) via from_pydata."""
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(np.asarray(verts, np.float64).tolist(), [],
+                     [list(map(int, p)) for p in polygons])
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    (collection or bpy.context.scene.collection).objects.link(obj)
+    return obj
+
+
+def positions_of(obj_or_mesh):
+    mesh = getattr(obj_or_mesh, "data", obj_or_mesh)
+    return np.array([v.co[:] for v in mesh.vertices], dtype=np.float64)
+
+
+def key_co(key_block):
+    return np.array([p.co[:] for p in key_block.data], dtype=np.float64)
+
+
+def _digest(values):
+    return hashlib.sha1(np.asarray(values, dtype=np.float64).tobytes()).hexdigest()
+
+
+def data_snapshot():
+    """Everything an operator could have created or modified, read with plain per-item access
+    (independent of the add-on's fast paths)."""
+    snap = {
+        "objects": sorted(o.name for o in bpy.data.objects),
+        "meshes": sorted(m.name for m in bpy.data.meshes),
+        "keys": sorted(k.name for k in bpy.data.shape_keys),
+        "materials": sorted(m.name for m in bpy.data.materials),
+        "collections": sorted(c.name for c in bpy.data.collections),
+        "modifiers": sorted((o.name, m.name) for o in bpy.data.objects for m in o.modifiers),
+        "vertex_groups": sorted((o.name, g.name) for o in bpy.data.objects for g in o.vertex_groups),
+        "frame": bpy.context.scene.frame_current,
+    }
+    for mesh in bpy.data.meshes:
+        snap[f"mesh:{mesh.name}"] = (len(mesh.vertices), len(mesh.polygons),
+                                     _digest(positions_of(mesh)))
+    for key in bpy.data.shape_keys:
+        for kb in key.key_blocks:
+            snap[f"key:{key.user.name}:{kb.name}"] = (
+                _digest(key_co(kb)), kb.value, kb.mute, kb.slider_min, kb.slider_max,
+                kb.vertex_group, kb.relative_key.name)
+    for obj in bpy.data.objects:
+        snap[f"object:{obj.name}"] = (tuple(map(tuple, obj.matrix_world)),
+                                      obj.data.name if obj.data else None)
+    return snap
