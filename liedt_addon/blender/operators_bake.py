@@ -13,6 +13,7 @@ file exactly as it was (including the scene's current frame).
 from __future__ import annotations
 
 import os
+import time
 
 import bpy
 import numpy as np
@@ -32,6 +33,10 @@ _BLEND_RELATIVE = (
     if "is_path_supports_blend_relative" in bpy.types.Property.bl_rna.properties
     else set()
 )
+
+
+# Seconds spent in each phase of the last bake (read by bench/bench_bake.py).
+last_timings: dict[str, float] = {}
 
 
 class BakeInputError(Exception):
@@ -151,11 +156,14 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
 
     def execute(self, context):
         scene = context.scene
+        last_timings.clear()
+        started = time.perf_counter()
         try:
             job = self._prepare(context)
         except (BakeInputError, LiedtError) as exc:
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
+        last_timings["prepare"] = time.perf_counter() - started
 
         frame, subframe = scene.frame_current, scene.frame_subframe
         writer = None
@@ -164,7 +172,9 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
                 writer = pc2.PC2Writer(job["path"], job["n_vertices"], job["frames"][0], 1.0)
             baked = _bake_frames(context, job, writer, self._progress(context, len(job["frames"])))
             if writer is not None:
+                tic = time.perf_counter()
                 writer.close()
+                last_timings["write"] += time.perf_counter() - tic
         except (BakeInputError, LiedtError) as exc:
             if writer is not None:
                 writer.abort()
@@ -177,6 +187,7 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         finally:
             scene.frame_set(frame, subframe=subframe)
 
+        tic = time.perf_counter()
         target = job["target"]
         n = len(job["frames"])
         if job["output"] == 'PC2':
@@ -186,6 +197,8 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         else:
             _write_frame_shape_keys(target, job["frames"], job["key_names"], baked)
             self.report({'INFO'}, f"Baked {n} frames onto '{target.name}' as shape keys")
+        last_timings["output"] = time.perf_counter() - tic
+        last_timings["total"] = time.perf_counter() - started
         return {'FINISHED'}
 
     # -- validation (nothing is created or changed here) -------------------------------------
@@ -233,6 +246,9 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         topology = mesh_io.mesh_topology(rest_obj.data)
         for obj in (anim_obj, target):
             _check_same_connectivity(topology, mesh_io.mesh_topology(obj.data), rest_obj, obj)
+        evaluated = anim_obj.evaluated_get(context.evaluated_depsgraph_get()).data
+        if len(evaluated.vertices) != topology.n_vertices:
+            raise BakeInputError(_changed_topology_message(anim_obj, evaluated, topology))
 
         weights = None
         if self.mask_vertex_group:
@@ -244,6 +260,7 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
 
         job = {
             "anim_obj": anim_obj, "target": target, "n_vertices": topology.n_vertices,
+            "topology": topology,
             "frames": list(range(first, last + 1)), "output": self.output,
             "batch_size": self.batch_size, "strength": self.strength, "weights": weights,
         }
@@ -336,32 +353,44 @@ def _bake_frames(context, job, writer, progress):
     baked = np.empty((len(frames), n_vertices, 3), np.float32) if keep else None
     batch = np.empty((min(batch_size, len(frames)), n_vertices, 3), np.float32)
     done = 0
+    last_timings.update(evaluate=0.0, transfer=0.0, write=0.0)
     try:
         while done < len(frames):
             chunk = frames[done:done + batch_size]
+            tic = time.perf_counter()
             for k, frame in enumerate(chunk):
                 scene.frame_set(frame)
                 evaluated = anim_obj.evaluated_get(context.evaluated_depsgraph_get())
                 mesh = evaluated.data
                 if len(mesh.vertices) != n_vertices:
-                    raise BakeInputError(
-                        f"At frame {frame} the evaluated '{anim_obj.name}' has "
-                        f"{len(mesh.vertices)} vertices instead of {n_vertices}: a modifier "
-                        "changes its topology"
-                    )
+                    raise BakeInputError(f"At frame {frame}: " + _changed_topology_message(
+                        anim_obj, mesh, job["topology"]))
                 batch[k] = mesh_io.read_positions(mesh)
+            toc = time.perf_counter()
             result = transfer(batch[:len(chunk)], strength=job["strength"],
                               weights=job["weights"], source_rest=job["source_rest"])
+            tac = time.perf_counter()
             if writer is not None:
                 writer.write(result)
             if keep:
                 baked[done:done + len(chunk)] = result
             done += len(chunk)
+            last_timings["evaluate"] += toc - tic
+            last_timings["transfer"] += tac - toc
+            last_timings["write"] += time.perf_counter() - tac
             progress(done)
     finally:
         if done < len(frames):
             progress(len(frames))  # closes the UI progress bar on failure too
     return baked
+
+
+def _changed_topology_message(obj, evaluated_mesh, topology):
+    return (
+        f"the evaluated '{obj.name}' has {len(evaluated_mesh.vertices)} vertices instead of "
+        f"{topology.n_vertices}: one of its modifiers changes the topology (disable it or bake "
+        "before it)"
+    )
 
 
 def _liedt_mesh_cache(obj):

@@ -6,47 +6,16 @@ through the keyed shape keys, frame by frame.
 """
 
 import os
-from pathlib import Path
 
 import bpy
 import numpy as np
 import pytest
+from bpy_helpers import build_mesh_object, data_snapshot
 
-import liedt_addon
 from liedt_addon.core import pc2, transfer
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "anny_lowres_1229v.npz"
 FIRST, LAST = 3, 10  # not starting at 1: Mesh Cache frame_start must follow the bake range
 ATOL = 2e-6  # float32 storage of metre-scale coordinates
-
-
-@pytest.fixture(scope="module")
-def anny():
-    data = np.load(DATA)
-    return data["verts"][:, 0].astype(np.float64), data["faces"].astype(np.int64)
-
-
-@pytest.fixture
-def blender():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    liedt_addon.register()
-    yield
-    liedt_addon.unregister()
-
-
-def add_mesh_object(name, verts, faces):
-    mesh = bpy.data.meshes.new(name)
-    mesh.vertices.add(len(verts))
-    mesh.loops.add(faces.size)
-    mesh.polygons.add(len(faces))
-    mesh.vertices.foreach_set("co", np.asarray(verts, np.float32).ravel())
-    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
-    mesh.polygons.foreach_set("loop_total", np.full(len(faces), 3, dtype=np.int32))
-    mesh.loops.foreach_set("vertex_index", faces.astype(np.int32).ravel())
-    mesh.update()
-    obj = bpy.data.objects.new(name, mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    return obj
 
 
 def rig_by_height(obj, n_bones=3, n_frames=12):
@@ -98,11 +67,12 @@ def evaluated_positions(obj):
 
 
 @pytest.fixture
-def scene_setup(blender, anny):
-    verts, faces = anny
-    rest = add_mesh_object("source_rest", verts[0], faces)
-    animated = add_mesh_object("source_anim", verts[0], faces)
-    target = add_mesh_object("target", verts[1], faces)
+def scene_setup(addon, anny_low):
+    verts = anny_low[0][:, 0].astype(np.float64)  # subjects in their rest pose
+    faces = anny_low[1].astype(np.int64)
+    rest = build_mesh_object("source_rest", verts[0], faces)
+    animated = build_mesh_object("source_anim", verts[0], faces)
+    target = build_mesh_object("target", verts[1], faces)
     rig = rig_by_height(animated)
     return {"rest": rest, "animated": animated, "target": target, "rig": rig,
             "verts": verts, "faces": faces}
@@ -122,7 +92,7 @@ def expected_frames(setup, frames, method="lie", strength=1.0):
     return out
 
 
-def test_pc2_bake_plays_back_exactly_on_every_frame(scene_setup, tmp_path):
+def test_pc2_bake_plays_back_exactly_on_every_frame(scene_setup, tmp_path, capfd):
     scene = bpy.context.scene
     scene.frame_set(7)
     path = tmp_path / "bake.pc2"
@@ -132,6 +102,9 @@ def test_pc2_bake_plays_back_exactly_on_every_frame(scene_setup, tmp_path):
     )
     assert result == {"FINISHED"}
     assert scene.frame_current == 7
+    # Background mode: progress goes to stdout, one line per batch.
+    progress = [line for line in capfd.readouterr().out.splitlines() if "liedt bake" in line]
+    assert progress == [f"liedt bake: {n}/8 frames" for n in (3, 6, 8)]
 
     target = scene_setup["target"]
     caches = [m for m in target.modifiers if m.type == "MESH_CACHE"]
@@ -219,6 +192,32 @@ def test_panel_pickers_and_own_rest_shape(scene_setup, tmp_path):
         np.testing.assert_allclose(samples[i], expected[frame], rtol=0, atol=ATOL)
 
 
+def test_mask_vertex_group_weights_the_bake(scene_setup, tmp_path):
+    target = scene_setup["target"]
+    x = scene_setup["verts"][1][:, 0]
+    weights = np.round(np.clip((x - x.min()) / (x.max() - x.min()), 0, 1), 2)
+    group = target.vertex_groups.new(name="mask")
+    for w in np.unique(weights[weights > 0]):
+        group.add(np.flatnonzero(weights == w).tolist(), float(w), "REPLACE")
+    path = tmp_path / "masked.pc2"
+    assert bpy.ops.liedt.bake_animation(
+        source_rest="source_rest", source_pose="source_anim", target="target",
+        frame_start=FIRST, frame_end=FIRST + 2, filepath=str(path), mask_vertex_group="mask",
+        strength=0.8,
+    ) == {"FINISHED"}
+    samples, _ = pc2.read_pc2(path)
+    scene = bpy.context.scene
+    for i, frame in enumerate(range(FIRST, FIRST + 3)):
+        scene.frame_set(frame)
+        posed = evaluated_positions(scene_setup["animated"])
+        expected = transfer(scene_setup["verts"][0], posed, scene_setup["verts"][1],
+                            scene_setup["faces"], strength=0.8, weights=weights)
+        np.testing.assert_allclose(samples[i], expected, rtol=0, atol=ATOL)
+        unmasked = transfer(scene_setup["verts"][0], posed, scene_setup["verts"][1],
+                            scene_setup["faces"], strength=0.8)
+        assert np.abs(samples[i] - unmasked).max() > 1e-3  # the mask really was applied
+
+
 def test_shape_key_bake_keys_each_frame_on_and_off(scene_setup):
     scene = bpy.context.scene
     scene.frame_set(1)
@@ -271,24 +270,26 @@ def test_shape_key_names_clash_needs_replace(scene_setup):
 
 
 def snapshot(folder):
-    """Everything a failed bake could have touched."""
-    state = {"frame": bpy.context.scene.frame_current, "files": sorted(os.listdir(folder))}
-    for collection in ("objects", "meshes", "shape_keys", "actions", "armatures"):
-        state[collection] = sorted(item.name for item in getattr(bpy.data, collection))
-    state["modifiers"] = {o.name: [m.name for m in o.modifiers] for o in bpy.data.objects}
-    state["keys"] = {k.name: [b.name for b in k.key_blocks] for k in bpy.data.shape_keys}
-    state["target_positions"] = np.array(
-        [v.co for v in bpy.data.objects["target"].data.vertices]).tobytes()
+    """Everything a failed bake could have touched: bpy.data (shared helper), the actions and
+    armatures it does not list, and the output folder."""
+    state = data_snapshot()
+    state["actions"] = sorted(a.name for a in bpy.data.actions)
+    state["armatures"] = sorted(a.name for a in bpy.data.armatures)
+    state["files"] = sorted(os.listdir(folder))
     return state
 
 
-def _make_mismatched_target(setup, kind):
+def _make_bad_object(setup, kind):
     verts, faces = setup["verts"], setup["faces"]
+    if kind == "subdivided":  # same mesh data, but a modifier adds vertices when evaluated
+        animated = setup["animated"]
+        animated.modifiers.new("Subdivision", "SUBSURF").levels = 1
+        return animated.name
     if kind == "vertex_count":
-        return add_mesh_object("small", verts[1][:-1], faces[(faces < 1228).all(axis=1)]).name
+        return build_mesh_object("small", verts[1][:-1], faces[(faces < 1228).all(axis=1)]).name
     rewired = faces.copy()
     rewired[17] = rewired[17][[0, 2, 1]]  # same vertex count, polygon 17 differs
-    return add_mesh_object("rewired", verts[1], rewired).name
+    return build_mesh_object("rewired", verts[1], rewired).name
 
 
 BAD_INPUTS = {
@@ -302,6 +303,7 @@ BAD_INPUTS = {
     "not_a_mesh": ({"target": "rig"}, "not a mesh"),
     "source_not_a_mesh": ({"source_pose": "rig"}, "not a mesh"),
     "same_object": ({"target": "source_anim"}, "both as source and as target"),
+    "evaluated_topology": ({"source_pose": "<subdivided>"}, "changes the topology"),
     "no_such_object": ({"source_rest": "nobody"}, "no object named 'nobody'"),
     "missing_mask": ({"mask_vertex_group": "nope"}, "no vertex group 'nope'"),
     "no_target": ({"target": ""}, "Target is empty"),
@@ -318,7 +320,7 @@ def test_bad_input_is_cancelled_with_nothing_changed(scene_setup, tmp_path, case
               "frame_start": FIRST, "frame_end": LAST, "filepath": str(tmp_path / "new.pc2")}
     for name, value in overrides.items():
         if isinstance(value, str) and value.startswith("<"):
-            value = _make_mismatched_target(scene_setup, value.strip("<>"))
+            value = _make_bad_object(scene_setup, value.strip("<>"))
         elif isinstance(value, str):
             value = value.format(tmp=tmp_path)
         kwargs[name] = value

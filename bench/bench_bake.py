@@ -1,0 +1,163 @@
+"""Benchmark: Bake Animation of an armature-driven 13.7k-vertex body over 250 frames, I/O included.
+
+Run:  .venv/bin/python bench/bench_bake.py [--runs 3] [--frames 250] [--method LIE]
+
+Builds (untimed) the Anny full body, subject 0 driven by a chain of bones weighted by height and
+keyed over the range, and subject 1 as the target; then times ``bpy.ops.liedt.bake_animation``
+writing a PC2 cache plus its Mesh Cache modifier. "cold" runs clear the prepared-transfer cache
+(factorisation included), "warm" runs reuse it (a re-bake). The per-phase split is the operator's
+own timing (``operators_bake.last_timings``). Target: total <= 5 s on the 2-core dev machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+import scipy
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import liedt_addon
+from liedt_addon.blender import mesh_io, operators_bake
+
+DATA = ROOT / "tests" / "data" / "anny_full_13718v.npz"
+TARGET_SECONDS = 5.0
+
+
+def mesh_object(name, verts, faces):
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(verts))
+    mesh.loops.add(faces.size)
+    mesh.polygons.add(len(faces))
+    mesh.vertices.foreach_set("co", np.asarray(verts, np.float32).ravel())
+    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
+    mesh.polygons.foreach_set("loop_total", np.full(len(faces), 3, dtype=np.int32))
+    mesh.loops.foreach_set("vertex_index", np.asarray(faces, np.int32).ravel())
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def rig(obj, n_bones, n_frames):
+    """Bone chain along Z, linear weights between neighbouring bones, keys every 10 frames."""
+    positions = np.empty(len(obj.data.vertices) * 3, np.float32)
+    obj.data.vertices.foreach_get("co", positions)
+    z = positions.reshape(-1, 3)[:, 2]
+    z_low, z_high = float(z.min()), float(z.max())
+    armature = bpy.data.armatures.new("rig")
+    rig_obj = bpy.data.objects.new("rig", armature)
+    bpy.context.scene.collection.objects.link(rig_obj)
+    bpy.context.view_layer.objects.active = rig_obj
+    bpy.ops.object.mode_set(mode="EDIT")
+    parent = None
+    for i in range(n_bones):
+        bone = armature.edit_bones.new(f"bone{i}")
+        bone.head = (0.0, 0.0, z_low + (z_high - z_low) * i / n_bones)
+        bone.tail = (0.0, 0.0, z_low + (z_high - z_low) * (i + 1) / n_bones)
+        if parent is not None:
+            bone.parent, bone.use_connect = parent, True
+        parent = bone
+    bpy.ops.object.mode_set(mode="OBJECT")
+    height = np.clip((z - z_low) / (z_high - z_low) * n_bones - 0.5, 0, n_bones - 1)
+    for i in range(n_bones):
+        group = obj.vertex_groups.new(name=f"bone{i}")
+        weights = np.round(np.clip(1.0 - np.abs(height - i), 0.0, 1.0), 3)
+        for w in np.unique(weights[weights > 0]):
+            group.add(np.flatnonzero(weights == w).tolist(), float(w), "REPLACE")
+    obj.modifiers.new("Armature", "ARMATURE").object = rig_obj
+    for frame in range(1, n_frames + 1, 10):
+        for i, pose_bone in enumerate(rig_obj.pose.bones):
+            pose_bone.rotation_mode = "XYZ"
+            pose_bone.rotation_euler = (0.3 * np.sin(0.05 * frame + i), 0.2 * np.cos(0.03 * frame),
+                                        0.1 * np.sin(0.02 * frame * i))
+            pose_bone.keyframe_insert("rotation_euler", frame=frame)
+
+
+def cpu_name():
+    try:
+        with open("/proc/cpuinfo") as info:
+            for line in info:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--frames", type=int, default=250)
+    parser.add_argument("--bones", type=int, default=6)
+    parser.add_argument("--batch-size", type=int, default=32)
+    parser.add_argument("--method", default="LIE", choices=("LIE", "SUMNER", "OFFSET"))
+    args = parser.parse_args()
+
+    data = np.load(DATA)
+    verts, faces = data["verts"][:, 0], data["faces"]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    liedt_addon.register()
+    source = mesh_object("source", verts[0], faces)
+    mesh_object("target", verts[1], faces)
+    rig(source, args.bones, args.frames)
+
+    results = {"cold": [], "warm": []}
+    with tempfile.TemporaryDirectory() as folder:
+        path = os.path.join(folder, "bake.pc2")
+        for mode in ("cold", "warm"):
+            for _ in range(args.runs):
+                if mode == "cold":
+                    mesh_io.clear_cache()
+                tic = time.perf_counter()
+                result = bpy.ops.liedt.bake_animation(
+                    source_pose="source", target="target", method=args.method,
+                    frame_start=1, frame_end=args.frames, output="PC2", filepath=path,
+                    replace=True, batch_size=args.batch_size,
+                )
+                wall = time.perf_counter() - tic
+                assert result == {"FINISHED"}, result
+                results[mode].append({**operators_bake.last_timings, "wall": wall})
+        size_mb = os.path.getsize(path) / 1e6
+    liedt_addon.unregister()
+
+    n = args.frames
+    print(f"bench_bake: {n} frames, {len(verts[0])} vertices, {len(faces)} triangles, "
+          f"{args.bones}-bone armature, method {args.method}, batch {args.batch_size}, "
+          f"PC2 {size_mb:.1f} MB")
+    print(f"machine: {cpu_name()}, {os.cpu_count()} cores, {platform.system()} | bpy "
+          f"{bpy.app.version_string}, numpy {np.__version__}, scipy {scipy.__version__} | "
+          f"median of {args.runs} runs each")
+    rows = (
+        ("total (operator call)", "wall"),
+        ("  prepare: checks, reads, factorise", "prepare"),
+        ("  evaluate: frame_set + read", "evaluate"),
+        ("  transfer: batched solves", "transfer"),
+        ("  write: PC2 file", "write"),
+        ("  output: Mesh Cache modifier", "output"),
+    )
+    print(f"| {'phase':<36} | {'cold s':>7} | {'cold ms/frame':>13} | {'warm s':>7} |"
+          f" {'warm ms/frame':>13} |")
+    print(f"|{'-' * 38}|{'-' * 9}|{'-' * 15}|{'-' * 9}|{'-' * 15}|")
+    for label, key in rows:
+        cold = statistics.median(r[key] for r in results["cold"])
+        warm = statistics.median(r[key] for r in results["warm"])
+        print(f"| {label:<36} | {cold:7.3f} | {1e3 * cold / n:13.2f} | {warm:7.3f} |"
+              f" {1e3 * warm / n:13.2f} |")
+    cold_total = statistics.median(r["wall"] for r in results["cold"])
+    verdict = "OK" if cold_total <= TARGET_SECONDS else "OVER"
+    print(f"target: cold total <= {TARGET_SECONDS:.1f} s -> {cold_total:.2f} s {verdict}")
+
+
+if __name__ == "__main__":
+    main()
