@@ -233,21 +233,42 @@ def add_color_bar(scene, vmin, vmax, origin, width, height, label="", n_ticks=5,
     return bar
 
 
-def grid_layout(shapes, gap=0.15, yaw_deg=0.0):
-    """Place a rows x cols grid of vertex arrays in the XZ plane, feet on each row's baseline.
+class GridLayout:
+    """Result of ``grid_layout``: moved vertex arrays and where rows and columns are."""
 
-    shapes[r][c]: (V, 3) array or None. Returns (placed, cell) where placed[r][c] are the moved
-    (V, 3) arrays (rotated by ``yaw_deg`` about Z first, so a 3/4 view shows more of the shape)
-    and cell = (width, height) of one grid cell in metres.
+    def __init__(self, placed, col_centres, row_bases, row_height, bounds):
+        self.placed = placed  # placed[r][c]: (V, 3) float64 or None
+        self.col_centres = col_centres  # x of each column's centre
+        self.row_bases = row_bases  # z of each row's baseline (feet)
+        self.row_height = row_height
+        self.bounds = bounds  # ((xmin, zmin), (xmax, zmax)) of all meshes
+
+
+def grid_layout(shapes, gap=0.12, yaw_deg=0.0):
+    """Place a rows x cols grid of vertex arrays in the XZ plane (y = 0 at each mesh's centre),
+    feet on each row's baseline, each column as wide as its widest mesh.
+
+    shapes[r][c]: (V, 3) array or None. Each mesh is first turned by ``yaw_deg`` about Z, so a 3/4
+    view shows more of the shape than a straight front view.
     """
     c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
     yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     rotated = [[None if v is None else np.asarray(v, dtype=np.float64) @ yaw.T for v in row]
                for row in shapes]
-    present = [v for row in rotated for v in row if v is not None]
-    width = max(np.ptp(v[:, 0]) for v in present) + gap
-    height = max(np.ptp(v[:, 2]) for v in present) + gap
+    n_cols = max(len(row) for row in rotated)
+    widths = np.zeros(n_cols)
+    height = 0.0
+    for row in rotated:
+        for col, v in enumerate(row):
+            if v is not None:
+                widths[col] = max(widths[col], np.ptp(v[:, 0]))
+                height = max(height, np.ptp(v[:, 2]))
+    widths += gap
+    height += gap
+    col_centres = np.concatenate(([0.0], np.cumsum(widths)[:-1])) + 0.5 * widths
+    row_bases = -np.arange(len(rotated)) * height
     placed = []
+    lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
     for r, row in enumerate(rotated):
         out = []
         for col, v in enumerate(row):
@@ -256,10 +277,99 @@ def grid_layout(shapes, gap=0.15, yaw_deg=0.0):
                 continue
             centre_x = 0.5 * (v[:, 0].min() + v[:, 0].max())
             centre_y = 0.5 * (v[:, 1].min() + v[:, 1].max())
-            shift = np.array([col * width - centre_x, -centre_y, -r * height - v[:, 2].min()])
-            out.append(v + shift)
+            moved = v + np.array([col_centres[col] - centre_x, -centre_y,
+                                  row_bases[r] - v[:, 2].min()])
+            lo = np.minimum(lo, moved[:, [0, 2]].min(axis=0))
+            hi = np.maximum(hi, moved[:, [0, 2]].max(axis=0))
+            out.append(moved)
         placed.append(out)
-    return placed, (width, height)
+    return GridLayout(placed, col_centres, row_bases, height, (tuple(lo), tuple(hi)))
+
+
+def add_rectangles(scene, name, rects, colors, depth=0.0):
+    """One flat mesh of axis-aligned rectangles (x0, z0, x1, z1) in the plane y = depth, facing -Y,
+    each with its own sRGB colour (N, 3)."""
+    rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
+    colors = np.asarray(colors, dtype=np.float32).reshape(-1, 3)
+    x0, z0, x1, z1 = rects.T
+    corners = np.stack([np.stack([x0, np.full_like(x0, depth), z0], 1),
+                        np.stack([x1, np.full_like(x0, depth), z0], 1),
+                        np.stack([x1, np.full_like(x0, depth), z1], 1),
+                        np.stack([x0, np.full_like(x0, depth), z1], 1)], axis=1)
+    quads = np.arange(4 * len(rects)).reshape(-1, 4)
+    rgba = np.hstack([np.repeat(colors, 4, axis=0), np.ones((4 * len(rects), 1), np.float32)])
+    obj = add_mesh(scene, name, corners.reshape(-1, 3), quads, colors=rgba, smooth=False,
+                   glossy=False)
+    if scene.render.engine == "CYCLES":
+        obj.data.materials.clear()
+        obj.data.materials.append(_emission_material(scene, (1.0, 1.0, 1.0)))
+    return obj
+
+
+def add_bar_chart(scene, categories, series, colors, y_label="", y_max=None, n_ticks=5,
+                  size=(16.0, 6.0), value_format="{:.1f}"):
+    """Grouped bar chart as flat geometry in the XZ plane, origin at the bottom-left of the axes.
+
+    categories: labels along x (may contain newlines); series: list of (name, values) with one
+    value per category; colors: one sRGB triple per series. Returns the XZ bounds of everything
+    drawn, for ``frame_camera``. Render it with ``set_shading(scene, 'flat')``.
+    """
+    width, height = size
+    values = np.array([v for _, v in series], dtype=np.float64)
+    top = float(values.max()) if values.size and values.max() > 0 else 1.0
+    if y_max is None:
+        # Ticks on a round step (1, 2, 2.5 or 5 times a power of ten), axis just above the data.
+        raw = top * 1.05 / n_ticks
+        p = 10.0 ** math.floor(math.log10(raw))
+        step = next(m * p for m in (1, 2, 2.5, 5, 10) if m * p >= raw)
+        n_ticks = math.ceil(top * 1.05 / step)
+        y_max = step * n_ticks
+    n_cat, n_ser = len(categories), len(series)
+    group = width / n_cat
+    bar = 0.8 * group / n_ser
+    text = height / 28
+    bars, bar_colors = [], []
+    for j in range(n_ser):
+        for i in range(n_cat):
+            x0 = i * group + 0.1 * group + j * bar
+            bar_top = min(values[j, i], y_max) / y_max * height
+            bars.append((x0, 0.0, x0 + 0.92 * bar, bar_top))
+            bar_colors.append(colors[j])
+            add_text(scene, value_format.format(values[j, i]),
+                     (x0 + 0.46 * bar, -0.02, bar_top + 0.6 * text), size=0.65 * text)
+    add_rectangles(scene, "liedt_chart_bars", bars, bar_colors)
+    grid = [(0.0, -0.004 * height, width, 0.004 * height)]
+    grid_colors = [(0.2, 0.2, 0.2)]
+    for k in range(1, n_ticks + 1):
+        z = k / n_ticks * height
+        grid.append((0.0, z - 0.0015 * height, width, z + 0.0015 * height))
+        grid_colors.append((0.85, 0.85, 0.85))
+    grid.append((-0.003 * height, 0.0, 0.003 * height, height))
+    grid_colors.append((0.2, 0.2, 0.2))
+    add_rectangles(scene, "liedt_chart_axes", grid, grid_colors, depth=0.02)
+    for k in range(n_ticks + 1):
+        value = k / n_ticks * y_max
+        add_text(scene, f"{value:g}", (-0.4 * text, -0.02, k / n_ticks * height), size=text,
+                 align="RIGHT")
+    for i, label in enumerate(categories):
+        add_text(scene, label, ((i + 0.5) * group, -0.02, -1.6 * text), size=0.9 * text)
+    if y_label:
+        add_text(scene, y_label, (0.0, -0.02, height + 1.6 * text), size=text, align="LEFT")
+    # Legend: one row above the axes, right-aligned.
+    swatch = text
+    legend_x = width
+    legend_z = height + 1.6 * text
+    for j in reversed(range(n_ser)):
+        name = series[j][0]
+        label_w = 0.6 * text * len(name)
+        legend_x -= label_w
+        add_text(scene, name, (legend_x, -0.02, legend_z), size=text, align="LEFT")
+        legend_x -= 1.3 * swatch
+        add_rectangles(scene, f"liedt_legend_{j}",
+                       [(legend_x, legend_z - 0.5 * swatch, legend_x + swatch,
+                         legend_z + 0.5 * swatch)], [colors[j]])
+        legend_x -= 1.5 * swatch
+    return ((min(legend_x, -4.0 * text), -4.5 * text), (width, height + 3.0 * text))
 
 
 def frame_camera(scene, bounds_min, bounds_max, margin=0.03):
