@@ -1,0 +1,405 @@
+"""Command line: ``blender -c liedt <command> ...`` (and ``python -m liedt_addon <command> ...``).
+
+The commands load meshes with Blender's own importers (OBJ, PLY, glTF) or open a .blend, run the
+add-on's operators (``bpy.ops.liedt.*``), and write the result. No maths here: everything goes
+through the operators, so the command line behaves exactly like the panel.
+
+Exit codes: 0 done, 2 bad usage or bad input (one line on stderr says why), 1 unexpected failure.
+"""
+
+import argparse
+import os
+import sys
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_USAGE = 2
+
+CLI_COMMAND_ID = "liedt"
+
+METHODS = ("lie", "sumner", "offset")
+MESH_IMPORT_SUFFIXES = (".obj", ".ply", ".glb", ".gltf")
+POSE_OUTPUT_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".blend")
+SHAPE_KEY_OUTPUT_SUFFIXES = (".glb", ".gltf", ".blend")  # OBJ and PLY cannot hold shape keys
+
+DESCRIPTION = """\
+Transfer deformations between characters that share mesh connectivity (same vertices, same
+polygons, same order), on the Lie-body manifold.
+
+Objects come either from mesh files (OBJ, PLY, glTF/GLB, read with Blender's importers, one mesh
+per file) or, with --blend FILE, are object names in that .blend file."""
+
+EPILOG = """\
+examples:
+  blender -c liedt pose --source-rest a_rest.obj --source-pose a_run.obj --target b_rest.obj \\
+      --output b_run.obj
+  blender -c liedt pose --blend chars.blend --source-rest A --source-pose A_run --target B \\
+      --output result.blend --strength 0.5
+  blender -c liedt shape-keys --blend face.blend --source FaceA --target FaceB --output out.blend
+  blender -c liedt bake --blend anim.blend --source A_rigged --target B --output b.pc2
+
+exit codes: 0 done, 2 bad usage or input (reason on stderr), 1 unexpected failure"""
+
+
+class UsageError(Exception):
+    """Bad usage or input; the message is the one line printed on stderr."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises instead of exiting, so Blender's command handler gets an exit code."""
+
+    def error(self, message):
+        raise UsageError(f"{self.prog}: {message}")
+
+    def exit(self, status=0, message=None):
+        if message:
+            print(message, file=sys.stderr, end="")
+        raise SystemExit(status)
+
+
+def _add_common(parser, *, output_help):
+    parser.add_argument("--blend", metavar="FILE",
+                        help="open this .blend file; the object arguments are then object names")
+    parser.add_argument("--method", choices=METHODS, default="lie",
+                        help="lie: Lie-body manifold (default); sumner: deformation gradients "
+                        "(Sumner & Popovic 2004); offset: copy vertex offsets")
+    parser.add_argument("--strength", type=float, default=1.0,
+                        help="geodesic fraction of the deformation: 0 rest, 1 full (default), "
+                        "up to 2 exaggerated, down to -1 reversed")
+    parser.add_argument("--mask", metavar="GROUP", default="",
+                        help="target vertex group whose weights scale the deformation per vertex")
+    parser.add_argument("--output", "-o", required=True, metavar="PATH", help=output_help)
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the output file if it exists")
+
+
+def build_parser():
+    parser = _Parser(prog="liedt", description=DESCRIPTION, epilog=EPILOG,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    pose = commands.add_parser(
+        "pose", help="transfer one pose onto the target",
+        description="Transfer the pose (source rest -> source pose) onto the target and write the "
+        "posed target.", formatter_class=argparse.RawDescriptionHelpFormatter)
+    pose.add_argument("--source-rest", required=True, metavar="MESH",
+                      help="source character in its rest shape (file, or object name with --blend)")
+    pose.add_argument("--source-pose", required=True, metavar="MESH",
+                      help="source character in the pose to transfer")
+    pose.add_argument("--target", required=True, metavar="MESH",
+                      help="character that receives the pose, in its rest shape")
+    _add_common(pose, output_help="result: .obj/.ply/.glb/.gltf (the posed target) or .blend "
+                "(the whole scene with the result added)")
+
+    keys = commands.add_parser(
+        "shape-keys", help="transfer all shape keys of the source onto the target",
+        description="Transfer the shape keys of the source onto the target (names, ranges, "
+        "relative keys kept). Sources with shape keys: .blend objects or glTF morph targets.")
+    keys.add_argument("--source", required=True, metavar="MESH",
+                      help="object whose shape keys are transferred (its basis is the rest shape)")
+    keys.add_argument("--target", required=True, metavar="MESH", help="object receiving the keys")
+    keys.add_argument("--filter", default="*", metavar="PATTERN",
+                      help="only keys whose name matches this fnmatch pattern (default: all)")
+    _add_common(keys, output_help="result: .blend, or .glb/.gltf (the target with morph targets)")
+
+    bake = commands.add_parser(
+        "bake", help="bake an animation onto the target as a PC2 point cache",
+        description="Evaluate the animated source at every frame, transfer each frame onto the "
+        "target, and write a PC2 point cache (play it back with a Mesh Cache modifier).")
+    bake.add_argument("--source", required=True, metavar="OBJECT",
+                      help="animated source object (armature, shape keys, modifiers)")
+    bake.add_argument("--source-rest", default="", metavar="OBJECT",
+                      help="object whose undeformed mesh is the source rest (default: the "
+                      "animated source's own mesh)")
+    bake.add_argument("--target", required=True, metavar="OBJECT", help="object receiving it")
+    bake.add_argument("--frame-start", type=int, help="first frame (default: the scene's)")
+    bake.add_argument("--frame-end", type=int, help="last frame (default: the scene's)")
+    bake.add_argument("--save-blend", metavar="FILE",
+                      help="also save the .blend with the target's Mesh Cache modifier set up")
+    _add_common(bake, output_help="the .pc2 file to write")
+    return parser
+
+
+# -- checks that need no Blender data -------------------------------------------------------------
+
+
+def _suffix(path):
+    return os.path.splitext(path)[1].lower()
+
+
+def _check_output(path, allowed, overwrite, label="--output"):
+    if _suffix(path) not in allowed:
+        raise UsageError(f"{label} '{path}': unsupported file type; use one of {', '.join(allowed)}")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise UsageError(f"{label} '{path}': folder '{folder}' does not exist")
+    if os.path.exists(path) and not overwrite:
+        raise UsageError(f"{label} '{path}' already exists; pass --overwrite to replace it")
+
+
+def _check_strength(strength):
+    from .blender.properties import STRENGTH_MAX, STRENGTH_MIN
+
+    # The operator property clamps silently; a pipeline must hear that its value was refused.
+    if not STRENGTH_MIN <= strength <= STRENGTH_MAX:
+        raise UsageError(f"--strength {strength:g} is outside [{STRENGTH_MIN:g}, {STRENGTH_MAX:g}]")
+
+
+def _check_blend(path):
+    if _suffix(path) != ".blend":
+        raise UsageError(f"--blend '{path}' is not a .blend file")
+    if not os.path.isfile(path):
+        raise UsageError(f"--blend '{path}': no such file")
+
+
+# -- loading --------------------------------------------------------------------------------------
+
+
+def _open_blend(path):
+    import bpy
+
+    try:
+        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path))
+    except RuntimeError as err:
+        raise UsageError(f"cannot open '{path}': {_operator_message(err)}") from None
+
+
+def _start_empty():
+    import bpy
+
+    # Empty scene, preferences (and so the enabled add-on) kept.
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+
+
+def _import_mesh(path, label):
+    """Import one mesh file with Blender's importer; return the name of its single mesh object."""
+    import bpy
+
+    suffix = _suffix(path)
+    if suffix not in MESH_IMPORT_SUFFIXES:
+        raise UsageError(f"{label} '{path}': unsupported file type; use .obj, .ply, .glb or .gltf, "
+                         "or --blend FILE with object names")
+    if not os.path.isfile(path):
+        raise UsageError(f"{label} '{path}': no such file")
+    before = set(bpy.data.objects)
+    filepath = os.path.abspath(path)
+    try:
+        if suffix == ".obj":
+            bpy.ops.wm.obj_import(filepath=filepath)
+        elif suffix == ".ply":
+            bpy.ops.wm.ply_import(filepath=filepath)
+        else:
+            bpy.ops.import_scene.gltf(filepath=filepath)
+    except RuntimeError as err:
+        raise UsageError(f"{label} '{path}': import failed: {_operator_message(err)}") from None
+    meshes = [obj for obj in bpy.data.objects if obj not in before and obj.type == "MESH"]
+    if len(meshes) != 1:
+        raise UsageError(f"{label} '{path}' holds {len(meshes)} mesh objects; one is needed")
+    obj = meshes[0]
+    # Names tell the inputs apart in a saved .blend and in messages.
+    obj.name = os.path.splitext(os.path.basename(path))[0]
+    return obj.name
+
+
+def _object_names(args, pairs):
+    """Object names for ``pairs`` of (attribute, label): looked up in --blend, or imported."""
+    import bpy
+
+    if args.blend:
+        _check_blend(args.blend)
+        _open_blend(args.blend)
+        names = {}
+        for attr, label in pairs:
+            value = getattr(args, attr)
+            if value and bpy.data.objects.get(value) is None:
+                raise UsageError(f"{label}: '{args.blend}' has no object named '{value}'")
+            names[attr] = value
+        return names
+    _start_empty()
+    paths = [getattr(args, attr) for attr, _ in pairs if getattr(args, attr)]
+    if len(set(map(os.path.abspath, paths))) != len(paths):
+        raise UsageError("the same file is given twice; each input needs its own file")
+    return {attr: (_import_mesh(getattr(args, attr), label) if getattr(args, attr) else "")
+            for attr, label in pairs}
+
+
+# -- running operators and writing ----------------------------------------------------------------
+
+
+def _operator_message(err):
+    """The first report line of an operator error, without Blender's 'Error: ' prefix."""
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    first = lines[0] if lines else "unknown error"
+    return first.removeprefix("Error: ")
+
+
+def _run_operator(operator, **kwargs):
+    try:
+        result = operator(**kwargs)
+    except RuntimeError as err:  # the operator reported an error: bad input, nothing changed
+        raise UsageError(_operator_message(err)) from None
+    if "FINISHED" not in result:
+        raise UsageError(f"{operator.idname_py()} did not run ({', '.join(sorted(result))})")
+
+
+def _new_objects(before):
+    import bpy
+
+    return [obj for obj in bpy.data.objects if obj not in before]
+
+
+def _select_only(obj):
+    import bpy
+
+    view_layer = bpy.context.view_layer
+    for other in view_layer.objects:
+        other.select_set(False)
+    obj.select_set(True)
+    view_layer.objects.active = obj
+
+
+def _export_object(obj, path):
+    """Write ``obj`` alone with Blender's exporter for the file type of ``path``."""
+    import bpy
+
+    _select_only(obj)
+    filepath = os.path.abspath(path)
+    suffix = _suffix(path)
+    # Modifiers are not applied: a rigged target's armature would pose the result a second time.
+    if suffix == ".obj":
+        bpy.ops.wm.obj_export(filepath=filepath, export_selected_objects=True,
+                              apply_modifiers=False, export_materials=False)
+    elif suffix == ".ply":
+        bpy.ops.wm.ply_export(filepath=filepath, export_selected_objects=True,
+                              apply_modifiers=False)
+    else:
+        bpy.ops.export_scene.gltf(filepath=filepath, use_selection=True, export_apply=False,
+                                  export_format="GLB" if suffix == ".glb" else "GLTF_SEPARATE")
+
+
+def _save_blend(path):
+    import bpy
+
+    # copy=True: the session keeps its own file name, the output is just a snapshot.
+    bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(path), copy=True)
+
+
+def _write(obj, path):
+    if _suffix(path) == ".blend":
+        _save_blend(path)
+    else:
+        _export_object(obj, path)
+
+
+def _common_operator_options(args):
+    return {"method": args.method.upper(), "strength": args.strength,
+            "mask_vertex_group": args.mask}
+
+
+def run_pose(args):
+    import bpy
+
+    _check_output(args.output, POSE_OUTPUT_SUFFIXES, args.overwrite)
+    _check_strength(args.strength)
+    names = _object_names(args, (("source_rest", "--source-rest"),
+                                 ("source_pose", "--source-pose"), ("target", "--target")))
+    before = set(bpy.data.objects)
+    _run_operator(bpy.ops.liedt.transfer_pose, source_rest=names["source_rest"],
+                  source_pose=names["source_pose"], target=names["target"],
+                  output="NEW_OBJECT", **_common_operator_options(args))
+    created = [obj for obj in _new_objects(before) if obj.type == "MESH"]
+    if len(created) != 1:
+        raise RuntimeError(f"liedt.transfer_pose created {len(created)} objects, expected 1")
+    _write(created[0], args.output)
+    print(f"liedt: wrote {args.output} (pose of '{names['source_pose']}' on "
+          f"'{names['target']}', method {args.method}, strength {args.strength:g})")
+
+
+def run_shape_keys(args):
+    import bpy
+
+    _check_output(args.output, SHAPE_KEY_OUTPUT_SUFFIXES, args.overwrite)
+    _check_strength(args.strength)
+    names = _object_names(args, (("source", "--source"), ("target", "--target")))
+    target = bpy.data.objects[names["target"]]
+    _run_operator(bpy.ops.liedt.transfer_shape_keys, source_rest=names["source"],
+                  target=names["target"], name_filter=args.filter,
+                  overwrite=args.overwrite, **_common_operator_options(args))
+    keys = target.data.shape_keys
+    n_keys = 0 if keys is None else len(keys.key_blocks) - 1
+    _write(target, args.output)
+    print(f"liedt: wrote {args.output} ('{names['target']}' now has {n_keys} shape keys)")
+
+
+def run_bake(args):
+    import bpy
+
+    if _suffix(args.output) != ".pc2":
+        raise UsageError(f"--output '{args.output}': a bake writes a .pc2 point cache")
+    _check_output(args.output, (".pc2",), args.overwrite)
+    if args.save_blend:
+        _check_output(args.save_blend, (".blend",), args.overwrite, label="--save-blend")
+    _check_strength(args.strength)
+    if not args.blend:
+        raise UsageError("bake needs --blend FILE: the animated source lives in a .blend")
+    names = _object_names(args, (("source", "--source"), ("source_rest", "--source-rest"),
+                                 ("target", "--target")))
+    scene = bpy.context.scene
+    frame_start = scene.frame_start if args.frame_start is None else args.frame_start
+    frame_end = scene.frame_end if args.frame_end is None else args.frame_end
+    _run_operator(bpy.ops.liedt.bake_animation, source_pose=names["source"],
+                  source_rest=names["source_rest"], target=names["target"],
+                  frame_start=frame_start, frame_end=frame_end, use_scene_range=False,
+                  output="PC2", filepath=os.path.abspath(args.output), replace=args.overwrite,
+                  **_common_operator_options(args))
+    if args.save_blend:
+        _save_blend(args.save_blend)
+    print(f"liedt: wrote {args.output} (frames {frame_start}-{frame_end} of '{names['source']}' "
+          f"on '{names['target']}')")
+
+
+COMMANDS = {"pose": run_pose, "shape-keys": run_shape_keys, "bake": run_bake}
+
+
+def main(argv):
+    """Entry point for ``blender -c liedt`` and ``python -m liedt_addon``; returns the exit code."""
+    parser = build_parser()
+    command = None
+    try:
+        args = parser.parse_args(list(argv))
+        command = args.command
+        if command is None:
+            raise UsageError("liedt: missing COMMAND (pose, shape-keys or bake); see --help")
+        COMMANDS[command](args)
+    except SystemExit as done:  # --help
+        return done.code if isinstance(done.code, int) else EXIT_USAGE
+    except UsageError as err:
+        message = " ".join(str(err).split())  # one line, whatever the source message
+        if not message.startswith("liedt"):
+            message = f"liedt {command}: {message}"
+        print(message, file=sys.stderr)
+        return EXIT_USAGE
+    return EXIT_OK
+
+
+# -- registration (called by the add-on's register()/unregister()) --------------------------------
+
+_cli_handle = None
+
+
+def register_cli():
+    """Make ``blender -c liedt ...`` available (Blender 4.2+)."""
+    global _cli_handle
+    import bpy
+
+    if _cli_handle is None and hasattr(bpy.utils, "register_cli_command"):
+        _cli_handle = bpy.utils.register_cli_command(CLI_COMMAND_ID, main)
+
+
+def unregister_cli():
+    global _cli_handle
+    import bpy
+
+    if _cli_handle is not None:
+        bpy.utils.unregister_cli_command(_cli_handle)
+        _cli_handle = None
