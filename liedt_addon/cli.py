@@ -10,6 +10,7 @@ Exit codes: 0 done, 2 bad usage or bad input (one line on stderr says why), 1 un
 import argparse
 import os
 import sys
+import traceback
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -233,10 +234,18 @@ def _operator_message(err):
     return first.removeprefix("Error: ")
 
 
+class OperatorCrash(RuntimeError):
+    """An operator raised (a bug, not bad input): exit code 1 with the traceback."""
+
+
 def _run_operator(operator, **kwargs):
     try:
         result = operator(**kwargs)
-    except RuntimeError as err:  # the operator reported an error: bad input, nothing changed
+    except RuntimeError as err:
+        # Blender turns an exception inside execute() into "Error: Python: Traceback ...";
+        # any other error report is the operator refusing bad input with nothing changed.
+        if "Python: Traceback" in str(err):
+            raise OperatorCrash(str(err)) from None
         raise UsageError(_operator_message(err)) from None
     if "FINISHED" not in result:
         raise UsageError(f"{operator.idname_py()} did not run ({', '.join(sorted(result))})")
@@ -379,6 +388,10 @@ def main(argv):
             message = f"liedt {command}: {message}"
         print(message, file=sys.stderr)
         return EXIT_USAGE
+    except Exception:  # noqa: BLE001 - a bug: report it with its traceback, not as bad input
+        traceback.print_exc()
+        print(f"liedt {command}: internal error (traceback above)", file=sys.stderr)
+        return EXIT_FAILURE
     return EXIT_OK
 
 

@@ -46,8 +46,9 @@ def no_scipy_python():
         subprocess.run([str(python), "-m", "pip", "install", "--quiet",
                         "--disable-pip-version-check", *pins], check=True)
         stamp.write_text("\n".join(pins))
-    found = subprocess.run([str(python), "-c", "import importlib.util as u; "
-                            "print(u.find_spec('scipy') is None, u.find_spec('bpy') is not None)"],
+    probe = ("import importlib.util as u; "
+             "print(u.find_spec('scipy') is None, u.find_spec('bpy') is not None)")
+    found = subprocess.run([str(python), "-c", probe],
                            check=True, capture_output=True, text=True).stdout.split()
     assert found == ["True", "True"], f"{venv} must have bpy and no scipy: {found}"
     return python
