@@ -1,0 +1,95 @@
+"""tools/build_extension.py: every platform zip passes Blender's validator, bundles exactly its
+SciPy wheels (Python 3.11 and 3.13, nothing Blender ships), and rebuilding gives the same bytes."""
+
+import hashlib
+import tomllib
+import zipfile
+from pathlib import Path
+
+import build_extension
+import pytest
+from conftest import REPO_ROOT
+
+PLATFORM_WHEEL_SUFFIX = {
+    "linux-x64": "manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl",
+    "windows-x64": "win_amd64.whl",
+    "windows-arm64": "win_arm64.whl",
+    "macos-arm64": "macosx_12_0_arm64.whl",
+    "macos-x64": "macosx_10_14_x86_64.whl",
+}
+
+
+def sha256(path):
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="session")
+def all_zips(tmp_path_factory):
+    out = tmp_path_factory.mktemp("dist_all")
+    return build_extension.build(output_dir=out, staging_root=tmp_path_factory.mktemp("stage_all"))
+
+
+def test_repository_manifest():
+    manifest = tomllib.loads((REPO_ROOT / "blender_manifest.toml").read_text())
+    assert manifest["id"] == "liedt"
+    assert manifest["type"] == "add-on"
+    assert manifest["blender_version_min"] == "4.2.0"
+    assert manifest["license"] == ["SPDX:GPL-3.0-or-later"]
+    assert manifest["permissions"] == {"files": "Export point caches (PC2) and import meshes"}
+    assert sorted(manifest["platforms"]) == sorted(PLATFORM_WHEEL_SUFFIX)
+    assert not any("numpy" in w for w in manifest["wheels"])
+
+
+def test_one_zip_per_platform_with_its_two_scipy_wheels(all_zips):
+    assert sorted(all_zips) == sorted(PLATFORM_WHEEL_SUFFIX)
+    version = tomllib.loads((REPO_ROOT / "blender_manifest.toml").read_text())["version"]
+    for platform, zip_path in all_zips.items():
+        assert zip_path.name == f"liedt-{version}-{platform}.zip"
+        with zipfile.ZipFile(zip_path) as zf:
+            names = zf.namelist()
+            manifest = tomllib.loads(zf.read("blender_manifest.toml").decode())
+        wheels = sorted(n for n in names if n.endswith(".whl"))
+        suffix = PLATFORM_WHEEL_SUFFIX[platform]
+        assert wheels == [f"wheels/scipy-1.17.1-cp311-cp311-{suffix}",
+                          f"wheels/scipy-1.17.1-cp313-cp313-{suffix}"], platform
+        assert manifest["platforms"] == [platform]
+        assert manifest["wheels"] == [f"./{w}" for w in wheels]
+        assert "__init__.py" in names and "core/transfer.py" in names and "cli.py" in names
+        assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
+
+
+def test_rebuild_is_byte_identical(all_zips, tmp_path):
+    again = build_extension.build(["macos-arm64", "linux-x64"], output_dir=tmp_path / "out",
+                                  staging_root=tmp_path / "stage")
+    for platform, zip_path in again.items():
+        assert sha256(zip_path) == sha256(all_zips[platform]), platform
+    # Idempotent in place: building over an existing output gives the same file again.
+    first = sha256(again["linux-x64"])
+    build_extension.build(["linux-x64"], output_dir=tmp_path / "out", staging_root=tmp_path / "st")
+    assert sha256(again["linux-x64"]) == first
+
+
+def manifest_variant(tmp_path, old, new):
+    text = (REPO_ROOT / "blender_manifest.toml").read_text()
+    assert old in text
+    path = tmp_path / "blender_manifest.toml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+@pytest.mark.parametrize(("old", "new", "message"), [
+    ('tags = ["Animation", "Mesh", "Rigging"]', 'tags = ["Animation", "Posing"]', "Posing"),
+    ('"linux-x64", "windows-x64"', '"linux-x86_64", "windows-x64"', "unknown platform"),
+    ("./wheels/scipy-1.17.1-cp313-cp313-win_amd64.whl",
+     "./wheels/numpy-1.26.4-cp313-cp313-win_amd64.whl", "Blender ships numpy"),
+    ("./wheels/scipy-1.17.1-cp313-cp313-win_arm64.whl",
+     "./wheels/scipy-1.17.1-cp312-cp312-win_arm64.whl", "Python tag must be one of"),
+    ('files = "Export point caches (PC2) and import meshes"',
+     'files = "Export point caches (PC2) and import meshes."', "permissions"),
+])
+def test_bad_manifest_is_refused(tmp_path, old, new, message):
+    manifest = manifest_variant(tmp_path, old, new)
+    with pytest.raises(build_extension.BuildError, match=message.replace("(", r"\(")) as info:
+        build_extension.build(["linux-x64"], output_dir=tmp_path / "out",
+                              staging_root=tmp_path / "stage", manifest_path=manifest)
+    assert not (tmp_path / "out").exists() or not list((tmp_path / "out").glob("*.zip")), info
