@@ -1,0 +1,186 @@
+"""Benchmark of the Blender layer inside (headless) Blender, I/O included.
+
+    .venv/bin/python bench/bench_blender.py [--repeats 7]
+
+Scenario of the issue: 50 shape keys of the 13,718-vertex Anny body transferred with
+``bpy.ops.liedt.transfer_shape_keys`` (target: at most 1 s), plus single-pose transfers. "cold" clears
+the prepared-transfer cache first (triangulation + factorisation included), "warm" reuses it. Each
+row gives the median and the range over the repeats; the phases of one cold shape-key run are
+timed separately from the same calls the operator makes.
+"""
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import liedt_addon  # noqa: E402
+from liedt_addon.blender import mesh_io  # noqa: E402
+
+N_KEYS = 50
+
+
+def machine():
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (f"{cpu}, {os.cpu_count()} logical cores, Python {platform.python_version()}, "
+            f"numpy {np.__version__}, bpy {bpy.app.version_string}")
+
+
+def build(name, verts, faces):
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(verts))
+    mesh.loops.add(faces.size)
+    mesh.polygons.add(len(faces))
+    mesh.vertices.foreach_set("co", np.asarray(verts, np.float32).ravel())
+    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
+    mesh.loops.foreach_set("vertex_index", faces.astype(np.int32).ravel())
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def scene(verts, faces):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    liedt_addon.register()
+    source = build("Source", verts[0, 0], faces)
+    build("SourcePose", verts[0, 4], faces)
+    target = build("Target", verts[3, 0], faces)
+    source.shape_key_add(name="Basis", from_mix=False)
+    rng = np.random.default_rng(0)
+    for i in range(N_KEYS):
+        a, b = rng.integers(1, verts.shape[1], size=2)
+        w = rng.random()
+        key = source.shape_key_add(name=f"key_{i:02d}", from_mix=False)
+        mesh_io.write_shape_key(key, w * verts[0, a] + (1 - w) * verts[0, b])
+    return source, target
+
+
+def timed(fn, repeats, setup=None):
+    times = []
+    for _ in range(repeats):
+        if setup is not None:
+            setup()
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return times
+
+
+def quiet(fn):
+    """Run fn with stdout (the operators' background progress lines) silenced."""
+    def run():
+        saved = os.dup(1)
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            try:
+                return fn()
+            finally:
+                sys.stdout.flush()
+                os.dup2(saved, 1)
+                os.close(saved)
+    return run
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=7)
+    args = parser.parse_args()
+
+    data = np.load(REPO / "tests/data/anny_full_13718v.npz")
+    verts, faces = data["verts"], data["faces"]
+    source, target = scene(verts, faces)
+
+    def clear_target_keys():
+        if target.data.shape_keys is not None:
+            target.shape_key_clear()
+
+    def cold_keys():
+        clear_target_keys()
+        mesh_io.clear_cache()
+
+    def shape_keys():
+        assert bpy.ops.liedt.transfer_shape_keys(source_rest="Source", target="Target") == \
+            {"FINISHED"}
+        assert len(target.data.shape_keys.key_blocks) == N_KEYS + 1
+
+    def pose(output):
+        def run():
+            assert bpy.ops.liedt.transfer_pose(
+                source_rest="Source", source_pose="SourcePose", target="Target", output=output,
+                output_name="bench_pose", overwrite=True) == {"FINISHED"}
+        return run
+
+    rows = []
+    for method in ("LIE", "SUMNER", "OFFSET"):
+        bpy.context.scene.liedt.method = method
+        rows.append((f"{N_KEYS} shape keys, {method.lower()}, cold",
+                     timed(quiet(shape_keys), args.repeats, cold_keys)))
+        rows.append((f"{N_KEYS} shape keys, {method.lower()}, warm",
+                     timed(quiet(shape_keys), args.repeats, clear_target_keys)))
+    bpy.context.scene.liedt.method = "LIE"
+    for output in ("NEW_OBJECT", "SHAPE_KEY"):
+        clear_target_keys()
+        rows.append((f"1 pose -> {output.lower()}, lie, cold",
+                     timed(quiet(pose(output)), args.repeats, mesh_io.clear_cache)))
+        rows.append((f"1 pose -> {output.lower()}, lie, warm",
+                     timed(quiet(pose(output)), args.repeats)))
+
+    # Phases of one cold 50-key run, timed from the calls the operator makes.
+    clear_target_keys()
+    mesh_io.clear_cache()
+    phases = []
+    t0 = time.perf_counter()
+    topo = mesh_io.mesh_topology(target.data)
+    source_rest = mesh_io.rest_positions(source).astype(np.float64)
+    target_rest = mesh_io.rest_positions(target).astype(np.float64)
+    blocks = list(source.data.shape_keys.key_blocks)[1:]
+    posed = np.stack([mesh_io.read_shape_key(kb) for kb in blocks]).astype(np.float64)
+    phases.append(("read topology, rests, 50 keys", time.perf_counter() - t0))
+    t0 = time.perf_counter()
+    transfer = mesh_io.prepared_transfer(topo, target_rest, "lie", source_rest)
+    phases.append(("triangulate + prepare (factorise)", time.perf_counter() - t0))
+    t0 = time.perf_counter()
+    result = transfer(posed)
+    phases.append(("solve 50 keys (one batched call)", time.perf_counter() - t0))
+    t0 = time.perf_counter()
+    target.shape_key_add(name="Basis", from_mix=False)
+    for kb, x in zip(blocks, result):
+        key = target.shape_key_add(name=kb.name, from_mix=False)
+        key.value = 0.0
+        mesh_io.write_shape_key(key, x)
+    phases.append(("create + write 50 keys", time.perf_counter() - t0))
+
+    print(f"# Blender layer benchmark: {len(verts[0, 0])} vertices, {len(faces)} triangles")
+    print(f"# machine: {machine()}")
+    print(f"# {args.repeats} repeats per row; times in seconds\n")
+    print(f"| {'scenario':<38} | median | min    | max    |")
+    print(f"|{'-' * 40}|--------|--------|--------|")
+    for name, times in rows:
+        print(f"| {name:<38} | {statistics.median(times):6.3f} | {min(times):6.3f} "
+              f"| {max(times):6.3f} |")
+    print(f"\n| {'phase of one cold 50-key run (lie)':<38} | time   |")
+    print(f"|{'-' * 40}|--------|")
+    for name, seconds in phases:
+        print(f"| {name:<38} | {seconds:6.3f} |")
+    liedt_addon.unregister()
+
+
+if __name__ == "__main__":
+    main()
