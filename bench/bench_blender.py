@@ -23,8 +23,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-import liedt_addon  # noqa: E402
-from liedt_addon.blender import mesh_io  # noqa: E402
+import liedt_addon
+from liedt_addon.blender import mesh_io
 
 N_KEYS = 50
 

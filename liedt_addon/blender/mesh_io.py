@@ -109,7 +109,11 @@ def mesh_topology(mesh):
     mesh.polygons.foreach_get("loop_total", loop_total)
     corner_vert = np.empty(len(mesh.loops), dtype=np.int32)
     if corner_vert.size:
-        mesh.attributes[".corner_vert"].data.foreach_get("value", corner_vert)
+        attribute = mesh.attributes.get(".corner_vert")
+        if attribute is not None:
+            attribute.data.foreach_get("value", corner_vert)
+        else:  # same array through the older loop API
+            mesh.loops.foreach_get("vertex_index", corner_vert)
     return Topology(len(mesh.vertices), loop_start, loop_total, corner_vert)
 
 

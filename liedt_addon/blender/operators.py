@@ -86,7 +86,15 @@ def _object(op, settings, prop, label):
                                f"or pass {prop}='<name>'")
     if obj.type != "MESH":
         raise InputProblem(f"{label} '{obj.name}' is not a mesh (it is a {obj.type.lower()})")
+    if obj.mode == "EDIT":
+        # Edit-mode changes live in the edit mesh, not in the mesh data read and written here.
+        raise InputProblem(f"{label} '{obj.name}' is in Edit Mode: switch to Object Mode first")
     return obj
+
+
+def _check_editable(obj, label):
+    if obj.library is not None or obj.data.library is not None:
+        raise InputProblem(f"{label} '{obj.name}' is linked from a library and cannot be changed")
 
 
 def _distinct(a, label_a, b, label_b):
@@ -353,11 +361,15 @@ class LIEDT_OT_transfer_pose(TransferOptions, bpy.types.Operator):
                                "output name or enable Overwrite")
         if existing in (target, source_rest) or existing.name == plan.pose_object_name:
             raise InputProblem(f"Output name '{explicit_name}' is one of the input objects")
+        if existing.type != "MESH":
+            raise InputProblem(f"Output name '{explicit_name}' belongs to a {existing.type.lower()}"
+                               " object, which Overwrite does not replace")
         plan.replace = existing
 
     @staticmethod
     def _plan_shape_key(plan, explicit_name, overwrite, pose_label):
         target = plan.inputs.target
+        _check_editable(target, "Target")
         name = explicit_name or pose_label
         plan.name = name
         keys = target.data.shape_keys
@@ -475,6 +487,7 @@ class LIEDT_OT_transfer_shape_keys(TransferOptions, bpy.types.Operator):
     def _plan(self, context, inputs):
         settings = _settings(context)
         source, target = inputs.source_rest, inputs.target
+        _check_editable(target, "Target")
         pattern = option(self, settings, "name_filter") or "*"
         overwrite = bool(option(self, settings, "overwrite"))
         self.name_filter, self.overwrite = pattern, overwrite

@@ -202,3 +202,22 @@ def test_shape_keys_core_error_is_passed_through(scene):
         transfer(verts[0, 0], verts[0, 1], broken, faces)
     assert_cancelled(bpy.ops.liedt.transfer_shape_keys, str(core_error.value),
                      source_rest="SrcRest", target="Broken")
+
+
+def test_object_in_edit_mode(scene):
+    target = bpy.data.objects["Target"]
+    bpy.context.view_layer.objects.active = target
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        assert_cancelled(bpy.ops.liedt.transfer_pose,
+                         "Target 'Target' is in Edit Mode: switch to Object Mode first", **POSE)
+        assert_cancelled(bpy.ops.liedt.transfer_shape_keys, "Target 'Target' is in Edit Mode",
+                         source_rest="SrcRest", target="Target")
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_overwrite_refuses_a_non_mesh_object(scene):
+    assert_cancelled(bpy.ops.liedt.transfer_pose,
+                     "Output name 'Cam' belongs to a camera object, which Overwrite does not "
+                     "replace", output_name="Cam", overwrite=True, **POSE)
