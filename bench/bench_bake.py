@@ -102,6 +102,7 @@ def main():
     parser.add_argument("--bones", type=int, default=6)
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--method", default="LIE", choices=("LIE", "SUMNER", "OFFSET"))
+    parser.add_argument("--output", default="PC2", choices=("PC2", "SHAPE_KEYS"))
     args = parser.parse_args()
 
     data = np.load(DATA)
@@ -122,19 +123,20 @@ def main():
                 tic = time.perf_counter()
                 result = bpy.ops.liedt.bake_animation(
                     source_pose="source", target="target", method=args.method,
-                    frame_start=1, frame_end=args.frames, output="PC2", filepath=path,
+                    frame_start=1, frame_end=args.frames, output=args.output, filepath=path,
                     replace=True, batch_size=args.batch_size,
                 )
                 wall = time.perf_counter() - tic
                 assert result == {"FINISHED"}, result
                 results[mode].append({**operators_bake.last_timings, "wall": wall})
-        size_mb = os.path.getsize(path) / 1e6
+        written = (f"PC2 {os.path.getsize(path) / 1e6:.1f} MB" if args.output == "PC2"
+                   else f"{args.frames} shape keys")
     liedt_addon.unregister()
 
     n = args.frames
     print(f"bench_bake: {n} frames, {len(verts[0])} vertices, {len(faces)} triangles, "
           f"{args.bones}-bone armature, method {args.method}, batch {args.batch_size}, "
-          f"PC2 {size_mb:.1f} MB")
+          f"{written}")
     print(f"machine: {cpu_name()}, {os.cpu_count()} cores, {platform.system()} | bpy "
           f"{bpy.app.version_string}, numpy {np.__version__}, scipy {scipy.__version__} | "
           f"median of {args.runs} runs each")
@@ -143,8 +145,8 @@ def main():
         ("  prepare: checks, reads, factorise", "prepare"),
         ("  evaluate: frame_set + read", "evaluate"),
         ("  transfer: batched solves", "transfer"),
-        ("  write: PC2 file", "write"),
-        ("  output: Mesh Cache modifier", "output"),
+        ("  write: PC2 file (stream + rename)", "write"),
+        ("  output: modifier or shape keys", "output"),
     )
     print(f"| {'phase':<36} | {'cold s':>7} | {'cold ms/frame':>13} | {'warm s':>7} |"
           f" {'warm ms/frame':>13} |")

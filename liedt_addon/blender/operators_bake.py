@@ -154,6 +154,36 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
     def poll(cls, context):
         return context.scene is not None
 
+    def invoke(self, context, event):
+        # Only the UI gets here (headless Blender runs execute directly): fill, then ask.
+        self.use_ui_defaults(context)
+        return context.window_manager.invoke_props_dialog(self)
+
+    def use_ui_defaults(self, context):
+        """Options the caller did not set follow the panel's settings and the scene's range."""
+        settings = _panel_settings(context.scene)
+        if settings is not None:
+            for name in ("method", "strength", "mask_vertex_group"):
+                if not self.properties.is_property_set(name) and hasattr(settings, name):
+                    setattr(self, name, getattr(settings, name))
+        for name in ("frame_start", "frame_end"):
+            if not self.properties.is_property_set(name):
+                setattr(self, name, getattr(context.scene, name))
+
+    def draw(self, _context):
+        layout = self.layout
+        layout.use_property_split = True
+        col = layout.column(align=True)
+        col.prop(self, "frame_start")
+        col.prop(self, "frame_end")
+        layout.prop(self, "output")
+        if self.output == 'PC2':
+            layout.prop(self, "filepath")
+        else:
+            layout.prop(self, "shape_key_prefix")
+        layout.prop(self, "replace")
+        layout.prop(self, "batch_size")
+
     def execute(self, context):
         scene = context.scene
         last_timings.clear()

@@ -192,6 +192,32 @@ def test_panel_pickers_and_own_rest_shape(scene_setup, tmp_path):
         np.testing.assert_allclose(samples[i], expected[frame], rtol=0, atol=ATOL)
 
 
+def test_ui_defaults_come_from_the_panel_and_scene_range(addon):
+    """invoke() (UI only: headless Blender never calls it) fills unset options this way."""
+    from liedt_addon.blender.operators_bake import LIEDT_OT_bake_animation
+
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 4, 6
+    addon.method, addon.strength, addon.mask_vertex_group = "SUMNER", 0.7, "mask"
+
+    class Properties:
+        def __init__(self, given):
+            self.given = given
+
+        def is_property_set(self, name):
+            return name in self.given
+
+    class Operator:  # stands in for the operator instance Blender passes to invoke()
+        method, strength, mask_vertex_group, frame_start, frame_end = "LIE", 1.0, "", 1, 250
+        properties = Properties({"strength"})
+
+    op = Operator()
+    op.strength = 0.25  # set by the caller: kept
+    LIEDT_OT_bake_animation.use_ui_defaults(op, bpy.context)
+    assert (op.method, op.strength, op.mask_vertex_group) == ("SUMNER", 0.25, "mask")
+    assert (op.frame_start, op.frame_end) == (4, 6)
+
+
 def test_mask_vertex_group_weights_the_bake(scene_setup, tmp_path):
     target = scene_setup["target"]
     x = scene_setup["verts"][1][:, 0]
