@@ -7,20 +7,24 @@ import bpy
 
 from . import mesh_io, operators, panel, properties
 
-_BAKE_MODULE = __name__ + ".operators_bake"
+# Operators written in their own modules (bake animation, compare with a reference); each exports
+# CLASSES and is registered when present.
+_OPTIONAL_MODULES = ("operators_bake", "operators_compare")
 _registered = []
 
 
-def _bake_classes():
-    """The bake operator lives in its own module, which may not be present yet."""
-    if importlib.util.find_spec(_BAKE_MODULE) is None:
-        return ()
-    return tuple(importlib.import_module(_BAKE_MODULE).CLASSES)
+def _optional_classes():
+    classes = ()
+    for name in _OPTIONAL_MODULES:
+        module_name = f"{__name__}.{name}"
+        if importlib.util.find_spec(module_name) is not None:
+            classes += tuple(importlib.import_module(module_name).CLASSES)
+    return classes
 
 
 def _classes():
     # Panel last: it draws properties and operators registered before it.
-    return properties.CLASSES + operators.CLASSES + _bake_classes() + panel.CLASSES
+    return properties.CLASSES + operators.CLASSES + _optional_classes() + panel.CLASSES
 
 
 def register():

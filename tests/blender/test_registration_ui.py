@@ -1,5 +1,6 @@
 """Registration, the panel, the picker helpers, and a `blender --background`-style script run."""
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -17,6 +18,10 @@ from liedt_addon.core import transfer
 
 REPO = Path(__file__).resolve().parents[2]
 OPERATORS = ("transfer_pose", "transfer_shape_keys", "from_selection", "swap_sources")
+# Operators living in their own modules, registered by the add-on when the module is present.
+OPTIONAL = {"operators_bake": "bake_animation", "operators_compare": "compare_reference"}
+OPERATORS += tuple(op for module, op in OPTIONAL.items()
+                   if importlib.util.find_spec(f"liedt_addon.blender.{module}") is not None)
 
 
 def _registered():
