@@ -1,0 +1,44 @@
+# Two commands do the whole set-up on a fresh machine:  `make demo` and `make test`.
+# Each creates the pinned virtual environment it needs on first use.
+PYTHON ?= python3.11
+VENV   ?= .venv
+PY      = $(VENV)/bin/python
+
+.PHONY: test demo lint bench clean
+
+$(VENV)/.installed: requirements.txt
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	touch $@
+
+test: $(VENV)/.installed
+	$(PY) -m pytest -q
+
+lint: $(VENV)/.installed
+	$(PY) -m ruff check liedt_addon tests bench
+
+bench: $(VENV)/.installed
+	$(PY) bench/bench_core.py
+
+clean:
+	rm -rf $(VENV) build dist .pytest_cache
+
+# --- packaging (tools/build_extension.py) and the oldest supported Blender (4.2 LTS) ---------------
+.PHONY: extension test-bpy42
+VENV42 ?= .venv-bpy42
+PY42    = $(VENV42)/bin/python
+
+# Extension zips for every platform: dist/liedt-<version>-<platform>.zip (SciPy wheels cached in
+# wheels_cache/).
+extension: $(VENV)/.installed
+	$(PY) tools/build_extension.py
+
+$(VENV42)/.installed: requirements-bpy42.txt
+	$(PYTHON) -m venv $(VENV42)
+	$(PY42) -m pip install --quiet --disable-pip-version-check -r requirements-bpy42.txt
+	touch $@
+
+# The bpy 4.2 module crashes (SIGSEGV) at interpreter exit once the add-on has been registered,
+# after pytest has reported: hand pytest's own status back with os._exit.
+test-bpy42: $(VENV42)/.installed
+	$(PY42) -c "import os, sys, pytest; code = pytest.main(['-q', 'tests/blender', 'tests/packaging']); sys.stdout.flush(); sys.stderr.flush(); os._exit(int(code))"

@@ -1,0 +1,15 @@
+"""liedt engine: deformation transfer on the Lie-body manifold (pure NumPy/SciPy, no bpy).
+
+    from liedt_addon.core import transfer, Transfer
+    X = transfer(source_rest, source_posed, target_rest, faces, method="lie")
+"""
+
+from . import metrics
+from .errors import InputError, LiedtError, ParameterError, TopologyError
+from .transfer import METHODS, Transfer, transfer
+from .triangulate import triangulate_polygons
+
+__all__ = [
+    "METHODS", "InputError", "LiedtError", "ParameterError", "TopologyError", "Transfer",
+    "metrics", "transfer", "triangulate_polygons",
+]

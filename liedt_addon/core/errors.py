@@ -1,0 +1,21 @@
+"""Typed errors of the liedt engine.
+
+Every error is a ``ValueError`` subclass, so callers that only know the standard library still catch
+them, and the Blender layer can show ``str(err)`` verbatim in a report.
+"""
+
+
+class LiedtError(ValueError):
+    """Base class of every error the engine raises on bad input."""
+
+
+class InputError(LiedtError):
+    """A vertex or face array has the wrong shape, type or non-finite values."""
+
+
+class TopologyError(LiedtError):
+    """Meshes disagree in vertex count or faces reference vertices that do not exist."""
+
+
+class ParameterError(LiedtError):
+    """An option (method, strength, weights, weighting) is out of its domain."""

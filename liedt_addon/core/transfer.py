@@ -1,0 +1,109 @@
+"""Public engine: ``Transfer`` (prepare once per topology and target) and ``transfer`` (one call)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import validation
+from .errors import LiedtError
+from .reconstruct import WEIGHTINGS, ComponentPlacement, LeastSquaresReconstruction
+from .triangle_transfer import LieTriangleTransfer, SumnerTriangleTransfer
+
+METHODS = ("lie", "sumner", "offset")
+_TRIANGLE_TRANSFERS = {"lie": LieTriangleTransfer, "sumner": SumnerTriangleTransfer}
+
+# Poses are processed in chunks of this many so that per-triangle temporaries stay bounded
+# (about 30 MB per pose-chunk for a 27k-triangle body); each chunk is one multi-RHS back-substitution.
+POSE_CHUNK = 32
+
+
+class Transfer:
+    """Deformation transfer prepared for one source rest, one target rest and one topology.
+
+    All per-topology and per-target work (canonical frames of both rest shapes, the sparse
+    factorisation, component placement) happens here; each call then costs one batch of closed-form
+    per-triangle transfers and one back-substitution.
+
+    >>> t = Transfer(source_rest, target_rest, faces)          # doctest: +SKIP
+    >>> X = t(source_posed)                  # (V, 3) -> (V, 3); (K, V, 3) -> (K, V, 3)
+    """
+
+    def __init__(self, source_rest, target_rest, faces, method: str = "lie",
+                 weighting: str = "area"):
+        self.method = validation.choice("method", method, METHODS)
+        self.weighting = validation.choice("weighting", weighting, WEIGHTINGS)
+        self.source_rest = validation.vertices("source_rest", source_rest)
+        self.n_vertices = len(self.source_rest)
+        self.target_rest = validation.vertices("target_rest", target_rest, self.n_vertices)
+        self.faces = validation.faces(faces, self.n_vertices)
+        if self.method == "offset":
+            return
+        kernel = _TRIANGLE_TRANSFERS[self.method](self.source_rest, self.target_rest, self.faces)
+        self._kernel = kernel
+        self._solver = LeastSquaresReconstruction(
+            self.faces, self.n_vertices, self.target_rest, self.weighting, kernel.rest_valid)
+        self._placement = ComponentPlacement(
+            self._solver.components, self._solver.used, self.source_rest, self.target_rest)
+        self._rest_terms = self._placement.rest_terms(self.source_rest, self.target_rest)
+
+    @property
+    def n_components(self) -> int:
+        """Connected components the solve found (0 for the offset method, which has no solve)."""
+        return 0 if self.method == "offset" else len(self._solver.components)
+
+    def __call__(self, source_posed, strength: float = 1.0, weights=None, source_rest=None,
+                 target_rest=None) -> np.ndarray:
+        """Target posed for ``source_posed`` (V, 3) or a batch (K, V, 3); float64, same shape.
+
+        ``strength`` in [-1, 2] scales the transfer along the geodesic (0: target rest, 1: full);
+        ``weights`` (V,) in [0, 1] scales it per vertex. ``source_rest``/``target_rest`` replace the
+        bases for this call (relative shape keys) while reusing the factorisation.
+        """
+        posed = validation.vertices("source_posed", source_posed, self.n_vertices, batched=True)
+        s = validation.strength(strength)
+        w = None if weights is None else validation.weights(weights, self.n_vertices)
+        src = self.source_rest if source_rest is None else validation.vertices(
+            "source_rest", source_rest, self.n_vertices)
+        tgt = self.target_rest if target_rest is None else validation.vertices(
+            "target_rest", target_rest, self.n_vertices)
+        single = posed.ndim == 2
+        if single:
+            posed = posed[None]
+        vertex_strength = np.full(self.n_vertices, s) if w is None else s * w
+
+        if self.method == "offset":
+            out = tgt + vertex_strength[:, None] * (posed - src)
+        else:
+            kernel, terms = self._kernel, self._rest_terms
+            if source_rest is not None or target_rest is not None:
+                kernel = _TRIANGLE_TRANSFERS[self.method](src, tgt, self.faces)
+                terms = self._placement.rest_terms(src, tgt)
+            tri_strength = None
+            if w is not None:
+                tri_strength = vertex_strength[self.faces].mean(axis=1)
+            elif s != 1.0:
+                tri_strength = np.full(len(self.faces), s)
+            out = np.empty_like(posed)
+            for k in range(0, len(posed), POSE_CHUNK):
+                Pv = np.ascontiguousarray(posed[k:k + POSE_CHUNK].transpose(2, 1, 0))
+                X = self._solver.solve(kernel.target_edges(Pv, tri_strength))
+                out[k:k + POSE_CHUNK] = self._placement.place(
+                    X, src, Pv, tgt, vertex_strength, terms)
+        if not np.isfinite(out).all():
+            # Every path is built to stay finite; reaching this is a bug, never a silent NaN.
+            raise LiedtError("internal error: the transfer produced non-finite coordinates")
+        return out[0] if single else out
+
+    def deformation_matrices(self, source_posed) -> np.ndarray:
+        """Per-triangle 3x3 deformations (N, 3, 3) the method applies to the target (lie, sumner)."""
+        if self.method == "offset":
+            raise LiedtError("the offset method has no per-triangle deformations")
+        posed = validation.vertices("source_posed", source_posed, self.n_vertices)
+        return self._kernel.deformation_matrices(posed)
+
+
+def transfer(source_rest, source_posed, target_rest, faces, method: str = "lie",
+             strength: float = 1.0, weights=None, weighting: str = "area") -> np.ndarray:
+    """One-shot transfer of ``source_rest -> source_posed`` onto ``target_rest`` (see ``Transfer``)."""
+    return Transfer(source_rest, target_rest, faces, method=method, weighting=weighting)(
+        source_posed, strength=strength, weights=weights)

@@ -1,0 +1,150 @@
+"""Per-triangle deformation transfer: target edges for every triangle, before reconstruction.
+
+``LieTriangleTransfer`` is the paper's eq. 9, T11 = (A R01)^T P S R10 T10 with A = R10 R00^T, read as
+"apply the source's in-plane deformation P S to the target triangle in its own canonical frame, then
+the world rotation W = R01^T R00 that carried the source triangle from rest to pose".
+``SumnerTriangleTransfer`` is Sumner & Popovic 2004 (fourth vertex, Q = V' V^-1) as the baseline.
+
+Both prepare everything that depends only on the rest shapes once. Per call they take posed sources
+component-first, ``Pv`` (3, V, K), and return target edges ``T4`` (3, 2, N, K): coordinate, edge
+(e1 or e2), triangle, pose. Component-first arrays keep every operation contiguous, which is what
+makes a pose cost a few milliseconds. ``strength`` per triangle scales the deformation: on the group
+(geodesic) for the Lie method, linearly (I + t (Q - I)) for Sumner, which has no group structure.
+Triangles that are degenerate in any of the three shapes copy the source's edge offsets instead
+(finite, and given zero weight in the solve when degenerate at rest).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .lie_group import (
+    canonical_axes, canonical_frames, cross, deformation_power, dot, edges, inplane_deformation,
+)
+
+
+def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.einsum("...ij,...j->...i", M, v)
+
+
+def _first(v: np.ndarray) -> np.ndarray:
+    """(N, 3) rest vectors as (3, N, 1), to broadcast against component-first (3, N, K) arrays."""
+    return np.ascontiguousarray(v.T)[:, :, None]
+
+
+class _TriangleTransfer:
+    def __init__(self, source_rest: np.ndarray, target_rest: np.ndarray, faces: np.ndarray):
+        self.faces = faces
+        self.src_e1, self.src_e2 = edges(source_rest, faces)
+        self.tgt_e1, self.tgt_e2 = edges(target_rest, faces)
+        self.src_f1, self.src_f2 = _first(self.src_e1), _first(self.src_e2)
+        self.tgt_f1, self.tgt_f2 = _first(self.tgt_e1), _first(self.tgt_e2)
+        self.rest_valid = (canonical_axes(self.src_f1[..., 0], self.src_f2[..., 0])[-1]
+                           & canonical_axes(self.tgt_f1[..., 0], self.tgt_f2[..., 0])[-1])
+
+    def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+        """Target edges T4 (3, 2, N, K) for posed sources Pv (3, V, K); ``t`` None or (N,) strengths."""
+        f = self.faces
+        p0 = Pv[:, f[:, 0]]
+        pe1, pe2 = Pv[:, f[:, 1]] - p0, Pv[:, f[:, 2]] - p0
+        T4 = np.empty((3, 2) + pe1.shape[1:])
+        ok = self._transfer(pe1, pe2, t, T4)
+        bad = ~(ok & self.rest_valid[:, None])
+        if bad.any():
+            tt = 1.0 if t is None else np.asarray(t)[:, None]
+            for j, (pe, se, te) in enumerate(((pe1, self.src_f1, self.tgt_f1),
+                                              (pe2, self.src_f2, self.tgt_f2))):
+                T4[:, j] = np.where(bad, te + tt * (pe - se), T4[:, j])
+        return T4
+
+
+class LieTriangleTransfer(_TriangleTransfer):
+    """The paper's transfer on SO(3) x G_P x G_S (6 DoF per triangle, determinant > 0)."""
+
+    def __init__(self, source_rest, target_rest, faces):
+        super().__init__(source_rest, target_rest, faces)
+        self.R00, self.a1, self.a2, self.b2, _ = canonical_frames(self.src_e1, self.src_e2)
+        self.R10, self.p1, self.p2, self.q2, _ = canonical_frames(self.tgt_e1, self.tgt_e2)
+        # Target canonical axes seen from the source rest frame: R00 x10 and R00 y10. With them the
+        # full transfer W R10^T P S R10 T10 = R01^T (R00 R10^T P S C10) needs no 3x3 products per pose.
+        self.alpha = _first(_apply(self.R00, self.R10[:, 0, :]))
+        self.beta = _first(_apply(self.R00, self.R10[:, 1, :]))
+        self._rest = [v[:, None] for v in (self.a1, self.a2, self.b2, self.p1, self.p2, self.q2)]
+
+    def group_elements(self, pe1, pe2):
+        """(W, S, F, H, valid) of the source deformation rest -> posed for edges (..., N, 3)."""
+        R01, c1, c2, d2, ok = canonical_frames(pe1, pe2)
+        S, F, H = inplane_deformation(self.a1, self.a2, self.b2, c1, c2, d2)
+        return np.swapaxes(R01, -1, -2) @ self.R00, S, F, H, ok
+
+    def _transfer(self, pe1, pe2, t, T4):
+        if t is not None:
+            # Strength: scale the group element's log, then apply it (3x3 products, per pose).
+            W, S, F, H, ok = self.group_elements(pe1.transpose(2, 1, 0), pe2.transpose(2, 1, 0))
+            W, S, F, H = deformation_power(W, S, F, H, t)
+            tx, ty = self.R10[:, 0, :], self.R10[:, 1, :]
+            u1 = (S * self.p1)[..., None] * tx
+            u2 = (S * (self.p2 + F * self.q2))[..., None] * tx + (S * H * self.q2)[..., None] * ty
+            T4[:, 0] = _apply(W, u1).transpose(2, 1, 0)
+            T4[:, 1] = _apply(W, u2).transpose(2, 1, 0)
+            return ok.T
+        a1, a2, b2, p1, p2, q2 = self._rest
+        x, y, z, c1, c2, d2, ok = canonical_axes(pe1, pe2)
+        S, F, H = inplane_deformation(a1, a2, b2, c1, c2, d2)
+        al, be = self.alpha, self.beta
+        # R01^T v = v0 x01 + v1 y01 + v2 z01 for the two target axes v = alpha, beta.
+        Aw = al[0] * x + al[1] * y + al[2] * z
+        Bw = be[0] * x + be[1] * y + be[2] * z
+        np.multiply(S * p1, Aw, out=T4[:, 0])
+        T4[:, 1] = (S * (p2 + F * q2)) * Aw + (S * H * q2) * Bw
+        return ok
+
+    def deformation_matrices(self, posed: np.ndarray) -> np.ndarray:
+        """World-space 3x3 deformations D with D T10 = T11 (normal direction scaled by S)."""
+        pe1, pe2 = edges(posed, self.faces)
+        W, S, F, H, _ = self.group_elements(pe1, pe2)
+        P3 = np.zeros(S.shape + (3, 3))
+        P3[..., 0, 0] = P3[..., 2, 2] = S
+        P3[..., 0, 1] = S * F
+        P3[..., 1, 1] = S * H
+        return W @ np.swapaxes(self.R10, -1, -2) @ P3 @ self.R10
+
+
+def _fourth_edge(e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+    """Sumner's fourth edge n / sqrt|n|, n = e1 x e2 (component-first); n = 0 stays 0."""
+    n = cross(e1, e2)
+    ln = np.sqrt(np.sqrt(dot(n, n)))
+    return np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
+
+
+def _fourth_vertex_frame(e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+    """Sumner's V = [e1, e2, n / sqrt|n|] as columns, (N, 3, 3), for edges (N, 3)."""
+    e4 = _fourth_edge(e1.T, e2.T).T
+    return np.stack([e1, e2, e4], axis=-1)
+
+
+class SumnerTriangleTransfer(_TriangleTransfer):
+    """Sumner & Popovic 2004 deformation gradients with identity correspondence."""
+
+    def __init__(self, source_rest, target_rest, faces):
+        super().__init__(source_rest, target_rest, faces)
+        V = _fourth_vertex_frame(self.src_e1, self.src_e2)
+        V[~self.rest_valid] = np.eye(3)
+        self.V_inv = np.linalg.inv(V)
+        # Q T10 = V' (V^-1 T10): the target edges in source-rest frame coordinates, once.
+        self.g1 = _first(_apply(self.V_inv, self.tgt_e1))
+        self.g2 = _first(_apply(self.V_inv, self.tgt_e2))
+
+    def deformation_matrices(self, posed: np.ndarray) -> np.ndarray:
+        pe1, pe2 = edges(posed, self.faces)
+        return _fourth_vertex_frame(pe1, pe2) @ self.V_inv
+
+    def _transfer(self, pe1, pe2, t, T4):
+        pe4 = _fourth_edge(pe1, pe2)
+        for j, (g, te) in enumerate(((self.g1, self.tgt_f1), (self.g2, self.tgt_f2))):
+            E = g[0] * pe1 + g[1] * pe2 + g[2] * pe4
+            if t is not None:
+                # Euclidean blend I + t (Q - I): Sumner has no group structure to follow.
+                E = te + np.asarray(t)[:, None] * (E - te)
+            T4[:, j] = E
+        return np.ones(pe1.shape[1:], dtype=bool)

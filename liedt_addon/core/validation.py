@@ -1,0 +1,87 @@
+"""Input checks with specific messages. Each returns a fresh float64/int64 array (inputs are never
+written to) or raises a :class:`~liedt_addon.core.errors.LiedtError` subclass."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import InputError, ParameterError, TopologyError
+
+STRENGTH_RANGE = (-1.0, 2.0)
+
+
+def vertices(name: str, a, n_vertices: int | None = None, batched: bool = False) -> np.ndarray:
+    """(V, 3) float positions, or (K, V, 3) when ``batched``; finite; V == n_vertices if given."""
+    try:
+        arr = np.array(a, dtype=np.float64, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: cannot read as a float array ({exc})") from None
+    ok_ndim = (2, 3) if batched else (2,)
+    if arr.ndim not in ok_ndim or arr.shape[-1] != 3:
+        want = "(V, 3) or (K, V, 3)" if batched else "(V, 3)"
+        raise InputError(f"{name}: expected shape {want}, got {arr.shape}")
+    if n_vertices is not None and arr.shape[-2] != n_vertices:
+        raise TopologyError(
+            f"{name} has {arr.shape[-2]} vertices but the source rest has {n_vertices}")
+    if arr.shape[-2] == 0:
+        raise InputError(f"{name}: no vertices")
+    finite = np.isfinite(arr).all(axis=-1)
+    if not finite.all():
+        bad = np.argwhere(~finite)[0]
+        where = f"pose {bad[0]}, vertex {bad[1]}" if arr.ndim == 3 else f"vertex {bad[0]}"
+        raise InputError(f"{name}: non-finite coordinate (NaN or inf) at {where}")
+    return arr
+
+
+def faces(a, n_vertices: int) -> np.ndarray:
+    """(N, 3) int64 triangle indices in [0, n_vertices)."""
+    arr = np.asarray(a)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InputError(f"faces: expected an (N, 3) triangle array, got shape {arr.shape}")
+    if len(arr) == 0:
+        raise InputError("faces: no triangles")
+    if arr.dtype.kind not in "iu":
+        if arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
+            arr = arr.astype(np.int64)
+        else:
+            raise InputError(f"faces: expected integer indices, got dtype {arr.dtype}")
+    arr = arr.astype(np.int64, copy=True)
+    bad = (arr < 0) | (arr >= n_vertices)
+    if bad.any():
+        f = int(np.argwhere(bad.any(axis=1))[0, 0])
+        raise TopologyError(
+            f"faces: face {f} {arr[f].tolist()} references a vertex outside 0..{n_vertices - 1}")
+    return arr
+
+
+def strength(value) -> float:
+    try:
+        s = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"strength must be a number, got {value!r}") from None
+    lo, hi = STRENGTH_RANGE
+    if not np.isfinite(s) or not lo <= s <= hi:
+        raise ParameterError(f"strength {value!r} is outside [{lo:g}, {hi:g}]")
+    return s
+
+
+def weights(a, n_vertices: int) -> np.ndarray:
+    """(V,) per-vertex mask in [0, 1]."""
+    try:
+        w = np.array(a, dtype=np.float64, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"weights: cannot read as a float array ({exc})") from None
+    if w.ndim != 1 or len(w) != n_vertices:
+        raise ParameterError(
+            f"weights: expected {n_vertices} per-vertex values, got shape {w.shape}")
+    bad = ~np.isfinite(w) | (w < 0.0) | (w > 1.0)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ParameterError(f"weights: value {w[i]!r} at vertex {i} is outside [0, 1]")
+    return w
+
+
+def choice(name: str, value, options: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in options:
+        raise ParameterError(f"unknown {name} {value!r}; expected one of {', '.join(options)}")
+    return value
