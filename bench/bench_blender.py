@@ -142,30 +142,36 @@ def main():
         rows.append((f"1 pose -> {output.lower()}, lie, warm",
                      timed(quiet(pose(output)), args.repeats)))
 
-    # Phases of one cold 50-key run, timed from the calls the operator makes.
-    clear_target_keys()
-    mesh_io.clear_cache()
-    phases = []
-    t0 = time.perf_counter()
-    topo = mesh_io.mesh_topology(target.data)
-    source_rest = mesh_io.rest_positions(source).astype(np.float64)
-    target_rest = mesh_io.rest_positions(target).astype(np.float64)
-    blocks = list(source.data.shape_keys.key_blocks)[1:]
-    posed = np.stack([mesh_io.read_shape_key(kb) for kb in blocks]).astype(np.float64)
-    phases.append(("read topology, rests, 50 keys", time.perf_counter() - t0))
-    t0 = time.perf_counter()
-    transfer = mesh_io.prepared_transfer(topo, target_rest, "lie", source_rest)
-    phases.append(("triangulate + prepare (factorise)", time.perf_counter() - t0))
-    t0 = time.perf_counter()
-    result = transfer(posed)
-    phases.append(("solve 50 keys (one batched call)", time.perf_counter() - t0))
-    t0 = time.perf_counter()
-    target.shape_key_add(name="Basis", from_mix=False)
-    for kb, x in zip(blocks, result):
-        key = target.shape_key_add(name=kb.name, from_mix=False)
-        key.value = 0.0
-        mesh_io.write_shape_key(key, x)
-    phases.append(("create + write 50 keys", time.perf_counter() - t0))
+    # Phases of a cold 50-key run, timed from the calls the operator makes (medians).
+    phase_times = {}
+
+    def phase(name, start):
+        phase_times.setdefault(name, []).append(time.perf_counter() - start)
+
+    for _ in range(args.repeats):
+        clear_target_keys()
+        mesh_io.clear_cache()
+        t0 = time.perf_counter()
+        topo = mesh_io.mesh_topology(target.data)
+        source_rest = mesh_io.rest_positions(source).astype(np.float64)
+        target_rest = mesh_io.rest_positions(target).astype(np.float64)
+        blocks = list(source.data.shape_keys.key_blocks)[1:]
+        posed = np.stack([mesh_io.read_shape_key(kb) for kb in blocks]).astype(np.float64)
+        phase("read topology, rests, 50 keys", t0)
+        t0 = time.perf_counter()
+        transfer = mesh_io.prepared_transfer(topo, target_rest, "lie", source_rest)
+        phase("triangulate + prepare (factorise)", t0)
+        t0 = time.perf_counter()
+        result = transfer(posed)
+        phase("solve 50 keys (batched)", t0)
+        t0 = time.perf_counter()
+        target.shape_key_add(name="Basis", from_mix=False)
+        for kb, x in zip(blocks, result):
+            key = target.shape_key_add(name=kb.name, from_mix=False)
+            key.value = 0.0
+            mesh_io.write_shape_key(key, x)
+        phase("create + write 50 keys", t0)
+    phases = [(name, statistics.median(times)) for name, times in phase_times.items()]
 
     print(f"# Blender layer benchmark: {len(verts[0, 0])} vertices, {len(faces)} triangles")
     print(f"# machine: {machine()}")
@@ -175,7 +181,7 @@ def main():
     for name, times in rows:
         print(f"| {name:<38} | {statistics.median(times):6.3f} | {min(times):6.3f} "
               f"| {max(times):6.3f} |")
-    print(f"\n| {'phase of one cold 50-key run (lie)':<38} | time   |")
+    print(f"\n| {'phase of a cold 50-key run (lie)':<38} | median |")
     print(f"|{'-' * 40}|--------|")
     for name, seconds in phases:
         print(f"| {name:<38} | {seconds:6.3f} |")
