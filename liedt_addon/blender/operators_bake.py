@@ -21,6 +21,17 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 
 from ..core import LiedtError, pc2
 from . import mesh_io
+from .operators import (
+    InputProblem,
+    Progress,
+    _check_has_faces,
+    _mask_weights,
+    add_shape_key,
+    check_same_topology,
+    ensure_basis,
+    option,
+    run_transfer,
+)
 from .properties import METHOD_ITEMS, METHODS, STRENGTH_MAX, STRENGTH_MIN
 
 # Modifiers cannot hold custom properties: the name marks the one liedt manages, so "replace"
@@ -39,47 +50,28 @@ _BLEND_RELATIVE = (
 last_timings: dict[str, float] = {}
 
 
-class BakeInputError(Exception):
-    """Bad user input found before any work; its message is reported as-is."""
-
-
 def _panel_settings(scene):
     return getattr(scene, "liedt", None)
 
 
-def _object_from(scene, name: str, panel_attr: str, label: str, required: bool = True):
-    """Object named by the operator property, else the panel picker, else None/error."""
+def _object(name: str, picked, label: str):
+    """The object named by the operator property, else the panel's picker (may be None)."""
     if name:
         obj = bpy.data.objects.get(name)
+        if obj is None:  # a linked object shadowed by a local one: "Name [library.blend]"
+            obj = next((o for o in bpy.data.objects if o.name_full == name), None)
         if obj is None:
-            raise BakeInputError(f"{label}: no object named '{name}'")
+            raise InputProblem(f"{label}: there is no object named '{name}'")
         return obj
-    settings = _panel_settings(scene)
-    picked = getattr(settings, panel_attr, None) if settings is not None else None
-    if isinstance(picked, str):
-        picked = bpy.data.objects.get(picked) if picked else None
-    if picked is None and required:
-        raise BakeInputError(f"{label} is empty: name it or pick it in the liedt panel")
     return picked
 
 
-def _require_mesh(obj, label: str):
+def _check_input_object(obj, label: str):
     if obj.type != 'MESH':
-        raise BakeInputError(f"{label} '{obj.name}' is not a mesh (it is {obj.type.lower()})")
-
-
-def _check_same_connectivity(reference, other, reference_obj, other_obj):
-    if other.n_vertices != reference.n_vertices:
-        raise BakeInputError(
-            f"'{other_obj.name}' has {other.n_vertices} vertices but '{reference_obj.name}' has "
-            f"{reference.n_vertices}: the meshes need the same connectivity"
-        )
-    polygon = mesh_io.first_differing_polygon(reference, other)
-    if polygon is not None:
-        raise BakeInputError(
-            f"'{other_obj.name}' and '{reference_obj.name}' have {other.n_vertices} vertices but "
-            f"different polygons: polygon {polygon} is the first that differs"
-        )
+        raise InputProblem(f"{label} '{obj.name}' is not a mesh (it is a {obj.type.lower()})")
+    if obj.mode == 'EDIT':
+        # Edit-mode changes live in the edit mesh, not in the mesh data read here.
+        raise InputProblem(f"{label} '{obj.name}' is in Edit Mode: switch to Object Mode first")
 
 
 class LIEDT_OT_bake_animation(bpy.types.Operator):
@@ -90,32 +82,40 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}  # noqa: RUF012 - Blender reads a plain set
 
     source_rest: StringProperty(
-        name="Source Rest",
+        name="Source Rest", options={'SKIP_SAVE'},
         description="Object whose mesh (without modifiers) is the source rest shape; empty: the "
         "panel's picker, or the animated source's own undeformed mesh",
     )
     source_pose: StringProperty(
-        name="Animated Source",
+        name="Animated Source", options={'SKIP_SAVE'},
         description="Animated object evaluated at every frame (armature, shape keys, modifiers); "
         "empty: the panel's source pose picker, or the source rest object itself",
     )
     target: StringProperty(
-        name="Target", description="Object receiving the animation; empty: the panel's picker"
+        name="Target", options={'SKIP_SAVE'},
+        description="Object receiving the animation; empty: the panel's picker",
     )
-    method: EnumProperty(name="Method", items=METHOD_ITEMS, default='LIE')
+    # Options left unset by the caller follow the panel (as in the other liedt operators).
+    method: EnumProperty(name="Method", items=METHOD_ITEMS, default='LIE', options={'SKIP_SAVE'})
     strength: FloatProperty(
         name="Strength", description="Geodesic fraction of the deformation: 0 rest, 1 full",
-        default=1.0, min=STRENGTH_MIN, max=STRENGTH_MAX,
+        default=1.0, min=STRENGTH_MIN, max=STRENGTH_MAX, options={'SKIP_SAVE'},
     )
     mask_vertex_group: StringProperty(
-        name="Mask",
+        name="Mask", options={'SKIP_SAVE'},
         description="Optional target vertex group whose weights scale the deformation per vertex",
     )
-    frame_start: IntProperty(name="Start Frame", default=1)
-    frame_end: IntProperty(name="End Frame", default=250)
+    frame_start: IntProperty(
+        name="Start Frame", default=1, options={'SKIP_SAVE'},
+        description="First frame to bake (unset: the scene's start frame)",
+    )
+    frame_end: IntProperty(
+        name="End Frame", default=250, options={'SKIP_SAVE'},
+        description="Last frame to bake (unset: the scene's end frame)",
+    )
     use_scene_range: BoolProperty(
-        name="Scene Range", description="Bake the scene's frame range instead of start/end",
-        default=False,
+        name="Scene Range", description="Bake the scene's frame range, whatever start/end say",
+        default=False, options={'SKIP_SAVE'},
     )
     output: EnumProperty(
         name="Output",
@@ -137,7 +137,7 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         name="Replace Existing",
         description="Overwrite an existing cache file, liedt Mesh Cache modifier or baked shape "
         "keys of the same names (otherwise the bake is cancelled)",
-        default=False,
+        default=False, options={'SKIP_SAVE'},
     )
     use_modifiers: BoolProperty(
         name="Use Modifiers",
@@ -164,8 +164,7 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         settings = _panel_settings(context.scene)
         if settings is not None:
             for name in ("method", "strength", "mask_vertex_group"):
-                if not self.properties.is_property_set(name) and hasattr(settings, name):
-                    setattr(self, name, getattr(settings, name))
+                setattr(self, name, option(self, settings, name))
         for name in ("frame_start", "frame_end"):
             if not self.properties.is_property_set(name):
                 setattr(self, name, getattr(context.scene, name))
@@ -190,7 +189,7 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         started = time.perf_counter()
         try:
             job = self._prepare(context)
-        except (BakeInputError, LiedtError) as exc:
+        except (InputProblem, LiedtError) as exc:
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
         last_timings["prepare"] = time.perf_counter() - started
@@ -199,13 +198,13 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         writer = None
         try:
             if job["output"] == 'PC2':
-                writer = pc2.PC2Writer(job["path"], job["n_vertices"], job["frames"][0], 1.0)
-            baked = _bake_frames(context, job, writer, self._progress(context, len(job["frames"])))
+                writer = pc2.PC2Writer(job["path"], job["topology"].n_vertices, job["frames"][0])
+            baked = _bake_frames(context, job, writer)
             if writer is not None:
                 tic = time.perf_counter()
                 writer.close()
                 last_timings["write"] += time.perf_counter() - tic
-        except (BakeInputError, LiedtError) as exc:
+        except (InputProblem, LiedtError) as exc:
             if writer is not None:
                 writer.abort()
             self.report({'ERROR'}, str(exc))
@@ -225,7 +224,7 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
                                job["existing_modifier"])
             self.report({'INFO'}, f"Baked {n} frames onto '{target.name}' into {job['path']}")
         else:
-            _write_frame_shape_keys(target, job["frames"], job["key_names"], baked)
+            _write_frame_shape_keys(target, job["frames"], job["key_names"], baked, frame)
             self.report({'INFO'}, f"Baked {n} frames onto '{target.name}' as shape keys")
         last_timings["output"] = time.perf_counter() - tic
         last_timings["total"] = time.perf_counter() - started
@@ -235,62 +234,68 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
 
     def _prepare(self, context) -> dict:
         scene = context.scene
+        settings = _panel_settings(scene)
         if not self.use_modifiers:
-            raise BakeInputError(
+            raise InputProblem(
                 "Bake Animation evaluates the animated source with its modifiers; "
                 "use_modifiers=False is not supported here"
             )
+        self.use_ui_defaults(context)  # unset options: the panel's and the scene's range
         if self.use_scene_range:
             first, last = scene.frame_start, scene.frame_end
         else:
             first, last = self.frame_start, self.frame_end
         if last < first:
-            raise BakeInputError(f"frame end ({last}) is before frame start ({first})")
+            raise InputProblem(f"Frame end ({last}) is before frame start ({first})")
 
-        rest_obj = _object_from(scene, self.source_rest, "source_rest", "Source rest",
-                                required=False)
-        settings = _panel_settings(scene)
-        if self.source_pose or getattr(settings, "source_pose_type", 'OBJECT') == 'OBJECT':
-            anim_obj = _object_from(scene, self.source_pose, "source_pose", "Animated source",
-                                    required=False)
-        else:  # the panel's pose is a shape key of the rest object, which is then the animated one
-            anim_obj = None
+        rest_obj = _object(self.source_rest, getattr(settings, "source_rest", None),
+                           "Source rest")
+        # A panel pose given as a shape key of the rest object: the rest object is the animated one.
+        pose_is_object = getattr(settings, "source_pose_type", 'OBJECT') == 'OBJECT'
+        anim_obj = _object(self.source_pose,
+                           getattr(settings, "source_pose", None) if pose_is_object else None,
+                           "Animated source")
         if rest_obj is None and anim_obj is None:
-            raise BakeInputError(
-                "Source is empty: name the animated source or pick it in the liedt panel"
+            raise InputProblem(
+                "Animated source is not set: pick it in the Liedt panel or pass "
+                "source_pose='<name>'"
             )
         anim_obj = anim_obj or rest_obj
         rest_obj = rest_obj or anim_obj
-        target = _object_from(scene, self.target, "target", "Target")
+        target = _object(self.target, getattr(settings, "target", None), "Target")
+        if target is None:
+            raise InputProblem(
+                "Target is not set: pick an object in the Liedt panel or pass target='<name>'"
+            )
         for obj, label in ((rest_obj, "Source rest"), (anim_obj, "Animated source"),
                            (target, "Target")):
-            _require_mesh(obj, label)
+            _check_input_object(obj, label)
         if target in (rest_obj, anim_obj):
-            raise BakeInputError(f"'{target.name}' is used both as source and as target")
+            raise InputProblem(f"'{target.name}' is used both as source and as target")
+        if target.library is not None or target.data.library is not None:
+            raise InputProblem(
+                f"Target '{target.name}' is linked from a library and cannot be changed"
+            )
         if anim_obj.name not in context.view_layer.objects:
-            raise BakeInputError(
+            raise InputProblem(
                 f"Animated source '{anim_obj.name}' is not in the current view layer, so it "
                 "cannot be evaluated"
             )
 
-        topology = mesh_io.mesh_topology(rest_obj.data)
-        for obj in (anim_obj, target):
-            _check_same_connectivity(topology, mesh_io.mesh_topology(obj.data), rest_obj, obj)
+        topology = mesh_io.mesh_topology(target.data)
+        _check_has_faces(target, topology)
+        check_same_topology(target, topology, rest_obj, mesh_io.mesh_topology(rest_obj.data),
+                            "source rest")
+        if anim_obj is not rest_obj:
+            check_same_topology(target, topology, anim_obj,
+                                mesh_io.mesh_topology(anim_obj.data), "animated source")
         evaluated = anim_obj.evaluated_get(context.evaluated_depsgraph_get()).data
         if len(evaluated.vertices) != topology.n_vertices:
-            raise BakeInputError(_changed_topology_message(anim_obj, evaluated, topology))
-
-        weights = None
-        if self.mask_vertex_group:
-            if self.mask_vertex_group not in target.vertex_groups:
-                raise BakeInputError(
-                    f"Target '{target.name}' has no vertex group '{self.mask_vertex_group}'"
-                )
-            weights = mesh_io.vertex_group_weights(target, self.mask_vertex_group)
+            raise InputProblem(_changed_topology_message(anim_obj, evaluated, topology))
+        weights = _mask_weights(target, self.mask_vertex_group)
 
         job = {
-            "anim_obj": anim_obj, "target": target, "n_vertices": topology.n_vertices,
-            "topology": topology,
+            "anim_obj": anim_obj, "target": target, "topology": topology,
             "frames": list(range(first, last + 1)), "output": self.output,
             "batch_size": self.batch_size, "strength": self.strength, "weights": weights,
         }
@@ -299,23 +304,22 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         else:
             job["key_names"] = self._check_shape_key_output(target, job["frames"])
 
-        source_rest = mesh_io.rest_positions(rest_obj)
-        transfer = mesh_io.prepared_transfer(
-            topology, mesh_io.rest_positions(target), METHODS[self.method], source_rest
+        job["source_rest"] = mesh_io.rest_positions(rest_obj).astype(np.float64)
+        job["target_rest"] = mesh_io.rest_positions(target).astype(np.float64)
+        job["transfer"] = mesh_io.prepared_transfer(
+            topology, job["target_rest"], METHODS[self.method], job["source_rest"]
         )
-        job["transfer"] = transfer
-        # The cache is keyed on the target only: a source rest other than the one it was prepared
-        # for is passed on each call (which rebuilds the per-triangle source frames per batch).
-        same_rest = np.array_equal(transfer.source_rest, source_rest.astype(np.float64))
-        job["source_rest"] = None if same_rest else source_rest
+        # Echo what was used, so the redo panel shows it.
+        self.source_rest, self.source_pose, self.target = rest_obj.name, anim_obj.name, target.name
+        self.frame_start, self.frame_end = first, last
         return job
 
     def _check_pc2_output(self, target) -> dict:
         setting = self.filepath
         if not setting:
-            raise BakeInputError("Cache file path is empty")
+            raise InputProblem("Cache file path is empty")
         if setting.startswith("//") and not bpy.data.filepath:
-            raise BakeInputError(
+            raise InputProblem(
                 f"Cache file '{setting}' is relative to the .blend file, which is not saved yet: "
                 "save it or give an absolute path"
             )
@@ -323,15 +327,15 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         try:
             pc2.check_writable(path)
         except pc2.PC2Error as exc:
-            raise BakeInputError(f"Cannot write the cache: {exc}") from None
+            raise InputProblem(f"Cannot write the cache: {exc}") from None
         existing = _liedt_mesh_cache(target)
         if not self.replace:
             if os.path.exists(path):
-                raise BakeInputError(
+                raise InputProblem(
                     f"Cache file {path} already exists: enable Replace Existing to overwrite it"
                 )
             if existing is not None:
-                raise BakeInputError(
+                raise InputProblem(
                     f"'{target.name}' already has the liedt Mesh Cache modifier "
                     f"'{existing.name}': enable Replace Existing to re-bake"
                 )
@@ -339,51 +343,35 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
 
     def _check_shape_key_output(self, target, frames) -> list[str]:
         if not self.shape_key_prefix:
-            raise BakeInputError("Shape key prefix is empty")
+            raise InputProblem("Shape key prefix is empty")
         names = [f"{self.shape_key_prefix}{f:04d}" for f in frames]
         keys = target.data.shape_keys
         if keys is not None and not self.replace:
             clashes = [n for n in names if n in keys.key_blocks]
             if clashes:
-                raise BakeInputError(
+                raise InputProblem(
                     f"'{target.name}' already has shape key '{clashes[0]}' "
                     f"({len(clashes)} clash in total): enable Replace Existing to overwrite"
                 )
         if keys is not None and names and keys.reference_key.name in names:
-            raise BakeInputError(
+            raise InputProblem(
                 f"Shape key '{keys.reference_key.name}' is the target's basis and cannot be baked"
             )
         return names
 
-    @staticmethod
-    def _progress(context, total: int):
-        """Callback(done) reporting progress: window manager in the UI, stdout in background."""
-        if bpy.app.background:
-            def report(done):
-                print(f"liedt bake: {done}/{total} frames", flush=True)
-            return report
-        wm = context.window_manager
-        if context.window is None or wm is None:
-            return lambda done: None
-        wm.progress_begin(0, total)
 
-        def report(done):
-            wm.progress_update(done)
-            if done >= total:
-                wm.progress_end()
-        return report
-
-
-def _bake_frames(context, job, writer, progress):
+def _bake_frames(context, job, writer):
     """Evaluate, transfer and write every frame; return the shape-key results if any."""
     scene = context.scene
     frames, batch_size = job["frames"], job["batch_size"]
-    n_vertices, anim_obj, transfer = job["n_vertices"], job["anim_obj"], job["transfer"]
+    anim_obj, transfer = job["anim_obj"], job["transfer"]
+    n_vertices = job["topology"].n_vertices
     keep = job["output"] == 'SHAPE_KEYS'
     baked = np.empty((len(frames), n_vertices, 3), np.float32) if keep else None
     batch = np.empty((min(batch_size, len(frames)), n_vertices, 3), np.float32)
     done = 0
     last_timings.update(evaluate=0.0, transfer=0.0, write=0.0)
+    progress = Progress(context, len(frames), "bake")
     try:
         while done < len(frames):
             chunk = frames[done:done + batch_size]
@@ -393,12 +381,12 @@ def _bake_frames(context, job, writer, progress):
                 evaluated = anim_obj.evaluated_get(context.evaluated_depsgraph_get())
                 mesh = evaluated.data
                 if len(mesh.vertices) != n_vertices:
-                    raise BakeInputError(f"At frame {frame}: " + _changed_topology_message(
+                    raise InputProblem(f"At frame {frame}: " + _changed_topology_message(
                         anim_obj, mesh, job["topology"]))
                 batch[k] = mesh_io.read_positions(mesh)
             toc = time.perf_counter()
-            result = transfer(batch[:len(chunk)], strength=job["strength"],
-                              weights=job["weights"], source_rest=job["source_rest"])
+            result = run_transfer(transfer, batch[:len(chunk)], job["source_rest"],
+                                  job["target_rest"], job["strength"], job["weights"])
             tac = time.perf_counter()
             if writer is not None:
                 writer.write(result)
@@ -408,10 +396,9 @@ def _bake_frames(context, job, writer, progress):
             last_timings["evaluate"] += toc - tic
             last_timings["transfer"] += tac - toc
             last_timings["write"] += time.perf_counter() - tac
-            progress(done)
+            progress.update(done, "frames")
     finally:
-        if done < len(frames):
-            progress(len(frames))  # closes the UI progress bar on failure too
+        progress.end()  # on failure too: the UI progress bar must not stay
     return baked
 
 
@@ -448,21 +435,17 @@ def _set_up_mesh_cache(target, filepath, first_frame, modifier):
     return modifier
 
 
-def _write_frame_shape_keys(target, frames, names, baked):
-    if target.data.shape_keys is None:
-        basis = target.shape_key_add(name="Basis", from_mix=False)
-        basis.value = 0.0
+def _write_frame_shape_keys(target, frames, names, baked, current_frame):
+    ensure_basis(target)
     key_blocks = target.data.shape_keys.key_blocks
     for frame, name, positions in zip(frames, names, baked):
-        key = key_blocks.get(name)
-        if key is None:
-            key = target.shape_key_add(name=name, from_mix=False)
+        key = key_blocks.get(name) or add_shape_key(target, name)
         mesh_io.write_shape_key(key, positions)
-        # Blender 5.0 creates keys at 1.0: the value is set, then keyed off/on/off.
         for at, value in ((frame - 1, 0.0), (frame + 1, 0.0), (frame, 1.0)):
             key.value = value
             key.keyframe_insert("value", frame=at)
-        key.value = 0.0
+        # What the keys evaluate to now (the next frame change would set it anyway).
+        key.value = 1.0 if frame == current_frame else 0.0
 
 
 CLASSES = (LIEDT_OT_bake_animation,)

@@ -103,8 +103,8 @@ def test_pc2_bake_plays_back_exactly_on_every_frame(scene_setup, tmp_path, capfd
     assert result == {"FINISHED"}
     assert scene.frame_current == 7
     # Background mode: progress goes to stdout, one line per batch.
-    progress = [line for line in capfd.readouterr().out.splitlines() if "liedt bake" in line]
-    assert progress == [f"liedt bake: {n}/8 frames" for n in (3, 6, 8)]
+    progress = [line for line in capfd.readouterr().out.splitlines() if "liedt: bake" in line]
+    assert progress == ["liedt: bake: 0/8"] + [f"liedt: bake: {n}/8 frames" for n in (3, 6, 8)]
 
     target = scene_setup["target"]
     caches = [m for m in target.modifiers if m.type == "MESH_CACHE"]
@@ -192,30 +192,30 @@ def test_panel_pickers_and_own_rest_shape(scene_setup, tmp_path):
         np.testing.assert_allclose(samples[i], expected[frame], rtol=0, atol=ATOL)
 
 
-def test_ui_defaults_come_from_the_panel_and_scene_range(addon):
-    """invoke() (UI only: headless Blender never calls it) fills unset options this way."""
-    from liedt_addon.blender.operators_bake import LIEDT_OT_bake_animation
-
+def test_unset_options_follow_the_panel_and_the_scene_range(scene_setup, tmp_path):
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 4, 6
-    addon.method, addon.strength, addon.mask_vertex_group = "SUMNER", 0.7, "mask"
+    scene.liedt.method, scene.liedt.strength = "SUMNER", 0.7
+    path = tmp_path / "panel_options.pc2"
+    assert bpy.ops.liedt.bake_animation(
+        source_rest="source_rest", source_pose="source_anim", target="target",
+        filepath=str(path),
+    ) == {"FINISHED"}
+    samples, header = pc2.read_pc2(path)
+    assert (header.start_frame, header.num_samples) == (4.0, 3)
+    expected = expected_frames(scene_setup, range(4, 7), method="sumner", strength=0.7)
+    for i, frame in enumerate(range(4, 7)):
+        np.testing.assert_allclose(samples[i], expected[frame], rtol=0, atol=ATOL)
 
-    class Properties:
-        def __init__(self, given):
-            self.given = given
-
-        def is_property_set(self, name):
-            return name in self.given
-
-    class Operator:  # stands in for the operator instance Blender passes to invoke()
-        method, strength, mask_vertex_group, frame_start, frame_end = "LIE", 1.0, "", 1, 250
-        properties = Properties({"strength"})
-
-    op = Operator()
-    op.strength = 0.25  # set by the caller: kept
-    LIEDT_OT_bake_animation.use_ui_defaults(op, bpy.context)
-    assert (op.method, op.strength, op.mask_vertex_group) == ("SUMNER", 0.25, "mask")
-    assert (op.frame_start, op.frame_end) == (4, 6)
+    # Options given by the caller win over the panel.
+    assert bpy.ops.liedt.bake_animation(
+        source_rest="source_rest", source_pose="source_anim", target="target",
+        filepath=str(path), replace=True, method="LIE", strength=1.0, frame_start=5, frame_end=5,
+    ) == {"FINISHED"}
+    samples, header = pc2.read_pc2(path)
+    assert (header.start_frame, header.num_samples) == (5.0, 1)
+    np.testing.assert_allclose(samples[0], expected_frames(scene_setup, [5])[5], rtol=0,
+                               atol=ATOL)
 
 
 def test_mask_vertex_group_weights_the_bake(scene_setup, tmp_path):
@@ -307,6 +307,10 @@ def snapshot(folder):
 
 def _make_bad_object(setup, kind):
     verts, faces = setup["verts"], setup["faces"]
+    if kind == "edit_mode":
+        bpy.context.view_layer.objects.active = setup["target"]
+        bpy.ops.object.mode_set(mode="EDIT")
+        return setup["target"].name
     if kind == "subdivided":  # same mesh data, but a modifier adds vertices when evaluated
         animated = setup["animated"]
         animated.modifiers.new("Subdivision", "SUBSURF").levels = 1
@@ -324,15 +328,16 @@ BAD_INPUTS = {
     "path_is_folder": ({"filepath": "{tmp}"}, "is a directory"),
     "relative_unsaved": ({"filepath": "//x.pc2"}, "not saved"),
     "existing_file": ({"filepath": "{tmp}/existing.pc2"}, "already exists"),
-    "vertex_count": ({"target": "<vertex_count>"}, "1228 vertices"),
+    "vertex_count": ({"target": "<vertex_count>"}, "Vertex counts differ.*has 1228"),
     "topology": ({"target": "<topology>"}, "polygon 17"),
     "not_a_mesh": ({"target": "rig"}, "not a mesh"),
+    "edit_mode": ({"target": "<edit_mode>"}, "Edit Mode"),
     "source_not_a_mesh": ({"source_pose": "rig"}, "not a mesh"),
     "same_object": ({"target": "source_anim"}, "both as source and as target"),
     "evaluated_topology": ({"source_pose": "<subdivided>"}, "changes the topology"),
-    "no_such_object": ({"source_rest": "nobody"}, "no object named 'nobody'"),
+    "no_such_object": ({"source_rest": "nobody"}, "there is no object named 'nobody'"),
     "missing_mask": ({"mask_vertex_group": "nope"}, "no vertex group 'nope'"),
-    "no_target": ({"target": ""}, "Target is empty"),
+    "no_target": ({"target": ""}, "Target is not set"),
     "use_modifiers_off": ({"use_modifiers": False}, "use_modifiers"),
     "key_prefix_empty": ({"output": "SHAPE_KEYS", "shape_key_prefix": ""}, "prefix is empty"),
 }
@@ -367,3 +372,21 @@ def test_bad_input_is_cancelled_with_nothing_changed(scene_setup, tmp_path, case
     after = snapshot(tmp_path)
     assert after == before
     assert (tmp_path / "existing.pc2").read_bytes() == b"keep me"
+
+
+def test_linked_target_is_refused(scene_setup, tmp_path):
+    library = tmp_path / "library.blend"
+    bpy.data.libraries.write(str(library), {scene_setup["target"].data, scene_setup["target"]})
+    with bpy.data.libraries.load(str(library), link=True) as (_in_file, linked):
+        linked.objects = ["target"]
+    linked_target = linked.objects[0]
+    bpy.context.scene.collection.objects.link(linked_target)
+    assert linked_target.library is not None
+    before = snapshot(tmp_path)
+    with pytest.raises(RuntimeError, match="linked from a library"):
+        bpy.ops.liedt.bake_animation(
+            source_rest="source_rest", source_pose="source_anim",
+            target=linked_target.name_full, frame_start=FIRST, frame_end=LAST,
+            filepath=str(tmp_path / "x.pc2"),
+        )
+    assert snapshot(tmp_path) == before
