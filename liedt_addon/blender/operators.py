@@ -152,8 +152,11 @@ class TransferOptions:
         name="Target", options={"SKIP_SAVE"},
         description="Name of the target object (empty: the panel's picker)")
     method: EnumProperty(name="Method", items=METHOD_ITEMS, default="LIE", options={"SKIP_SAVE"})
+    # Soft limits only: a script passing an out-of-range strength gets the core's error instead of
+    # a silent clamp.
     strength: FloatProperty(
-        name="Strength", default=1.0, min=STRENGTH_MIN, max=STRENGTH_MAX, options={"SKIP_SAVE"},
+        name="Strength", default=1.0, soft_min=STRENGTH_MIN, soft_max=STRENGTH_MAX,
+        options={"SKIP_SAVE"},
         description="Geodesic fraction of the deformation: 0 rest, 1 full, above 1 exaggerated")
     mask_vertex_group: StringProperty(
         name="Mask", options={"SKIP_SAVE"},

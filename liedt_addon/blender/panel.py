@@ -25,7 +25,7 @@ class VIEW3D_PT_liedt(bpy.types.Panel):
 
         col = layout.column(align=True)
         col.prop(settings, "source_rest")
-        col.prop(settings, "source_pose_type", expand=True)
+        col.row(align=True).prop(settings, "source_pose_type", expand=True)
         if settings.source_pose_type == "SHAPE_KEY":
             rest = settings.source_rest
             keys = rest.data.shape_keys if rest is not None else None

@@ -221,3 +221,11 @@ def test_overwrite_refuses_a_non_mesh_object(scene):
     assert_cancelled(bpy.ops.liedt.transfer_pose,
                      "Output name 'Cam' belongs to a camera object, which Overwrite does not "
                      "replace", output_name="Cam", overwrite=True, **POSE)
+
+
+@pytest.mark.parametrize("op", ["transfer_pose", "transfer_shape_keys"])
+def test_strength_out_of_range_from_a_script(scene, op):
+    """Scripts are not clamped silently: the core's range error is reported."""
+    kwargs = POSE if op == "transfer_pose" else {"source_rest": "SrcRest", "target": "Target"}
+    assert_cancelled(getattr(bpy.ops.liedt, op), "strength 5.0 is outside [-1, 2]", strength=5.0,
+                     **kwargs)
