@@ -242,3 +242,47 @@ def test_many_keys_batched_beyond_one_chunk(addon, anny_low):
     for i in (0, 31, 32, 39):
         np.testing.assert_allclose(key_co(blocks[f"k{i:02d}"]), want[i], atol=ATOL, rtol=0)
     assert positions_of(target).shape == (len(verts[1, 0]), 3)
+
+
+def test_panel_settings_drive_the_operator(keyed, anny_low, addon):
+    verts, _faces = anny_low
+    source, target = keyed
+    target.vertex_groups.new(name="all").add(list(range(len(verts[2, 0]))), 0.5, "REPLACE")
+    addon.source_rest, addon.target = source, target
+    addon.name_filter = "P2"
+    addon.method = "OFFSET"
+    addon.mask_vertex_group = "all"
+    assert bpy.ops.liedt.transfer_shape_keys() == {"FINISHED"}
+    blocks = target.data.shape_keys.key_blocks
+    assert [k.name for k in blocks] == ["Basis", "P2"]
+    want = verts[2, 0] + 0.5 * (verts[0, 2].astype(np.float64) - verts[0, 0])
+    np.testing.assert_allclose(key_co(blocks["P2"]), want, atol=ATOL, rtol=0)
+    addon.overwrite = True
+    bpy.ops.liedt.transfer_shape_keys(method="LIE", mask_vertex_group="")
+    assert [k.name for k in blocks] == ["Basis", "P2"]  # replaced, by the panel's overwrite
+    np.testing.assert_allclose(key_co(blocks["P2"]), core_reference(anny_low)["P2"], atol=ATOL,
+                               rtol=0)
+
+
+def test_relative_chain_two_deep(keyed, anny_low):
+    """P4 -> P3 -> P1 -> Basis: each level is solved on the target result of its base, and the
+    source's key order is kept even though P4 comes first."""
+    verts, faces = anny_low
+    source, target = keyed
+    p4 = set_key(source, "P4", verts[0, 6], relative="P3")
+    keys = source.data.shape_keys
+    # Move P4 to the top of the list (just after the basis).
+    source.active_shape_key_index = list(keys.key_blocks).index(p4)
+    bpy.context.view_layer.objects.active = source
+    bpy.ops.object.shape_key_move(type="TOP")
+    order = [k.name for k in keys.key_blocks]
+    assert order[1] == "P4"
+    bpy.ops.liedt.transfer_shape_keys(source_rest="Source", target="Target", name_filter="P[134]")
+    blocks = target.data.shape_keys.key_blocks
+    assert [k.name for k in blocks] == ["Basis", "P4", "P1", "P3"]
+    t = Transfer(verts[0, 0], verts[2, 0], faces)
+    p1 = t(verts[0, 1])
+    p3 = t(verts[0, 3], source_rest=verts[0, 1], target_rest=p1)
+    p4_want = t(verts[0, 6], source_rest=verts[0, 3], target_rest=p3)
+    np.testing.assert_allclose(key_co(blocks["P4"]), p4_want, atol=ATOL, rtol=0)
+    assert blocks["P4"].relative_key == blocks["P3"]
