@@ -2,6 +2,7 @@
 SciPy wheels (Python 3.11 and 3.13, nothing Blender ships), and rebuilding gives the same bytes."""
 
 import hashlib
+import shutil
 import tomllib
 import zipfile
 from pathlib import Path
@@ -24,9 +25,19 @@ def sha256(path):
 
 
 @pytest.fixture(scope="session")
-def all_zips(tmp_path_factory):
+def frozen_addon(tmp_path_factory):
+    """A copy of the add-on sources, so that rebuilds compare the same input even while the
+    checkout is being edited."""
+    copy = tmp_path_factory.mktemp("src") / "liedt_addon"
+    shutil.copytree(REPO_ROOT / "liedt_addon", copy, ignore=shutil.ignore_patterns("__pycache__"))
+    return copy
+
+
+@pytest.fixture(scope="session")
+def all_zips(tmp_path_factory, frozen_addon):
     out = tmp_path_factory.mktemp("dist_all")
-    return build_extension.build(output_dir=out, staging_root=tmp_path_factory.mktemp("stage_all"))
+    return build_extension.build(output_dir=out, staging_root=tmp_path_factory.mktemp("stage_all"),
+                                 addon_dir=frozen_addon)
 
 
 def test_repository_manifest():
@@ -58,14 +69,15 @@ def test_one_zip_per_platform_with_its_two_scipy_wheels(all_zips):
         assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
 
 
-def test_rebuild_is_byte_identical(all_zips, tmp_path):
+def test_rebuild_is_byte_identical(all_zips, frozen_addon, tmp_path):
     again = build_extension.build(["macos-arm64", "linux-x64"], output_dir=tmp_path / "out",
-                                  staging_root=tmp_path / "stage")
+                                  staging_root=tmp_path / "stage", addon_dir=frozen_addon)
     for platform, zip_path in again.items():
         assert sha256(zip_path) == sha256(all_zips[platform]), platform
     # Idempotent in place: building over an existing output gives the same file again.
     first = sha256(again["linux-x64"])
-    build_extension.build(["linux-x64"], output_dir=tmp_path / "out", staging_root=tmp_path / "st")
+    build_extension.build(["linux-x64"], output_dir=tmp_path / "out", staging_root=tmp_path / "st",
+                          addon_dir=frozen_addon)
     assert sha256(again["linux-x64"]) == first
 
 
