@@ -160,17 +160,26 @@ def _scale_ratio(target: np.ndarray, source: np.ndarray) -> float:
     return float(_rms_radius(target) / rs) if rs > 0 else 1.0
 
 
-def kabsch_rotation(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Rotations R (..., 3, 3) minimising |R (A - mean A) - (B - mean B)|, batched over leading axes."""
+def similarity_fit(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation R (..., 3, 3) and scale c (...) minimising |c R (A - mean A) - (B - mean B)|
+    (Umeyama), batched over leading axes; reflections are excluded."""
     A = A - A.mean(axis=-2, keepdims=True)
     B = B - B.mean(axis=-2, keepdims=True)
-    U, _, Vt = np.linalg.svd(np.swapaxes(A, -1, -2) @ B)
+    U, sv, Vt = np.linalg.svd(np.swapaxes(A, -1, -2) @ B)
     d = np.sign(np.linalg.det(np.swapaxes(Vt, -1, -2) @ np.swapaxes(U, -1, -2)))
     d = np.where(d == 0, 1.0, d)
     D = np.zeros(d.shape + (3, 3))
     D[..., 0, 0] = D[..., 1, 1] = 1.0
     D[..., 2, 2] = d
-    return np.swapaxes(Vt, -1, -2) @ D @ np.swapaxes(U, -1, -2)
+    var = np.einsum("...ni,...ni->...", A, A)
+    trace = sv[..., 0] + sv[..., 1] + d * sv[..., 2]
+    scale = np.divide(trace, var, out=np.ones_like(trace), where=var > 0)
+    return np.swapaxes(Vt, -1, -2) @ D @ np.swapaxes(U, -1, -2), scale
+
+
+def kabsch_rotation(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Rotations R (..., 3, 3) minimising |R (A - mean A) - (B - mean B)|, batched over leading axes."""
+    return similarity_fit(A, B)[0]
 
 
 class ComponentPlacement:
@@ -179,9 +188,10 @@ class ComponentPlacement:
     - The largest component keeps the target rest centroid moved by the source's centroid motion,
       scaled by the target/source size ratio.
     - Every other component is attached to nearby vertices of larger, already placed components:
-      its centroid offset from that neighbourhood is carried by the neighbourhood's rigid rotation in
-      the result, plus the source's non-rigid change of that offset (scaled by size). This is exact
-      for identity transfers, uniform scaling of the target and rigid motions of the source.
+      its centroid offset from that neighbourhood is carried by the neighbourhood's best similarity
+      motion in the result, plus what the source's own similarity motion did not explain (carried
+      into the target's frame and scaled by size). This is exact for identity transfers, uniformly
+      scaled targets, rigid motions or uniform scalings of the source, and every strength of those.
     - Vertices in no weighted triangle copy their source offset, scaled by the whole mesh's size ratio.
     """
 
@@ -249,11 +259,14 @@ class ComponentPlacement:
             for ci, (nb, sigma, o_src, o_tgt) in enumerate(terms["children"], start=1):
                 Xn = np.moveaxis(Xv[nb], 2, 0) + shift[:, self.label[nb]]  # placed neighbourhood
                 Pn = Pv[:, nb].transpose(2, 1, 0)
-                Rs = kabsch_rotation(source_rest[nb], Pn)
-                Rt = kabsch_rotation(target_rest[nb], Xn)
-                # Source offset change expressed in the source rest frame of the neighbourhood.
-                delta = np.einsum("kji,kj->ki", Rs, cP[:, ci] - Pn.mean(axis=1)) - o_src
-                centre = Xn.mean(axis=1) + np.einsum("kij,kj->ki", Rt, o_tgt + s_c[ci] * sigma * delta)
+                Rs, cs = similarity_fit(source_rest[nb], Pn)
+                Rt, ct = similarity_fit(target_rest[nb], Xn)
+                # What the neighbourhood's similarity motion does not explain of the source
+                # component's motion, carried into the target's frame and size.
+                carried = Pn.mean(axis=1) + cs[:, None] * np.einsum("kij,j->ki", Rs, o_src)
+                residual = np.einsum("kji,kj->ki", Rs, cP[:, ci] - carried)
+                centre = Xn.mean(axis=1) + np.einsum(
+                    "kij,kj->ki", Rt, ct[:, None] * o_tgt + s_c[ci] * sigma * residual)
                 shift[:, ci] = centre - cX[:, ci]
             out = np.moveaxis(Xv, 2, 0) + shift[:, self.label]
         if len(self.loose):

@@ -19,7 +19,13 @@ from __future__ import annotations
 import numpy as np
 
 from .lie_group import (
-    canonical_axes, canonical_frames, cross, deformation_power, dot, edges, inplane_deformation,
+    canonical_axes,
+    canonical_frames,
+    cross,
+    deformation_power,
+    dot,
+    edges,
+    inplane_deformation,
 )
 
 

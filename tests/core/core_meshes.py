@@ -1,0 +1,30 @@
+"""Small synthetic meshes and transforms for the core tests."""
+
+import numpy as np
+
+
+def grid_mesh(n=6, m=5, seed=0, jitter=0.1):
+    """A jittered, gently curved n x m vertex grid triangulated into 2 (n-1)(m-1) triangles."""
+    rng = np.random.default_rng(seed)
+    u, v = np.meshgrid(np.arange(n, dtype=float), np.arange(m, dtype=float), indexing="ij")
+    P = np.stack([u, v, 0.1 * (u - n / 2) ** 2 - 0.05 * (v - m / 2) ** 2], axis=-1).reshape(-1, 3)
+    P += jitter * rng.standard_normal(P.shape)
+    idx = np.arange(n * m).reshape(n, m)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return P, faces
+
+
+def random_rotation(rng):
+    q = rng.standard_normal(4)
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def centred(X):
+    return X - X.mean(axis=-2, keepdims=True)

@@ -1,0 +1,110 @@
+"""Real-mesh trouble: several components, loose and duplicate vertices, zero-area triangles."""
+
+import numpy as np
+import pytest
+from core_meshes import grid_mesh
+
+from liedt_addon.core import Transfer, metrics, transfer
+
+
+@pytest.mark.parametrize("method", ["lie", "sumner"])
+def test_multi_component_body_is_finite_and_every_component_follows(anny_full, method):
+    V = anny_full["verts"].astype(np.float64)
+    F, label = anny_full["faces"], anny_full["component_label"]
+    t = Transfer(V[0, 0], V[1, 0], F, method=method)
+    assert t.n_components == 4
+    X = t(V[0, 6])
+    assert np.isfinite(X).all()
+    # Each component (body, mouth piece, eyes) lands near its ground truth after the body's own
+    # rigid alignment: a misplaced eye would be centimetres off.
+    R = metrics.rigid_align(X, V[1, 6])
+    for c in range(4):
+        err = np.linalg.norm(R[label == c] - V[1, 6][label == c], axis=1).mean()
+        assert err < 0.03, (c, err)
+
+
+def test_loose_vertices_follow_their_offset():
+    P, F = grid_mesh(5, 5)
+    loose = np.array([[10.0, 0, 0], [11.0, 1, 0]])
+    S00 = np.vstack([P, loose])
+    S01 = S00.copy()
+    S01[:25] += [0.0, 0.0, 0.5]
+    S01[25:] += [[0.1, 0.2, 0.3], [-0.3, 0.0, 0.0]]
+    X = transfer(S00, S01, S00, F)  # same shapes: the loose vertices move by their own offsets
+    np.testing.assert_allclose(X[25:], S01[25:], atol=1e-12)
+    X = transfer(S00, S01, S00 + [1.0, 2.0, 3.0], F)
+    np.testing.assert_allclose(X[25:], S01[25:] + [1.0, 2.0, 3.0], atol=1e-12)
+
+
+def test_duplicate_vertices_and_seams_are_fine():
+    """A seam: the grid cut along a column, with that column duplicated (as a UV split does)."""
+    P, F = grid_mesh(6, 5)
+    seam = np.arange(2 * 5, 3 * 5)  # column u = 2
+    dup = np.arange(len(P), len(P) + len(seam))
+    remap = np.arange(len(P))
+    remap[seam] = dup
+    P2 = np.vstack([P, P[seam]])
+    F2 = F.copy()
+    right = (P[F].mean(axis=1)[:, 0] > 2.0)  # triangles right of the seam use the duplicates
+    F2[right] = remap[F[right]]
+    rng = np.random.default_rng(1)
+    S01 = P2 + 0.05 * rng.standard_normal(P2.shape)
+    S01[dup] = S01[seam]
+    X = transfer(P2, S01, P2 * 1.3, F2)
+    assert np.isfinite(X).all()
+    np.testing.assert_allclose(X[dup], X[seam], atol=0.05)
+
+
+def _collapse(shape, face):
+    out = shape.copy()
+    out[face] = shape[face].mean(axis=0)  # three corners merged: a zero-area triangle
+    return out
+
+
+@pytest.mark.parametrize("method", ["lie", "sumner"])
+@pytest.mark.parametrize("where", ["source_rest", "target_rest", "both"])
+def test_zero_area_rest_triangle_gets_zero_weight(anny_low, method, where):
+    """A triangle without area at rest has no canonical frame: it must act exactly as if it were
+    not there (same result as the mesh without that face), with no NaN and no singular matrix."""
+    V = anny_low["verts"].astype(np.float64)
+    F = anny_low["faces"]
+    k = 100
+    S00, S01, T10 = V[0, 0], V[0, 2], V[1, 0]
+    if where in ("source_rest", "both"):
+        S00 = _collapse(S00, F[k])
+    if where in ("target_rest", "both"):
+        T10 = _collapse(T10, F[k])
+    X = transfer(S00, S01, T10, F, method=method)
+    without = transfer(S00, S01, T10, np.delete(F, k, axis=0), method=method)
+    assert np.isfinite(X).all()
+    np.testing.assert_allclose(X, without, atol=1e-9, rtol=0)
+
+
+@pytest.mark.parametrize("method", ["lie", "sumner"])
+def test_triangle_collapsed_by_the_pose_stays_local(anny_low, method):
+    """The Lie group cannot represent a collapse (det > 0): that triangle copies the source's edge
+    offsets. The result stays finite and close to the uncollapsed one."""
+    V = anny_low["verts"].astype(np.float64)
+    F = anny_low["faces"]
+    clean = transfer(V[0, 0], V[0, 2], V[1, 0], F, method=method)
+    X = transfer(V[0, 0], _collapse(V[0, 2], F[100]), V[1, 0], F, method=method)
+    assert np.isfinite(X).all()
+    diff = np.linalg.norm(metrics.rigid_align(X, clean) - clean, axis=1)
+    assert diff.mean() < 2e-3 and metrics.flipped_triangles(X, clean, F) <= 6
+
+
+def test_fully_degenerate_mesh_stays_finite():
+    P, F = grid_mesh(4, 4)
+    flat = np.zeros_like(P)  # every triangle has zero area
+    X = transfer(flat, flat + 1.0, flat, F)
+    np.testing.assert_allclose(X, flat + 1.0)  # every vertex is loose: it follows its offset
+
+
+def test_sliver_triangle_does_not_flip_neighbours(anny_full):
+    """The full body's smallest triangle has area ~1e-8 m^2; the transfer must not flip triangles
+    around it, whatever weighting is used."""
+    V = anny_full["verts"].astype(np.float64)
+    F = anny_full["faces"]
+    for weighting in ("area", "gradient", "uniform"):
+        X = Transfer(V[0, 0], V[2, 0], F, weighting=weighting)(V[0, 2])
+        assert metrics.flipped_triangles(X, V[2, 2], F) < 0.01 * len(F)
