@@ -367,6 +367,7 @@ class LIEDT_OT_transfer_pose(TransferOptions, bpy.types.Operator):
         if existing.type != "MESH":
             raise InputProblem(f"Output name '{explicit_name}' belongs to a {existing.type.lower()}"
                                " object, which Overwrite does not replace")
+        _check_editable(existing, "Output object")
         plan.replace = existing
 
     @staticmethod

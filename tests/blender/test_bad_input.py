@@ -229,3 +229,25 @@ def test_strength_out_of_range_from_a_script(scene, op):
     kwargs = POSE if op == "transfer_pose" else {"source_rest": "SrcRest", "target": "Target"}
     assert_cancelled(getattr(bpy.ops.liedt, op), "strength 5.0 is outside [-1, 2]", strength=5.0,
                      **kwargs)
+
+
+def test_linked_target_is_not_changed(scene, tmp_path):
+    target = bpy.data.objects["Target"]
+    target.name = "LibBody"
+    library_path = tmp_path / "library.blend"
+    bpy.data.libraries.write(str(library_path), {target})
+    target.name = "Target"
+    with bpy.data.libraries.load(str(library_path), link=True) as (_source, linked):
+        linked.objects = ["LibBody"]
+    linked_body = linked.objects[0]
+    assert linked_body.library is not None
+    bpy.context.scene.collection.objects.link(linked_body)
+    message = "Target 'LibBody' is linked from a library and cannot be changed"
+    assert_cancelled(bpy.ops.liedt.transfer_pose, message,
+                     **_replace(target="LibBody", output="SHAPE_KEY"))
+    assert_cancelled(bpy.ops.liedt.transfer_shape_keys, message, source_rest="SrcRest",
+                     target="LibBody")
+    # A new object is a local copy: allowed.
+    assert bpy.ops.liedt.transfer_pose(**_replace(target="LibBody"),
+                                       output_name="Local") == {"FINISHED"}
+    assert bpy.data.objects["Local"].library is None
