@@ -113,6 +113,7 @@ def main():
     mesh_object("target", verts[1], faces)
     rig(source, args.bones, args.frames)
 
+    load_before = os.getloadavg()[0]
     results = {"cold": [], "warm": []}
     with tempfile.TemporaryDirectory() as folder:
         path = os.path.join(folder, "bake.pc2")
@@ -120,15 +121,15 @@ def main():
             for _ in range(args.runs):
                 if mode == "cold":
                     mesh_io.clear_cache()
-                tic = time.perf_counter()
+                tic, cpu = time.perf_counter(), time.process_time()
                 result = bpy.ops.liedt.bake_animation(
                     source_pose="source", target="target", method=args.method,
                     frame_start=1, frame_end=args.frames, output=args.output, filepath=path,
                     replace=True, batch_size=args.batch_size,
                 )
-                wall = time.perf_counter() - tic
+                wall, cpu = time.perf_counter() - tic, time.process_time() - cpu
                 assert result == {"FINISHED"}, result
-                results[mode].append({**operators_bake.last_timings, "wall": wall})
+                results[mode].append({**operators_bake.last_timings, "wall": wall, "cpu": cpu})
         written = (f"PC2 {os.path.getsize(path) / 1e6:.1f} MB" if args.output == "PC2"
                    else f"{args.frames} shape keys")
     liedt_addon.unregister()
@@ -137,11 +138,14 @@ def main():
     print(f"bench_bake: {n} frames, {len(verts[0])} vertices, {len(faces)} triangles, "
           f"{args.bones}-bone armature, method {args.method}, batch {args.batch_size}, "
           f"{written}")
-    print(f"machine: {cpu_name()}, {os.cpu_count()} cores, {platform.system()} | bpy "
+    load_after = os.getloadavg()[0]
+    print(f"machine: {cpu_name()}, {os.cpu_count()} cores, {platform.system()}, load average "
+          f"{load_before:.1f} before / {load_after:.1f} after | bpy "
           f"{bpy.app.version_string}, numpy {np.__version__}, scipy {scipy.__version__} | "
           f"median of {args.runs} runs each")
     rows = (
         ("total (operator call)", "wall"),
+        ("  CPU time of this process", "cpu"),
         ("  prepare: checks, reads, factorise", "prepare"),
         ("  evaluate: frame_set + read", "evaluate"),
         ("  transfer: batched solves", "transfer"),

@@ -220,12 +220,20 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         target = job["target"]
         n = len(job["frames"])
         if job["output"] == 'PC2':
-            _set_up_mesh_cache(target, job["filepath_setting"], job["frames"][0],
-                               job["existing_modifier"])
+            cache = _set_up_mesh_cache(target, job["filepath_setting"], job["frames"][0],
+                                       job["existing_modifier"])
             self.report({'INFO'}, f"Baked {n} frames onto '{target.name}' into {job['path']}")
+            later = [m.name for m in target.modifiers if m != cache and m.show_viewport]
+            if later:
+                self.report({'WARNING'}, f"'{target.name}' also has the modifiers "
+                            f"{', '.join(later)}: playback is the bake passed through them")
         else:
             _write_frame_shape_keys(target, job["frames"], job["key_names"], baked, frame)
             self.report({'INFO'}, f"Baked {n} frames onto '{target.name}' as shape keys")
+            cache = _liedt_mesh_cache(target)
+            if cache is not None and cache.show_viewport:
+                self.report({'WARNING'}, f"'{target.name}' still has the modifier '{cache.name}' "
+                            "of an earlier PC2 bake, which overrides these shape keys")
         last_timings["output"] = time.perf_counter() - tic
         last_timings["total"] = time.perf_counter() - started
         return {'FINISHED'}

@@ -151,7 +151,8 @@ def test_rebake_replaces_only_when_asked(scene_setup, tmp_path):
     assert not (tmp_path / "other.pc2").exists()
 
 
-def test_liedt_modifier_goes_first_and_user_mesh_cache_is_left_alone(scene_setup, tmp_path):
+def test_liedt_modifier_goes_first_and_user_mesh_cache_is_left_alone(scene_setup, tmp_path,
+                                                                     capfd):
     target = scene_setup["target"]
     user_cache = target.modifiers.new("My Cache", "MESH_CACHE")
     user_cache.filepath = "/somewhere/else.pc2"
@@ -161,6 +162,7 @@ def test_liedt_modifier_goes_first_and_user_mesh_cache_is_left_alone(scene_setup
         frame_start=FIRST, frame_end=FIRST + 1, filepath=str(path),
     ) == {"FINISHED"}
     assert [m.name for m in target.modifiers][1:] == ["My Cache"]
+    assert "Warning: 'target' also has the modifiers My Cache" in capfd.readouterr().out
     assert target.modifiers[0].filepath == str(path)
     assert user_cache.filepath == "/somewhere/else.pc2"
 
