@@ -73,14 +73,16 @@ def scene(verts, faces):
 
 
 def timed(fn, repeats, setup=None):
-    times = []
+    """(wall times, process CPU times): CPU time is less disturbed by other load on the machine."""
+    wall, cpu = [], []
     for _ in range(repeats):
         if setup is not None:
             setup()
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - start)
-    return times
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return wall, cpu
 
 
 def quiet(fn):
@@ -103,6 +105,7 @@ def main():
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
 
+    load_before = f"{os.getloadavg()[0]:.2f}"
     data = np.load(REPO / "tests/data/anny_full_13718v.npz")
     verts, faces = data["verts"], data["faces"]
     source, target = scene(verts, faces)
@@ -175,12 +178,13 @@ def main():
 
     print(f"# Blender layer benchmark: {len(verts[0, 0])} vertices, {len(faces)} triangles")
     print(f"# machine: {machine()}")
-    print(f"# {args.repeats} repeats per row; times in seconds\n")
-    print(f"| {'scenario':<38} | median | min    | max    |")
-    print(f"|{'-' * 40}|--------|--------|--------|")
-    for name, times in rows:
+    print(f"# {args.repeats} repeats per row; times in seconds (wall clock unless CPU)")
+    print(f"# load average before/after: {load_before} / {os.getloadavg()[0]:.2f}\n")
+    print(f"| {'scenario':<38} | median | min    | max    | CPU median |")
+    print(f"|{'-' * 40}|--------|--------|--------|------------|")
+    for name, (times, cpu) in rows:
         print(f"| {name:<38} | {statistics.median(times):6.3f} | {min(times):6.3f} "
-              f"| {max(times):6.3f} |")
+              f"| {max(times):6.3f} | {statistics.median(cpu):10.3f} |")
     print(f"\n| {'phase of a cold 50-key run (lie)':<38} | median |")
     print(f"|{'-' * 40}|--------|")
     for name, seconds in phases:
