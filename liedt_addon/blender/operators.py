@@ -412,7 +412,8 @@ class LIEDT_OT_transfer_pose(TransferOptions, bpy.types.Operator):
         new_obj.data = mesh
         if mesh.shape_keys is not None:
             # The target's keys are rest-pose shapes; on the posed copy they would undo the pose.
-            new_obj.shape_key_clear()
+            # batch_remove frees the copied Key datablock (shape_key_clear leaves it orphaned).
+            bpy.data.batch_remove([mesh.shape_keys])
         mesh_io.write_positions(mesh, result)
         new_obj.name = plan.name
         mesh.name = new_obj.name

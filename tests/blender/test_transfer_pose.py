@@ -31,6 +31,8 @@ def test_new_object_equals_core(bodies, anny_low, method):
     before = {o.name: positions_of(o) for o in bodies}
     assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
                                        target="Target", method=method) == {"FINISHED"}
+    # Exactly one object and one mesh more, nothing else.
+    assert (len(bpy.data.objects), len(bpy.data.meshes), len(bpy.data.shape_keys)) == (4, 4, 0)
     result = bpy.data.objects["Target_SrcPose"]
     want = expected(anny_low, method=method.lower())
     np.testing.assert_allclose(positions_of(result), want, atol=ATOL, rtol=0)
@@ -107,6 +109,7 @@ def test_new_object_from_target_with_shape_keys_drops_them(bodies, anny_low):
     bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose", target="Target")
     new = bpy.data.objects["Target_SrcPose"]
     assert new.data.shape_keys is None
+    assert len(bpy.data.shape_keys) == 1  # no orphan copy of the target's keys left behind
     assert [k.name for k in target.data.shape_keys.key_blocks] == ["Basis", "Smile"]
     np.testing.assert_allclose(positions_of(new), expected(anny_low), atol=ATOL, rtol=0)
 
