@@ -2,17 +2,11 @@
 fresh factory scene with the add-on registered (for the command-line tests)."""
 
 import importlib.metadata
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
-DATA = REPO_ROOT / "tests" / "data"
-sys.path.insert(0, str(REPO_ROOT / "tools"))
-sys.path.insert(0, str(REPO_ROOT / "tests" / "blender"))  # shared bpy_helpers
+from packaging_helpers import DATA, REPO_ROOT
 
 # What the no-SciPy venv gets: the running bpy, its numpy and bpy's own dependencies, same versions.
 NO_SCIPY_PACKAGES = ("bpy", "numpy", "cython", "requests", "zstandard")
@@ -72,10 +66,3 @@ def anny_low():
 
     data = np.load(DATA / "anny_lowres_1229v.npz")
     return data["verts"].astype(np.float64), data["faces"]
-
-
-def clean_env(**extra):
-    """Environment for a child Python that must not see this checkout or this venv's packages."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "BLENDER_"))}
-    env.update(extra)
-    return env

@@ -50,6 +50,9 @@ def main(zip_path, data_path):
     check((repo_dir / EXTENSION_ID / "__init__.py").is_file(), f"not installed in {repo_dir}")
     check(ADDON_MODULE in bpy.context.preferences.addons, f"{ADDON_MODULE} is not enabled")
     check(hasattr(bpy.types, "LIEDT_OT_transfer_pose"), "liedt.transfer_pose is not registered")
+    cli = sys.modules.get(f"{ADDON_MODULE}.cli")
+    check(cli is not None and cli._cli_handle is not None,
+          "enabling the extension did not register `blender -c liedt` (cli.register_cli)")
 
     import scipy
     import scipy.sparse.linalg  # what the core's solver uses
@@ -95,6 +98,7 @@ def main(zip_path, data_path):
     check(result == {"FINISHED"}, f"package_uninstall returned {result}")
     check(ADDON_MODULE not in bpy.context.preferences.addons, "still enabled after uninstall")
     check(not hasattr(bpy.types, "LIEDT_OT_transfer_pose"), "operator still registered")
+    check(cli._cli_handle is None, "`blender -c liedt` still registered after uninstall")
     check(not (repo_dir / EXTENSION_ID).exists(), "extension folder left after uninstall")
     # Blender keeps its own bookkeeping (compatibility cache, repository index); nothing else may stay.
     new_files = files_under(user_resources) - before

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import build_extension
 import pytest
-from conftest import REPO_ROOT
+from packaging_helpers import REPO_ROOT
 
 PLATFORM_WHEEL_SUFFIX = {
     "linux-x64": "manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl",

@@ -335,3 +335,13 @@ def test_unexpected_failure_exits_1_with_traceback(addon, bodies, tmp_path, caps
     assert cli.main(pose_args(files, "b_rest", tmp_path / "out.obj")) == 1
     err = capsys.readouterr().err
     assert "Traceback" in err and "disk on fire" in err and "internal error" in err
+
+
+def test_addon_registration_adds_and_removes_the_command(addon):
+    import liedt_addon
+
+    assert cli._cli_handle is not None, (
+        "liedt_addon.register() must call cli.register_cli() so that `blender -c liedt` exists")
+    liedt_addon.unregister()
+    assert cli._cli_handle is None, "liedt_addon.unregister() must call cli.unregister_cli()"
+    liedt_addon.register()

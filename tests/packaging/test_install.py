@@ -4,7 +4,7 @@ uninstalls cleanly (the checks themselves run in install_check.py, in the no-Sci
 import subprocess
 import zipfile
 
-from conftest import DATA, clean_env
+from packaging_helpers import DATA, clean_env
 
 INSTALL_CHECK = __file__.replace("test_install.py", "install_check.py")
 
