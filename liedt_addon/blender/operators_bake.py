@@ -439,7 +439,8 @@ def _set_up_mesh_cache(target, filepath, first_frame, modifier):
     modifier.factor = 1.0
     modifier.forward_axis = 'POS_Y'
     modifier.up_axis = 'POS_Z'
-    modifier.flip_axis = (False, False, False)
+    # An enum set up to 4.x, three booleans in 5.0.
+    modifier.flip_axis = set() if isinstance(modifier.flip_axis, set) else (False, False, False)
     return modifier
 
 

@@ -137,8 +137,10 @@ def test_rebake_replaces_only_when_asked(scene_setup, tmp_path):
         bpy.ops.liedt.bake_animation(**kwargs, strength=0.5)
     assert path.read_bytes() == before
 
-    assert bpy.ops.liedt.bake_animation(**kwargs, strength=0.5, replace=True) == {"FINISHED"}
     target = bpy.data.objects["target"]
+    cache = target.modifiers[0]
+    cache.forward_axis, cache.frame_start, cache.factor = "NEG_X", 0.0, 0.3  # user fiddling
+    assert bpy.ops.liedt.bake_animation(**kwargs, strength=0.5, replace=True) == {"FINISHED"}
     assert [m.type for m in target.modifiers] == ["MESH_CACHE"]
     expected = expected_frames(scene_setup, [FIRST + 2], strength=0.5)
     bpy.context.scene.frame_set(FIRST + 2)
