@@ -380,11 +380,11 @@ class LIEDT_OT_transfer_pose(TransferOptions, bpy.types.Operator):
         existing = None if keys is None else keys.key_blocks.get(name)
         if existing is None:
             return
+        if not explicit_name and not overwrite:
+            return  # derived name: Blender makes it unique
         if existing == keys.reference_key:
             raise InputProblem(f"Output name '{name}' is the reference shape key of "
                                f"'{target.name}'; it cannot be replaced")
-        if not explicit_name and not overwrite:
-            return  # derived name: Blender makes it unique
         if not overwrite:
             raise InputProblem(f"Target '{target.name}' already has a shape key '{name}': choose "
                                "another output name or enable Overwrite")

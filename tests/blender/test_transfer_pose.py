@@ -301,3 +301,15 @@ def test_background_progress_lines(bodies, capfd):
     bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose", target="Target")
     out = capfd.readouterr().out
     assert "liedt: transfer pose: 0/2" in out and "liedt: transfer pose: 2/2" in out
+
+
+def test_derived_name_equal_to_the_reference_key_is_made_unique(bodies, anny_low):
+    """The source's own 'Basis' picked as the pose: identity transfer, key 'Basis.001'."""
+    rest, _pose, target = bodies
+    rest.shape_key_add(name="Basis")
+    target.shape_key_add(name="Basis")
+    bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_shape_key="Basis", target="Target",
+                                output="SHAPE_KEY")
+    blocks = target.data.shape_keys.key_blocks
+    assert [k.name for k in blocks] == ["Basis", "Basis.001"]
+    np.testing.assert_allclose(key_co(blocks["Basis.001"]), anny_low[0][1, 0], atol=ATOL, rtol=0)
