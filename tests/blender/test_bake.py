@@ -176,9 +176,15 @@ def test_relative_path_next_to_saved_blend_file(scene_setup, tmp_path):
         source_rest="source_rest", source_pose="source_anim", target="target",
         frame_start=FIRST, frame_end=FIRST + 2, filepath="//cache/../anim.pc2",
     ) == {"FINISHED"}
-    assert pc2.read_pc2_header(tmp_path / "anim.pc2").num_samples == 3
-    # The modifier keeps the relative path so the .blend and its cache can move together.
-    assert bpy.data.objects["target"].modifiers[0].filepath == "//cache/../anim.pc2"
+    samples, header = pc2.read_pc2(tmp_path / "anim.pc2")
+    assert header.num_samples == 3
+    # The modifier keeps the relative path so the .blend and its cache can move together...
+    target = bpy.data.objects["target"]
+    assert target.modifiers[0].filepath == "//cache/../anim.pc2"
+    # ...and Blender resolves it: the playback is the baked sample.
+    bpy.context.scene.frame_set(FIRST + 1)
+    np.testing.assert_allclose(evaluated_positions(target), samples[1], rtol=0, atol=ATOL)
+    assert np.abs(samples[1] - scene_setup["verts"][1]).max() > 1e-3
 
 
 def test_panel_pickers_and_own_rest_shape(scene_setup, tmp_path):
