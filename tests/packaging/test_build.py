@@ -44,7 +44,8 @@ def test_repository_manifest():
     manifest = tomllib.loads((REPO_ROOT / "blender_manifest.toml").read_text())
     assert manifest["id"] == "liedt"
     assert manifest["type"] == "add-on"
-    assert manifest["blender_version_min"] == "4.2.0"
+    # 4.2.0 installs the cp313 SciPy wheel into Python 3.11 (see the manifest's comment).
+    assert manifest["blender_version_min"] == "4.2.13"
     assert manifest["license"] == ["SPDX:GPL-3.0-or-later"]
     assert manifest["permissions"] == {"files": "Export point caches (PC2) and import meshes"}
     assert sorted(manifest["platforms"]) == sorted(PLATFORM_WHEEL_SUFFIX)
