@@ -345,3 +345,23 @@ def test_addon_registration_adds_and_removes_the_command(addon):
     liedt_addon.unregister()
     assert cli._cli_handle is None, "liedt_addon.unregister() must call cli.unregister_cli()"
     liedt_addon.register()
+
+
+def test_python_m_entry_point_runs_the_same_command(bodies, tmp_path):
+    """``python -m liedt_addon`` registers the add-on itself and passes the exit code through."""
+    import subprocess
+    import sys
+
+    from packaging_helpers import REPO_ROOT
+
+    verts, _faces, files = bodies
+    out = tmp_path / "out.obj"
+    ok = subprocess.run([sys.executable, "-m", "liedt_addon", *pose_args(files, "a_rest_copy", out)],
+                        cwd=REPO_ROOT, capture_output=True, text=True, timeout=120, check=False)
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    np.testing.assert_allclose(read_obj(out)[0], verts[0, 3], atol=OBJ_TOL)
+    bad = subprocess.run([sys.executable, "-m", "liedt_addon",
+                          *pose_args(files, "a_rest_copy", tmp_path / "o2.obj", "--strength", "9")],
+                         cwd=REPO_ROOT, capture_output=True, text=True, timeout=120, check=False)
+    assert bad.returncode == 2
+    assert "outside [-1, 2]" in bad.stderr.strip().splitlines()[-1]
