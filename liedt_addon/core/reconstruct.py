@@ -25,9 +25,13 @@ from .lie_group import edges
 
 WEIGHTINGS = ("gradient", "area", "uniform")
 
-# SuperLU's multi-RHS solve slows down per column past a few columns (measured on the 13.7k-vertex
-# body: 6 columns at a time ~1.1 ms/column, 96 at once ~5 ms/column), so solve in small blocks.
-SOLVE_COLUMNS = 6
+# SuperLU's multi-RHS solve slows down per column once the right-hand sides stop fitting in cache
+# (measured: 13.7k-vertex body, 6 columns at a time ~0.45 ms/column, 30 at once ~1.5-5 ms/column; a
+# 55k-vertex body, 3 columns ~4.4 ms/column, 6 ~7-14 ms/column), so solve in small blocks whose size
+# shrinks as the factor grows.
+def _solve_block(factor_nnz: int) -> int:
+    return 6 if factor_nnz < 1_000_000 else 3
+
 
 # Placement of a secondary component uses this many nearby vertices of larger components.
 NEIGHBOURHOOD_SIZE = 24
@@ -131,6 +135,7 @@ class LeastSquaresReconstruction:
             # The reduced Laplacian is symmetric positive definite: symmetric ordering, no pivoting.
             self._lu = splu(Lr, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                             options={"SymmetricMode": True})
+            self._block = _solve_block(self._lu.nnz)
 
     def solve(self, T4: np.ndarray) -> np.ndarray:
         """Vertices (V, 3, K) best matching target edges T4 (3, 2, N, K) (coordinate, edge,
@@ -143,8 +148,9 @@ class LeastSquaresReconstruction:
         if self._lu is not None:
             b = np.asfortranarray(rhs[self.solved])
             x = np.empty_like(b)
-            for c in range(0, b.shape[1], SOLVE_COLUMNS):
-                x[:, c:c + SOLVE_COLUMNS] = self._lu.solve(b[:, c:c + SOLVE_COLUMNS])
+            step = self._block
+            for c in range(0, b.shape[1], step):
+                x[:, c:c + step] = self._lu.solve(b[:, c:c + step])
             X[self.solved] = x
         return X.reshape(self.n_vertices, 3, K)
 

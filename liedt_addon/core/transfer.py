@@ -13,8 +13,8 @@ METHODS = ("lie", "sumner", "offset")
 _TRIANGLE_TRANSFERS = {"lie": LieTriangleTransfer, "sumner": SumnerTriangleTransfer}
 
 # Poses are processed in chunks of this many so that per-triangle temporaries stay bounded
-# (about 30 MB per pose-chunk for a 27k-triangle body); each chunk is one multi-RHS back-substitution.
-POSE_CHUNK = 32
+# (about 5 MB per array for a 27k-triangle body: large temporaries cost page faults); each chunk is one multi-RHS back-substitution.
+POSE_CHUNK = 8
 
 
 class Transfer:

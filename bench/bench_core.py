@@ -1,0 +1,146 @@
+"""Speed of the core engine: setup, one pose, a batch of 100 poses, peak memory.
+
+    .venv/bin/python bench/bench_core.py            # full table (a few minutes)
+    .venv/bin/python bench/bench_core.py --quick    # fewer repeats
+
+Meshes: the shared Anny body (13.7k vertices, 27k triangles, four components), and two synthetic
+closed tubes (a torus grid bent and twisted as the "pose") with 14k and 120k triangles. Each
+(method, mesh) case runs in a fresh subprocess so that its peak resident memory is its own.
+Times are medians of wall-clock repeats; the machine is printed with the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def torus(n_around: int, n_tube: int, R: float = 1.0, r: float = 0.3):
+    """Closed torus grid with 2 * n_around * n_tube triangles, plus a 'posed' copy (bend + twist)."""
+    u = np.linspace(0, 2 * np.pi, n_around, endpoint=False)[:, None]
+    v = np.linspace(0, 2 * np.pi, n_tube, endpoint=False)[None, :]
+    rr = r * (1 + 0.15 * np.sin(3 * u))  # uneven thickness: target and source differ in shape
+    P = np.stack([(R + rr * np.cos(v)) * np.cos(u), (R + rr * np.cos(v)) * np.sin(u),
+                  rr * np.sin(v) + 0 * u], -1).reshape(-1, 3)
+    i = np.arange(n_around)[:, None]
+    j = np.arange(n_tube)[None, :]
+    a = (i * n_tube + j).ravel()
+    b = (((i + 1) % n_around) * n_tube + j).ravel()
+    c = (((i + 1) % n_around) * n_tube + (j + 1) % n_tube).ravel()
+    d = (i * n_tube + (j + 1) % n_tube).ravel()
+    F = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return P, F
+
+
+def deform(P: np.ndarray, amount: float) -> np.ndarray:
+    """A smooth non-rigid 'pose': twist about z growing with x, and a bend."""
+    ang = amount * P[:, 0]
+    c, s = np.cos(ang), np.sin(ang)
+    Q = P.copy()
+    Q[:, 1], Q[:, 2] = c * P[:, 1] - s * P[:, 2], s * P[:, 1] + c * P[:, 2]
+    Q[:, 2] += 0.2 * amount * P[:, 0] ** 2
+    return Q
+
+
+def mesh_case(name: str):
+    if name == "body":
+        d = np.load(ROOT / "tests" / "data" / "anny_full_13718v.npz")
+        V = d["verts"].astype(np.float64)
+        return V[0, 0], V[1, 0], d["faces"], V[0, 1:]
+    n_around, n_tube = {"torus14k": (120, 59), "torus120k": (400, 150)}[name]
+    S00, F = torus(n_around, n_tube)
+    T10, _ = torus(n_around, n_tube, R=1.1, r=0.25)
+    poses = np.stack([deform(S00, a) for a in np.linspace(0.1, 0.8, 8)])
+    return S00, T10, F, poses
+
+
+def run_case(method: str, name: str, repeats: int) -> dict:
+    from liedt_addon.core import Transfer
+
+    S00, T10, F, poses = mesh_case(name)
+    base_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    setup = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        t = Transfer(S00, T10, F, method=method)
+        setup.append(time.perf_counter() - t0)
+    t(poses[0])  # warm caches once
+    single = []
+    for k in range(max(10, 4 * repeats)):
+        t0 = time.perf_counter()
+        t(poses[k % len(poses)])
+        single.append(time.perf_counter() - t0)
+    batch100 = np.concatenate([poses] * 13)[:100]
+    batch = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        t(batch100)
+        batch.append(time.perf_counter() - t0)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {
+        "method": method, "mesh": name, "vertices": len(S00), "triangles": len(F),
+        "setup_s": float(np.median(setup)), "pose_ms": 1e3 * float(np.median(single)),
+        "batch100_s": float(np.median(batch)), "peak_mib": peak / 1024.0,
+        "above_data_mib": (peak - base_rss) / 1024.0,
+    }
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import scipy
+
+    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+            f"numpy {np.__version__}, scipy {scipy.__version__}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="fewer repeats")
+    ap.add_argument("--case", nargs=3, metavar=("METHOD", "MESH", "REPEATS"), help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.case:
+        method, name, repeats = args.case
+        print(json.dumps(run_case(method, name, int(repeats))))
+        return 0
+    repeats = 3 if args.quick else 7
+    rows = []
+    for name in ("body", "torus14k", "torus120k"):
+        for method in ("lie", "sumner", "offset"):
+            out = subprocess.run([sys.executable, __file__, "--case", method, name, str(repeats)],
+                                 capture_output=True, text=True, check=True)
+            rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+            r = rows[-1]
+            print(f"  measured {method:6s} {name:9s} pose {r['pose_ms']:.2f} ms", file=sys.stderr)
+    print(f"Machine: {machine()}")
+    print(f"Medians of {repeats} setups, {max(10, 4 * repeats)} single poses, {repeats} batches.\n")
+    print("| mesh | vertices | triangles | method | setup | per pose | 100 poses | peak RSS "
+          "(above data) |")
+    print("|---|---:|---:|---|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['mesh']} | {r['vertices']} | {r['triangles']} | {r['method']} | "
+              f"{1e3 * r['setup_s']:.0f} ms | {r['pose_ms']:.1f} ms | {r['batch100_s']:.2f} s | "
+              f"{r['peak_mib']:.0f} MiB ({r['above_data_mib']:.0f}) |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
