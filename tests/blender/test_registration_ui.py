@@ -236,7 +236,13 @@ def test_background_script(tmp_path):
                                            output="SHAPE_KEY", output_name="p2") == {{"FINISHED"}}
         key = bpy.data.objects["B"].data.shape_keys.key_blocks["p2"]
         np.save({str(out)!r}, np.array([p.co[:] for p in key.data]))
-        print("SCRIPT-DONE")
+        liedt_addon.unregister()
+        print("SCRIPT-DONE", flush=True)
+        if bpy.app.version < (5, 0, 0):
+            # The bpy 4.2 module segfaults at interpreter exit once a property with a Python
+            # callback (the pickers' poll) was registered; the script itself has finished here.
+            import os
+            os._exit(0)
     """))
     env = dict(os.environ, PYTHONPATH=str(REPO))
     run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env,
