@@ -365,3 +365,66 @@ def test_python_m_entry_point_runs_the_same_command(bodies, tmp_path):
                          cwd=REPO_ROOT, capture_output=True, text=True, timeout=120, check=False)
     assert bad.returncode == 2
     assert "outside [-1, 2]" in bad.stderr.strip().splitlines()[-1]
+
+
+def test_mask_reaches_the_operator(addon, anny_low, tmp_path):
+    """A mask group of weight 0 everywhere cancels the deformation (the target stays at rest);
+    weight 1 everywhere gives the unmasked result."""
+    verts, faces = anny_low
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    for name, positions in (("A", verts[0, 0]), ("A_pose", verts[0, 3]), ("B", verts[1, 0])):
+        build_mesh_object(name, positions, faces)
+    everything = list(range(len(verts[1, 0])))
+    target = bpy.data.objects["B"]
+    target.vertex_groups.new(name="none").add(everything, 0.0, "REPLACE")
+    target.vertex_groups.new(name="all").add(everything, 1.0, "REPLACE")
+    scene = str(tmp_path / "mask.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=scene)
+
+    def pose(*extra):
+        out = tmp_path / f"out{len(os.listdir(tmp_path))}.obj"
+        argv = ["pose", "--blend", scene, "--source-rest", "A", "--source-pose", "A_pose",
+                "--target", "B", "--output", str(out), *extra]
+        assert cli.main(argv) == 0
+        return read_obj(out)[0]
+
+    unmasked, masked_none, masked_all = pose(), pose("--mask", "none"), pose("--mask", "all")
+    # OBJ export turns Blender's Z-up into Y-up: (x, y, z) -> (x, z, -y).
+    rest_in_obj = verts[1, 0][:, [0, 2, 1]] * [1, 1, -1]
+    np.testing.assert_allclose(masked_none, rest_in_obj, atol=5 * OBJ_TOL)
+    np.testing.assert_allclose(masked_all, unmasked, atol=OBJ_TOL)
+    assert np.abs(unmasked - rest_in_obj).max() > 0.05  # the pose itself moves the body
+
+
+def test_gltf_shape_keys_in_and_out(addon, anny_low, tmp_path):
+    """Morph targets read with Blender's glTF importer, transferred, written and read back; the
+    exporter may reorder vertices, so keys are compared through the basis vertex mapping."""
+    from scipy.spatial import cKDTree
+
+    verts, faces = anny_low
+    files = {}
+    for name, keys in (("face", {"reach": 3, "crouch": 5}), ("other", {})):
+        bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+        obj = build_mesh_object(name, verts[0, 0], faces)
+        obj.data.shade_smooth()
+        if keys:
+            obj.shape_key_add(name="Basis", from_mix=False)
+        for key_name, pose in keys.items():
+            key = obj.shape_key_add(name=key_name, from_mix=False)
+            for point, co in zip(key.data, verts[0, pose]):
+                point.co = co
+        obj.select_set(True)
+        files[name] = str(tmp_path / f"{name}.glb")
+        bpy.ops.export_scene.gltf(filepath=files[name], use_selection=True, export_format="GLB")
+    out = str(tmp_path / "out.glb")
+    argv = ["shape-keys", "--source", files["face"], "--target", files["other"], "--output", out]
+    assert cli.main(argv) == 0
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    bpy.ops.import_scene.gltf(filepath=out)
+    (obj,) = [o for o in bpy.data.objects if o.type == "MESH"]
+    blocks = obj.data.shape_keys.key_blocks
+    assert [kb.name for kb in blocks][1:] == ["reach", "crouch"]
+    distance, index = cKDTree(verts[0, 0]).query(key_co(blocks[0]))
+    assert distance.max() < FLOAT32_TOL
+    np.testing.assert_allclose(key_co(blocks["reach"]), verts[0, 3][index], atol=FLOAT32_TOL)
+    np.testing.assert_allclose(key_co(blocks["crouch"]), verts[0, 5][index], atol=FLOAT32_TOL)
