@@ -11,8 +11,23 @@ $(VENV)/.installed: requirements.txt
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	touch $@
 
-test: $(VENV)/.installed
+# Numpy 2 line (Blender 5.1+ runs Python 3.13 with numpy 2.x): the core tests on Python 3.13 when this
+# machine has it, else on $(PYTHON) with numpy 2.
+PYTHON313 ?= $(firstword $(shell command -v python3.13 2>/dev/null) $(wildcard /root/.pyenv/versions/3.13*/bin/python3.13) $(PYTHON))
+VENV313   ?= .venv-py313
+PY313      = $(VENV313)/bin/python
+
+$(VENV313)/.installed: requirements-py313.txt
+	$(PYTHON313) -m venv $(VENV313)
+	$(PY313) -m pip install --quiet --disable-pip-version-check -r requirements-py313.txt
+	touch $@
+
+# Everything on bpy 5.0 (Python 3.11, numpy 1.26), the core on numpy 2, the Blender layer and the
+# packaging on the oldest supported Blender (bpy 4.2 LTS).
+test: $(VENV)/.installed $(VENV313)/.installed $(VENV42)/.installed
 	$(PY) -m pytest -q
+	$(PY313) -m pytest -q -p no:cacheprovider tests/core
+	$(MAKE) --no-print-directory test-bpy42
 
 lint: $(VENV)/.installed
 	$(PY) -m ruff check liedt_addon tests bench
