@@ -3,6 +3,8 @@
 PYTHON ?= python3.11
 VENV   ?= .venv
 PY      = $(VENV)/bin/python
+VENV42 ?= .venv-bpy42
+PY42    = $(VENV42)/bin/python
 
 .PHONY: test demo lint bench clean
 
@@ -40,8 +42,6 @@ clean:
 
 # --- packaging (tools/build_extension.py) and the oldest supported Blender (4.2 LTS) ---------------
 .PHONY: extension test-bpy42
-VENV42 ?= .venv-bpy42
-PY42    = $(VENV42)/bin/python
 
 # Extension zips for every platform: dist/liedt-<version>-<platform>.zip (SciPy wheels cached in
 # wheels_cache/).

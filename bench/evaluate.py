@@ -28,6 +28,8 @@ import numpy as np
 from liedt_addon.blender import render
 from liedt_addon.core import Transfer, metrics, transfer
 
+# Timings depend on what else runs: the 1-minute load average at start goes into the report.
+_START_LOAD = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
 CORE_METHODS = ("lie", "sumner", "offset")
 BUILTIN_MODES = ("OFFSET", "RELATIVE_FACE", "RELATIVE_EDGE")
 LABELS = {
@@ -209,6 +211,11 @@ def run_protocol(verts, faces, subjects, poses, figure_pair, log):
 
 # -- report ----------------------------------------------------------------------------------
 
+def standard_poses(poses, rest=0):
+    """The README's "every other pose" from p = rest: q = rest + 2, rest + 4, ..."""
+    return [q for q in poses if q != rest and (q - rest) % 2 == 0]
+
+
 def summarise(recs):
     pooled = np.concatenate([r["per_vertex"] for r in recs])
     return {
@@ -234,14 +241,19 @@ def machine_description():
                     break
     except OSError:
         pass
-    return (f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; "
+    return (f"{cpu}, {os.cpu_count()} cores (1-minute load average {_START_LOAD:.1f} at start), "
+            f"{platform.system()} {platform.release()}; "
             f"Python {platform.python_version()}, numpy {np.__version__}, bpy "
             f"{bpy.app.version_string}")
 
 
 def write_report(path, records, timing, names, pose_names, subjects, poses, n_vertices,
                  n_faces, figures, args, render_info, driver_check):
-    summaries = {m: summarise(r) for m, r in records.items()}
+    standard = standard_poses(poses)
+    summaries = {m: summarise([r for r in recs if r["pose"] in standard])
+                 for m, recs in records.items()}
+    summaries_all = {m: summarise(recs) for m, recs in records.items()}
+    n_pairs = len(subjects) * (len(subjects) - 1)
     lines = [
         "# Accuracy: liedt against Sumner and Blender's built-in transfer",
         "",
@@ -249,33 +261,46 @@ def write_report(path, records, timing, names, pose_names, subjects, poses, n_ve
         + "; do not edit by hand.",
         "",
         (f"Data: Anny bodies (CC0, `{os.path.relpath(args.data, ROOT)}`), {n_vertices} vertices, "
-        f"{n_faces} triangles, four closed components. Protocol: p = p00_rest, every ordered pair "
-        f"of distinct subjects ({len(subjects)} subjects: {len(subjects) * (len(subjects) - 1)} "
-        f"pairs), poses {', '.join(pose_names[q] for q in poses)}: "
-        f"**{len(records['lie'])} transfers per method**. Ground truth: the target subject "
-        "posed with the same skinning parameters."),
+         f"{n_faces} triangles, four closed components; {len(subjects)} subjects, so "
+         f"{n_pairs} ordered pairs of distinct subjects. For a pair (A, B) and a pose q, "
+         "(A_p00 -> A_q) is transferred onto B_p00 and compared with B_q, the target subject "
+         "posed with the same skinning parameters."),
+        "",
+        (f"**Standard protocol** (tests/data/README.md): p = p00_rest and every other pose, "
+         f"q = {', '.join(pose_names[q] for q in standard)}: {n_pairs * len(standard)} "
+         "transfers per method. \"every other pose\" is read as alternate poses; with that "
+         "reading the offset baseline lands near the README's reference figure (about 45 mm), "
+         "with all eight poses it does not. The second table and the per-pose tables cover all "
+         f"{len(poses)} poses ({n_pairs * len(poses)} transfers per method)."),
         "",
         f"Machine: {machine_description()}.",
         "",
         "## Summary",
         "",
         ("Per-vertex error after rigid (Kabsch) alignment of each result to its ground truth, "
-        "pooled over all vertices of all transfers. Paper error: the normalised error of "
-        "Shabayek et al. 2018 (`metrics.paper_error`), mean over transfers. Normal angle: mean "
-        "angle between result and ground-truth triangle normals. Flipped: triangles whose "
-        "orientation flips against the ground truth, total over all transfers (largest in one "
-        "transfer). Time: median wall time of one transfer (core: one-shot `transfer()` "
-        "including factorisation; Blender: the operator call)."),
+         "pooled over all vertices of all transfers. Paper error: the normalised error of "
+         "Shabayek et al. 2018 (`metrics.paper_error`), mean over transfers. Normal angle: mean "
+         "angle between result and ground-truth triangle normals. Flipped: triangles whose "
+         "orientation flips against the ground truth, total over all transfers (largest in one "
+         "transfer). Time: median wall time of one transfer (core: one-shot `transfer()` "
+         "including factorisation; Blender: the operator call, pure Python)."),
         "",
+    ]
+    header = [
         ("| method | mean (mm) | median (mm) | max (mm) | paper error | normal angle (deg) "
-        "| flipped total (max) | time per transfer (ms) |"),
+         "| flipped total (max) | time per transfer (ms) |"),
         "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for m, s in summaries.items():
-        lines.append(
-            f"| {LABELS[m]} | {s['mean']:.2f} | {s['median']:.2f} | {s['max']:.1f} | "
-            f"{s['paper']:.4g} | {s['normal']:.2f} | {s['flipped_total']} ({s['flipped_max']}) "
-            f"| {s['seconds'] * 1e3:.0f} |")
+    for title, table in ((f"Standard protocol ({', '.join(pose_names[q] for q in standard)}):",
+                          summaries),
+                         (f"All {len(poses)} poses:", summaries_all)):
+        lines += [title, "", *header]
+        for m, s in table.items():
+            lines.append(
+                f"| {LABELS[m]} | {s['mean']:.2f} | {s['median']:.2f} | {s['max']:.1f} | "
+                f"{s['paper']:.4g} | {s['normal']:.2f} | {s['flipped_total']} "
+                f"({s['flipped_max']}) | {s['seconds'] * 1e3:.0f} |")
+        lines.append("")
     lines += [
         "",
         ("Core methods with a prepared `Transfer` (factorised once per subject pair, then reused "
@@ -338,11 +363,11 @@ def pose_label(name):
 
 
 def render_grid(path, rows, faces, pose_names, poses, style, resolution, error_range=None,
-                matcap="ceramic_lightbulb.exr"):
+                matcap="ceramic_lightbulb.exr", engine="BLENDER_WORKBENCH"):
     """rows: list of (label, {q: verts}, {q: per-vertex error m} or None)."""
     shapes = [[row[1][q] for q in poses] for row in rows]
     layout = render.grid_layout(shapes, yaw_deg=20.0)
-    scene = render.new_render_scene("liedt_eval_grid", resolution=resolution)
+    scene = render.new_render_scene("liedt_eval_grid", engine=engine, resolution=resolution)
     try:
         render.set_shading(scene, style, matcap=matcap)
         for r, (label, _, errors) in enumerate(rows):
@@ -371,7 +396,7 @@ def render_grid(path, rows, faces, pose_names, poses, style, resolution, error_r
                                  label="error", unit=" mm",
                                  text_size=text)
             hi[0] = bar_x + 0.7
-        render.frame_camera(scene, lo, hi, margin=0.02)
+        render.frame_camera(scene, lo, hi, margin=0.02, pixel_width=resolution[0])
         return render.render_to_file(scene, path)
     finally:
         render.remove_render_scene(scene)
@@ -412,7 +437,7 @@ def make_figures(out_dir, verts, faces, records, figure, figure_pair, summaries,
     rows += [(ROW_LABELS[m], {q: figure[m][q][0] for q in poses},
               {q: figure[m][q][1] for q in poses}) for m in row_methods]
     scale = 0.5 if quick else 1.0
-    grid_res = (int(scale * (380 * len(poses) + 700)), int(scale * 2000))
+    grid_res = (int(scale * (330 * len(poses) + 500)), 1)  # height follows the layout
     # The colour range follows the two per-triangle methods so their differences are visible;
     # larger errors (the built-in modes) saturate at the top colour.
     liedt_errors = np.concatenate([figure[m][q][1] for m in ("lie", "sumner") for q in poses])
@@ -423,6 +448,11 @@ def make_figures(out_dir, verts, faces, records, figure, figure_pair, summaries,
     times["grid_error"] = render_grid(os.path.join(fig_dir, "grid_error.png"), rows, faces,
                                       pose_names, poses, "matcap", grid_res,
                                       error_range=error_range, matcap="pearl.exr")
+    detail_poses = [q for q in (4, 8) if q in poses]  # squat and sit bend the most
+    if detail_poses:
+        times["grid_detail"] = render_grid(os.path.join(fig_dir, "grid_detail.png"), rows, faces,
+                                           pose_names, detail_poses, "matcap",
+                                           (int(1700 * scale), 1))
     times["error_per_pose"] = render_chart(os.path.join(fig_dir, "error_per_pose.png"),
                                            records,
                                            pose_names, poses,
@@ -431,18 +461,40 @@ def make_figures(out_dir, verts, faces, records, figure, figure_pair, summaries,
         log(f"  rendered {name}.png in {sec:.1f} s")
     pair = f"{names[a]} -> {names[b]}"
     figures = [
-        ((f"Transfers from {pair} (columns: poses; rows: ground truth, Lie, Sumner, best "
-         f"Blender built-in mode), reflective matcap so that normal errors show as kinks in "
-         "the highlights."), "figures/grid_shaded.png"),
+        ((f"Transfers from {pair} (columns: poses; rows: ground truth, liedt Lie, liedt Sumner, "
+         "Blender's Transfer Shape Key in Offset and Relative Face modes), reflective matcap so "
+         "that normal errors show as kinks and noise in the highlights."),
+         "figures/grid_shaded.png"),
         ((f"The same transfers coloured by per-vertex error after rigid alignment, 0 to "
           f"{error_range:g} mm (99th percentile of the Lie and Sumner errors shown; larger "
           "errors saturate at the top colour)."), "figures/grid_error.png"),
         ("Mean error per pose and method over all subject pairs.", "figures/error_per_pose.png"),
     ]
+    if detail_poses:
+        figures.insert(1, (
+            "Detail of the shaded grid: " + " and ".join(pose_label(pose_names[q])
+                                                          for q in detail_poses) + ".",
+            "figures/grid_detail.png"))
     info = ("Rendered headless with bpy " + bpy.app.version_string + ", engine "
             "BLENDER_WORKBENCH (software OpenGL, no GPU): "
             + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()) + ".")
     return figures, info
+
+
+def compare_engines(verts, faces, subjects, poses, pose_names, out_dir, log):
+    """Render the ground-truth row of the grid with every engine bpy offers here; print seconds."""
+    rows = [("ground truth", {q: verts[subjects[0], q] for q in poses}, None)]
+    resolution = (330 * len(poses) + 500, 1)  # height follows the layout
+    log(f"{'engine':20s} {'seconds':>8s}  (one row of {len(poses)} bodies, {resolution[0]} px "
+        f"wide, {machine_description()})")
+    for engine in ("BLENDER_WORKBENCH", "CYCLES", "BLENDER_EEVEE"):
+        path = os.path.join(out_dir, f"engine_{engine.lower()}.png")
+        try:
+            seconds = render_grid(path, rows, faces, pose_names, poses, "matcap", resolution,
+                                  engine=engine)
+            log(f"{engine:20s} {seconds:8.1f}  {os.path.relpath(path, ROOT)}")
+        except RuntimeError as err:  # an engine that fails here is the measurement
+            log(f"{engine:20s} {'failed':>8s}  {err}")
 
 
 def main(argv=None):
@@ -455,6 +507,8 @@ def main(argv=None):
                         help="output folder for results.md and figures/ (default docs/, or "
                         "out/quick/ with --quick)")
     parser.add_argument("--no-figures", action="store_true")
+    parser.add_argument("--compare-engines", action="store_true",
+                        help="only time one figure row in Workbench, Cycles (CPU) and EEVEE")
     parser.add_argument("--figure-pair", type=int, nargs=2, default=(0, 2), metavar=("A", "B"),
                         help="subject indices shown in the figures (default 0 -> 2)")
     args = parser.parse_args(argv)
@@ -468,7 +522,7 @@ def main(argv=None):
     verts, faces = data["verts"], data["faces"]
     names, pose_names = [str(s) for s in data["subjects"]], [str(p) for p in data["poses"]]
     if args.quick:
-        subjects, poses = [0, 1, 2], [1, 4, 8]
+        subjects, poses = [0, 1, 2], [1, 4, 8]  # 4 and 8 are standard-protocol poses
     else:
         subjects, poses = list(range(len(names))), list(range(1, len(pose_names)))
     figure_pair = tuple(args.figure_pair)
@@ -477,6 +531,10 @@ def main(argv=None):
         parser.error(f"--figure-pair must be two distinct subjects of {subjects}")
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
+    if args.compare_engines:
+        compare_engines(verts, faces, subjects, poses, pose_names,
+                        os.path.join(ROOT, "out", "engines"), log)
+        return 0
     log(f"{machine_description()}")
     driver_check = check_builtin_driver(verts[0, 0].astype(np.float64),
                                         verts[0, 1:].astype(np.float64), faces)
@@ -486,7 +544,9 @@ def main(argv=None):
     records, figure, timing = run_protocol(verts, faces, subjects, poses, figure_pair, log)
     log(f"protocol done in {time.perf_counter() - start:.0f} s")
     figures, render_info = [], ""
-    summaries = {m: summarise(r) for m, r in records.items()}
+    standard = standard_poses(poses)
+    summaries = {m: summarise([r for r in recs if r["pose"] in standard])
+                 for m, recs in records.items()}
     if not args.no_figures:
         figures, render_info = make_figures(out_dir, verts, faces, records, figure, figure_pair,
                                             summaries, names, pose_names, poses, args.quick, log)
@@ -494,6 +554,8 @@ def main(argv=None):
                  subjects, poses, verts.shape[2], len(faces), figures, args, render_info,
                  driver_check)
     log("")
+    log(f"standard protocol, poses {standard}, {summaries['lie']['n']} transfers per method; "
+        "errors in mm")
     log(f"{'method':44s} {'mean':>7s} {'median':>7s} {'max':>7s} {'paper':>8s} {'normal':>7s} "
         f"{'flip':>5s} {'ms':>6s}")
     for m, s in summaries.items():

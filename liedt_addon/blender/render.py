@@ -73,16 +73,22 @@ def new_render_scene(name="liedt_render", engine="BLENDER_WORKBENCH", resolution
     scene.world = world
     if engine == "BLENDER_WORKBENCH":
         scene.display.render_aa = "8"
-    elif engine == "CYCLES":
-        scene.cycles.device = "CPU"
-        scene.cycles.samples = 32
-        scene.cycles.use_denoising = True
+    else:
+        if engine == "CYCLES":
+            scene.cycles.device = "CPU"
+            scene.cycles.samples = 32
+            scene.cycles.use_denoising = True
         world.use_nodes = True
         bg = world.node_tree.nodes.get("Background")
         if bg is not None:
             bg.inputs["Color"].default_value = (*background, 1.0)
-            bg.inputs["Strength"].default_value = 0.6
+            bg.inputs["Strength"].default_value = 1.0
     return scene
+
+
+def _uses_materials(scene):
+    """Cycles and EEVEE shade with node materials and lights; Workbench with set_shading."""
+    return scene.render.engine != "BLENDER_WORKBENCH"
 
 
 def set_shading(scene, style="matcap", matcap="check_rim_light.exr", single_color=(0.8, 0.8, 0.8)):
@@ -144,7 +150,7 @@ def add_mesh(scene, name, verts, faces, location=(0.0, 0.0, 0.0), colors=None,
     obj = _tag(bpy.data.objects.new(name, mesh), scene.name)
     obj.location = location
     scene.collection.objects.link(obj)
-    if scene.render.engine == "CYCLES":
+    if _uses_materials(scene):
         mesh.materials.append(_cycles_material(scene, name + "_mat", glossy))
     return obj
 
@@ -183,7 +189,7 @@ def add_text(scene, text, location, size=0.1, color=(0.05, 0.05, 0.05), align="C
     obj.location = location
     obj.rotation_euler = (math.pi / 2, 0.0, 0.0)  # text plane XY -> XZ, facing -Y
     scene.collection.objects.link(obj)
-    if scene.render.engine == "CYCLES":
+    if _uses_materials(scene):
         mesh.materials.append(_emission_material(scene, color))
     return obj
 
@@ -218,7 +224,7 @@ def add_color_bar(scene, vmin, vmax, origin, width, height, label="", n_ticks=5,
     # Face the camera: the strip lies in the XZ plane with normal -Y.
     bar = add_mesh(scene, "liedt_color_bar", verts, quads, location=origin,
                    colors=error_colors(values, vmin, vmax), smooth=False, glossy=False)
-    if scene.render.engine == "CYCLES":
+    if _uses_materials(scene):
         bar.data.materials.clear()
         bar.data.materials.append(_emission_material(scene, (1.0, 1.0, 1.0)))
     size = text_size if text_size is not None else height / 14
@@ -300,7 +306,7 @@ def add_rectangles(scene, name, rects, colors, depth=0.0):
     rgba = np.hstack([np.repeat(colors, 4, axis=0), np.ones((4 * len(rects), 1), np.float32)])
     obj = add_mesh(scene, name, corners.reshape(-1, 3), quads, colors=rgba, smooth=False,
                    glossy=False)
-    if scene.render.engine == "CYCLES":
+    if _uses_materials(scene):
         obj.data.materials.clear()
         obj.data.materials.append(_emission_material(scene, (1.0, 1.0, 1.0)))
     return obj
@@ -372,14 +378,21 @@ def add_bar_chart(scene, categories, series, colors, y_label="", y_max=None, n_t
     return ((min(legend_x, -4.0 * text), -4.5 * text), (width, height + 3.0 * text))
 
 
-def frame_camera(scene, bounds_min, bounds_max, margin=0.03):
-    """Orthographic camera on -Y looking at +Y, fitted to the XZ box [bounds_min, bounds_max]."""
+def frame_camera(scene, bounds_min, bounds_max, margin=0.03, pixel_width=None):
+    """Orthographic camera on -Y looking at +Y, fitted to the XZ box [bounds_min, bounds_max].
+
+    With ``pixel_width`` the render resolution becomes that wide and as tall as the box's aspect
+    needs, so no image area is wasted; otherwise the box is fitted inside the set resolution.
+    """
     cam_data = _tag(bpy.data.cameras.new("liedt_camera"), scene.name)
     cam_data.type = "ORTHO"
     cam = _tag(bpy.data.objects.new("liedt_camera", cam_data), scene.name)
     scene.collection.objects.link(cam)
     (x0, z0), (x1, z1) = bounds_min, bounds_max
     w, h = (x1 - x0) * (1 + 2 * margin), (z1 - z0) * (1 + 2 * margin)
+    if pixel_width is not None:
+        scene.render.resolution_x = int(pixel_width)
+        scene.render.resolution_y = max(1, round(pixel_width * h / w))
     aspect = scene.render.resolution_x / scene.render.resolution_y
     # Ortho scale spans the larger image side.
     cam_data.ortho_scale = max(w, h * aspect) if aspect >= 1 else max(w / aspect, h)
@@ -388,15 +401,15 @@ def frame_camera(scene, bounds_min, bounds_max, margin=0.03):
     cam.location = (0.5 * (x0 + x1), -20.0, 0.5 * (z0 + z1))
     cam.rotation_euler = (math.pi / 2, 0.0, 0.0)
     scene.camera = cam
-    if scene.render.engine == "CYCLES":
+    if _uses_materials(scene):
         _add_cycles_lights(scene, cam.location)
     return cam
 
 
 def _add_cycles_lights(scene, target):
     # Key, fill and rim area lights: highlights move with the surface normal, so dents show.
-    for name, offset, energy in (("key", (-4, -6, 4), 1500.0), ("fill", (5, -5, 1), 500.0),
-                                 ("rim", (0, 6, 5), 800.0)):
+    for name, offset, energy in (("key", (-4, -6, 4), 250.0), ("fill", (5, -5, 1), 80.0),
+                                 ("rim", (0, 6, 5), 150.0)):
         light = _tag(bpy.data.lights.new("liedt_" + name, "AREA"), scene.name)
         light.energy = energy
         light.size = 3.0
