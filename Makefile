@@ -15,7 +15,7 @@ $(VENV)/.installed: requirements.txt
 
 # Numpy 2 line (Blender 5.1+ runs Python 3.13 with numpy 2.x): the core tests on Python 3.13 when this
 # machine has it, else on $(PYTHON) with numpy 2.
-PYTHON313 ?= $(firstword $(shell command -v python3.13 2>/dev/null) $(wildcard /root/.pyenv/versions/3.13*/bin/python3.13) $(PYTHON))
+PYTHON313 ?= $(firstword $(shell python3.13 -c 'import sys; print(sys.executable)' 2>/dev/null) $(wildcard /root/.pyenv/versions/3.13*/bin/python3.13) $(PYTHON))
 VENV313   ?= .venv-py313
 PY313      = $(VENV313)/bin/python
 
