@@ -3,11 +3,15 @@
 The energy is sum_k tr((E_k(x) - T_k) M_k (E_k(x) - T_k)^T) over triangles k, where E_k(x) is the
 3x2 edge matrix of triangle k in the unknown mesh, T_k its target edges and M_k a 2x2 weight that
 depends only on the target rest triangle:
-- ``"gradient"`` (default): M_k = area_k (G_k)^-1 with G_k the rest edge Gram matrix. This is the
-  area-weighted deformation-gradient energy of Sumner & Popovic / Botsch et al.; the normal matrix
-  is the cotangent Laplacian, and slivers contribute in proportion to their (tiny) area.
-- ``"area"``: the residuals of all three edges, weighted by area_k / mean area.
+- ``"area"`` (default): the residuals of all three edges (e1, e2, e2 - e1, so the energy does not
+  depend on which corner is v0), weighted by area_k / mean area. Slivers get almost no weight.
+- ``"gradient"``: M_k = area_k (G_k)^-1 with G_k the rest edge Gram matrix, the area-weighted
+  deformation-gradient energy of Sumner & Popovic / Botsch et al. (normal matrix = cotangent
+  Laplacian).
 - ``"uniform"``: the residuals of all three edges, unweighted (what several public ports do).
+Measured on the Anny protocol (bench/weighting.py, 160 transfers): mean per-vertex error lie / sumner
+9.16 / 8.34 mm with "area", 9.89 / 8.98 with "gradient", 9.34 / 8.49 with "uniform"; "gradient" has
+the lowest normal error (1.08 vs 1.20 degrees for lie). Vertex accuracy decides the default.
 The normal matrix is a graph Laplacian, singular once per connected component: one anchor vertex per
 component is held at the origin and the component is translated afterwards (``ComponentPlacement``).
 """
@@ -55,8 +59,7 @@ def edge_weights(rest: np.ndarray, faces: np.ndarray, weighting: str, mask: np.n
         M[:, 0, 0], M[:, 0, 1], M[:, 1, 1] = g22 * scale, -g12 * scale, g11 * scale
         M[:, 1, 0] = M[:, 0, 1]
     else:
-        # All three edges e1, e2, e2 - e1: |a|^2 + |b|^2 + |b - a|^2 = tr(D [[2, -1], [-1, 2]] D^T),
-        # so the energy does not depend on which corner is v0.
+        # All three edges: |a|^2 + |b|^2 + |b - a|^2 = tr(D [[2, -1], [-1, 2]] D^T).
         if weighting == "area":
             mean = twice_area[m].mean() if m.any() else 1.0
             w = np.where(m, twice_area / mean, 0.0)
