@@ -31,6 +31,10 @@ test: $(VENV)/.installed $(VENV313)/.installed $(VENV42)/.installed
 	$(PY313) -m pytest -q -p no:cacheprovider tests/core
 	$(MAKE) --no-print-directory test-bpy42
 
+# Transfers poses between the bundled sample bodies; writes out/demo/liedt_demo.blend and .png.
+demo: $(VENV)/.installed
+	$(PY) -m liedt_addon.demo out/demo
+
 lint: $(VENV)/.installed
 	$(PY) -m ruff check liedt_addon tests bench
 

@@ -191,3 +191,21 @@ def cache_size():
 
 def clear_cache():
     _transfer_cache.clear()
+
+
+def new_mesh(name, verts, faces):
+    """A Mesh datablock from (V, 3) vertices and (N, k) polygons of one size k, through the
+    foreach fast paths (from_pydata goes through Python lists)."""
+    import bpy
+
+    verts = np.ascontiguousarray(verts, dtype=np.float32)
+    faces = np.ascontiguousarray(faces, dtype=np.int32)
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(verts))
+    mesh.vertices.foreach_set("co", verts.ravel())
+    mesh.loops.add(faces.size)
+    mesh.loops.foreach_set("vertex_index", faces.ravel())
+    mesh.polygons.add(len(faces))
+    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, faces.shape[1], dtype=np.int32))
+    mesh.update()
+    return mesh

@@ -1,0 +1,130 @@
+"""The demo: transfer poses between the bundled CC0 sample bodies, save a .blend, render a PNG.
+
+    python -m liedt_addon.demo [OUTPUT_DIR]        # with the bpy module (`make demo`)
+
+The source body carries its poses as shape keys; ``liedt.transfer_pose`` moves each onto the target
+body as a new object and ``liedt.transfer_shape_keys`` moves them all as shape keys, exactly as an
+artist's clicks would. Because both bodies were posed with the same parameters, the target's own
+poses are the exact answers, so the demo prints measured errors next to Sumner & Popovic and
+Blender's offset copy, and renders source rest, source pose, target, result and ground truth side by
+side. Nothing outside OUTPUT_DIR (default ``./out/demo``) is written.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+SAMPLES = Path(__file__).resolve().parent / "samples" / "anny_demo.npz"
+DEFAULT_OUT = Path("out") / "demo"
+
+
+def _mesh_object(bpy, name, verts, faces):
+    from .blender import mesh_io
+
+    mesh = mesh_io.new_mesh(name, verts, faces)
+    mesh.shade_smooth()
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def _render(bpy, png, rows, faces, labels):
+    from .blender import render
+
+    scene = render.new_render_scene("liedt_demo_render")
+    render.set_shading(scene, "studio")
+    layout = render.grid_layout(rows, gap=0.15, yaw_deg=-25.0)
+    for r, row in enumerate(layout.placed):
+        for c, verts in enumerate(row):
+            render.add_mesh(scene, f"demo_{r}_{c}", verts, faces,
+                            color=(0.55, 0.75, 0.95) if c == 3 else (0.8, 0.8, 0.8))
+    (x0, z0), (x1, z1) = layout.bounds
+    text = 0.07
+    for c, label in enumerate(labels):
+        render.add_text(scene, label, (layout.col_centres[c], -1.0, z1 + 1.2 * text), size=text)
+    render.frame_camera(scene, (x0, z0), (x1, z1 + 2.4 * text), pixel_width=1800)
+    seconds = render.render_to_file(scene, str(png))
+    render.remove_render_scene(scene)
+    return seconds
+
+
+def run(out_dir: str | os.PathLike | None = None) -> int:
+    import bpy
+
+    from . import core, register, unregister
+
+    out = Path(out_dir or DEFAULT_OUT).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    data = np.load(SAMPLES)
+    V, F = data["verts"].astype(np.float64), data["faces"]
+    pose_names = [str(p) for p in data["poses"]]
+    subjects = [str(s) for s in data["subjects"]]
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    register()
+    try:
+        source = _mesh_object(bpy, "Source", V[0, 0], F)
+        source.shape_key_add(name="Basis", from_mix=False)
+        for k, name in enumerate(pose_names[1:], start=1):
+            key = source.shape_key_add(name=name, from_mix=False)
+            key.data.foreach_set("co", V[0, k].astype(np.float32).ravel())
+            key.value = 0.0  # Blender 5.0 creates keys at 1.0
+        target = _mesh_object(bpy, "Target", V[1, 0], F)
+        target.location.x = 1.0
+        source.data.update()
+
+        rows, results, timings = [], {}, []
+        for k, name in enumerate(pose_names[1:], start=1):
+            t0 = time.perf_counter()
+            status = bpy.ops.liedt.transfer_pose(
+                source_rest="Source", source_shape_key=name, target="Target",
+                output="NEW_OBJECT", output_name=f"Target {name}")
+            timings.append(time.perf_counter() - t0)
+            if status != {"FINISHED"}:
+                print(f"liedt demo: transfer of {name} did not finish ({status})", file=sys.stderr)
+                return 1
+            result = bpy.data.objects[f"Target {name}"]
+            X = np.array([v.co[:] for v in result.data.vertices])
+            results[name] = X
+            rows.append([V[0, 0], V[0, k], V[1, 0], X, V[1, k]])
+        status = bpy.ops.liedt.transfer_shape_keys(source_rest="Source", target="Target")
+        if status != {"FINISHED"}:
+            print(f"liedt demo: shape-key transfer did not finish ({status})", file=sys.stderr)
+            return 1
+
+        blend = out / "liedt_demo.blend"
+        bpy.ops.wm.save_as_mainfile(filepath=str(blend), check_existing=False)
+        png = out / "liedt_demo.png"
+        render_s = _render(bpy, png, rows, F,
+                           ["source rest", "source pose", "target rest", "liedt result",
+                            "ground truth"])
+    finally:
+        unregister()
+
+    print(f"liedt demo: {subjects[0]} -> {subjects[1]}, {len(F)} triangles, "
+          f"{len(pose_names) - 1} poses")
+    print("mean per-vertex error after rigid alignment (mm), measured against the exact answer:")
+    print(f"  {'pose':24s} {'lie (add-on)':>12s} {'sumner':>8s} {'offset':>8s}")
+    for k, name in enumerate(pose_names[1:], start=1):
+        row = [1e3 * core.metrics.rigid_error(results[name], V[1, k])]
+        for method in ("sumner", "offset"):
+            X = core.transfer(V[0, 0], V[0, k], V[1, 0], F, method=method)
+            row.append(1e3 * core.metrics.rigid_error(X, V[1, k]))
+        print(f"  {name:24s} {row[0]:12.2f} {row[1]:8.2f} {row[2]:8.2f}")
+    print(f"transfer_pose operator: {1e3 * np.median(timings):.0f} ms median per pose (I/O included)")
+    print(f"wrote {blend}")
+    print(f"wrote {png} (rendered in {render_s:.1f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    code = run(sys.argv[1] if len(sys.argv) > 1 else None)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # Same reason as __main__: skip the interpreter shutdown that can crash older bpy modules.
+    os._exit(code)

@@ -1,0 +1,23 @@
+"""The demo runs end to end through the operators and writes a .blend and a PNG."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_demo_writes_blend_and_png_and_reports_errors(tmp_path):
+    # A subprocess: the demo resets the factory settings and ends the interpreter itself.
+    proc = subprocess.run([sys.executable, "-m", "liedt_addon.demo", str(tmp_path)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    blend, png = tmp_path / "liedt_demo.blend", tmp_path / "liedt_demo.png"
+    assert blend.stat().st_size > 100_000
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 50_000
+    rows = [line.split() for line in proc.stdout.splitlines() if line.startswith("  p0")]
+    assert len(rows) == 3
+    for _, lie, sumner, offset in rows:
+        # Per-triangle transfers beat copying offsets by far on every pose; Lie stays near Sumner.
+        assert float(lie) < 0.5 * float(offset) and float(lie) < 1.3 * float(sumner)
