@@ -4,8 +4,12 @@ fresh factory scene with the add-on registered (for the command-line tests)."""
 import importlib.metadata
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+# This folder on sys.path whatever pytest's import mode, for the helper module below.
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 from packaging_helpers import DATA, REPO_ROOT
 
 # What the no-SciPy venv gets: the running bpy, its numpy and bpy's own dependencies, same versions.
