@@ -7,12 +7,14 @@ usable (and testable) outside Blender; the Blender layer is imported by register
 
 
 def register():
-    from . import blender
+    from . import blender, cli
 
     blender.register()
+    cli.register_cli()  # `blender -c liedt ...`
 
 
 def unregister():
-    from . import blender
+    from . import blender, cli
 
+    cli.unregister_cli()
     blender.unregister()
