@@ -454,7 +454,8 @@ class LIEDT_OT_transfer_shape_keys(TransferOptions, bpy.types.Operator):
 
     name_filter: StringProperty(
         name="Filter", default="*", options={"SKIP_SAVE"},
-        description="Shape keys to transfer, by name (fnmatch pattern; empty means all)")
+        description="Shape keys to transfer, by name: fnmatch patterns separated by commas, "
+        "e.g. 'mouth_*, eye_?' (empty means all)")
 
     @classmethod
     def poll(cls, context):
@@ -502,8 +503,9 @@ class LIEDT_OT_transfer_shape_keys(TransferOptions, bpy.types.Operator):
             raise InputProblem(f"Source '{source.name}' has no shape keys to transfer")
         reference = keys.reference_key
         # fnmatchcase: Blender names are case-sensitive on every platform.
-        selected = [kb for kb in keys.key_blocks
-                    if kb != reference and fnmatch.fnmatchcase(kb.name, pattern)]
+        patterns = [p.strip() for p in pattern.split(",") if p.strip()] or ["*"]
+        selected = [kb for kb in keys.key_blocks if kb != reference
+                    and any(fnmatch.fnmatchcase(kb.name, p) for p in patterns)]
         if not selected:
             raise InputProblem(f"No shape key of '{source.name}' matches the filter '{pattern}'")
         selected_names = {kb.name for kb in selected}

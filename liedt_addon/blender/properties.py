@@ -89,7 +89,8 @@ class LIEDT_PG_settings(bpy.types.PropertyGroup):
     name_filter: StringProperty(
         name="Filter",
         default="*",
-        description="Shape keys to transfer, by name (fnmatch pattern, e.g. 'mouth_*')",
+        description="Shape keys to transfer, by name: fnmatch patterns separated by commas, "
+        "e.g. 'mouth_*, eye_?'",
     )
 
 

@@ -286,3 +286,10 @@ def test_relative_chain_two_deep(keyed, anny_low):
     p4_want = t(verts[0, 6], source_rest=verts[0, 3], target_rest=p3)
     np.testing.assert_allclose(key_co(blocks["P4"]), p4_want, atol=ATOL, rtol=0)
     assert blocks["P4"].relative_key == blocks["P3"]
+
+
+def test_filter_accepts_comma_separated_patterns(keyed):
+    _source, target = keyed
+    bpy.ops.liedt.transfer_shape_keys(source_rest="Source", target="Target",
+                                      name_filter="P2, other_*")
+    assert [k.name for k in target.data.shape_keys.key_blocks] == ["Basis", "P2", "other_key"]
