@@ -37,10 +37,10 @@ class InputProblem(Exception):
 class Progress:
     """Window-manager progress in the UI; numbered lines on stdout in background mode."""
 
-    def __init__(self, context, total, title):
+    def __init__(self, context, total, title, background=None):
         self.total = max(int(total), 1)
         self.title = title
-        self.background = bpy.app.background
+        self.background = bpy.app.background if background is None else background
         self.wm = context.window_manager if context.window is not None else None
         if self.background:
             print(f"liedt: {title}: 0/{self.total}", flush=True)

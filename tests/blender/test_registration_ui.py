@@ -254,3 +254,28 @@ def test_background_script(tmp_path):
     want = transfer(data["verts"][0, 0], data["verts"][0, 2], data["verts"][3, 0], data["faces"])
     np.testing.assert_allclose(np.load(out), want, atol=2e-6, rtol=0)
 
+
+
+def test_progress_uses_the_window_manager_in_the_ui(capfd):
+    from types import SimpleNamespace
+
+    from liedt_addon.blender.operators import Progress
+
+    calls = []
+    wm = SimpleNamespace(progress_begin=lambda lo, hi: calls.append(("begin", lo, hi)),
+                         progress_update=lambda v: calls.append(("update", v)),
+                         progress_end=lambda: calls.append(("end",)))
+    context = SimpleNamespace(window=object(), window_manager=wm)
+    progress = Progress(context, 3, "work", background=False)
+    progress.update(1)
+    progress.update(3)
+    progress.end()
+    assert calls == [("begin", 0, 3), ("update", 1), ("update", 3), ("end",)]
+    assert "liedt:" not in capfd.readouterr().out
+    # No window (e.g. a timer or handler context): no progress calls at all.
+    calls.clear()
+    progress = Progress(SimpleNamespace(window=None, window_manager=wm), 3, "work",
+                        background=False)
+    progress.update(2)
+    progress.end()
+    assert calls == []
