@@ -103,8 +103,11 @@ def main():
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--method", default="LIE", choices=("LIE", "SUMNER", "OFFSET"))
     parser.add_argument("--output", default="PC2", choices=("PC2", "SHAPE_KEYS"))
+    parser.add_argument("--workers", type=int, default=operators_bake.TRANSFER_WORKERS,
+                        help="transfer threads (default: the operator's)")
     args = parser.parse_args()
 
+    operators_bake.TRANSFER_WORKERS = args.workers
     data = np.load(DATA)
     verts, faces = data["verts"][:, 0], data["faces"]
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -137,6 +140,7 @@ def main():
     n = args.frames
     print(f"bench_bake: {n} frames, {len(verts[0])} vertices, {len(faces)} triangles, "
           f"{args.bones}-bone armature, method {args.method}, batch {args.batch_size}, "
+          f"{args.workers} transfer thread(s), "
           f"{written}")
     load_after = os.getloadavg()[0]
     print(f"machine: {cpu_name()}, {os.cpu_count()} cores, {platform.system()}, load average "
@@ -148,17 +152,17 @@ def main():
         ("  CPU time of this process", "cpu"),
         ("  prepare: checks, reads, factorise", "prepare"),
         ("  evaluate: frame_set + read", "evaluate"),
-        ("  transfer: batched solves", "transfer"),
+        ("  transfer: solves (sum over threads)", "transfer"),
         ("  write: PC2 file (stream + rename)", "write"),
         ("  output: modifier or shape keys", "output"),
     )
-    print(f"| {'phase':<36} | {'cold s':>7} | {'cold ms/frame':>13} | {'warm s':>7} |"
+    print(f"| {'phase':<37} | {'cold s':>7} | {'cold ms/frame':>13} | {'warm s':>7} |"
           f" {'warm ms/frame':>13} |")
-    print(f"|{'-' * 38}|{'-' * 9}|{'-' * 15}|{'-' * 9}|{'-' * 15}|")
+    print(f"|{'-' * 39}|{'-' * 9}|{'-' * 15}|{'-' * 9}|{'-' * 15}|")
     for label, key in rows:
         cold = statistics.median(r[key] for r in results["cold"])
         warm = statistics.median(r[key] for r in results["warm"])
-        print(f"| {label:<36} | {cold:7.3f} | {1e3 * cold / n:13.2f} | {warm:7.3f} |"
+        print(f"| {label:<37} | {cold:7.3f} | {1e3 * cold / n:13.2f} | {warm:7.3f} |"
               f" {1e3 * warm / n:13.2f} |")
     cold_total = statistics.median(r["wall"] for r in results["cold"])
     verdict = "OK" if cold_total <= TARGET_SECONDS else "OVER"

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import os
 import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 
 import bpy
 import numpy as np
@@ -46,7 +48,12 @@ _BLEND_RELATIVE = (
 )
 
 
-# Seconds spent in each phase of the last bake (read by bench/bench_bake.py).
+# Batches transferred at the same time while Blender evaluates the next frames (numpy and SuperLU
+# release the GIL, so two workers use both cores of a 2-core machine).
+TRANSFER_WORKERS = max(1, min(2, os.cpu_count() or 1))
+
+# Seconds spent in each phase of the last bake (read by bench/bench_bake.py); "transfer" is summed
+# over the worker threads, so with several workers it overlaps the other phases.
 last_timings: dict[str, float] = {}
 
 
@@ -369,42 +376,68 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
 
 
 def _bake_frames(context, job, writer):
-    """Evaluate, transfer and write every frame; return the shape-key results if any."""
+    """Evaluate, transfer and write every frame; return the shape-key results if any.
+
+    Blender evaluates frames on this (the main) thread while up to TRANSFER_WORKERS batches are
+    transferred on worker threads: the core is numpy/SuperLU, which release the GIL, and the
+    prepared Transfer is only read. Results are written in frame order.
+    """
     scene = context.scene
     frames, batch_size = job["frames"], job["batch_size"]
     anim_obj, transfer = job["anim_obj"], job["transfer"]
     n_vertices = job["topology"].n_vertices
     keep = job["output"] == 'SHAPE_KEYS'
     baked = np.empty((len(frames), n_vertices, 3), np.float32) if keep else None
-    batch = np.empty((min(batch_size, len(frames)), n_vertices, 3), np.float32)
-    done = 0
     last_timings.update(evaluate=0.0, transfer=0.0, write=0.0)
     progress = Progress(context, len(frames), "bake")
+
+    def solve(batch):
+        tic = time.perf_counter()
+        result = run_transfer(transfer, batch, job["source_rest"], job["target_rest"],
+                              job["strength"], job["weights"])
+        return result, time.perf_counter() - tic
+
+    done = 0
+    pending = deque()  # (first index, future) in frame order
+
+    def finish_oldest():
+        nonlocal done
+        first, future = pending.popleft()
+        result, seconds = future.result()
+        tic = time.perf_counter()
+        if writer is not None:
+            writer.write(result)
+        if keep:
+            baked[first:first + len(result)] = result
+        done = first + len(result)
+        last_timings["transfer"] += seconds
+        last_timings["write"] += time.perf_counter() - tic
+        progress.update(done, "frames")
+
     try:
-        while done < len(frames):
-            chunk = frames[done:done + batch_size]
-            tic = time.perf_counter()
-            for k, frame in enumerate(chunk):
-                scene.frame_set(frame)
-                evaluated = anim_obj.evaluated_get(context.evaluated_depsgraph_get())
-                mesh = evaluated.data
-                if len(mesh.vertices) != n_vertices:
-                    raise InputProblem(f"At frame {frame}: " + _changed_topology_message(
-                        anim_obj, mesh, job["topology"]))
-                batch[k] = mesh_io.read_positions(mesh)
-            toc = time.perf_counter()
-            result = run_transfer(transfer, batch[:len(chunk)], job["source_rest"],
-                                  job["target_rest"], job["strength"], job["weights"])
-            tac = time.perf_counter()
-            if writer is not None:
-                writer.write(result)
-            if keep:
-                baked[done:done + len(chunk)] = result
-            done += len(chunk)
-            last_timings["evaluate"] += toc - tic
-            last_timings["transfer"] += tac - toc
-            last_timings["write"] += time.perf_counter() - tac
-            progress.update(done, "frames")
+        with ThreadPoolExecutor(max_workers=TRANSFER_WORKERS) as pool:
+            try:
+                for first in range(0, len(frames), batch_size):
+                    chunk = frames[first:first + batch_size]
+                    tic = time.perf_counter()
+                    batch = np.empty((len(chunk), n_vertices, 3), np.float32)
+                    for k, frame in enumerate(chunk):
+                        scene.frame_set(frame)
+                        mesh = anim_obj.evaluated_get(context.evaluated_depsgraph_get()).data
+                        if len(mesh.vertices) != n_vertices:
+                            raise InputProblem(f"At frame {frame}: " + _changed_topology_message(
+                                anim_obj, mesh, job["topology"]))
+                        batch[k] = mesh_io.read_positions(mesh)
+                    last_timings["evaluate"] += time.perf_counter() - tic
+                    pending.append((first, pool.submit(solve, batch)))
+                    # Bounded look-ahead: memory stays at a few batches.
+                    while len(pending) > TRANSFER_WORKERS:
+                        finish_oldest()
+                while pending:
+                    finish_oldest()
+            finally:
+                for _, future in pending:  # on failure: do not start batches still queued
+                    future.cancel()
     finally:
         progress.end()  # on failure too: the UI progress bar must not stay
     return baked
