@@ -127,6 +127,22 @@ def test_pc2_bake_plays_back_exactly_on_every_frame(scene_setup, tmp_path, capfd
     assert scene_setup["rest"].modifiers[:] == []
 
 
+def test_threaded_transfer_gives_the_same_bytes_as_one_thread(scene_setup, tmp_path,
+                                                             monkeypatch):
+    from liedt_addon.blender import operators_bake
+
+    caches = {}
+    for workers in (1, 3):
+        monkeypatch.setattr(operators_bake, "TRANSFER_WORKERS", workers)
+        path = tmp_path / f"w{workers}.pc2"
+        assert bpy.ops.liedt.bake_animation(
+            source_rest="source_rest", source_pose="source_anim", target="target",
+            frame_start=1, frame_end=LAST, filepath=str(path), batch_size=2, replace=True,
+        ) == {"FINISHED"}
+        caches[workers] = path.read_bytes()
+    assert caches[1] == caches[3]
+
+
 def test_rebake_replaces_only_when_asked(scene_setup, tmp_path):
     path = tmp_path / "bake.pc2"
     kwargs = {"source_pose": "source_anim", "source_rest": "source_rest", "target": "target",
@@ -400,3 +416,19 @@ def test_linked_target_is_refused(scene_setup, tmp_path):
             filepath=str(tmp_path / "x.pc2"),
         )
     assert snapshot(tmp_path) == before
+
+
+def test_topology_change_during_the_range_cancels_mid_bake_cleanly(scene_setup, tmp_path):
+    """Subdivision switched on at frame 8: found while baking, after batches were in flight."""
+    subsurf = scene_setup["animated"].modifiers.new("Subdivision", "SUBSURF")
+    for frame, levels in ((1, 0), (7, 0), (8, 1)):
+        subsurf.levels = levels
+        subsurf.keyframe_insert("levels", frame=frame)
+    bpy.context.scene.frame_set(2)
+    before = snapshot(tmp_path)
+    with pytest.raises(RuntimeError, match="At frame 8: .*changes the topology"):
+        bpy.ops.liedt.bake_animation(
+            source_rest="source_rest", source_pose="source_anim", target="target",
+            frame_start=FIRST, frame_end=LAST, filepath=str(tmp_path / "x.pc2"), batch_size=2,
+        )
+    assert snapshot(tmp_path) == before  # no cache file, no modifier, frame 2 again
