@@ -12,9 +12,9 @@ from .triangle_transfer import LieTriangleTransfer, SumnerTriangleTransfer
 METHODS = ("lie", "sumner", "offset")
 _TRIANGLE_TRANSFERS = {"lie": LieTriangleTransfer, "sumner": SumnerTriangleTransfer}
 
-# Poses are processed in chunks of this many so that per-triangle temporaries stay bounded
-# (about 5 MB per array for a 27k-triangle body: large temporaries cost page faults); each chunk is one multi-RHS back-substitution.
-POSE_CHUNK = 8
+# Poses are processed a few at a time: per-triangle temporaries of one pose (about 0.7 MB each for a
+# 27k-triangle body) stay in cache, while a few poses give the solve several columns at once.
+POSE_CHUNK = 4
 
 
 class Transfer:

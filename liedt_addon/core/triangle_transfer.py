@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .lie_group import (
+    DEGENERATE_SINE,
     canonical_axes,
     canonical_frames,
     cross,
@@ -94,15 +95,36 @@ class LieTriangleTransfer(_TriangleTransfer):
             T4[:, 0] = _apply(W, u1).transpose(2, 1, 0)
             T4[:, 1] = _apply(W, u2).transpose(2, 1, 0)
             return ok.T
+        # Full strength, written as combinations of e1, e2 and n = e1 x e2 of the posed triangle:
+        # its canonical axes are x = e1/c1, y = (e2 - (c2/c1) e1)/d2, z = n/(c1 d2), so every
+        # R01^T v needs only per-triangle scalars, no normalised vectors.
         a1, a2, b2, p1, p2, q2 = self._rest
-        x, y, z, c1, c2, d2, ok = canonical_axes(pe1, pe2)
+        n = cross(pe1, pe2)
+        l11, l22, nn = dot(pe1, pe1), dot(pe2, pe2), dot(n, n)
+        # |n| = |e1| |e2| sin(angle): the same degeneracy test as canonical_axes.
+        ok = (l11 > 0) & (nn > DEGENERATE_SINE**2 * l11 * l22)
+        c1 = np.sqrt(np.where(ok, l11, 1.0))
+        inv_c1 = 1.0 / c1
+        c2 = dot(pe1, pe2) * inv_c1
+        d2 = np.where(ok, np.sqrt(nn) * inv_c1, 1.0)
+        inv_d2 = 1.0 / d2
         S, F, H = inplane_deformation(a1, a2, b2, c1, c2, d2)
+        k1, k2, k3 = S * p1, S * (p2 + F * q2), S * H * q2
         al, be = self.alpha, self.beta
-        # R01^T v = v0 x01 + v1 y01 + v2 z01 for the two target axes v = alpha, beta.
-        Aw = al[0] * x + al[1] * y + al[2] * z
-        Bw = be[0] * x + be[1] * y + be[2] * z
-        np.multiply(S * p1, Aw, out=T4[:, 0])
-        T4[:, 1] = (S * (p2 + F * q2)) * Aw + (S * H * q2) * Bw
+        # R01^T alpha = ae e1 + af e2 + an n, likewise beta.
+        ae = (al[0] - al[1] * c2 * inv_d2) * inv_c1
+        af = al[1] * inv_d2
+        an = al[2] * inv_c1 * inv_d2
+        bee = (be[0] - be[1] * c2 * inv_d2) * inv_c1
+        bef = be[1] * inv_d2
+        ben = be[2] * inv_c1 * inv_d2
+        for j, (ce, cf, cn) in enumerate(((k1 * ae, k1 * af, k1 * an),
+                                          (k2 * ae + k3 * bee, k2 * af + k3 * bef,
+                                           k2 * an + k3 * ben))):
+            out = T4[:, j]
+            np.multiply(pe1, ce, out=out)
+            out += cf * pe2
+            out += cn * n
         return ok
 
     def deformation_matrices(self, posed: np.ndarray) -> np.ndarray:
