@@ -420,12 +420,6 @@ def render_chart(path, records, pose_names, poses, resolution):
         render.remove_render_scene(scene)
 
 
-def nice_ceiling(x):
-    """Round up to 1, 2 or 5 times a power of ten: a readable top for the colour bar."""
-    p = 10 ** np.floor(np.log10(x))
-    return float(next(m * p for m in (1, 2, 2.5, 5, 10) if m * p >= x))
-
-
 def make_figures(out_dir, verts, faces, records, figure, figure_pair, summaries, names, pose_names,
                  poses, quick, log):
     fig_dir = os.path.join(out_dir, "figures")
@@ -437,11 +431,11 @@ def make_figures(out_dir, verts, faces, records, figure, figure_pair, summaries,
     rows += [(ROW_LABELS[m], {q: figure[m][q][0] for q in poses},
               {q: figure[m][q][1] for q in poses}) for m in row_methods]
     scale = 0.5 if quick else 1.0
-    grid_res = (int(scale * (330 * len(poses) + 500)), 1)  # height follows the layout
+    grid_res = (int(scale * (270 * len(poses) + 400)), 1)  # height follows the layout
     # The colour range follows the two per-triangle methods so their differences are visible;
     # larger errors (the built-in modes) saturate at the top colour.
     liedt_errors = np.concatenate([figure[m][q][1] for m in ("lie", "sumner") for q in poses])
-    error_range = nice_ceiling(np.percentile(liedt_errors * 1e3, 99))
+    error_range = render.nice_step(np.percentile(liedt_errors * 1e3, 99))
     times = {}
     times["grid_shaded"] = render_grid(os.path.join(fig_dir, "grid_shaded.png"), rows, faces,
                                        pose_names, poses, "matcap", grid_res)

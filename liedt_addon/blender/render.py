@@ -64,6 +64,7 @@ def new_render_scene(name="liedt_render", engine="BLENDER_WORKBENCH", resolution
     scene.render.resolution_percentage = 100
     scene.render.image_settings.file_format = "PNG"
     scene.render.image_settings.color_mode = "RGB"
+    scene.render.image_settings.compression = 100  # figures live in git: smallest lossless PNG
     scene.render.film_transparent = False
     # Standard, not AgX/Filmic: colours on the meshes must match the colour bar.
     scene.view_settings.view_transform = "Standard"
@@ -208,9 +209,15 @@ def _emission_material(scene, color):
     return mat
 
 
-def add_color_bar(scene, vmin, vmax, origin, width, height, label="", n_ticks=5, text_size=None,
-                  unit=""):
-    """Vertical colour bar (a strip of quads with vertex colours) with tick labels to its right."""
+def nice_step(raw):
+    """Smallest of 1, 2, 2.5, 5 times a power of ten that is >= raw (> 0): a round tick step."""
+    p = 10.0 ** math.floor(math.log10(raw))
+    return next(m * p for m in (1, 2, 2.5, 5, 10) if m * p >= raw * (1 - 1e-9))
+
+
+def add_color_bar(scene, vmin, vmax, origin, width, height, label="", text_size=None, unit=""):
+    """Vertical colour bar (a strip of quads with vertex colours) with tick labels to its right,
+    on round steps from vmin."""
     n = 64
     z = np.linspace(0.0, height, n + 1)
     verts = np.zeros((2 * (n + 1), 3), dtype=np.float32)
@@ -229,9 +236,9 @@ def add_color_bar(scene, vmin, vmax, origin, width, height, label="", n_ticks=5,
         bar.data.materials.append(_emission_material(scene, (1.0, 1.0, 1.0)))
     size = text_size if text_size is not None else height / 14
     ox, oy, oz = origin
-    for k in range(n_ticks):
-        f = k / (n_ticks - 1)
-        value = vmin + f * (vmax - vmin)
+    step = nice_step((vmax - vmin) / 5)
+    for value in np.arange(vmin, vmax + 1e-9 * step, step):
+        f = (value - vmin) / (vmax - vmin)
         add_text(scene, f"{value:g}{unit}", (ox + width * 1.25, oy, oz + f * height), size=size,
                  align="LEFT")
     if label:
@@ -324,10 +331,8 @@ def add_bar_chart(scene, categories, series, colors, y_label="", y_max=None, n_t
     values = np.array([v for _, v in series], dtype=np.float64)
     top = float(values.max()) if values.size and values.max() > 0 else 1.0
     if y_max is None:
-        # Ticks on a round step (1, 2, 2.5 or 5 times a power of ten), axis just above the data.
-        raw = top * 1.05 / n_ticks
-        p = 10.0 ** math.floor(math.log10(raw))
-        step = next(m * p for m in (1, 2, 2.5, 5, 10) if m * p >= raw)
+        # Ticks on a round step, axis just above the data.
+        step = nice_step(top * 1.05 / n_ticks)
         n_ticks = math.ceil(top * 1.05 / step)
         y_max = step * n_ticks
     n_cat, n_ser = len(categories), len(series)
