@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import bpy
 import numpy as np
-from bpy.props import FloatProperty, StringProperty
+from bpy.props import BoolProperty, FloatProperty, StringProperty
 
 from ..core import LiedtError, metrics
 from . import mesh_io, render
@@ -113,6 +113,16 @@ def store_error(mesh, per_vertex_m, max_mm):
     mesh.update()
 
 
+def _show_attribute_colors(context):
+    """Solid shading with attribute colours in every 3D view of the screen (none when headless)."""
+    screen = context.screen
+    for area in screen.areas if screen is not None else ():
+        for space in area.spaces:
+            if space.type == 'VIEW_3D':
+                space.shading.type = 'SOLID'
+                space.shading.color_type = 'VERTEX'
+
+
 class LIEDT_OT_compare_reference(bpy.types.Operator):
     """Per-vertex error of a result against a ground-truth mesh of the same topology, after rigid
     alignment, stored as a colour attribute on the result"""
@@ -130,6 +140,9 @@ class LIEDT_OT_compare_reference(bpy.types.Operator):
     color_range_mm: FloatProperty(
         name="Colour Range (mm)", default=0.0, min=0.0, soft_max=200.0,
         description="Error shown as the top colour; 0: the maximum error of this comparison")
+    show_in_viewport: BoolProperty(
+        name="Show in Viewport", default=True,
+        description="Switch the 3D views of this screen to Solid shading coloured by attribute")
 
     def execute(self, context):
         try:
@@ -153,6 +166,8 @@ class LIEDT_OT_compare_reference(bpy.types.Operator):
         store_error(result.data, summary["per_vertex_m"], max(max_mm, 1e-6))
         result[SUMMARY_PROPERTY] = {k: v for k, v in summary.items() if k != "per_vertex_m"}
         result[SUMMARY_PROPERTY]["color_range_mm"] = float(max_mm)
+        if self.show_in_viewport:
+            _show_attribute_colors(context)
         self.report(
             {'INFO'},
             f"'{result.name}' vs '{reference.name}': mean {summary['mean_mm']:.2f} mm, median "
