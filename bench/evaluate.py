@@ -161,6 +161,8 @@ def run_protocol(verts, faces, subjects, poses, figure_pair, log):
     prepared_times = {m: [] for m in CORE_METHODS}
     factor_times = {m: [] for m in CORE_METHODS}
     pairs = [(a, b) for a in subjects for b in subjects if a != b]
+    offsets = {}  # liedt's offset results, to cross-check Blender's Offset mode
+    offset_gap = 0.0
 
     # Core methods: one-shot transfer() per (pair, pose) is what is timed and scored; a prepared
     # Transfer (factorised once per pair) is timed too and must agree with it.
@@ -186,6 +188,8 @@ def run_protocol(verts, faces, subjects, poses, figure_pair, log):
                 records[method].append(rec)
                 if (a, b) == figure_pair:
                     figure[method][q] = (X, rec["per_vertex"])
+                if method == "offset":
+                    offsets[(a, b, q)] = X
             log(f"  {method:7s} {a}->{b}: mean "
                 f"{np.mean([r['mean'] for r in records[method][-len(poses):]]) * 1e3:6.2f} mm")
 
@@ -198,6 +202,8 @@ def run_protocol(verts, faces, subjects, poses, figure_pair, log):
         for a, b in pairs:
             for q in poses:
                 X, seconds = builtin_transfer(sources[a], q, targets[b], mode)
+                if mode == "OFFSET" and (a, b, q) in offsets:
+                    offset_gap = max(offset_gap, float(np.abs(X - offsets[(a, b, q)]).max()))
                 rec = score(X, verts[b, q].astype(np.float64), faces64)
                 rec.update(src=a, tgt=b, pose=q, seconds=seconds)
                 records[method].append(rec)
@@ -205,7 +211,7 @@ def run_protocol(verts, faces, subjects, poses, figure_pair, log):
                     figure[method][q] = (X, rec["per_vertex"])
             log(f"  {method} {a}->{b}: mean "
                 f"{np.mean([r['mean'] for r in records[method][-len(poses):]]) * 1e3:6.2f} mm")
-    timing = {"prepared": prepared_times, "factor": factor_times}
+    timing = {"prepared": prepared_times, "factor": factor_times, "offset_gap": offset_gap}
     return records, figure, timing
 
 
@@ -301,6 +307,25 @@ def write_report(path, records, timing, names, pose_names, subjects, poses, n_ve
                 f"{s['paper']:.4g} | {s['normal']:.2f} | {s['flipped_total']} "
                 f"({s['flipped_max']}) | {s['seconds'] * 1e3:.0f} |")
         lines.append("")
+    rf, off = summaries["blender_RELATIVE_FACE"], summaries["blender_OFFSET"]
+    lines += [
+        "Reading the numbers (standard protocol):",
+        "",
+        (f"- liedt Lie's mean error is {summaries['lie']['mean'] / summaries['sumner']['mean']:.2f}x "
+        f"Sumner's and {summaries['lie']['mean'] / off['mean']:.2f}x that of Blender's Offset "
+        "mode."),
+        (f"- Blender's Relative Face mode has a "
+         f"{'lower' if rf['median'] < off['median'] else 'higher'} median than Offset "
+         f"({rf['median']:.1f} vs "
+        f"{off['median']:.1f} mm) but a maximum of {rf['max'] / 1e3:.1f} m, a mean normal error "
+        f"of {rf['normal']:.0f} deg and {rf['flipped_total'] / rf['n']:.0f} flipped triangles per "
+        "transfer. The operator expresses each posed vertex in the frame of every incident rest "
+        "face (Relative Edge: edge and vertex normals) and rebuilds it from the target's rest "
+        "face; where the pose carries a vertex far from its rest position (hands, feet, head) "
+        "the small differences between the two rest faces are multiplied by that distance and "
+        "neighbouring vertices disagree, so the surface crumples (see the figures)."),
+        "",
+    ]
     lines += [
         "",
         ("Core methods with a prepared `Transfer` (factorised once per subject pair, then reused "
@@ -316,7 +341,10 @@ def write_report(path, records, timing, names, pose_names, subjects, poses, n_ve
         "",
         "Driver check: with target = a copy of the source, Blender's operator returns the source "
         "pose in every mode (max deviation "
-        + ", ".join(f"{k} {v * 1e3:.3g} mm" for k, v in driver_check.items()) + ").",
+        + ", ".join(f"{k} {v * 1e3:.3g} mm" for k, v in driver_check.items()) + "); its "
+        "Offset mode agrees with liedt's offset method to "
+        f"{timing['offset_gap'] * 1e3:.2g} mm (largest coordinate difference over all transfers, "
+        "float32 shape keys).",
         "",
         "## Per pose",
         "",
