@@ -163,10 +163,10 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
 
     def invoke(self, context, event):
         # Only the UI gets here (headless Blender runs execute directly): fill, then ask.
-        self.use_ui_defaults(context)
+        self.fill_unset_options(context)
         return context.window_manager.invoke_props_dialog(self)
 
-    def use_ui_defaults(self, context):
+    def fill_unset_options(self, context):
         """Options the caller did not set follow the panel's settings and the scene's range."""
         settings = _panel_settings(context.scene)
         if settings is not None:
@@ -255,7 +255,7 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
                 "Bake Animation evaluates the animated source with its modifiers; "
                 "use_modifiers=False is not supported here"
             )
-        self.use_ui_defaults(context)  # unset options: the panel's and the scene's range
+        self.fill_unset_options(context)  # unset options: the panel's and the scene's range
         if self.use_scene_range:
             first, last = scene.frame_start, scene.frame_end
         else:
