@@ -153,7 +153,7 @@ def main():
         ("  prepare: checks, reads, factorise", "prepare"),
         ("  evaluate: frame_set + read", "evaluate"),
         ("  transfer: solves (sum over threads)", "transfer"),
-        ("  write: PC2 stream + rename (or copy)", "write"),
+        ("  write: PC2 stream + rename or copy", "write"),
         ("  output: modifier or shape keys", "output"),
     )
     print(f"| {'phase':<37} | {'cold s':>7} | {'cold ms/frame':>13} | {'warm s':>7} |"
