@@ -128,7 +128,7 @@ def main():
                 result = bpy.ops.liedt.bake_animation(
                     source_pose="source", target="target", method=args.method,
                     frame_start=1, frame_end=args.frames, output=args.output, filepath=path,
-                    replace=True, batch_size=args.batch_size,
+                    overwrite=True, batch_size=args.batch_size,
                 )
                 wall, cpu = time.perf_counter() - tic, time.process_time() - cpu
                 assert result == {"FINISHED"}, result

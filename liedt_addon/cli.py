@@ -359,7 +359,7 @@ def run_bake(args):
     _run_operator(bpy.ops.liedt.bake_animation, source_pose=names["source"],
                   source_rest=names["source_rest"], target=names["target"],
                   frame_start=frame_start, frame_end=frame_end, use_scene_range=False,
-                  output="PC2", filepath=os.path.abspath(args.output), replace=args.overwrite,
+                  output="PC2", filepath=os.path.abspath(args.output), overwrite=args.overwrite,
                   **_common_operator_options(args))
     if args.save_blend:
         _save_blend(args.save_blend)

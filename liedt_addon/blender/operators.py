@@ -115,7 +115,7 @@ def check_same_topology(reference_obj, reference_topo, other_obj, other_topo, ot
             f"'{other_obj.name}' differs from polygon {polygon} of target '{reference_obj.name}'")
 
 
-def _mask_weights(target, group_name):
+def mask_weights(target, group_name):
     if not group_name:
         return None
     if group_name not in target.vertex_groups:
@@ -123,7 +123,7 @@ def _mask_weights(target, group_name):
     return mesh_io.vertex_group_weights(target, group_name)
 
 
-def _check_has_faces(obj, topo):
+def check_has_faces(obj, topo):
     if topo.n_polygons == 0:
         raise InputProblem(f"'{obj.name}' has no faces: deformation transfer needs a surface")
 
@@ -172,13 +172,13 @@ class TransferOptions:
         target = _object(self, settings, "target", "Target")
         _distinct(source_rest, "Source rest", target, "target")
         target_topo = mesh_io.mesh_topology(target.data)
-        _check_has_faces(target, target_topo)
+        check_has_faces(target, target_topo)
         check_same_topology(target, target_topo, source_rest,
                             mesh_io.mesh_topology(source_rest.data), "source rest")
         method = option(self, settings, "method")
         strength = float(option(self, settings, "strength"))
         mask = option(self, settings, "mask_vertex_group")
-        weights = _mask_weights(target, mask)
+        weights = mask_weights(target, mask)
         # Echo the resolved values so the redo panel shows what was actually used.
         self.source_rest, self.target = source_rest.name, target.name
         self.method, self.strength, self.mask_vertex_group = method, strength, mask

@@ -26,8 +26,8 @@ from . import mesh_io
 from .operators import (
     InputProblem,
     Progress,
-    _check_has_faces,
-    _mask_weights,
+    check_has_faces,
+    mask_weights,
     add_shape_key,
     check_same_topology,
     ensure_basis,
@@ -36,7 +36,7 @@ from .operators import (
 )
 from .properties import METHOD_ITEMS, METHODS, STRENGTH_MAX, STRENGTH_MIN
 
-# Modifiers cannot hold custom properties: the name marks the one liedt manages, so "replace"
+# Modifiers cannot hold custom properties: the name marks the one liedt manages, so "overwrite"
 # never touches a user's own Mesh Cache modifier.
 MODIFIER_NAME = "liedt Mesh Cache"
 
@@ -140,8 +140,8 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         name="Key Prefix", description="Shape keys are named <prefix><frame, 4 digits>",
         default="liedt_f",
     )
-    replace: BoolProperty(
-        name="Replace Existing",
+    overwrite: BoolProperty(
+        name="Overwrite",
         description="Overwrite an existing cache file, liedt Mesh Cache modifier or baked shape "
         "keys of the same names (otherwise the bake is cancelled)",
         default=False, options={'SKIP_SAVE'},
@@ -187,7 +187,7 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
             layout.prop(self, "filepath")
         else:
             layout.prop(self, "shape_key_prefix")
-        layout.prop(self, "replace")
+        layout.prop(self, "overwrite")
         layout.prop(self, "batch_size")
 
     def execute(self, context):
@@ -298,7 +298,7 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
             )
 
         topology = mesh_io.mesh_topology(target.data)
-        _check_has_faces(target, topology)
+        check_has_faces(target, topology)
         check_same_topology(target, topology, rest_obj, mesh_io.mesh_topology(rest_obj.data),
                             "source rest")
         if anim_obj is not rest_obj:
@@ -307,7 +307,7 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         evaluated = anim_obj.evaluated_get(context.evaluated_depsgraph_get()).data
         if len(evaluated.vertices) != topology.n_vertices:
             raise InputProblem(_changed_topology_message(anim_obj, evaluated, topology))
-        weights = _mask_weights(target, self.mask_vertex_group)
+        weights = mask_weights(target, self.mask_vertex_group)
 
         job = {
             "anim_obj": anim_obj, "target": target, "topology": topology,
@@ -344,15 +344,15 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         except pc2.PC2Error as exc:
             raise InputProblem(f"Cannot write the cache: {exc}") from None
         existing = _liedt_mesh_cache(target)
-        if not self.replace:
+        if not self.overwrite:
             if os.path.exists(path):
                 raise InputProblem(
-                    f"Cache file {path} already exists: enable Replace Existing to overwrite it"
+                    f"Cache file {path} already exists: enable Overwrite to replace it"
                 )
             if existing is not None:
                 raise InputProblem(
                     f"'{target.name}' already has the liedt Mesh Cache modifier "
-                    f"'{existing.name}': enable Replace Existing to re-bake"
+                    f"'{existing.name}': enable Overwrite to re-bake"
                 )
         return {"path": path, "filepath_setting": setting, "existing_modifier": existing}
 
@@ -361,12 +361,12 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
             raise InputProblem("Shape key prefix is empty")
         names = [f"{self.shape_key_prefix}{f:04d}" for f in frames]
         keys = target.data.shape_keys
-        if keys is not None and not self.replace:
+        if keys is not None and not self.overwrite:
             clashes = [n for n in names if n in keys.key_blocks]
             if clashes:
                 raise InputProblem(
                     f"'{target.name}' already has shape key '{clashes[0]}' "
-                    f"({len(clashes)} clash in total): enable Replace Existing to overwrite"
+                    f"({len(clashes)} clash in total): enable Overwrite to replace them"
                 )
         if keys is not None and names and keys.reference_key.name in names:
             raise InputProblem(

@@ -137,7 +137,7 @@ def test_threaded_transfer_gives_the_same_bytes_as_one_thread(scene_setup, tmp_p
         path = tmp_path / f"w{workers}.pc2"
         assert bpy.ops.liedt.bake_animation(
             source_rest="source_rest", source_pose="source_anim", target="target",
-            frame_start=1, frame_end=LAST, filepath=str(path), batch_size=2, replace=True,
+            frame_start=1, frame_end=LAST, filepath=str(path), batch_size=2, overwrite=True,
         ) == {"FINISHED"}
         caches[workers] = path.read_bytes()
     assert caches[1] == caches[3]
@@ -156,7 +156,7 @@ def test_rebake_replaces_only_when_asked(scene_setup, tmp_path):
     target = bpy.data.objects["target"]
     cache = target.modifiers[0]
     cache.forward_axis, cache.frame_start, cache.factor = "NEG_X", 0.0, 0.3  # user fiddling
-    assert bpy.ops.liedt.bake_animation(**kwargs, strength=0.5, replace=True) == {"FINISHED"}
+    assert bpy.ops.liedt.bake_animation(**kwargs, strength=0.5, overwrite=True) == {"FINISHED"}
     assert [m.type for m in target.modifiers] == ["MESH_CACHE"]
     expected = expected_frames(scene_setup, [FIRST + 2], strength=0.5)
     bpy.context.scene.frame_set(FIRST + 2)
@@ -236,7 +236,7 @@ def test_unset_options_follow_the_panel_and_the_scene_range(scene_setup, tmp_pat
     # Options given by the caller win over the panel.
     assert bpy.ops.liedt.bake_animation(
         source_rest="source_rest", source_pose="source_anim", target="target",
-        filepath=str(path), replace=True, method="LIE", strength=1.0, frame_start=5, frame_end=5,
+        filepath=str(path), overwrite=True, method="LIE", strength=1.0, frame_start=5, frame_end=5,
     ) == {"FINISHED"}
     samples, header = pc2.read_pc2(path)
     assert (header.start_frame, header.num_samples) == (5.0, 1)
@@ -304,7 +304,7 @@ def test_shape_key_bake_keys_each_frame_on_and_off(scene_setup):
                                        rtol=0, atol=ATOL)
 
 
-def test_shape_key_names_clash_needs_replace(scene_setup):
+def test_shape_key_names_clash_needs_overwrite(scene_setup):
     kwargs = {"source_rest": "source_rest", "source_pose": "source_anim", "target": "target",
               "frame_start": FIRST, "frame_end": FIRST + 1, "output": "SHAPE_KEYS"}
     assert bpy.ops.liedt.bake_animation(**kwargs) == {"FINISHED"}
@@ -313,7 +313,7 @@ def test_shape_key_names_clash_needs_replace(scene_setup):
     with pytest.raises(RuntimeError, match="liedt_f0003"):
         bpy.ops.liedt.bake_animation(**kwargs, strength=0.3)
     np.testing.assert_array_equal(np.array([p.co for p in keys[1].data]), first_key)
-    assert bpy.ops.liedt.bake_animation(**kwargs, strength=0.3, replace=True) == {"FINISHED"}
+    assert bpy.ops.liedt.bake_animation(**kwargs, strength=0.3, overwrite=True) == {"FINISHED"}
     assert len(keys) == 3
     assert np.abs(np.array([p.co for p in keys[1].data]) - first_key).max() > 1e-3
 
