@@ -18,8 +18,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from liedt_addon.core import Transfer, metrics  # noqa: E402
-from liedt_addon.core.reconstruct import WEIGHTINGS  # noqa: E402
+from liedt_addon.core import Transfer, metrics
+from liedt_addon.core.reconstruct import WEIGHTINGS
 
 
 def main() -> int:

@@ -26,11 +26,11 @@ from . import mesh_io
 from .operators import (
     InputProblem,
     Progress,
-    check_has_faces,
-    mask_weights,
     add_shape_key,
+    check_has_faces,
     check_same_topology,
     ensure_basis,
+    mask_weights,
     option,
     run_transfer,
 )
