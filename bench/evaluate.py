@@ -324,7 +324,6 @@ def write_report(path, records, timing, names, pose_names, subjects, poses, n_ve
         "face; where the pose carries a vertex far from its rest position (hands, feet, head) "
         "the small differences between the two rest faces are multiplied by that distance and "
         "neighbouring vertices disagree, so the surface crumples (see the figures)."),
-        "",
     ]
     lines += [
         "",
@@ -499,7 +498,9 @@ def make_figures(out_dir, verts, faces, records, figure, figure_pair, summaries,
             "figures/grid_detail.png"))
     info = ("Rendered headless with bpy " + bpy.app.version_string + ", engine "
             "BLENDER_WORKBENCH (software OpenGL, no GPU): "
-            + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()) + ".")
+            + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()) + ". Cycles (CPU) and "
+            "EEVEE render headless here too, more slowly: `bench/evaluate.py --compare-engines` "
+            "times all three.")
     return figures, info
 
 
