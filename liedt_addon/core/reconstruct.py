@@ -144,9 +144,8 @@ class LeastSquaresReconstruction:
         """Vertices (V, 3, K) best matching target edges T4 (3, 2, N, K) (coordinate, edge,
         triangle, pose). Each component comes out with its anchor at the origin; unused vertices
         are zero."""
-        K = T4.shape[-1]
-        n2 = 2 * T4.shape[2]
-        rhs = np.concatenate([self.B @ T4[c].reshape(n2, K) for c in range(3)], axis=1)
+        N, K = T4.shape[2], T4.shape[3]
+        rhs = np.concatenate([self.B @ T4[c].reshape(2 * N, K) for c in range(3)], axis=1)
         X = np.zeros((self.n_vertices, 3 * K))
         if self._lu is not None:
             b = np.asfortranarray(rhs[self.solved])
@@ -248,7 +247,7 @@ class ComponentPlacement:
 
     def place(self, Xv: np.ndarray, source_rest: np.ndarray, Pv: np.ndarray,
               target_rest: np.ndarray, vertex_strength: np.ndarray, terms: dict) -> np.ndarray:
-        """Placed vertices (K, V, 3) from solved components Xv (V, 3, K); posed sources Pv (3, V, K).
+        """Placed vertices (K, V, 3) from solved components Xv (V, 3, K); posed sources Pv (3, K, V).
 
         ``vertex_strength`` (V,) is the transfer strength of each vertex (strength times mask);
         ``terms`` come from :meth:`rest_terms` for the same rest shapes.
@@ -259,7 +258,7 @@ class ComponentPlacement:
         else:
             A = self.mean_op
             cX = (A @ Xv.reshape(n, 3 * K)).reshape(-1, 3, K).transpose(2, 0, 1)  # (K, nc, 3)
-            posed_flat = Pv.transpose(1, 0, 2).reshape(n, 3 * K)
+            posed_flat = Pv.transpose(2, 0, 1).reshape(n, 3 * K)
             cP = (A @ posed_flat).reshape(-1, 3, K).transpose(2, 0, 1)
             s_c = A @ vertex_strength
             shift = np.empty_like(cX)
@@ -267,7 +266,7 @@ class ComponentPlacement:
                            * (cP[:, 0] - terms["src_c"][0]) - cX[:, 0])
             for ci, (nb, sigma, o_src, o_tgt) in enumerate(terms["children"], start=1):
                 Xn = np.moveaxis(Xv[nb], 2, 0) + shift[:, self.label[nb]]  # placed neighbourhood
-                Pn = Pv[:, nb].transpose(2, 1, 0)
+                Pn = Pv[..., nb].transpose(1, 2, 0)
                 Rs, cs = similarity_fit(source_rest[nb], Pn)
                 Rt, ct = similarity_fit(target_rest[nb], Xn)
                 # What the neighbourhood's similarity motion does not explain of the source
@@ -281,5 +280,5 @@ class ComponentPlacement:
         if len(self.loose):
             lv = self.loose
             out[:, lv] = target_rest[lv] + (terms["loose_scale"] * vertex_strength[lv])[:, None] * (
-                Pv[:, lv].transpose(2, 1, 0) - source_rest[lv])
+                Pv[..., lv].transpose(1, 2, 0) - source_rest[lv])
         return out

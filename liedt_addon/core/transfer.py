@@ -85,7 +85,7 @@ class Transfer:
                 tri_strength = np.full(len(self.faces), s)
             out = np.empty_like(posed)
             for k in range(0, len(posed), POSE_CHUNK):
-                Pv = np.ascontiguousarray(posed[k:k + POSE_CHUNK].transpose(2, 1, 0))
+                Pv = np.ascontiguousarray(posed[k:k + POSE_CHUNK].transpose(2, 0, 1))
                 X = self._solver.solve(kernel.target_edges(Pv, tri_strength))
                 out[k:k + POSE_CHUNK] = self._placement.place(
                     X, src, Pv, tgt, vertex_strength, terms)

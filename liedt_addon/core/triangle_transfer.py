@@ -6,9 +6,9 @@ the world rotation W = R01^T R00 that carried the source triangle from rest to p
 ``SumnerTriangleTransfer`` is Sumner & Popovic 2004 (fourth vertex, Q = V' V^-1) as the baseline.
 
 Both prepare everything that depends only on the rest shapes once. Per call they take posed sources
-component-first, ``Pv`` (3, V, K), and return target edges ``T4`` (3, 2, N, K): coordinate, edge
-(e1 or e2), triangle, pose. Component-first arrays keep every operation contiguous, which is what
-makes a pose cost a few milliseconds. ``strength`` per triangle scales the deformation: on the group
+component-first, ``Pv`` (3, K, V), and return target edges ``T4`` (3, 2, N, K): coordinate, edge
+(e1 or e2), triangle, pose. Each pose is computed on contiguous (3, N) arrays that fit in cache,
+which is what makes a pose cost a few milliseconds. ``strength`` per triangle scales the deformation: on the group
 (geodesic) for the Lie method, linearly (I + t (Q - I)) for Sumner, which has no group structure.
 Triangles that are degenerate in any of the three shapes copy the source's edge offsets instead
 (finite, and given zero weight in the solve when degenerate at rest).
@@ -35,33 +35,40 @@ def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def _first(v: np.ndarray) -> np.ndarray:
-    """(N, 3) rest vectors as (3, N, 1), to broadcast against component-first (3, N, K) arrays."""
-    return np.ascontiguousarray(v.T)[:, :, None]
+    """(N, 3) rest vectors as component-first (3, N)."""
+    return np.ascontiguousarray(v.T)
 
 
 class _TriangleTransfer:
     def __init__(self, source_rest: np.ndarray, target_rest: np.ndarray, faces: np.ndarray):
         self.faces = faces
+        # Contiguous corner index arrays: np.take on them is ~5x faster than fancy indexing.
+        self._corners = [np.ascontiguousarray(faces[:, i], dtype=np.intp) for i in range(3)]
         self.src_e1, self.src_e2 = edges(source_rest, faces)
         self.tgt_e1, self.tgt_e2 = edges(target_rest, faces)
         self.src_f1, self.src_f2 = _first(self.src_e1), _first(self.src_e2)
         self.tgt_f1, self.tgt_f2 = _first(self.tgt_e1), _first(self.tgt_e2)
-        self.rest_valid = (canonical_axes(self.src_f1[..., 0], self.src_f2[..., 0])[-1]
-                           & canonical_axes(self.tgt_f1[..., 0], self.tgt_f2[..., 0])[-1])
+        self.rest_valid = (canonical_axes(self.src_f1, self.src_f2)[-1]
+                           & canonical_axes(self.tgt_f1, self.tgt_f2)[-1])
 
     def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
-        """Target edges T4 (3, 2, N, K) for posed sources Pv (3, V, K); ``t`` None or (N,) strengths."""
-        f = self.faces
-        p0 = Pv[:, f[:, 0]]
-        pe1, pe2 = Pv[:, f[:, 1]] - p0, Pv[:, f[:, 2]] - p0
-        T4 = np.empty((3, 2) + pe1.shape[1:])
-        ok = self._transfer(pe1, pe2, t, T4)
-        bad = ~(ok & self.rest_valid[:, None])
-        if bad.any():
-            tt = 1.0 if t is None else np.asarray(t)[:, None]
-            for j, (pe, se, te) in enumerate(((pe1, self.src_f1, self.tgt_f1),
-                                              (pe2, self.src_f2, self.tgt_f2))):
-                T4[:, j] = np.where(bad, te + tt * (pe - se), T4[:, j])
+        """Target edges T4 (3, 2, N, K) for posed sources Pv (3, K, V); ``t`` None or (N,) strengths.
+        T4[c] reshaped to (2N, K) is the right-hand side layout of the solve, with no copy."""
+        f0, f1, f2 = self._corners
+        T4 = np.empty((3, 2, len(f0), Pv.shape[1]))
+        tt = 1.0 if t is None else np.asarray(t)
+        # One pose at a time: its (3, N) temporaries stay in cache, which measured faster than
+        # wider (3, K, N) arrays even though it is a Python loop over poses.
+        for k in range(Pv.shape[1]):
+            P = Pv[:, k]
+            p0 = np.take(P, f0, axis=1)
+            pe1, pe2 = np.take(P, f1, axis=1) - p0, np.take(P, f2, axis=1) - p0
+            out = T4[..., k]
+            bad = ~(self._transfer(pe1, pe2, t, out) & self.rest_valid)
+            if bad.any():
+                for j, (pe, se, te) in enumerate(((pe1, self.src_f1, self.tgt_f1),
+                                                  (pe2, self.src_f2, self.tgt_f2))):
+                    out[:, j] = np.where(bad, te + tt * (pe - se), out[:, j])
         return T4
 
 
@@ -76,7 +83,6 @@ class LieTriangleTransfer(_TriangleTransfer):
         # full transfer W R10^T P S R10 T10 = R01^T (R00 R10^T P S C10) needs no 3x3 products per pose.
         self.alpha = _first(_apply(self.R00, self.R10[:, 0, :]))
         self.beta = _first(_apply(self.R00, self.R10[:, 1, :]))
-        self._rest = [v[:, None] for v in (self.a1, self.a2, self.b2, self.p1, self.p2, self.q2)]
 
     def group_elements(self, pe1, pe2):
         """(W, S, F, H, valid) of the source deformation rest -> posed for edges (..., N, 3)."""
@@ -87,26 +93,28 @@ class LieTriangleTransfer(_TriangleTransfer):
     def _transfer(self, pe1, pe2, t, T4):
         if t is not None:
             # Strength: scale the group element's log, then apply it (3x3 products, per pose).
-            W, S, F, H, ok = self.group_elements(pe1.transpose(2, 1, 0), pe2.transpose(2, 1, 0))
+            W, S, F, H, ok = self.group_elements(pe1.T, pe2.T)
             W, S, F, H = deformation_power(W, S, F, H, t)
             tx, ty = self.R10[:, 0, :], self.R10[:, 1, :]
             u1 = (S * self.p1)[..., None] * tx
             u2 = (S * (self.p2 + F * self.q2))[..., None] * tx + (S * H * self.q2)[..., None] * ty
-            T4[:, 0] = _apply(W, u1).transpose(2, 1, 0)
-            T4[:, 1] = _apply(W, u2).transpose(2, 1, 0)
-            return ok.T
+            T4[:, 0] = _apply(W, u1).T
+            T4[:, 1] = _apply(W, u2).T
+            return ok
         # Full strength, written as combinations of e1, e2 and n = e1 x e2 of the posed triangle:
         # its canonical axes are x = e1/c1, y = (e2 - (c2/c1) e1)/d2, z = n/(c1 d2), so every
         # R01^T v needs only per-triangle scalars, no normalised vectors.
-        a1, a2, b2, p1, p2, q2 = self._rest
+        a1, a2, b2, p1, p2, q2 = self.a1, self.a2, self.b2, self.p1, self.p2, self.q2
         n = cross(pe1, pe2)
         l11, l22, nn = dot(pe1, pe1), dot(pe2, pe2), dot(n, n)
         # |n| = |e1| |e2| sin(angle): the same degeneracy test as canonical_axes.
         ok = (l11 > 0) & (nn > DEGENERATE_SINE**2 * l11 * l22)
-        c1 = np.sqrt(np.where(ok, l11, 1.0))
+        if not ok.all():  # degenerate triangles: unit placeholders, replaced by the caller
+            l11, nn = np.where(ok, l11, 1.0), np.where(ok, nn, 1.0)
+        c1 = np.sqrt(l11)
         inv_c1 = 1.0 / c1
         c2 = dot(pe1, pe2) * inv_c1
-        d2 = np.where(ok, np.sqrt(nn) * inv_c1, 1.0)
+        d2 = np.sqrt(nn) * inv_c1
         inv_d2 = 1.0 / d2
         S, F, H = inplane_deformation(a1, a2, b2, c1, c2, d2)
         k1, k2, k3 = S * p1, S * (p2 + F * q2), S * H * q2
@@ -173,6 +181,6 @@ class SumnerTriangleTransfer(_TriangleTransfer):
             E = g[0] * pe1 + g[1] * pe2 + g[2] * pe4
             if t is not None:
                 # Euclidean blend I + t (Q - I): Sumner has no group structure to follow.
-                E = te + np.asarray(t)[:, None] * (E - te)
+                E = te + np.asarray(t) * (E - te)
             T4[:, j] = E
         return np.ones(pe1.shape[1:], dtype=bool)
