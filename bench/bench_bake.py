@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -22,31 +21,17 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-import scipy
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from machine import describe as describe_machine  # bench/machine.py
 
 import liedt_addon
 from liedt_addon.blender import mesh_io, operators_bake
 
 DATA = ROOT / "tests" / "data" / "anny_full_13718v.npz"
 TARGET_SECONDS = 5.0
-
-
-def mesh_object(name, verts, faces):
-    mesh = bpy.data.meshes.new(name)
-    mesh.vertices.add(len(verts))
-    mesh.loops.add(faces.size)
-    mesh.polygons.add(len(faces))
-    mesh.vertices.foreach_set("co", np.asarray(verts, np.float32).ravel())
-    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
-    mesh.polygons.foreach_set("loop_total", np.full(len(faces), 3, dtype=np.int32))
-    mesh.loops.foreach_set("vertex_index", np.asarray(faces, np.int32).ravel())
-    mesh.update()
-    obj = bpy.data.objects.new(name, mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    return obj
 
 
 def rig(obj, n_bones, n_frames):
@@ -84,17 +69,6 @@ def rig(obj, n_bones, n_frames):
             pose_bone.keyframe_insert("rotation_euler", frame=frame)
 
 
-def cpu_name():
-    try:
-        with open("/proc/cpuinfo") as info:
-            for line in info:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
@@ -112,8 +86,8 @@ def main():
     verts, faces = data["verts"][:, 0], data["faces"]
     bpy.ops.wm.read_factory_settings(use_empty=True)
     liedt_addon.register()
-    source = mesh_object("source", verts[0], faces)
-    mesh_object("target", verts[1], faces)
+    source = mesh_io.new_mesh_object("source", verts[0], faces)
+    mesh_io.new_mesh_object("target", verts[1], faces)
     rig(source, args.bones, args.frames)
 
     load_before = os.getloadavg()[0]
@@ -143,10 +117,8 @@ def main():
           f"{args.workers} transfer thread(s), "
           f"{written}")
     load_after = os.getloadavg()[0]
-    print(f"machine: {cpu_name()}, {os.cpu_count()} cores, {platform.system()}, load average "
-          f"{load_before:.1f} before / {load_after:.1f} after | bpy "
-          f"{bpy.app.version_string}, numpy {np.__version__}, scipy {scipy.__version__} | "
-          f"median of {args.runs} runs each")
+    print(f"machine: {describe_machine()}; load average {load_before:.1f} before / "
+          f"{load_after:.1f} after | median of {args.runs} runs each")
     rows = (
         ("total (operator call)", "wall"),
         ("  CPU time of this process", "cpu"),

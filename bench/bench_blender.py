@@ -11,7 +11,6 @@ timed separately from the same calls the operator makes.
 
 import argparse
 import os
-import platform
 import statistics
 import sys
 import time
@@ -23,45 +22,20 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from machine import describe as describe_machine  # bench/machine.py
+
 import liedt_addon
 from liedt_addon.blender import mesh_io
 
 N_KEYS = 50
 
 
-def machine():
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (f"{cpu}, {os.cpu_count()} logical cores, Python {platform.python_version()}, "
-            f"numpy {np.__version__}, bpy {bpy.app.version_string}")
-
-
-def build(name, verts, faces):
-    mesh = bpy.data.meshes.new(name)
-    mesh.vertices.add(len(verts))
-    mesh.loops.add(faces.size)
-    mesh.polygons.add(len(faces))
-    mesh.vertices.foreach_set("co", np.asarray(verts, np.float32).ravel())
-    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
-    mesh.loops.foreach_set("vertex_index", faces.astype(np.int32).ravel())
-    mesh.update()
-    obj = bpy.data.objects.new(name, mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    return obj
-
-
 def scene(verts, faces):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     liedt_addon.register()
-    source = build("Source", verts[0, 0], faces)
-    build("SourcePose", verts[0, 4], faces)
-    target = build("Target", verts[3, 0], faces)
+    source = mesh_io.new_mesh_object("Source", verts[0, 0], faces)
+    mesh_io.new_mesh_object("SourcePose", verts[0, 4], faces)
+    target = mesh_io.new_mesh_object("Target", verts[3, 0], faces)
     source.shape_key_add(name="Basis", from_mix=False)
     rng = np.random.default_rng(0)
     for i in range(N_KEYS):
@@ -177,7 +151,7 @@ def main():
     phases = [(name, statistics.median(times)) for name, times in phase_times.items()]
 
     print(f"# Blender layer benchmark: {len(verts[0, 0])} vertices, {len(faces)} triangles")
-    print(f"# machine: {machine()}")
+    print(f"# machine: {describe_machine()}")
     print(f"# {args.repeats} repeats per row; times in seconds (wall clock unless CPU)")
     print(f"# load average before/after: {load_before} / {os.getloadavg()[0]:.2f}\n")
     print(f"| {'scenario':<38} | median | min    | max    | CPU median |")

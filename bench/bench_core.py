@@ -3,8 +3,9 @@
     .venv/bin/python bench/bench_core.py            # full table (a few minutes)
     .venv/bin/python bench/bench_core.py --quick    # fewer repeats
 
-Meshes: the shared Anny body (13.7k vertices, 27k triangles, four components), and two synthetic
-closed tubes (a torus grid bent and twisted as the "pose") with 14k and 120k triangles. Each
+Meshes: the shared Anny body (13.7k vertices, 27k triangles, four components), two synthetic closed
+tubes (a torus grid bent and twisted as the "pose") with 14k and 120k triangles, and the body
+subdivided once (55k vertices, 110k triangles: a dense human mesh). Each
 (method, mesh) case runs in a fresh subprocess so that its peak resident memory is its own.
 Times are medians of wall-clock repeats; the machine is printed with the table.
 """
@@ -13,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import resource
 import subprocess
 import sys
@@ -25,6 +24,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from machine import describe as describe_machine
 
 
 def torus(n_around: int, n_tube: int, R: float = 1.0, r: float = 0.3):
@@ -54,11 +55,28 @@ def deform(P: np.ndarray, amount: float) -> np.ndarray:
     return Q
 
 
+def subdivide(shapes: np.ndarray, faces: np.ndarray):
+    """1-to-4 midpoint subdivision of every shape (..., V, 3) of one topology."""
+    E = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    uniq, inv = np.unique(E, axis=0, return_inverse=True)
+    mid = shapes.shape[-2] + inv.ravel()
+    n = len(faces)
+    a, b, c = faces.T
+    ab, bc, ca = mid[:n], mid[n:2 * n], mid[2 * n:]
+    new = np.concatenate([np.stack([a, ab, ca], 1), np.stack([ab, b, bc], 1),
+                          np.stack([ca, bc, c], 1), np.stack([ab, bc, ca], 1)])
+    mids = 0.5 * (shapes[..., uniq[:, 0], :] + shapes[..., uniq[:, 1], :])
+    return np.concatenate([shapes, mids], axis=-2), new
+
+
 def mesh_case(name: str):
-    if name == "body":
+    if name in ("body", "body110k"):
         d = np.load(ROOT / "tests" / "data" / "anny_full_13718v.npz")
-        V = d["verts"].astype(np.float64)
-        return V[0, 0], V[1, 0], d["faces"], V[0, 1:]
+        V = d["verts"].astype(np.float64)[:2]
+        F = d["faces"]
+        if name == "body110k":
+            V, F = subdivide(V, F)
+        return V[0, 0], V[1, 0], F, V[0, 1:]
     n_around, n_tube = {"torus14k": (120, 59), "torus120k": (400, 150)}[name]
     S00, F = torus(n_around, n_tube)
     T10, _ = torus(n_around, n_tube, R=1.1, r=0.25)
@@ -97,21 +115,6 @@ def run_case(method: str, name: str, repeats: int) -> dict:
     }
 
 
-def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import scipy
-
-    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-            f"numpy {np.__version__}, scipy {scipy.__version__}")
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer repeats")
@@ -123,14 +126,14 @@ def main(argv=None) -> int:
         return 0
     repeats = 3 if args.quick else 7
     rows = []
-    for name in ("body", "torus14k", "torus120k"):
+    for name in ("body", "torus14k", "torus120k", "body110k"):
         for method in ("lie", "sumner", "offset"):
             out = subprocess.run([sys.executable, __file__, "--case", method, name, str(repeats)],
                                  capture_output=True, text=True, check=True)
             rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
             r = rows[-1]
             print(f"  measured {method:6s} {name:9s} pose {r['pose_ms']:.2f} ms", file=sys.stderr)
-    print(f"Machine: {machine()}")
+    print(f"Machine: {describe_machine()}")
     print(f"Medians of {repeats} setups, {max(10, 4 * repeats)} single poses, {repeats} batches.\n")
     print("| mesh | vertices | triangles | method | setup | per pose | 100 poses | peak RSS "
           "(above data) |")

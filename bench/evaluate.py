@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import sys
 import time
 
@@ -24,8 +23,9 @@ sys.path.insert(0, ROOT)
 
 import bpy
 import numpy as np
+from machine import describe as describe_machine  # bench/machine.py
 
-from liedt_addon.blender import render
+from liedt_addon.blender import mesh_io, render
 from liedt_addon.core import Transfer, metrics, transfer
 
 # Timings depend on what else runs: the 1-minute load average at start goes into the report.
@@ -60,24 +60,10 @@ METHOD_COLORS = {
 
 # -- Blender's built-in Transfer Shape Key, driven headless -------------------------------------
 
-def _mesh_object(name, verts, faces):
-    mesh = bpy.data.meshes.new(name)
-    mesh.vertices.add(len(verts))
-    mesh.vertices.foreach_set("co", np.ascontiguousarray(verts, np.float32).ravel())
-    mesh.loops.add(faces.size)
-    mesh.loops.foreach_set("vertex_index", np.ascontiguousarray(faces, np.int32).ravel())
-    mesh.polygons.add(len(faces))
-    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
-    mesh.update()
-    obj = bpy.data.objects.new(name, mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    return obj
-
-
 def make_builtin_source(name, rest, poses, faces):
     """Source object as Transfer Shape Key reads it: the reference key is the rest shape and each
     pose is a shape key; the operator copies the ACTIVE key of the selected object."""
-    obj = _mesh_object(name, rest, faces)
+    obj = mesh_io.new_mesh_object(name, rest, faces)
     obj.shape_key_add(name="Basis", from_mix=False)
     for q, pose in enumerate(poses):
         key = obj.shape_key_add(name=f"pose_{q}", from_mix=False)
@@ -119,7 +105,7 @@ def check_builtin_driver(rest, poses, faces):
     """Sanity check of the driver: with target = a copy of the source, every mode must give the
     source's pose back (not its rest shape, not another key)."""
     source = make_builtin_source("liedt_check_src", rest, poses, faces)
-    target = _mesh_object("liedt_check_tgt", rest, faces)
+    target = mesh_io.new_mesh_object("liedt_check_tgt", rest, faces)
     worst = {}
     for mode in BUILTIN_MODES:
         for q in (0, len(poses) - 1):
@@ -196,7 +182,7 @@ def run_protocol(verts, faces, subjects, poses, figure_pair, log):
     # Blender's built-in operator, one source object per subject with a key per pose.
     sources = {a: make_builtin_source(f"liedt_src_{a}", verts[a, 0], verts[a, 1:], faces)
                for a in subjects}
-    targets = {b: _mesh_object(f"liedt_tgt_{b}", verts[b, 0], faces) for b in subjects}
+    targets = {b: mesh_io.new_mesh_object(f"liedt_tgt_{b}", verts[b, 0], faces) for b in subjects}
     for mode in BUILTIN_MODES:
         method = f"blender_{mode}"
         for a, b in pairs:
@@ -218,7 +204,13 @@ def run_protocol(verts, faces, subjects, poses, figure_pair, log):
 # -- report ----------------------------------------------------------------------------------
 
 def standard_poses(poses, rest=0):
-    """The README's "every other pose" from p = rest: q = rest + 2, rest + 4, ..."""
+    """The data README's "every other pose" from p = rest, read as every pose other than rest
+    (the reading of the core's accuracy tests)."""
+    return [q for q in poses if q != rest]
+
+
+def alternate_poses(poses, rest=0):
+    """The other reading of "every other pose": alternate poses q = rest + 2, rest + 4, ..."""
     return [q for q in poses if q != rest and (q - rest) % 2 == 0]
 
 
@@ -238,19 +230,7 @@ def summarise(recs):
 
 
 def machine_description():
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return (f"{cpu}, {os.cpu_count()} cores (1-minute load average {_START_LOAD:.1f} at start), "
-            f"{platform.system()} {platform.release()}; "
-            f"Python {platform.python_version()}, numpy {np.__version__}, bpy "
-            f"{bpy.app.version_string}")
+    return f"{describe_machine()}; load average {_START_LOAD:.1f} at start"
 
 
 def write_report(path, records, timing, names, pose_names, subjects, poses, n_vertices,
@@ -258,7 +238,9 @@ def write_report(path, records, timing, names, pose_names, subjects, poses, n_ve
     standard = standard_poses(poses)
     summaries = {m: summarise([r for r in recs if r["pose"] in standard])
                  for m, recs in records.items()}
-    summaries_all = {m: summarise(recs) for m, recs in records.items()}
+    alternate = alternate_poses(poses)
+    summaries_alt = {m: summarise([r for r in recs if r["pose"] in alternate])
+                     for m, recs in records.items()}
     n_pairs = len(subjects) * (len(subjects) - 1)
     lines = [
         "# Accuracy: liedt against Sumner and Blender's built-in transfer",
@@ -273,11 +255,13 @@ def write_report(path, records, timing, names, pose_names, subjects, poses, n_ve
          "posed with the same skinning parameters."),
         "",
         (f"**Standard protocol** (tests/data/README.md): p = p00_rest and every other pose, "
-         f"q = {', '.join(pose_names[q] for q in standard)}: {n_pairs * len(standard)} "
-         "transfers per method. \"every other pose\" is read as alternate poses; with that "
-         "reading the offset baseline lands near the README's reference figure (about 45 mm), "
-         "with all eight poses it does not. The second table and the per-pose tables cover all "
-         f"{len(poses)} poses ({n_pairs * len(poses)} transfers per method)."),
+         f"read as every pose other than the rest pose, q = "
+         f"{', '.join(pose_names[q] for q in standard)}: {n_pairs * len(standard)} transfers per "
+         "method (the reading of the core's accuracy tests). The second table reads \"every "
+         "other pose\" as alternate poses "
+         f"({', '.join(pose_names[q] for q in alternate)}; {n_pairs * len(alternate)} transfers), "
+         "under which the offset baseline lands nearer the README's reference figure of about "
+         "45 mm."),
         "",
         f"Machine: {machine_description()}.",
         "",
@@ -297,9 +281,10 @@ def write_report(path, records, timing, names, pose_names, subjects, poses, n_ve
          "| flipped total (max) | time per transfer (ms) |"),
         "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for title, table in ((f"Standard protocol ({', '.join(pose_names[q] for q in standard)}):",
+    for title, table in ((f"Standard protocol (all {len(standard)} poses other than rest):",
                           summaries),
-                         (f"All {len(poses)} poses:", summaries_all)):
+                         (f"Alternate poses ({', '.join(pose_names[q] for q in alternate)}):",
+                          summaries_alt)):
         lines += [title, "", *header]
         for m, s in table.items():
             lines.append(
@@ -545,7 +530,7 @@ def main(argv=None):
     verts, faces = data["verts"], data["faces"]
     names, pose_names = [str(s) for s in data["subjects"]], [str(p) for p in data["poses"]]
     if args.quick:
-        subjects, poses = [0, 1, 2], [1, 4, 8]  # 4 and 8 are standard-protocol poses
+        subjects, poses = [0, 1, 2], [1, 4, 8]  # 4 and 8 also cover the alternate-pose table
     else:
         subjects, poses = list(range(len(names))), list(range(1, len(pose_names)))
     figure_pair = tuple(args.figure_pair)

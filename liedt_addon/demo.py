@@ -23,13 +23,11 @@ SAMPLES = Path(__file__).resolve().parent / "samples" / "anny_demo.npz"
 DEFAULT_OUT = Path("out") / "demo"
 
 
-def _mesh_object(bpy, name, verts, faces):
+def _mesh_object(name, verts, faces):
     from .blender import mesh_io
 
-    mesh = mesh_io.new_mesh(name, verts, faces)
-    mesh.shade_smooth()
-    obj = bpy.data.objects.new(name, mesh)
-    bpy.context.scene.collection.objects.link(obj)
+    obj = mesh_io.new_mesh_object(name, verts, faces)
+    obj.data.shade_smooth()
     return obj
 
 
@@ -68,13 +66,13 @@ def run(out_dir: str | os.PathLike | None = None) -> int:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     register()
     try:
-        source = _mesh_object(bpy, "Source", V[0, 0], F)
+        source = _mesh_object("Source", V[0, 0], F)
         source.shape_key_add(name="Basis", from_mix=False)
         for k, name in enumerate(pose_names[1:], start=1):
             key = source.shape_key_add(name=name, from_mix=False)
             key.data.foreach_set("co", V[0, k].astype(np.float32).ravel())
             key.value = 0.0  # Blender 5.0 creates keys at 1.0
-        target = _mesh_object(bpy, "Target", V[1, 0], F)
+        target = _mesh_object("Target", V[1, 0], F)
         target.location.x = 1.0
         source.data.update()
 

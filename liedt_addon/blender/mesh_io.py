@@ -209,3 +209,13 @@ def new_mesh(name, verts, faces):
     mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, faces.shape[1], dtype=np.int32))
     mesh.update()
     return mesh
+
+
+def new_mesh_object(name, verts, faces, collection=None):
+    """A mesh object from arrays (see :func:`new_mesh`), linked to ``collection`` (default: the
+    scene's master collection)."""
+    import bpy
+
+    obj = bpy.data.objects.new(name, new_mesh(name, verts, faces))
+    (collection or bpy.context.scene.collection).objects.link(obj)
+    return obj

@@ -19,6 +19,8 @@ import time
 import bpy
 import numpy as np
 
+from . import mesh_io
+
 COLOR_ATTRIBUTE = "liedt_color"
 # Tag on every datablock made here, so cleanup removes exactly those.
 _OWNER_KEY = "liedt_render_scene"
@@ -133,16 +135,7 @@ def add_mesh(scene, name, verts, faces, location=(0.0, 0.0, 0.0), colors=None,
              color=(0.8, 0.8, 0.8), smooth=True, glossy=True):
     """Add a mesh object to ``scene``. ``colors``: optional (V, 4) sRGB per-vertex colours; otherwise
     every vertex gets ``color``. Stored as the point colour attribute ``liedt_color``."""
-    verts = np.asarray(verts, dtype=np.float32)
-    faces = np.asarray(faces, dtype=np.int32)
-    mesh = _tag(bpy.data.meshes.new(name), scene.name)
-    mesh.vertices.add(len(verts))
-    mesh.vertices.foreach_set("co", verts.ravel())
-    mesh.loops.add(faces.size)
-    mesh.loops.foreach_set("vertex_index", faces.ravel())
-    mesh.polygons.add(len(faces))
-    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, faces.shape[1], dtype=np.int32))
-    mesh.update()
+    mesh = _tag(mesh_io.new_mesh(name, verts, faces), scene.name)
     if smooth:
         mesh.shade_smooth()
     if colors is None:

@@ -29,12 +29,10 @@ from .lie_group import edges
 
 WEIGHTINGS = ("gradient", "area", "uniform")
 
-# SuperLU's multi-RHS solve slows down per column once the right-hand sides stop fitting in cache
-# (measured: 13.7k-vertex body, 6 columns at a time ~0.45 ms/column, 30 at once ~1.5-5 ms/column; a
-# 55k-vertex body, 3 columns ~4.4 ms/column, 6 ~7-14 ms/column), so solve in small blocks whose size
-# shrinks as the factor grows.
-def _solve_block(factor_nnz: int) -> int:
-    return 6 if factor_nnz < 1_000_000 else 3
+# Right-hand sides per SuperLU solve call. Measured on an idle 2-core machine (ms per column):
+# 13.7k-vertex body 0.53 / 0.44 / 0.40 / 0.41 and 60k-vertex torus 5.2 / 4.1 / 3.6 / 3.5 for
+# 3 / 6 / 12 / 24 columns. (Under heavy load from other processes wide blocks looked slower.)
+SOLVE_COLUMNS = 12
 
 
 # Placement of a secondary component uses this many nearby vertices of larger components.
@@ -138,7 +136,6 @@ class LeastSquaresReconstruction:
             # The reduced Laplacian is symmetric positive definite: symmetric ordering, no pivoting.
             self._lu = splu(Lr, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                             options={"SymmetricMode": True})
-            self._block = _solve_block(self._lu.nnz)
 
     def solve(self, T4: np.ndarray) -> np.ndarray:
         """Vertices (V, 3, K) best matching target edges T4 (3, 2, N, K) (coordinate, edge,
@@ -150,7 +147,7 @@ class LeastSquaresReconstruction:
         if self._lu is not None:
             b = np.asfortranarray(rhs[self.solved])
             x = np.empty_like(b)
-            step = self._block
+            step = SOLVE_COLUMNS
             for c in range(0, b.shape[1], step):
                 x[:, c:c + step] = self._lu.solve(b[:, c:c + step])
             X[self.solved] = x

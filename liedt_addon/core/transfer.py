@@ -14,7 +14,7 @@ _TRIANGLE_TRANSFERS = {"lie": LieTriangleTransfer, "sumner": SumnerTriangleTrans
 
 # Poses are processed a few at a time: per-triangle temporaries of one pose (about 0.7 MB each for a
 # 27k-triangle body) stay in cache, while a few poses give the solve several columns at once.
-POSE_CHUNK = 4
+POSE_CHUNK = 4  # 12 right-hand-side columns per solve call (reconstruct.SOLVE_COLUMNS)
 
 
 class Transfer:
