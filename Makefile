@@ -6,7 +6,7 @@ PY      = $(VENV)/bin/python
 VENV42 ?= .venv-bpy42
 PY42    = $(VENV42)/bin/python
 
-.PHONY: test demo lint bench clean
+.PHONY: test demo evaluate lint bench clean
 
 $(VENV)/.installed: requirements.txt
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,10 @@ test: $(VENV)/.installed $(VENV313)/.installed $(VENV42)/.installed
 demo: $(VENV)/.installed
 	$(PY) -m liedt_addon.demo out/demo
 
+# Accuracy report and figures against Sumner and Blender's Transfer Shape Key: docs/results.md.
+evaluate: $(VENV)/.installed
+	$(PY) bench/evaluate.py
+
 lint: $(VENV)/.installed
 	$(PY) -m ruff check liedt_addon tests bench
 
@@ -42,7 +46,7 @@ bench: $(VENV)/.installed
 	$(PY) bench/bench_core.py
 
 clean:
-	rm -rf $(VENV) build dist .pytest_cache
+	rm -rf $(VENV) $(VENV42) $(VENV313) .venv-noscipy-* wheels_cache build dist out .pytest_cache
 
 # --- packaging (tools/build_extension.py) and the oldest supported Blender (4.2 LTS) ---------------
 .PHONY: extension test-bpy42

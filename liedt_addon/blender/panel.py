@@ -3,6 +3,7 @@
 import bpy
 
 BAKE_OPERATOR = "liedt.bake_animation"
+COMPARE_OPERATOR = "liedt.compare_reference"
 
 
 def _operator_available(idname):
@@ -67,6 +68,10 @@ class VIEW3D_PT_liedt(bpy.types.Panel):
         if _operator_available(BAKE_OPERATOR):
             layout.separator()
             layout.operator(BAKE_OPERATOR, text="Bake Animation", icon="RENDER_ANIMATION")
+
+        if _operator_available(COMPARE_OPERATOR):
+            layout.separator()
+            layout.operator(COMPARE_OPERATOR, icon="MOD_DATA_TRANSFER")
 
 
 CLASSES = (VIEW3D_PT_liedt,)

@@ -30,6 +30,11 @@ from .lie_group import (
 )
 
 
+# Triangles per block of the per-pose arithmetic: (3, 16384) float64 temporaries are 384 KiB, so the
+# dozen alive at once fit in a 2 MiB L2 cache.
+TRIANGLE_BLOCK = 16384
+
+
 def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.einsum("...ij,...j->...i", M, v)
 
@@ -55,20 +60,24 @@ class _TriangleTransfer:
         """Target edges T4 (3, 2, N, K) for posed sources Pv (3, K, V); ``t`` None or (N,) strengths.
         T4[c] reshaped to (2N, K) is the right-hand side layout of the solve, with no copy."""
         f0, f1, f2 = self._corners
-        T4 = np.empty((3, 2, len(f0), Pv.shape[1]))
-        tt = 1.0 if t is None else np.asarray(t)
-        # One pose at a time: its (3, N) temporaries stay in cache, which measured faster than
-        # wider (3, K, N) arrays even though it is a Python loop over poses.
+        n_tris = len(f0)
+        T4 = np.empty((3, 2, n_tris, Pv.shape[1]))
+        # One pose and one block of triangles at a time: the (3, block) temporaries stay in cache
+        # (measured: a 120k-triangle pose in one piece took 19 ms, about twice the blocked time).
         for k in range(Pv.shape[1]):
             P = Pv[:, k]
-            p0 = np.take(P, f0, axis=1)
-            pe1, pe2 = np.take(P, f1, axis=1) - p0, np.take(P, f2, axis=1) - p0
-            out = T4[..., k]
-            bad = ~(self._transfer(pe1, pe2, t, out) & self.rest_valid)
-            if bad.any():
-                for j, (pe, se, te) in enumerate(((pe1, self.src_f1, self.tgt_f1),
-                                                  (pe2, self.src_f2, self.tgt_f2))):
-                    out[:, j] = np.where(bad, te + tt * (pe - se), out[:, j])
+            for start in range(0, n_tris, TRIANGLE_BLOCK):
+                sl = slice(start, start + TRIANGLE_BLOCK)
+                p0 = np.take(P, f0[sl], axis=1)
+                pe1, pe2 = np.take(P, f1[sl], axis=1) - p0, np.take(P, f2[sl], axis=1) - p0
+                out = T4[:, :, sl, k]
+                tk = None if t is None else np.asarray(t)[sl]
+                bad = ~(self._transfer(pe1, pe2, tk, out, sl) & self.rest_valid[sl])
+                if bad.any():
+                    tt = 1.0 if tk is None else tk
+                    for j, (pe, se, te) in enumerate(((pe1, self.src_f1, self.tgt_f1),
+                                                      (pe2, self.src_f2, self.tgt_f2))):
+                        out[:, j] = np.where(bad, te[:, sl] + tt * (pe - se[:, sl]), out[:, j])
         return T4
 
 
@@ -84,27 +93,29 @@ class LieTriangleTransfer(_TriangleTransfer):
         self.alpha = _first(_apply(self.R00, self.R10[:, 0, :]))
         self.beta = _first(_apply(self.R00, self.R10[:, 1, :]))
 
-    def group_elements(self, pe1, pe2):
-        """(W, S, F, H, valid) of the source deformation rest -> posed for edges (..., N, 3)."""
+    def group_elements(self, pe1, pe2, sl=slice(None)):
+        """(W, S, F, H, valid) of the source deformation rest -> posed for edges (..., N, 3) of
+        the triangles ``sl``."""
         R01, c1, c2, d2, ok = canonical_frames(pe1, pe2)
-        S, F, H = inplane_deformation(self.a1, self.a2, self.b2, c1, c2, d2)
-        return np.swapaxes(R01, -1, -2) @ self.R00, S, F, H, ok
+        S, F, H = inplane_deformation(self.a1[sl], self.a2[sl], self.b2[sl], c1, c2, d2)
+        return np.swapaxes(R01, -1, -2) @ self.R00[sl], S, F, H, ok
 
-    def _transfer(self, pe1, pe2, t, T4):
+    def _transfer(self, pe1, pe2, t, T4, sl):
+        p1, p2, q2 = self.p1[sl], self.p2[sl], self.q2[sl]
         if t is not None:
             # Strength: scale the group element's log, then apply it (3x3 products, per pose).
-            W, S, F, H, ok = self.group_elements(pe1.T, pe2.T)
+            W, S, F, H, ok = self.group_elements(pe1.T, pe2.T, sl)
             W, S, F, H = deformation_power(W, S, F, H, t)
-            tx, ty = self.R10[:, 0, :], self.R10[:, 1, :]
-            u1 = (S * self.p1)[..., None] * tx
-            u2 = (S * (self.p2 + F * self.q2))[..., None] * tx + (S * H * self.q2)[..., None] * ty
+            tx, ty = self.R10[sl, 0, :], self.R10[sl, 1, :]
+            u1 = (S * p1)[..., None] * tx
+            u2 = (S * (p2 + F * q2))[..., None] * tx + (S * H * q2)[..., None] * ty
             T4[:, 0] = _apply(W, u1).T
             T4[:, 1] = _apply(W, u2).T
             return ok
         # Full strength, written as combinations of e1, e2 and n = e1 x e2 of the posed triangle:
         # its canonical axes are x = e1/c1, y = (e2 - (c2/c1) e1)/d2, z = n/(c1 d2), so every
         # R01^T v needs only per-triangle scalars, no normalised vectors.
-        a1, a2, b2, p1, p2, q2 = self.a1, self.a2, self.b2, self.p1, self.p2, self.q2
+        a1, a2, b2 = self.a1[sl], self.a2[sl], self.b2[sl]
         n = cross(pe1, pe2)
         l11, l22, nn = dot(pe1, pe1), dot(pe2, pe2), dot(n, n)
         # |n| = |e1| |e2| sin(angle): the same degeneracy test as canonical_axes.
@@ -118,7 +129,7 @@ class LieTriangleTransfer(_TriangleTransfer):
         inv_d2 = 1.0 / d2
         S, F, H = inplane_deformation(a1, a2, b2, c1, c2, d2)
         k1, k2, k3 = S * p1, S * (p2 + F * q2), S * H * q2
-        al, be = self.alpha, self.beta
+        al, be = self.alpha[:, sl], self.beta[:, sl]
         # R01^T alpha = ae e1 + af e2 + an n, likewise beta.
         ae = (al[0] - al[1] * c2 * inv_d2) * inv_c1
         af = al[1] * inv_d2
@@ -175,9 +186,10 @@ class SumnerTriangleTransfer(_TriangleTransfer):
         pe1, pe2 = edges(posed, self.faces)
         return _fourth_vertex_frame(pe1, pe2) @ self.V_inv
 
-    def _transfer(self, pe1, pe2, t, T4):
+    def _transfer(self, pe1, pe2, t, T4, sl):
         pe4 = _fourth_edge(pe1, pe2)
         for j, (g, te) in enumerate(((self.g1, self.tgt_f1), (self.g2, self.tgt_f2))):
+            g, te = g[:, sl], te[:, sl]
             E = g[0] * pe1 + g[1] * pe2 + g[2] * pe4
             if t is not None:
                 # Euclidean blend I + t (Q - I): Sumner has no group structure to follow.

@@ -151,6 +151,8 @@ def test_panel_draws_every_control(addon, anny_low, pose_type):
     assert ("source_shape_key" if pose_type == "SHAPE_KEY" else "source_pose") in drawn
     bake_registered = hasattr(bpy.types, "LIEDT_OT_bake_animation")
     assert ("liedt.bake_animation" in drawn) == bake_registered
+    compare_registered = hasattr(bpy.types, "LIEDT_OT_compare_reference")
+    assert ("liedt.compare_reference" in drawn) == compare_registered
 
 
 @pytest.fixture

@@ -60,3 +60,22 @@ def test_inputs_are_never_modified(anny_full):
         t(arrays[1], strength=0.5, weights=arrays[4])
     np.testing.assert_array_equal(arrays[0], V[0, 0])
     np.testing.assert_array_equal(arrays[3], F)
+
+
+@pytest.mark.parametrize("method", ["lie", "sumner"])
+def test_triangle_blocks_do_not_change_the_result(anny_low, monkeypatch, method):
+    """The per-pose arithmetic runs in cache-sized blocks of triangles; block edges must not show,
+    including for degenerate triangles and per-triangle strengths."""
+    from liedt_addon.core import triangle_transfer
+
+    V = anny_low["verts"].astype(np.float64)
+    F = anny_low["faces"]
+    posed = V[0, 3].copy()
+    posed[F[1000]] = posed[F[1000]].mean(axis=0)  # a triangle collapsed by the pose
+    w = np.linspace(0.2, 1.0, V.shape[2])
+    whole = [transfer(V[0, 0], posed, V[1, 0], F, method=method, strength=s, weights=w)
+             for s in (1.0, 0.6)]
+    monkeypatch.setattr(triangle_transfer, "TRIANGLE_BLOCK", 97)
+    for s, expected in zip((1.0, 0.6), whole):
+        blocked = transfer(V[0, 0], posed, V[1, 0], F, method=method, strength=s, weights=w)
+        np.testing.assert_allclose(blocked, expected, atol=1e-12, rtol=0)
