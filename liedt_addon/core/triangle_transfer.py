@@ -29,7 +29,6 @@ from .lie_group import (
     inplane_deformation,
 )
 
-
 # Triangles per block of the per-pose arithmetic: (3, 16384) float64 temporaries are 384 KiB, so the
 # dozen alive at once fit in a 2 MiB L2 cache.
 TRIANGLE_BLOCK = 16384
