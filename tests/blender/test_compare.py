@@ -295,7 +295,7 @@ def test_builtin_transfer_driver_reproduces_pose(addon, anny_low):
                                           verts[0, 1:].astype(np.float64), faces)
     assert set(worst) == set(evaluate.BUILTIN_MODES)
     source = evaluate.make_builtin_source("src", verts[0, 0], verts[0, 1:], faces)
-    target = evaluate._mesh_object("tgt", verts[2, 0], faces)
+    target = build_mesh_object("tgt", verts[2, 0], faces)
     X, _ = evaluate.builtin_transfer(source, 3, target, "OFFSET")
     # Offset mode is target rest + (source pose - source rest): checked against that formula.
     np.testing.assert_allclose(X, verts[2, 0] + verts[0, 3] - verts[0, 0], atol=1e-5)
