@@ -13,7 +13,7 @@ from .reconstruct import kabsch_rotation
 
 def _pair(X, Y):
     X = validation.vertices("result", X)
-    Y = validation.vertices("reference", Y, len(X))
+    Y = validation.vertices("reference", Y, len(X), reference="the result")
     return X, Y
 
 
@@ -48,8 +48,8 @@ def paper_error(X, Y) -> float:
 
 def face_normals(X, faces) -> tuple[np.ndarray, np.ndarray]:
     """Unit face normals (N, 3) and a mask of faces with a defined normal."""
-    X = np.asarray(X, dtype=np.float64)
-    f = np.asarray(faces)
+    X = validation.vertices("positions", X)
+    f = validation.faces(faces, len(X))
     n = np.cross(X[f[:, 1]] - X[f[:, 0]], X[f[:, 2]] - X[f[:, 0]])
     ln = np.linalg.norm(n, axis=1)
     ok = ln > 0

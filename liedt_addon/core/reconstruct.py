@@ -24,7 +24,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
-from .errors import ParameterError
+from .errors import ParameterError, TopologyError
 from .lie_group import edges
 
 WEIGHTINGS = ("gradient", "area", "uniform")
@@ -39,17 +39,20 @@ SOLVE_COLUMNS = 12
 NEIGHBOURHOOD_SIZE = 24
 
 
-def edge_weights(rest: np.ndarray, faces: np.ndarray, weighting: str, mask: np.ndarray) -> np.ndarray:
-    """Per-triangle 2x2 weights M_k (N, 2, 2); zero for triangles outside ``mask``."""
+def edge_weights(rest: np.ndarray, faces: np.ndarray, weighting: str, mask: np.ndarray):
+    """Per-triangle 2x2 weights M_k (N, 2, 2) and the mask of triangles that got a weight (``mask``
+    without those whose area is exactly zero); zero weights elsewhere."""
     if weighting not in WEIGHTINGS:
         raise ParameterError(f"unknown weighting {weighting!r}; expected one of {', '.join(WEIGHTINGS)}")
     e1, e2 = edges(rest, faces)
     g11 = np.einsum("ki,ki->k", e1, e1)
     g12 = np.einsum("ki,ki->k", e1, e2)
     g22 = np.einsum("ki,ki->k", e2, e2)
-    twice_area = np.sqrt(np.maximum(g11 * g22 - g12 * g12, 0.0))
+    # |e1 x e2|, not sqrt(g11 g22 - g12^2): the Gram form cancels to 0 for corner sines below ~1e-8
+    # and left vertices with an all-zero row (a singular factor).
+    twice_area = np.linalg.norm(np.cross(e1, e2), axis=1)
+    m = mask & (twice_area > 0)
     M = np.zeros((len(faces), 2, 2))
-    m = mask
     if weighting == "gradient":
         # area * G^-1 = adj(G) / (2 * twice_area): finite for every masked-in (non-degenerate) triangle.
         scale = np.zeros_like(twice_area)
@@ -65,7 +68,7 @@ def edge_weights(rest: np.ndarray, faces: np.ndarray, weighting: str, mask: np.n
             w = m.astype(float)
         M[:, 0, 0] = M[:, 1, 1] = 2.0 * w
         M[:, 0, 1] = M[:, 1, 0] = -w
-    return M
+    return M, m
 
 
 class LeastSquaresReconstruction:
@@ -75,7 +78,7 @@ class LeastSquaresReconstruction:
                  mask: np.ndarray):
         self.n_vertices = n_vertices
         n_tris = len(faces)
-        M = edge_weights(rest, faces, weighting, mask)
+        M, mask = edge_weights(rest, faces, weighting, mask)
         f0, f1, f2 = faces[:, 0], faces[:, 1], faces[:, 2]
 
         # Local stiffness c M c^T with c = [[-1, -1], [1, 0], [0, 1]] (rows: v0, v1, v2).
@@ -134,8 +137,13 @@ class LeastSquaresReconstruction:
         if len(self.solved):
             Lr = L[self.solved][:, self.solved].tocsc()
             # The reduced Laplacian is symmetric positive definite: symmetric ordering, no pivoting.
-            self._lu = splu(Lr, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                            options={"SymmetricMode": True})
+            try:
+                self._lu = splu(Lr, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                options={"SymmetricMode": True})
+            except RuntimeError as exc:  # a singular factor: say so in the engine's own terms
+                raise TopologyError(
+                    f"the least-squares system of this mesh is singular ({exc}); the target rest "
+                    "probably has triangles too thin for float64") from None
 
     def solve(self, T4: np.ndarray) -> np.ndarray:
         """Vertices (V, 3, K) best matching target edges T4 (3, 2, N, K) (coordinate, edge,

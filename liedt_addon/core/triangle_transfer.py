@@ -10,8 +10,9 @@ component-first, ``Pv`` (3, K, V), and return target edges ``T4`` (3, 2, N, K): 
 (e1 or e2), triangle, pose. Each pose is computed on contiguous (3, N) arrays that fit in cache,
 which is what makes a pose cost a few milliseconds. ``strength`` per triangle scales the deformation: on the group
 (geodesic) for the Lie method, linearly (I + t (Q - I)) for Sumner, which has no group structure.
-Triangles that are degenerate in any of the three shapes copy the source's edge offsets instead
-(finite, and given zero weight in the solve when degenerate at rest).
+Triangles degenerate in a rest shape (and, for the Lie method, collapsed by the pose, which the
+group cannot represent) copy the source's edge offsets instead; those degenerate in the target
+rest also get zero weight in the solve.
 """
 
 from __future__ import annotations
@@ -52,8 +53,11 @@ class _TriangleTransfer:
         self.tgt_e1, self.tgt_e2 = edges(target_rest, faces)
         self.src_f1, self.src_f2 = _first(self.src_e1), _first(self.src_e2)
         self.tgt_f1, self.tgt_f2 = _first(self.tgt_e1), _first(self.tgt_e2)
-        self.rest_valid = (canonical_axes(self.src_f1, self.src_f2)[-1]
-                           & canonical_axes(self.tgt_f1, self.tgt_f2)[-1])
+        # The solve's weights may depend on the target rest only (the factorisation is cached per
+        # target and reused with other source bases); source-degenerate triangles keep their weight
+        # and copy offsets.
+        self.target_valid = canonical_axes(self.tgt_f1, self.tgt_f2)[-1]
+        self.rest_valid = canonical_axes(self.src_f1, self.src_f2)[-1] & self.target_valid
 
     def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
         """Target edges T4 (3, 2, N, K) for posed sources Pv (3, K, V); ``t`` None or (N,) strengths.
@@ -175,7 +179,11 @@ class SumnerTriangleTransfer(_TriangleTransfer):
     def __init__(self, source_rest, target_rest, faces):
         super().__init__(source_rest, target_rest, faces)
         V = _fourth_vertex_frame(self.src_e1, self.src_e2)
-        V[~self.rest_valid] = np.eye(3)
+        # A frame can still be singular in floating point (fourth edge underflowing at absurd
+        # scales): such triangles copy offsets like degenerate ones instead of failing the inverse.
+        singular = ~self.rest_valid | (np.linalg.det(V) == 0.0)
+        self.rest_valid = self.rest_valid & ~singular
+        V[singular] = np.eye(3)
         self.V_inv = np.linalg.inv(V)
         # Q T10 = V' (V^-1 T10): the target edges in source-rest frame coordinates, once.
         self.g1 = _first(_apply(self.V_inv, self.tgt_e1))

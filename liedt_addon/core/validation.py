@@ -10,8 +10,14 @@ from .errors import InputError, ParameterError, TopologyError
 STRENGTH_RANGE = (-1.0, 2.0)
 
 
-def vertices(name: str, a, n_vertices: int | None = None, batched: bool = False) -> np.ndarray:
-    """(V, 3) float positions, or (K, V, 3) when ``batched``; finite; V == n_vertices if given."""
+# Larger coordinates overflow squared lengths and areas; nothing physical is this large.
+MAX_COORDINATE = 1e30
+
+
+def vertices(name: str, a, n_vertices: int | None = None, batched: bool = False,
+             reference: str = "the source rest") -> np.ndarray:
+    """(V, 3) float positions, or (K, V, 3) when ``batched``; finite; V == n_vertices (the vertex
+    count of ``reference``) if given."""
     try:
         arr = np.array(a, dtype=np.float64, copy=True)
     except (TypeError, ValueError) as exc:
@@ -22,7 +28,7 @@ def vertices(name: str, a, n_vertices: int | None = None, batched: bool = False)
         raise InputError(f"{name}: expected shape {want}, got {arr.shape}")
     if n_vertices is not None and arr.shape[-2] != n_vertices:
         raise TopologyError(
-            f"{name} has {arr.shape[-2]} vertices but the source rest has {n_vertices}")
+            f"{name} has {arr.shape[-2]} vertices but {reference} has {n_vertices}")
     if arr.shape[-2] == 0:
         raise InputError(f"{name}: no vertices")
     finite = np.isfinite(arr).all(axis=-1)
@@ -30,12 +36,20 @@ def vertices(name: str, a, n_vertices: int | None = None, batched: bool = False)
         bad = np.argwhere(~finite)[0]
         where = f"pose {bad[0]}, vertex {bad[1]}" if arr.ndim == 3 else f"vertex {bad[0]}"
         raise InputError(f"{name}: non-finite coordinate (NaN or inf) at {where}")
+    big = np.abs(arr).max(axis=-1) > MAX_COORDINATE
+    if big.any():
+        bad = np.argwhere(big)[0]
+        where = f"pose {bad[0]}, vertex {bad[1]}" if arr.ndim == 3 else f"vertex {bad[0]}"
+        raise InputError(f"{name}: coordinate beyond {MAX_COORDINATE:g} at {where}")
     return arr
 
 
 def faces(a, n_vertices: int) -> np.ndarray:
     """(N, 3) int64 triangle indices in [0, n_vertices)."""
-    arr = np.asarray(a)
+    try:
+        arr = np.asarray(a)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"faces: cannot read as an integer (N, 3) array ({exc})") from None
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise InputError(f"faces: expected an (N, 3) triangle array, got shape {arr.shape}")
     if len(arr) == 0:

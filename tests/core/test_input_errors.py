@@ -107,3 +107,21 @@ def test_weights_wrong_length_or_range():
 def test_extremes_of_the_strength_range_are_accepted():
     for s in (-1.0, 2.0):
         assert np.isfinite(run(strength=s)).all()
+
+
+def test_ragged_faces_and_absurd_coordinates():
+    with pytest.raises(InputError, match="faces: cannot read"):
+        run(faces=[[0, 1, 2], [1, 2]])
+    huge = P.copy()
+    huge[3] = 1e31
+    with pytest.raises(InputError, match="beyond 1e\\+30 at vertex 3"):
+        run(target_rest=huge)
+
+
+def test_metrics_name_the_mesh_that_is_wrong():
+    from liedt_addon.core import metrics
+
+    with pytest.raises(TopologyError, match="reference has 19 vertices but the result has 20"):
+        metrics.rigid_error(P, P[:-1])
+    with pytest.raises(TopologyError, match="face 0"):
+        metrics.face_normals(P, [[0, 1, 99]])

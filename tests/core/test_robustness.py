@@ -62,22 +62,48 @@ def _collapse(shape, face):
 
 
 @pytest.mark.parametrize("method", ["lie", "sumner"])
-@pytest.mark.parametrize("where", ["source_rest", "target_rest", "both"])
-def test_zero_area_rest_triangle_gets_zero_weight(anny_low, method, where):
-    """A triangle without area at rest has no canonical frame: it must act exactly as if it were
-    not there (same result as the mesh without that face), with no NaN and no singular matrix."""
+@pytest.mark.parametrize("where", ["target_rest", "both"])
+def test_zero_area_target_triangle_gets_zero_weight(anny_low, method, where):
+    """A triangle without area in the target rest has no canonical frame and no weight: it must
+    act exactly as if it were not there (same result as the mesh without that face), with no NaN
+    and no singular matrix."""
     V = anny_low["verts"].astype(np.float64)
     F = anny_low["faces"]
     k = 100
-    S00, S01, T10 = V[0, 0], V[0, 2], V[1, 0]
-    if where in ("source_rest", "both"):
+    S00, S01, T10 = V[0, 0], V[0, 2], _collapse(V[1, 0], F[k])
+    if where == "both":
         S00 = _collapse(S00, F[k])
-    if where in ("target_rest", "both"):
-        T10 = _collapse(T10, F[k])
     X = transfer(S00, S01, T10, F, method=method)
     without = transfer(S00, S01, T10, np.delete(F, k, axis=0), method=method)
     assert np.isfinite(X).all()
     np.testing.assert_allclose(X, without, atol=1e-9, rtol=0)
+
+
+@pytest.mark.parametrize("method", ["lie", "sumner"])
+def test_zero_area_source_triangle_does_not_change_the_factorisation(anny_low, method):
+    """A triangle degenerate only in the source rest copies its edge offsets but keeps its target
+    weight, so a Transfer prepared with another source base (the add-on's cache, relative shape
+    keys) gives exactly the same answer as a fresh one."""
+    V = anny_low["verts"].astype(np.float64)
+    F = anny_low["faces"]
+    degenerate = _collapse(V[0, 0], F[100])
+    fresh = transfer(degenerate, V[0, 2], V[1, 0], F, method=method)
+    reused = Transfer(V[0, 0], V[1, 0], F, method=method)(V[0, 2], source_rest=degenerate)
+    assert np.isfinite(fresh).all()
+    np.testing.assert_allclose(reused, fresh, atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("weighting", ["area", "gradient", "uniform"])
+@pytest.mark.parametrize("eps", [1e-9, 1e-10, 1e-11, 1e-13])
+def test_needle_triangles_neither_crash_nor_nan(weighting, eps):
+    """A vertex held only by a needle (corner sine ~eps, as float32 mirror seams make): the Gram
+    form of the area cancels to zero there; the factorisation must not become singular."""
+    P = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, -eps, 0]])
+    F = np.array([[0, 1, 2], [0, 2, 3], [0, 4, 1]])
+    posed = P * [1.0, 1.0, 1.0] + [[0, 0, 0], [0, 0, 0.1], [0, 0, 0.2], [0, 0, 0.1], [0, 0, 0.05]]
+    for method in ("lie", "sumner"):
+        X = transfer(P, posed, P * 1.5, F, method=method, weighting=weighting)
+        assert np.isfinite(X).all()
 
 
 @pytest.mark.parametrize("method", ["lie", "sumner"])
