@@ -27,6 +27,10 @@ from .properties import (
 SHAPE_KEY_BATCH = 32
 
 
+# The Mesh Cache modifier the bake adds (operators_bake.MODIFIER_NAME; defined here to keep the
+# import one-way: operators_bake imports this module).
+BAKE_MODIFIER_NAME = "liedt Mesh Cache"
+
 class InputProblem(Exception):
     """Bad input found before any change; the message is reported to the user verbatim."""
 
@@ -100,6 +104,17 @@ def _check_editable(obj, label):
 def _distinct(a, label_a, b, label_b):
     if a == b:
         raise InputProblem(f"{label_a} and {label_b} are the same object '{a.name}'")
+
+
+def check_mesh_not_shared(target, sources):
+    """Outputs written into the target's mesh (shape keys) would also change a source that shares
+    that mesh (linked duplicates): refuse before anything is written."""
+    for obj, label in sources:
+        if obj is not None and obj != target and obj.data == target.data:
+            raise InputProblem(
+                f"{label} '{obj.name}' and target '{target.name}' share the mesh "
+                f"'{target.data.name}': writing shape keys to the target would change the source; "
+                "make the target single-user first (Object > Relations > Make Single User)")
 
 
 def check_same_topology(reference_obj, reference_topo, other_obj, other_topo, other_label):
@@ -206,8 +221,11 @@ def run_transfer(transfer, posed, source_rest, target_rest, strength, weights):
 
 
 def _link_like(new_obj, template, context):
-    collections = list(template.users_collection) or [context.scene.collection]
-    for collection in collections:
+    # Linked (library) collections cannot take new objects: linking there would fail after the
+    # object was made.
+    collections = [c for c in template.users_collection
+                   if c.library is None and getattr(c, "override_library", None) is None]
+    for collection in collections or [context.scene.collection]:
         collection.objects.link(new_obj)
 
 
@@ -314,6 +332,12 @@ class LIEDT_OT_transfer_pose(TransferOptions, bpy.types.Operator):
                 raise InputProblem(f"Source rest '{source_rest.name}' has no shape key "
                                    f"'{key_name}'")
             pose_co = mesh_io.read_shape_key(key_block)
+            relative = key_block.relative_key
+            if relative is not None and relative != keys.reference_key and relative != key_block:
+                # What Blender shows with this key alone at 1: the reference plus the key's own
+                # offset from its relative key.
+                pose_co = (mesh_io.rest_positions(source_rest) + pose_co
+                           - mesh_io.read_shape_key(relative))
             pose_label = key_block.name
             self.source_shape_key = key_block.name
         else:
@@ -347,6 +371,9 @@ class LIEDT_OT_transfer_pose(TransferOptions, bpy.types.Operator):
         if output == "NEW_OBJECT":
             self._plan_new_object(plan, explicit_name, overwrite, pose_label, source_rest)
         else:
+            pose_obj = None if key_name else bpy.data.objects.get(self.source_pose)
+            check_mesh_not_shared(inputs.target, [(source_rest, "Source rest"),
+                                                  (pose_obj, "Source pose")])
             self._plan_shape_key(plan, explicit_name, overwrite, pose_label)
         return plan
 
@@ -402,11 +429,6 @@ class LIEDT_OT_transfer_pose(TransferOptions, bpy.types.Operator):
             mesh_io.write_shape_key(key_block, result)
             return f"shape key '{key_block.name}'"
 
-        if plan.replace is not None:
-            old_mesh = plan.replace.data if plan.replace.type == "MESH" else None
-            bpy.data.objects.remove(plan.replace)
-            if old_mesh is not None and old_mesh.users == 0:
-                bpy.data.meshes.remove(old_mesh)
         mesh = target.data.copy()
         new_obj = target.copy()
         new_obj.data = mesh
@@ -415,9 +437,18 @@ class LIEDT_OT_transfer_pose(TransferOptions, bpy.types.Operator):
             # batch_remove frees the copied Key datablock (shape_key_clear leaves it orphaned).
             bpy.data.batch_remove([mesh.shape_keys])
         mesh_io.write_positions(mesh, result)
+        # A liedt Mesh Cache left by an earlier bake would replace these positions on playback.
+        for modifier in [m for m in new_obj.modifiers if m.type == "MESH_CACHE"
+                         and m.name == BAKE_MODIFIER_NAME]:
+            new_obj.modifiers.remove(modifier)
+        _link_like(new_obj, target, context)
+        if plan.replace is not None:
+            old_mesh = plan.replace.data if plan.replace.type == "MESH" else None
+            bpy.data.objects.remove(plan.replace)
+            if old_mesh is not None and old_mesh.users == 0:
+                bpy.data.meshes.remove(old_mesh)
         new_obj.name = plan.name
         mesh.name = new_obj.name
-        _link_like(new_obj, target, context)
         _make_active(context, new_obj)
         return f"new object '{new_obj.name}'"
 
@@ -494,6 +525,7 @@ class LIEDT_OT_transfer_shape_keys(TransferOptions, bpy.types.Operator):
         settings = _settings(context)
         source, target = inputs.source_rest, inputs.target
         _check_editable(target, "Target")
+        check_mesh_not_shared(target, [(source, "Source")])
         pattern = option(self, settings, "name_filter") or "*"
         overwrite = bool(option(self, settings, "overwrite"))
         self.name_filter, self.overwrite = pattern, overwrite

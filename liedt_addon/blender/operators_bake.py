@@ -21,13 +21,15 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from ..core import LiedtError, pc2
+from ..core import LiedtError, pc2, validation
 from . import mesh_io
 from .operators import (
+    BAKE_MODIFIER_NAME,
     InputProblem,
     Progress,
     add_shape_key,
     check_has_faces,
+    check_mesh_not_shared,
     check_same_topology,
     ensure_basis,
     mask_weights,
@@ -38,7 +40,7 @@ from .properties import METHOD_ITEMS, METHODS, STRENGTH_MAX, STRENGTH_MIN
 
 # Modifiers cannot hold custom properties: the name marks the one liedt manages, so "overwrite"
 # never touches a user's own Mesh Cache modifier.
-MODIFIER_NAME = "liedt Mesh Cache"
+MODIFIER_NAME = BAKE_MODIFIER_NAME
 
 # Newer Blender warns about "//" in paths not declared blend-relative; older ones lack the flag.
 _BLEND_RELATIVE = (
@@ -106,7 +108,9 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
     method: EnumProperty(name="Method", items=METHOD_ITEMS, default='LIE', options={'SKIP_SAVE'})
     strength: FloatProperty(
         name="Strength", description="Geodesic fraction of the deformation: 0 rest, 1 full",
-        default=1.0, min=STRENGTH_MIN, max=STRENGTH_MAX, options={'SKIP_SAVE'},
+        # Soft limits, as in the other operators: a script's out-of-range value gets the core's
+        # range error instead of a silent clamp.
+        default=1.0, soft_min=STRENGTH_MIN, soft_max=STRENGTH_MAX, options={'SKIP_SAVE'},
     )
     mask_vertex_group: StringProperty(
         name="Mask", options={'SKIP_SAVE'},
@@ -256,6 +260,7 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
                 "use_modifiers=False is not supported here"
             )
         self.fill_unset_options(context)  # unset options: the panel's and the scene's range
+        validation.strength(self.strength)  # before any frame is evaluated
         if self.use_scene_range:
             first, last = scene.frame_start, scene.frame_end
         else:
@@ -317,6 +322,7 @@ class LIEDT_OT_bake_animation(bpy.types.Operator):
         if self.output == 'PC2':
             job.update(self._check_pc2_output(target))
         else:
+            check_mesh_not_shared(target, [(rest_obj, "Source rest"), (anim_obj, "Animated source")])
             job["key_names"] = self._check_shape_key_output(target, job["frames"])
 
         job["source_rest"] = mesh_io.rest_positions(rest_obj).astype(np.float64)

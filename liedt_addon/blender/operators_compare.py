@@ -68,6 +68,10 @@ def _pick_objects(context, result_name, reference_name):
             raise CompareInputError(f"{label} '{obj.name}' is in Edit Mode: leave it first")
     if result is reference:
         raise CompareInputError(f"Result and reference are the same object '{result.name}'")
+    if result.library is not None or result.data.library is not None:
+        # The error attributes would be written where they are lost on reload.
+        raise CompareInputError(
+            f"Result '{result.name}' is linked from a library and cannot store the error")
     return result, reference
 
 

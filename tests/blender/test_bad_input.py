@@ -251,3 +251,17 @@ def test_linked_target_is_not_changed(scene, tmp_path):
     assert bpy.ops.liedt.transfer_pose(**_replace(target="LibBody"),
                                        output_name="Local") == {"FINISHED"}
     assert bpy.data.objects["Local"].library is None
+
+
+def test_shape_key_outputs_refuse_a_target_sharing_the_source_mesh(scene):
+    """Linked duplicates (Alt+D) share one mesh: keys written to the target would change the
+    source, so both shape-key outputs cancel with nothing changed."""
+    twin = bpy.data.objects.new("Twin", bpy.data.objects["SrcRest"].data)
+    bpy.context.scene.collection.objects.link(twin)
+    assert_cancelled(bpy.ops.liedt.transfer_shape_keys, "share the mesh", source_rest="SrcRest",
+                     target="Twin", overwrite=True)
+    assert_cancelled(bpy.ops.liedt.transfer_pose, "share the mesh", source_rest="SrcRest",
+                     source_pose="SrcPose", target="Twin", output="SHAPE_KEY", output_name="x")
+    # A new object is a copy: sharing is harmless there.
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Twin", output="NEW_OBJECT") == {"FINISHED"}

@@ -432,3 +432,28 @@ def test_topology_change_during_the_range_cancels_mid_bake_cleanly(scene_setup, 
             frame_start=FIRST, frame_end=LAST, filepath=str(tmp_path / "x.pc2"), batch_size=2,
         )
     assert snapshot(tmp_path) == before  # no cache file, no modifier, frame 2 again
+
+
+def test_out_of_range_strength_is_refused_not_clamped(scene_setup, tmp_path):
+    before = snapshot(tmp_path)
+    with pytest.raises(RuntimeError, match=r"strength 2\.5 is outside \[-1, 2\]"):
+        bpy.ops.liedt.bake_animation(source_rest="source_rest", source_pose="source_anim",
+                                     target="target", frame_start=FIRST, frame_end=LAST,
+                                     filepath=str(tmp_path / "x.pc2"), strength=2.5)
+    assert snapshot(tmp_path) == before
+
+
+def test_new_object_from_a_baked_target_drops_the_liedt_cache(scene_setup, tmp_path):
+    """A pose written to a copy of a target that carries a liedt Mesh Cache must not be replaced
+    by the old bake on playback."""
+    assert bpy.ops.liedt.bake_animation(
+        source_rest="source_rest", source_pose="source_anim", target="target",
+        frame_start=FIRST, frame_end=LAST, filepath=str(tmp_path / "b.pc2")) == {"FINISHED"}
+    assert bpy.ops.liedt.transfer_pose(
+        source_rest="source_rest", source_pose="source_anim", target="target",
+        use_modifiers=True, output="NEW_OBJECT", output_name="posed") == {"FINISHED"}
+    posed = bpy.data.objects["posed"]
+    assert not [m for m in posed.modifiers if m.type == "MESH_CACHE"]
+    assert [m.name for m in scene_setup["target"].modifiers] == ["liedt Mesh Cache"]
+    np.testing.assert_allclose(evaluated_positions(posed),
+                               np.array([v.co[:] for v in posed.data.vertices]), atol=0)

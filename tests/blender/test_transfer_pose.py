@@ -313,3 +313,23 @@ def test_derived_name_equal_to_the_reference_key_is_made_unique(bodies, anny_low
     blocks = target.data.shape_keys.key_blocks
     assert [k.name for k in blocks] == ["Basis", "Basis.001"]
     np.testing.assert_allclose(key_co(blocks["Basis.001"]), anny_low[0][1, 0], atol=ATOL, rtol=0)
+
+
+def test_pose_from_a_key_relative_to_another_key_is_what_blender_shows(bodies, anny_low):
+    """Blender displays a key relative to another key as reference + (key - relative key) at
+    value 1; that is the pose transferred."""
+    verts, faces = anny_low
+    rest, _pose, target = bodies
+    rest.shape_key_add(name="Basis", from_mix=False)
+    for name, pose in (("A", 2), ("B", 5)):
+        key = rest.shape_key_add(name=name, from_mix=False)
+        key.data.foreach_set("co", verts[0, pose].astype(np.float32).ravel())
+    keys = rest.data.shape_keys.key_blocks
+    keys["B"].relative_key = keys["A"]
+    assert bpy.ops.liedt.transfer_pose(source_rest=rest.name, source_shape_key="B",
+                                       target=target.name, output="NEW_OBJECT",
+                                       output_name="out") == {"FINISHED"}
+    shown = verts[0, 0].astype(np.float64) + (verts[0, 5].astype(np.float64)
+                                              - verts[0, 2].astype(np.float64))
+    expected = transfer(verts[0, 0], shown, verts[1, 0], faces)
+    np.testing.assert_allclose(positions_of(bpy.data.objects["out"]), expected, atol=2e-5)
