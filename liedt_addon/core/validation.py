@@ -31,16 +31,17 @@ def vertices(name: str, a, n_vertices: int | None = None, batched: bool = False,
             f"{name} has {arr.shape[-2]} vertices but {reference} has {n_vertices}")
     if arr.shape[-2] == 0:
         raise InputError(f"{name}: no vertices")
-    finite = np.isfinite(arr).all(axis=-1)
-    if not finite.all():
-        bad = np.argwhere(~finite)[0]
-        where = f"pose {bad[0]}, vertex {bad[1]}" if arr.ndim == 3 else f"vertex {bad[0]}"
-        raise InputError(f"{name}: non-finite coordinate (NaN or inf) at {where}")
-    big = np.abs(arr).max(axis=-1) > MAX_COORDINATE
-    if big.any():
-        bad = np.argwhere(big)[0]
-        where = f"pose {bad[0]}, vertex {bad[1]}" if arr.ndim == 3 else f"vertex {bad[0]}"
-        raise InputError(f"{name}: coordinate beyond {MAX_COORDINATE:g} at {where}")
+    # Two plain reductions (NaN propagates through min/max) keep the common, valid case to one
+    # read of the array; only a failing array pays for locating the first bad vertex.
+    lo, hi = arr.min(), arr.max()
+    if not (-MAX_COORDINATE <= lo and hi <= MAX_COORDINATE):
+        for test, what in ((~np.isfinite(arr), "non-finite coordinate (NaN or inf)"),
+                           (np.abs(arr) > MAX_COORDINATE, f"coordinate beyond {MAX_COORDINATE:g}")):
+            hits = test.any(axis=-1)
+            if hits.any():
+                bad = np.argwhere(hits)[0]
+                where = f"pose {bad[0]}, vertex {bad[1]}" if arr.ndim == 3 else f"vertex {bad[0]}"
+                raise InputError(f"{name}: {what} at {where}")
     return arr
 
 
