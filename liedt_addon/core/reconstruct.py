@@ -208,8 +208,7 @@ class ComponentPlacement:
     - Vertices in no weighted triangle copy their source offset, scaled by the whole mesh's size ratio.
     """
 
-    def __init__(self, components: list[np.ndarray], used: np.ndarray, source_rest: np.ndarray,
-                 target_rest: np.ndarray):
+    def __init__(self, components: list[np.ndarray], used: np.ndarray, target_rest: np.ndarray):
         n = len(target_rest)
         self.components = components
         self.loose = np.flatnonzero(~used)

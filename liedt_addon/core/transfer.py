@@ -43,7 +43,7 @@ class Transfer:
         self._solver = LeastSquaresReconstruction(
             self.faces, self.n_vertices, self.target_rest, self.weighting, kernel.target_valid)
         self._placement = ComponentPlacement(
-            self._solver.components, self._solver.used, self.source_rest, self.target_rest)
+            self._solver.components, self._solver.used, self.target_rest)
         self._rest_terms = self._placement.rest_terms(self.source_rest, self.target_rest)
 
     @property
