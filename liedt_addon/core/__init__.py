@@ -8,8 +8,9 @@ from . import metrics
 from .errors import InputError, LiedtError, ParameterError, TopologyError
 from .transfer import METHODS, Transfer, transfer
 from .triangulate import triangulate_polygons
+from .validation import STRENGTH_RANGE
 
 __all__ = [
-    "METHODS", "InputError", "LiedtError", "ParameterError", "TopologyError", "Transfer",
+    "METHODS", "STRENGTH_RANGE", "InputError", "LiedtError", "ParameterError", "TopologyError", "Transfer",
     "metrics", "transfer", "triangulate_polygons",
 ]
