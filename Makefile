@@ -33,7 +33,7 @@ test: $(VENV)/.installed $(VENV313)/.installed $(VENV42)/.installed
 
 # Transfers poses between the bundled sample bodies; writes out/demo/liedt_demo.blend and .png.
 demo: $(VENV)/.installed
-	$(PY) -m liedt_addon.demo out/demo
+	$(PY) tools/demo.py out/demo
 
 # Accuracy report and figures against Sumner and Blender's Transfer Shape Key: docs/results.md.
 evaluate: $(VENV)/.installed

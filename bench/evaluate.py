@@ -19,13 +19,14 @@ import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
+sys.path[:0] = [ROOT, os.path.join(ROOT, "tools")]
 
 import bpy
 import numpy as np
+import render  # tools/render.py
 from machine import describe as describe_machine  # bench/machine.py
 
-from liedt_addon.blender import mesh_io, render
+from liedt_addon.blender import mesh_io
 from liedt_addon.core import Transfer, metrics, transfer
 
 # Timings depend on what else runs: the 1-minute load average at start goes into the report.

@@ -1,4 +1,4 @@
-"""Blender meshes <-> numpy arrays, topology checks and the cache of prepared transfers.
+"""Blender meshes <-> numpy arrays and polygon topology.
 
 Only float32 buffers are passed to foreach_get/foreach_set: that is the memcpy fast path (float64
 buffers are ~200x slower). Triangles come from the polygon topology plus one reference shape through
@@ -6,7 +6,6 @@ the core, never from ``loop_triangles``, whose split of quads depends on each me
 """
 
 import hashlib
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -149,48 +148,9 @@ def first_differing_polygon(a, b):
     return None
 
 
-# -- prepared transfers ------------------------------------------------------------------------
-
-_CACHE_SIZE = 4
-_transfer_cache = OrderedDict()
-
-
-def _positions_digest(positions):
-    return hashlib.blake2b(np.ascontiguousarray(positions, np.float32).tobytes(),
-                           digest_size=16).digest()
-
-
 def triangulate(topology, reference_positions):
     return core.triangulate_polygons(topology.loop_start, topology.loop_total,
                                      topology.corner_vert, reference_positions)
-
-
-def prepared_transfer(topology, target_rest, method, source_rest):
-    """A core ``Transfer`` for this topology, target rest shape and method, factorised once.
-
-    Triangles are computed from the topology and the target rest shape and reused for every mesh.
-    The factorisation does not depend on the source, so a cached entry is reused for other source
-    rests: callers always pass ``source_rest=`` when calling it. May raise ``core.LiedtError``.
-    """
-    key = (topology.digest(), _positions_digest(target_rest), method)
-    entry = _transfer_cache.get(key)
-    if entry is not None:
-        _transfer_cache.move_to_end(key)
-        return entry
-    faces = triangulate(topology, target_rest)
-    entry = core.Transfer(source_rest, target_rest, faces, method=method)
-    _transfer_cache[key] = entry
-    while len(_transfer_cache) > _CACHE_SIZE:
-        _transfer_cache.popitem(last=False)
-    return entry
-
-
-def cache_size():
-    return len(_transfer_cache)
-
-
-def clear_cache():
-    _transfer_cache.clear()
 
 
 def new_mesh(name, verts, faces):

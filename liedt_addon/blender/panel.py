@@ -2,15 +2,6 @@
 
 import bpy
 
-BAKE_OPERATOR = "liedt.bake_animation"
-COMPARE_OPERATOR = "liedt.compare_reference"
-
-
-def _operator_available(idname):
-    module, name = idname.split(".")
-    return hasattr(getattr(bpy.ops, module), name) and \
-        getattr(bpy.types, f"{module.upper()}_OT_{name}", None) is not None
-
 
 class VIEW3D_PT_liedt(bpy.types.Panel):
     bl_space_type = "VIEW_3D"
@@ -65,13 +56,11 @@ class VIEW3D_PT_liedt(bpy.types.Panel):
         col.prop(settings, "name_filter")
         col.operator("liedt.transfer_shape_keys", icon="SHAPEKEY_DATA")
 
-        if _operator_available(BAKE_OPERATOR):
-            layout.separator()
-            layout.operator(BAKE_OPERATOR, text="Bake Animation", icon="RENDER_ANIMATION")
+        layout.separator()
+        layout.operator("liedt.bake_animation", text="Bake Animation", icon="RENDER_ANIMATION")
 
-        if _operator_available(COMPARE_OPERATOR):
-            layout.separator()
-            layout.operator(COMPARE_OPERATOR, icon="MOD_DATA_TRANSFER")
+        layout.separator()
+        layout.operator("liedt.compare_reference", icon="MOD_DATA_TRANSFER")
 
 
 CLASSES = (VIEW3D_PT_liedt,)

@@ -129,11 +129,11 @@ def test_pc2_bake_plays_back_exactly_on_every_frame(scene_setup, tmp_path, capfd
 
 def test_threaded_transfer_gives_the_same_bytes_as_one_thread(scene_setup, tmp_path,
                                                              monkeypatch):
-    from liedt_addon.blender import operators_bake
+    from liedt_addon.blender.operators import bake_job
 
     caches = {}
     for workers in (1, 3):
-        monkeypatch.setattr(operators_bake, "TRANSFER_WORKERS", workers)
+        monkeypatch.setattr(bake_job, "WORKERS", workers)
         path = tmp_path / f"w{workers}.pc2"
         assert bpy.ops.liedt.bake_animation(
             source_rest="source_rest", source_pose="source_anim", target="target",
@@ -359,7 +359,7 @@ BAD_INPUTS = {
     "not_a_mesh": ({"target": "rig"}, "not a mesh"),
     "edit_mode": ({"target": "<edit_mode>"}, "Edit Mode"),
     "source_not_a_mesh": ({"source_pose": "rig"}, "not a mesh"),
-    "same_object": ({"target": "source_anim"}, "both as source and as target"),
+    "same_object": ({"target": "source_anim"}, "Animated source and target are the same object 'source_anim'"),
     "evaluated_topology": ({"source_pose": "<subdivided>"}, "changes the topology"),
     "no_such_object": ({"source_rest": "nobody"}, "there is no object named 'nobody'"),
     "missing_mask": ({"mask_vertex_group": "nope"}, "no vertex group 'nope'"),

@@ -11,22 +11,16 @@ import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, data_snapshot
 
-from liedt_addon.blender import operators_compare, render
+from liedt_addon.blender.operators import compare_reference as operators_compare
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, os.fspath(ROOT / "tools"))
+import render
 
 
 @pytest.fixture
 def compare(addon):
-    """The add-on registered, plus the compare operator if the add-on does not register it yet."""
-    own = not hasattr(bpy.types, "LIEDT_OT_compare_reference")
-    if own:
-        for cls in operators_compare.CLASSES:
-            bpy.utils.register_class(cls)
-    yield bpy.ops.liedt.compare_reference
-    if own:
-        for cls in reversed(operators_compare.CLASSES):
-            bpy.utils.unregister_class(cls)
+    return bpy.ops.liedt.compare_reference
 
 
 def kabsch_per_vertex(X, Y):
@@ -124,7 +118,7 @@ def test_colour_attribute_is_displayed_and_follows_the_error(bodies):
     assert (attr.domain, attr.data_type) == ("POINT", "FLOAT_COLOR")
     colors, error = stored_colors(res), stored_error_mm(res)
     # Default range 0..max: the worst vertex gets the top colour, the best the bottom one.
-    top, bottom = render.error_colors(np.array([1.0, 0.0]), 0.0, 1.0)
+    top, bottom = operators_compare.error_colors(np.array([1.0, 0.0]), 0.0, 1.0)
     np.testing.assert_allclose(colors[np.argmax(error)], top, atol=1e-4)
     assert np.abs(colors[np.argmin(error)] - bottom).max() < 0.05
 
@@ -133,7 +127,7 @@ def test_colour_range_option_saturates(bodies):
     res, _gt, _faces = bodies
     bpy.ops.liedt.compare_reference(result="Result", reference="GT", color_range_mm=1.0)
     colors, error = stored_colors(res), stored_error_mm(res)
-    top = render.error_colors(np.array([1.0]), 0.0, 1.0)[0]
+    top = operators_compare.error_colors(np.array([1.0]), 0.0, 1.0)[0]
     above = error > 1.0
     assert above.any() and (~above).any()
     np.testing.assert_allclose(colors[above], np.broadcast_to(top, colors[above].shape), atol=1e-4)
@@ -187,11 +181,12 @@ def test_second_run_replaces_attributes(bodies):
 
 
 @pytest.mark.parametrize("case, message", [
-    ("missing_result", "Result: no object named 'Nope'"),
-    ("missing_reference", "Reference: no object named 'Nope'"),
-    ("same", "same object"),
+    ("missing_result", "Result: there is no object named 'Nope'"),
+    ("missing_reference", "Reference: there is no object named 'Nope'"),
+    ("same", "Result and reference are the same object 'Result'"),
     ("vertex_count", "Vertex counts differ"),
-    ("topology", "Topology differs"),
+    ("topology", ("Same vertex count but different polygons: polygon 0 of reference 'Other' "
+                 "differs from polygon 0 of result 'Result'")),
     ("not_mesh", "is not a mesh"),
     ("no_selection", "select exactly one other object"),
 ])
@@ -232,14 +227,14 @@ def test_bad_input_cancels_and_changes_nothing(compare, anny_low, case, message)
 
 
 def test_error_colors_map():
-    rgba = render.error_colors(np.array([-5.0, 0.0, 5.0, 10.0, 20.0]), 0.0, 10.0)
+    rgba = operators_compare.error_colors(np.array([-5.0, 0.0, 5.0, 10.0, 20.0]), 0.0, 10.0)
     assert rgba.shape == (5, 4) and rgba.dtype == np.float32
     np.testing.assert_array_equal(rgba[0], rgba[1])  # clamped below
     np.testing.assert_array_equal(rgba[3], rgba[4])  # clamped above
     assert not np.allclose(rgba[1], rgba[3])
     np.testing.assert_array_equal(rgba[:, 3], 1.0)
     with pytest.raises(ValueError, match="vmax > vmin"):
-        render.error_colors(np.zeros(2), 1.0, 1.0)
+        operators_compare.error_colors(np.zeros(2), 1.0, 1.0)
 
 
 def read_png(path):

@@ -152,16 +152,3 @@ def test_topology_digest_changes_with_connectivity():
     assert a.digest() != b.digest()
     assert a.digest() != _topology([[0, 1, 2], [2, 3, 4, 5]], n_vertices=11).digest()
 
-
-def test_prepared_transfer_cache(addon, anny_low):
-    verts, faces = anny_low
-    obj = build_mesh_object("Body", verts[0, 0], faces)
-    topo = mesh_io.mesh_topology(obj.data)
-    mesh_io.clear_cache()
-    first = mesh_io.prepared_transfer(topo, verts[1, 0], "lie", verts[0, 0])
-    assert mesh_io.prepared_transfer(topo, verts[1, 0], "lie", verts[2, 0]) is first
-    assert mesh_io.prepared_transfer(topo, verts[1, 0], "sumner", verts[0, 0]) is not first
-    assert mesh_io.prepared_transfer(topo, verts[3, 0], "lie", verts[0, 0]) is not first
-    assert mesh_io.cache_size() == 3
-    mesh_io.clear_cache()
-    assert mesh_io.cache_size() == 0

@@ -1,6 +1,5 @@
 """Registration, the panel, the picker helpers, and a `blender --background`-style script run."""
 
-import importlib.util
 import os
 import subprocess
 import sys
@@ -17,11 +16,8 @@ from liedt_addon.blender import panel, properties
 from liedt_addon.core import transfer
 
 REPO = Path(__file__).resolve().parents[2]
-OPERATORS = ("transfer_pose", "transfer_shape_keys", "from_selection", "swap_sources")
-# Operators living in their own modules, registered by the add-on when the module is present.
-OPTIONAL = {"operators_bake": "bake_animation", "operators_compare": "compare_reference"}
-OPERATORS += tuple(op for module, op in OPTIONAL.items()
-                   if importlib.util.find_spec(f"liedt_addon.blender.{module}") is not None)
+OPERATORS = ("transfer_pose", "transfer_shape_keys", "bake_animation", "compare_reference",
+             "from_selection", "swap_sources")
 
 
 def _registered():
@@ -261,7 +257,7 @@ def test_background_script(tmp_path):
 def test_progress_uses_the_window_manager_in_the_ui(capfd):
     from types import SimpleNamespace
 
-    from liedt_addon.blender.operators import Progress
+    from liedt_addon.blender.progress import Progress
 
     calls = []
     wm = SimpleNamespace(progress_begin=lambda lo, hi: calls.append(("begin", lo, hi)),

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, data_snapshot, key_co, positions_of
 
-from liedt_addon.blender import mesh_io
+from liedt_addon.blender import transfer_cache
 from liedt_addon.core import Transfer
 
 ATOL = 2e-6
@@ -188,7 +188,7 @@ def test_one_factorisation_for_all_keys(keyed, monkeypatch):
             return super().__call__(posed, **kwargs)
 
     monkeypatch.setattr(core, "Transfer", CountingTransfer)
-    mesh_io.clear_cache()
+    transfer_cache.clear()
     bpy.ops.liedt.transfer_shape_keys(source_rest="Source", target="Target")
     assert len(constructed) == 1
     n = len(keyed[0].data.vertices)
@@ -201,16 +201,16 @@ def test_one_factorisation_for_all_keys(keyed, monkeypatch):
 
 def test_target_rest_changes_invalidate_the_cache(keyed, anny_low):
     _source, target = keyed
-    mesh_io.clear_cache()
+    transfer_cache.clear()
     bpy.ops.liedt.transfer_shape_keys(source_rest="Source", target="Target", name_filter="P1")
-    assert mesh_io.cache_size() == 1
+    assert transfer_cache.size() == 1
     # Edit the target rest: a new factorisation is needed and the result follows the new rest.
     verts, faces = anny_low
     target.data.shape_keys.reference_key.data[0].co.z += 0.01
     moved = key_co(target.data.shape_keys.reference_key)
     bpy.ops.liedt.transfer_shape_keys(source_rest="Source", target="Target", name_filter="P1",
                                       overwrite=True)
-    assert mesh_io.cache_size() == 2
+    assert transfer_cache.size() == 2
     want = Transfer(verts[0, 0], moved, faces)(verts[0, 1])
     np.testing.assert_allclose(key_co(target.data.shape_keys.key_blocks["P1"]), want, atol=ATOL,
                                rtol=0)

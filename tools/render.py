@@ -19,36 +19,12 @@ import time
 import bpy
 import numpy as np
 
-from . import mesh_io
+from liedt_addon.blender import mesh_io
+from liedt_addon.blender.operators.compare_reference import error_colors, set_color_attribute
 
 COLOR_ATTRIBUTE = "liedt_color"
 # Tag on every datablock made here, so cleanup removes exactly those.
 _OWNER_KEY = "liedt_render_scene"
-
-# sRGB control points of the error colour map (dark blue -> teal -> yellow -> red), evenly spaced.
-_ERROR_CMAP = np.array(
-    [
-        [0.05, 0.05, 0.35],
-        [0.10, 0.35, 0.75],
-        [0.10, 0.65, 0.70],
-        [0.45, 0.80, 0.35],
-        [0.95, 0.85, 0.20],
-        [0.95, 0.45, 0.10],
-        [0.70, 0.05, 0.05],
-    ]
-)
-
-
-def error_colors(values, vmin, vmax):
-    """Map scalars to sRGB RGBA rows (N, 4) float32; values outside [vmin, vmax] are clamped."""
-    values = np.asarray(values, dtype=np.float64)
-    if not vmax > vmin:
-        raise ValueError(f"colour range needs vmax > vmin, got vmin={vmin}, vmax={vmax}")
-    t = np.clip((values - vmin) / (vmax - vmin), 0.0, 1.0) * (len(_ERROR_CMAP) - 1)
-    lo = np.minimum(np.floor(t).astype(np.int64), len(_ERROR_CMAP) - 2)
-    frac = (t - lo)[:, None]
-    rgb = _ERROR_CMAP[lo] * (1.0 - frac) + _ERROR_CMAP[lo + 1] * frac
-    return np.hstack([rgb, np.ones((len(values), 1))]).astype(np.float32)
 
 
 def _tag(idblock, scene_name):
@@ -140,30 +116,13 @@ def add_mesh(scene, name, verts, faces, location=(0.0, 0.0, 0.0), colors=None,
         mesh.shade_smooth()
     if colors is None:
         colors = np.tile(np.array([*color[:3], 1.0], dtype=np.float32), (len(verts), 1))
-    set_color_attribute(mesh, colors)
+    set_color_attribute(mesh, colors, COLOR_ATTRIBUTE)
     obj = _tag(bpy.data.objects.new(name, mesh), scene.name)
     obj.location = location
     scene.collection.objects.link(obj)
     if _uses_materials(scene):
         mesh.materials.append(_cycles_material(scene, name + "_mat", glossy))
     return obj
-
-
-def set_color_attribute(mesh, colors, name=COLOR_ATTRIBUTE):
-    """Write (V, 4) sRGB colours to a point FLOAT_COLOR attribute and make it the displayed one."""
-    colors = np.ascontiguousarray(colors, dtype=np.float32)
-    if colors.shape != (len(mesh.vertices), 4):
-        raise ValueError(f"colors must be ({len(mesh.vertices)}, 4), got {colors.shape}")
-    attr = mesh.color_attributes.get(name)
-    if attr is not None and (attr.domain != "POINT" or attr.data_type != "FLOAT_COLOR"):
-        mesh.color_attributes.remove(attr)
-        attr = None
-    if attr is None:
-        attr = mesh.color_attributes.new(name, "FLOAT_COLOR", "POINT")
-    attr.data.foreach_set("color_srgb", colors.ravel())
-    mesh.color_attributes.active_color_name = name
-    mesh.color_attributes.render_color_index = mesh.color_attributes.active_color_index
-    return attr
 
 
 def add_text(scene, text, location, size=0.1, color=(0.05, 0.05, 0.05), align="CENTER"):
@@ -178,7 +137,7 @@ def add_text(scene, text, location, size=0.1, color=(0.05, 0.05, 0.05), align="C
     bpy.data.objects.remove(tmp)
     bpy.data.curves.remove(curve)
     colors = np.tile(np.array([*color, 1.0], dtype=np.float32), (len(mesh.vertices), 1))
-    set_color_attribute(mesh, colors)
+    set_color_attribute(mesh, colors, COLOR_ATTRIBUTE)
     obj = _tag(bpy.data.objects.new("liedt_text", mesh), scene.name)
     obj.location = location
     obj.rotation_euler = (math.pi / 2, 0.0, 0.0)  # text plane XY -> XZ, facing -Y

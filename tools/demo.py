@@ -1,6 +1,6 @@
 """The demo: transfer poses between the bundled CC0 sample bodies, save a .blend, render a PNG.
 
-    python -m liedt_addon.demo [OUTPUT_DIR]        # with the bpy module (`make demo`)
+    python tools/demo.py [OUTPUT_DIR]        # with the bpy module (`make demo`)
 
 The source body carries its poses as shape keys; ``liedt.transfer_pose`` moves each onto the target
 body as a new object and ``liedt.transfer_shape_keys`` moves them all as shape keys, exactly as an
@@ -19,12 +19,15 @@ from pathlib import Path
 
 import numpy as np
 
-SAMPLES = Path(__file__).resolve().parent / "samples" / "anny_demo.npz"
+HERE = Path(__file__).resolve().parent
+sys.path[:0] = [str(HERE.parent), str(HERE)]  # the add-on and tools/render.py, run from anywhere
+
+SAMPLES = HERE / "samples" / "anny_demo.npz"
 DEFAULT_OUT = Path("out") / "demo"
 
 
 def _mesh_object(name, verts, faces):
-    from .blender import mesh_io
+    from liedt_addon.blender import mesh_io
 
     obj = mesh_io.new_mesh_object(name, verts, faces)
     obj.data.shade_smooth()
@@ -32,7 +35,7 @@ def _mesh_object(name, verts, faces):
 
 
 def _render(bpy, png, rows, faces, labels):
-    from .blender import render
+    import render
 
     scene = render.new_render_scene("liedt_demo_render")
     render.set_shading(scene, "studio")
@@ -54,7 +57,7 @@ def _render(bpy, png, rows, faces, labels):
 def run(out_dir: str | os.PathLike | None = None) -> int:
     import bpy
 
-    from . import core, register, unregister
+    from liedt_addon import core, register, unregister
 
     out = Path(out_dir or DEFAULT_OUT).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -124,5 +127,5 @@ if __name__ == "__main__":
     code = run(sys.argv[1] if len(sys.argv) > 1 else None)
     sys.stdout.flush()
     sys.stderr.flush()
-    # Same reason as __main__: skip the interpreter shutdown that can crash older bpy modules.
+    # Skip the interpreter shutdown that can crash older bpy modules (as liedt_addon.__main__).
     os._exit(code)

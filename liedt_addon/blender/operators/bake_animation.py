@@ -1,0 +1,220 @@
+"""Bake Animation: an animated source transferred frame by frame onto a target, as a PC2 point
+cache played by a Mesh Cache modifier or as one shape key per frame keyed on and off.
+
+Every check that can fail runs before the first frame is evaluated, and nothing is created in
+``bpy.data`` or on disk until every frame has been transferred, so a cancelled bake leaves the
+file exactly as it was (including the scene's current frame).
+"""
+
+import os
+
+import bpy
+import numpy as np
+
+from ...core import pc2, validation
+from .. import checks, mesh_io
+from ..checks import InputError
+from ..options import METHODS, operator_options, resolve
+from ..properties import settings as panel_settings
+from . import output
+from .bake_job import BakeJob, bake_frames
+from .transfer_inputs import TransferInputs
+
+
+@operator_options("source_rest", "source_pose", "target", "method", "strength",
+                  "mask_vertex_group", "frame_start", "frame_end", "use_scene_range",
+                  "bake_output", "filepath", "shape_key_prefix", "overwrite", "use_modifiers",
+                  "batch_size", use_modifiers=True)
+class LIEDT_OT_bake_animation(bpy.types.Operator):
+    """Bake the source's animation over a frame range onto the target (PC2 cache or shape keys)"""
+
+    bl_idname = "liedt.bake_animation"
+    bl_label = "Bake Animation"
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (Blender reads a set)
+
+    @classmethod
+    def poll(cls, context):
+        return checks.poll_check(cls, context, checks.has_scene)
+
+    def invoke(self, context, event):
+        # Only the UI gets here (headless Blender runs execute directly): fill, then ask.
+        self._fill_unset_options(context)
+        return context.window_manager.invoke_props_dialog(self)
+
+    def _fill_unset_options(self, context):
+        """Options the caller did not set follow the panel's settings and the scene's range."""
+        resolve(self, panel_settings(context), "method", "strength", "mask_vertex_group")
+        for name in ("frame_start", "frame_end"):
+            if not self.properties.is_property_set(name):
+                setattr(self, name, getattr(context.scene, name))
+
+    def draw(self, _context):
+        layout = self.layout
+        layout.use_property_split = True
+        col = layout.column(align=True)
+        col.prop(self, "frame_start")
+        col.prop(self, "frame_end")
+        layout.prop(self, "output")
+        layout.prop(self, "filepath" if self.output == "PC2" else "shape_key_prefix")
+        layout.prop(self, "overwrite")
+        layout.prop(self, "batch_size")
+
+    @checks.cancels_on_input_error
+    def execute(self, context):
+        scene = context.scene
+        job = self._prepare(context)
+        frame, subframe = scene.frame_current, scene.frame_subframe
+        writer = None
+        try:
+            if job.output == "PC2":
+                writer = pc2.PC2Writer(job.path, job.n_vertices, job.frames[0])
+            baked = bake_frames(context, job, writer)
+            if writer is not None:
+                writer.close()
+        except BaseException:
+            if writer is not None:
+                writer.abort()
+            raise
+        finally:
+            scene.frame_set(frame, subframe=subframe)
+        self._write(job, baked, frame)
+        return {"FINISHED"}
+
+    def _write(self, job, baked, current_frame):
+        target = job.inputs.target
+        n = len(job.frames)
+        if job.output == "PC2":
+            cache = output.set_up_mesh_cache(target, job.filepath_setting, job.frames[0],
+                                             job.existing_modifier)
+            self.report({"INFO"}, f"Baked {n} frames onto '{target.name}' into {job.path}")
+            later = [m.name for m in target.modifiers if m != cache and m.show_viewport]
+            if later:
+                self.report({"WARNING"}, f"'{target.name}' also has the modifiers "
+                            f"{', '.join(later)}: playback is the bake passed through them")
+            return
+        _write_frame_shape_keys(target, job.frames, job.key_names, baked, current_frame)
+        self.report({"INFO"}, f"Baked {n} frames onto '{target.name}' as shape keys")
+        cache = output.liedt_mesh_cache(target)
+        if cache is not None and cache.show_viewport:
+            self.report({"WARNING"}, f"'{target.name}' still has the modifier '{cache.name}' "
+                        "of an earlier PC2 bake, which overrides these shape keys")
+
+    # -- checks (nothing is created or changed here) -------------------------------------------
+
+    def _objects(self, context):
+        settings = panel_settings(context)
+        picked = (lambda prop: getattr(settings, prop, None))
+        rest = (checks.resolve_object(self.source_rest, None, "Source rest", "")
+                if self.source_rest else picked("source_rest"))
+        # A panel pose given as a shape key of the rest object: the rest object is the animated one.
+        pose_is_object = getattr(settings, "source_pose_type", "OBJECT") == "OBJECT"
+        animated = (checks.resolve_object(self.source_pose, None, "Animated source", "")
+                    if self.source_pose else picked("source_pose") if pose_is_object else None)
+        animated = checks.resolve_object("", animated or rest, "Animated source",
+                                         checks.picker_hint("source_pose"))
+        rest = rest or animated
+        target = checks.resolve_object(self.target, picked("target"), "Target",
+                                       checks.picker_hint("target"))
+        for obj, label in ((rest, "Source rest"), (animated, "Animated source"),
+                           (target, "Target")):
+            checks.usable_mesh(obj, label)
+        checks.distinct(rest, "Source rest", target, "target")
+        checks.distinct(animated, "Animated source", target, "target")
+        checks.editable(target, "Target")
+        checks.in_view_layer(animated, "Animated source", context.view_layer)
+        return rest, animated, target
+
+    def _prepare(self, context):
+        scene = context.scene
+        if not self.use_modifiers:
+            raise InputError("Bake Animation evaluates the animated source with its modifiers; "
+                             "use_modifiers=False is not supported here")
+        self._fill_unset_options(context)
+        validation.strength(self.strength)  # before any frame is evaluated
+        if self.use_scene_range:
+            first, last = scene.frame_start, scene.frame_end
+        else:
+            first, last = self.frame_start, self.frame_end
+        if last < first:
+            raise InputError(f"Frame end ({last}) is before frame start ({first})")
+        rest, animated, target = self._objects(context)
+
+        topology = mesh_io.mesh_topology(target.data)
+        checks.has_faces(target, topology)
+        checks.same_topology(target, topology, "target", rest, mesh_io.mesh_topology(rest.data),
+                             "source rest")
+        if animated is not rest:
+            checks.same_topology(target, topology, "target", animated,
+                                 mesh_io.mesh_topology(animated.data), "animated source")
+        evaluated = animated.evaluated_get(context.evaluated_depsgraph_get()).data
+        checks.evaluated_vertex_count(animated, len(evaluated.vertices), topology.n_vertices)
+        inputs = TransferInputs(
+            source_rest=rest, target=target, topology=topology,
+            source_rest_co=mesh_io.rest_positions(rest).astype(np.float64),
+            target_rest_co=mesh_io.rest_positions(target).astype(np.float64),
+            method=METHODS[self.method], strength=float(self.strength),
+            weights=checks.mask_weights(target, self.mask_vertex_group))
+        job = BakeJob(inputs, animated, list(range(first, last + 1)), self.output,
+                      self.batch_size)
+        if self.output == "PC2":
+            self._check_pc2_output(job)
+        else:
+            checks.mesh_not_shared(target, [(rest, "Source rest"), (animated, "Animated source")])
+            job.key_names = self._check_shape_key_output(target, job.frames)
+        inputs.prepared()  # factorised (and any core error raised) before the first frame
+        # Echo what was used, so the redo panel shows it.
+        self.source_rest, self.source_pose, self.target = rest.name, animated.name, target.name
+        self.frame_start, self.frame_end = first, last
+        return job
+
+    def _check_pc2_output(self, job):
+        setting = self.filepath
+        if not setting:
+            raise InputError("Cache file path is empty")
+        if setting.startswith("//") and not bpy.data.filepath:
+            raise InputError(f"Cache file '{setting}' is relative to the .blend file, which is not "
+                             "saved yet: save it or give an absolute path")
+        path = os.path.normpath(bpy.path.abspath(setting))
+        try:
+            pc2.check_writable(path)
+        except pc2.PC2Error as exc:
+            raise InputError(f"Cannot write the cache: {exc}") from None
+        target = job.inputs.target
+        existing = output.liedt_mesh_cache(target)
+        if not self.overwrite:
+            if os.path.exists(path):
+                raise InputError(f"Cache file {path} already exists: enable Overwrite to "
+                                 "replace it")
+            if existing is not None:
+                raise InputError(f"'{target.name}' already has the liedt Mesh Cache modifier "
+                                 f"'{existing.name}': enable Overwrite to re-bake")
+        job.path, job.filepath_setting, job.existing_modifier = path, setting, existing
+
+    def _check_shape_key_output(self, target, frames):
+        if not self.shape_key_prefix:
+            raise InputError("Shape key prefix is empty")
+        names = [f"{self.shape_key_prefix}{f:04d}" for f in frames]
+        keys = target.data.shape_keys
+        if keys is not None and not self.overwrite:
+            clashes = [n for n in names if n in keys.key_blocks]
+            if clashes:
+                raise InputError(f"'{target.name}' already has shape key '{clashes[0]}' "
+                                 f"({len(clashes)} clash in total): enable Overwrite to replace "
+                                 "them")
+        if keys is not None and names and keys.reference_key.name in names:
+            raise InputError(f"Shape key '{keys.reference_key.name}' is the target's basis and "
+                             "cannot be baked")
+        return names
+
+
+def _write_frame_shape_keys(target, frames, names, baked, current_frame):
+    output.ensure_basis(target)
+    key_blocks = target.data.shape_keys.key_blocks
+    for frame, name, positions in zip(frames, names, baked):
+        key = key_blocks.get(name) or output.add_shape_key(target, name)
+        mesh_io.write_shape_key(key, positions)
+        for at, value in ((frame - 1, 0.0), (frame + 1, 0.0), (frame, 1.0)):
+            key.value = value
+            key.keyframe_insert("value", frame=at)
+        # What the keys evaluate to now (the next frame change would set it anyway).
+        key.value = 1.0 if frame == current_frame else 0.0

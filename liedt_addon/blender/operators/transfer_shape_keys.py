@@ -1,0 +1,110 @@
+"""Transfer Shape Keys: the source's shape keys onto the target, keeping names, slider ranges and
+relative keys (see ``shape_key_plan``)."""
+
+import bpy
+import numpy as np
+
+from .. import checks, mesh_io
+from ..options import operator_options, resolve
+from ..progress import Progress
+from ..properties import settings as panel_settings
+from . import output
+from .shape_key_plan import groups, plan_jobs
+from .transfer_inputs import read_transfer_inputs
+
+# Keys solved per core call: large enough to amortise the call, small enough for useful progress.
+SHAPE_KEY_BATCH = 32
+
+
+@operator_options("source_rest", "target", "method", "strength", "mask_vertex_group", "overwrite",
+                  "name_filter")
+class LIEDT_OT_transfer_shape_keys(bpy.types.Operator):
+    """Transfer the source's shape keys onto the target, keeping names, ranges and relative keys"""
+
+    bl_idname = "liedt.transfer_shape_keys"
+    bl_label = "Transfer Shape Keys"
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (Blender reads a set)
+
+    @classmethod
+    def poll(cls, context):
+        return checks.poll_check(cls, context, checks.has_scene)
+
+    @checks.cancels_on_input_error
+    def execute(self, context):
+        inputs = read_transfer_inputs(self, context)
+        source, target = inputs.source_rest, inputs.target
+        checks.editable(target, "Target")
+        checks.mesh_not_shared(target, [(source, "Source")])
+        pattern, overwrite = resolve(self, panel_settings(context), "name_filter", "overwrite")
+        jobs = plan_jobs(source, target, pattern or "*", bool(overwrite))
+        self.name_filter = pattern or "*"
+
+        n_chunks = sum(-(-len(group) // SHAPE_KEY_BATCH) for group in groups(jobs))
+        with Progress(context, n_chunks + 1, "transfer shape keys") as progress:
+            results = _solve(inputs, jobs, progress)
+            written, warnings = _write(inputs, jobs, results)
+            progress.update(n_chunks + 1, "written")
+        for warning in warnings:
+            self.report({"WARNING"}, warning)
+        renamed = [f"'{src}' as '{dst}'" for src, dst in written if src != dst]
+        message = f"Transferred {len(written)} shape keys onto '{target.name}'"
+        if renamed:
+            message += " (renamed: " + ", ".join(renamed) + ")"
+        self.report({"INFO"}, message)
+        return {"FINISHED"}
+
+
+def _solve(inputs, jobs, progress):
+    results = {}
+    done = 0
+    for group in groups(jobs):
+        first = group[0]
+        source_base = mesh_io.read_shape_key(first.base_source).astype(np.float64)
+        if first.base_target is None:
+            target_base = inputs.target_rest_co
+        elif isinstance(first.base_target, str):
+            target_base = results[first.base_target]
+        else:
+            target_base = mesh_io.read_shape_key(first.base_target).astype(np.float64)
+        for start in range(0, len(group), SHAPE_KEY_BATCH):
+            chunk = group[start:start + SHAPE_KEY_BATCH]
+            posed = np.stack([mesh_io.read_shape_key(job.source_key) for job in chunk])
+            solved = inputs.transfer(posed.astype(np.float64), source_base, target_base)
+            for job, x in zip(chunk, solved):
+                results[job.source_key.name] = x
+            done += 1
+            progress.update(done, f"{len(results)}/{len(jobs)} keys")
+    return results
+
+
+def _write(inputs, jobs, results):
+    target = inputs.target
+    output.ensure_basis(target)
+    target_keys = target.data.shape_keys
+    created = {}
+    warnings = []
+    for job in jobs:  # source order, so the target keeps the source's key order
+        src = job.source_key
+        tk = job.replace if job.replace is not None else output.add_shape_key(target, src.name)
+        mesh_io.write_shape_key(tk, results[src.name])
+        # Slider limits clamp each other and the value: widen, then set max, min, value.
+        tk.slider_min = -10.0
+        tk.slider_max = src.slider_max
+        tk.slider_min = src.slider_min
+        tk.value = src.value
+        tk.mute = src.mute
+        tk.interpolation = src.interpolation
+        tk.vertex_group = src.vertex_group
+        if src.vertex_group and src.vertex_group not in target.vertex_groups:
+            warnings.append(f"Shape key '{tk.name}' uses vertex group '{src.vertex_group}', "
+                            f"which target '{target.name}' does not have")
+        created[src.name] = tk
+    for job in jobs:
+        tk = created[job.source_key.name]
+        if job.base_target is None:
+            tk.relative_key = target_keys.reference_key
+        elif isinstance(job.base_target, str):
+            tk.relative_key = created[job.base_target]
+        else:
+            tk.relative_key = job.base_target
+    return [(job.source_key.name, created[job.source_key.name].name) for job in jobs], warnings

@@ -1,0 +1,202 @@
+"""Every option of the add-on, declared once. The panel's settings (``LIEDT_PG_settings``) and each
+operator's properties are generated from this table:
+
+- the panel gets hard limits and object pickers;
+- operators get soft limits (a script's out-of-range value gets the core's range error instead of a
+  silent clamp), object *names* instead of pickers, and SKIP_SAVE unless the option is remembered;
+- :func:`resolve` is the one "operator value unless unset, else the panel's" step, and echoes the
+  value back so the redo panel shows what was used.
+"""
+
+import inspect
+from dataclasses import dataclass, field
+
+import bpy
+from bpy.props import (
+    BoolProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+
+from .. import core
+
+# Core method name -> (enum identifier, label, description). Every core method needs an entry.
+_METHOD_TEXT = {
+    "lie": ("LIE", "Lie Manifold",
+            "Per-triangle transfer on the Lie-body manifold (Shabayek et al. 2018)"),
+    "sumner": ("SUMNER", "Sumner", "Deformation gradients (Sumner & Popovic 2004)"),
+    "offset": ("OFFSET", "Offset",
+               "Copy vertex offsets, like Blender's Transfer Shape Key in Offset mode"),
+}
+METHOD_ITEMS = tuple(_METHOD_TEXT[m] for m in core.METHODS)
+# Enum identifier -> core method name.
+METHODS = {_METHOD_TEXT[m][0]: m for m in core.METHODS}
+
+POSE_OUTPUT_ITEMS = (
+    ("NEW_OBJECT", "New Object", "Copy of the target with the transferred positions"),
+    ("SHAPE_KEY", "Shape Key", "New shape key on the target (value 0)"),
+)
+BAKE_OUTPUT_ITEMS = (
+    ("PC2", "PC2 Cache", "PC2 point cache file played back by a Mesh Cache modifier"),
+    ("SHAPE_KEYS", "Shape Keys", "One shape key per frame, keyed on and off"),
+)
+SOURCE_POSE_TYPE_ITEMS = (
+    ("OBJECT", "Object", "The source pose is a separate mesh object"),
+    ("SHAPE_KEY", "Shape Key", "The source pose is a shape key of the source rest object"),
+)
+
+# Newer Blender warns about "//" in paths not declared blend-relative; older ones lack the flag.
+_BLEND_RELATIVE = (
+    {"PATH_SUPPORTS_BLEND_RELATIVE"}
+    if "is_path_supports_blend_relative" in bpy.types.Property.bl_rna.properties
+    else set()
+)
+
+
+def poll_mesh_object(_settings, obj):
+    return obj.type == "MESH"
+
+
+@dataclass(frozen=True)
+class Option:
+    kind: str                   # "object", "string", "enum", "float", "int", "bool", "path"
+    label: str
+    description: str
+    default: object = None
+    items: tuple = ()
+    limits: tuple = ()          # (min, max): hard in the panel, soft in operators
+    prop: str = ""              # operator keyword, when it differs from the table name
+    remember: bool = False      # operators keep the last value (no SKIP_SAVE)
+    extra: dict = field(default_factory=dict)
+
+
+OPTIONS = {
+    "source_rest": Option("object", "Source Rest", "Source character in its rest shape"),
+    "source_pose_type": Option("enum", "Source Pose Type", "Where the source pose comes from",
+                               "OBJECT", SOURCE_POSE_TYPE_ITEMS),
+    "source_pose": Option(
+        "object", "Source Pose", "Source character in the pose to transfer, same connectivity "
+        "as the rest (Bake Animation: the animated object, evaluated at every frame)"),
+    "source_shape_key": Option("string", "Source Shape Key",
+                               "Shape key of the source rest object used as the source pose"),
+    "target": Option("object", "Target", "Character that receives the deformation (same "
+                     "connectivity as the source)"),
+    "method": Option("enum", "Method", "How each triangle's deformation is transferred", "LIE",
+                     METHOD_ITEMS),
+    "strength": Option("float", "Strength", "Geodesic fraction of the deformation: 0 rest, "
+                       "1 full, above 1 exaggerated", 1.0, limits=core.STRENGTH_RANGE),
+    "mask_vertex_group": Option("string", "Mask", "Optional target vertex group whose weights "
+                                "scale the deformation per vertex"),
+    "use_modifiers": Option("bool", "Use Modifiers", "Read the source pose object with its "
+                            "modifiers, armature and shape keys evaluated (rest shapes are always "
+                            "the undeformed meshes; Bake Animation always evaluates them)", False),
+    "pose_output": Option("enum", "Output", "What Transfer Pose creates", "NEW_OBJECT",
+                          POSE_OUTPUT_ITEMS, prop="output"),
+    "output_name": Option("string", "Output Name", "Name of the new object or shape key "
+                          "(empty: derived from the source pose)"),
+    "overwrite": Option("bool", "Overwrite", "Replace an existing output of the same name "
+                        "(object, shape key, cache file or liedt Mesh Cache modifier); otherwise "
+                        "the operator cancels", False),
+    "name_filter": Option("string", "Filter", "Shape keys to transfer, by name: fnmatch patterns "
+                          "separated by commas, e.g. 'mouth_*, eye_?' (empty means all)", "*"),
+    # Bake Animation.
+    "frame_start": Option("int", "Start Frame", "First frame to bake (unset: the scene's start "
+                          "frame)", 1),
+    "frame_end": Option("int", "End Frame", "Last frame to bake (unset: the scene's end frame)",
+                        250),
+    "use_scene_range": Option("bool", "Scene Range", "Bake the scene's frame range, whatever "
+                              "start/end say", False),
+    "bake_output": Option("enum", "Bake Output", "Where Bake Animation writes the frames", "PC2",
+                          BAKE_OUTPUT_ITEMS, prop="output", remember=True),
+    "filepath": Option("path", "Cache File", "PC2 file to write ('//' = next to the .blend "
+                       "file)", "//liedt_bake.pc2", remember=True),
+    "shape_key_prefix": Option("string", "Key Prefix", "Shape keys are named <prefix><frame, "
+                               "4 digits>", "liedt_f", remember=True),
+    "batch_size": Option("int", "Batch Size", "Frames solved together by the prepared transfer",
+                         32, remember=True, extra={"min": 1, "max": 1024}),
+    # Compare with Reference.
+    "result": Option("object", "Result", "Mesh object to evaluate"),
+    "reference": Option("object", "Reference", "Ground-truth mesh object with the same topology"),
+    "color_range_mm": Option("float", "Colour Range (mm)", "Error shown as the top colour; 0: the "
+                             "maximum error of this comparison", 0.0,
+                             extra={"min": 0.0, "soft_max": 200.0}),
+    "show_in_viewport": Option("bool", "Show in Viewport", "Switch the 3D views of this screen to "
+                               "Solid shading coloured by attribute", True),
+}
+
+# Options shown in the panel (and kept in the scene).
+PANEL_OPTIONS = ("source_rest", "source_pose_type", "source_pose", "source_shape_key", "target",
+                 "method", "strength", "mask_vertex_group", "use_modifiers", "pose_output",
+                 "output_name", "overwrite", "name_filter")
+
+
+def _common(option, default=None):
+    kwargs = {"name": option.label, "description": option.description, **option.extra}
+    default = option.default if default is None else default
+    if default is not None:
+        kwargs["default"] = default
+    if option.items:
+        kwargs["items"] = option.items
+    return kwargs
+
+
+def _panel_property(option):
+    kwargs = _common(option)
+    if option.kind == "object":
+        return PointerProperty(type=bpy.types.Object, poll=poll_mesh_object, **kwargs)
+    if option.limits:
+        kwargs["min"], kwargs["max"] = option.limits
+    return _PROPERTY[option.kind](**kwargs)
+
+
+def _operator_property(option, default=None):
+    kwargs = _common(option, default)
+    flags = set() if option.remember else {"SKIP_SAVE"}
+    if option.kind == "object":
+        # Operators take names: scripts need no UI state. Empty: the operator's fallback.
+        kwargs["description"] = f"{option.description} (an object name; empty: see the operator)"
+        return StringProperty(options=flags, **kwargs)
+    if option.limits:
+        kwargs["soft_min"], kwargs["soft_max"] = option.limits
+    if option.kind == "path":
+        return StringProperty(subtype="FILE_PATH", options=flags | _BLEND_RELATIVE, **kwargs)
+    return _PROPERTY[option.kind](options=flags, **kwargs)
+
+
+_PROPERTY = {"string": StringProperty, "enum": EnumProperty, "float": FloatProperty,
+             "int": IntProperty, "bool": BoolProperty}
+
+
+def panel_annotations():
+    return {OPTIONS[name].prop or name: _panel_property(OPTIONS[name]) for name in PANEL_OPTIONS}
+
+
+def operator_options(*names, **defaults):
+    """Class decorator: add the table's options ``names`` as operator properties (``defaults``
+    overrides a default for this operator only)."""
+
+    def decorate(cls):
+        own = dict(inspect.get_annotations(cls))
+        for name in names:
+            option = OPTIONS[name]
+            own[option.prop or name] = _operator_property(option, defaults.get(name))
+        cls.__annotations__ = own
+        return cls
+
+    return decorate
+
+
+def resolve(op, settings, *props):
+    """Each operator property's value when the caller set it, else the panel's (``settings``;
+    None: no panel), written back to the operator so the redo panel shows what was used."""
+    values = []
+    for prop in props:
+        value = getattr(op, prop)
+        if settings is not None and not op.properties.is_property_set(prop):
+            value = getattr(settings, prop)
+            setattr(op, prop, value)
+        values.append(value)
+    return values[0] if len(values) == 1 else values
