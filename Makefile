@@ -40,7 +40,7 @@ evaluate: $(VENV)/.installed
 	$(PY) bench/evaluate.py
 
 lint: $(VENV)/.installed
-	$(PY) -m ruff check liedt_addon tests bench
+	$(PY) -m ruff check liedt_addon tests bench tools
 
 bench: $(VENV)/.installed
 	$(PY) bench/bench_core.py

@@ -1,34 +1,42 @@
 """Benchmark: Bake Animation of an armature-driven 13.7k-vertex body over 250 frames, I/O included.
 
 Run:  .venv/bin/python bench/bench_bake.py [--runs 3] [--frames 250] [--method LIE]
+                                           [--before OTHER_TREE]
 
 Builds (untimed) the Anny full body, subject 0 driven by a chain of bones weighted by height and
 keyed over the range, and subject 1 as the target; then times ``bpy.ops.liedt.bake_animation``
 writing a PC2 cache plus its Mesh Cache modifier. "cold" runs clear the prepared-transfer cache
-(factorisation included), "warm" runs reuse it (a re-bake). The per-phase split is the operator's
-own timing (``operators_bake.last_timings``). Target: total <= 5 s on the 2-core dev machine.
+(factorisation included), "warm" runs reuse it (a re-bake). The transfer time is measured from
+outside, by timing every call of the core's ``Transfer`` (summed over the worker threads, so it
+overlaps frame evaluation). ``--before TREE`` runs against another checkout too, interleaved (see
+before_after.py). Target: total <= 5 s on the 2-core dev machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
 import bpy
 import numpy as np
+from before_after import add_code_argument, run_interleaved, use_code  # bench/before_after.py
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+use_code(sys.argv)
 
 from machine import describe as describe_machine  # bench/machine.py
 
 import liedt_addon
-from liedt_addon.blender import mesh_io, operators_bake
+from liedt_addon import core
+from liedt_addon.blender import mesh_io
+
+ROOT = Path(__file__).resolve().parents[1]
 
 DATA = ROOT / "tests" / "data" / "anny_full_13718v.npz"
 TARGET_SECONDS = 5.0
@@ -69,6 +77,45 @@ def rig(obj, n_bones, n_frames):
             pose_bone.keyframe_insert("rotation_euler", frame=frame)
 
 
+def clear_cache():
+    """The prepared-transfer cache of whichever tree is benchmarked."""
+    try:
+        from liedt_addon.blender import transfer_cache
+    except ImportError:  # before the cache had its own module
+        mesh_io.clear_cache()
+    else:
+        transfer_cache.clear()
+
+
+def set_workers(n):
+    """The bake's worker-thread count, set from outside (default: the operator's own)."""
+    try:
+        from liedt_addon.blender.operators import bake_job
+    except ImportError:  # before the operators package
+        from liedt_addon.blender import operators_bake
+        operators_bake.TRANSFER_WORKERS = n
+    else:
+        bake_job.WORKERS = n
+
+
+class TransferTimer:
+    """Seconds spent in core ``Transfer.__call__``, summed over threads."""
+
+    def __init__(self):
+        self.seconds, self._lock, self._real = 0.0, threading.Lock(), core.Transfer.__call__
+        timer = self
+
+        def timed_call(transfer, *args, **kwargs):
+            tic = time.perf_counter()
+            try:
+                return timer._real(transfer, *args, **kwargs)
+            finally:
+                with timer._lock:
+                    timer.seconds += time.perf_counter() - tic
+
+        core.Transfer.__call__ = timed_call
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
@@ -77,11 +124,15 @@ def main():
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--method", default="LIE", choices=("LIE", "SUMNER", "OFFSET"))
     parser.add_argument("--output", default="PC2", choices=("PC2", "SHAPE_KEYS"))
-    parser.add_argument("--workers", type=int, default=operators_bake.TRANSFER_WORKERS,
-                        help="transfer threads (default: the operator's)")
+    parser.add_argument("--workers", type=int, help="transfer threads (default: the operator's)")
+    add_code_argument(parser)
     args = parser.parse_args()
-
-    operators_bake.TRANSFER_WORKERS = args.workers
+    if args.before is not None:
+        run_interleaved(Path(__file__), sys.argv[1:], args.before, args.rounds)
+        return
+    if args.workers is not None:
+        set_workers(args.workers)
+    timer = TransferTimer()
     data = np.load(DATA)
     verts, faces = data["verts"][:, 0], data["faces"]
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -97,7 +148,8 @@ def main():
         for mode in ("cold", "warm"):
             for _ in range(args.runs):
                 if mode == "cold":
-                    mesh_io.clear_cache()
+                    clear_cache()
+                timer.seconds = 0.0
                 tic, cpu = time.perf_counter(), time.process_time()
                 result = bpy.ops.liedt.bake_animation(
                     source_pose="source", target="target", method=args.method,
@@ -106,15 +158,19 @@ def main():
                 )
                 wall, cpu = time.perf_counter() - tic, time.process_time() - cpu
                 assert result == {"FINISHED"}, result
-                results[mode].append({**operators_bake.last_timings, "wall": wall, "cpu": cpu})
+                results[mode].append({"wall": wall, "cpu": cpu, "transfer": timer.seconds})
         written = (f"PC2 {os.path.getsize(path) / 1e6:.1f} MB" if args.output == "PC2"
                    else f"{args.frames} shape keys")
     liedt_addon.unregister()
 
     n = args.frames
+    if args.json:
+        print(json.dumps({f"bake {n} frames, {mode}, {key}": statistics.median(
+            r[key] for r in results[mode]) for mode in results for key in ("wall", "transfer")}))
+        return
     print(f"bench_bake: {n} frames, {len(verts[0])} vertices, {len(faces)} triangles, "
           f"{args.bones}-bone armature, method {args.method}, batch {args.batch_size}, "
-          f"{args.workers} transfer thread(s), "
+          f"{args.workers or 'default'} transfer thread(s), "
           f"{written}")
     load_after = os.getloadavg()[0]
     print(f"machine: {describe_machine()}; load average {load_before:.1f} before / "
@@ -122,11 +178,7 @@ def main():
     rows = (
         ("total (operator call)", "wall"),
         ("  CPU time of this process", "cpu"),
-        ("  prepare: checks, reads, factorise", "prepare"),
-        ("  evaluate: frame_set + read", "evaluate"),
         ("  transfer: solves (sum over threads)", "transfer"),
-        ("  write: PC2 stream + rename or copy", "write"),
-        ("  output: modifier or shape keys", "output"),
     )
     print(f"| {'phase':<37} | {'cold s':>7} | {'cold ms/frame':>13} | {'warm s':>7} |"
           f" {'warm ms/frame':>13} |")

@@ -1,15 +1,17 @@
 """Benchmark of the Blender layer inside (headless) Blender, I/O included.
 
-    .venv/bin/python bench/bench_blender.py [--repeats 7]
+    .venv/bin/python bench/bench_blender.py [--repeats 7] [--before OTHER_TREE]
 
 Scenario of the issue: 50 shape keys of the 13,718-vertex Anny body transferred with
-``bpy.ops.liedt.transfer_shape_keys`` (target: at most 1 s), plus single-pose transfers. "cold" clears
-the prepared-transfer cache first (triangulation + factorisation included), "warm" reuses it. Each
-row gives the median and the range over the repeats; the phases of one cold shape-key run are
-timed separately from the same calls the operator makes.
+``bpy.ops.liedt.transfer_shape_keys`` (target: at most 1 s), plus single-pose transfers. "cold"
+clears the prepared-transfer cache first (triangulation + factorisation included), "warm" reuses
+it; the "mixed" rows make every third key relative to an earlier key, so those are solved on other
+bases. Each row gives the median and the range over the repeats. ``--before TREE`` runs the same
+rows against another checkout, interleaved (see before_after.py).
 """
 
 import argparse
+import json
 import os
 import statistics
 import sys
@@ -18,16 +20,28 @@ from pathlib import Path
 
 import bpy
 import numpy as np
+from before_after import add_code_argument, run_interleaved, use_code  # bench/before_after.py
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+use_code(sys.argv)
 
 from machine import describe as describe_machine  # bench/machine.py
 
 import liedt_addon
 from liedt_addon.blender import mesh_io
 
+REPO = Path(__file__).resolve().parents[1]
+
 N_KEYS = 50
+
+
+def clear_cache():
+    """The prepared-transfer cache of whichever tree is benchmarked."""
+    try:
+        from liedt_addon.blender import transfer_cache
+    except ImportError:  # before the cache had its own module
+        mesh_io.clear_cache()
+    else:
+        transfer_cache.clear()
 
 
 def scene(verts, faces):
@@ -44,6 +58,14 @@ def scene(verts, faces):
         key = source.shape_key_add(name=f"key_{i:02d}", from_mix=False)
         mesh_io.write_shape_key(key, w * verts[0, a] + (1 - w) * verts[0, b])
     return source, target
+
+
+def set_relative_keys(source, mixed):
+    """Every third key relative to the key before it (mixed) or all relative to the basis."""
+    blocks = source.data.shape_keys.key_blocks
+    for i in range(N_KEYS):
+        key = blocks[f"key_{i:02d}"]
+        key.relative_key = blocks[f"key_{i - 1:02d}"] if mixed and i % 3 == 2 else blocks[0]
 
 
 def timed(fn, repeats, setup=None):
@@ -77,7 +99,11 @@ def quiet(fn):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
+    add_code_argument(parser)
     args = parser.parse_args()
+    if args.before is not None:
+        run_interleaved(Path(__file__), sys.argv[1:], args.before, args.rounds)
+        return
 
     load_before = f"{os.getloadavg()[0]:.2f}"
     data = np.load(REPO / "tests/data/anny_full_13718v.npz")
@@ -90,7 +116,7 @@ def main():
 
     def cold_keys():
         clear_target_keys()
-        mesh_io.clear_cache()
+        clear_cache()
 
     def shape_keys():
         assert bpy.ops.liedt.transfer_shape_keys(source_rest="Source", target="Target") == \
@@ -112,43 +138,23 @@ def main():
         rows.append((f"{N_KEYS} shape keys, {method.lower()}, warm",
                      timed(quiet(shape_keys), args.repeats, clear_target_keys)))
     bpy.context.scene.liedt.method = "LIE"
+    set_relative_keys(source, mixed=True)
+    rows.append((f"{N_KEYS} shape keys mixed relative, lie, cold",
+                 timed(quiet(shape_keys), args.repeats, cold_keys)))
+    rows.append((f"{N_KEYS} shape keys mixed relative, lie, warm",
+                 timed(quiet(shape_keys), args.repeats, clear_target_keys)))
+    set_relative_keys(source, mixed=False)
     for output in ("NEW_OBJECT", "SHAPE_KEY"):
         clear_target_keys()
         rows.append((f"1 pose -> {output.lower()}, lie, cold",
-                     timed(quiet(pose(output)), args.repeats, mesh_io.clear_cache)))
+                     timed(quiet(pose(output)), args.repeats, clear_cache)))
         rows.append((f"1 pose -> {output.lower()}, lie, warm",
                      timed(quiet(pose(output)), args.repeats)))
 
-    # Phases of a cold 50-key run, timed from the calls the operator makes (medians).
-    phase_times = {}
-
-    def phase(name, start):
-        phase_times.setdefault(name, []).append(time.perf_counter() - start)
-
-    for _ in range(args.repeats):
-        clear_target_keys()
-        mesh_io.clear_cache()
-        t0 = time.perf_counter()
-        topo = mesh_io.mesh_topology(target.data)
-        source_rest = mesh_io.rest_positions(source).astype(np.float64)
-        target_rest = mesh_io.rest_positions(target).astype(np.float64)
-        blocks = list(source.data.shape_keys.key_blocks)[1:]
-        posed = np.stack([mesh_io.read_shape_key(kb) for kb in blocks]).astype(np.float64)
-        phase("read topology, rests, 50 keys", t0)
-        t0 = time.perf_counter()
-        transfer = mesh_io.prepared_transfer(topo, target_rest, "lie", source_rest)
-        phase("triangulate + prepare (factorise)", t0)
-        t0 = time.perf_counter()
-        result = transfer(posed)
-        phase("solve 50 keys (batched)", t0)
-        t0 = time.perf_counter()
-        target.shape_key_add(name="Basis", from_mix=False)
-        for kb, x in zip(blocks, result):
-            key = target.shape_key_add(name=kb.name, from_mix=False)
-            key.value = 0.0
-            mesh_io.write_shape_key(key, x)
-        phase("create + write 50 keys", t0)
-    phases = [(name, statistics.median(times)) for name, times in phase_times.items()]
+    if args.json:
+        print(json.dumps({name: statistics.median(times) for name, (times, _cpu) in rows}))
+        liedt_addon.unregister()
+        return
 
     print(f"# Blender layer benchmark: {len(verts[0, 0])} vertices, {len(faces)} triangles")
     print(f"# machine: {describe_machine()}")
@@ -159,10 +165,6 @@ def main():
     for name, (times, cpu) in rows:
         print(f"| {name:<38} | {statistics.median(times):6.3f} | {min(times):6.3f} "
               f"| {max(times):6.3f} | {statistics.median(cpu):10.3f} |")
-    print(f"\n| {'phase of a cold 50-key run (lie)':<38} | median |")
-    print(f"|{'-' * 40}|--------|")
-    for name, seconds in phases:
-        print(f"| {name:<38} | {seconds:6.3f} |")
     liedt_addon.unregister()
 
 

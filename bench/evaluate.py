@@ -43,7 +43,8 @@ LABELS = {
 }
 ROW_LABELS = {
     "lie": "liedt Lie (paper)", "sumner": "liedt Sumner", "offset": "liedt Offset",
-    "blender_OFFSET": "Blender built-in:\nOffset", "blender_RELATIVE_FACE": "Blender built-in:\nRelative Face",
+    "blender_OFFSET": "Blender built-in:\nOffset",
+    "blender_RELATIVE_FACE": "Blender built-in:\nRelative Face",
     "blender_RELATIVE_EDGE": "Blender built-in:\nRelative Edge",
 }
 SHORT_LABELS = {
@@ -259,7 +260,7 @@ def write_report(path, records, timing, names, pose_names, subjects, poses, n_ve
          f"read as every pose other than the rest pose, q = "
          f"{', '.join(pose_names[q] for q in standard)}: {n_pairs * len(standard)} transfers per "
          "method (the reading of the core's accuracy tests). The second table reads \"every "
-         "other pose\" as alternate poses "
+         'other pose" as alternate poses '
          f"({', '.join(pose_names[q] for q in alternate)}; {n_pairs * len(alternate)} transfers), "
          "under which the offset baseline lands nearer the README's reference figure of about "
          "45 mm."),
@@ -297,7 +298,8 @@ def write_report(path, records, timing, names, pose_names, subjects, poses, n_ve
     lines += [
         "Reading the numbers (standard protocol):",
         "",
-        (f"- liedt Lie's mean error is {summaries['lie']['mean'] / summaries['sumner']['mean']:.2f}x "
+        (f"- liedt Lie's mean error is "
+         f"{summaries['lie']['mean'] / summaries['sumner']['mean']:.2f}x "
         f"Sumner's and {summaries['lie']['mean'] / off['mean']:.2f}x that of Blender's Offset "
         "mode."),
         (f"- Blender's Relative Face mode has a "

@@ -25,7 +25,8 @@ def describe() -> str:
 
     parts = [(f"{cpu_name()}, {os.cpu_count()} cores (1-minute load average "
               f"{os.getloadavg()[0]:.1f})"), f"{platform.system()} {platform.release()}",
-             f"Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}"]
+             (f"Python {platform.python_version()}, numpy {np.__version__}, "
+              f"scipy {scipy.__version__}")]
     if "bpy" in sys.modules:
         parts[-1] += f", bpy {sys.modules['bpy'].app.version_string}"
     return "; ".join(parts)

@@ -139,7 +139,9 @@ def _check_output(path, allowed, overwrite, label="--output"):
 
 
 def _check_strength(strength):
-    from .blender.properties import STRENGTH_MAX, STRENGTH_MIN
+    from .core import STRENGTH_RANGE
+
+    STRENGTH_MIN, STRENGTH_MAX = STRENGTH_RANGE
 
     # The operator property clamps silently; a pipeline must hear that its value was refused.
     if not STRENGTH_MIN <= strength <= STRENGTH_MAX:

@@ -117,7 +117,8 @@ def run(out_dir: str | os.PathLike | None = None) -> int:
             X = core.transfer(V[0, 0], V[0, k], V[1, 0], F, method=method)
             row.append(1e3 * core.metrics.rigid_error(X, V[1, k]))
         print(f"  {name:24s} {row[0]:12.2f} {row[1]:8.2f} {row[2]:8.2f}")
-    print(f"transfer_pose operator: {1e3 * np.median(timings):.0f} ms median per pose (I/O included)")
+    print(f"transfer_pose operator: {1e3 * np.median(timings):.0f} ms median per pose "
+          "(I/O included)")
     print(f"wrote {blend}")
     print(f"wrote {png} (rendered in {render_s:.1f} s)")
     return 0

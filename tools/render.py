@@ -1,8 +1,8 @@
 """Headless rendering helpers: meshes side by side, labels, colour bar, camera, lights.
 
-Used by bench/evaluate.py for the figures in docs/ and by the demo. Everything is built in a scene of
-its own (``new_render_scene``), so the user's scenes are never touched; ``remove_render_scene`` deletes
-that scene and every datablock these helpers created for it.
+Used by bench/evaluate.py for the figures in docs/ and by tools/demo.py; not part of the add-on.
+Everything is built in a scene of its own (``new_render_scene``), so the user's scenes are never
+touched; ``remove_render_scene`` deletes that scene and every datablock these helpers made for it.
 
 Engines measured with the bpy 5.0.1 module on a 2-core machine without a GPU: BLENDER_WORKBENCH
 (software OpenGL) and CYCLES on the CPU both render; BLENDER_EEVEE renders too but about 20x slower
@@ -72,7 +72,7 @@ def _uses_materials(scene):
 
 def set_shading(scene, style="matcap", matcap="check_rim_light.exr", single_color=(0.8, 0.8, 0.8)):
     """Workbench look. style: 'matcap' (reflective, shows normal errors), 'studio' (soft light with
-    specular), 'flat' (unlit colours). Meshes show their ``liedt_color`` attribute (see add_mesh)."""
+    specular), 'flat' (unlit colours). Meshes show their ``liedt_color`` attribute (add_mesh)."""
     if scene.render.engine != "BLENDER_WORKBENCH":
         return
     shading = scene.display.shading
@@ -109,8 +109,8 @@ def _cycles_material(scene, name, glossy):
 
 def add_mesh(scene, name, verts, faces, location=(0.0, 0.0, 0.0), colors=None,
              color=(0.8, 0.8, 0.8), smooth=True, glossy=True):
-    """Add a mesh object to ``scene``. ``colors``: optional (V, 4) sRGB per-vertex colours; otherwise
-    every vertex gets ``color``. Stored as the point colour attribute ``liedt_color``."""
+    """Add a mesh object to ``scene``. ``colors``: optional (V, 4) sRGB per-vertex colours;
+    otherwise every vertex gets ``color``. Stored as the point colour attribute ``liedt_color``."""
     mesh = _tag(mesh_io.new_mesh(name, verts, faces), scene.name)
     if smooth:
         mesh.shade_smooth()
@@ -384,7 +384,7 @@ def _look_rotation(direction):
 
 
 def render_to_file(scene, path):
-    """Render ``scene`` with its camera to a PNG at ``path``; returns the seconds the render took."""
+    """Render ``scene`` with its camera to a PNG at ``path``; returns the seconds it took."""
     if scene.camera is None:
         raise ValueError(f"scene {scene.name!r} has no camera; call frame_camera first")
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)

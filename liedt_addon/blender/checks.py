@@ -1,9 +1,10 @@
 """Input checks shared by every operator: one object resolver, small checks with one message each,
 one input-error class, and one path from an input error to a report and CANCELLED.
 
-Each check raises :class:`InputError` with its message; :func:`poll_check` runs a check inside
-``poll`` (the message then shows as the greyed-out button's tooltip) and :func:`cancels_on_input_error`
-turns an error raised in ``execute`` into ``self.report({'ERROR'}, message)`` + ``{'CANCELLED'}``.
+Each check raises :class:`InputError` with its message; :func:`poll_check` runs context checks
+inside ``poll`` (the message then shows as the greyed-out button's tooltip) and
+:func:`cancels_on_input_error` turns an error raised in ``execute`` into an ERROR report and
+``{'CANCELLED'}``.
 """
 
 import functools

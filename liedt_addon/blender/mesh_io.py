@@ -166,7 +166,8 @@ def new_mesh(name, verts, faces):
     mesh.loops.add(faces.size)
     mesh.loops.foreach_set("vertex_index", faces.ravel())
     mesh.polygons.add(len(faces))
-    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, faces.shape[1], dtype=np.int32))
+    starts = np.arange(0, faces.size, faces.shape[1], dtype=np.int32)
+    mesh.polygons.foreach_set("loop_start", starts)
     mesh.update()
     return mesh
 

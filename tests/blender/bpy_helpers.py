@@ -41,7 +41,8 @@ def data_snapshot():
         "materials": sorted(m.name for m in bpy.data.materials),
         "collections": sorted(c.name for c in bpy.data.collections),
         "modifiers": sorted((o.name, m.name) for o in bpy.data.objects for m in o.modifiers),
-        "vertex_groups": sorted((o.name, g.name) for o in bpy.data.objects for g in o.vertex_groups),
+        "vertex_groups": sorted((o.name, g.name) for o in bpy.data.objects
+                                for g in o.vertex_groups),
         "frame": bpy.context.scene.frame_current,
     }
     for mesh in bpy.data.meshes:

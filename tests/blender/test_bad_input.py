@@ -118,7 +118,8 @@ def test_same_count_different_polygons_names_the_polygon(scene):
     fewer = build_mesh_object("Fewer", verts[2, 0], faces[:-1])
     assert len(fewer.data.polygons) == len(faces) - 1
     assert_cancelled(bpy.ops.liedt.transfer_pose,
-                     f"polygon {len(faces) - 1} of source rest 'SrcRest'", **_replace(target="Fewer"))
+                     f"polygon {len(faces) - 1} of source rest 'SrcRest'",
+                     **_replace(target="Fewer"))
 
 
 def test_target_without_faces(scene):

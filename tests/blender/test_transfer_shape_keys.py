@@ -94,7 +94,8 @@ def test_all_keys_with_default_filter(keyed, anny_low):
 
 def test_filter_is_case_sensitive_fnmatch(keyed):
     _source, target = keyed
-    with pytest.raises(RuntimeError, match=r"No shape key of 'Source' matches the filter 'p\[12\]'"):
+    message = r"No shape key of 'Source' matches the filter 'p\[12\]'"
+    with pytest.raises(RuntimeError, match=message):
         bpy.ops.liedt.transfer_shape_keys(source_rest="Source", target="Target",
                                           name_filter="p[12]")  # the keys are 'P1', 'P2'
     assert target.data.shape_keys is None

@@ -9,7 +9,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def test_demo_writes_blend_and_png_and_reports_errors(tmp_path):
     # A subprocess: the demo resets the factory settings and ends the interpreter itself.
-    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "demo.py"), str(tmp_path)], cwd=ROOT,
+    demo = ROOT / "tools" / "demo.py"
+    proc = subprocess.run([sys.executable, str(demo), str(tmp_path)], cwd=ROOT,
                           capture_output=True, text=True, timeout=600, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr

@@ -1,0 +1,55 @@
+"""Run a bench script against two checkouts of the add-on, interleaved, and print medians side by
+side: ``before`` is another tree (e.g. ``git -C /work/main archive HEAD | tar -x -C /tmp/main``),
+``after`` this one. Each run is a fresh interpreter that imports ``liedt_addon`` from its tree and
+prints one JSON object of seconds per scenario (the script's ``--json`` mode)."""
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def add_code_argument(parser):
+    parser.add_argument("--code", type=Path, default=REPO,
+                        help="tree whose liedt_addon is benchmarked (default: this one)")
+    parser.add_argument("--before", type=Path,
+                        help="also run against this tree, interleaved, and print before/after")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds with --before")
+    parser.add_argument("--json", action="store_true", help="print one JSON object of medians")
+
+
+def use_code(argv):
+    """Put the tree named by --code (if any) first on sys.path, before liedt_addon is imported."""
+    if "--code" in argv:
+        sys.path.insert(0, str(Path(argv[argv.index("--code") + 1]).resolve()))
+    else:
+        sys.path.insert(0, str(REPO))
+
+
+def run_interleaved(script, argv, before, rounds):
+    passthrough = [a for a in argv if a not in ("--json",)]
+    i = passthrough.index("--before")
+    del passthrough[i:i + 2]
+    if "--rounds" in passthrough:
+        j = passthrough.index("--rounds")
+        del passthrough[j:j + 2]
+    results = {"before": [], "after": []}
+    load = [os.getloadavg()[0]]
+    for _ in range(rounds):
+        for label, tree in (("before", before), ("after", REPO)):
+            run = subprocess.run([sys.executable, str(script), *passthrough, "--code", str(tree),
+                                  "--json"], capture_output=True, text=True, check=True)
+            results[label].append(json.loads(run.stdout.strip().splitlines()[-1]))
+    load.append(os.getloadavg()[0])
+    print(f"# before: {before}  after: {REPO}  ({rounds} interleaved rounds; median of the "
+          f"rounds' medians; load average {load[0]:.2f} -> {load[1]:.2f})")
+    print(f"| {'scenario':<46} | before s | after s | after/before |")
+    print(f"|{'-' * 48}|----------|---------|--------------|")
+    for name in results["after"][0]:
+        b = statistics.median(r[name] for r in results["before"] if name in r)
+        a = statistics.median(r[name] for r in results["after"])
+        print(f"| {name:<46} | {b:8.3f} | {a:7.3f} | {a / b:12.2f} |")
