@@ -157,6 +157,17 @@ def poll_check(cls, context, *checks):
     return True
 
 
+class SceneOperator:
+    """Mixin of every liedt operator: undoable, and available when there is a scene (the reason
+    shows on the greyed-out button otherwise)."""
+
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (Blender reads a set)
+
+    @classmethod
+    def poll(cls, context):
+        return poll_check(cls, context, has_scene)
+
+
 # -- the one path from an input error to the user ----------------------------------------------
 
 

@@ -25,16 +25,11 @@ from .transfer_inputs import TransferInputs
                   "mask_vertex_group", "frame_start", "frame_end", "use_scene_range",
                   "bake_output", "filepath", "shape_key_prefix", "overwrite", "use_modifiers",
                   "batch_size", use_modifiers=True)
-class LIEDT_OT_bake_animation(bpy.types.Operator):
+class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     """Bake the source's animation over a frame range onto the target (PC2 cache or shape keys)"""
 
     bl_idname = "liedt.bake_animation"
     bl_label = "Bake Animation"
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (Blender reads a set)
-
-    @classmethod
-    def poll(cls, context):
-        return checks.poll_check(cls, context, checks.has_scene)
 
     def invoke(self, context, event):
         # Only the UI gets here (headless Blender runs execute directly): fill, then ask.

@@ -43,17 +43,21 @@ def error_colors(values, vmin, vmax):
     return np.hstack([rgb, np.ones((len(values), 1))]).astype(np.float32)
 
 
+def _fresh_attribute(attributes, name, data_type):
+    """The point attribute ``name`` of ``data_type``, replacing one of another domain or type."""
+    attr = attributes.get(name)
+    if attr is not None and (attr.domain != "POINT" or attr.data_type != data_type):
+        attributes.remove(attr)
+        attr = None
+    return attr if attr is not None else attributes.new(name, data_type, "POINT")
+
+
 def set_color_attribute(mesh, colors, name):
     """Write (V, 4) sRGB colours to a point FLOAT_COLOR attribute and make it the displayed one."""
     colors = np.ascontiguousarray(colors, dtype=np.float32)
     if colors.shape != (len(mesh.vertices), 4):
         raise ValueError(f"colors must be ({len(mesh.vertices)}, 4), got {colors.shape}")
-    attr = mesh.color_attributes.get(name)
-    if attr is not None and (attr.domain != "POINT" or attr.data_type != "FLOAT_COLOR"):
-        mesh.color_attributes.remove(attr)
-        attr = None
-    if attr is None:
-        attr = mesh.color_attributes.new(name, "FLOAT_COLOR", "POINT")
+    attr = _fresh_attribute(mesh.color_attributes, name, "FLOAT_COLOR")
     attr.data.foreach_set("color_srgb", colors.ravel())
     mesh.color_attributes.active_color_name = name
     mesh.color_attributes.render_color_index = mesh.color_attributes.active_color_index
@@ -81,12 +85,7 @@ def compare_positions(result, reference, faces):
 def store_error(mesh, per_vertex_m, max_mm):
     """Write the error (mm) as a point float attribute and as the displayed colour attribute."""
     values_mm = (per_vertex_m * 1e3).astype(np.float32)
-    attr = mesh.attributes.get(ERROR_ATTRIBUTE)
-    if attr is not None and (attr.domain != "POINT" or attr.data_type != "FLOAT"):
-        mesh.attributes.remove(attr)
-        attr = None
-    if attr is None:
-        attr = mesh.attributes.new(ERROR_ATTRIBUTE, "FLOAT", "POINT")
+    attr = _fresh_attribute(mesh.attributes, ERROR_ATTRIBUTE, "FLOAT")
     attr.data.foreach_set("value", values_mm)
     set_color_attribute(mesh, error_colors(values_mm, 0.0, max_mm), ERROR_COLOR_ATTRIBUTE)
     mesh.update()
@@ -126,17 +125,12 @@ def _show_attribute_colors(context):
 
 
 @operator_options("result", "reference", "color_range_mm", "show_in_viewport")
-class LIEDT_OT_compare_reference(bpy.types.Operator):
+class LIEDT_OT_compare_reference(checks.SceneOperator, bpy.types.Operator):
     """Per-vertex error of a result against a ground-truth mesh of the same topology, after rigid
     alignment, stored as a colour attribute on the result"""
 
     bl_idname = "liedt.compare_reference"
     bl_label = "Compare with Reference"
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (Blender reads a set)
-
-    @classmethod
-    def poll(cls, context):
-        return checks.poll_check(cls, context, checks.has_scene)
 
     @checks.cancels_on_input_error
     def execute(self, context):

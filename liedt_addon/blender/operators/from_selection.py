@@ -7,14 +7,12 @@ from ..checks import InputError
 from ..properties import settings as panel_settings
 
 
-class LIEDT_OT_from_selection(bpy.types.Operator):
+class LIEDT_OT_from_selection(checks.SceneOperator, bpy.types.Operator):
     """Fill the pickers from the selected meshes: the active one becomes the target; of the other
     two, the current source rest (or the first by name) becomes the source rest"""
 
     bl_idname = "liedt.from_selection"
     bl_label = "From Selection"
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (Blender reads a set)
-
     @classmethod
     def poll(cls, context):
         return checks.poll_check(cls, context, checks.has_scene, checks.has_view_layer)

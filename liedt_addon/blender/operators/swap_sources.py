@@ -6,16 +6,11 @@ from .. import checks
 from ..properties import settings as panel_settings
 
 
-class LIEDT_OT_swap_sources(bpy.types.Operator):
+class LIEDT_OT_swap_sources(checks.SceneOperator, bpy.types.Operator):
     """Swap the source rest and source pose pickers"""
 
     bl_idname = "liedt.swap_sources"
     bl_label = "Swap Sources"
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (Blender reads a set)
-
-    @classmethod
-    def poll(cls, context):
-        return checks.poll_check(cls, context, checks.has_scene)
 
     def execute(self, context):
         settings = panel_settings(context)

@@ -27,16 +27,11 @@ class PosePlan:
 
 @operator_options("source_rest", "source_pose", "source_shape_key", "target", "method", "strength",
                   "mask_vertex_group", "use_modifiers", "pose_output", "output_name", "overwrite")
-class LIEDT_OT_transfer_pose(bpy.types.Operator):
+class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
     """Transfer the source's pose onto the target, as a new object or a new shape key"""
 
     bl_idname = "liedt.transfer_pose"
     bl_label = "Transfer Pose"
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (Blender reads a set)
-
-    @classmethod
-    def poll(cls, context):
-        return checks.poll_check(cls, context, checks.has_scene)
 
     @checks.cancels_on_input_error
     def execute(self, context):

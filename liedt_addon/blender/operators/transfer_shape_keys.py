@@ -18,16 +18,11 @@ SHAPE_KEY_BATCH = 32
 
 @operator_options("source_rest", "target", "method", "strength", "mask_vertex_group", "overwrite",
                   "name_filter")
-class LIEDT_OT_transfer_shape_keys(bpy.types.Operator):
+class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
     """Transfer the source's shape keys onto the target, keeping names, ranges and relative keys"""
 
     bl_idname = "liedt.transfer_shape_keys"
     bl_label = "Transfer Shape Keys"
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 (Blender reads a set)
-
-    @classmethod
-    def poll(cls, context):
-        return checks.poll_check(cls, context, checks.has_scene)
 
     @checks.cancels_on_input_error
     def execute(self, context):
