@@ -122,7 +122,7 @@ def main():
     parser.add_argument("--frames", type=int, default=250)
     parser.add_argument("--bones", type=int, default=6)
     parser.add_argument("--batch-size", type=int, default=32)
-    parser.add_argument("--method", default="LIE", choices=("LIE", "SUMNER", "OFFSET"))
+    parser.add_argument("--method", default="LIE", choices=[m.upper() for m in core.METHODS])
     parser.add_argument("--output", default="PC2", choices=("PC2", "SHAPE_KEYS"))
     parser.add_argument("--workers", type=int, help="transfer threads (default: the operator's)")
     add_code_argument(parser)

@@ -27,6 +27,7 @@ use_code(sys.argv)
 from machine import describe as describe_machine  # bench/machine.py
 
 import liedt_addon
+from liedt_addon import core
 from liedt_addon.blender import mesh_io
 
 REPO = Path(__file__).resolve().parents[1]
@@ -131,7 +132,7 @@ def main():
         return run
 
     rows = []
-    for method in ("LIE", "SUMNER", "OFFSET"):
+    for method in (m.upper() for m in core.METHODS):
         bpy.context.scene.liedt.method = method
         rows.append((f"{N_KEYS} shape keys, {method.lower()}, cold",
                      timed(quiet(shape_keys), args.repeats, cold_keys)))

@@ -27,11 +27,11 @@ import render  # tools/render.py
 from machine import describe as describe_machine  # bench/machine.py
 
 from liedt_addon.blender import mesh_io
-from liedt_addon.core import Transfer, metrics, transfer
+from liedt_addon.core import METHODS, Transfer, metrics, transfer
 
 # Timings depend on what else runs: the 1-minute load average at start goes into the report.
 _START_LOAD = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-CORE_METHODS = ("lie", "sumner", "offset")
+CORE_METHODS = METHODS
 BUILTIN_MODES = ("OFFSET", "RELATIVE_FACE", "RELATIVE_EDGE")
 LABELS = {
     "lie": "liedt Lie (paper)",
