@@ -70,11 +70,13 @@ class Option:
     limits: tuple = ()          # (min, max): hard in the panel, soft in operators
     prop: str = ""              # operator keyword, when it differs from the table name
     remember: bool = False      # operators keep the last value (no SKIP_SAVE)
+    unset: str = "the panel's picker"   # objects: what an operator uses when no name is given
     extra: dict = field(default_factory=dict)
 
 
 OPTIONS = {
-    "source_rest": Option("object", "Source Rest", "Source character in its rest shape"),
+    "source_rest": Option("object", "Source Rest", "Source character in its rest shape",
+                          unset="the panel's picker; Bake Animation: else the animated source"),
     "source_pose_type": Option("enum", "Source Pose Type", "Where the source pose comes from",
                                "OBJECT", SOURCE_POSE_TYPE_ITEMS),
     "source_pose": Option(
@@ -118,13 +120,14 @@ OPTIONS = {
     "batch_size": Option("int", "Batch Size", "Frames solved together by the prepared transfer",
                          32, remember=True, extra={"min": 1, "max": 1024}),
     # Compare with Reference.
-    "result": Option("object", "Result", "Mesh object to evaluate"),
-    "reference": Option("object", "Reference", "Ground-truth mesh object with the same topology"),
+    "result": Option("object", "Result", "Mesh object to evaluate", unset="the active object"),
+    "reference": Option("object", "Reference", "Ground-truth mesh object with the same topology",
+                        unset="the one other selected object"),
     "color_range_mm": Option("float", "Colour Range (mm)", "Error shown as the top colour; 0: the "
-                             "maximum error of this comparison", 0.0,
+                             "maximum error of this comparison", 0.0, remember=True,
                              extra={"min": 0.0, "soft_max": 200.0}),
     "show_in_viewport": Option("bool", "Show in Viewport", "Switch the 3D views of this screen to "
-                               "Solid shading coloured by attribute", True),
+                               "Solid shading coloured by attribute", True, remember=True),
 }
 
 # Options shown in the panel (and kept in the scene).
@@ -157,7 +160,7 @@ def _operator_property(option, default=None):
     flags = set() if option.remember else {"SKIP_SAVE"}
     if option.kind == "object":
         # Operators take names: scripts need no UI state. Empty: the operator's fallback.
-        kwargs["description"] = f"{option.description} (an object name; empty: see the operator)"
+        kwargs["description"] = f"{option.description} (an object name; empty: {option.unset})"
         return StringProperty(options=flags, **kwargs)
     if option.limits:
         kwargs["soft_min"], kwargs["soft_max"] = option.limits

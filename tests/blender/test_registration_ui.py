@@ -277,3 +277,44 @@ def test_progress_uses_the_window_manager_in_the_ui(capfd):
     progress.update(2)
     progress.end()
     assert calls == []
+
+
+def test_every_option_comes_from_the_one_table(addon):
+    """Panel and operator properties are generated from options.OPTIONS: same labels and
+    descriptions everywhere, hard limits in the panel, soft limits and SKIP_SAVE on operators
+    (object names included), methods and strength range from the core."""
+    from liedt_addon import core
+    from liedt_addon.blender.options import OPTIONS, PANEL_OPTIONS
+
+    by_prop = {}
+    for name, option in OPTIONS.items():
+        by_prop.setdefault(option.prop or name, []).append(option)
+    panel = properties.LIEDT_PG_settings.bl_rna.properties
+    for name in OPERATORS:
+        rna = getattr(bpy.ops.liedt, name).get_rna_type()
+        for prop in rna.properties:
+            if prop.identifier == "rna_type":
+                continue
+            options = by_prop[prop.identifier]
+            assert prop.name in {o.label for o in options}, (name, prop.identifier)
+            option = next(o for o in options if o.label == prop.name)
+            assert prop.description.startswith(option.description), (name, prop.identifier)
+            assert prop.is_skip_save == (not option.remember), (name, prop.identifier)
+            if option.kind == "object":
+                assert prop.type == "STRING"
+            key = next(k for k, o in OPTIONS.items() if o is option)
+            if key in PANEL_OPTIONS and option.kind != "object":
+                assert panel[prop.identifier].description == option.description
+    for name in ("transfer_pose", "transfer_shape_keys", "bake_animation"):
+        strength = getattr(bpy.ops.liedt, name).get_rna_type().properties["strength"]
+        assert (strength.soft_min, strength.soft_max) == core.STRENGTH_RANGE
+        assert strength.hard_max > 1e30  # not clamped: the core reports a script's bad value
+        methods = getattr(bpy.ops.liedt, name).get_rna_type().properties["method"].enum_items
+        assert [i.identifier.lower() for i in methods] == list(core.METHODS)
+    assert (panel["strength"].hard_min, panel["strength"].hard_max) == core.STRENGTH_RANGE
+    compare = bpy.ops.liedt.compare_reference.get_rna_type().properties
+    assert compare["result"].is_skip_save and compare["reference"].is_skip_save
+    bake_output = bpy.ops.liedt.bake_animation.get_rna_type().properties["output"]
+    assert [i.identifier for i in bake_output.enum_items] == ["PC2", "SHAPE_KEYS"]
+    pose_output = bpy.ops.liedt.transfer_pose.get_rna_type().properties["output"]
+    assert [i.identifier for i in pose_output.enum_items] == ["NEW_OBJECT", "SHAPE_KEY"]
