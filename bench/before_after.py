@@ -18,6 +18,8 @@ def add_code_argument(parser):
                         help="tree whose liedt_addon is benchmarked (default: this one)")
     parser.add_argument("--before", type=Path,
                         help="also run against this tree, interleaved, and print before/after")
+    parser.add_argument("--after", type=Path, default=REPO,
+                        help="with --before: the tree to compare against it (default: this one)")
     parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds with --before")
     parser.add_argument("--json", action="store_true", help="print one JSON object of medians")
 
@@ -30,22 +32,21 @@ def use_code(argv):
         sys.path.insert(0, str(REPO))
 
 
-def run_interleaved(script, argv, before, rounds):
-    passthrough = [a for a in argv if a not in ("--json",)]
-    i = passthrough.index("--before")
-    del passthrough[i:i + 2]
-    if "--rounds" in passthrough:
-        j = passthrough.index("--rounds")
-        del passthrough[j:j + 2]
+def run_interleaved(script, argv, before, rounds, after=REPO):
+    passthrough = [a for a in argv if a != "--json"]
+    for option in ("--before", "--after", "--rounds"):
+        if option in passthrough:
+            i = passthrough.index(option)
+            del passthrough[i:i + 2]
     results = {"before": [], "after": []}
     load = [os.getloadavg()[0]]
     for _ in range(rounds):
-        for label, tree in (("before", before), ("after", REPO)):
+        for label, tree in (("before", before), ("after", after)):
             run = subprocess.run([sys.executable, str(script), *passthrough, "--code", str(tree),
                                   "--json"], capture_output=True, text=True, check=True)
             results[label].append(json.loads(run.stdout.strip().splitlines()[-1]))
     load.append(os.getloadavg()[0])
-    print(f"# before: {before}  after: {REPO}  ({rounds} interleaved rounds; median of the "
+    print(f"# before: {before}  after: {after}  ({rounds} interleaved rounds; median of the "
           f"rounds' medians; load average {load[0]:.2f} -> {load[1]:.2f})")
     print(f"| {'scenario':<46} | before s | after s | after/before |")
     print(f"|{'-' * 48}|----------|---------|--------------|")

@@ -128,7 +128,7 @@ def main():
     add_code_argument(parser)
     args = parser.parse_args()
     if args.before is not None:
-        run_interleaved(Path(__file__), sys.argv[1:], args.before, args.rounds)
+        run_interleaved(Path(__file__), sys.argv[1:], args.before, args.rounds, args.after)
         return
     if args.workers is not None:
         set_workers(args.workers)

@@ -13,7 +13,7 @@ from bpy_helpers import build_mesh_object, data_snapshot
 
 from liedt_addon.blender.operators import compare_reference as operators_compare
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, os.fspath(ROOT / "tools"))
 import render
 
