@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from liedt_addon.core import Transfer, metrics
-from liedt_addon.core.reconstruct import WEIGHTINGS
+from liedt_addon.core.least_squares import WEIGHTINGS
 
 
 def main() -> int:

@@ -5,12 +5,13 @@
 """
 
 from . import metrics
-from .errors import InputError, LiedtError, ParameterError, TopologyError
-from .transfer import METHODS, Transfer, transfer
+from .errors import InputError, LiedtError, OutOfMemoryError, ParameterError, TopologyError
+from .solver import METHODS, TargetSolver
+from .transfer import Transfer, transfer
 from .triangulate import triangulate_polygons
 from .validation import STRENGTH_RANGE
 
 __all__ = [
-    "METHODS", "STRENGTH_RANGE", "InputError", "LiedtError", "ParameterError", "TopologyError", "Transfer",
-    "metrics", "transfer", "triangulate_polygons",
+    "METHODS", "STRENGTH_RANGE", "InputError", "LiedtError", "OutOfMemoryError", "ParameterError",
+    "TargetSolver", "TopologyError", "Transfer", "metrics", "transfer", "triangulate_polygons",
 ]

@@ -19,3 +19,8 @@ class TopologyError(LiedtError):
 
 class ParameterError(LiedtError):
     """An option (method, strength, weights, weighting) is out of its domain."""
+
+
+class OutOfMemoryError(LiedtError, MemoryError):
+    """The mesh needs more memory than the process can have (estimated before allocating, or an
+    allocation failed); also a ``MemoryError``, so callers catching that still catch it."""

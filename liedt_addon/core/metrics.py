@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import validation
-from .reconstruct import kabsch_rotation
+from .fits import kabsch_rotation
 
 
 def _pair(X, Y):

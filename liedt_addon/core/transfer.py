@@ -6,50 +6,48 @@ import numpy as np
 
 from . import validation
 from .errors import LiedtError
-from .reconstruct import WEIGHTINGS, ComponentPlacement, LeastSquaresReconstruction
-from .triangle_transfer import LieTriangleTransfer, SumnerTriangleTransfer
+from .least_squares import WEIGHTINGS
+from .solver import METHODS, TargetSolver
 
-METHODS = ("lie", "sumner", "offset")
-_TRIANGLE_TRANSFERS = {"lie": LieTriangleTransfer, "sumner": SumnerTriangleTransfer}
-
-# Poses are processed a few at a time: per-triangle temporaries of one pose (about 0.7 MB each for a
-# 27k-triangle body) stay in cache, while a few poses give the solve several columns at once.
-POSE_CHUNK = 4  # 12 right-hand-side columns per solve call (reconstruct.SOLVE_COLUMNS)
+__all__ = ["METHODS", "Transfer", "transfer"]
 
 
 class Transfer:
     """Deformation transfer prepared for one source rest, one target rest and one topology.
 
     All per-topology and per-target work (canonical frames of both rest shapes, the sparse
-    factorisation, component placement) happens here; each call then costs one batch of closed-form
-    per-triangle transfers and one back-substitution.
+    factorisation, component placement) happens here, in a :class:`~.solver.TargetSolver`; each call
+    then costs one batch of closed-form per-triangle transfers and one back-substitution.
 
     >>> t = Transfer(source_rest, target_rest, faces)          # doctest: +SKIP
     >>> X = t(source_posed)                  # (V, 3) -> (V, 3); (K, V, 3) -> (K, V, 3)
+
+    ``progress(stage, fraction)``, if given, is called as each setup stage starts ("assembly",
+    "factorisation", "placement", "frames", then "done" with 1.0); raising from it cancels the
+    setup (the exception propagates; see :mod:`~.solver`). A mesh that needs more memory than the
+    process has raises :class:`~.errors.OutOfMemoryError` before the large allocations.
     """
 
     def __init__(self, source_rest, target_rest, faces, method: str = "lie",
-                 weighting: str = "area"):
+                 weighting: str = "area", progress=None):
         self.method = validation.choice("method", method, METHODS)
         self.weighting = validation.choice("weighting", weighting, WEIGHTINGS)
         self.source_rest = validation.vertices("source_rest", source_rest)
         self.n_vertices = len(self.source_rest)
         self.target_rest = validation.vertices("target_rest", target_rest, self.n_vertices)
         self.faces = validation.faces(faces, self.n_vertices)
-        if self.method == "offset":
-            return
-        kernel = _TRIANGLE_TRANSFERS[self.method](self.source_rest, self.target_rest, self.faces)
-        self._kernel = kernel
-        self._solver = LeastSquaresReconstruction(
-            self.faces, self.n_vertices, self.target_rest, self.weighting, kernel.target_valid)
-        self._placement = ComponentPlacement(
-            self._solver.components, self._solver.used, self.target_rest)
-        self._rest_terms = self._placement.rest_terms(self.source_rest, self.target_rest)
+        self.solver = TargetSolver._validated(self.target_rest, self.faces, self.method,
+                                              self.weighting, progress)
+        # The constructor's pair is kept here as well as in the solver's bounded cache.
+        self._pair = self.solver.prepare(self.source_rest, finish=False)
+        if progress is not None:
+            progress("done", 1.0)
+        self.solver._progress = None  # later calls report nothing
 
     @property
     def n_components(self) -> int:
         """Connected components the solve found (0 for the offset method, which has no solve)."""
-        return 0 if self.method == "offset" else len(self._solver.components)
+        return self.solver.n_components
 
     def __call__(self, source_posed, strength: float = 1.0, weights=None, source_rest=None,
                  target_rest=None) -> np.ndarray:
@@ -57,49 +55,27 @@ class Transfer:
 
         ``strength`` in [-1, 2] scales the transfer along the geodesic (0: target rest, 1: full);
         ``weights`` (V,) in [0, 1] scales it per vertex. ``source_rest``/``target_rest`` replace the
-        bases for this call (relative shape keys) while reusing the factorisation.
+        bases for this call (relative shape keys) while reusing the factorisation; what depends on
+        the bases is cached by their content, so repeated bases cost no more than a prepared call.
         """
         posed = validation.vertices("source_posed", source_posed, self.n_vertices, batched=True)
         s = validation.strength(strength)
         w = None if weights is None else validation.weights(weights, self.n_vertices)
-        src = self.source_rest if source_rest is None else validation.vertices(
-            "source_rest", source_rest, self.n_vertices)
-        tgt = self.target_rest if target_rest is None else validation.vertices(
-            "target_rest", target_rest, self.n_vertices)
-        single = posed.ndim == 2
-        if single:
-            posed = posed[None]
-        vertex_strength = np.full(self.n_vertices, s) if w is None else s * w
-
-        if self.method == "offset":
-            out = tgt + vertex_strength[:, None] * (posed - src)
-        else:
-            kernel, terms = self._kernel, self._rest_terms
-            if source_rest is not None or target_rest is not None:
-                kernel = _TRIANGLE_TRANSFERS[self.method](src, tgt, self.faces)
-                terms = self._placement.rest_terms(src, tgt)
-            tri_strength = None
-            if w is not None:
-                tri_strength = vertex_strength[self.faces].mean(axis=1)
-            elif s != 1.0:
-                tri_strength = np.full(len(self.faces), s)
-            out = np.empty_like(posed)
-            for k in range(0, len(posed), POSE_CHUNK):
-                Pv = np.ascontiguousarray(posed[k:k + POSE_CHUNK].transpose(2, 0, 1))
-                X = self._solver.solve(kernel.target_edges(Pv, tri_strength))
-                out[k:k + POSE_CHUNK] = self._placement.place(
-                    X, src, Pv, tgt, vertex_strength, terms)
-        if not np.isfinite(out).all():
-            # Every path is built to stay finite; reaching this is a bug, never a silent NaN.
-            raise LiedtError("internal error: the transfer produced non-finite coordinates")
-        return out[0] if single else out
+        pair = self._pair
+        if source_rest is not None or target_rest is not None:
+            src = self.source_rest if source_rest is None else validation.vertices(
+                "source_rest", source_rest, self.n_vertices)
+            tgt = self.target_rest if target_rest is None else validation.vertices(
+                "target_rest", target_rest, self.n_vertices)
+            pair = self.solver.prepare(src, tgt)
+        return self.solver.transfer(pair, posed, s, w)
 
     def deformation_matrices(self, source_posed) -> np.ndarray:
         """Per-triangle 3x3 deformations (N, 3, 3) the method applies to the target (lie, sumner)."""
         if self.method == "offset":
             raise LiedtError("the offset method has no per-triangle deformations")
         posed = validation.vertices("source_posed", source_posed, self.n_vertices)
-        return self._kernel.deformation_matrices(posed)
+        return self._pair.kernel.deformation_matrices(posed)
 
 
 def transfer(source_rest, source_posed, target_rest, faces, method: str = "lie",

@@ -44,20 +44,29 @@ def _first(v: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(v.T)
 
 
+def valid_triangles(rest: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(N,) mask of triangles of ``rest`` that have a canonical frame (not degenerate)."""
+    e1, e2 = edges(rest, faces)
+    return canonical_axes(_first(e1), _first(e2))[-1]
+
+
 class _TriangleTransfer:
     def __init__(self, source_rest: np.ndarray, target_rest: np.ndarray, faces: np.ndarray):
         self.faces = faces
         # Contiguous corner index arrays: np.take on them is ~5x faster than fancy indexing.
         self._corners = [np.ascontiguousarray(faces[:, i], dtype=np.intp) for i in range(3)]
-        self.src_e1, self.src_e2 = edges(source_rest, faces)
-        self.tgt_e1, self.tgt_e2 = edges(target_rest, faces)
-        self.src_f1, self.src_f2 = _first(self.src_e1), _first(self.src_e2)
-        self.tgt_f1, self.tgt_f2 = _first(self.tgt_e1), _first(self.tgt_e2)
+        # Rest edges component-first (3, N) only; subclasses get the (N, 3) forms as arguments of
+        # _prepare and do not keep them (they would double the kernel's memory).
+        src_e1, src_e2 = edges(source_rest, faces)
+        tgt_e1, tgt_e2 = edges(target_rest, faces)
+        self.src_f1, self.src_f2 = _first(src_e1), _first(src_e2)
+        self.tgt_f1, self.tgt_f2 = _first(tgt_e1), _first(tgt_e2)
         # The solve's weights may depend on the target rest only (the factorisation is cached per
         # target and reused with other source bases); source-degenerate triangles keep their weight
         # and copy offsets.
         self.target_valid = canonical_axes(self.tgt_f1, self.tgt_f2)[-1]
         self.rest_valid = canonical_axes(self.src_f1, self.src_f2)[-1] & self.target_valid
+        self._prepare(src_e1, src_e2, tgt_e1, tgt_e2)
 
     def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
         """Target edges T4 (3, 2, N, K) for posed sources Pv (3, K, V); ``t`` None or (N,) strengths.
@@ -87,10 +96,9 @@ class _TriangleTransfer:
 class LieTriangleTransfer(_TriangleTransfer):
     """The paper's transfer on SO(3) x G_P x G_S (6 DoF per triangle, determinant > 0)."""
 
-    def __init__(self, source_rest, target_rest, faces):
-        super().__init__(source_rest, target_rest, faces)
-        self.R00, self.a1, self.a2, self.b2, _ = canonical_frames(self.src_e1, self.src_e2)
-        self.R10, self.p1, self.p2, self.q2, _ = canonical_frames(self.tgt_e1, self.tgt_e2)
+    def _prepare(self, src_e1, src_e2, tgt_e1, tgt_e2):
+        self.R00, self.a1, self.a2, self.b2, _ = canonical_frames(src_e1, src_e2)
+        self.R10, self.p1, self.p2, self.q2, _ = canonical_frames(tgt_e1, tgt_e2)
         # Target canonical axes seen from the source rest frame: R00 x10 and R00 y10. With them the
         # full transfer W R10^T P S R10 T10 = R01^T (R00 R10^T P S C10) needs no 3x3 products per pose.
         self.alpha = _first(_apply(self.R00, self.R10[:, 0, :]))
@@ -176,9 +184,8 @@ def _fourth_vertex_frame(e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
 class SumnerTriangleTransfer(_TriangleTransfer):
     """Sumner & Popovic 2004 deformation gradients with identity correspondence."""
 
-    def __init__(self, source_rest, target_rest, faces):
-        super().__init__(source_rest, target_rest, faces)
-        V = _fourth_vertex_frame(self.src_e1, self.src_e2)
+    def _prepare(self, src_e1, src_e2, tgt_e1, tgt_e2):
+        V = _fourth_vertex_frame(src_e1, src_e2)
         # A frame can still be singular in floating point (fourth edge underflowing at absurd
         # scales): such triangles copy offsets like degenerate ones instead of failing the inverse.
         singular = ~self.rest_valid | (np.linalg.det(V) == 0.0)
@@ -186,8 +193,8 @@ class SumnerTriangleTransfer(_TriangleTransfer):
         V[singular] = np.eye(3)
         self.V_inv = np.linalg.inv(V)
         # Q T10 = V' (V^-1 T10): the target edges in source-rest frame coordinates, once.
-        self.g1 = _first(_apply(self.V_inv, self.tgt_e1))
-        self.g2 = _first(_apply(self.V_inv, self.tgt_e2))
+        self.g1 = _first(_apply(self.V_inv, tgt_e1))
+        self.g2 = _first(_apply(self.V_inv, tgt_e2))
 
     def deformation_matrices(self, posed: np.ndarray) -> np.ndarray:
         pe1, pe2 = edges(posed, self.faces)

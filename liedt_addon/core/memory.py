@@ -1,0 +1,126 @@
+"""Memory the engine is about to need, checked against what the process may use, before allocating.
+
+The budget is ``BUDGET_BYTES`` if set (or the environment variable ``LIEDT_MEMORY_BUDGET``, in
+bytes, or with a K/M/G suffix), else the memory the system reports available (Linux
+``MemAvailable``, Windows ``ullAvailPhys``, macOS physical memory) further limited by the process's
+address-space limit (``RLIMIT_AS``) where one is set. Exceeding it raises :class:`OutOfMemoryError`
+with the estimate and the budget; so does any ``MemoryError`` inside the engine (``guard``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+
+from .errors import OutOfMemoryError
+
+BUDGET_BYTES: int | None = None
+
+# Peak bytes of a Transfer's setup per triangle (lie method, everything but the factor) and of the
+# SuperLU factor per stored non-zero, and the factor's non-zeros per unknown as a function of the
+# unknown count n: about FILL_BASE * n ** FILL_EXPONENT. Fitted on the sweep of bench/bench_scale.py
+# (subdivided bodies and tori, 27k-1.75M triangles); rounded up, so the estimate errs high.
+SETUP_BYTES_PER_TRIANGLE = 900
+FACTOR_BYTES_PER_NONZERO = 24
+FILL_BASE, FILL_EXPONENT = 4.0, 0.3
+
+
+def _parse(text: str) -> int:
+    text = text.strip().upper()
+    scale = {"K": 1 << 10, "M": 1 << 20, "G": 1 << 30}.get(text[-1:], 1)
+    return int(float(text[:-1] if scale > 1 else text) * scale)
+
+
+def _system_available() -> int | None:
+    if sys.platform.startswith("linux"):
+        try:
+            with open("/proc/meminfo") as f:
+                for line in f:
+                    if line.startswith("MemAvailable:"):
+                        return int(line.split()[1]) * 1024
+        except (OSError, ValueError, IndexError):
+            return None
+    if sys.platform == "win32":
+        import ctypes
+
+        class Status(ctypes.Structure):
+            _fields_ = [("dwLength", ctypes.c_ulong), ("dwMemoryLoad", ctypes.c_ulong)] + [
+                (name, ctypes.c_ulonglong) for name in (
+                    "ullTotalPhys", "ullAvailPhys", "ullTotalPageFile", "ullAvailPageFile",
+                    "ullTotalVirtual", "ullAvailVirtual", "ullAvailExtendedVirtual")]
+        status = Status()
+        status.dwLength = ctypes.sizeof(Status)
+        if ctypes.windll.kernel32.GlobalMemoryStatusEx(ctypes.byref(status)):
+            return int(status.ullAvailPhys)
+        return None
+    try:  # macOS and other POSIX systems: physical memory (macOS compresses before it swaps)
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _address_space_left() -> int | None:
+    try:
+        import resource
+    except ImportError:  # Windows
+        return None
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY:
+        return None
+    try:
+        with open("/proc/self/statm") as f:
+            used = int(f.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError):
+        used = 0
+    return max(soft - used, 0)
+
+
+def budget() -> int | None:
+    """Bytes the engine may still allocate, or None if unknown (then nothing is refused up front)."""
+    if BUDGET_BYTES is not None:
+        return int(BUDGET_BYTES)
+    env = os.environ.get("LIEDT_MEMORY_BUDGET")
+    if env:
+        try:
+            return _parse(env)
+        except ValueError:
+            pass  # a malformed variable must not break transfers: fall back to the system's figure
+    limits = [b for b in (_system_available(), _address_space_left()) if b is not None]
+    return min(limits) if limits else None
+
+
+def factor_nonzeros(n_unknowns: int) -> float:
+    """Estimated non-zeros of the SuperLU factor (L and U) for ``n_unknowns`` vertices."""
+    return FILL_BASE * n_unknowns ** (1.0 + FILL_EXPONENT)
+
+
+def setup_estimate(n_vertices: int, n_triangles: int) -> int:
+    """Peak bytes a Transfer's setup is expected to need above its inputs."""
+    return int(SETUP_BYTES_PER_TRIANGLE * n_triangles
+               + FACTOR_BYTES_PER_NONZERO * factor_nonzeros(n_vertices))
+
+
+def _gib(n: float) -> str:
+    return f"{n / (1 << 30):.2f} GB" if n >= 1 << 28 else f"{n / (1 << 20):.0f} MB"
+
+
+def check(need: int, what: str) -> None:
+    """Raise OutOfMemoryError if ``need`` bytes exceed the budget."""
+    have = budget()
+    if have is not None and need > have:
+        raise OutOfMemoryError(
+            f"not enough memory for {what}: it needs about {_gib(need)}, {_gib(have)} available")
+
+
+@contextlib.contextmanager
+def guard(what: str):
+    """Turn a MemoryError inside the block into an OutOfMemoryError naming ``what``."""
+    try:
+        yield
+    except OutOfMemoryError:
+        raise
+    except MemoryError:
+        have = budget()
+        tail = f" ({_gib(have)} available)" if have is not None else ""
+        raise OutOfMemoryError(f"out of memory during {what}{tail}") from None

@@ -1,0 +1,199 @@
+"""The object whose life matches the factorisation: one target rest, one topology, one method.
+
+``TargetSolver`` factorises in ``__init__`` (the shape of cgtools' ``DefGradSolver``) and transfers
+per call from any source rest. What depends on a (source rest, target rest) pair, the per-triangle
+kernel and the placement's rest terms, hangs off it in a small cache keyed by content digests of the
+two arrays, so calls that repeat the same bases (relative shape keys, bakes) cost what a prepared
+call costs.
+
+Progress and cancellation: ``progress(stage, fraction)`` (optional) is called as each setup stage
+starts, in this order: ``"assembly"`` (weights, connected components, the sparse normal matrix),
+``"factorisation"`` (SuperLU: its fill-reducing ordering runs inside the same call, so there is no
+separate ordering stage), ``"placement"``, ``"frames"`` (per-triangle canonical frames of the rest
+shapes; also when a call brings new bases), then ``("done", 1.0)``. ``fraction`` is the approximate
+share of the setup already done, in [0, 1]. Anything the callback raises propagates unchanged and
+abandons the setup between stages: no object is built, nothing is kept.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import OrderedDict
+
+import numpy as np
+
+from . import memory, threads, validation
+from .errors import LiedtError
+from .least_squares import WEIGHTINGS, LeastSquaresSystem, edge_weights
+from .placement import ComponentPlacement, mesh_components
+from .triangle_transfer import LieTriangleTransfer, SumnerTriangleTransfer, valid_triangles
+
+METHODS = ("lie", "sumner", "offset")
+_TRIANGLE_TRANSFERS = {"lie": LieTriangleTransfer, "sumner": SumnerTriangleTransfer}
+
+# Poses are processed a few at a time: per-triangle temporaries of one pose (about 0.7 MB each for a
+# 27k-triangle body) stay in cache, while a few poses give the solve several columns at once.
+POSE_CHUNK = 4  # 12 right-hand-side columns per solve call (least_squares.SOLVE_COLUMNS)
+
+# Prepared (source rest, target rest) pairs kept besides the one a Transfer pins: at most this many,
+# and no more than PAIR_CACHE_BYTES of them (a pair's kernel is ~300 bytes per triangle).
+PAIR_CACHE_SIZE = 8
+PAIR_CACHE_BYTES = 256 << 20
+
+# Approximate share of the setup each stage starts at (measured on the 110k-440k sweep).
+_STAGE_START = {"assembly": 0.0, "factorisation": 0.15, "placement": 0.8, "frames": 0.85}
+
+
+def digest(a: np.ndarray) -> bytes:
+    """Content digest of an array, for cache keys (SHA-1: measured twice as fast as blake2b here,
+    0.7 ms for a 55k-vertex shape; not a security boundary)."""
+    return hashlib.sha1(np.ascontiguousarray(a).data).digest()
+
+
+def _nbytes(obj) -> int:
+    return sum(v.nbytes for v in vars(obj).values() if isinstance(v, np.ndarray))
+
+
+class PreparedPair:
+    """What a transfer needs from one (source rest, target rest) pair: kernel and rest terms."""
+
+    def __init__(self, kernel, terms, source_rest, target_rest):
+        self.kernel, self.terms = kernel, terms
+        self.source_rest, self.target_rest = source_rest, target_rest
+        self.nbytes = (_nbytes(kernel) if kernel is not None else 0) + source_rest.nbytes * 2
+
+
+class TargetSolver:
+    """Factorised deformation transfer onto one target rest shape, from any source rest.
+
+    >>> solver = TargetSolver(target_rest, faces)                 # doctest: +SKIP
+    >>> X = solver(source_rest, source_posed)   # (V, 3) -> (V, 3); (K, V, 3) -> (K, V, 3)
+
+    See the module docstring for ``progress``. Raises ``OutOfMemoryError`` before allocating when the
+    estimated need exceeds ``memory.budget()``.
+    """
+
+    def __init__(self, target_rest, faces, method: str = "lie", weighting: str = "area",
+                 progress=None):
+        method = validation.choice("method", method, METHODS)
+        weighting = validation.choice("weighting", weighting, WEIGHTINGS)
+        target_rest = validation.vertices("target_rest", target_rest, reference="the target rest")
+        faces = validation.faces(faces, len(target_rest))
+        self._build(target_rest, faces, method, weighting, progress)
+        self._stage("done", 1.0)
+
+    @classmethod
+    def _validated(cls, target_rest, faces, method, weighting, progress) -> TargetSolver:
+        """A solver from inputs the caller has validated (``Transfer``), without a "done" stage."""
+        solver = cls.__new__(cls)
+        solver._build(target_rest, faces, method, weighting, progress)
+        return solver
+
+    def _build(self, target_rest, faces, method, weighting, progress) -> None:
+        self.method, self.weighting = method, weighting
+        self.target_rest, self.faces = target_rest, faces
+        self.n_vertices = len(target_rest)
+        self._progress = progress
+        self._pairs: OrderedDict[tuple[bytes, bytes], PreparedPair] = OrderedDict()
+        self._system = self._placement = None
+        if method == "offset":
+            return
+        n_tris = len(faces)
+        memory.check(memory.setup_estimate(self.n_vertices, n_tris), f"a {n_tris}-triangle mesh")
+        self._stage("assembly")
+        with memory.guard("the solver's setup"), threads.limited():
+            mask = valid_triangles(target_rest, faces)
+            weights = edge_weights(target_rest, faces, weighting, mask)
+            components, used = mesh_components(faces, weights[-1], self.n_vertices)
+            anchors = np.array([c[0] for c in components], dtype=np.int64)
+            free = used.copy()
+            free[anchors] = False
+            self._system = LeastSquaresSystem(faces, self.n_vertices, weights[:3],
+                                              np.flatnonzero(free), self._stage)
+            del weights
+            self._stage("placement")
+            self._placement = ComponentPlacement(components, used, target_rest)
+
+    def _stage(self, stage: str, fraction: float | None = None) -> None:
+        if self._progress is not None:
+            self._progress(stage, _STAGE_START.get(stage, 1.0) if fraction is None else fraction)
+
+    @property
+    def n_components(self) -> int:
+        """Connected components the solve found (0 for the offset method, which has no solve)."""
+        return 0 if self._placement is None else len(self._placement.components)
+
+    @property
+    def ordering(self) -> str | None:
+        """The fill-reducing ordering SuperLU used (chosen by size), None without a solve."""
+        return None if self._system is None else self._system.ordering
+
+    def prepare(self, source_rest: np.ndarray, target_rest: np.ndarray | None = None,
+                finish: bool = True) -> PreparedPair:
+        """The prepared pair for validated bases (cached by content; ``target_rest`` None: the
+        solver's own). The factorisation always stays the one of the solver's target rest.
+        ``finish`` False: no "done" progress stage (the caller reports it)."""
+        tgt = self.target_rest if target_rest is None else target_rest
+        key = (digest(source_rest), digest(tgt))
+        pair = self._pairs.get(key)
+        if pair is not None:
+            self._pairs.move_to_end(key)
+            return pair
+        self._stage("frames")
+        with memory.guard("preparing the rest shapes"):
+            if self.method == "offset":
+                pair = PreparedPair(None, None, source_rest, tgt)
+            else:
+                kernel = _TRIANGLE_TRANSFERS[self.method](source_rest, tgt, self.faces)
+                pair = PreparedPair(kernel, self._placement.rest_terms(source_rest, tgt),
+                                    source_rest, tgt)
+        if finish:
+            self._stage("done", 1.0)
+        self._pairs[key] = pair
+        while len(self._pairs) > 1 and (len(self._pairs) > PAIR_CACHE_SIZE or sum(
+                p.nbytes for p in self._pairs.values()) > PAIR_CACHE_BYTES):
+            self._pairs.popitem(last=False)
+        return pair
+
+    def __call__(self, source_rest, source_posed, strength: float = 1.0, weights=None,
+                 target_rest=None) -> np.ndarray:
+        """Target posed for ``source_rest -> source_posed`` (V, 3) or a batch (K, V, 3); float64,
+        same shape. ``strength`` in [-1, 2] scales the transfer along the geodesic (0: target rest,
+        1: full); ``weights`` (V,) in [0, 1] scales it per vertex; ``target_rest`` replaces the
+        target base for this call (relative shape keys) while reusing the factorisation."""
+        src = validation.vertices("source_rest", source_rest, self.n_vertices,
+                                  reference="the target rest")
+        tgt = None if target_rest is None else validation.vertices(
+            "target_rest", target_rest, self.n_vertices, reference="the target rest")
+        return self.transfer(self.prepare(src, tgt), source_posed, strength, weights)
+
+    def transfer(self, pair: PreparedPair, source_posed, strength: float = 1.0,
+                 weights=None) -> np.ndarray:
+        """``__call__`` for an already prepared pair (see :meth:`prepare`)."""
+        posed = validation.vertices("source_posed", source_posed, self.n_vertices, batched=True)
+        s = validation.strength(strength)
+        w = None if weights is None else validation.weights(weights, self.n_vertices)
+        src, tgt = pair.source_rest, pair.target_rest
+        single = posed.ndim == 2
+        if single:
+            posed = posed[None]
+        vertex_strength = np.full(self.n_vertices, s) if w is None else s * w
+        with memory.guard(f"the transfer of {len(posed)} pose(s)"), threads.limited():
+            if self.method == "offset":
+                out = tgt + vertex_strength[:, None] * (posed - src)
+            else:
+                tri_strength = None
+                if w is not None:
+                    tri_strength = vertex_strength[self.faces].mean(axis=1)
+                elif s != 1.0:
+                    tri_strength = np.full(len(self.faces), s)
+                out = np.empty_like(posed)
+                for k in range(0, len(posed), POSE_CHUNK):
+                    Pv = np.ascontiguousarray(posed[k:k + POSE_CHUNK].transpose(2, 0, 1))
+                    X = self._system.solve(pair.kernel.target_edges(Pv, tri_strength))
+                    out[k:k + POSE_CHUNK] = self._placement.place(
+                        X, src, Pv, tgt, vertex_strength, pair.terms)
+        if not np.isfinite(out).all():
+            # Every path is built to stay finite; reaching this is a bug, never a silent NaN.
+            raise LiedtError("internal error: the transfer produced non-finite coordinates")
+        return out[0] if single else out
