@@ -28,8 +28,11 @@ WEIGHTINGS = ("gradient", "area", "uniform")
 
 # Right-hand sides per SuperLU solve call. Measured on an idle 2-core machine (ms per column):
 # 13.7k-vertex body 0.53 / 0.44 / 0.40 / 0.41 and 60k-vertex torus 5.2 / 4.1 / 3.6 / 3.5 for
-# 3 / 6 / 12 / 24 columns. (Under heavy load from other processes wide blocks looked slower.)
+# 3 / 6 / 12 / 24 columns. Beyond about 60k unknowns wide blocks turn slower per column (220k: 3
+# columns 167 ms, 12 columns 2.4 s; the work arrays leave the cache), so large meshes solve one pose
+# (3 columns) per call and a batch costs what single calls cost.
 SOLVE_COLUMNS = 12
+WIDE_SOLVE_MAX_UNKNOWNS = 60_000
 
 # Fill-reducing ordering by size (bench/bench_scale.py): SuperLU's multiple minimum degree on A + A^T
 # factorises the 13.7k-unknown body in 0.03 s against COLAMD's 0.05 s, but grows ~n^2 (10 s at 220k
@@ -131,8 +134,9 @@ class LeastSquaresSystem:
             b = np.empty((len(self.solved), 3 * K), order="F")
             for c in range(3):
                 b[:, c * K:(c + 1) * K] = self.B @ T4[c].reshape(2 * N, K)
-            for c in range(0, b.shape[1], SOLVE_COLUMNS):
-                b[:, c:c + SOLVE_COLUMNS] = self._lu.solve(b[:, c:c + SOLVE_COLUMNS])
+            step = SOLVE_COLUMNS if len(self.solved) <= WIDE_SOLVE_MAX_UNKNOWNS else 3
+            for c in range(0, b.shape[1], step):
+                b[:, c:c + step] = self._lu.solve(b[:, c:c + step])
             X[self.solved] = b
         return X.reshape(self.n_vertices, 3, K)
 

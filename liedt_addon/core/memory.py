@@ -17,13 +17,14 @@ from .errors import OutOfMemoryError
 
 BUDGET_BYTES: int | None = None
 
-# Peak bytes of a Transfer's setup per triangle (lie method, everything but the factor) and of the
-# SuperLU factor per stored non-zero, and the factor's non-zeros per unknown as a function of the
-# unknown count n: about FILL_BASE * n ** FILL_EXPONENT. Fitted on the sweep of bench/bench_scale.py
-# (subdivided bodies and tori, 27k-1.75M triangles); rounded up, so the estimate errs high.
-SETUP_BYTES_PER_TRIANGLE = 900
-FACTOR_BYTES_PER_NONZERO = 24
-FILL_BASE, FILL_EXPONENT = 4.0, 0.3
+# Peak bytes of a Transfer's setup per triangle (lie method, everything but the factor), bytes of the
+# SuperLU factor per stored non-zero, and the factor's non-zeros for n unknowns, about
+# FILL_BASE * n ** (1 + FILL_EXPONENT). Fitted on the sweep of bench/bench_scale.py: tori (the worst
+# fill measured: 52M non-zeros at 219k unknowns, 271M at 876k; bodies have about half) and the peak
+# above data of bodies and tori at 27k-1.75M triangles; rounded up, so the estimate errs high.
+SETUP_BYTES_PER_TRIANGLE = 1100
+FACTOR_BYTES_PER_NONZERO = 16
+FILL_BASE, FILL_EXPONENT = 23.0, 0.19
 
 
 def _parse(text: str) -> int:

@@ -1,0 +1,191 @@
+"""Size sweep of the core engine: setup, one pose, a batch of 16, peak memory, growth, solver chosen.
+
+    .venv/bin/python bench/bench_scale.py                      # bodies and tori, 27k-1.75M (~6 min idle)
+    .venv/bin/python bench/bench_scale.py --sizes 27k,110k     # pick sizes (27k, 110k, 440k, 1.75M)
+    .venv/bin/python bench/bench_scale.py --meshes body --write docs/scale.md
+
+Meshes: the shared Anny body (27k triangles) subdivided 1-to-4 once, twice, three times, with its
+rest shapes and poses subdivided alike; and closed tori (uneven thickness, bent and twisted poses) of
+about the same sizes. Each case runs in a fresh subprocess so that its peak resident memory is its
+own; "above data" subtracts what the process held once the meshes were built. Method lie, area
+weighting. Times are medians (setup: 3 repeats up to 110k, 1 above; single poses: 5-10 calls; batch:
+16 poses in one call, per pose). "estimate" is the engine's up-front memory estimate for the setup
+(``liedt_addon.core.memory``), which refuses meshes that do not fit before allocating.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bench_core import deform, mesh_case, subdivide, torus
+from machine import describe as describe_machine
+
+SIZES = {"27k": 0, "110k": 1, "440k": 2, "1.75M": 3}
+# Torus grids with 2 * a * b triangles close to the body's sizes.
+TORI = {0: (234, 59), 1: (468, 117), 2: (936, 234), 3: (1872, 468)}
+
+
+def build(mesh: str, level: int):
+    """(source rest, target rest, faces, poses (8, V, 3))."""
+    if mesh == "body":
+        S, T, F, P = mesh_case("body")
+        shapes = np.concatenate([np.stack([S, T]), P])
+        for _ in range(level):
+            shapes, F = subdivide(shapes, F)
+        return shapes[0], shapes[1], F, shapes[2:]
+    a, b = TORI[level]
+    S, F = torus(a, b)
+    T, _ = torus(a, b, R=1.1, r=0.25)
+    return S, T, F, np.stack([deform(S, x) for x in np.linspace(0.1, 0.8, 8)])
+
+
+def _median_time(fn, n):
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def run_case(mesh: str, level: int, ordering: str | None) -> dict:
+    from liedt_addon.core import Transfer, least_squares, memory, threads
+
+    S, T, F, P = build(mesh, level)
+    if ordering == "other":  # the ordering the size rule did not choose (unknowns ~ vertices)
+        mmd = len(S) <= least_squares.MMD_MAX_UNKNOWNS
+        least_squares.MMD_MAX_UNKNOWNS = 0 if mmd else 1 << 62
+    data_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    stages = {}
+    before = [0]
+    last = [None, time.perf_counter()]
+
+    def progress(stage, fraction):
+        if stage == "factorisation":
+            before[0] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+        now = time.perf_counter()
+        if last[0] is not None:
+            stages[last[0]] = stages.get(last[0], 0.0) + now - last[1]
+        last[:] = [stage, now]
+
+    t = None
+    setups = []
+    for _ in range(3 if level <= 1 else 1):
+        del t
+        stages.clear()
+        t0 = time.perf_counter()
+        t = Transfer(S, T, F, progress=progress)
+        setups.append(time.perf_counter() - t0)
+    t(P[0])
+    pose = _median_time(lambda: t(P[1]), 10 if level <= 1 else 5)
+    batch = np.concatenate([P, P])[:16]
+    batch16 = _median_time(lambda: t(batch), 3 if level <= 1 else 1) / 16
+    lu = t.solver._system._lu
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    return {
+        "mesh": mesh, "triangles": len(F), "vertices": len(S), "setup_s": float(np.median(setups)),
+        "factor_s": stages.get("factorisation", float("nan")), "pose_s": pose,
+        "batch16_s": batch16, "peak_b": peak, "above_b": peak - data_rss,
+        "before_factor_b": before[0] - data_rss,
+        "estimate_b": memory.setup_estimate(len(S), len(F)),
+        "factor_nnz": int(lu.L.nnz + lu.U.nnz), "ordering": t.solver.ordering,
+        "blas": (f"{threads.BLAS_THREADS} (threadpoolctl)" if threads.CONTROLLED
+                 else "not controlled (no threadpoolctl)"),
+    }
+
+
+def growth(rows: list[dict], key: str) -> str:
+    """Exponent k of cost ~ triangles^k from the previous size of the same mesh."""
+    out = {}
+    for prev, row in itertools.pairwise(rows):
+        if prev["mesh"] == row["mesh"] and prev["ordering_forced"] is row["ordering_forced"] is None:
+            out[id(row)] = np.log(row[key] / prev[key]) / np.log(row["triangles"] / prev["triangles"])
+    return out
+
+
+def table(rows: list[dict]) -> str:
+    gs, gp = growth(rows, "setup_s"), growth(rows, "pose_s")
+    mib = 1 << 20
+    lines = [
+        ("| mesh | triangles | ordering | setup s (factorisation) | one pose | batch-16 per pose | "
+         "peak RSS (above data; before factorising; estimate) | factor non-zeros | "
+         "growth k setup / pose |"),
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        k = (f"{gs[id(r)]:.2f} / {gp[id(r)]:.2f}" if id(r) in gs else "-")
+        forced = " (forced)" if r["ordering_forced"] else ""
+        lines.append(
+            f"| {r['mesh']} | {r['triangles']:,} | {r['ordering']}{forced} | {r['setup_s']:.2f} "
+            f"({r['factor_s']:.2f}) | {1e3 * r['pose_s']:.1f} ms | {1e3 * r['batch16_s']:.1f} ms | "
+            f"{r['peak_b'] / mib:,.0f} MiB ({r['above_b'] / mib:,.0f}; {r['before_factor_b'] / mib:,.0f}; "
+            f"{r['estimate_b'] / mib:,.0f}) | "
+            f"{r['factor_nnz'] / 1e6:.2f}M | {k} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--sizes", default=",".join(SIZES), help="comma-separated of " + ", ".join(SIZES))
+    ap.add_argument("--meshes", default="body,torus", help="body, torus or both")
+    ap.add_argument("--compare-orderings", action="store_true",
+                    help="also run the ordering not chosen, up to 110k triangles (MMD grows ~F^2)")
+    ap.add_argument("--write", metavar="MARKDOWN", help="also write the table to this file")
+    ap.add_argument("--case", nargs=3, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.case:
+        mesh, level, ordering = args.case
+        print(json.dumps(run_case(mesh, int(level), None if ordering == "-" else ordering)))
+        return 0
+    sizes = [s.strip() for s in args.sizes.split(",")]
+    unknown = [s for s in sizes if s not in SIZES]
+    if unknown:
+        ap.error(f"unknown size {unknown[0]!r}; choose from {', '.join(SIZES)}")
+    rows, loads = [], []
+    for mesh in args.meshes.split(","):
+        for size in sizes:
+            level = SIZES[size]
+            runs = [None]
+            if args.compare_orderings and level <= 1:
+                runs.append("other")
+            for forced in runs:
+                loads.append(os.getloadavg()[0])
+                out = subprocess.run(
+                    [sys.executable, __file__, "--case", mesh, str(level), forced or "-"],
+                    capture_output=True, text=True, check=False)
+                if out.returncode:
+                    print(out.stderr, file=sys.stderr)
+                    return 1
+                row = json.loads(out.stdout.strip().splitlines()[-1])
+                row["ordering_forced"] = forced
+                rows.append(row)
+                print(f"  {mesh} {row['triangles']:,} {row['ordering']}: setup {row['setup_s']:.2f} s, "
+                      f"pose {1e3 * row['pose_s']:.1f} ms (load {loads[-1]:.1f})", file=sys.stderr)
+    loads.append(os.getloadavg()[0])
+    header = (f"Machine: {describe_machine()}; 1-minute load during the sweep "
+              f"{min(loads):.1f}-{max(loads):.1f}; BLAS threads {rows[0]['blas']}.")
+    text = f"{header}\n\n{table(rows)}\n"
+    print(text)
+    if args.write:
+        Path(args.write).write_text(
+            "# Core engine at production sizes (generated by bench/bench_scale.py)\n\n"
+            f"`{' '.join(['bench/bench_scale.py'] + (argv if argv is not None else sys.argv[1:]))}`\n\n"
+            + text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

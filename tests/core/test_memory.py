@@ -1,0 +1,139 @@
+"""Out of memory is one clear OutOfMemoryError: refused up front from the estimate, or converted from
+a failed allocation; never a topology message or a bare MemoryError."""
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from liedt_addon.core import (
+    LiedtError,
+    OutOfMemoryError,
+    TopologyError,
+    Transfer,
+    least_squares,
+    memory,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def no_factorisation(monkeypatch):
+    """Fails the test if SuperLU is reached (the refusal must come before the large allocations)."""
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the factorisation was reached")
+    monkeypatch.setattr(least_squares, "splu", forbidden)
+
+
+def test_the_error_is_a_liedt_error_and_a_memory_error():
+    assert issubclass(OutOfMemoryError, LiedtError) and issubclass(OutOfMemoryError, MemoryError)
+
+
+def test_a_budget_below_the_estimate_refuses_up_front(anny_low, monkeypatch, no_factorisation):
+    V, F = anny_low["verts"], anny_low["faces"]
+    need = memory.setup_estimate(V.shape[2], len(F))
+    monkeypatch.setattr(memory, "BUDGET_BYTES", need // 2)
+    with pytest.raises(OutOfMemoryError, match=r"not enough memory for a 2454-triangle mesh: it needs "
+                                               r"about \d+ MB, \d+ MB available"):
+        Transfer(V[0, 0], V[1, 0], F)
+
+
+def test_the_budget_can_come_from_the_environment(anny_low, monkeypatch, no_factorisation):
+    V, F = anny_low["verts"], anny_low["faces"]
+    monkeypatch.setenv("LIEDT_MEMORY_BUDGET", "1K")
+    assert memory.budget() == 1024
+    with pytest.raises(OutOfMemoryError, match="not enough memory"):
+        Transfer(V[0, 0], V[1, 0], F)
+
+
+def test_the_estimate_grows_with_the_mesh_and_a_huge_one_is_refused(monkeypatch, no_factorisation):
+    """7M triangles (3.5M vertices) against a 4 GB budget: one clear line, no allocation of the mesh
+    arrays beyond the inputs (faces are referenced, not copied, before the check)."""
+    small, large = memory.setup_estimate(13_718, 27_420), memory.setup_estimate(3_500_000, 7_000_000)
+    assert 0 < small < large and large > 4 << 30
+    monkeypatch.setattr(memory, "BUDGET_BYTES", 4 << 30)
+    with pytest.raises(OutOfMemoryError, match=r"7000000-triangle mesh: it needs about [\d.]+ GB, "
+                                               r"4\.00 GB available"):
+        memory.check(large, "a 7000000-triangle mesh")
+
+
+def test_a_failed_allocation_in_the_factorisation_says_out_of_memory(anny_low, monkeypatch):
+    def no_memory(*args, **kwargs):
+        raise MemoryError()  # what SuperLU raises when it cannot expand its work space
+    monkeypatch.setattr(least_squares, "splu", no_memory)
+    V, F = anny_low["verts"], anny_low["faces"]
+    with pytest.raises(OutOfMemoryError, match="out of memory during the solver's setup"):
+        Transfer(V[0, 0], V[1, 0], F)
+
+
+def test_a_zero_pivot_from_exhausted_memory_is_not_blamed_on_the_mesh(anny_low, monkeypatch):
+    """SuperLU can report a failed allocation as a zero pivot; with memory gone that must not become
+    the 'triangles too thin' TopologyError, while a real singular factor still is one."""
+    def singular_after_memory_ran_out(*args, **kwargs):
+        monkeypatch.setattr(memory, "BUDGET_BYTES", 1)
+        raise RuntimeError("Factor is exactly singular")
+    V, F = anny_low["verts"], anny_low["faces"]
+    monkeypatch.setattr(least_squares, "splu", singular_after_memory_ran_out)
+    with pytest.raises(OutOfMemoryError, match="out of memory while factorising"):
+        Transfer(V[0, 0], V[1, 0], F)
+
+    monkeypatch.setattr(memory, "BUDGET_BYTES", 1 << 40)
+    monkeypatch.setattr(least_squares, "splu",
+                        lambda *a, **k: (_ for _ in ()).throw(RuntimeError("Factor is exactly singular")))
+    with pytest.raises(TopologyError, match="singular"):
+        Transfer(V[0, 0], V[1, 0], F)
+
+
+def test_a_failed_allocation_in_a_call_says_out_of_memory(anny_low, monkeypatch):
+    V, F = anny_low["verts"], anny_low["faces"]
+    t = Transfer(V[0, 0], V[1, 0], F)
+
+    def no_memory(*args, **kwargs):
+        raise MemoryError()
+    monkeypatch.setattr(t._pair.kernel, "target_edges", no_memory)
+    with pytest.raises(OutOfMemoryError, match=r"out of memory during the transfer of 8 pose\(s\)"):
+        t(V[0, 1:])
+
+
+_LIMITED = textwrap.dedent("""
+    import resource, sys
+    import numpy as np
+    sys.path.insert(0, {root!r}); sys.path.insert(0, {tests!r})
+    from core_meshes import grid_mesh
+    from liedt_addon.core import Transfer, memory
+    P, F = grid_mesh(700, 400, jitter=0.01)          # 558k triangles
+    if {no_estimate}:
+        memory.BUDGET_BYTES = 1 << 40                # skip the estimate: hit the real limit
+    with open("/proc/self/statm") as f:
+        used = int(f.read().split()[0]) * resource.getpagesize()
+    limit = used + {headroom}
+    resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    try:
+        Transfer(P, P * 1.1, F)
+    except Exception as exc:
+        print(type(exc).__name__, "|", exc)
+    else:
+        print("completed")
+""")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="address-space limits via /proc")
+@pytest.mark.parametrize("no_estimate, headroom", [(False, 300 << 20), (True, 150 << 20)])
+def test_a_real_address_space_limit_gives_the_clear_error(no_estimate, headroom):
+    """In a subprocess with RLIMIT_AS a few hundred MB above its data: refused up front from the
+    estimate, or (estimate disabled) failing inside the assembly; the clear error, never a topology
+    message or a bare MemoryError. (With the estimate disabled and the limit reached inside SuperLU's
+    own allocations, SuperLU itself can hang: the up-front estimate is what prevents that.)"""
+    code = _LIMITED.format(root=str(ROOT), tests=str(ROOT / "tests" / "core"),
+                           no_estimate=no_estimate, headroom=headroom)
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         env=env, check=False)
+    assert out.returncode == 0, out.stderr
+    line = out.stdout.strip().splitlines()[-1]
+    assert line.startswith("OutOfMemoryError | "), line
+    assert ("not enough memory" if not no_estimate else "out of memory") in line

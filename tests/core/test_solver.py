@@ -1,0 +1,121 @@
+"""TargetSolver: the factorisation's object, the cache of per-source work, progress and cancellation."""
+
+import numpy as np
+import pytest
+
+from liedt_addon.core import TargetSolver, Transfer, solver, transfer
+
+
+class _Counting:
+    """Wraps a triangle-transfer class and counts how many kernels get built."""
+
+    def __init__(self, cls):
+        self.cls, self.built = cls, 0
+
+    def __call__(self, *args):
+        self.built += 1
+        return self.cls(*args)
+
+
+@pytest.fixture
+def count_kernels(monkeypatch):
+    counter = _Counting(solver._TRIANGLE_TRANSFERS["lie"])
+    monkeypatch.setitem(solver._TRIANGLE_TRANSFERS, "lie", counter)
+    return counter
+
+
+@pytest.mark.parametrize("method", ["lie", "sumner", "offset"])
+def test_target_solver_gives_what_transfer_gives(anny_low, method):
+    V, F = anny_low["verts"], anny_low["faces"]
+    s = TargetSolver(V[1, 0], F, method=method)
+    for src in (0, 2):  # one solver, two sources
+        expected = transfer(V[src, 0], V[src, 1:4], V[1, 0], F, method=method)
+        np.testing.assert_allclose(s(V[src, 0], V[src, 1:4]), expected, atol=1e-12, rtol=0)
+    assert s.n_components == (0 if method == "offset" else 1)
+
+
+def test_repeated_bases_build_their_kernel_once(anny_low, count_kernels):
+    V, F = anny_low["verts"], anny_low["faces"]
+    t = Transfer(V[0, 0], V[1, 0], F)
+    assert count_kernels.built == 1
+    first = t(V[0, 5], source_rest=V[0, 3], target_rest=V[1, 3])
+    for _ in range(3):  # fresh copies of the same content: found by content, not identity
+        again = t(V[0, 5], source_rest=V[0, 3].copy(), target_rest=V[1, 3].copy())
+        np.testing.assert_array_equal(again, first)
+    assert count_kernels.built == 2
+    t(V[0, 5])
+    assert count_kernels.built == 2
+
+
+def test_changed_content_is_not_served_from_the_cache(anny_low):
+    """A base edited in place between calls (the same array object) must be re-prepared."""
+    V, F = anny_low["verts"].astype(np.float64), anny_low["faces"]
+    t = Transfer(V[0, 0], V[1, 0], F)
+    base = V[0, 3].copy()
+    t(V[0, 5], source_rest=base)
+    base[:] = V[0, 4]
+    np.testing.assert_allclose(t(V[0, 5], source_rest=base),
+                               Transfer(V[0, 0], V[1, 0], F)(V[0, 5], source_rest=V[0, 4]),
+                               atol=1e-12, rtol=0)
+
+
+def test_cache_is_bounded_and_the_transfer_keeps_its_own_pair(anny_low, count_kernels):
+    V, F = anny_low["verts"].astype(np.float64), anny_low["faces"]
+    t = Transfer(V[0, 0], V[1, 0], F)
+    for k in range(solver.PAIR_CACHE_SIZE + 3):
+        t(V[0, 5], source_rest=V[0, 0] + 1e-3 * k)
+    assert len(t.solver._pairs) <= solver.PAIR_CACHE_SIZE
+    expected = transfer(V[0, 0], V[0, 5], V[1, 0], F)
+    built = count_kernels.built
+    np.testing.assert_allclose(t(V[0, 5]), expected, atol=1e-12)
+    assert count_kernels.built == built  # the constructor's bases were never evicted
+
+
+@pytest.mark.parametrize("method", ["lie", "offset"])
+def test_progress_reports_the_stages_in_order(anny_low, method):
+    V, F = anny_low["verts"], anny_low["faces"]
+    calls = []
+    Transfer(V[0, 0], V[1, 0], F, method=method, progress=lambda s, f: calls.append((s, f)))
+    stages = [s for s, _ in calls]
+    expected = ["assembly", "factorisation", "placement", "frames", "done"]
+    assert stages == (expected if method == "lie" else ["frames", "done"])
+    fractions = [f for _, f in calls]
+    assert fractions == sorted(fractions) and 0.0 <= fractions[0] and calls[-1] == ("done", 1.0)
+
+
+def test_target_solver_reports_done_once(anny_low):
+    V, F = anny_low["verts"], anny_low["faces"]
+    calls = []
+    TargetSolver(V[1, 0], F, progress=lambda s, f: calls.append(s))
+    assert calls == ["assembly", "factorisation", "placement", "done"]
+
+
+class _Cancelled(Exception):
+    pass
+
+
+@pytest.mark.parametrize("at", ["assembly", "factorisation", "frames"])
+def test_raising_from_progress_cancels_before_the_next_stage(anny_low, monkeypatch, at):
+    from liedt_addon.core import least_squares
+
+    factorised = []
+    real = least_squares.splu
+    monkeypatch.setattr(least_squares, "splu", lambda *a, **k: factorised.append(1) or real(*a, **k))
+
+    def progress(stage, fraction):
+        if stage == at:
+            raise _Cancelled(stage)
+
+    V, F = anny_low["verts"], anny_low["faces"]
+    with pytest.raises(_Cancelled, match=at):
+        Transfer(V[0, 0], V[1, 0], F, progress=progress)
+    assert bool(factorised) == (at == "frames")  # cancelled at or before factorisation: none ran
+
+
+def test_later_calls_report_no_progress(anny_low):
+    V, F = anny_low["verts"], anny_low["faces"]
+    calls = []
+    t = Transfer(V[0, 0], V[1, 0], F, progress=lambda s, f: calls.append(s))
+    n = len(calls)
+    t(V[0, 4], source_rest=V[0, 2])
+    assert len(calls) == n
