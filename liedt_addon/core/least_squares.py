@@ -80,6 +80,7 @@ class LeastSquaresSystem:
         self.n_vertices = n_vertices
         self.solved = solved
         n = len(solved)
+        self.wide = n <= WIDE_SOLVE_MAX_UNKNOWNS  # several poses per solve call pay off
         # Reduced index of every vertex; anchors and unused vertices go to a dummy row/column n
         # that is sliced off (cheaper than filtering the 9N assembly entries).
         itype = np.int32 if max(n_vertices, 2 * n_tris) < 2**31 - 1 else np.int64
@@ -134,7 +135,7 @@ class LeastSquaresSystem:
             b = np.empty((len(self.solved), 3 * K), order="F")
             for c in range(3):
                 b[:, c * K:(c + 1) * K] = self.B @ T4[c].reshape(2 * N, K)
-            step = SOLVE_COLUMNS if len(self.solved) <= WIDE_SOLVE_MAX_UNKNOWNS else 3
+            step = SOLVE_COLUMNS if self.wide else 3
             for c in range(0, b.shape[1], step):
                 b[:, c:c + step] = self._lu.solve(b[:, c:c + step])
             X[self.solved] = b

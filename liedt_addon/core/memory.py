@@ -22,6 +22,7 @@ BUDGET_BYTES: int | None = None
 # FILL_BASE * n ** (1 + FILL_EXPONENT). Fitted on the sweep of bench/bench_scale.py: tori (the worst
 # fill measured: 52M non-zeros at 219k unknowns, 271M at 876k; bodies have about half) and the peak
 # above data of bodies and tori at 27k-1.75M triangles; rounded up, so the estimate errs high.
+SETUP_BYTES = 32 << 20  # scratch of SciPy/SuperLU beyond the per-triangle arrays, any size
 SETUP_BYTES_PER_TRIANGLE = 1100
 FACTOR_BYTES_PER_NONZERO = 16
 FILL_BASE, FILL_EXPONENT = 23.0, 0.19
@@ -98,7 +99,7 @@ def factor_nonzeros(n_unknowns: int) -> float:
 
 def setup_estimate(n_vertices: int, n_triangles: int) -> int:
     """Peak bytes a Transfer's setup is expected to need above its inputs."""
-    return int(SETUP_BYTES_PER_TRIANGLE * n_triangles
+    return int(SETUP_BYTES + SETUP_BYTES_PER_TRIANGLE * n_triangles
                + FACTOR_BYTES_PER_NONZERO * factor_nonzeros(n_vertices))
 
 

@@ -32,7 +32,10 @@ METHODS = ("lie", "sumner", "offset")
 _TRIANGLE_TRANSFERS = {"lie": LieTriangleTransfer, "sumner": SumnerTriangleTransfer}
 
 # Poses are processed a few at a time: per-triangle temporaries of one pose (about 0.7 MB each for a
-# 27k-triangle body) stay in cache, while a few poses give the solve several columns at once.
+# 27k-triangle body) stay in cache, while a few poses give the solve several columns at once. Large
+# meshes (whose solves take one pose per call anyway) go one pose at a time: several poses there
+# only interleave memory-bound passes (measured: a 440k-triangle batch 1.4x slower per pose than
+# single calls), so a batch costs exactly what single calls cost.
 POSE_CHUNK = 4  # 12 right-hand-side columns per solve call (least_squares.SOLVE_COLUMNS)
 
 # Prepared (source rest, target rest) pairs kept besides the one a Transfer pins: at most this many,
@@ -188,10 +191,11 @@ class TargetSolver:
                 elif s != 1.0:
                     tri_strength = np.full(len(self.faces), s)
                 out = np.empty_like(posed)
-                for k in range(0, len(posed), POSE_CHUNK):
-                    Pv = np.ascontiguousarray(posed[k:k + POSE_CHUNK].transpose(2, 0, 1))
+                chunk = POSE_CHUNK if self._system.wide else 1
+                for k in range(0, len(posed), chunk):
+                    Pv = np.ascontiguousarray(posed[k:k + chunk].transpose(2, 0, 1))
                     X = self._system.solve(pair.kernel.target_edges(Pv, tri_strength))
-                    out[k:k + POSE_CHUNK] = self._placement.place(
+                    out[k:k + chunk] = self._placement.place(
                         X, src, Pv, tgt, vertex_strength, pair.terms)
         if not np.isfinite(out).all():
             # Every path is built to stay finite; reaching this is a bug, never a silent NaN.

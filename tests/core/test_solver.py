@@ -119,3 +119,29 @@ def test_later_calls_report_no_progress(anny_low):
     n = len(calls)
     t(V[0, 4], source_rest=V[0, 2])
     assert len(calls) == n
+
+
+def test_the_ordering_chosen_by_size_does_not_change_the_result(anny_full, monkeypatch):
+    from liedt_addon.core import least_squares
+
+    V, F = anny_full["verts"], anny_full["faces"]
+    small = Transfer(V[0, 0], V[1, 0], F)
+    assert small.solver.ordering == "MMD_AT_PLUS_A"  # 13.7k unknowns: minimum degree
+    monkeypatch.setattr(least_squares, "MMD_MAX_UNKNOWNS", 1000)
+    large = Transfer(V[0, 0], V[1, 0], F)
+    assert large.solver.ordering == "COLAMD"
+    np.testing.assert_allclose(large(V[0, 1:4]), small(V[0, 1:4]), atol=1e-9, rtol=0)
+
+
+def test_large_mesh_path_one_pose_per_solve_gives_the_same_batch(anny_low, monkeypatch):
+    """Above WIDE_SOLVE_MAX_UNKNOWNS poses go one per solve call; results must not change."""
+    from liedt_addon.core import least_squares
+
+    V, F = anny_low["verts"], anny_low["faces"]
+    w = np.linspace(0.0, 1.0, V.shape[2])
+    wide = Transfer(V[0, 0], V[1, 0], F)(V[0, 1:], strength=0.8, weights=w)
+    monkeypatch.setattr(least_squares, "WIDE_SOLVE_MAX_UNKNOWNS", 10)
+    t = Transfer(V[0, 0], V[1, 0], F)
+    assert not t.solver._system.wide
+    np.testing.assert_allclose(t(V[0, 1:], strength=0.8, weights=w), wide, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(t(V[0, 3], strength=0.8, weights=w), wide[2], atol=1e-12, rtol=0)
