@@ -47,10 +47,15 @@ PAIR_CACHE_BYTES = 256 << 20
 _STAGE_START = {"assembly": 0.0, "factorisation": 0.15, "placement": 0.8, "frames": 0.85}
 
 
-def digest(a: np.ndarray) -> bytes:
-    """Content digest of an array, for cache keys (SHA-1: measured twice as fast as blake2b here,
-    0.7 ms for a 55k-vertex shape; not a security boundary)."""
-    return hashlib.sha1(np.ascontiguousarray(a).data).digest()
+def digest(a) -> bytes | None:
+    """Cache key of an array as the caller passed it: dtype, shape and a SHA-1 of its bytes
+    (measured twice as fast as blake2b here, 0.7 ms for a 55k-vertex float64 shape; not a security
+    boundary). None for anything that is not a numeric array (never cached). Keying the raw input
+    lets a repeated base skip validation too: equal bytes validate to the same float64 array."""
+    if not isinstance(a, np.ndarray) or a.dtype.kind not in "fiu":
+        return None
+    a = np.ascontiguousarray(a)
+    return a.dtype.str.encode() + repr(a.shape).encode() + hashlib.sha1(a.data).digest()
 
 
 def _nbytes(obj) -> int:
@@ -131,28 +136,32 @@ class TargetSolver:
         """The fill-reducing ordering SuperLU used (chosen by size), None without a solve."""
         return None if self._system is None else self._system.ordering
 
-    def prepare(self, source_rest: np.ndarray, target_rest: np.ndarray | None = None,
+    def prepare(self, source_rest, target_rest=None, validate=None,
                 finish: bool = True) -> PreparedPair:
-        """The prepared pair for validated bases (cached by content; ``target_rest`` None: the
-        solver's own). The factorisation always stays the one of the solver's target rest.
-        ``finish`` False: no "done" progress stage (the caller reports it)."""
-        tgt = self.target_rest if target_rest is None else target_rest
-        key = (digest(source_rest), digest(tgt))
-        pair = self._pairs.get(key)
+        """The prepared pair for these bases (``target_rest`` None: the solver's own), cached by
+        content. ``validate(source_rest, target_rest)`` turns the raw bases into validated float64
+        arrays and runs only on a cache miss (None: they are validated already). The factorisation
+        always stays the one of the solver's target rest. ``finish`` False: no "done" stage."""
+        if target_rest is None:
+            target_rest = self.target_rest
+        key = (digest(source_rest), digest(target_rest))
+        pair = self._pairs.get(key) if None not in key else None
         if pair is not None:
             self._pairs.move_to_end(key)
             return pair
+        src, tgt = (source_rest, target_rest) if validate is None else validate(source_rest,
+                                                                                target_rest)
         self._stage("frames")
         with memory.guard("preparing the rest shapes"):
             if self.method == "offset":
-                pair = PreparedPair(None, None, source_rest, tgt)
+                pair = PreparedPair(None, None, src, tgt)
             else:
-                kernel = _TRIANGLE_TRANSFERS[self.method](source_rest, tgt, self.faces)
-                pair = PreparedPair(kernel, self._placement.rest_terms(source_rest, tgt),
-                                    source_rest, tgt)
+                kernel = _TRIANGLE_TRANSFERS[self.method](src, tgt, self.faces)
+                pair = PreparedPair(kernel, self._placement.rest_terms(src, tgt), src, tgt)
         if finish:
             self._stage("done", 1.0)
-        self._pairs[key] = pair
+        if None not in key:
+            self._pairs[key] = pair
         while len(self._pairs) > 1 and (len(self._pairs) > PAIR_CACHE_SIZE or sum(
                 p.nbytes for p in self._pairs.values()) > PAIR_CACHE_BYTES):
             self._pairs.popitem(last=False)
@@ -164,11 +173,13 @@ class TargetSolver:
         same shape. ``strength`` in [-1, 2] scales the transfer along the geodesic (0: target rest,
         1: full); ``weights`` (V,) in [0, 1] scales it per vertex; ``target_rest`` replaces the
         target base for this call (relative shape keys) while reusing the factorisation."""
-        src = validation.vertices("source_rest", source_rest, self.n_vertices,
-                                  reference="the target rest")
-        tgt = None if target_rest is None else validation.vertices(
-            "target_rest", target_rest, self.n_vertices, reference="the target rest")
-        return self.transfer(self.prepare(src, tgt), source_posed, strength, weights)
+        def validate(src, tgt):
+            return (validation.vertices("source_rest", src, self.n_vertices,
+                                        reference="the target rest"),
+                    tgt if tgt is self.target_rest else validation.vertices(
+                        "target_rest", tgt, self.n_vertices, reference="the target rest"))
+        return self.transfer(self.prepare(source_rest, target_rest, validate), source_posed,
+                             strength, weights)
 
     def transfer(self, pair: PreparedPair, source_posed, strength: float = 1.0,
                  weights=None) -> np.ndarray:

@@ -63,12 +63,15 @@ class Transfer:
         w = None if weights is None else validation.weights(weights, self.n_vertices)
         pair = self._pair
         if source_rest is not None or target_rest is not None:
-            src = self.source_rest if source_rest is None else validation.vertices(
-                "source_rest", source_rest, self.n_vertices)
-            tgt = self.target_rest if target_rest is None else validation.vertices(
-                "target_rest", target_rest, self.n_vertices)
-            pair = self.solver.prepare(src, tgt)
+            pair = self.solver.prepare(
+                self.source_rest if source_rest is None else source_rest,
+                self.target_rest if target_rest is None else target_rest, self._validate_bases)
         return self.solver.transfer(pair, posed, s, w)
+
+    def _validate_bases(self, source_rest, target_rest):
+        return tuple(base if base is mine else validation.vertices(name, base, self.n_vertices)
+                     for name, base, mine in (("source_rest", source_rest, self.source_rest),
+                                              ("target_rest", target_rest, self.target_rest)))
 
     def deformation_matrices(self, source_posed) -> np.ndarray:
         """Per-triangle 3x3 deformations (N, 3, 3) the method applies to the target (lie, sumner)."""

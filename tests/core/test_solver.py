@@ -145,3 +145,21 @@ def test_large_mesh_path_one_pose_per_solve_gives_the_same_batch(anny_low, monke
     assert not t.solver._system.wide
     np.testing.assert_allclose(t(V[0, 1:], strength=0.8, weights=w), wide, atol=1e-12, rtol=0)
     np.testing.assert_allclose(t(V[0, 3], strength=0.8, weights=w), wide[2], atol=1e-12, rtol=0)
+
+
+def test_bad_per_call_bases_are_refused_every_time(anny_low):
+    """A base is validated on a cache miss; a bad one is never cached, so it fails on every call
+    with the same message, and the transfer keeps working afterwards."""
+    from liedt_addon.core import InputError, TopologyError
+
+    V, F = anny_low["verts"], anny_low["faces"]
+    t = Transfer(V[0, 0], V[1, 0], F)
+    bad = V[0, 3].astype(np.float64)
+    bad[7, 1] = np.nan
+    for _ in range(2):
+        with pytest.raises(InputError, match="source_rest: non-finite coordinate .* vertex 7"):
+            t(V[0, 5], source_rest=bad)
+        with pytest.raises(TopologyError, match="target_rest has 3 vertices but the source rest"):
+            t(V[0, 5], target_rest=V[1, 0][:3])
+    assert len(t.solver._pairs) == 1  # only the constructor's pair
+    np.testing.assert_allclose(t(V[0, 5]), transfer(V[0, 0], V[0, 5], V[1, 0], F), atol=1e-12)
