@@ -1,67 +1,104 @@
-# Two commands do the whole set-up on a fresh machine:  `make demo` and `make test`.
-# Each creates the pinned virtual environment it needs on first use.
-PYTHON ?= python3.11
-VENV   ?= .venv
-PY      = $(VENV)/bin/python
-VENV42 ?= .venv-bpy42
-PY42    = $(VENV42)/bin/python
+# Two commands do the whole set-up on a fresh machine: `make demo` and `make test`.
+# Each creates the pinned virtual environments it needs on first use (README, "Set-up").
+#
+# Test matrix = the Blender releases users run today, one venv per bpy module, each bpy installed once:
+#   .venv-bpy42  bpy 4.2.23 (oldest supported 4.2 LTS), Python 3.11, numpy 1.26  Blender layer + packaging
+#   .venv-bpy45  bpy 4.5.17 (newest 4.5 LTS),          Python 3.11, numpy 1.26  everything; dev venv
+#   .venv-bpy53  bpy 5.3.1  (newest 5.x),              Python 3.13, numpy 2.5   everything
+# The development venv (ruff, benches, demo, evaluation, extension build) is .venv-bpy45.
 
-.PHONY: test demo evaluate lint bench clean
+.PHONY: test test-bpy42 test-bpy45 test-bpy53 pythons demo evaluate lint bench extension clean
 
-$(VENV)/.installed: requirements.txt
-	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+# --- prerequisites: Python 3.11 and 3.13, found, never assumed -------------------------------------
+# On PATH as python3.11 / python3.13, else through pyenv, else given: make PYTHON313=/path/to/python3.13
+find-python = $(shell { python$(1) -c 'import sys; print(sys.executable)' || PYENV_VERSION=$(1) pyenv which python$(1); } 2>/dev/null | head -n 1)
+ifeq ($(origin PYTHON311),undefined)
+PYTHON311 := $(call find-python,3.11)
+endif
+ifeq ($(origin PYTHON313),undefined)
+PYTHON313 := $(call find-python,3.13)
+endif
+
+# $(call need-python,<interpreter>,<version>): one line saying how to get it when it is missing.
+need-python = @"$(1)" -c 'import sys; sys.exit(sys.version_info[:2] != tuple(map(int, "$(2)".split("."))))' 2>/dev/null \
+	|| { echo "make: Python $(2) not found (tried python$(2) on PATH and pyenv); install it (e.g. 'pyenv install $(2)') or pass PYTHON$(subst .,,$(2))=/path/to/python$(2)" >&2; exit 1; }
+
+pythons:
+	$(call need-python,$(PYTHON311),3.11)
+	$(call need-python,$(PYTHON313),3.13)
+
+# --- virtual environments (pip's own cache, shared by all of them, holds each download once) -------
+VENV42 := .venv-bpy42
+VENV45 := .venv-bpy45
+VENV53 := .venv-bpy53
+PY42   := $(VENV42)/bin/python
+PY45   := $(VENV45)/bin/python
+PY53   := $(VENV53)/bin/python
+DEV_PY := $(PY45)
+PIP_INSTALL = -m pip install --quiet --disable-pip-version-check
+# The checkout on the venv's path (what an editable install does), so that
+# `<venv>/bin/python -m liedt_addon ...` runs from any folder.
+ON_PATH = -c 'import os, sysconfig; open(os.path.join(sysconfig.get_paths()["purelib"], "liedt-checkout.pth"), "w").write(os.getcwd() + "\n")'
+
+$(VENV42)/.installed: requirements-bpy42.txt
+	$(call need-python,$(PYTHON311),3.11)
+	"$(PYTHON311)" -m venv --clear $(VENV42)
+	$(PY42) $(PIP_INSTALL) -r $<
+	$(PY42) $(ON_PATH)
 	touch $@
 
-# Numpy 2 line (Blender 5.1+ runs Python 3.13 with numpy 2.x): the core tests on Python 3.13 when this
-# machine has it, else on $(PYTHON) with numpy 2.
-PYTHON313 ?= $(firstword $(shell python3.13 -c 'import sys; print(sys.executable)' 2>/dev/null) $(wildcard /root/.pyenv/versions/3.13*/bin/python3.13) $(PYTHON))
-VENV313   ?= .venv-py313
-PY313      = $(VENV313)/bin/python
-
-$(VENV313)/.installed: requirements-py313.txt
-	$(PYTHON313) -m venv $(VENV313)
-	$(PY313) -m pip install --quiet --disable-pip-version-check -r requirements-py313.txt
+$(VENV45)/.installed: requirements-bpy45.txt
+	$(call need-python,$(PYTHON311),3.11)
+	"$(PYTHON311)" -m venv --clear $(VENV45)
+	$(PY45) $(PIP_INSTALL) -r $<
+	$(PY45) $(ON_PATH)
 	touch $@
 
-# Everything on bpy 5.0 (Python 3.11, numpy 1.26), the core on numpy 2, the Blender layer and the
-# packaging on the oldest supported Blender (bpy 4.2 LTS).
-test: $(VENV)/.installed $(VENV313)/.installed $(VENV42)/.installed
-	$(PY) -m pytest -q
-	$(PY313) -m pytest -q -p no:cacheprovider tests/core
-	$(MAKE) --no-print-directory test-bpy42
+$(VENV53)/.installed: requirements-bpy53.txt
+	$(call need-python,$(PYTHON313),3.13)
+	"$(PYTHON313)" -m venv --clear $(VENV53)
+	$(PY53) $(PIP_INSTALL) -r $<
+	$(PY53) $(ON_PATH)
+	touch $@
 
+# --- tests -----------------------------------------------------------------------------------------
+# Each suite prints its wall time and ends with pytest's own status (tests/conftest.py explains the
+# exit of the 4.2/4.5 bpy modules).
+timed = t0=$$(date +%s); $(2); status=$$?; echo "$(1): $$(( $$(date +%s) - t0 )) s, pytest status $$status"; exit $$status
+
+# Everything in CI (.ci/run). Both interpreters are checked first, so a missing one fails at once.
+test: pythons
+	@$(MAKE) --no-print-directory test-bpy45 test-bpy53 test-bpy42
+
+test-bpy45: $(VENV45)/.installed
+	@$(call timed,bpy 4.5.17 / Python 3.11 / numpy 1.26 (all tests),$(PY45) -m pytest -q -p no:cacheprovider)
+
+test-bpy53: $(VENV53)/.installed
+	@$(call timed,bpy 5.3.1 / Python 3.13 / numpy 2.5 (all tests),$(PY53) -m pytest -q -p no:cacheprovider)
+
+# The core is the same code on the same Python 3.11 and numpy 1.26 as in the 4.5 run.
+test-bpy42: $(VENV42)/.installed
+	@$(call timed,bpy 4.2.23 / Python 3.11 / numpy 1.26 (Blender layer + packaging),$(PY42) -m pytest -q -p no:cacheprovider tests/blender tests/packaging)
+
+# --- development (the bpy 4.5 LTS venv) ------------------------------------------------------------
 # Transfers poses between the bundled sample bodies; writes out/demo/liedt_demo.blend and .png.
-demo: $(VENV)/.installed
-	$(PY) -m liedt_addon.demo out/demo
+demo: $(VENV45)/.installed
+	$(DEV_PY) -m liedt_addon.demo out/demo
 
 # Accuracy report and figures against Sumner and Blender's Transfer Shape Key: docs/results.md.
-evaluate: $(VENV)/.installed
-	$(PY) bench/evaluate.py
+evaluate: $(VENV45)/.installed
+	$(DEV_PY) bench/evaluate.py
 
-lint: $(VENV)/.installed
-	$(PY) -m ruff check liedt_addon tests bench
+lint: $(VENV45)/.installed
+	$(DEV_PY) -m ruff check liedt_addon tests bench tools
 
-bench: $(VENV)/.installed
-	$(PY) bench/bench_core.py
-
-clean:
-	rm -rf $(VENV) $(VENV42) $(VENV313) .venv-noscipy-* wheels_cache build dist out .pytest_cache
-
-# --- packaging (tools/build_extension.py) and the oldest supported Blender (4.2 LTS) ---------------
-.PHONY: extension test-bpy42
+bench: $(VENV45)/.installed
+	$(DEV_PY) bench/bench_core.py
 
 # Extension zips for every platform: dist/liedt-<version>-<platform>.zip (SciPy wheels cached in
 # wheels_cache/).
-extension: $(VENV)/.installed
-	$(PY) tools/build_extension.py
+extension: $(VENV45)/.installed
+	$(DEV_PY) tools/build_extension.py
 
-$(VENV42)/.installed: requirements-bpy42.txt
-	$(PYTHON) -m venv $(VENV42)
-	$(PY42) -m pip install --quiet --disable-pip-version-check -r requirements-bpy42.txt
-	touch $@
-
-# The bpy 4.2 module crashes (SIGSEGV) at interpreter exit once the add-on has been registered,
-# after pytest has reported: hand pytest's own status back with os._exit.
-test-bpy42: $(VENV42)/.installed
-	$(PY42) -c "import os, sys, pytest; code = pytest.main(['-q', 'tests/blender', 'tests/packaging']); sys.stdout.flush(); sys.stderr.flush(); os._exit(int(code))"
+clean:
+	rm -rf $(VENV42) $(VENV45) $(VENV53) wheels_cache build dist out .pytest_cache

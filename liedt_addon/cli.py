@@ -8,9 +8,13 @@ Exit codes: 0 done, 2 bad usage or bad input (one line on stderr says why), 1 un
 """
 
 import argparse
+import contextlib
 import os
 import sys
+import tempfile
 import traceback
+
+from .core import METHODS, STRENGTH_RANGE
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -18,7 +22,6 @@ EXIT_USAGE = 2
 
 CLI_COMMAND_ID = "liedt"
 
-METHODS = ("lie", "sumner", "offset")
 MESH_IMPORT_SUFFIXES = (".obj", ".ply", ".glb", ".gltf")
 POSE_OUTPUT_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".blend")
 SHAPE_KEY_OUTPUT_SUFFIXES = (".glb", ".gltf", ".blend")  # OBJ and PLY cannot hold shape keys
@@ -66,7 +69,8 @@ def _add_common(parser, *, output_help):
                         "(Sumner & Popovic 2004); offset: copy vertex offsets")
     parser.add_argument("--strength", type=float, default=1.0,
                         help="geodesic fraction of the deformation: 0 rest, 1 full (default), "
-                        "up to 2 exaggerated, down to -1 reversed")
+                        f"up to {STRENGTH_RANGE[1]:g} exaggerated, down to {STRENGTH_RANGE[0]:g} "
+                        "reversed")
     parser.add_argument("--mask", metavar="GROUP", default="",
                         help="target vertex group whose weights scale the deformation per vertex")
     parser.add_argument("--output", "-o", required=True, metavar="PATH", help=output_help)
@@ -86,7 +90,8 @@ def build_parser():
     pose.add_argument("--source-rest", required=True, metavar="MESH",
                       help="source character in its rest shape (file, or object name with --blend)")
     pose.add_argument("--source-pose", required=True, metavar="MESH",
-                      help="source character in the pose to transfer")
+                      help="source character in the pose to transfer; with --blend, an object "
+                      "name or else the name of a shape key of the source rest object")
     pose.add_argument("--target", required=True, metavar="MESH",
                       help="character that receives the pose, in its rest shape")
     _add_common(pose, output_help="result: .obj/.ply/.glb/.gltf (the posed target) or .blend "
@@ -129,28 +134,56 @@ def _suffix(path):
 
 
 def _check_output(path, allowed, overwrite, label="--output"):
+    """Refuse, before any work, an output that could not be written at the end."""
+    if os.path.isdir(path):
+        raise UsageError(f"{label} '{path}' is a folder; give a file name")
     if _suffix(path) not in allowed:
         raise UsageError(f"{label} '{path}': unsupported file type; use one of {', '.join(allowed)}")
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise UsageError(f"{label} '{path}': folder '{folder}' does not exist")
-    if os.path.exists(path) and not overwrite:
+    exists = os.path.lexists(path)
+    if exists and not overwrite:
         raise UsageError(f"{label} '{path}' already exists; pass --overwrite to replace it")
+    # Really try, as the writers will: permission bits do not tell about read-only mounts, ACLs,
+    # /proc or a process without the rights of the file's owner. Nothing is left behind.
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".liedt-probe-", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise UsageError(f"{label} '{path}': folder '{folder}' is not writable "
+                         f"({err.strerror})") from None
+    if exists:
+        try:
+            os.close(os.open(path, os.O_WRONLY))  # no O_TRUNC: the file is not changed
+        except OSError as err:
+            raise UsageError(f"{label} '{path}' cannot be replaced ({err.strerror})") from None
+
+
+def _check_input(path, label):
+    if not os.path.lexists(path):
+        raise UsageError(f"{label} '{path}': no such file")
+    if os.path.isdir(path):
+        raise UsageError(f"{label} '{path}' is a folder, not a file")
+    try:
+        with open(path, "rb"):
+            pass
+    except OSError as err:
+        raise UsageError(f"{label} '{path}' cannot be read ({err.strerror})") from None
 
 
 def _check_strength(strength):
-    from .blender.properties import STRENGTH_MAX, STRENGTH_MIN
-
+    low, high = STRENGTH_RANGE
     # The operator property clamps silently; a pipeline must hear that its value was refused.
-    if not STRENGTH_MIN <= strength <= STRENGTH_MAX:
-        raise UsageError(f"--strength {strength:g} is outside [{STRENGTH_MIN:g}, {STRENGTH_MAX:g}]")
+    if not low <= strength <= high:
+        raise UsageError(f"--strength {strength:g} is outside [{low:g}, {high:g}]")
 
 
 def _check_blend(path):
     if _suffix(path) != ".blend":
         raise UsageError(f"--blend '{path}' is not a .blend file")
-    if not os.path.isfile(path):
-        raise UsageError(f"--blend '{path}': no such file")
+    _check_input(path, "--blend")
 
 
 # -- loading --------------------------------------------------------------------------------------
@@ -180,19 +213,19 @@ def _import_mesh(path, label):
     if suffix not in MESH_IMPORT_SUFFIXES:
         raise UsageError(f"{label} '{path}': unsupported file type; use .obj, .ply, .glb or .gltf, "
                          "or --blend FILE with object names")
-    if not os.path.isfile(path):
-        raise UsageError(f"{label} '{path}': no such file")
+    _check_input(path, label)
     before = set(bpy.data.objects)
     filepath = os.path.abspath(path)
     try:
-        if suffix == ".obj":
-            bpy.ops.wm.obj_import(filepath=filepath)
-        elif suffix == ".ply":
-            bpy.ops.wm.ply_import(filepath=filepath)
-        else:
-            bpy.ops.import_scene.gltf(filepath=filepath)
+        with _output_kept_on_success():
+            if suffix == ".obj":
+                bpy.ops.wm.obj_import(filepath=filepath)
+            elif suffix == ".ply":
+                bpy.ops.wm.ply_import(filepath=filepath)
+            else:
+                bpy.ops.import_scene.gltf(filepath=filepath)
     except RuntimeError as err:
-        raise UsageError(f"{label} '{path}': import failed: {_operator_message(err)}") from None
+        raise UsageError(f"{label} '{path}': cannot be imported: {_operator_message(err)}") from None
     meshes = [obj for obj in bpy.data.objects if obj not in before and obj.type == "MESH"]
     if len(meshes) != 1:
         raise UsageError(f"{label} '{path}' holds {len(meshes)} mesh objects; one is needed")
@@ -202,8 +235,47 @@ def _import_mesh(path, label):
     return obj.name
 
 
-def _object_names(args, pairs):
-    """Object names for ``pairs`` of (attribute, label): looked up in --blend, or imported."""
+@contextlib.contextmanager
+def _output_kept_on_success():
+    """Hold back what Blender prints (file descriptors 1 and 2: its log, reports and the tracebacks
+    of Python importers) and print it only if the block succeeds: a file that an importer cannot
+    read is the user's mistake and gets one line, not the importer's traceback."""
+    streams = ((1, sys.stdout), (2, sys.stderr))
+    held = []
+    try:
+        for fd, stream in streams:
+            stream.flush()
+            held.append((fd, stream, os.dup(fd), tempfile.TemporaryFile()))
+            os.dup2(held[-1][3].fileno(), fd)
+        yield
+    except BaseException:
+        succeeded = False
+        raise
+    else:
+        succeeded = True
+    finally:
+        for fd, stream, saved, temporary in held:
+            stream.flush()
+            os.dup2(saved, fd)
+            os.close(saved)
+            if succeeded:
+                temporary.seek(0)
+                stream.buffer.write(temporary.read())
+                stream.flush()
+            temporary.close()
+
+
+def _shape_key(obj, name):
+    keys = getattr(obj.data, "shape_keys", None) if obj is not None else None
+    return None if keys is None else keys.key_blocks.get(name)
+
+
+def _object_names(args, pairs, pose_may_be_key=False):
+    """Object names for ``pairs`` of (attribute, label): looked up in --blend, or imported.
+
+    With ``pose_may_be_key``, a --source-pose that is no object of the .blend may name a shape key
+    of the source rest object (the panel's "Shape Key" source pose); it is then returned as
+    ``source_shape_key`` instead of ``source_pose``. An object of that name wins."""
     import bpy
 
     if args.blend:
@@ -213,6 +285,13 @@ def _object_names(args, pairs):
         for attr, label in pairs:
             value = getattr(args, attr)
             if value and bpy.data.objects.get(value) is None:
+                rest = bpy.data.objects.get(args.source_rest)
+                if attr == "source_pose" and pose_may_be_key:
+                    if _shape_key(rest, value) is None:
+                        raise UsageError(f"{label}: '{args.blend}' has no object named '{value}' "
+                                         f"and '{args.source_rest}' no shape key of that name")
+                    names["source_shape_key"] = value
+                    continue
                 raise UsageError(f"{label}: '{args.blend}' has no object named '{value}'")
             names[attr] = value
         return names
@@ -228,10 +307,15 @@ def _object_names(args, pairs):
 
 
 def _operator_message(err):
-    """The first report line of an operator error, without Blender's 'Error: ' prefix."""
+    """The first report line of an operator error, without Blender's 'Error: ' prefix; for an
+    exception inside a Python operator (an importer), the exception's own last line."""
     lines = [line.strip() for line in str(err).splitlines() if line.strip()]
-    first = lines[0] if lines else "unknown error"
-    return first.removeprefix("Error: ")
+    if not lines:
+        return "unknown error"
+    if "Python: Traceback" in lines[0]:
+        # Blender 5.x appends "Location: <caller>" after the exception's own line.
+        return [line for line in lines if not line.startswith("Location:")][-1]
+    return lines[0].removeprefix("Error: ")
 
 
 class OperatorCrash(RuntimeError):
@@ -310,17 +394,21 @@ def run_pose(args):
 
     _check_output(args.output, POSE_OUTPUT_SUFFIXES, args.overwrite)
     _check_strength(args.strength)
-    names = _object_names(args, (("source_rest", "--source-rest"),
-                                 ("source_pose", "--source-pose"), ("target", "--target")))
+    pairs = (("source_rest", "--source-rest"), ("source_pose", "--source-pose"),
+             ("target", "--target"))
+    names = _object_names(args, pairs, pose_may_be_key=True)
+    pose = {key: names[key] for key in ("source_pose", "source_shape_key") if key in names}
     before = set(bpy.data.objects)
     _run_operator(bpy.ops.liedt.transfer_pose, source_rest=names["source_rest"],
-                  source_pose=names["source_pose"], target=names["target"],
-                  output="NEW_OBJECT", **_common_operator_options(args))
+                  target=names["target"], output="NEW_OBJECT", **pose,
+                  **_common_operator_options(args))
     created = [obj for obj in _new_objects(before) if obj.type == "MESH"]
     if len(created) != 1:
         raise RuntimeError(f"liedt.transfer_pose created {len(created)} objects, expected 1")
     _write(created[0], args.output)
-    print(f"liedt: wrote {args.output} (pose of '{names['source_pose']}' on "
+    what = (f"shape key '{names['source_shape_key']}'" if "source_shape_key" in names
+            else f"'{names['source_pose']}'")
+    print(f"liedt: wrote {args.output} (pose of {what} on "
           f"'{names['target']}', method {args.method}, strength {args.strength:g})")
 
 

@@ -1,19 +1,14 @@
-"""Fixtures for the packaging tests: the built Linux extension zip, a bpy venv without SciPy, and a
-fresh factory scene with the add-on registered (for the command-line tests)."""
+"""Fixtures for the packaging tests: the built Linux extension zip and a bpy venv without SciPy."""
 
-import importlib.metadata
 import subprocess
 import sys
+import sysconfig
 from pathlib import Path
 
 import pytest
 
 # This folder on sys.path whatever pytest's import mode, for the helper module below.
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from packaging_helpers import DATA, REPO_ROOT
-
-# What the no-SciPy venv gets: the running bpy, its numpy and bpy's own dependencies, same versions.
-NO_SCIPY_PACKAGES = ("bpy", "numpy", "cython", "requests", "zstandard")
 
 
 @pytest.fixture(scope="session")
@@ -27,46 +22,28 @@ def linux_zip(tmp_path_factory):
     return zips["linux-x64"]
 
 
-def _pins():
-    return [f"{name}=={importlib.metadata.version(name)}" for name in NO_SCIPY_PACKAGES]
+# Hidden from the no-SciPy view of this venv: what the extension must bring itself, and the
+# Makefile's liedt-checkout.pth (the add-on must come from the installed zip).
+HIDDEN_PREFIXES = ("scipy", "liedt")
 
 
 @pytest.fixture(scope="session")
-def no_scipy_python():
-    """Python of a venv with this run's bpy (same pins) and no SciPy, kept in a git-ignored folder
-    of the checkout so that later runs reuse it."""
-    pins = _pins()
-    venv = REPO_ROOT / f".venv-noscipy-{pins[0].replace('==', '')}"
+def no_scipy_python(tmp_path_factory):
+    """Python of a throw-away venv that sees every package of this run's venv (bpy, numpy, their
+    dependencies, the same files through symbolic links) except SciPy: each bpy is installed once."""
+    venv = tmp_path_factory.mktemp("noscipy") / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
     python = venv / "bin" / "python"
-    stamp = venv / ".pins"
-    if not (stamp.is_file() and stamp.read_text() == "\n".join(pins) and python.exists()):
-        subprocess.run([sys.executable, "-m", "venv", "--clear", str(venv)], check=True)
-        subprocess.run([str(python), "-m", "pip", "install", "--quiet",
-                        "--disable-pip-version-check", *pins], check=True)
-        stamp.write_text("\n".join(pins))
+    purelib = Path(sysconfig.get_paths()["purelib"])
+    where = "import sysconfig; print(sysconfig.get_paths()['purelib'])"
+    view = Path(subprocess.run([str(python), "-c", where],
+                               check=True, capture_output=True, text=True).stdout.strip())
+    for entry in purelib.iterdir():
+        if not entry.name.lower().startswith(HIDDEN_PREFIXES) and not (view / entry.name).exists():
+            (view / entry.name).symlink_to(entry)
     probe = ("import importlib.util as u; "
              "print(u.find_spec('scipy') is None, u.find_spec('bpy') is not None)")
     found = subprocess.run([str(python), "-c", probe],
                            check=True, capture_output=True, text=True).stdout.split()
     assert found == ["True", "True"], f"{venv} must have bpy and no scipy: {found}"
     return python
-
-
-@pytest.fixture
-def addon():
-    import bpy
-
-    import liedt_addon
-
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    liedt_addon.register()
-    yield
-    liedt_addon.unregister()
-
-
-@pytest.fixture(scope="session")
-def anny_low():
-    import numpy as np
-
-    data = np.load(DATA / "anny_lowres_1229v.npz")
-    return data["verts"].astype(np.float64), data["faces"]

@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, key_co, positions_of
 
+from cli_helpers import run_liedt
+
 from liedt_addon import cli
 from liedt_addon.core import pc2
 
@@ -347,24 +349,21 @@ def test_addon_registration_adds_and_removes_the_command(addon):
     liedt_addon.register()
 
 
-def test_python_m_entry_point_runs_the_same_command(bodies, tmp_path):
-    """``python -m liedt_addon`` registers the add-on itself and passes the exit code through."""
-    import subprocess
-    import sys
-
-    from packaging_helpers import REPO_ROOT
-
+def test_python_m_runs_from_any_folder_and_passes_the_exit_code(bodies, tmp_path):
+    """``python -m liedt_addon`` from a folder that is not the checkout registers the add-on itself
+    and passes the exit code through."""
     verts, _faces, files = bodies
-    out = tmp_path / "out.obj"
-    ok = subprocess.run([sys.executable, "-m", "liedt_addon", *pose_args(files, "a_rest_copy", out)],
-                        cwd=REPO_ROOT, capture_output=True, text=True, timeout=120, check=False)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    ok = run_liedt(pose_args(files, "a_rest_copy", tmp_path / "out.obj"), cwd=elsewhere)
     assert ok.returncode == 0, ok.stdout + ok.stderr
-    np.testing.assert_allclose(read_obj(out)[0], verts[0, 3], atol=OBJ_TOL)
-    bad = subprocess.run([sys.executable, "-m", "liedt_addon",
-                          *pose_args(files, "a_rest_copy", tmp_path / "o2.obj", "--strength", "9")],
-                         cwd=REPO_ROOT, capture_output=True, text=True, timeout=120, check=False)
+    np.testing.assert_allclose(read_obj(tmp_path / "out.obj")[0], verts[0, 3], atol=OBJ_TOL)
+    bad = run_liedt(pose_args(files, "a_rest_copy", tmp_path / "o2.obj", "--strength", "9"),
+                    cwd=elsewhere)
     assert bad.returncode == 2
-    assert "outside [-1, 2]" in bad.stderr.strip().splitlines()[-1]
+    assert bad.stderr.strip().splitlines() == [
+        "liedt pose: --strength 9 is outside [-1, 2]"], bad.stderr
+    assert not (tmp_path / "o2.obj").exists()
 
 
 def test_mask_reaches_the_operator(addon, anny_low, tmp_path):

@@ -1,0 +1,30 @@
+"""Fixtures for the command-line tests (liedt_addon/cli.py, __main__.py): a fresh factory scene
+with the add-on registered and the 1229-vertex Anny bodies."""
+
+import sys
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+
+import liedt_addon
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DATA = REPO_ROOT / "tests" / "data"
+for extra in ("blender", "cli"):  # bpy_helpers, cli_helpers
+    sys.path.insert(0, str(REPO_ROOT / "tests" / extra))
+
+
+@pytest.fixture
+def addon():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    liedt_addon.register()
+    yield
+    liedt_addon.unregister()
+
+
+@pytest.fixture(scope="session")
+def anny_low():
+    data = np.load(DATA / "anny_lowres_1229v.npz")
+    return data["verts"].astype(np.float64), data["faces"]
