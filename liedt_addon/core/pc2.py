@@ -8,6 +8,7 @@ num_samples * num_points * 3 float32 positions, sample after sample.
 from __future__ import annotations
 
 import os
+import secrets
 import struct
 import tempfile
 from typing import NamedTuple
@@ -59,6 +60,18 @@ def check_writable(path: str | os.PathLike) -> str:
     return path
 
 
+def _new_temporary(directory: str) -> tuple[int, str]:
+    """Create a new temporary file in ``directory`` with mode 0o666 less the umask, the mode every
+    other written file gets (``tempfile.mkstemp`` makes 0o600, which the rename would keep)."""
+    for _ in range(100):
+        path = os.path.join(directory, f".liedt_{secrets.token_hex(8)}.pc2.tmp")
+        try:
+            return os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), path
+        except FileExistsError:
+            continue
+    raise PC2Error(f"could not create a temporary file in {directory}")
+
+
 class PC2Writer:
     """Stream samples into a PC2 file; the file appears (atomically) only on successful close.
 
@@ -81,9 +94,7 @@ class PC2Writer:
         self.start_frame = float(start_frame)
         self.sample_rate = float(sample_rate)
         self.num_samples = 0
-        fd, self._tmp_path = tempfile.mkstemp(
-            prefix=".liedt_", suffix=".pc2.tmp", dir=os.path.dirname(self.path)
-        )
+        fd, self._tmp_path = _new_temporary(os.path.dirname(self.path))
         self._file = os.fdopen(fd, "wb")
         self._file.write(self._header())
 

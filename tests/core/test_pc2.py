@@ -1,6 +1,7 @@
 """PC2 point-cache reader/writer: exact byte layout, round trip, atomic writes, bad input."""
 
 import os
+import stat
 import struct
 
 import numpy as np
@@ -79,6 +80,19 @@ def test_overwrites_existing_file_on_success(tmp_path):
     path.write_bytes(b"old")
     pc2.write_pc2(path, np.zeros((1, 2, 3)))
     assert pc2.read_pc2_header(path).num_points == 2
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o027, 0o002])
+def test_written_file_gets_the_umask_mode_like_every_other_output(tmp_path, umask):
+    previous = os.umask(umask)
+    try:
+        path = pc2.write_pc2(tmp_path / f"mode{umask:o}.pc2", np.zeros((1, 2, 3)))
+        plain = tmp_path / "plain.txt"
+        plain.write_text("reference")  # what open() gives any other written file
+    finally:
+        os.umask(previous)
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o666 & ~umask
+    assert stat.S_IMODE(os.stat(path).st_mode) == stat.S_IMODE(os.stat(plain).st_mode)
 
 
 @pytest.mark.parametrize("kind", ["missing_folder", "folder_is_file", "path_is_folder", "empty"])
