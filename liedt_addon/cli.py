@@ -217,7 +217,7 @@ def _import_mesh(path, label):
     before = set(bpy.data.objects)
     filepath = os.path.abspath(path)
     try:
-        with _output_kept_on_success():
+        with held_output():
             if suffix == ".obj":
                 bpy.ops.wm.obj_import(filepath=filepath)
             elif suffix == ".ply":
@@ -236,33 +236,31 @@ def _import_mesh(path, label):
 
 
 @contextlib.contextmanager
-def _output_kept_on_success():
-    """Hold back what Blender prints (file descriptors 1 and 2: its log, reports and the tracebacks
-    of Python importers) and print it only if the block succeeds: a file that an importer cannot
-    read is the user's mistake and gets one line, not the importer's traceback."""
-    streams = ((1, sys.stdout), (2, sys.stderr))
-    held = []
-    try:
-        for fd, stream in streams:
+def held_output(replay=lambda captured: captured):
+    """Hold back what Blender prints inside the block (file descriptors 1 and 2: its log, reports,
+    the tracebacks of Python importers) and print ``replay(captured bytes)`` of each stream only if
+    the block succeeds. The command line uses it so that a file an importer cannot read gets one
+    line, not the importer's traceback; the demo to filter known harmless noise."""
+    with tempfile.TemporaryFile() as held_out, tempfile.TemporaryFile() as held_err:
+        held = ((1, sys.stdout, held_out), (2, sys.stderr, held_err))
+        originals = []
+        for fd, stream, temporary in held:
             stream.flush()
-            held.append((fd, stream, os.dup(fd), tempfile.TemporaryFile()))
-            os.dup2(held[-1][3].fileno(), fd)
-        yield
-    except BaseException:
+            originals.append(os.dup(fd))
+            os.dup2(temporary.fileno(), fd)
         succeeded = False
-        raise
-    else:
-        succeeded = True
-    finally:
-        for fd, stream, saved, temporary in held:
-            stream.flush()
-            os.dup2(saved, fd)
-            os.close(saved)
-            if succeeded:
-                temporary.seek(0)
-                stream.buffer.write(temporary.read())
+        try:
+            yield
+            succeeded = True
+        finally:
+            for (fd, stream, temporary), original in zip(held, originals):
                 stream.flush()
-            temporary.close()
+                os.dup2(original, fd)
+                os.close(original)
+                if succeeded:
+                    temporary.seek(0)
+                    stream.buffer.write(replay(temporary.read()))
+                    stream.flush()
 
 
 def _shape_key(obj, name):

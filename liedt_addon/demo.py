@@ -31,8 +31,24 @@ def _mesh_object(name, verts, faces):
     return obj
 
 
+# Blender's headless OpenGL start-up tries EGL configurations that this machine's driver refuses
+# before one works; the render is unaffected.
+EGL_NOISE = b"EGL Error (0x3009)"
+
+
+def _without_egl_noise(captured):
+    lines = captured.splitlines(keepends=True)
+    kept = [line for line in lines if EGL_NOISE not in line]
+    if len(kept) < len(lines):
+        kept.append(f"liedt demo: Blender reported {len(lines) - len(kept)} 'EGL Error (0x3009)' "
+                    "lines while setting up offscreen OpenGL; harmless, the render succeeded "
+                    "(hidden)\n".encode())
+    return b"".join(kept)
+
+
 def _render(bpy, png, rows, faces, labels):
     from .blender import render
+    from .cli import held_output
 
     scene = render.new_render_scene("liedt_demo_render")
     render.set_shading(scene, "studio")
@@ -46,7 +62,10 @@ def _render(bpy, png, rows, faces, labels):
     for c, label in enumerate(labels):
         render.add_text(scene, label, (layout.col_centres[c], -1.0, z1 + 1.2 * text), size=text)
     render.frame_camera(scene, (x0, z0), (x1, z1 + 2.4 * text), pixel_width=1800)
-    seconds = render.render_to_file(scene, str(png))
+    print("liedt demo: rendering the comparison picture (about 30 s on 2 cores without a GPU) ...",
+          flush=True)
+    with held_output(replay=_without_egl_noise):
+        seconds = render.render_to_file(scene, str(png))
     render.remove_render_scene(scene)
     return seconds
 
@@ -75,6 +94,8 @@ def run(out_dir: str | os.PathLike | None = None) -> int:
         target = _mesh_object("Target", V[1, 0], F)
         target.location.x = 1.0
         source.data.update()
+        # Wide enough for the widest pose of either body.
+        spacing = 1.15 * float(max(np.ptp(V[:2, :, :, 0], axis=2).max(), 0.5))
 
         rows, results, timings = [], {}, []
         for k, name in enumerate(pose_names[1:], start=1):
@@ -87,6 +108,8 @@ def run(out_dir: str | os.PathLike | None = None) -> int:
                 print(f"liedt demo: transfer of {name} did not finish ({status})", file=sys.stderr)
                 return 1
             result = bpy.data.objects[f"Target {name}"]
+            # Side by side to the right of the target, not on top of it.
+            result.location.x = target.location.x + k * spacing
             X = np.array([v.co[:] for v in result.data.vertices])
             results[name] = X
             rows.append([V[0, 0], V[0, k], V[1, 0], X, V[1, k]])
@@ -96,7 +119,12 @@ def run(out_dir: str | os.PathLike | None = None) -> int:
             return 1
 
         blend = out / "liedt_demo.blend"
-        bpy.ops.wm.save_as_mainfile(filepath=str(blend), check_existing=False)
+        filepaths = bpy.context.preferences.filepaths
+        save_version, filepaths.save_version = filepaths.save_version, 0  # no .blend1 backup
+        try:
+            bpy.ops.wm.save_as_mainfile(filepath=str(blend), check_existing=False)
+        finally:
+            filepaths.save_version = save_version
         png = out / "liedt_demo.png"
         render_s = _render(bpy, png, rows, F,
                            ["source rest", "source pose", "target rest", "liedt result",

@@ -13,7 +13,6 @@ import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, key_co, positions_of
-
 from cli_helpers import run_liedt
 
 from liedt_addon import cli
@@ -177,6 +176,31 @@ def test_blend_objects_pose_into_a_new_blend(addon, anny_low, tmp_path):
     np.testing.assert_allclose(positions_of(new[0]), verts[0, 3], atol=FLOAT32_TOL)
     np.testing.assert_allclose(positions_of(bpy.data.objects["A_copy"]), verts[0, 0],
                                atol=FLOAT32_TOL)
+
+
+def test_blend_source_pose_may_be_a_shape_key_of_the_source_rest(addon, anny_low, tmp_path):
+    """As in the panel: --source-pose names a shape key of the source rest object; target = the
+    source rest gives the key's shape."""
+    verts, faces = anny_low
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    source = build_mesh_object("A", verts[0, 0], faces)
+    build_mesh_object("A_copy", verts[0, 0], faces)
+    source.shape_key_add(name="Basis", from_mix=False)
+    key = source.shape_key_add(name="reach", from_mix=False)
+    for point, co in zip(key.data, verts[0, 3]):
+        point.co = co
+    scene = str(tmp_path / "keys.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=scene)
+    out = tmp_path / "result.blend"
+    argv = ["pose", "--blend", scene, "--source-rest", "A", "--source-pose", "reach",
+            "--target", "A_copy", "--output", str(out)]
+    assert cli.main(argv) == 0
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    (new,) = [o for o in bpy.data.objects if o.name not in ("A", "A_copy")]
+    np.testing.assert_allclose(positions_of(new), verts[0, 3], atol=FLOAT32_TOL)
+    argv[6] = "no_such_key"
+    assert cli.main(argv[:-1] + [str(tmp_path / "other.blend")]) == 2
+    assert not (tmp_path / "other.blend").exists()
 
 
 def test_blend_shape_keys_all_transferred(addon, anny_low, tmp_path):

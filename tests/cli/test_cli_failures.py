@@ -3,6 +3,7 @@ leaves no file: the real command (``python -m liedt_addon``) in a subprocess, as
 
 import os
 import stat
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -95,7 +96,7 @@ def folder_as_input(tmp_path, inputs):
 
 def unreadable_input(tmp_path, inputs):
     secret = tmp_path / "secret.obj"
-    secret.write_bytes(open(inputs["a_rest"], "rb").read())
+    secret.write_text(Path(inputs["a_rest"]).read_text())
     secret.chmod(0o000)
     return (pose(inputs, tmp_path / "out.obj", source_rest=secret), "secret.obj",
             "cannot be read (Permission denied)")

@@ -7,8 +7,10 @@ from pathlib import Path
 
 import pytest
 
-# This folder on sys.path whatever pytest's import mode, for the helper module below.
+# This folder on sys.path whatever pytest's import mode, for the helper module below, which puts
+# tools/ (build_extension) on it too.
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import packaging_helpers  # noqa: F401
 
 
 @pytest.fixture(scope="session")
