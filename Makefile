@@ -27,7 +27,11 @@ pythons:
 	$(call need-python,$(PYTHON311),3.11)
 	$(call need-python,$(PYTHON313),3.13)
 
-# --- virtual environments (pip's own cache, shared by all of them, holds each download once) -------
+# --- virtual environments ----------------------------------------------------------------------------
+# One wheel folder for every venv and the extension build (its SciPy wheels are the same files):
+# each wheel is downloaded once, and a venv is rebuilt without the network. pip's own HTTP cache
+# is not relied on (some indexes and proxies forbid caching).
+WHEELS := wheels_cache
 VENV42 := .venv-bpy42
 VENV45 := .venv-bpy45
 VENV53 := .venv-bpy53
@@ -35,7 +39,8 @@ PY42   := $(VENV42)/bin/python
 PY45   := $(VENV45)/bin/python
 PY53   := $(VENV53)/bin/python
 DEV_PY := $(PY45)
-PIP_INSTALL = -m pip install --quiet --disable-pip-version-check
+PIP_INSTALL = -m pip install --quiet --disable-pip-version-check --no-index --find-links $(WHEELS)
+PIP_DOWNLOAD = -m pip download --quiet --disable-pip-version-check --dest $(WHEELS)
 # The checkout on the venv's path (what an editable install does), so that
 # `<venv>/bin/python -m liedt_addon ...` runs from any folder.
 ON_PATH = -c 'import os, sysconfig; open(os.path.join(sysconfig.get_paths()["purelib"], "liedt-checkout.pth"), "w").write(os.getcwd() + "\n")'
@@ -43,6 +48,7 @@ ON_PATH = -c 'import os, sysconfig; open(os.path.join(sysconfig.get_paths()["pur
 $(VENV42)/.installed: requirements-bpy42.txt
 	$(call need-python,$(PYTHON311),3.11)
 	"$(PYTHON311)" -m venv --clear $(VENV42)
+	$(PY42) $(PIP_DOWNLOAD) -r $<
 	$(PY42) $(PIP_INSTALL) -r $<
 	$(PY42) $(ON_PATH)
 	touch $@
@@ -50,6 +56,7 @@ $(VENV42)/.installed: requirements-bpy42.txt
 $(VENV45)/.installed: requirements-bpy45.txt
 	$(call need-python,$(PYTHON311),3.11)
 	"$(PYTHON311)" -m venv --clear $(VENV45)
+	$(PY45) $(PIP_DOWNLOAD) -r $<
 	$(PY45) $(PIP_INSTALL) -r $<
 	$(PY45) $(ON_PATH)
 	touch $@
@@ -57,6 +64,7 @@ $(VENV45)/.installed: requirements-bpy45.txt
 $(VENV53)/.installed: requirements-bpy53.txt
 	$(call need-python,$(PYTHON313),3.13)
 	"$(PYTHON313)" -m venv --clear $(VENV53)
+	$(PY53) $(PIP_DOWNLOAD) -r $<
 	$(PY53) $(PIP_INSTALL) -r $<
 	$(PY53) $(ON_PATH)
 	touch $@

@@ -3,7 +3,6 @@
 The add-on is registered for the run (the bpy module starts without it) and unregistered after.
 """
 
-import os
 import sys
 
 
@@ -18,9 +17,6 @@ def run(argv):
 
 
 if __name__ == "__main__":
-    code = run(sys.argv[1:])
-    sys.stdout.flush()
-    sys.stderr.flush()
-    # The bpy 4.2 module crashes (SIGSEGV) at interpreter shutdown once the add-on's settings were
-    # registered; every output is written and closed by now, so leave without that shutdown.
-    os._exit(code)
+    from .cli import leave
+
+    leave(run(sys.argv[1:]))

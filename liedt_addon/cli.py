@@ -481,6 +481,34 @@ def main(argv):
     return EXIT_OK
 
 
+# -- leaving the process ---------------------------------------------------------------------------
+
+# (major, minor) of the bpy modules that do not survive the interpreter's own exit once an add-on
+# registered a property with a Python callback (a PointerProperty poll, an update function), even
+# after unregistering it: 4.2 crashes (SIGSEGV in bpy_class_free -> PyGILState_Ensure, from
+# SpaceType::~SpaceType in the C exit handlers, after Python is gone); 4.5 can hang
+# (GlobalState::~GlobalState in pthread_cond_destroy while Blender's own threads wait). Blender's,
+# not liedt's: tests/packaging/bpy_exit_repro.py shows it with a five-line PropertyGroup. Blender
+# itself (the application) and the 5.x modules exit normally.
+BPY_EXIT_BROKEN = {(4, 2), (4, 5)}
+
+
+def bpy_exit_is_broken():
+    bpy = sys.modules.get("bpy")
+    return bpy is not None and tuple(bpy.app.version[:2]) in BPY_EXIT_BROKEN
+
+
+def leave(code):
+    """End the process with ``code`` once everything is written: without the interpreter's
+    teardown where the bpy module breaks in it (see BPY_EXIT_BROKEN), the ordinary way elsewhere.
+    The one place for that workaround: ``python -m liedt_addon``, the demo and the test runs."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if bpy_exit_is_broken():
+        os._exit(code)
+    sys.exit(code)
+
+
 # -- registration (called by the add-on's register()/unregister()) --------------------------------
 
 _cli_handle = None

@@ -149,8 +149,6 @@ def run(out_dir: str | os.PathLike | None = None) -> int:
 
 
 if __name__ == "__main__":
-    code = run(sys.argv[1] if len(sys.argv) > 1 else None)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    # Same reason as __main__: skip the interpreter shutdown that can crash older bpy modules.
-    os._exit(code)
+    from .cli import leave
+
+    leave(run(sys.argv[1] if len(sys.argv) > 1 else None))

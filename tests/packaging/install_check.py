@@ -113,8 +113,9 @@ def main(zip_path, data_path):
 
 
 if __name__ == "__main__":
-    # os._exit in both cases: the bpy 4.2 module crashes (SIGSEGV) at interpreter shutdown once a
-    # PointerProperty with a poll function has been registered, after all work is done.
+    # os._exit in both cases, after all work is done: the bpy 4.2 / 4.5 modules break in the
+    # interpreter's exit once an add-on registered a property with a Python callback (see
+    # liedt_addon.cli.BPY_EXIT_BROKEN; this script cannot import liedt_addon from the checkout).
     status = 0
     try:
         main(*sys.argv[1:3])
