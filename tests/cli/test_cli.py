@@ -13,7 +13,7 @@ import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, key_co, positions_of
-from cli_helpers import run_liedt
+from cli_helpers import REPO_ROOT, imported_checkout, run_liedt
 
 from liedt_addon import cli
 from liedt_addon.core import pc2
@@ -379,11 +379,16 @@ def test_python_m_runs_from_any_folder_and_passes_the_exit_code(bodies, tmp_path
     verts, _faces, files = bodies
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
-    ok = run_liedt(pose_args(files, "a_rest_copy", tmp_path / "out.obj"), cwd=elsewhere)
+    found = imported_checkout(elsewhere)
+    assert found == REPO_ROOT, (
+        f"this venv imports liedt_addon from {found}, not from {REPO_ROOT}: build the venv with "
+        "make in this checkout (it writes liedt-checkout.pth)")
+    ok = run_liedt(pose_args(files, "a_rest_copy", tmp_path / "out.obj"), cwd=elsewhere,
+                   as_set_up=True)
     assert ok.returncode == 0, ok.stdout + ok.stderr
     np.testing.assert_allclose(read_obj(tmp_path / "out.obj")[0], verts[0, 3], atol=OBJ_TOL)
     bad = run_liedt(pose_args(files, "a_rest_copy", tmp_path / "o2.obj", "--strength", "9"),
-                    cwd=elsewhere)
+                    cwd=elsewhere, as_set_up=True)
     assert bad.returncode == 2
     assert bad.stderr.strip().splitlines() == [
         "liedt pose: --strength 9 is outside [-1, 2]"], bad.stderr
