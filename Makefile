@@ -2,7 +2,7 @@
 # Each creates the pinned virtual environments it needs on first use (README, "Set-up").
 #
 # Test matrix = the Blender releases users run today, one venv per bpy module, each bpy installed once:
-#   .venv-bpy42  bpy 4.2.23 (oldest supported 4.2 LTS), Python 3.11, numpy 1.26  Blender layer + packaging
+#   .venv-bpy42  bpy 4.2.23 (oldest supported 4.2 LTS), Python 3.11, numpy 1.26  all but the core
 #   .venv-bpy45  bpy 4.5.17 (newest 4.5 LTS),          Python 3.11, numpy 1.26  everything; dev venv
 #   .venv-bpy53  bpy 5.3.1  (newest 5.x),              Python 3.13, numpy 2.5   everything
 # The development venv (ruff, benches, demo, evaluation, extension build) is .venv-bpy45.
@@ -86,7 +86,7 @@ test-bpy53: $(VENV53)/.installed
 
 # The core is the same code on the same Python 3.11 and numpy 1.26 as in the 4.5 run.
 test-bpy42: $(VENV42)/.installed
-	@$(call timed,bpy 4.2.23 / Python 3.11 / numpy 1.26 (Blender layer + packaging),$(PY42) -m pytest -q -p no:cacheprovider tests/blender tests/packaging)
+	@$(call timed,bpy 4.2.23 / Python 3.11 / numpy 1.26 (Blender layer + command line + packaging),$(PY42) -m pytest -q -p no:cacheprovider tests/blender tests/cli tests/packaging)
 
 # --- development (the bpy 4.5 LTS venv) ------------------------------------------------------------
 # Transfers poses between the bundled sample bodies; writes out/demo/liedt_demo.blend and .png.
