@@ -45,29 +45,19 @@ PIP_DOWNLOAD = -m pip download --quiet --disable-pip-version-check --dest $(WHEE
 # `<venv>/bin/python -m liedt_addon ...` runs from any folder.
 ON_PATH = -c 'import os, sysconfig; open(os.path.join(sysconfig.get_paths()["purelib"], "liedt-checkout.pth"), "w").write(os.getcwd() + "\n")'
 
-$(VENV42)/.installed: requirements-bpy42.txt
-	$(call need-python,$(PYTHON311),3.11)
-	"$(PYTHON311)" -m venv --clear $(VENV42)
-	$(PY42) $(PIP_DOWNLOAD) -r $<
-	$(PY42) $(PIP_INSTALL) -r $<
-	$(PY42) $(ON_PATH)
-	touch $@
-
-$(VENV45)/.installed: requirements-bpy45.txt
-	$(call need-python,$(PYTHON311),3.11)
-	"$(PYTHON311)" -m venv --clear $(VENV45)
-	$(PY45) $(PIP_DOWNLOAD) -r $<
-	$(PY45) $(PIP_INSTALL) -r $<
-	$(PY45) $(ON_PATH)
-	touch $@
-
-$(VENV53)/.installed: requirements-bpy53.txt
-	$(call need-python,$(PYTHON313),3.13)
-	"$(PYTHON313)" -m venv --clear $(VENV53)
-	$(PY53) $(PIP_DOWNLOAD) -r $<
-	$(PY53) $(PIP_INSTALL) -r $<
-	$(PY53) $(ON_PATH)
-	touch $@
+# $(call venv,<dir>,<requirements>,<base python>,<version>): the rule that builds one venv.
+define venv
+$(1)/.installed: $(2)
+	$$(call need-python,$(3),$(4))
+	"$(3)" -m venv --clear $(1)
+	$(1)/bin/python $$(PIP_DOWNLOAD) -r $(2)
+	$(1)/bin/python $$(PIP_INSTALL) -r $(2)
+	$(1)/bin/python $$(ON_PATH)
+	touch $$@
+endef
+$(eval $(call venv,$(VENV42),requirements-bpy42.txt,$(PYTHON311),3.11))
+$(eval $(call venv,$(VENV45),requirements-bpy45.txt,$(PYTHON311),3.11))
+$(eval $(call venv,$(VENV53),requirements-bpy53.txt,$(PYTHON313),3.13))
 
 # --- tests -----------------------------------------------------------------------------------------
 # Each suite prints its wall time and ends with pytest's own status (tests/conftest.py explains the

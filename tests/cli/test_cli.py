@@ -178,17 +178,25 @@ def test_blend_objects_pose_into_a_new_blend(addon, anny_low, tmp_path):
                                atol=FLOAT32_TOL)
 
 
+def keyed_pair(verts, faces, source, other, keys):
+    """A fresh file with object ``source`` (subject 0 at rest, shape keys {name: pose index}) and
+    ``other`` (a copy of that rest); returns the source object."""
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    obj = build_mesh_object(source, verts[0, 0], faces)
+    build_mesh_object(other, verts[0, 0], faces)
+    obj.shape_key_add(name="Basis", from_mix=False)
+    for name, pose in keys.items():
+        key = obj.shape_key_add(name=name, from_mix=False)
+        for point, co in zip(key.data, verts[0, pose]):
+            point.co = co
+    return obj
+
+
 def test_blend_source_pose_may_be_a_shape_key_of_the_source_rest(addon, anny_low, tmp_path):
     """As in the panel: --source-pose names a shape key of the source rest object; target = the
     source rest gives the key's shape."""
     verts, faces = anny_low
-    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    source = build_mesh_object("A", verts[0, 0], faces)
-    build_mesh_object("A_copy", verts[0, 0], faces)
-    source.shape_key_add(name="Basis", from_mix=False)
-    key = source.shape_key_add(name="reach", from_mix=False)
-    for point, co in zip(key.data, verts[0, 3]):
-        point.co = co
+    keyed_pair(verts, faces, "A", "A_copy", {"reach": 3})
     scene = str(tmp_path / "keys.blend")
     bpy.ops.wm.save_as_mainfile(filepath=scene)
     out = tmp_path / "result.blend"
@@ -205,14 +213,7 @@ def test_blend_source_pose_may_be_a_shape_key_of_the_source_rest(addon, anny_low
 
 def test_blend_shape_keys_all_transferred(addon, anny_low, tmp_path):
     verts, faces = anny_low
-    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    source = build_mesh_object("Face", verts[0, 0], faces)
-    build_mesh_object("Other", verts[0, 0], faces)
-    source.shape_key_add(name="Basis", from_mix=False)
-    for name, pose in (("reach", 3), ("crouch", 5)):
-        key = source.shape_key_add(name=name, from_mix=False)
-        for point, co in zip(key.data, verts[0, pose]):
-            point.co = co
+    keyed_pair(verts, faces, "Face", "Other", {"reach": 3, "crouch": 5})
     scene = str(tmp_path / "keys.blend")
     bpy.ops.wm.save_as_mainfile(filepath=scene)
     out = tmp_path / "out.blend"
@@ -230,13 +231,8 @@ def test_bake_writes_a_pc2_of_every_frame(addon, anny_low, tmp_path):
     """Target = the source's rest mesh, so each baked frame is the source as Blender evaluates it:
     rest + value(frame) * (pose - rest) for a shape key keyed on every frame."""
     verts, faces = anny_low
-    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    source = build_mesh_object("Anim", verts[0, 0], faces)
-    build_mesh_object("Target", verts[0, 0], faces)
-    source.shape_key_add(name="Basis", from_mix=False)
-    key = source.shape_key_add(name="reach", from_mix=False)
-    for point, co in zip(key.data, verts[0, 3]):
-        point.co = co
+    source = keyed_pair(verts, faces, "Anim", "Target", {"reach": 3})
+    key = source.data.shape_keys.key_blocks["reach"]
     values = {2: 0.0, 3: 0.25, 4: 0.5, 5: 0.75, 6: 1.0}  # keyed on every frame baked
     for frame, value in values.items():
         key.value = value
