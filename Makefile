@@ -99,4 +99,4 @@ extension: $(VENV45)/.installed
 	$(DEV_PY) tools/build_extension.py
 
 clean:
-	rm -rf $(VENV42) $(VENV45) $(VENV53) wheels_cache build dist out .pytest_cache
+	rm -rf $(VENV42) $(VENV45) $(VENV53) .venv-py313 .venv-noscipy-* wheels_cache build dist out .pytest_cache
