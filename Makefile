@@ -1,67 +1,102 @@
-# Two commands do the whole set-up on a fresh machine:  `make demo` and `make test`.
-# Each creates the pinned virtual environment it needs on first use.
-PYTHON ?= python3.11
-VENV   ?= .venv
-PY      = $(VENV)/bin/python
-VENV42 ?= .venv-bpy42
-PY42    = $(VENV42)/bin/python
+# Two commands do the whole set-up on a fresh machine: `make demo` and `make test`.
+# Each creates the pinned virtual environments it needs on first use (README, "Set-up").
+#
+# Test matrix = the Blender releases users run today, one venv per bpy module, each bpy installed once:
+#   .venv-bpy42  bpy 4.2.23 (oldest supported 4.2 LTS), Python 3.11, numpy 1.26  all but the core
+#   .venv-bpy45  bpy 4.5.17 (newest 4.5 LTS),          Python 3.11, numpy 1.26  everything; dev venv
+#   .venv-bpy53  bpy 5.3.1  (newest 5.x),              Python 3.13, numpy 2.5   everything
+# The development venv (ruff, benches, demo, evaluation, extension build) is .venv-bpy45.
 
-.PHONY: test demo evaluate lint bench clean
+.PHONY: test test-bpy42 test-bpy45 test-bpy53 pythons demo evaluate lint bench extension clean
 
-$(VENV)/.installed: requirements.txt
-	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
-	touch $@
+# --- prerequisites: Python 3.11 and 3.13, found, never assumed -------------------------------------
+# On PATH as python3.11 / python3.13, else through pyenv, else given: make PYTHON313=/path/to/python3.13
+find-python = $(shell { python$(1) -c 'import sys; print(sys.executable)' || PYENV_VERSION=$(1) pyenv which python$(1); } 2>/dev/null | head -n 1)
+ifeq ($(origin PYTHON311),undefined)
+PYTHON311 := $(call find-python,3.11)
+endif
+ifeq ($(origin PYTHON313),undefined)
+PYTHON313 := $(call find-python,3.13)
+endif
 
-# Numpy 2 line (Blender 5.1+ runs Python 3.13 with numpy 2.x): the core tests on Python 3.13 when this
-# machine has it, else on $(PYTHON) with numpy 2.
-PYTHON313 ?= $(firstword $(shell python3.13 -c 'import sys; print(sys.executable)' 2>/dev/null) $(wildcard /root/.pyenv/versions/3.13*/bin/python3.13) $(PYTHON))
-VENV313   ?= .venv-py313
-PY313      = $(VENV313)/bin/python
+# $(call need-python,<interpreter>,<version>): one line saying how to get it when it is missing.
+need-python = @"$(1)" -c 'import sys; sys.exit(sys.version_info[:2] != tuple(map(int, "$(2)".split("."))))' 2>/dev/null \
+	|| { echo "make: Python $(2) not found (tried python$(2) on PATH and pyenv); install it (e.g. 'pyenv install $(2)') or pass PYTHON$(subst .,,$(2))=/path/to/python$(2)" >&2; exit 1; }
 
-$(VENV313)/.installed: requirements-py313.txt
-	$(PYTHON313) -m venv $(VENV313)
-	$(PY313) -m pip install --quiet --disable-pip-version-check -r requirements-py313.txt
-	touch $@
+pythons:
+	$(call need-python,$(PYTHON311),3.11)
+	$(call need-python,$(PYTHON313),3.13)
 
-# Everything on bpy 5.0 (Python 3.11, numpy 1.26), the core on numpy 2, the Blender layer and the
-# packaging on the oldest supported Blender (bpy 4.2 LTS).
-test: $(VENV)/.installed $(VENV313)/.installed $(VENV42)/.installed
-	$(PY) -m pytest -q
-	$(PY313) -m pytest -q -p no:cacheprovider tests/core
-	$(MAKE) --no-print-directory test-bpy42
+# --- virtual environments ----------------------------------------------------------------------------
+# One wheel folder for every venv and the extension build (its SciPy wheels are the same files):
+# each wheel is downloaded once, and a venv is rebuilt without the network. pip's own HTTP cache
+# is not relied on (some indexes and proxies forbid caching).
+WHEELS := wheels_cache
+VENV42 := .venv-bpy42
+VENV45 := .venv-bpy45
+VENV53 := .venv-bpy53
+PY42   := $(VENV42)/bin/python
+PY45   := $(VENV45)/bin/python
+PY53   := $(VENV53)/bin/python
+DEV_PY := $(PY45)
+PIP_INSTALL = -m pip install --quiet --disable-pip-version-check --no-index --find-links $(WHEELS)
+PIP_DOWNLOAD = -m pip download --quiet --disable-pip-version-check --dest $(WHEELS)
+# The checkout on the venv's path (what an editable install does), so that
+# `<venv>/bin/python -m liedt_addon ...` runs from any folder.
+ON_PATH = -c 'import os, sysconfig; open(os.path.join(sysconfig.get_paths()["purelib"], "liedt-checkout.pth"), "w").write(os.getcwd() + "\n")'
 
+# $(call venv,<dir>,<requirements>,<base python>,<version>): the rule that builds one venv.
+define venv
+$(1)/.installed: $(2)
+	$$(call need-python,$(3),$(4))
+	"$(3)" -m venv --clear $(1)
+	$(1)/bin/python $$(PIP_DOWNLOAD) -r $(2)
+	$(1)/bin/python $$(PIP_INSTALL) -r $(2)
+	$(1)/bin/python $$(ON_PATH)
+	touch $$@
+endef
+$(eval $(call venv,$(VENV42),requirements-bpy42.txt,$(PYTHON311),3.11))
+$(eval $(call venv,$(VENV45),requirements-bpy45.txt,$(PYTHON311),3.11))
+$(eval $(call venv,$(VENV53),requirements-bpy53.txt,$(PYTHON313),3.13))
+
+# --- tests -----------------------------------------------------------------------------------------
+# Each suite prints its wall time and ends with pytest's own status (tests/conftest.py explains the
+# exit of the 4.2/4.5 bpy modules).
+timed = t0=$$(date +%s); $(2); status=$$?; echo "$(1): $$(( $$(date +%s) - t0 )) s, pytest status $$status"; exit $$status
+
+# Everything in CI (.ci/run). Both interpreters are checked first, so a missing one fails at once.
+test: pythons
+	@$(MAKE) --no-print-directory test-bpy45 test-bpy53 test-bpy42
+
+test-bpy45: $(VENV45)/.installed
+	@$(call timed,bpy 4.5.17 / Python 3.11 / numpy 1.26 (all tests),$(PY45) -m pytest -q -p no:cacheprovider)
+
+test-bpy53: $(VENV53)/.installed
+	@$(call timed,bpy 5.3.1 / Python 3.13 / numpy 2.5 (all tests),$(PY53) -m pytest -q -p no:cacheprovider)
+
+# The core is the same code on the same Python 3.11 and numpy 1.26 as in the 4.5 run.
+test-bpy42: $(VENV42)/.installed
+	@$(call timed,bpy 4.2.23 / Python 3.11 / numpy 1.26 (Blender layer + command line + packaging),$(PY42) -m pytest -q -p no:cacheprovider tests/blender tests/cli tests/packaging)
+
+# --- development (the bpy 4.5 LTS venv) ------------------------------------------------------------
 # Transfers poses between the bundled sample bodies; writes out/demo/liedt_demo.blend and .png.
-demo: $(VENV)/.installed
-	$(PY) tools/demo.py out/demo
+demo: $(VENV45)/.installed
+	$(DEV_PY) tools/demo.py out/demo
 
 # Accuracy report and figures against Sumner and Blender's Transfer Shape Key: docs/results.md.
-evaluate: $(VENV)/.installed
-	$(PY) bench/evaluate.py
+evaluate: $(VENV45)/.installed
+	$(DEV_PY) bench/evaluate.py
 
-lint: $(VENV)/.installed
-	$(PY) -m ruff check liedt_addon tests bench tools
+lint: $(VENV45)/.installed
+	$(DEV_PY) -m ruff check liedt_addon tests bench tools
 
-bench: $(VENV)/.installed
-	$(PY) bench/bench_core.py
-
-clean:
-	rm -rf $(VENV) $(VENV42) $(VENV313) .venv-noscipy-* wheels_cache build dist out .pytest_cache
-
-# --- packaging (tools/build_extension.py) and the oldest supported Blender (4.2 LTS) ---------------
-.PHONY: extension test-bpy42
+bench: $(VENV45)/.installed
+	$(DEV_PY) bench/bench_core.py
 
 # Extension zips for every platform: dist/liedt-<version>-<platform>.zip (SciPy wheels cached in
 # wheels_cache/).
-extension: $(VENV)/.installed
-	$(PY) tools/build_extension.py
+extension: $(VENV45)/.installed
+	$(DEV_PY) tools/build_extension.py
 
-$(VENV42)/.installed: requirements-bpy42.txt
-	$(PYTHON) -m venv $(VENV42)
-	$(PY42) -m pip install --quiet --disable-pip-version-check -r requirements-bpy42.txt
-	touch $@
-
-# The bpy 4.2 module crashes (SIGSEGV) at interpreter exit once the add-on has been registered,
-# after pytest has reported: hand pytest's own status back with os._exit.
-test-bpy42: $(VENV42)/.installed
-	$(PY42) -c "import os, sys, pytest; code = pytest.main(['-q', 'tests/blender', 'tests/packaging']); sys.stdout.flush(); sys.stderr.flush(); os._exit(int(code))"
+clean:
+	rm -rf $(VENV42) $(VENV45) $(VENV53) .venv-py313 .venv-noscipy-* wheels_cache build dist out .pytest_cache

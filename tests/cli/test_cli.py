@@ -13,6 +13,7 @@ import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, key_co, positions_of
+from cli_helpers import REPO_ROOT, imported_checkout, run_liedt
 
 from liedt_addon import cli
 from liedt_addon.core import pc2
@@ -177,16 +178,42 @@ def test_blend_objects_pose_into_a_new_blend(addon, anny_low, tmp_path):
                                atol=FLOAT32_TOL)
 
 
-def test_blend_shape_keys_all_transferred(addon, anny_low, tmp_path):
-    verts, faces = anny_low
+def keyed_pair(verts, faces, source, other, keys):
+    """A fresh file with object ``source`` (subject 0 at rest, shape keys {name: pose index}) and
+    ``other`` (a copy of that rest); returns the source object."""
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    source = build_mesh_object("Face", verts[0, 0], faces)
-    build_mesh_object("Other", verts[0, 0], faces)
-    source.shape_key_add(name="Basis", from_mix=False)
-    for name, pose in (("reach", 3), ("crouch", 5)):
-        key = source.shape_key_add(name=name, from_mix=False)
+    obj = build_mesh_object(source, verts[0, 0], faces)
+    build_mesh_object(other, verts[0, 0], faces)
+    obj.shape_key_add(name="Basis", from_mix=False)
+    for name, pose in keys.items():
+        key = obj.shape_key_add(name=name, from_mix=False)
         for point, co in zip(key.data, verts[0, pose]):
             point.co = co
+    return obj
+
+
+def test_blend_source_pose_may_be_a_shape_key_of_the_source_rest(addon, anny_low, tmp_path):
+    """As in the panel: --source-pose names a shape key of the source rest object; target = the
+    source rest gives the key's shape."""
+    verts, faces = anny_low
+    keyed_pair(verts, faces, "A", "A_copy", {"reach": 3})
+    scene = str(tmp_path / "keys.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=scene)
+    out = tmp_path / "result.blend"
+    argv = ["pose", "--blend", scene, "--source-rest", "A", "--source-pose", "reach",
+            "--target", "A_copy", "--output", str(out)]
+    assert cli.main(argv) == 0
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    (new,) = [o for o in bpy.data.objects if o.name not in ("A", "A_copy")]
+    np.testing.assert_allclose(positions_of(new), verts[0, 3], atol=FLOAT32_TOL)
+    argv[6] = "no_such_key"
+    assert cli.main(argv[:-1] + [str(tmp_path / "other.blend")]) == 2
+    assert not (tmp_path / "other.blend").exists()
+
+
+def test_blend_shape_keys_all_transferred(addon, anny_low, tmp_path):
+    verts, faces = anny_low
+    keyed_pair(verts, faces, "Face", "Other", {"reach": 3, "crouch": 5})
     scene = str(tmp_path / "keys.blend")
     bpy.ops.wm.save_as_mainfile(filepath=scene)
     out = tmp_path / "out.blend"
@@ -204,13 +231,8 @@ def test_bake_writes_a_pc2_of_every_frame(addon, anny_low, tmp_path):
     """Target = the source's rest mesh, so each baked frame is the source as Blender evaluates it:
     rest + value(frame) * (pose - rest) for a shape key keyed on every frame."""
     verts, faces = anny_low
-    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    source = build_mesh_object("Anim", verts[0, 0], faces)
-    build_mesh_object("Target", verts[0, 0], faces)
-    source.shape_key_add(name="Basis", from_mix=False)
-    key = source.shape_key_add(name="reach", from_mix=False)
-    for point, co in zip(key.data, verts[0, 3]):
-        point.co = co
+    source = keyed_pair(verts, faces, "Anim", "Target", {"reach": 3})
+    key = source.data.shape_keys.key_blocks["reach"]
     values = {2: 0.0, 3: 0.25, 4: 0.5, 5: 0.75, 6: 1.0}  # keyed on every frame baked
     for frame, value in values.items():
         key.value = value
@@ -347,24 +369,26 @@ def test_addon_registration_adds_and_removes_the_command(addon):
     liedt_addon.register()
 
 
-def test_python_m_entry_point_runs_the_same_command(bodies, tmp_path):
-    """``python -m liedt_addon`` registers the add-on itself and passes the exit code through."""
-    import subprocess
-    import sys
-
-    from packaging_helpers import REPO_ROOT
-
+def test_python_m_runs_from_any_folder_and_passes_the_exit_code(bodies, tmp_path):
+    """``python -m liedt_addon`` from a folder that is not the checkout registers the add-on itself
+    and passes the exit code through."""
     verts, _faces, files = bodies
-    out = tmp_path / "out.obj"
-    ok = subprocess.run([sys.executable, "-m", "liedt_addon", *pose_args(files, "a_rest_copy", out)],
-                        cwd=REPO_ROOT, capture_output=True, text=True, timeout=120, check=False)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    found = imported_checkout(elsewhere)
+    assert found == REPO_ROOT, (
+        f"this venv imports liedt_addon from {found}, not from {REPO_ROOT}: build the venv with "
+        "make in this checkout (it writes liedt-checkout.pth)")
+    ok = run_liedt(pose_args(files, "a_rest_copy", tmp_path / "out.obj"), cwd=elsewhere,
+                   as_set_up=True)
     assert ok.returncode == 0, ok.stdout + ok.stderr
-    np.testing.assert_allclose(read_obj(out)[0], verts[0, 3], atol=OBJ_TOL)
-    bad = subprocess.run([sys.executable, "-m", "liedt_addon",
-                          *pose_args(files, "a_rest_copy", tmp_path / "o2.obj", "--strength", "9")],
-                         cwd=REPO_ROOT, capture_output=True, text=True, timeout=120, check=False)
+    np.testing.assert_allclose(read_obj(tmp_path / "out.obj")[0], verts[0, 3], atol=OBJ_TOL)
+    bad = run_liedt(pose_args(files, "a_rest_copy", tmp_path / "o2.obj", "--strength", "9"),
+                    cwd=elsewhere, as_set_up=True)
     assert bad.returncode == 2
-    assert "outside [-1, 2]" in bad.stderr.strip().splitlines()[-1]
+    assert bad.stderr.strip().splitlines() == [
+        "liedt pose: --strength 9 is outside [-1, 2]"], bad.stderr
+    assert not (tmp_path / "o2.obj").exists()
 
 
 def test_mask_reaches_the_operator(addon, anny_low, tmp_path):
