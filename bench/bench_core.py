@@ -135,7 +135,11 @@ def main(argv=None) -> int:
             rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
             r = rows[-1]
             print(f"  measured {method:6s} {name:9s} pose {r['pose_ms']:.2f} ms", file=sys.stderr)
-    lines = [f"Machine: {describe_machine()}",
+    from liedt_addon.core import threads
+
+    blas = (f"{threads.BLAS_THREADS} (threadpoolctl)" if threads.CONTROLLED
+            else "not controlled (no threadpoolctl)")
+    lines = [f"Machine: {describe_machine()}; BLAS threads {blas}",
              f"Medians of {repeats} setups, {max(10, 4 * repeats)} single poses, {repeats} batches.", "",
              ("| mesh | vertices | triangles | method | setup | per pose | 100 poses | peak RSS "
               "(above data) |"), "|---|---:|---:|---|---:|---:|---:|---:|"]

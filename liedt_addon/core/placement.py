@@ -65,13 +65,23 @@ class ComponentPlacement:
         idx = np.flatnonzero(used)
         self.mean_op = sp.csr_matrix((1.0 / sizes[label[idx]], (label[idx], idx)),
                                      shape=(len(components), n)) if len(components) else None
+        # The nearest vertices among all larger components, from one KD-tree per component merged
+        # by distance: one tree build per vertex in all (a tree of the growing placed set per
+        # component cost O(components x vertices), seconds for a mesh with hundreds of pieces).
         self.neighbourhoods: list[np.ndarray] = []
-        placed = components[0] if components else np.zeros(0, dtype=np.int64)
-        for comp in components[1:]:
-            k = min(NEIGHBOURHOOD_SIZE, len(placed))
-            _, nearest = cKDTree(target_rest[placed]).query(target_rest[comp].mean(axis=0), k=k)
-            self.neighbourhoods.append(placed[np.atleast_1d(nearest)])
-            placed = np.concatenate([placed, comp])
+        trees: list[cKDTree] = []
+        for ci, comp in enumerate(components):
+            if ci:
+                centre = target_rest[comp].mean(axis=0)
+                dist, idx = [], []
+                for tree, placed in zip(trees, components[:ci]):
+                    d, j = tree.query(centre, k=min(NEIGHBOURHOOD_SIZE, len(placed)))
+                    dist.append(np.atleast_1d(d))
+                    idx.append(placed[np.atleast_1d(j)])
+                dist, idx = np.concatenate(dist), np.concatenate(idx)
+                self.neighbourhoods.append(idx[np.argsort(dist, kind="stable")[:NEIGHBOURHOOD_SIZE]])
+            if ci < len(components) - 1:
+                trees.append(cKDTree(target_rest[comp]))
         self.mesh = idx if len(idx) else np.arange(n)
 
     def rest_terms(self, source_rest, target_rest) -> dict:
