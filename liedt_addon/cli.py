@@ -372,6 +372,10 @@ COMMANDS = {"pose": run_pose, "shape-keys": run_shape_keys, "bake": run_bake}
 
 def main(argv):
     """Entry point for ``blender -c liedt`` and ``python -m liedt_addon``; returns the exit code."""
+    if list(argv)[:1] == ["batch"]:  # Dask batch runner: its own parser (liedt_addon/batch)
+        from .batch import main as batch_main
+
+        return batch_main(list(argv)[1:])
     parser = build_parser()
     command = None
     try:

@@ -1,0 +1,290 @@
+"""Reading clips and targets with the bpy module (client pre-flight and workers).
+
+The only module of the batch package that touches Blender data. Every use of the Blender layer's
+mesh readers is imported in the one block below, so a rename there is fixed in one place.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import fnmatch
+import os
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..blender.mesh_io import (  # the Blender layer's readers, used read-only
+    first_differing_polygon,
+    mesh_topology,
+    read_positions,
+    read_shape_key,
+    rest_positions,
+    triangulate,
+)
+from .jobfile import Clip, JobFileError, Target
+
+
+class EntryError(JobFileError):
+    """A clip or target cannot be read as the job file says (unknown object, topology, ...)."""
+
+
+@dataclass
+class ClipData:
+    source_rest: np.ndarray  # (V, 3) float64
+    frames: np.ndarray  # (K, V, 3) float32 posed source, one per output frame
+    labels: tuple[str, ...]  # shape-key names for .blend output: frame numbers, key or file names
+    start_frame: int  # PC2 start frame (the first scene frame of an animation, else 0)
+    topology: object
+
+    @property
+    def nbytes(self):
+        return self.frames.nbytes + self.source_rest.nbytes
+
+
+@dataclass
+class TargetData:
+    rest: np.ndarray  # (V, 3) float64
+    topology: object
+    faces: np.ndarray  # triangles from the target's rest geometry
+
+
+@contextlib.contextmanager
+def quiet():
+    """Silence Blender's C-level prints on stdout ("Read blend: ...") around file operations, so
+    the batch's progress line stays readable. Process-wide (file descriptor 1)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+_open_blend = [None]  # (path, mtime_ns) of the .blend loaded now, to skip reopening it
+
+
+def open_blend(path, label):
+    import bpy
+
+    stamp = (path, os.stat(path).st_mtime_ns)
+    if _open_blend[0] == stamp:
+        return
+    _open_blend[0] = None
+    try:
+        with quiet():
+            bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
+    except RuntimeError as err:
+        raise EntryError(f"{label}: cannot open '{path}': {_first_line(err)}") from None
+    _open_blend[0] = stamp
+
+
+def empty_scene():
+    import bpy
+
+    _open_blend[0] = None
+    with quiet():
+        bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+
+
+def import_mesh(path, label):
+    """Import one mesh file into an empty scene; return its single mesh object."""
+    import bpy
+
+    empty_scene()
+    suffix = os.path.splitext(path)[1].lower()
+    try:
+        with quiet():
+            if suffix == ".obj":
+                bpy.ops.wm.obj_import(filepath=path)
+            elif suffix == ".ply":
+                bpy.ops.wm.ply_import(filepath=path)
+            else:
+                bpy.ops.import_scene.gltf(filepath=path)
+    except RuntimeError as err:
+        raise EntryError(f"{label}: cannot import '{path}': {_first_line(err)}") from None
+    meshes = [obj for obj in bpy.data.objects if obj.type == "MESH"]
+    if len(meshes) != 1:
+        raise EntryError(f"{label}: '{path}' holds {len(meshes)} mesh objects; one is needed")
+    return meshes[0]
+
+
+def _first_line(err):
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    return (lines[0] if lines else "unknown error").removeprefix("Error: ")
+
+
+def blend_object(name, blend, label):
+    import bpy
+
+    obj = bpy.data.objects.get(name)
+    if obj is None:
+        raise EntryError(f"{label}: '{blend}' has no object named '{name}'")
+    if obj.type != "MESH":
+        raise EntryError(f"{label}: object '{name}' in '{blend}' is not a mesh "
+                         f"(it is a {obj.type.lower()})")
+    return obj
+
+
+# -- targets ---------------------------------------------------------------------------------------
+
+
+def read_target(target: Target) -> TargetData:
+    if target.blend:
+        open_blend(target.blend, target.label)
+        obj = blend_object(target.object, target.blend, target.label)
+    else:
+        obj = import_mesh(target.mesh, target.label)
+    topology = mesh_topology(obj.data)
+    if topology.n_polygons == 0:
+        raise EntryError(f"{target.label}: '{obj.name}' has no faces")
+    rest = rest_positions(obj).astype(np.float64)
+    return TargetData(rest, topology, triangulate(topology, rest))
+
+
+# -- clips -----------------------------------------------------------------------------------------
+
+
+def resolve_clip(clip: Clip) -> tuple[Clip, object]:
+    """Check a clip against its files without evaluating it; return it with its frame range and
+    key names filled in, and its topology. Used by the pre-flight, before anything is scheduled."""
+    import bpy
+
+    if clip.kind == "meshes":
+        topology = mesh_topology(import_mesh(clip.rest, clip.label).data)
+        for pose in clip.poses:
+            other = mesh_topology(import_mesh(pose, clip.label).data)
+            check_topology(topology, other, f"{clip.label}: pose '{os.path.basename(pose)}'",
+                           f"rest '{os.path.basename(clip.rest)}'")
+        return clip, topology
+    open_blend(clip.blend, clip.label)
+    obj = blend_object(clip.object, clip.blend, clip.label)
+    topology = mesh_topology(obj.data)
+    if clip.kind == "shape_keys":
+        names = _matching_keys(obj, clip)
+        return dataclasses.replace(clip, keys=tuple(names)), topology
+    if clip.rest_object:
+        rest_obj = blend_object(clip.rest_object, clip.blend, clip.label)
+        check_topology(topology, mesh_topology(rest_obj.data),
+                       f"{clip.label}: rest object '{clip.rest_object}'", f"object '{clip.object}'")
+    scene = bpy.context.scene
+    if obj.name not in bpy.context.view_layer.objects:
+        raise EntryError(f"{clip.label}: object '{clip.object}' is not in the view layer of "
+                         f"scene '{scene.name}', so it cannot be evaluated")
+    frames = clip.frames or (scene.frame_start, scene.frame_end)
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+    if len(evaluated.vertices) != topology.n_vertices:
+        raise EntryError(f"{clip.label}: the evaluated '{clip.object}' has "
+                         f"{len(evaluated.vertices)} vertices instead of {topology.n_vertices}: "
+                         "a modifier changes the topology")
+    return dataclasses.replace(clip, frames=frames), topology
+
+
+def _matching_keys(obj, clip):
+    keys = obj.data.shape_keys
+    if keys is None:
+        raise EntryError(f"{clip.label}: object '{clip.object}' has no shape keys")
+    names = [k.name for k in keys.key_blocks
+             if k != keys.reference_key and fnmatch.fnmatchcase(k.name, clip.shape_keys)]
+    if not names:
+        raise EntryError(f"{clip.label}: no shape key of '{clip.object}' matches "
+                         f"'{clip.shape_keys}'")
+    return names
+
+
+def read_clip(clip: Clip) -> ClipData:
+    """Evaluate a resolved clip: the source rest and every posed frame."""
+    import bpy
+
+    if clip.kind == "meshes":
+        rest_obj = import_mesh(clip.rest, clip.label)
+        topology = mesh_topology(rest_obj.data)
+        rest = read_positions(rest_obj.data).astype(np.float64)
+        frames = np.stack([read_positions(import_mesh(p, clip.label).data) for p in clip.poses])
+        labels = tuple(os.path.splitext(os.path.basename(p))[0] for p in clip.poses)
+        return ClipData(rest, frames, labels, 0, topology)
+    open_blend(clip.blend, clip.label)
+    obj = blend_object(clip.object, clip.blend, clip.label)
+    topology = mesh_topology(obj.data)
+    if clip.kind == "shape_keys":
+        keys = obj.data.shape_keys
+        basis = read_shape_key(keys.reference_key)
+        names = clip.keys or _matching_keys(obj, clip)
+        poses = []
+        for name in names:
+            key = keys.key_blocks[name]
+            # As Blender shows the key alone at 1: its offset from its relative key, on the basis.
+            poses.append(basis + (read_shape_key(key) - read_shape_key(key.relative_key)))
+        return ClipData(basis.astype(np.float64), np.stack(poses).astype(np.float32),
+                        tuple(names), 0, topology)
+    rest_obj = blend_object(clip.rest_object, clip.blend, clip.label) if clip.rest_object else obj
+    rest = rest_positions(rest_obj).astype(np.float64)
+    scene = bpy.context.scene
+    first, last = clip.frames or (scene.frame_start, scene.frame_end)
+    frames = np.empty((last - first + 1, topology.n_vertices, 3), np.float32)
+    for k, frame in enumerate(range(first, last + 1)):
+        scene.frame_set(frame)
+        mesh = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+        if len(mesh.vertices) != topology.n_vertices:
+            raise EntryError(f"{clip.label}: at frame {frame} the evaluated '{clip.object}' has "
+                             f"{len(mesh.vertices)} vertices instead of {topology.n_vertices}")
+        frames[k] = read_positions(mesh)
+    # The file is unchanged on disk, but its current frame moved: reopen it next time.
+    _open_blend[0] = None
+    labels = tuple(f"{f:04d}" for f in range(first, last + 1))
+    return ClipData(rest, frames, labels, first, topology)
+
+
+def check_topology(reference, other, other_label, reference_label):
+    if other.n_vertices != reference.n_vertices:
+        raise EntryError(f"{other_label} has {other.n_vertices} vertices, {reference_label} has "
+                         f"{reference.n_vertices}: they need the same mesh connectivity")
+    polygon = first_differing_polygon(reference, other)
+    if polygon is not None:
+        raise EntryError(f"{other_label}: polygon {polygon} differs from {reference_label} "
+                         "(same vertex count, different connectivity)")
+
+
+# -- .blend output ---------------------------------------------------------------------------------
+
+
+def write_shape_key_blend(path, name, topology, rest, results, labels, prefix):
+    """A .blend holding one mesh object ``name`` (the target's polygons and rest shape) with one
+    shape key per result, written to a temporary file in the same folder and renamed over
+    ``path``. Resets the bpy session to an empty scene."""
+    import tempfile
+
+    import bpy
+
+    empty_scene()
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(topology.n_vertices)
+    mesh.vertices.foreach_set("co", np.ascontiguousarray(rest, np.float32).ravel())
+    mesh.loops.add(len(topology.corner_vert))
+    mesh.loops.foreach_set("vertex_index", topology.corner_vert)
+    mesh.polygons.add(topology.n_polygons)
+    mesh.polygons.foreach_set("loop_start", topology.loop_start)
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.shape_key_add(name="Basis", from_mix=False)
+    for label, positions in zip(labels, results):
+        key = obj.shape_key_add(name=f"{prefix}{label}", from_mix=False)
+        key.points.foreach_set("co", np.ascontiguousarray(positions, np.float32).ravel())
+    folder = os.path.dirname(path)
+    fd, tmp = tempfile.mkstemp(prefix=".liedt_", suffix=".tmp.blend", dir=folder)
+    os.close(fd)
+    try:
+        with quiet():
+            bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True, compress=False)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    empty_scene()

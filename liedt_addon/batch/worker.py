@@ -1,0 +1,122 @@
+"""The function a Dask worker runs for one (clip, target) task, with its worker-local caches.
+
+One bpy per worker process, one thread per worker (bpy is not thread-safe). The prepared core
+``Transfer`` (the factorisation, which depends on the target only) is cached by target, and the
+evaluated clip (posed source frames) by clip, so a worker that gets all of a target's tasks
+factorises it once and evaluates each clip once. Outputs are written to a temporary file in
+the output folder and renamed into place, so a task run twice (a retry, or a worker presumed
+dead that was still running) writes the same complete file and never a partial one.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import OrderedDict
+
+from .. import core
+from ..core import pc2
+from .jobfile import JobFileError
+from .tasks import FileHasher, Task
+
+# scene_io (and so bpy) is imported by the task itself, on the thread that runs tasks: a bpy
+# imported on the worker's event-loop thread (where Dask unpickles the task) and then used from
+# the task thread crashes in its first operator.
+
+EVENT_TOPIC = "liedt-batch-attempt"  # one event per failed attempt, read by the runner
+
+# Bounds of the worker-local caches (a worker is one process: these are per bpy instance).
+MAX_TARGETS = int(os.environ.get("LIEDT_BATCH_MAX_TARGETS", "8"))
+MAX_CLIP_BYTES = int(os.environ.get("LIEDT_BATCH_CLIP_CACHE_MB", "512")) << 20
+
+_targets: OrderedDict = OrderedDict()  # target_key -> (TargetData, core.Transfer)
+_clips: OrderedDict = OrderedDict()  # clip_key -> ClipData
+
+
+def _prepared_target(task: Task):
+    from . import scene_io
+
+    entry = _targets.get(task.target_key)
+    if entry is not None:
+        _targets.move_to_end(task.target_key)
+        return entry, False
+    data = scene_io.read_target(task.target)
+    transfer = core.Transfer(data.rest, data.rest, data.faces, method=task.method)
+    _targets[task.target_key] = entry = (data, transfer)
+    while len(_targets) > MAX_TARGETS:
+        _targets.popitem(last=False)
+    return entry, True
+
+
+def _clip_data(task: Task):
+    from . import scene_io
+
+    data = _clips.get(task.clip_key)
+    if data is not None:
+        _clips.move_to_end(task.clip_key)
+        return data, False
+    data = scene_io.read_clip(task.clip)
+    _clips[task.clip_key] = data
+    while len(_clips) > 1 and sum(c.nbytes for c in _clips.values()) > MAX_CLIP_BYTES:
+        _clips.popitem(last=False)
+    return data, True
+
+
+def run_task(task: Task) -> dict:
+    """Bake one clip onto one target and write its output; return what the journal records."""
+    try:
+        return _run(task)
+    except Exception as err:
+        _log_attempt(task, err)
+        raise
+
+
+def _run(task: Task) -> dict:
+    from . import scene_io
+
+    started = time.perf_counter()
+    (target, transfer), factorised = _prepared_target(task)
+    clip, evaluated = _clip_data(task)
+    scene_io.check_topology(target.topology, clip.topology, task.clip.label, task.target.label)
+    results = transfer(clip.frames, strength=task.strength, source_rest=clip.source_rest)
+    os.makedirs(os.path.dirname(task.output), exist_ok=True)
+    if task.format == "pc2":
+        pc2.write_pc2(task.output, results, start_frame=clip.start_frame)
+    else:
+        scene_io.write_shape_key_blend(task.output, task.target.name, target.topology, target.rest,
+                                       results, clip.labels, task.key_prefix)
+    st = os.stat(task.output)
+    return {
+        "task": task.id, "status": "done", "key": task.input_key, "output": task.output,
+        "output_hash": FileHasher()(task.output), "size": st.st_size, "mtime_ns": st.st_mtime_ns,
+        "frames": len(results), "seconds": round(time.perf_counter() - started, 4),
+        "worker": _worker_address(), "pid": os.getpid(),
+        "factorised": factorised, "evaluated": evaluated,
+    }
+
+
+def _worker_address():
+    try:
+        from distributed import get_worker
+
+        return get_worker().address
+    except (ImportError, ValueError):
+        return ""
+
+
+def _log_attempt(task, err):
+    try:
+        from distributed import get_worker
+
+        get_worker().log_event(EVENT_TOPIC, {"task": task.id, "error": error_line(err),
+                                             "pid": os.getpid()})
+    except (ImportError, ValueError):  # not on a Dask worker (direct call)
+        pass
+
+
+def error_line(err) -> str:
+    """One line: the message for input problems (they already name the entry), else the type."""
+    message = " ".join(str(err).split())
+    if isinstance(err, (core.LiedtError, JobFileError)):
+        return message
+    return f"{type(err).__name__}: {message}" if message else type(err).__name__
