@@ -168,3 +168,17 @@ def source_poses(clip, n_frames):
     if clip == "anim":
         return [anim_pose_index(f) for f in range(1, n_frames + 1)]
     return list(KEY_POSES if clip == "keys" else FILE_POSES)
+
+
+def add_topology_changing_clip(path, n_frames=4):
+    """A .blend whose 'Src' is animated like src.blend's but gets a Subdivision modifier switched
+    on from frame 3: the first frame is fine, frame 3 has other vertices."""
+    verts, faces = anny()
+    new_scene(n_frames)
+    obj = _animated_source(verts, faces, n_frames)
+    modifier = obj.modifiers.new("Subdiv", "SUBSURF")
+    for frame in range(1, n_frames + 1):
+        modifier.show_viewport = frame >= 3
+        modifier.keyframe_insert("show_viewport", frame=frame)
+    save_blend(path)
+    new_scene()
