@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import logging
 import os
 import sys
 import time
@@ -87,27 +88,18 @@ def _usage(message, prefix=True):
 
 def preflight(job):
     """Open every input once (grouped by file) and check it before anything is scheduled:
-    objects exist and are meshes, shape-key filters match, every clip and target has the same
-    connectivity. Returns the tasks."""
-    clips, reference = [], None
-
-    def check(topology, label):
-        nonlocal reference
-        if reference is None:
-            reference = (topology, label)
-        else:
-            scene_io.check_topology(reference[0], topology, label, reference[1])
-
-    for clip in sorted(job.clips, key=lambda c: c.blend):
-        resolved, topology = scene_io.resolve_clip(clip)
-        check(topology, clip.label)
-        clips.append(resolved)
+    objects exist and are meshes, shape-key filters match, every clip and target has the
+    connectivity of the job's first clip. Returns the tasks."""
+    resolved, topologies = {}, {}
+    for clip in sorted(job.clips, key=lambda c: c.blend):  # each .blend opened once
+        resolved[clip.name], topologies[clip.label] = scene_io.resolve_clip(clip)
     for target in sorted(job.targets, key=lambda t: t.blend):
-        check(scene_io.read_target(target).topology, target.label)
-    order = {c.name: i for i, c in enumerate(job.clips)}
-    clips.sort(key=lambda c: order[c.name])
+        topologies[target.label] = scene_io.read_target(target).topology
     scene_io.empty_scene()
-    return expand(job, clips, FileHasher())
+    labels = [c.label for c in job.clips] + [t.label for t in job.targets]
+    for label in labels[1:]:  # in job-file order: the first problem named is the first listed
+        scene_io.check_topology(topologies[labels[0]], topologies[label], label, labels[0])
+    return expand(job, [resolved[c.name] for c in job.clips], FileHasher())
 
 
 def run(job, tasks, journal, args) -> int:
@@ -146,7 +138,9 @@ def _submit(todo, journal, args, started):
         os.environ[worker_setup.ENV] = json.dumps(worker_setup.clean_sys_path())
         cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address=":0" if has_bokeh else None,
-                               preload=[worker_setup.__name__])
+                               preload=[worker_setup.__name__],
+                               # Failed attempts are reported in the summary, not as log spam.
+                               silence_logs=logging.CRITICAL)
         client = Client(cluster)
         dashboard = (client.dashboard_link if has_bokeh else
                      "not available (pip install bokeh to get Dask's dashboard)")

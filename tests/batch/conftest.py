@@ -130,12 +130,15 @@ class DaskProcesses:
         worker.wait(timeout=30)
 
     def stop(self):
-        for process in [*self.workers, self.scheduler]:
+        # Workers hold no state worth a graceful close (their outputs are renamed into place).
+        for process in self.workers:
             if process.poll() is None:
-                process.terminate()
+                process.kill()
+        if self.scheduler.poll() is None:
+            self.scheduler.terminate()
         for process in [*self.workers, self.scheduler]:
             try:
-                process.wait(timeout=20)
+                process.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()

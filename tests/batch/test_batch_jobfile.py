@@ -1,0 +1,101 @@
+"""Bad job files: one line naming the entry, exit 2, nothing scheduled or written."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import batch_job
+import pytest
+from conftest import ROOT
+
+from liedt_addon.batch import runner
+
+
+def _edit(job_dir, old, new):
+    job = job_dir / "job.toml"
+    text = job.read_text()
+    assert old in text
+    job.write_text(text.replace(old, new, 1))
+    return job
+
+
+def _make_mismatched_target(job_dir):
+    verts, faces = batch_job.anny()
+    batch_job.write_obj(job_dir / "t3.obj", verts[3, 0], faces[:-10])  # 10 triangles fewer
+
+
+def _make_other_vertex_count(job_dir):
+    verts, faces = batch_job.anny()
+    batch_job.write_obj(job_dir / "rest.obj", verts[0, 0, :-1], faces[(faces < 1228).all(1)])
+
+
+CASES = {
+    "missing file": (('mesh = "t4.ply"', 'mesh = "t5.ply"'), None,
+                     "target 't4': mesh 't5.ply': no such file"),
+    "unknown object": (('object = "T2"', 'object = "Bob"'), None,
+                       "target 't2': '", "has no object named 'Bob'"),
+    "topology mismatch": (None, _make_mismatched_target,
+                          "target 't3': polygon", "differs from clip 'anim'"),
+    "vertex count": (None, _make_other_vertex_count,
+                     "clip 'files': pose 'p02.obj' has 1229 vertices, rest 'rest.obj' has 1228"),
+    "shape-key filter": (('shape_keys = "p0[5-8]"', 'shape_keys = "smile*"'), None,
+                         "clip 'keys': no shape key of 'Src' matches 'smile*'"),
+    "frames reversed": (("frames = [1, 24]", "frames = [9, 3]"), None,
+                        "clip 'anim': frames end 3 is before start 9"),
+    "duplicate name": (('name = "t2"', 'name = "t1"'), None, "target 't1': the name is used twice"),
+    "unknown key": (('object = "T1"', 'object = "T1"\ncolour = "red"'), None,
+                    "target 't1': unknown key 'colour'"),
+    "bad method": (('[output]', '[output]\nmethod = "magic"'), None,
+                   "[output] method 'magic': use one of lie, sumner, offset"),
+    "naming without target": (('name = "{target}/{clip}.pc2"', 'name = "{clip}.pc2"'), None,
+                              "[output] name '{clip}.pc2' must contain both {clip} and {target}"),
+    "not toml": (('[output]', '[output'), None, "is not valid TOML"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_job_file_gets_one_line_naming_the_entry(case, job_dir, capsys):
+    edit, prepare, *expected = CASES[case]
+    job = job_dir / "job.toml"
+    if edit:
+        _edit(job_dir, *edit)
+    if prepare:
+        prepare(job_dir)
+    before = sorted(p.name for p in job_dir.iterdir())
+    code = runner.main([str(job)])
+    err = capsys.readouterr().err
+    assert code == 2
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    assert lines[0].startswith("liedt batch: ")
+    for part in expected:
+        assert part in lines[0]
+    assert sorted(p.name for p in job_dir.iterdir()) == before  # no output folder, no journal
+
+
+def test_missing_job_file(tmp_path, capsys):
+    assert runner.main([str(tmp_path / "nope.toml")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_without_distributed_exit_2_with_install_line(job_dir):
+    """The project's main environment has bpy but no Dask: one line says how to install it."""
+    python = ROOT / ".venv" / "bin" / "python"
+    probe = subprocess.run([str(python), "-c", "import distributed"], capture_output=True)
+    if probe.returncode == 0:
+        pytest.skip(".venv has distributed installed: nothing to check there")
+    result = subprocess.run([str(python), "-m", "liedt_addon", "batch", str(job_dir / "job.toml")],
+                            cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert lines == [runner.INSTALL_HINT]
+    assert not (Path(job_dir) / "out").exists()
+
+
+def test_cli_dispatches_batch(job_dir):
+    result = subprocess.run([sys.executable, "-m", "liedt_addon", "batch", "--help"], cwd=ROOT,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0
+    assert "--scheduler" in result.stdout and "--retries" in result.stdout
