@@ -112,7 +112,7 @@ def load(path: str) -> Job:
 def parse(data: dict, base: str, path: str = "<job>") -> Job:
     unknown = set(data) - {"clip", "target", "output"}
     if unknown:
-        raise JobFileError(f"job file: unknown section '{sorted(unknown)[0]}' "
+        raise JobFileError(f"job file: unknown section '{min(unknown)}' "
                            "(expected [[clip]], [[target]], [output])")
     clips = _entries(data, "clip", base, _clip)
     targets = _entries(data, "target", base, _target)

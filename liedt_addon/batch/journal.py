@@ -32,7 +32,7 @@ class Journal:
 
     def __enter__(self):
         os.makedirs(self.folder, exist_ok=True)
-        self._lock = open(os.path.join(self.folder, LOCK_NAME), "a")  # noqa: SIM115
+        self._lock = open(os.path.join(self.folder, LOCK_NAME), "a")
         try:
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -41,7 +41,7 @@ class Journal:
             raise JournalBusy(f"another liedt batch is running on '{self.folder}'") from None
         self.records = self._read()
         self._compact()
-        self._file = open(self.path, "a", encoding="utf-8")  # noqa: SIM115
+        self._file = open(self.path, "a", encoding="utf-8")
         return self
 
     def __exit__(self, *exc):

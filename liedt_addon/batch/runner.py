@@ -110,12 +110,12 @@ def run(job, tasks, journal, args) -> int:
     remove_stale_temporaries(folders)
     print(f"liedt batch: {len(tasks)} tasks ({len(job.clips)} clips x {len(job.targets)} "
           f"targets), {skipped} already done, {len(todo)} to run")
-    done, failed, workers_used = [], {}, 0
+    done, failed, workers_used, task_seconds = [], {}, 0, 0.0
     if todo:
-        done, failed, workers_used = _submit(todo, journal, args, started)
+        done, failed, workers_used, task_seconds = _submit(todo, journal, args, started)
     remove_stale_temporaries(folders)
     _summary(len(tasks), done, skipped, failed, time.perf_counter() - started, workers_used,
-             journal.path)
+             task_seconds, journal.path)
     return EXIT_FAILED if failed else EXIT_OK
 
 
@@ -148,6 +148,7 @@ def _submit(todo, journal, args, started):
     try:
         workers = sorted(client.scheduler_info()["workers"])
         placement = {} if args.no_affinity else place(todo, workers)
+        submitted = time.perf_counter()
         by_key, futures = {}, []
         for task in todo:  # target-major: a worker's queue runs one target's clips together
             options = {}
@@ -171,15 +172,17 @@ def _submit(todo, journal, args, started):
                 journal.append({"task": task.id, "status": "failed", "key": task.input_key,
                                 "output": task.output, "error": failed[task.id]})
             future.release()
-            progress.update(len(done), len(failed), time.perf_counter() - started)
+            progress.update(len(done), len(failed), time.perf_counter() - submitted)
         progress.end()
+        task_seconds = time.perf_counter() - submitted
         attempts = {}
         for _, event in client.get_events(EVENT_TOPIC):
             if isinstance(event, dict) and event.get("task") in failed:
                 attempts[event["task"]] = attempts.get(event["task"], 0) + 1
         for task_id, count in attempts.items():
             failed[task_id] += f" ({count} attempts)"
-        return done, failed, len(client.scheduler_info()["workers"]) or len(workers)
+        return (done, failed, len(client.scheduler_info()["workers"]) or len(workers),
+                task_seconds)
     finally:
         client.close()
         if cluster is not None:
@@ -209,12 +212,16 @@ class _Progress:
             print(file=sys.stderr)
 
 
-def _summary(total, done, skipped, failed, wall, n_workers, journal_path):
+def _summary(total, done, skipped, failed, wall, n_workers, task_seconds, journal_path):
     frames = sum(r["frames"] for r in done)
     rate = len(done) / wall * 60 if wall > 0 else 0.0
     print(f"liedt batch: {len(done)} done, {skipped} skipped, {len(failed)} failed of {total} "
           f"tasks in {wall:.1f} s ({rate:.1f} bakes/min, {frames} frames"
           f"{f', {n_workers} workers' if n_workers else ''})")
+    if task_seconds > 0:
+        # Without the start-up (pre-flight, cluster start): what a longer job would sustain.
+        print(f"liedt batch: tasks ran in {task_seconds:.2f} s after {wall - task_seconds:.1f} s "
+              f"of start-up ({len(done) / task_seconds * 60:.1f} bakes/min)")
     for task_id, reason in sorted(failed.items()):
         print(f"  failed {task_id}: {reason}")
     print(f"liedt batch: journal {journal_path}")

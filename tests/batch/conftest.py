@@ -23,9 +23,9 @@ import pytest
 pytest.importorskip("distributed", reason="the batch tool needs Dask distributed "
                     "(pip install -r requirements-batch.txt)")
 
-import batch_job  # noqa: E402
+import batch_job
 
-from liedt_addon import core  # noqa: E402
+from liedt_addon import core
 
 ROOT = Path(__file__).resolve().parents[2]
 N_FRAMES = 24
@@ -71,7 +71,7 @@ def expected():
 def run_batch(job_file, *args, timeout=TIMEOUT):
     return subprocess.run([sys.executable, "-m", "liedt_addon", "batch", str(job_file), *args],
                           cwd=ROOT, env=process_env(), capture_output=True, text=True,
-                          timeout=timeout)
+                          timeout=timeout, check=False)
 
 
 def start_batch(job_file, *args):

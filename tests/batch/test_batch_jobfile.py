@@ -83,11 +83,13 @@ def test_missing_job_file(tmp_path, capsys):
 def test_without_distributed_exit_2_with_install_line(job_dir):
     """The project's main environment has bpy but no Dask: one line says how to install it."""
     python = ROOT / ".venv" / "bin" / "python"
-    probe = subprocess.run([str(python), "-c", "import distributed"], capture_output=True)
+    probe = subprocess.run([str(python), "-c", "import distributed"], capture_output=True,
+                           check=False)
     if probe.returncode == 0:
         pytest.skip(".venv has distributed installed: nothing to check there")
     result = subprocess.run([str(python), "-m", "liedt_addon", "batch", str(job_dir / "job.toml")],
-                            cwd=ROOT, capture_output=True, text=True, timeout=120)
+                            cwd=ROOT, capture_output=True, text=True, timeout=120,
+                            check=False)
     assert result.returncode == 2
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert lines == [runner.INSTALL_HINT]
@@ -96,6 +98,6 @@ def test_without_distributed_exit_2_with_install_line(job_dir):
 
 def test_cli_dispatches_batch(job_dir):
     result = subprocess.run([sys.executable, "-m", "liedt_addon", "batch", "--help"], cwd=ROOT,
-                            capture_output=True, text=True, timeout=120)
+                            capture_output=True, text=True, timeout=120, check=False)
     assert result.returncode == 0
     assert "--scheduler" in result.stdout and "--retries" in result.stdout

@@ -102,7 +102,7 @@ def test_embedded_local_cluster_runs_the_same_job(job_dir, expected):
     result = run_batch(job_dir / "job.toml")  # no --scheduler: LocalCluster sized to the machine
     assert result.returncode == 0, result.stderr
     n_workers = os.cpu_count()
-    assert f"12 done, 0 skipped, 0 failed of 12 tasks" in result.stdout
+    assert "12 done, 0 skipped, 0 failed of 12 tasks" in result.stdout
     assert f"{n_workers} workers" in result.stdout
     assert "dashboard" in result.stdout
     assert_outputs(job_dir / "out", expected)
