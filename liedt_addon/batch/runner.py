@@ -9,6 +9,7 @@ import logging
 import os
 import sys
 import time
+import uuid
 
 from . import jobfile, scene_io, worker_setup
 from .journal import Journal, JournalBusy, remove_stale_temporaries
@@ -22,6 +23,10 @@ INSTALL_HINT = (f"liedt batch needs Dask distributed, which is not installed: "
 
 class UsageError(Exception):
     pass
+
+
+class SchedulerUnreachable(Exception):
+    """--scheduler cannot be reached, or no worker joined it in time."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -50,7 +55,8 @@ def build_parser():
                         help="let the scheduler place tasks freely (each worker then factorises "
                         "whatever targets it meets; for comparison)")
     parser.add_argument("--wait-workers", type=float, default=60.0, metavar="SECONDS",
-                        help="with --scheduler: how long to wait for a first worker (default 60)")
+                        help="with --scheduler: how long to wait for the scheduler and for a first "
+                        "worker (default 60)")
     return parser
 
 
@@ -78,6 +84,10 @@ def main(argv) -> int:
             return run(job, tasks, journal, args)
     except JournalBusy as err:
         return _usage(str(err))
+    except SchedulerUnreachable as err:
+        return _usage(f"cannot reach the scheduler {args.scheduler}: {err}")
+    except OSError as err:  # the output folder cannot be created or written
+        return _usage(f"[output] folder '{job.output.folder}': {err.strerror or err}")
 
 
 def _usage(message, prefix=True):
@@ -126,8 +136,15 @@ def _submit(todo, journal, args, started):
 
     cluster = None
     if args.scheduler:
-        client = Client(args.scheduler, timeout="30s")
-        client.wait_for_workers(1, timeout=args.wait_workers)
+        try:
+            client = Client(args.scheduler, timeout=f"{args.wait_workers}s")
+        except (OSError, TimeoutError, ValueError) as err:
+            raise SchedulerUnreachable(" ".join(str(err).split()[:20])) from None
+        try:
+            client.wait_for_workers(1, timeout=args.wait_workers)
+        except TimeoutError:
+            client.close()
+            raise SchedulerUnreachable(f"no worker joined within {args.wait_workers:g} s") from None
         services = client.scheduler_info().get("services", {})
         dashboard = (client.dashboard_link if "dashboard" in services else
                      "not served by this scheduler (it needs bokeh installed where it runs)")
@@ -149,12 +166,14 @@ def _submit(todo, journal, args, started):
         workers = sorted(client.scheduler_info()["workers"])
         placement = {} if args.no_affinity else place(todo, workers)
         submitted = time.perf_counter()
+        run_id = uuid.uuid4().hex[:8]
         by_key, futures = {}, []
         for task in todo:  # target-major: a worker's queue runs one target's clips together
             options = {}
             if task.id in placement:
                 options = {"workers": [placement[task.id]], "allow_other_workers": True}
-            future = client.submit(run_task, task, key=f"liedt-{task.id}-{task.input_key[:12]}",
+            future = client.submit(run_task, task, run_id,
+                                   key=f"liedt-{task.id}-{task.input_key[:12]}-{run_id}",
                                    retries=args.retries, pure=False, **options)
             by_key[future.key] = task
             futures.append(future)
@@ -177,10 +196,11 @@ def _submit(todo, journal, args, started):
         task_seconds = time.perf_counter() - submitted
         attempts = {}
         for _, event in client.get_events(EVENT_TOPIC):
-            if isinstance(event, dict) and event.get("task") in failed:
+            if (isinstance(event, dict) and event.get("run") == run_id
+                    and event.get("task") in failed):
                 attempts[event["task"]] = attempts.get(event["task"], 0) + 1
         for task_id, count in attempts.items():
-            failed[task_id] += f" ({count} attempts)"
+            failed[task_id] += f" ({count} attempt{'s' if count != 1 else ''})"
         return (done, failed, len(client.scheduler_info()["workers"]) or len(workers),
                 task_seconds)
     finally:

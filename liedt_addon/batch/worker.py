@@ -62,12 +62,13 @@ def _clip_data(task: Task):
     return data, True
 
 
-def run_task(task: Task) -> dict:
-    """Bake one clip onto one target and write its output; return what the journal records."""
+def run_task(task: Task, run_id: str = "") -> dict:
+    """Bake one clip onto one target and write its output; return what the journal records.
+    ``run_id`` tags the failed-attempt events of this run (a cluster outlives runs)."""
     try:
         return _run(task)
     except Exception as err:
-        _log_attempt(task, err)
+        _log_attempt(task, err, run_id)
         raise
 
 
@@ -104,12 +105,12 @@ def _worker_address():
         return ""
 
 
-def _log_attempt(task, err):
+def _log_attempt(task, err, run_id):
     try:
         from distributed import get_worker
 
-        get_worker().log_event(EVENT_TOPIC, {"task": task.id, "error": error_line(err),
-                                             "pid": os.getpid()})
+        get_worker().log_event(EVENT_TOPIC, {"task": task.id, "run": run_id,
+                                             "error": error_line(err), "pid": os.getpid()})
     except (ImportError, ValueError):  # not on a Dask worker (direct call)
         pass
 

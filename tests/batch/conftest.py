@@ -146,7 +146,16 @@ class DaskProcesses:
 
 @pytest.fixture
 def dask_cluster(tmp_path):
+    """A scheduler and two workers of one's own (for a test that kills a worker)."""
     cluster = DaskProcesses(tmp_path, n_workers=2)
+    yield cluster
+    cluster.stop()
+
+
+@pytest.fixture(scope="module")
+def shared_cluster(tmp_path_factory):
+    """A scheduler and two workers shared by the tests that leave them alive."""
+    cluster = DaskProcesses(tmp_path_factory.mktemp("dask"), n_workers=2)
     yield cluster
     cluster.stop()
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -101,3 +102,15 @@ def test_cli_dispatches_batch(job_dir):
                             capture_output=True, text=True, timeout=120, check=False)
     assert result.returncode == 0
     assert "--scheduler" in result.stdout and "--retries" in result.stdout
+
+
+def test_unreachable_scheduler_is_one_line(job_dir, capsys):
+    with socket.socket() as probe:  # a free port on 127.0.0.1 that nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    code = runner.main([str(job_dir / "job.toml"), "--scheduler", f"tcp://127.0.0.1:{port}",
+                        "--wait-workers", "2"])
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert code == 2
+    assert len(lines) == 1
+    assert lines[0].startswith(f"liedt batch: cannot reach the scheduler tcp://127.0.0.1:{port}")

@@ -31,22 +31,27 @@ def _leftover_temporaries(out_dir):
     return [p for p in Path(out_dir).rglob(".liedt_*") if ".tmp" in p.name]
 
 
-def test_cluster_outputs_rerun_and_changed_input(job_dir, expected, dask_cluster):
+def test_cluster_outputs_rerun_and_changed_input(job_dir, expected, shared_cluster):
     job, out = job_dir / "job.toml", job_dir / "out"
-    first = run_batch(job, "--scheduler", dask_cluster.address)
+    first = run_batch(job, "--scheduler", shared_cluster.address)
     assert first.returncode == 0, first.stderr
     assert "12 done, 0 skipped, 0 failed of 12 tasks" in first.stdout
     assert_outputs(out, expected)
     records = journal_records(out)
     assert sorted(r["task"] for r in records) == sorted(f"{c}@{t}" for c, t in ALL_TASKS)
     assert len({r["pid"] for r in records}) == 2  # both workers took part
-    # Grouped by target: each target factorised once (on the worker its tasks were placed on).
-    factorised = collections.Counter(r["task"].split("@")[1] for r in records if r["factorised"])
-    assert factorised == {"t1": 1, "t2": 1, "t3": 1, "t4": 1}
+    # Each worker factorises a target at most once (its first task of that target) and reuses it
+    # for the target's other clips; placement sends a target's tasks to one worker, so only work
+    # stealing (an idle worker taking queued tasks) adds factorisations beyond the 4 targets.
+    per_worker = collections.defaultdict(list)
+    for r in records:
+        per_worker[r["pid"], r["task"].split("@")[1]].append(r["factorised"])
+    assert all(flags.count(True) == 1 for flags in per_worker.values())
+    assert sum(r["factorised"] for r in records) <= 6  # of 12 bakes
 
     # A re-run skips every task and touches no output.
     stamps = _stamps(out)
-    again = run_batch(job, "--scheduler", dask_cluster.address)
+    again = run_batch(job, "--scheduler", shared_cluster.address)
     assert again.returncode == 0, again.stderr
     assert "0 done, 12 skipped, 0 failed" in again.stdout
     assert _stamps(out) == stamps
@@ -55,7 +60,7 @@ def test_cluster_outputs_rerun_and_changed_input(job_dir, expected, dask_cluster
     verts, faces = batch_job.anny()
     new_rest = verts[4, 0] * 1.05
     batch_job.write_ply(job_dir / "t4.ply", new_rest, faces)
-    changed = run_batch(job, "--scheduler", dask_cluster.address)
+    changed = run_batch(job, "--scheduler", shared_cluster.address)
     assert changed.returncode == 0, changed.stderr
     assert "3 done, 9 skipped, 0 failed" in changed.stdout
     after = _stamps(out)
@@ -108,14 +113,15 @@ def test_embedded_local_cluster_runs_the_same_job(job_dir, expected):
     assert_outputs(job_dir / "out", expected)
 
 
-def test_failing_task_is_retried_then_reported_while_the_rest_finish(job_dir, expected):
+def test_failing_task_is_retried_then_reported_while_the_rest_finish(job_dir, expected,
+                                                                    shared_cluster):
     """A clip whose modifier changes the topology from frame 3 on passes the pre-flight (which
     evaluates its first frame) and fails on the workers: retried, then reported."""
     batch_job.add_topology_changing_clip(job_dir / "bad.blend", n_frames=4)
     job = job_dir / "job.toml"
     job.write_text(job.read_text() + '\n[[clip]]\nname = "bad"\nblend = "bad.blend"\n'
                    'object = "Src"\nframes = [1, 4]\n')
-    result = run_batch(job, "--workers", "2", "--retries", "2")
+    result = run_batch(job, "--scheduler", shared_cluster.address, "--retries", "2")
     assert result.returncode == 1, result.stderr
     assert "12 done, 0 skipped, 4 failed of 16 tasks" in result.stdout
     failed = [line for line in result.stdout.splitlines() if line.startswith("  failed ")]
@@ -128,18 +134,19 @@ def test_failing_task_is_retried_then_reported_while_the_rest_finish(job_dir, ex
     records = {r["task"]: r for r in journal_records(job_dir / "out")}
     assert all(records[f"bad@t{i}"]["status"] == "failed" for i in range(1, 5))
     # The next run retries only the failed tasks.
-    again = run_batch(job, "--workers", "2", "--retries", "0")
+    again = run_batch(job, "--scheduler", shared_cluster.address, "--retries", "0")
     assert again.returncode == 1
     assert "0 done, 12 skipped, 4 failed of 16 tasks" in again.stdout
+    assert again.stdout.count("(1 attempt)") == 4  # counted per run, on a long-lived cluster
 
 
-def test_blend_output_holds_one_shape_key_per_frame(job_dir, expected):
+def test_blend_output_holds_one_shape_key_per_frame(job_dir, expected, shared_cluster):
     import bpy
 
     job = job_dir / "job.toml"
     job.write_text(job.read_text().replace('name = "{target}/{clip}.pc2"',
                                            'name = "{target}_{clip}.blend"\nkey_prefix = "k_"'))
-    result = run_batch(job, "--workers", "2")
+    result = run_batch(job, "--scheduler", shared_cluster.address)
     assert result.returncode == 0, result.stderr
     bpy.ops.wm.open_mainfile(filepath=str(job_dir / "out" / "t3_keys.blend"))
     obj = bpy.data.objects["t3"]
