@@ -10,7 +10,8 @@ bpy start-up, pre-flight and cluster start included):
   batch 2 workers `... --workers 2 --force` (tasks of a target placed on one worker)
   no affinity     `... --workers 2 --force --no-affinity` (the scheduler places tasks freely)
 
-Run with the batch environment:  .venv-batch/bin/python bench/bench_batch.py [--rounds 3]
+Run with the batch environment:
+    .venv-batch/bin/python bench/bench_batch.py [--rounds 3] [--bodies low|full]
 """
 
 from __future__ import annotations
@@ -36,8 +37,11 @@ CLIPS = {"c1": (1, 24), "c2": (25, 48), "c3": (49, 72)}
 TARGETS = {"t1": "T1", "t2": "T2", "t3": "T3", "t4": "T4"}
 
 
-def build(folder):
-    verts, faces = batch_job.anny()
+BODIES = {"low": "anny_lowres_1229v.npz", "full": "anny_full_13718v.npz"}
+
+
+def build(folder, bodies):
+    verts, faces = batch_job.anny(batch_job.DATA.parent / BODIES[bodies])
     batch_job.new_scene(72)
     batch_job._animated_source(verts, faces, 72)
     for i, name in enumerate(TARGETS.values(), 1):
@@ -92,13 +96,15 @@ VARIANTS = {
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--bodies", choices=sorted(BODIES), default="low",
+                        help="low: the 1229-vertex bodies (default); full: 13718 vertices")
     args = parser.parse_args()
     n_bakes = len(CLIPS) * len(TARGETS)
     times, factorised = collections.defaultdict(list), collections.defaultdict(list)
     task_times = collections.defaultdict(list)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        build(folder)
+        build(folder, args.bodies)
         load_before = os.getloadavg()
         for _ in range(args.rounds):
             for name, run in VARIANTS.items():
@@ -111,7 +117,7 @@ def main():
         load_after = os.getloadavg()
     loop = statistics.median(times["shell loop (1 process per bake)"])
     print(f"liedt batch throughput: {len(CLIPS)} clips x {len(TARGETS)} targets = {n_bakes} bakes "
-          f"of 24 frames, 1229-vertex bodies; median of {args.rounds} interleaved rounds, "
+          f"of 24 frames, {BODIES[args.bodies]} bodies; median of {args.rounds} interleaved rounds, "
           "end to end")
     print(f"{'variant':32} {'wall s':>7} {'bakes/min':>10} {'vs loop':>8} {'factorised':>11} "
           f"{'tasks s':>8} {'bakes/min':>10}")

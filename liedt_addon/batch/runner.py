@@ -122,14 +122,14 @@ def run(job, tasks, journal, args) -> int:
           f"targets), {skipped} already done, {len(todo)} to run")
     done, failed, workers_used, task_seconds = [], {}, 0, 0.0
     if todo:
-        done, failed, workers_used, task_seconds = _submit(todo, journal, args, started)
+        done, failed, workers_used, task_seconds = _submit(todo, journal, args)
     remove_stale_temporaries(folders)
     _summary(len(tasks), done, skipped, failed, time.perf_counter() - started, workers_used,
              task_seconds, journal.path)
     return EXIT_FAILED if failed else EXIT_OK
 
 
-def _submit(todo, journal, args, started):
+def _submit(todo, journal, args):
     from distributed import Client, LocalCluster, as_completed
 
     from .worker import EVENT_TOPIC, error_line, run_task

@@ -18,8 +18,8 @@ import numpy as np
 DATA = Path(__file__).resolve().parents[1] / "data" / "anny_lowres_1229v.npz"
 
 
-def anny():
-    data = np.load(DATA)
+def anny(path=DATA):
+    data = np.load(path)
     return data["verts"].astype(np.float64), data["faces"].astype(np.int64)
 
 
