@@ -2,8 +2,8 @@
 127.0.0.1 (a scheduler and worker processes started and stopped here), and the expected outputs
 computed by direct core transfers.
 
-These tests need Dask distributed (requirements-batch.txt): in an environment without it they are
-skipped with that reason (the batch tool is optional; `make test-batch` runs them).
+These tests need Dask distributed (requirements-batch.txt): in an environment without it each test
+module is skipped with that reason (the batch tool is optional; `make test-batch` runs them).
 """
 
 from __future__ import annotations
@@ -17,15 +17,14 @@ import sys
 import time
 from pathlib import Path
 
+import batch_job
 import numpy as np
 import pytest
 
-pytest.importorskip("distributed", reason="the batch tool needs Dask distributed "
-                    "(pip install -r requirements-batch.txt)")
-
-import batch_job
-
 from liedt_addon import core
+
+NEEDS_DISTRIBUTED = ("the batch tool needs Dask distributed "
+                     "(pip install -r requirements-batch.txt; make test-batch)")
 
 ROOT = Path(__file__).resolve().parents[2]
 N_FRAMES = 24

@@ -9,9 +9,11 @@ from pathlib import Path
 
 import batch_job
 import pytest
-from conftest import ROOT
+from conftest import NEEDS_DISTRIBUTED, ROOT
 
 from liedt_addon.batch import runner
+
+pytest.importorskip("distributed", reason=NEEDS_DISTRIBUTED)
 
 
 def _edit(job_dir, old, new):

@@ -9,8 +9,10 @@ from pathlib import Path
 
 import batch_job
 import numpy as np
+import pytest
 from conftest import (
     N_FRAMES,
+    NEEDS_DISTRIBUTED,
     TIMEOUT,
     assert_outputs,
     journal_records,
@@ -19,6 +21,8 @@ from conftest import (
 )
 
 from liedt_addon import core
+
+pytest.importorskip("distributed", reason=NEEDS_DISTRIBUTED)
 
 ALL_TASKS = {(c, t) for c in ("anim", "keys", "files") for t in ("t1", "t2", "t3", "t4")}
 
