@@ -4,10 +4,10 @@
 # Test matrix = the Blender releases users run today, one venv per bpy module, each bpy installed once:
 #   .venv-bpy42  bpy 4.2.23 (oldest supported 4.2 LTS), Python 3.11, numpy 1.26  all but the core
 #   .venv-bpy45  bpy 4.5.17 (newest 4.5 LTS),          Python 3.11, numpy 1.26  everything; dev venv
-#   .venv-bpy53  bpy 5.3.1  (newest 5.x),              Python 3.13, numpy 2.5   everything
+#   .venv-bpy53  bpy 5.3.1  (newest 5.x),              Python 3.13, numpy 2.5   all but tests/batch
 # The development venv (ruff, benches, demo, evaluation, extension build) is .venv-bpy45.
 
-.PHONY: test test-bpy42 test-bpy45 test-bpy53 pythons demo evaluate lint bench extension clean
+.PHONY: test test-bpy42 test-bpy45 test-bpy53 pythons demo evaluate lint bench bench-batch extension clean
 
 # --- prerequisites: Python 3.11 and 3.13, found, never assumed -------------------------------------
 # On PATH as python3.11 / python3.13, else through pyenv, else given: make PYTHON313=/path/to/python3.13
@@ -58,6 +58,8 @@ endef
 $(eval $(call venv,$(VENV42),requirements-bpy42.txt,$(PYTHON311),3.11))
 $(eval $(call venv,$(VENV45),requirements-bpy45.txt,$(PYTHON311),3.11))
 $(eval $(call venv,$(VENV53),requirements-bpy53.txt,$(PYTHON313),3.13))
+# The development venv also carries the batch runner's Dask (requirements-bpy45.txt includes it).
+$(VENV45)/.installed: requirements-batch.txt
 
 # --- tests -----------------------------------------------------------------------------------------
 # Each suite prints its wall time and ends with pytest's own status (tests/conftest.py explains the
@@ -72,7 +74,7 @@ test-bpy45: $(VENV45)/.installed
 	@$(call timed,bpy 4.5.17 / Python 3.11 / numpy 1.26 (all tests),$(PY45) -m pytest -q -p no:cacheprovider)
 
 test-bpy53: $(VENV53)/.installed
-	@$(call timed,bpy 5.3.1 / Python 3.13 / numpy 2.5 (all tests),$(PY53) -m pytest -q -p no:cacheprovider)
+	@$(call timed,bpy 5.3.1 / Python 3.13 / numpy 2.5 (all but the batch runner),$(PY53) -m pytest -q -p no:cacheprovider --ignore=tests/batch)
 
 # The core is the same code on the same Python 3.11 and numpy 1.26 as in the 4.5 run.
 test-bpy42: $(VENV42)/.installed
@@ -92,6 +94,10 @@ lint: $(VENV45)/.installed
 
 bench: $(VENV45)/.installed
 	$(DEV_PY) bench/bench_core.py
+
+# Throughput of `liedt batch` (Dask) against one `liedt bake` process per job.
+bench-batch: $(VENV45)/.installed
+	$(DEV_PY) bench/bench_batch.py
 
 # Extension zips for every platform: dist/liedt-<version>-<platform>.zip (SciPy wheels cached in
 # wheels_cache/).

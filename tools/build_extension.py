@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Build the Liedt Blender extension: one zip per platform, each bundling SciPy wheels.
+"""Build the Liedt Blender extension: one zip per platform, each bundling SciPy and threadpoolctl.
 
     python tools/build_extension.py                      # every platform in the manifest
     python tools/build_extension.py --platform linux-x64 # just one (the install test does this)
@@ -119,6 +119,10 @@ def parse_wheel_filename(filename: str) -> dict:
     }
 
 
+def is_pure_python(info: dict) -> bool:
+    return info["python_tag"] == "py3" and info["abi_tag"] == "none" and info["platform_field"] == "any"
+
+
 def read_manifest(path: Path) -> dict:
     with path.open("rb") as fh:
         manifest = tomllib.load(fh)
@@ -141,6 +145,11 @@ def wheels_by_platform(manifest: dict, blender_ext_module) -> dict[str, list[dic
         info = parse_wheel_filename(entry.rsplit("/", 1)[1])
         if info["name"] in NEVER_BUNDLE:
             raise BuildError(f"{info['filename']}: Blender ships {info['name']}; do not bundle it")
+        if is_pure_python(info):
+            # One pure-Python wheel (py3-none-any) serves every platform and Python.
+            info["blender_platforms"] = list(manifest["platforms"])
+            wheels.append(info)
+            continue
         if info["python_tag"] not in PYTHON_TAGS:
             raise BuildError(f"{info['filename']}: Python tag must be one of {PYTHON_TAGS}")
         info["blender_platforms"] = blender_ext_module.blender_platforms_from_wheel_platform(
@@ -151,10 +160,18 @@ def wheels_by_platform(manifest: dict, blender_ext_module) -> dict[str, list[dic
     result = {}
     for platform in manifest["platforms"]:
         selected = [w for w in wheels if platform in w["blender_platforms"]]
-        for python_tag in PYTHON_TAGS:
-            count = sum(w["python_tag"] == python_tag for w in selected)
-            if count != 1:
-                raise BuildError(f"{platform}: expected 1 {python_tag} wheel in the manifest, found {count}")
+        for name in sorted({w["name"] for w in wheels}):
+            mine = [w for w in selected if w["name"] == name]
+            if any(is_pure_python(w) for w in wheels if w["name"] == name):
+                if len(mine) != 1:
+                    raise BuildError(f"{platform}: expected 1 {name} wheel in the manifest, "
+                                     f"found {len(mine)}")
+                continue
+            for python_tag in PYTHON_TAGS:
+                count = sum(w["python_tag"] == python_tag for w in mine)
+                if count != 1:
+                    raise BuildError(f"{platform}: expected 1 {python_tag} {name} wheel in the "
+                                     f"manifest, found {count}")
         result[platform] = selected
     orphans = [w["filename"] for w in wheels if not set(w["blender_platforms"]) & set(result)]
     if orphans:
@@ -189,9 +206,10 @@ def ensure_wheel(info: dict, cache_dir: Path, offline: bool) -> Path:
         command = [
             sys.executable, "-m", "pip", "download", "--quiet", "--disable-pip-version-check",
             "--only-binary=:all:", "--no-deps",
-            "--python-version", info["python_tag"][2:],
-            "--implementation", "cp", "--abi", info["abi_tag"],
-            *[arg for tag in info["platform_tags"] for arg in ("--platform", tag)],
+            *([] if is_pure_python(info) else [
+                "--python-version", info["python_tag"][2:],
+                "--implementation", "cp", "--abi", info["abi_tag"],
+                *[arg for tag in info["platform_tags"] for arg in ("--platform", tag)]]),
             "--dest", tmp,
             f"{info['name']}=={info['version']}",
         ]

@@ -13,11 +13,17 @@ BLAS threads are left alone: ``CONTROLLED`` says which.
 from __future__ import annotations
 
 import contextlib
+import sys
 
+# threadpoolctl is a single top-level module: its bytecode would land in the site-packages folder
+# that Blender shares between extensions, where uninstalling the extension does not remove it.
+_write_bytecode, sys.dont_write_bytecode = sys.dont_write_bytecode, True
 try:
     from threadpoolctl import ThreadpoolController
 except ImportError:  # the core still works; threads are then the caller's business
     ThreadpoolController = None
+finally:
+    sys.dont_write_bytecode = _write_bytecode
 
 BLAS_THREADS: int | None = 1
 CONTROLLED = ThreadpoolController is not None

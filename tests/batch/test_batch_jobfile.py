@@ -84,15 +84,13 @@ def test_missing_job_file(tmp_path, capsys):
 
 
 def test_without_distributed_exit_2_with_install_line(job_dir):
-    """The project's main environment has bpy but no Dask: one line says how to install it."""
-    python = ROOT / ".venv" / "bin" / "python"
-    probe = subprocess.run([str(python), "-c", "import distributed"], capture_output=True,
-                           check=False)
-    if probe.returncode == 0:
-        pytest.skip(".venv has distributed installed: nothing to check there")
-    result = subprocess.run([str(python), "-m", "liedt_addon", "batch", str(job_dir / "job.toml")],
-                            cwd=ROOT, capture_output=True, text=True, timeout=120,
-                            check=False)
+    """Where Dask is not installed (Blender's own Python), one line says how to install it: the
+    real command in a subprocess whose import of distributed is blocked."""
+    blocked = ("import runpy, sys; sys.modules['distributed'] = None; "
+               f"sys.argv = ['liedt_addon', 'batch', {str(job_dir / 'job.toml')!r}]; "
+               "runpy.run_module('liedt_addon', run_name='__main__', alter_sys=True)")
+    result = subprocess.run([sys.executable, "-c", blocked], cwd=ROOT, capture_output=True,
+                            text=True, timeout=120, check=False)
     assert result.returncode == 2
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert lines == [runner.INSTALL_HINT]

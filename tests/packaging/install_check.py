@@ -31,6 +31,8 @@ def files_under(root):
 
 def main(zip_path, data_path):
     check(importlib.util.find_spec("scipy") is None, "the test venv must not have SciPy")
+    check(importlib.util.find_spec("threadpoolctl") is None,
+          "the test venv must not have threadpoolctl")
     check(importlib.util.find_spec("liedt_addon") is None,
           "liedt_addon is importable from the checkout: the test would not use the installed zip")
     user_resources = os.environ["BLENDER_USER_RESOURCES"]
@@ -62,6 +64,11 @@ def main(zip_path, data_path):
     scipy_file = Path(scipy.__file__).resolve()
     check(scipy_file.is_relative_to(site_packages.resolve()),
           f"scipy was imported from {scipy_file}, not the bundled wheel in {site_packages}")
+    import threadpoolctl
+
+    threadpoolctl_file = Path(threadpoolctl.__file__).resolve()
+    check(threadpoolctl_file.is_relative_to(site_packages.resolve()),
+          f"threadpoolctl was imported from {threadpoolctl_file}, not the bundled wheel")
     core = sys.modules.get(f"{ADDON_MODULE}.core")
     check(core is not None and Path(core.__file__).resolve().is_relative_to(repo_dir.resolve()),
           "the add-on's core was not loaded from the installed extension")

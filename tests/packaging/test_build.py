@@ -52,7 +52,7 @@ def test_repository_manifest():
     assert not any("numpy" in w for w in manifest["wheels"])
 
 
-def test_one_zip_per_platform_with_its_two_scipy_wheels(all_zips):
+def test_one_zip_per_platform_with_its_scipy_and_threadpoolctl_wheels(all_zips):
     assert sorted(all_zips) == sorted(PLATFORM_WHEEL_SUFFIX)
     version = tomllib.loads((REPO_ROOT / "blender_manifest.toml").read_text())["version"]
     for platform, zip_path in all_zips.items():
@@ -63,7 +63,8 @@ def test_one_zip_per_platform_with_its_two_scipy_wheels(all_zips):
         wheels = sorted(n for n in names if n.endswith(".whl"))
         suffix = PLATFORM_WHEEL_SUFFIX[platform]
         assert wheels == [f"wheels/scipy-1.17.1-cp311-cp311-{suffix}",
-                          f"wheels/scipy-1.17.1-cp313-cp313-{suffix}"], platform
+                          f"wheels/scipy-1.17.1-cp313-cp313-{suffix}",
+                          "wheels/threadpoolctl-3.8.0-py3-none-any.whl"], platform
         assert manifest["platforms"] == [platform]
         assert manifest["wheels"] == [f"./{w}" for w in wheels]
         assert "__init__.py" in names and "core/transfer.py" in names and "cli.py" in names
@@ -97,6 +98,9 @@ def manifest_variant(tmp_path, old, new):
      "./wheels/numpy-1.26.4-cp313-cp313-win_amd64.whl", "Blender ships numpy"),
     ("./wheels/scipy-1.17.1-cp313-cp313-win_arm64.whl",
      "./wheels/scipy-1.17.1-cp312-cp312-win_arm64.whl", "Python tag must be one of"),
+    ('"./wheels/threadpoolctl-3.8.0-py3-none-any.whl",',
+     '"./wheels/threadpoolctl-3.8.0-py3-none-any.whl", '
+     '"./wheels/threadpoolctl-3.7.0-py3-none-any.whl",', "expected 1 threadpoolctl wheel"),
     ('files = "Export point caches (PC2) and import meshes"',
      'files = "Export point caches (PC2) and import meshes."', "permissions"),
 ])
