@@ -1,0 +1,410 @@
+"""What artists see, measured: creases (locally inverted triangles), normals, drift by body region and
+by Laplacian band, for every method and the study variants of issue 13; writes docs/quality.md.
+
+Anny protocol (tests/data/README.md): for every ordered pair of distinct subjects (A, B) and every
+pose q other than p00_rest, transfer (A_rest -> A_q) onto B_rest; the exact answer is B_q
+(5 subjects x 4 ordered partners x 8 poses = 160 transfers). Held-out protocol:
+- tuning split: ordered pairs within subjects {s0, s1, s2} x poses {p01, p03, p05, p07} (24);
+- held-out split: ordered pairs involving s3 or s4 x poses {p02, p04, p06, p08} (56): no subject
+  pair and no pose in common with the tuning split.
+Every free parameter (the adaptive weighting grid) is chosen on the tuning split by the rule printed
+in the report; results are reported on the held-out split and on all 160 transfers.
+
+    .venv/bin/python bench/quality.py                    # -> docs/quality.md
+    .venv/bin/python bench/quality.py --faust DIR        # also DIR/tr_reg_000.ply ... tr_reg_099.ply
+    .venv/bin/python bench/quality.py --quick            # tuning split only, to stdout
+
+FAUST registrations are research-only: the script reads the user's own copy; never commit it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import quality_variants as qv
+from machine import describe
+
+from liedt_addon.core import Transfer, metrics
+
+TUNE_SUBJECTS = (0, 1, 2)
+TUNE_POSES = (1, 3, 5, 7)
+HELD_POSES = (2, 4, 6, 8)
+LOW_MODES = 10
+
+
+# -- Methods: each builds a callable posed (K, V, 3) -> (K, V, 3) for one (source, target) pair -------
+
+def core(method, weighting="area"):
+    def build(src, tgt, faces):
+        return Transfer(src, tgt, faces, method=method, weighting=weighting)
+    return build
+
+
+def wrapped(method, kernel=None, iterations=0, lam=1.0, alpha=None):
+    def build(src, tgt, faces):
+        tr = Transfer(src, tgt, faces, method=method)
+        if alpha is not None:
+            tr._solver = qv.mixed_solver(tr, alpha)
+        k = None if kernel is None else kernel(src, tgt, faces)
+        return lambda posed: qv.run(tr, posed, k, iterations, lam)
+    return build
+
+
+def adaptive(method, delta0, alpha, smooth, kernel=None):
+    def build(src, tgt, faces):
+        tr = Transfer(src, tgt, faces, method=method)
+        k = None if kernel is None else kernel(src, tgt, faces)
+        return lambda posed: qv.run_adaptive(tr, posed, delta0, alpha, k, smooth)
+    return build
+
+
+BEFORE = {
+    "lie": ("liedt Lie, paper eq. 9 (today's default)", core("lie")),
+    "sumner": ("liedt Sumner & Popovic", core("sumner")),
+    "offset": ("liedt Offset", core("offset")),
+    "lie/gradient": ("Lie, gradient (cotangent) weighting", core("lie", "gradient")),
+    "sumner/gradient": ("Sumner, gradient (cotangent) weighting", core("sumner", "gradient")),
+}
+STUDY = {
+    "lie/polar-frame": ("Lie, frame carried by the polar rotation of each rest-to-rest triangle map",
+                        wrapped("lie", qv.Polar3FrameLie)),
+    "lie/patch-frame-3": ("Lie, frame carried by the Kabsch rotation of each triangle's 3-ring",
+                          wrapped("lie", qv.patch_frame(3))),
+    "lie/normal-transport": ("Lie, source frame turned onto the target plane (minimal rotation)",
+                             wrapped("lie", qv.WorldFrameLie)),
+    "lie/global-frame": ("Lie, source frame carried by the one best rest-to-rest rotation",
+                         wrapped("lie", qv.GlobalFrameLie)),
+    "sumner/arap-3-l1": ("Sumner + 3 ARAP local/global steps toward transferred rotations (lam 1)",
+                         wrapped("sumner", iterations=3, lam=1.0)),
+    "sumner/arap-3-l0.1": ("Sumner + 3 ARAP steps (lam 0.1)", wrapped("sumner", iterations=3, lam=0.1)),
+    "sumner/mixed-0.5": ("Sumner, weights half area, half gradient", wrapped("sumner", alpha=0.5)),
+}
+GRID = [(d0, a, s) for d0 in (0.05, 0.1, 0.2) for a in (0.0, 0.5, 1.0) for s in (0, 3)]
+
+
+def grid_name(d0, a, s):
+    return f"sumner/adaptive d0={d0} a={a} smooth={s}"
+
+
+# -- Data --------------------------------------------------------------------------------------------
+
+def load_anny():
+    d = np.load(ROOT / "tests" / "data" / "anny_full_13718v.npz")
+    return d["verts"].astype(np.float64), d["faces"].astype(np.int64)
+
+
+def read_ply(path):
+    """Vertices (V, 3) and triangles (N, 3) of a PLY file (ascii or binary little/big endian)."""
+    with open(path, "rb") as fh:
+        if fh.readline().strip() != b"ply":
+            raise ValueError(f"{path}: not a PLY file")
+        fmt, elements = None, []
+        while True:
+            line = fh.readline()
+            if not line:
+                raise ValueError(f"{path}: header without end_header")
+            words = line.decode("ascii").split()
+            if not words or words[0] == "comment":
+                continue
+            if words[0] == "format":
+                fmt = words[1]
+            elif words[0] == "element":
+                elements.append([words[1], int(words[2]), []])
+            elif words[0] == "property":
+                elements[-1][2].append(words[1:])
+            elif words[0] == "end_header":
+                break
+        types = {"char": "i1", "uchar": "u1", "short": "i2", "ushort": "u2", "int": "i4",
+                 "uint": "u4", "float": "f4", "double": "f8", "int8": "i1", "uint8": "u1",
+                 "int16": "i2", "uint16": "u2", "int32": "i4", "uint32": "u4", "float32": "f4",
+                 "float64": "f8"}
+        verts = faces = None
+        if fmt == "ascii":
+            rest = fh.read().decode("ascii").split("\n")
+            pos = 0
+            for name, count, props in elements:
+                rows = [r.split() for r in rest[pos:pos + count]]
+                pos += count
+                if name == "vertex":
+                    names = [p[-1] for p in props]
+                    arr = np.array(rows, dtype=np.float64)
+                    verts = arr[:, [names.index("x"), names.index("y"), names.index("z")]]
+                elif name == "face":
+                    faces = np.array([r[1:4] for r in rows], dtype=np.int64)
+        else:
+            end = "<" if fmt == "binary_little_endian" else ">"
+            for name, count, props in elements:
+                if props and props[0][0] == "list":
+                    ct, it = end + types[props[0][1]], end + types[props[0][2]]
+                    out = []
+                    for _ in range(count):
+                        n = int(np.frombuffer(fh.read(np.dtype(ct).itemsize), ct)[0])
+                        out.append(np.frombuffer(fh.read(n * np.dtype(it).itemsize), it))
+                    if name == "face":
+                        faces = np.array([o[:3] for o in out], dtype=np.int64)
+                else:
+                    dt = np.dtype([(p[1], end + types[p[0]]) for p in props])
+                    arr = np.frombuffer(fh.read(count * dt.itemsize), dt)
+                    if name == "vertex":
+                        verts = np.stack([arr["x"], arr["y"], arr["z"]], -1).astype(np.float64)
+    if verts is None or faces is None:
+        raise ValueError(f"{path}: no vertex or face element")
+    return verts, faces
+
+
+def load_faust(folder):
+    """FAUST training registrations tr_reg_000 ... tr_reg_099 (subject = i // 10, pose = i % 10)
+    as (10, 10, 6890, 3) and the shared faces."""
+    folder = Path(folder)
+    cands = [folder, folder / "training" / "registrations", folder / "registrations"]
+    base = next((c for c in cands if (c / "tr_reg_000.ply").exists()), None)
+    if base is None:
+        raise SystemExit(f"--faust: no tr_reg_000.ply under {folder} (or its training/registrations)")
+    meshes = [read_ply(base / f"tr_reg_{i:03d}.ply") for i in range(100)]
+    faces = meshes[0][1]
+    V = np.stack([m[0] for m in meshes]).reshape(10, 10, -1, 3)
+    return V, faces
+
+
+# -- Scoring -----------------------------------------------------------------------------------------
+
+class Scorer:
+    """Per-target cached structures (neighbourhoods, Laplacian modes, regions) and per-transfer rows."""
+
+    def __init__(self, V, faces, regions=True):
+        self.V, self.faces = V, faces
+        self.nb = metrics.triangle_neighbourhoods(faces, V.shape[2])
+        self.modes = {b: metrics.laplacian_modes(V[b, 0], faces, LOW_MODES) for b in range(len(V))}
+        self.regions = {b: metrics.a_pose_regions(V[b, 0]) for b in range(len(V))} if regions else None
+        self.gt_inv = {(b, q): metrics.locally_inverted_triangles(V[b, q], V[b, 0], faces, self.nb)
+                       for b in range(len(V)) for q in range(1, V.shape[1])}
+
+    def score(self, X, b, q):
+        Y, F = self.V[b, q], self.faces
+        A = metrics.rigid_align(X, Y)
+        e = np.linalg.norm(A - Y, axis=1)
+        row = {
+            "mean": e.mean(), "median": np.median(e), "max": e.max(),
+            "normal": metrics.normal_angle_error(X, Y, F),
+            "inv": metrics.locally_inverted_triangles(X, self.V[b, 0], F, self.nb),
+            "inv_gt": self.gt_inv[b, q],
+            "low": metrics.low_band_fraction(A - Y, self.modes[b]),
+        }
+        if self.regions is not None:
+            row["regions"] = metrics.error_by_region(e, self.regions[b])
+        return row
+
+
+def evaluate(build, scorer, transfers):
+    """Rows for (a, b, q) transfers; one build per pair, all of its poses in one call."""
+    V, F = scorer.V, scorer.faces
+    rows, per_pose = [], []
+    by_pair = {}
+    for a, b, q in transfers:
+        by_pair.setdefault((a, b), []).append(q)
+    for (a, b), qs in by_pair.items():
+        fn = build(V[a, 0], V[b, 0], F)
+        t0 = time.perf_counter()
+        X = fn(V[a, list(qs)])
+        per_pose.append((time.perf_counter() - t0) / len(qs))
+        for i, q in enumerate(qs):
+            rows.append(scorer.score(X[i], b, q))
+    return rows, float(np.median(per_pose))
+
+
+def summary(rows, ms):
+    r = {k: float(np.mean([x[k] for x in rows])) for k in ("mean", "median", "normal", "inv",
+                                                             "inv_gt", "low")}
+    r["max"] = float(np.max([x["max"] for x in rows]))
+    if "regions" in rows[0]:
+        r["regions"] = np.nanmean([x["regions"] for x in rows], axis=0)
+    r["ms"] = 1e3 * ms
+    r["n"] = len(rows)
+    return r
+
+
+def split(n_subjects, n_poses):
+    pairs = list(itertools.permutations(range(n_subjects), 2))
+    full = [(a, b, q) for a, b in pairs for q in range(1, n_poses)]
+    tune = [(a, b, q) for a, b in pairs if a in TUNE_SUBJECTS and b in TUNE_SUBJECTS
+            for q in TUNE_POSES]
+    held = [(a, b, q) for a, b in pairs if not (a in TUNE_SUBJECTS and b in TUNE_SUBJECTS)
+            for q in HELD_POSES]
+    return tune, held, full
+
+
+def select(grid_rows, base):
+    """The rule: among grid settings whose mean error on the tuning split is at most 0.95x the
+    baseline (Sumner, area weighting), the fewest locally inverted triangles per transfer; ties by
+    lower mean error. None if no setting qualifies."""
+    ok = [(r["inv"], r["mean"], key) for key, r in grid_rows.items() if r["mean"] <= 0.95 * base["mean"]]
+    return min(ok)[2] if ok else None
+
+
+# -- Report ------------------------------------------------------------------------------------------
+
+def table(results, names, labels, regions=True):
+    out = [("| method | mean (mm) | median (mm) | max (mm) | normal (deg) | locally inverted / transfer "
+           "(ground truth) | low-band fraction | ms / pose |"), "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for k in names:
+        r = results[k]
+        out.append(f"| {labels.get(k, k)} | {1e3 * r['mean']:.2f} | {1e3 * r['median']:.2f} | "
+                   f"{1e3 * r['max']:.1f} | {r['normal']:.3f} | {r['inv']:.2f} ({r['inv_gt']:.2f}) | "
+                   f"{r['low']:.3f} | {r['ms']:.1f} |")
+    if regions and "regions" in results[names[0]]:
+        out += ["", "Mean error by region (mm; regions of `metrics.a_pose_regions`):", "",
+                "| method | " + " | ".join(metrics.REGIONS) + " |", "|---|" + "---:|" * len(metrics.REGIONS)]
+        for k in names:
+            out.append(f"| {labels.get(k, k)} | " + " | ".join(
+                f"{1e3 * v:.2f}" for v in results[k]["regions"]) + " |")
+    return "\n".join(out)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--faust", help="folder with the user's own FAUST registrations (never commit)")
+    ap.add_argument("--quick", action="store_true", help="tuning split only, print to stdout")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "quality.md"))
+    args = ap.parse_args()
+    machine = describe()
+    threads = os.environ.get("OPENBLAS_NUM_THREADS", "default (2)")
+
+    V, F = load_anny()
+    scorer = Scorer(V, F)
+    tune, held, full = split(len(V), V.shape[1])
+    labels = {k: v[0] for k, v in {**BEFORE, **STUDY}.items()}
+
+    def log(msg):
+        print(msg, file=sys.stderr, flush=True)
+
+    # Tuning split: everything, including the adaptive grid.
+    tuned = {}
+    for name, (_, build) in {**BEFORE, **STUDY}.items():
+        tuned[name] = summary(*evaluate(build, scorer, tune))
+        log(f"tune {name}: {1e3 * tuned[name]['mean']:.3f} mm, inv {tuned[name]['inv']:.2f}")
+    grid = {}
+    for d0, a, s in GRID:
+        key = grid_name(d0, a, s)
+        grid[key] = summary(*evaluate(adaptive("sumner", d0, a, s), scorer, tune))
+        log(f"tune {key}: {1e3 * grid[key]['mean']:.3f} mm, inv {grid[key]['inv']:.2f}")
+    chosen = select(grid, tuned["sumner"])
+    log(f"chosen: {chosen}")
+    if args.quick:
+        print(table({**tuned, **grid}, list(tuned) + list(grid), labels, regions=False))
+        return 0
+    d0, a, s = next(g for g in GRID if grid_name(*g) == chosen)
+    AFTER = {
+        "after/sumner": ((f"**proposed: Sumner, adaptive weights** (d0 {d0}, gradient share {a}, "
+                         f"smoothing {s})"), adaptive("sumner", d0, a, s)),
+        "after/lie": ("**proposed: Lie, global frame, adaptive weights** (same settings)",
+                      adaptive("lie", d0, a, s, qv.GlobalFrameLie)),
+        "after/lie-global": ("proposed Lie global frame alone (pose-independent factorisation)",
+                             wrapped("lie", qv.GlobalFrameLie)),
+    }
+    labels.update({k: v[0] for k, v in AFTER.items()})
+    for name, (_, build) in AFTER.items():
+        tuned[name] = summary(*evaluate(build, scorer, tune))
+    results = {}
+    for split_name, transfers in (("held", held), ("full", full)):
+        for name, (_, build) in {**BEFORE, **STUDY, **AFTER}.items():
+            results[split_name, name] = summary(*evaluate(build, scorer, transfers))
+            log(f"{split_name} {name}: {1e3 * results[split_name, name]['mean']:.3f} mm")
+
+    faust = None
+    if args.faust:
+        FV, FF = load_faust(args.faust)
+        fs = Scorer(FV, FF, regions=False)
+        ftrans = [(a_, b_, q) for a_, b_ in itertools.permutations(range(len(FV)), 2)
+                  for q in range(1, FV.shape[1])]
+        faust = {name: summary(*evaluate(build, fs, ftrans))
+                 for name, (_, build) in {**BEFORE, **AFTER}.items() if name != "offset"}
+
+    names_main = ["lie", "sumner", "offset", "lie/gradient", "sumner/gradient", "after/lie-global",
+                  "after/sumner", "after/lie"]
+    names_study = ["lie", "sumner", *STUDY]
+    lines = [
+        "# Result quality: creases, normals, drift (generated by `bench/quality.py`)",
+        "",
+        "Do not edit by hand: `.venv/bin/python bench/quality.py` regenerates this page.",
+        "",
+        (f"Machine: {machine}; BLAS threads {threads}. Timings are medians per pose of one call on all "
+        "of a pair's poses (the transfer and its solve; the adaptive rows factorise once per pose) "
+        "on a shared, busy machine."),
+        "",
+        "## Measures (`liedt_addon.core.metrics`)",
+        ("- mean / median / max: per-vertex distance to the ground truth after rigid alignment; mean "
+        "and median are averaged over transfers, max is the largest over all transfers."),
+        "- normal: mean angle between face normals of the aligned result and of the ground truth.",
+        ("- locally inverted (`locally_inverted_triangles`): triangles whose normal points against the "
+        "target-rest normal carried by the Kabsch rotation of the triangle's neighbourhood (its three "
+        "vertices and their one-rings) from the target rest to the result; in brackets the ground "
+        "truth's own count against the same target rest. Large rotations of whole limbs do not count, "
+        "creases and folds do."),
+        (f"- low-band fraction (`low_band_fraction`): share of the mass-weighted squared error field "
+        f"(aligned result minus ground truth) in the {LOW_MODES} lowest eigenmodes of the target "
+        "rest's cotangent Laplacian (generalised problem with the lumped mass, `eigsh` in shift-invert "
+        "mode); the full mesh has 4 components, so 4 of the modes are per-component constants."),
+        ("- regions (`a_pose_regions`): head / torso / arms / hands / legs / feet by position bands of "
+        "the target's A-pose rest in units of its height (the eyes and mouth piece fall in the head)."),
+        "",
+        "## Protocol and held-out split",
+        (f"Anny full mesh ({V.shape[2]} vertices, {len(F)} triangles, 4 components). All: every ordered "
+        "pair of distinct subjects, rest -> each of the 8 other poses (160 transfers). Tuning split: "
+        f"ordered pairs within subjects s0, s1, s2 x poses p01, p03, p05, p07 ({len(tune)} transfers). "
+        f"Held-out split: ordered pairs involving s3 or s4 x poses p02, p04, p06, p08 ({len(held)} "
+        "transfers): no subject pair and no pose shared with the tuning split. Every choice below was "
+        "made on the tuning split only."),
+        "",
+        "## Before and after (held-out split)",
+        "",
+        table({k: results["held", k] for k in names_main}, names_main, labels),
+        "",
+        "## Before and after (all 160 transfers)",
+        "",
+        table({k: results["full", k] for k in names_main}, names_main, labels),
+        "",
+        "## Everything tried (held-out split)",
+        "",
+        table({k: results["held", k] for k in names_study}, names_study, labels, regions=False),
+        "",
+        "## Adaptive weighting grid (tuning split)",
+        "",
+        ("Per pose, each triangle's weight is multiplied by 1 / (1 + (d / d0)^2), d = |log(s1/s2)| of "
+        "the singular values of the source triangle's in-plane map rest -> pose (0 for a rigidly moved "
+        "or uniformly scaled triangle), optionally averaged `smooth` times over triangles sharing a "
+        "vertex; `a` is the share of the gradient (cotangent) weighting mixed into the area weighting. "
+        f"Selection rule: {select.__doc__.split(':', 1)[1].strip()} Chosen: `{chosen}`."),
+        "",
+        table({**grid, "sumner": tuned["sumner"]}, ["sumner", *grid], labels, regions=False),
+        "",
+        "## FAUST",
+        "",
+    ]
+    if faust:
+        fn = [k for k in names_main if k in faust]
+        lines += [f"{len(ftrans)} transfers: 10 subjects, every ordered pair, pose 0 -> poses 1-9.",
+                  "", table(faust, fn, labels, regions=False)]
+    else:
+        lines += [("Not run here: the FAUST registrations may not be redistributed and are not on this "
+                  "machine. Run `bench/quality.py --faust DIR` with your own copy (DIR holding "
+                  "tr_reg_000.ply ... tr_reg_099.ply, or FAUST's training/registrations below it); "
+                  "the same tables are then added here for 810 transfers (pose 0 -> poses 1-9, every "
+                  "ordered pair of the 10 subjects; no region table, FAUST rests are not A-poses).")]
+    Path(args.out).write_text("\n".join(lines) + "\n")
+    log(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
