@@ -51,6 +51,12 @@ def core(method, weighting="area"):
     return build
 
 
+def core_opts(**options):
+    def build(src, tgt, faces):
+        return Transfer(src, tgt, faces, **options)
+    return build
+
+
 def wrapped(method, kernel=None, iterations=0, lam=1.0, alpha=None):
     def build(src, tgt, faces):
         tr = Transfer(src, tgt, faces, method=method)
@@ -206,8 +212,9 @@ class Scorer:
         return row
 
 
-def evaluate(build, scorer, transfers):
-    """Rows for (a, b, q) transfers; one build per pair, all of its poses in one call."""
+def evaluate(build, scorer, transfers, keep_keys=False):
+    """Rows for (a, b, q) transfers (with their keys if ``keep_keys``) and the median time per pose;
+    one build per pair, all of its poses in one call."""
     V, F = scorer.V, scorer.faces
     rows, per_pose = [], []
     by_pair = {}
@@ -219,7 +226,8 @@ def evaluate(build, scorer, transfers):
         X = fn(V[a, list(qs)])
         per_pose.append((time.perf_counter() - t0) / len(qs))
         for i, q in enumerate(qs):
-            rows.append(scorer.score(X[i], b, q))
+            row = scorer.score(X[i], b, q)
+            rows.append(((a, b, q), row) if keep_keys else row)
     return rows, float(np.median(per_pose))
 
 
@@ -288,11 +296,8 @@ def main() -> int:
     def log(msg):
         print(msg, file=sys.stderr, flush=True)
 
-    # Tuning split: everything, including the adaptive grid.
-    tuned = {}
-    for name, (_, build) in {**BEFORE, **STUDY}.items():
-        tuned[name] = summary(*evaluate(build, scorer, tune))
-        log(f"tune {name}: {1e3 * tuned[name]['mean']:.3f} mm, inv {tuned[name]['inv']:.2f}")
+    # Tuning split: the baseline and the adaptive grid.
+    tuned = {"sumner": summary(*evaluate(BEFORE["sumner"][1], scorer, tune))}
     grid = {}
     for d0, a, s in GRID:
         key = grid_name(d0, a, s)
@@ -304,22 +309,38 @@ def main() -> int:
         print(table({**tuned, **grid}, list(tuned) + list(grid), labels, regions=False))
         return 0
     d0, a, s = next(g for g in GRID if grid_name(*g) == chosen)
+    from liedt_addon.core import reconstruct
+
+    if (d0, a, s) == (reconstruct.JOINT_DISTORTION, 1.0, reconstruct.JOINT_SMOOTHING):
+        # The proposed core options themselves (gradient weighting = grid share 1).
+        after_sumner = core_opts(method="sumner", weighting="gradient", adaptive=True)
+        after_lie = core_opts(method="lie", weighting="gradient", frame="global", adaptive=True)
+    else:
+        log("the grid chose other settings than the core's constants: study wrappers used")
+        after_sumner = adaptive("sumner", d0, a, s)
+        after_lie = adaptive("lie", d0, a, s, qv.GlobalFrameLie)
     AFTER = {
         "after/sumner": ((f"**proposed: Sumner, adaptive weights** (d0 {d0}, gradient share {a}, "
-                         f"smoothing {s})"), adaptive("sumner", d0, a, s)),
-        "after/lie": ("**proposed: Lie, global frame, adaptive weights** (same settings)",
-                      adaptive("lie", d0, a, s, qv.GlobalFrameLie)),
-        "after/lie-global": ("proposed Lie global frame alone (pose-independent factorisation)",
-                             wrapped("lie", qv.GlobalFrameLie)),
+                         f"smoothing {s})"), after_sumner),
+        "after/lie": ("**proposed: Lie, global frame, adaptive weights** (same settings)", after_lie),
+        "after/lie-global": ("Lie, global frame alone (area weighting, one factorisation)",
+                             core_opts(method="lie", frame="global")),
     }
     labels.update({k: v[0] for k, v in AFTER.items()})
-    for name, (_, build) in AFTER.items():
-        tuned[name] = summary(*evaluate(build, scorer, tune))
+    names_main = ["lie", "sumner", "offset", "lie/gradient", "sumner/gradient", "after/lie-global",
+                  "after/sumner", "after/lie"]
+    names_study = ["lie", "sumner", *STUDY]
+    every = {**BEFORE, **STUDY, **AFTER}
+    tune_set, held_set = set(tune), set(held)
     results = {}
-    for split_name, transfers in (("held", held), ("full", full)):
-        for name, (_, build) in {**BEFORE, **STUDY, **AFTER}.items():
-            results[split_name, name] = summary(*evaluate(build, scorer, transfers))
-            log(f"{split_name} {name}: {1e3 * results[split_name, name]['mean']:.3f} mm")
+    for name in names_main + [k for k in STUDY if k not in names_main]:
+        transfers = full if name in names_main else [x for x in full if x in tune_set | held_set]
+        rows, ms = evaluate(every[name][1], scorer, transfers, keep_keys=True)
+        results["full", name] = summary([r for _, r in rows], ms) if name in names_main else None
+        results["held", name] = summary([r for k, r in rows if k in held_set], ms)
+        results["tune", name] = summary([r for k, r in rows if k in tune_set], ms)
+        log(f"{name}: held {1e3 * results['held', name]['mean']:.3f} mm")
+    results = {k: v for k, v in results.items() if v is not None}
 
     faust = None
     if args.faust:
@@ -330,9 +351,6 @@ def main() -> int:
         faust = {name: summary(*evaluate(build, fs, ftrans))
                  for name, (_, build) in {**BEFORE, **AFTER}.items() if name != "offset"}
 
-    names_main = ["lie", "sumner", "offset", "lie/gradient", "sumner/gradient", "after/lie-global",
-                  "after/sumner", "after/lie"]
-    names_study = ["lie", "sumner", *STUDY]
     lines = [
         "# Result quality: creases, normals, drift (generated by `bench/quality.py`)",
         "",
@@ -374,9 +392,11 @@ def main() -> int:
         "",
         table({k: results["full", k] for k in names_main}, names_main, labels),
         "",
-        "## Everything tried (held-out split)",
+        "## Everything tried (held-out split, then tuning split)",
         "",
         table({k: results["held", k] for k in names_study}, names_study, labels, regions=False),
+        "",
+        table({k: results["tune", k] for k in names_study}, names_study, labels, regions=False),
         "",
         "## Adaptive weighting grid (tuning split)",
         "",

@@ -25,7 +25,7 @@ from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
 from .errors import ParameterError, TopologyError
-from .lie_group import edges
+from .lie_group import canonical_frames, edges
 
 WEIGHTINGS = ("gradient", "area", "uniform")
 
@@ -71,14 +71,54 @@ def edge_weights(rest: np.ndarray, faces: np.ndarray, weighting: str, mask: np.n
     return M, m
 
 
+# Pose-adaptive weights (``joint_weights``), chosen on a tuning split of the Anny protocol and
+# measured on held-out subject pairs and poses in docs/quality.md (bench/quality.py).
+JOINT_DISTORTION = 0.05
+JOINT_SMOOTHING = 3
+
+
+def _inplane_distortion(source_rest: np.ndarray, posed: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """|log(s1 / s2)| of the singular values of each triangle's in-plane map rest -> posed: 0 for a
+    rigidly moved or uniformly scaled triangle, whatever its orientation, size or corner order."""
+    _, a1, a2, b2, _ = canonical_frames(*edges(source_rest, faces))
+    _, c1, c2, d2, _ = canonical_frames(*edges(posed, faces))
+    # C01 C00^-1 is upper triangular [[m00, m01], [0, m11]] with m00, m11 > 0 (degenerate triangles
+    # have unit placeholder coordinates): s1 s2 = m00 m11 and s1^2 + s2^2 = |M|_F^2.
+    m00, m01, m11 = c1 / a1, (c2 - c1 * a2 / a1) / b2, d2 / b2
+    fro, det = m00**2 + m01**2 + m11**2, m00 * m11
+    return np.log((fro + np.sqrt(np.maximum(fro**2 - 4.0 * det**2, 0.0))) / (2.0 * det))
+
+
+def joint_weights(source_rest, posed, faces, distortion: float = JOINT_DISTORTION,
+                  smoothing: int = JOINT_SMOOTHING) -> np.ndarray:
+    """Per-triangle weight factors (N,) in (0, 1] for one posed source: 1 / (1 + (d / distortion)^2)
+    with d the in-plane distortion of the source triangle, then averaged ``smoothing`` times over
+    the triangles sharing a vertex. Triangles the pose moves rigidly (bones) keep full weight;
+    those it bends (joints, whose deformation depends on the body's shape and so transfers least
+    well) count less, which removes most of the drift of hands and feet (docs/quality.md)."""
+    f = 1.0 / (1.0 + (_inplane_distortion(source_rest, posed, faces) / distortion) ** 2)
+    if smoothing:
+        n = len(faces)
+        T = sp.csr_matrix((np.ones(3 * n), (np.repeat(np.arange(n), 3), faces.ravel())),
+                          shape=(n, len(source_rest)))
+        A = T @ T.T
+        A = sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A
+        for _ in range(smoothing):
+            f = A @ f
+    return f
+
+
 class LeastSquaresReconstruction:
-    """Factorised normal equations for one topology, one target rest shape and one weighting."""
+    """Factorised normal equations for one topology, one target rest shape and one weighting;
+    ``triangle_scale`` (N,) > 0 optionally multiplies each triangle's weight (``joint_weights``)."""
 
     def __init__(self, faces: np.ndarray, n_vertices: int, rest: np.ndarray, weighting: str,
-                 mask: np.ndarray):
+                 mask: np.ndarray, triangle_scale: np.ndarray | None = None):
         self.n_vertices = n_vertices
         n_tris = len(faces)
         M, mask = edge_weights(rest, faces, weighting, mask)
+        if triangle_scale is not None:
+            M = M * triangle_scale[:, None, None]
         f0, f1, f2 = faces[:, 0], faces[:, 1], faces[:, 2]
 
         # Local stiffness c M c^T with c = [[-1, -1], [1, 0], [0, 1]] (rows: v0, v1, v2).

@@ -6,11 +6,21 @@ import numpy as np
 
 from . import validation
 from .errors import LiedtError
-from .reconstruct import WEIGHTINGS, ComponentPlacement, LeastSquaresReconstruction
-from .triangle_transfer import LieTriangleTransfer, SumnerTriangleTransfer
+from .reconstruct import WEIGHTINGS, ComponentPlacement, LeastSquaresReconstruction, joint_weights
+from .triangle_transfer import (
+    GlobalFrameLieTriangleTransfer,
+    LieTriangleTransfer,
+    SumnerTriangleTransfer,
+)
 
 METHODS = ("lie", "sumner", "offset")
-_TRIANGLE_TRANSFERS = {"lie": LieTriangleTransfer, "sumner": SumnerTriangleTransfer}
+# The Lie method's frame: "canonical" is the paper's eq. 9 (each target triangle's first-edge frame),
+# "global" the source's frame carried by one rest-to-rest rotation (docs/quality.md).
+FRAMES = ("global", "canonical")
+_TRIANGLE_TRANSFERS = {("lie", "canonical"): LieTriangleTransfer,
+                       ("lie", "global"): GlobalFrameLieTriangleTransfer,
+                       ("sumner", "canonical"): SumnerTriangleTransfer,
+                       ("sumner", "global"): SumnerTriangleTransfer}
 
 # Poses are processed a few at a time: per-triangle temporaries of one pose (about 0.7 MB each for a
 # 27k-triangle body) stay in cache, while a few poses give the solve several columns at once.
@@ -29,16 +39,20 @@ class Transfer:
     """
 
     def __init__(self, source_rest, target_rest, faces, method: str = "lie",
-                 weighting: str = "area"):
+                 weighting: str = "area", frame: str = "canonical", adaptive: bool = False):
         self.method = validation.choice("method", method, METHODS)
         self.weighting = validation.choice("weighting", weighting, WEIGHTINGS)
+        self.frame = validation.choice("frame", frame, FRAMES)
+        # adaptive: per-pose joint weights (reconstruct.joint_weights), one factorisation per pose.
+        self.adaptive = bool(adaptive)
         self.source_rest = validation.vertices("source_rest", source_rest)
         self.n_vertices = len(self.source_rest)
         self.target_rest = validation.vertices("target_rest", target_rest, self.n_vertices)
         self.faces = validation.faces(faces, self.n_vertices)
         if self.method == "offset":
             return
-        kernel = _TRIANGLE_TRANSFERS[self.method](self.source_rest, self.target_rest, self.faces)
+        self._kernel_class = _TRIANGLE_TRANSFERS[self.method, self.frame]
+        kernel = self._kernel_class(self.source_rest, self.target_rest, self.faces)
         self._kernel = kernel
         self._solver = LeastSquaresReconstruction(
             self.faces, self.n_vertices, self.target_rest, self.weighting, kernel.target_valid)
@@ -76,7 +90,7 @@ class Transfer:
         else:
             kernel, terms = self._kernel, self._rest_terms
             if source_rest is not None or target_rest is not None:
-                kernel = _TRIANGLE_TRANSFERS[self.method](src, tgt, self.faces)
+                kernel = self._kernel_class(src, tgt, self.faces)
                 terms = self._placement.rest_terms(src, tgt)
             tri_strength = None
             if w is not None:
@@ -84,10 +98,18 @@ class Transfer:
             elif s != 1.0:
                 tri_strength = np.full(len(self.faces), s)
             out = np.empty_like(posed)
-            for k in range(0, len(posed), POSE_CHUNK):
-                Pv = np.ascontiguousarray(posed[k:k + POSE_CHUNK].transpose(2, 0, 1))
-                X = self._solver.solve(kernel.target_edges(Pv, tri_strength))
-                out[k:k + POSE_CHUNK] = self._placement.place(
+            chunk = 1 if self.adaptive else POSE_CHUNK
+            for k in range(0, len(posed), chunk):
+                Pv = np.ascontiguousarray(posed[k:k + chunk].transpose(2, 0, 1))
+                solver = self._solver
+                if self.adaptive:
+                    # Weights from this pose; the target rest and its mask as in the cached solver,
+                    # and every factor > 0, so the components and their placement are unchanged.
+                    solver = LeastSquaresReconstruction(
+                        self.faces, self.n_vertices, self.target_rest, self.weighting,
+                        self._kernel.target_valid, joint_weights(src, posed[k], self.faces))
+                X = solver.solve(kernel.target_edges(Pv, tri_strength))
+                out[k:k + chunk] = self._placement.place(
                     X, src, Pv, tgt, vertex_strength, terms)
         if not np.isfinite(out).all():
             # Every path is built to stay finite; reaching this is a bug, never a silent NaN.
@@ -103,7 +125,8 @@ class Transfer:
 
 
 def transfer(source_rest, source_posed, target_rest, faces, method: str = "lie",
-             strength: float = 1.0, weights=None, weighting: str = "area") -> np.ndarray:
+             strength: float = 1.0, weights=None, weighting: str = "area",
+             frame: str = "canonical", adaptive: bool = False) -> np.ndarray:
     """One-shot transfer of ``source_rest -> source_posed`` onto ``target_rest`` (see ``Transfer``)."""
-    return Transfer(source_rest, target_rest, faces, method=method, weighting=weighting)(
-        source_posed, strength=strength, weights=weights)
+    return Transfer(source_rest, target_rest, faces, method=method, weighting=weighting,
+                    frame=frame, adaptive=adaptive)(source_posed, strength=strength, weights=weights)

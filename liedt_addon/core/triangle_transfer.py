@@ -203,3 +203,73 @@ class SumnerTriangleTransfer(_TriangleTransfer):
                 E = te + np.asarray(t) * (E - te)
             T4[:, j] = E
         return np.ones(pe1.shape[1:], dtype=bool)
+
+
+class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
+    """The Lie transfer with the source's frame carried to the target by one rotation G, the best
+    rotation (Kabsch) of the whole source rest onto the target rest, instead of each target
+    triangle's own first-edge frame (eq. 9's A = R10 R00^T):
+
+        T11 = W G R00^T P3 R00 G^T T10,   W = R01^T R00,  P3 = P S on the plane, S on the normal.
+
+    Same group element per triangle (6 DoF, det > 0, geodesic strength); the in-plane deformation
+    keeps the directions it had on the source instead of being re-anchored to the target's first
+    edge, which on two bodies in the same rest pose is what makes the paper's frame lose accuracy
+    (measured in docs/quality.md: error -14%, equal to Sumner's). G = I for a target that is a
+    translated or scaled copy of the source, so every exactness property of eq. 9 holds."""
+
+    def __init__(self, source_rest, target_rest, faces):
+        from .reconstruct import kabsch_rotation
+
+        super().__init__(source_rest, target_rest, faces)
+        G = kabsch_rotation(source_rest, target_rest)
+        # Carried frame Rc = R00 G^T (rows); target edges in it, and the basis R00 G R00^T whose
+        # columns turn carried coordinates into source-rest canonical ones.
+        self.Rc = self.R00 @ G.T
+        self.c1 = _first(_apply(self.Rc, self.tgt_e1))
+        self.c2 = _first(_apply(self.Rc, self.tgt_e2))
+        basis = self.R00 @ G @ np.swapaxes(self.R00, -1, -2)
+        self.basis = [_first(basis[:, :, i]) for i in range(3)]
+
+    def _transfer(self, pe1, pe2, t, T4, sl):
+        if t is not None:
+            W, S, F, H, ok = self.group_elements(pe1.T, pe2.T, sl)
+            W, S, F, H = deformation_power(W, S, F, H, t)
+            Rc = self.Rc[sl]
+            for j, c in enumerate((self.c1, self.c2)):
+                c = c[:, sl]
+                pc = np.stack([S * (c[0] + F * c[1]), S * H * c[1], S * c[2]], axis=-1)
+                T4[:, j] = _apply(W, np.einsum("kji,kj->ki", Rc, pc)).T
+            return ok
+        # Full strength, as in the parent: R01^T v written as combinations of the posed e1, e2, n.
+        a1, a2, b2 = self.a1[sl], self.a2[sl], self.b2[sl]
+        n = cross(pe1, pe2)
+        l11, l22, nn = dot(pe1, pe1), dot(pe2, pe2), dot(n, n)
+        ok = (l11 > 0) & (nn > DEGENERATE_SINE**2 * l11 * l22)
+        if not ok.all():
+            l11, nn = np.where(ok, l11, 1.0), np.where(ok, nn, 1.0)
+        c1 = np.sqrt(l11)
+        inv_c1 = 1.0 / c1
+        c2 = dot(pe1, pe2) * inv_c1
+        d2 = np.sqrt(nn) * inv_c1
+        inv_d2 = 1.0 / d2
+        S, F, H = inplane_deformation(a1, a2, b2, c1, c2, d2)
+        g0, g1, g2 = (g[:, sl] for g in self.basis)
+        for j, c in enumerate((self.c1, self.c2)):
+            c = c[:, sl]
+            # v = R00 G R00^T P3 (carried coordinates): a vector in the source's canonical frame.
+            v = (S * (c[0] + F * c[1])) * g0 + (S * H * c[1]) * g1 + (S * c[2]) * g2
+            out = T4[:, j]
+            np.multiply(pe1, (v[0] - v[1] * c2 * inv_d2) * inv_c1, out=out)
+            out += (v[1] * inv_d2) * pe2
+            out += (v[2] * inv_c1 * inv_d2) * n
+        return ok
+
+    def deformation_matrices(self, posed: np.ndarray) -> np.ndarray:
+        pe1, pe2 = edges(posed, self.faces)
+        W, S, F, H, _ = self.group_elements(pe1, pe2)
+        P3 = np.zeros(S.shape + (3, 3))
+        P3[..., 0, 0] = P3[..., 2, 2] = S
+        P3[..., 0, 1] = S * F
+        P3[..., 1, 1] = S * H
+        return W @ np.swapaxes(self.Rc, -1, -2) @ P3 @ self.Rc
