@@ -45,9 +45,14 @@ LOW_MODES = 10
 
 # -- Methods: each builds a callable posed (K, V, 3) -> (K, V, 3) for one (source, target) pair -------
 
+# "Before": the engine as it was (paper frame, one factorisation per target), spelt out so that a
+# change of the core's defaults does not move these rows.
+TODAY = {"weighting": "area", "frame": "canonical", "adaptive": False}
+
+
 def core(method, weighting="area"):
     def build(src, tgt, faces):
-        return Transfer(src, tgt, faces, method=method, weighting=weighting)
+        return Transfer(src, tgt, faces, method=method, **{**TODAY, "weighting": weighting})
     return build
 
 
@@ -59,7 +64,7 @@ def core_opts(**options):
 
 def wrapped(method, kernel=None, iterations=0, lam=1.0, alpha=None):
     def build(src, tgt, faces):
-        tr = Transfer(src, tgt, faces, method=method)
+        tr = Transfer(src, tgt, faces, method=method, **TODAY)
         if alpha is not None:
             tr._solver = qv.mixed_solver(tr, alpha)
         k = None if kernel is None else kernel(src, tgt, faces)
@@ -69,7 +74,7 @@ def wrapped(method, kernel=None, iterations=0, lam=1.0, alpha=None):
 
 def adaptive(method, delta0, alpha, smooth, kernel=None):
     def build(src, tgt, faces):
-        tr = Transfer(src, tgt, faces, method=method)
+        tr = Transfer(src, tgt, faces, method=method, **TODAY)
         k = None if kernel is None else kernel(src, tgt, faces)
         return lambda posed: qv.run_adaptive(tr, posed, delta0, alpha, k, smooth)
     return build
@@ -260,6 +265,63 @@ def select(grid_rows, base):
     return min(ok)[2] if ok else None
 
 
+# -- Where the error comes from ---------------------------------------------------------------------
+
+def oracle_study(scorer, transfers):
+    """Sumner's per-triangle transfer error eps_k = |D_src - D_truth|_F (D_truth: the ground truth's
+    own deformation gradients on the target) and the error left when the worst triangles get the
+    truth: how concentrated the transfer error is, and whether a better reconstruction could help."""
+    from liedt_addon.core.triangle_transfer import SumnerTriangleTransfer
+
+    V, F = scorer.V, scorer.faces
+    out = {"rigid": [], "top5_share": [], "base": [], "top5": [], "top20": []}
+    for a, b, q in transfers:
+        tr = Transfer(V[a, 0], V[b, 0], F, method="sumner", **TODAY)
+        truth = SumnerTriangleTransfer(V[b, 0], V[b, 0], F)
+        Ds, Dt = tr.deformation_matrices(V[a, q]), truth.deformation_matrices(V[b, q])
+        eps = np.linalg.norm(Ds - Dt, axis=(1, 2))
+        out["rigid"].append(np.mean(eps < 1e-3))
+        order = np.sort(eps**2)[::-1]
+        out["top5_share"].append(order[: len(eps) // 20].sum() / order.sum())
+        out["base"].append(metrics.rigid_error(tr(V[a, q]), V[b, q]))
+        Pv = np.ascontiguousarray(V[a, q][None].transpose(2, 0, 1))
+        for key, frac in (("top5", 0.05), ("top20", 0.2)):
+            worst = eps >= np.quantile(eps, 1 - frac)
+            D = np.where(worst[:, None, None], Dt, Ds)
+            T = np.einsum("kij,kjl->kil", D, np.stack([truth.tgt_e1, truth.tgt_e2], -1))
+            X = tr._solver.solve(np.ascontiguousarray(T.transpose(1, 2, 0))[..., None])
+            X = tr._placement.place(X, V[a, 0], Pv, V[b, 0], np.ones(V.shape[2]), tr._rest_terms)[0]
+            out[key].append(metrics.rigid_error(X, V[b, q]))
+    return {k: float(np.mean(v)) for k, v in out.items()}
+
+
+def null_space_study(scorer, a=0, b=1, q=5):
+    """One anchor per component (the core's solve) against a soft constraint on every vertex,
+    (L + eps I) x = B t with eps = 1e-12 x the mean diagonal: the largest vertex difference once each
+    component's mean is removed (the error metric aligns rigidly, so only shape differences count)."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    V, F = scorer.V, scorer.faces
+    tr = Transfer(V[a, 0], V[b, 0], F, method="sumner", **TODAY)
+    s = tr._solver
+    T4 = tr._kernel.target_edges(np.ascontiguousarray(V[a, q][None].transpose(2, 0, 1)))
+    X = s.solve(T4)[:, :, 0]
+    # The normal matrix is B G with G the edge operator in the solve's layout (rows: e1 of every
+    # triangle, then e2) and B = G^T M the solver's right-hand-side operator.
+    n, N = V.shape[2], len(F)
+    r = np.arange(2 * N)
+    G = sp.csr_matrix((np.concatenate([np.ones(2 * N), -np.ones(2 * N)]),
+                       (np.concatenate([r, r]),
+                        np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0]]))), shape=(2 * N, n))
+    L = (s.B @ G).tocsc()
+    eps = 1e-12 * float(np.abs(L.diagonal()).mean())
+    rhs = np.stack([s.B @ T4[c, :, :, 0].reshape(2 * N) for c in range(3)], -1)
+    Y = spsolve((L + eps * sp.identity(n, format="csc")).tocsc(), rhs)
+    return max(float(np.abs((X[c] - X[c].mean(0)) - (Y[c] - Y[c].mean(0))).max())
+               for c in s.components)
+
+
 # -- Report ------------------------------------------------------------------------------------------
 
 def table(results, names, labels, regions=True):
@@ -324,7 +386,7 @@ def main() -> int:
                          f"smoothing {s})"), after_sumner),
         "after/lie": ("**proposed: Lie, global frame, adaptive weights** (same settings)", after_lie),
         "after/lie-global": ("Lie, global frame alone (area weighting, one factorisation)",
-                             core_opts(method="lie", frame="global")),
+                             core_opts(method="lie", weighting="area", frame="global", adaptive=False)),
     }
     labels.update({k: v[0] for k, v in AFTER.items()})
     names_main = ["lie", "sumner", "offset", "lie/gradient", "sumner/gradient", "after/lie-global",
@@ -341,6 +403,10 @@ def main() -> int:
         results["tune", name] = summary([r for k, r in rows if k in tune_set], ms)
         log(f"{name}: held {1e3 * results['held', name]['mean']:.3f} mm")
     results = {k: v for k, v in results.items() if v is not None}
+
+    oracle = oracle_study(scorer, tune)
+    null_diff = null_space_study(scorer)
+    log(f"oracle {oracle}, null space {null_diff}")
 
     faust = None
     if args.faust:
@@ -397,6 +463,23 @@ def main() -> int:
         table({k: results["held", k] for k in names_study}, names_study, labels, regions=False),
         "",
         table({k: results["tune", k] for k in names_study}, names_study, labels, regions=False),
+        "",
+        "## Where the error comes from (tuning split, Sumner)",
+        "",
+        (f"- Per-triangle transfer error eps = |D_source - D_truth|_F (D_truth: the ground truth's own "
+        f"deformation gradients on the target): {100 * oracle['rigid']:.0f}% of the triangles have "
+        f"eps < 1e-3 (bones moved rigidly by the same skinning transforms on both bodies are "
+        f"transferred exactly); the worst 5% of the triangles carry {100 * oracle['top5_share']:.0f}% "
+        "of the total eps^2."),
+        (f"- Oracle: giving only those worst 5% their true deformation leaves "
+        f"{1e3 * oracle['top5']:.2f} mm of the {1e3 * oracle['base']:.2f} mm mean error, the worst "
+        f"20% {1e3 * oracle['top20']:.2f} mm. The drift (hands and feet, low Laplacian band) is the "
+        "integral of the few joint triangles' wrong deformations, so a different reconstruction of "
+        "the same targets (multi-resolution, a different null-space fix, ARAP toward the same "
+        "rotations) cannot remove it; giving those triangles less say can (the adaptive weights)."),
+        (f"- Null space: one anchor per component against a soft constraint on every vertex differs "
+        f"by at most {null_diff:.1e} m in shape (pair s0 -> s1, pose p05): the fix only picks a "
+        "translation per component, which the placement then sets; it is not a source of error."),
         "",
         "## Adaptive weighting grid (tuning split)",
         "",

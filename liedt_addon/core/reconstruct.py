@@ -90,21 +90,28 @@ def _inplane_distortion(source_rest: np.ndarray, posed: np.ndarray, faces: np.nd
 
 
 def joint_weights(source_rest, posed, faces, distortion: float = JOINT_DISTORTION,
-                  smoothing: int = JOINT_SMOOTHING) -> np.ndarray:
+                  smoothing: int = JOINT_SMOOTHING, mask: np.ndarray | None = None) -> np.ndarray:
     """Per-triangle weight factors (N,) in (0, 1] for one posed source: 1 / (1 + (d / distortion)^2)
     with d the in-plane distortion of the source triangle, then averaged ``smoothing`` times over
     the triangles sharing a vertex. Triangles the pose moves rigidly (bones) keep full weight;
     those it bends (joints, whose deformation depends on the body's shape and so transfers least
-    well) count less, which removes most of the drift of hands and feet (docs/quality.md)."""
-    f = 1.0 / (1.0 + (_inplane_distortion(source_rest, posed, faces) / distortion) ** 2)
+    well) count less, which removes most of the drift of hands and feet (docs/quality.md).
+    Triangles outside ``mask`` (those without weight in the solve) take no part in the averaging,
+    so a zero-weight triangle acts exactly as if it were absent; triangles degenerate in the
+    source rest have no distortion to measure and count as rigid."""
+    n = len(faces)
+    m = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    d = _inplane_distortion(source_rest, posed, faces)
+    _, _, _, _, source_ok = canonical_frames(*edges(source_rest, faces))
+    f = np.where(source_ok, 1.0 / (1.0 + (d / distortion) ** 2), 1.0)
     if smoothing:
-        n = len(faces)
-        T = sp.csr_matrix((np.ones(3 * n), (np.repeat(np.arange(n), 3), faces.ravel())),
-                          shape=(n, len(source_rest)))
+        T = sp.csr_matrix((m[np.repeat(np.arange(n), 3)].astype(float),
+                           (np.repeat(np.arange(n), 3), faces.ravel())), shape=(n, len(source_rest)))
         A = T @ T.T
-        A = sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A
+        deg = np.asarray(A.sum(axis=1)).ravel()
+        A = sp.diags(np.divide(1.0, deg, out=np.zeros(n), where=deg > 0)) @ A
         for _ in range(smoothing):
-            f = A @ f
+            f = np.where(m, A @ f, f)
     return f
 
 

@@ -17,6 +17,10 @@ METHODS = ("lie", "sumner", "offset")
 # The Lie method's frame: "canonical" is the paper's eq. 9 (each target triangle's first-edge frame),
 # "global" the source's frame carried by one rest-to-rest rotation (docs/quality.md).
 FRAMES = ("global", "canonical")
+# Defaults chosen by measurement (docs/quality.md, held-out Anny transfers): the gradient
+# (cotangent) weighting with pose-adaptive joint weights and the global frame. The paper's eq. 9 as
+# published is method="lie", frame="canonical", weighting="area", adaptive=False.
+DEFAULT_WEIGHTING = "gradient"
 _TRIANGLE_TRANSFERS = {("lie", "canonical"): LieTriangleTransfer,
                        ("lie", "global"): GlobalFrameLieTriangleTransfer,
                        ("sumner", "canonical"): SumnerTriangleTransfer,
@@ -34,12 +38,17 @@ class Transfer:
     factorisation, component placement) happens here; each call then costs one batch of closed-form
     per-triangle transfers and one back-substitution.
 
+    ``frame`` (Lie method): "global" carries the source's frame to the target by one best
+    rest-to-rest rotation, "canonical" uses each target triangle's first-edge frame (paper eq. 9).
+    ``adaptive``: per pose, triangles the pose bends non-rigidly get less weight
+    (``reconstruct.joint_weights``); this costs one factorisation per pose instead of one per target.
+
     >>> t = Transfer(source_rest, target_rest, faces)          # doctest: +SKIP
     >>> X = t(source_posed)                  # (V, 3) -> (V, 3); (K, V, 3) -> (K, V, 3)
     """
 
     def __init__(self, source_rest, target_rest, faces, method: str = "lie",
-                 weighting: str = "area", frame: str = "canonical", adaptive: bool = False):
+                 weighting: str = DEFAULT_WEIGHTING, frame: str = "global", adaptive: bool = True):
         self.method = validation.choice("method", method, METHODS)
         self.weighting = validation.choice("weighting", weighting, WEIGHTINGS)
         self.frame = validation.choice("frame", frame, FRAMES)
@@ -107,7 +116,8 @@ class Transfer:
                     # and every factor > 0, so the components and their placement are unchanged.
                     solver = LeastSquaresReconstruction(
                         self.faces, self.n_vertices, self.target_rest, self.weighting,
-                        self._kernel.target_valid, joint_weights(src, posed[k], self.faces))
+                        self._kernel.target_valid,
+                        joint_weights(src, posed[k], self.faces, mask=self._kernel.target_valid))
                 X = solver.solve(kernel.target_edges(Pv, tri_strength))
                 out[k:k + chunk] = self._placement.place(
                     X, src, Pv, tgt, vertex_strength, terms)
@@ -125,8 +135,8 @@ class Transfer:
 
 
 def transfer(source_rest, source_posed, target_rest, faces, method: str = "lie",
-             strength: float = 1.0, weights=None, weighting: str = "area",
-             frame: str = "canonical", adaptive: bool = False) -> np.ndarray:
+             strength: float = 1.0, weights=None, weighting: str = DEFAULT_WEIGHTING,
+             frame: str = "global", adaptive: bool = True) -> np.ndarray:
     """One-shot transfer of ``source_rest -> source_posed`` onto ``target_rest`` (see ``Transfer``)."""
     return Transfer(source_rest, target_rest, faces, method=method, weighting=weighting,
                     frame=frame, adaptive=adaptive)(source_posed, strength=strength, weights=weights)

@@ -124,3 +124,17 @@ def test_random_meshes_scale_and_rotation(seed, s, cfg):
     R = random_rotation(rng)
     X = transfer(S00, S00 @ R.T, T10, F, **CONFIGS[cfg])
     np.testing.assert_allclose(centred(X), centred(T10 @ R.T), atol=1e-9 * s, rtol=0)
+
+
+@pytest.mark.parametrize("cfg", ["lie-global-adaptive", "sumner-adaptive"])
+def test_zero_area_target_triangle_acts_as_absent_under_adaptive_weights(anny_low, cfg):
+    """The joint weights are averaged over neighbouring triangles: a triangle without weight must
+    take no part in that average, so the result equals that of the mesh without the face."""
+    V = anny_low["verts"].astype(np.float64)
+    F = anny_low["faces"]
+    T10 = V[1, 0].copy()
+    T10[F[100]] = T10[F[100]].mean(axis=0)
+    X = transfer(V[0, 0], V[0, 2], T10, F, **CONFIGS[cfg])
+    without = transfer(V[0, 0], V[0, 2], T10, np.delete(F, 100, axis=0), **CONFIGS[cfg])
+    assert np.isfinite(X).all()
+    np.testing.assert_allclose(X, without, atol=1e-9, rtol=0)
