@@ -77,47 +77,55 @@ JOINT_DISTORTION = 0.05
 JOINT_SMOOTHING = 3
 
 
-def _inplane_distortion(source_rest: np.ndarray, posed: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """|log(s1 / s2)| of the singular values of each triangle's in-plane map rest -> posed: 0 for a
-    rigidly moved or uniformly scaled triangle, whatever its orientation, size or corner order."""
-    _, a1, a2, b2, _ = canonical_frames(*edges(source_rest, faces))
-    _, c1, c2, d2, _ = canonical_frames(*edges(posed, faces))
-    # C01 C00^-1 is upper triangular [[m00, m01], [0, m11]] with m00, m11 > 0 (degenerate triangles
-    # have unit placeholder coordinates): s1 s2 = m00 m11 and s1^2 + s2^2 = |M|_F^2.
-    m00, m01, m11 = c1 / a1, (c2 - c1 * a2 / a1) / b2, d2 / b2
-    fro, det = m00**2 + m01**2 + m11**2, m00 * m11
-    return np.log((fro + np.sqrt(np.maximum(fro**2 - 4.0 * det**2, 0.0))) / (2.0 * det))
+class JointWeights:
+    """Per-triangle weight factors in (0, 1] for posed sources of one source rest (call it with a
+    posed (V, 3)): 1 / (1 + (d / distortion)^2), d = |log(s1 / s2)| of the singular values of the
+    source triangle's in-plane map rest -> posed (0 for a rigidly moved or uniformly scaled
+    triangle, whatever its orientation, size or corner order), then averaged ``smoothing`` times
+    over the triangles sharing a vertex. Triangles the pose moves rigidly (bones) keep full weight;
+    those it bends (joints, whose deformation depends on the body's shape and so transfers least
+    well) count less, which removes most of the drift of hands and feet (docs/quality.md).
+    Triangles outside ``mask`` (no weight in the solve) take no part in the averaging, so such a
+    triangle acts exactly as if it were absent; triangles degenerate in the source rest have no
+    distortion to measure and count as rigid. Everything but the posed frames is computed once."""
+
+    def __init__(self, source_rest, faces, mask=None, distortion: float = JOINT_DISTORTION,
+                 smoothing: int = JOINT_SMOOTHING):
+        n = len(faces)
+        self.faces, self.distortion, self.smoothing = faces, distortion, smoothing
+        self.mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        _, self.a1, self.a2, self.b2, self.source_ok = canonical_frames(*edges(source_rest, faces))
+        self.average = None
+        if smoothing:
+            rows = np.repeat(np.arange(n), 3)
+            T = sp.csr_matrix((self.mask[rows].astype(float), (rows, faces.ravel())),
+                              shape=(n, len(source_rest)))
+            A = (T @ T.T).tocsr()
+            deg = np.asarray(A.sum(axis=1)).ravel()
+            self.average = sp.diags(np.divide(1.0, deg, out=np.zeros(n), where=deg > 0)) @ A
+
+    def __call__(self, posed) -> np.ndarray:
+        _, c1, c2, d2, _ = canonical_frames(*edges(posed, self.faces))
+        # C01 C00^-1 is upper triangular [[m00, m01], [0, m11]] with m00, m11 > 0 (degenerate
+        # triangles have unit placeholder coordinates): s1 s2 = m00 m11, s1^2 + s2^2 = |M|_F^2.
+        m00, m01, m11 = c1 / self.a1, (c2 - c1 * self.a2 / self.a1) / self.b2, d2 / self.b2
+        fro, det = m00**2 + m01**2 + m11**2, m00 * m11
+        d = np.log((fro + np.sqrt(np.maximum(fro**2 - 4.0 * det**2, 0.0))) / (2.0 * det))
+        f = np.where(self.source_ok, 1.0 / (1.0 + (d / self.distortion) ** 2), 1.0)
+        for _ in range(self.smoothing):
+            f = np.where(self.mask, self.average @ f, f)
+        return f
 
 
 def joint_weights(source_rest, posed, faces, distortion: float = JOINT_DISTORTION,
                   smoothing: int = JOINT_SMOOTHING, mask: np.ndarray | None = None) -> np.ndarray:
-    """Per-triangle weight factors (N,) in (0, 1] for one posed source: 1 / (1 + (d / distortion)^2)
-    with d the in-plane distortion of the source triangle, then averaged ``smoothing`` times over
-    the triangles sharing a vertex. Triangles the pose moves rigidly (bones) keep full weight;
-    those it bends (joints, whose deformation depends on the body's shape and so transfers least
-    well) count less, which removes most of the drift of hands and feet (docs/quality.md).
-    Triangles outside ``mask`` (those without weight in the solve) take no part in the averaging,
-    so a zero-weight triangle acts exactly as if it were absent; triangles degenerate in the
-    source rest have no distortion to measure and count as rigid."""
-    n = len(faces)
-    m = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-    d = _inplane_distortion(source_rest, posed, faces)
-    _, _, _, _, source_ok = canonical_frames(*edges(source_rest, faces))
-    f = np.where(source_ok, 1.0 / (1.0 + (d / distortion) ** 2), 1.0)
-    if smoothing:
-        T = sp.csr_matrix((m[np.repeat(np.arange(n), 3)].astype(float),
-                           (np.repeat(np.arange(n), 3), faces.ravel())), shape=(n, len(source_rest)))
-        A = T @ T.T
-        deg = np.asarray(A.sum(axis=1)).ravel()
-        A = sp.diags(np.divide(1.0, deg, out=np.zeros(n), where=deg > 0)) @ A
-        for _ in range(smoothing):
-            f = np.where(m, A @ f, f)
-    return f
+    """:class:`JointWeights` for one posed source in one call."""
+    return JointWeights(source_rest, faces, mask, distortion, smoothing)(posed)
 
 
 class LeastSquaresReconstruction:
     """Factorised normal equations for one topology, one target rest shape and one weighting;
-    ``triangle_scale`` (N,) > 0 optionally multiplies each triangle's weight (``joint_weights``)."""
+    ``triangle_scale`` (N,) > 0 optionally multiplies each triangle's weight (``JointWeights``)."""
 
     def __init__(self, faces: np.ndarray, n_vertices: int, rest: np.ndarray, weighting: str,
                  mask: np.ndarray, triangle_scale: np.ndarray | None = None):

@@ -6,7 +6,7 @@ import numpy as np
 
 from . import validation
 from .errors import LiedtError
-from .reconstruct import WEIGHTINGS, ComponentPlacement, LeastSquaresReconstruction, joint_weights
+from .reconstruct import WEIGHTINGS, ComponentPlacement, JointWeights, LeastSquaresReconstruction
 from .triangle_transfer import (
     GlobalFrameLieTriangleTransfer,
     LieTriangleTransfer,
@@ -41,7 +41,7 @@ class Transfer:
     ``frame`` (Lie method): "global" carries the source's frame to the target by one best
     rest-to-rest rotation, "canonical" uses each target triangle's first-edge frame (paper eq. 9).
     ``adaptive``: per pose, triangles the pose bends non-rigidly get less weight
-    (``reconstruct.joint_weights``); this costs one factorisation per pose instead of one per target.
+    (``reconstruct.JointWeights``); this costs one factorisation per pose instead of one per target.
 
     >>> t = Transfer(source_rest, target_rest, faces)          # doctest: +SKIP
     >>> X = t(source_posed)                  # (V, 3) -> (V, 3); (K, V, 3) -> (K, V, 3)
@@ -52,7 +52,7 @@ class Transfer:
         self.method = validation.choice("method", method, METHODS)
         self.weighting = validation.choice("weighting", weighting, WEIGHTINGS)
         self.frame = validation.choice("frame", frame, FRAMES)
-        # adaptive: per-pose joint weights (reconstruct.joint_weights), one factorisation per pose.
+        # adaptive: per-pose joint weights (reconstruct.JointWeights), one factorisation per pose.
         self.adaptive = bool(adaptive)
         self.source_rest = validation.vertices("source_rest", source_rest)
         self.n_vertices = len(self.source_rest)
@@ -68,6 +68,8 @@ class Transfer:
         self._placement = ComponentPlacement(
             self._solver.components, self._solver.used, self.target_rest)
         self._rest_terms = self._placement.rest_terms(self.source_rest, self.target_rest)
+        self._joint_weights = (JointWeights(self.source_rest, self.faces, kernel.target_valid)
+                               if self.adaptive else None)
 
     @property
     def n_components(self) -> int:
@@ -97,10 +99,12 @@ class Transfer:
         if self.method == "offset":
             out = tgt + vertex_strength[:, None] * (posed - src)
         else:
-            kernel, terms = self._kernel, self._rest_terms
+            kernel, terms, joint = self._kernel, self._rest_terms, self._joint_weights
             if source_rest is not None or target_rest is not None:
                 kernel = self._kernel_class(src, tgt, self.faces)
                 terms = self._placement.rest_terms(src, tgt)
+                if self.adaptive and source_rest is not None:
+                    joint = JointWeights(src, self.faces, self._kernel.target_valid)
             tri_strength = None
             if w is not None:
                 tri_strength = vertex_strength[self.faces].mean(axis=1)
@@ -116,8 +120,7 @@ class Transfer:
                     # and every factor > 0, so the components and their placement are unchanged.
                     solver = LeastSquaresReconstruction(
                         self.faces, self.n_vertices, self.target_rest, self.weighting,
-                        self._kernel.target_valid,
-                        joint_weights(src, posed[k], self.faces, mask=self._kernel.target_valid))
+                        self._kernel.target_valid, joint(posed[k]))
                 X = solver.solve(kernel.target_edges(Pv, tri_strength))
                 out[k:k + chunk] = self._placement.place(
                     X, src, Pv, tgt, vertex_strength, terms)
