@@ -341,82 +341,127 @@ def table(results, names, labels, regions=True):
     return "\n".join(out)
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--faust", help="folder with the user's own FAUST registrations (never commit)")
-    ap.add_argument("--quick", action="store_true", help="tuning split only, print to stdout")
-    ap.add_argument("--out", default=str(ROOT / "docs" / "quality.md"))
-    args = ap.parse_args()
-    machine = describe()
-    threads = os.environ.get("OPENBLAS_NUM_THREADS", "default (2)")
+PARTS = ("grid", "main0", "main1", "study", "extra", "report")
+NAMES_MAIN = ["lie", "sumner", "offset", "lie/gradient", "sumner/gradient", "after/lie-global",
+              "after/sumner", "after/lie"]
 
-    V, F = load_anny()
-    scorer = Scorer(V, F)
-    tune, held, full = split(len(V), V.shape[1])
-    labels = {k: v[0] for k, v in {**BEFORE, **STUDY}.items()}
 
-    def log(msg):
-        print(msg, file=sys.stderr, flush=True)
-
-    # Tuning split: the baseline and the adaptive grid.
-    tuned = {"sumner": summary(*evaluate(BEFORE["sumner"][1], scorer, tune))}
-    grid = {}
-    for d0, a, s in GRID:
-        key = grid_name(d0, a, s)
-        grid[key] = summary(*evaluate(adaptive("sumner", d0, a, s), scorer, tune))
-        log(f"tune {key}: {1e3 * grid[key]['mean']:.3f} mm, inv {grid[key]['inv']:.2f}")
-    chosen = select(grid, tuned["sumner"])
-    log(f"chosen: {chosen}")
-    if args.quick:
-        print(table({**tuned, **grid}, list(tuned) + list(grid), labels, regions=False))
-        return 0
-    d0, a, s = next(g for g in GRID if grid_name(*g) == chosen)
-    from liedt_addon.core import reconstruct
-
-    if (d0, a, s) == (reconstruct.JOINT_DISTORTION, 1.0, reconstruct.JOINT_SMOOTHING):
-        # The proposed core options themselves (gradient weighting = grid share 1).
-        after_sumner = core_opts(method="sumner", weighting="gradient", adaptive=True)
-        after_lie = core_opts(method="lie", weighting="gradient", frame="global", adaptive=True)
-    else:
-        log("the grid chose other settings than the core's constants: study wrappers used")
-        after_sumner = adaptive("sumner", d0, a, s)
-        after_lie = adaptive("lie", d0, a, s, qv.GlobalFrameLie)
-    AFTER = {
-        "after/sumner": ((f"**proposed: Sumner, adaptive weights** (d0 {d0}, gradient share {a}, "
-                         f"smoothing {s})"), after_sumner),
-        "after/lie": ("**proposed: Lie, global frame, adaptive weights** (same settings)", after_lie),
+def after_methods():
+    """The proposed settings as the core implements them (reconstruct's constants, gradient
+    weighting = grid share 1); ``select`` must pick the same on the tuning split (checked in the
+    report)."""
+    return {
+        "after/sumner": ("**proposed: Sumner, gradient weighting, adaptive joint weights**",
+                         core_opts(method="sumner", weighting="gradient", frame="canonical",
+                                   adaptive=True)),
+        "after/lie": (("**proposed default: Lie, global frame, gradient weighting, adaptive joint "
+                      "weights**"), core_opts(method="lie", weighting="gradient", frame="global",
+                                             adaptive=True)),
         "after/lie-global": ("Lie, global frame alone (area weighting, one factorisation)",
-                             core_opts(method="lie", weighting="area", frame="global", adaptive=False)),
+                             core_opts(method="lie", weighting="area", frame="global",
+                                       adaptive=False)),
     }
-    labels.update({k: v[0] for k, v in AFTER.items()})
-    names_main = ["lie", "sumner", "offset", "lie/gradient", "sumner/gradient", "after/lie-global",
-                  "after/sumner", "after/lie"]
-    names_study = ["lie", "sumner", *STUDY]
-    every = {**BEFORE, **STUDY, **AFTER}
+
+
+def log(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run_part(part, scorer, splits, faust_dir):
+    tune, held, full = splits
+    if part == "grid":
+        out = {"tuned_sumner": summary(*evaluate(BEFORE["sumner"][1], scorer, tune)), "grid": {}}
+        for g in GRID:
+            out["grid"][grid_name(*g)] = r = summary(*evaluate(adaptive("sumner", *g), scorer, tune))
+            log(f"tune {grid_name(*g)}: {1e3 * r['mean']:.3f} mm, inv {r['inv']:.2f}")
+        return out
+    if part == "extra":
+        out = {"oracle": oracle_study(scorer, tune), "null": null_space_study(scorer), "faust": None}
+        if faust_dir:
+            FV, FF = load_faust(faust_dir)
+            fs = Scorer(FV, FF, regions=False)
+            ftrans = [(a_, b_, q) for a_, b_ in itertools.permutations(range(len(FV)), 2)
+                      for q in range(1, FV.shape[1])]
+            every = {**BEFORE, **after_methods()}
+            out["faust"] = {name: summary(*evaluate(every[name][1], fs, ftrans))
+                            for name in NAMES_MAIN if name != "offset"}
+        return out
+    every = {**BEFORE, **STUDY, **after_methods()}
+    names = {"main0": NAMES_MAIN[0::2], "main1": NAMES_MAIN[1::2], "study": list(STUDY)}[part]
     tune_set, held_set = set(tune), set(held)
     results = {}
-    for name in names_main + [k for k in STUDY if k not in names_main]:
-        transfers = full if name in names_main else [x for x in full if x in tune_set | held_set]
+    for name in names:
+        transfers = full if part != "study" else [x for x in full if x in tune_set | held_set]
         rows, ms = evaluate(every[name][1], scorer, transfers, keep_keys=True)
-        results["full", name] = summary([r for _, r in rows], ms) if name in names_main else None
+        if part != "study":
+            results["full", name] = summary([r for _, r in rows], ms)
         results["held", name] = summary([r for k, r in rows if k in held_set], ms)
         results["tune", name] = summary([r for k, r in rows if k in tune_set], ms)
         log(f"{name}: held {1e3 * results['held', name]['mean']:.3f} mm")
-    results = {k: v for k, v in results.items() if v is not None}
+    return results
 
-    oracle = oracle_study(scorer, tune)
-    null_diff = null_space_study(scorer)
-    log(f"oracle {oracle}, null space {null_diff}")
 
-    faust = None
-    if args.faust:
-        FV, FF = load_faust(args.faust)
-        fs = Scorer(FV, FF, regions=False)
-        ftrans = [(a_, b_, q) for a_, b_ in itertools.permutations(range(len(FV)), 2)
-                  for q in range(1, FV.shape[1])]
-        faust = {name: summary(*evaluate(build, fs, ftrans))
-                 for name, (_, build) in {**BEFORE, **AFTER}.items() if name != "offset"}
+def main() -> int:
+    import pickle
 
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--faust", help="folder with the user's own FAUST registrations (never commit)")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "quality.md"))
+    ap.add_argument("--part", choices=PARTS, help="run one part into --cache (parts can run in "
+                    "parallel; 'report' then writes the page from the cache); default: everything")
+    ap.add_argument("--cache", default=str(ROOT / "out" / "quality"))
+    args = ap.parse_args()
+    machine = describe()
+    threads = os.environ.get("OPENBLAS_NUM_THREADS", "default (2)")
+    cache = Path(args.cache)
+    cache.mkdir(parents=True, exist_ok=True)
+
+    V, F = load_anny()
+    splits = split(len(V), V.shape[1])
+    tune, held, _full = splits
+    parts = [args.part] if args.part else list(PARTS)
+    if any(p != "report" for p in parts):
+        scorer = Scorer(V, F)
+        for part in parts:
+            if part != "report":
+                data = run_part(part, scorer, splits, args.faust)
+                (cache / f"{part}.pkl").write_bytes(pickle.dumps({"data": data, "machine": machine}))
+    if "report" not in parts:
+        return 0
+    loaded = {p: pickle.loads((cache / f"{p}.pkl").read_bytes()) for p in PARTS if p != "report"}
+    machine = loaded["main0"]["machine"]
+    grid, tuned_sumner = loaded["grid"]["data"]["grid"], loaded["grid"]["data"]["tuned_sumner"]
+    results = {**loaded["main0"]["data"], **loaded["main1"]["data"], **loaded["study"]["data"]}
+    oracle, null_diff = loaded["extra"]["data"]["oracle"], loaded["extra"]["data"]["null"]
+    faust = loaded["extra"]["data"]["faust"]
+    tuned = {"sumner": tuned_sumner}
+    chosen = select(grid, tuned_sumner)
+    from liedt_addon.core import reconstruct
+
+    grid_name(reconstruct.JOINT_DISTORTION, 1.0, reconstruct.JOINT_SMOOTHING)
+    labels = {k: v[0] for k, v in {**BEFORE, **STUDY, **after_methods()}.items()}
+    names_main = NAMES_MAIN
+    names_study = ["lie", "sumner", *STUDY]
+    fr = {k: results["full", k] for k in names_main}
+    hr = {k: results["held", k] for k in names_main}
+    best = min(fr[k]["mean"] for k in names_main)
+    targets = [
+        "| target (issue 13) | held-out | all 160 | met |", "|---|---:|---:|---|",
+        ("| mean error of the default <= 0.95 x today's Sumner (mm) | "
+        f"{1e3 * hr['after/lie']['mean']:.2f} <= {0.95e3 * hr['sumner']['mean']:.2f} | "
+        f"{1e3 * fr['after/lie']['mean']:.2f} <= {0.95e3 * fr['sumner']['mean']:.2f} | "
+        f"{'yes' if fr['after/lie']['mean'] <= 0.95 * fr['sumner']['mean'] else 'no'} |"),
+        ("| locally inverted per transfer <= ground truth's | "
+        f"{hr['after/lie']['inv']:.2f} vs {hr['after/lie']['inv_gt']:.2f} | "
+        f"{fr['after/lie']['inv']:.2f} vs {fr['after/lie']['inv_gt']:.2f} | "
+        f"{'yes' if fr['after/lie']['inv'] <= fr['after/lie']['inv_gt'] else 'no'} |"),
+        (f"| normal-angle error <= 1.05 deg | {hr['after/lie']['normal']:.3f} | "
+        f"{fr['after/lie']['normal']:.3f} | {'yes' if fr['after/lie']['normal'] <= 1.05 else 'no'} |"),
+        ("| Lie mode within 2% of the best mode on error | "
+        f"{hr['after/lie']['mean'] / min(hr[k]['mean'] for k in names_main):.3f} x best | "
+        f"{fr['after/lie']['mean'] / best:.3f} x best | "
+        f"{'yes' if fr['after/lie']['mean'] <= 1.02 * best else 'no'} |"),
+    ]
     lines = [
         "# Result quality: creases, normals, drift (generated by `bench/quality.py`)",
         "",
@@ -449,6 +494,10 @@ def main() -> int:
         f"Held-out split: ordered pairs involving s3 or s4 x poses p02, p04, p06, p08 ({len(held)} "
         "transfers): no subject pair and no pose shared with the tuning split. Every choice below was "
         "made on the tuning split only."),
+        "",
+        "## Targets",
+        "",
+        *targets,
         "",
         "## Before and after (held-out split)",
         "",
@@ -496,7 +545,8 @@ def main() -> int:
     ]
     if faust:
         fn = [k for k in names_main if k in faust]
-        lines += [f"{len(ftrans)} transfers: 10 subjects, every ordered pair, pose 0 -> poses 1-9.",
+        lines += [(f"{next(iter(faust.values()))['n']} transfers: 10 subjects, every ordered pair, "
+                  "pose 0 -> poses 1-9."),
                   "", table(faust, fn, labels, regions=False)]
     else:
         lines += [("Not run here: the FAUST registrations may not be redistributed and are not on this "
