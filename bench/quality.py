@@ -438,7 +438,10 @@ def main() -> int:
     chosen = select(grid, tuned_sumner)
     from liedt_addon.core import reconstruct
 
-    grid_name(reconstruct.JOINT_DISTORTION, 1.0, reconstruct.JOINT_SMOOTHING)
+    core_choice = grid_name(reconstruct.JOINT_DISTORTION, 1.0, reconstruct.JOINT_SMOOTHING)
+    choice_note = ("the core's constants (reconstruct.JOINT_DISTORTION, JOINT_SMOOTHING, gradient "
+                   "weighting) are that choice" if chosen == core_choice else
+                   f"WARNING: the core's constants are `{core_choice}`, not the tuned choice")
     labels = {k: v[0] for k, v in {**BEFORE, **STUDY, **after_methods()}.items()}
     names_main = NAMES_MAIN
     names_study = ["lie", "sumner", *STUDY]
@@ -536,7 +539,8 @@ def main() -> int:
         "the singular values of the source triangle's in-plane map rest -> pose (0 for a rigidly moved "
         "or uniformly scaled triangle), optionally averaged `smooth` times over triangles sharing a "
         "vertex; `a` is the share of the gradient (cotangent) weighting mixed into the area weighting. "
-        f"Selection rule: {select.__doc__.split(':', 1)[1].strip()} Chosen: `{chosen}`."),
+        f"Selection rule: {' '.join(select.__doc__.split(':', 1)[1].split())} Chosen: "
+        f"`{chosen}`; {choice_note}."),
         "",
         table({**grid, "sumner": tuned["sumner"]}, ["sumner", *grid], labels, regions=False),
         "",

@@ -310,3 +310,27 @@ def run_adaptive(tr: Transfer, posed, delta0, alpha=0.0, kernel=None, smooth=0):
         X = solver.solve(kernel.target_edges(Pv))
         out[k] = tr._placement.place(X, tr.source_rest, Pv, tr.target_rest, vs, tr._rest_terms)[0]
     return out
+
+
+def run_lowpass_blend(tr_plain: Transfer, tr_adaptive: Transfer, posed, tau: float):
+    """X = X_plain + S (X_adaptive - X_plain), S = (M + tau h^2 L)^-1 M the implicit Laplacian
+    smoothing of the target rest (h: its RMS radius, so tau is scale-free): the adaptive solve's
+    low-frequency drift correction without its high-frequency creases. S is factorised once per
+    target."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    from liedt_addon.core import metrics
+
+    rest = tr_plain.target_rest
+    L, mass = metrics.cotangent_laplacian(rest, tr_plain.faces)
+    h2 = float(np.mean(np.sum((rest - rest.mean(0)) ** 2, axis=1)))
+    mass = np.where(mass > 0, mass, mass[mass > 0].mean())
+    A = (sp.diags(mass) + tau * h2 * L).tocsc()
+    lu = splu(A)
+    Xp, Xa = tr_plain(posed), tr_adaptive(posed)
+    out = np.empty_like(Xp)
+    for k in range(len(posed)):
+        D = Xa[k] - Xp[k]
+        out[k] = Xp[k] + lu.solve(mass[:, None] * D)
+    return out
