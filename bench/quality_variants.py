@@ -123,8 +123,11 @@ class Polar3FrameLie(LieTriangleTransfer):
     def __init__(self, source_rest, target_rest, faces):
         super().__init__(source_rest, target_rest, faces)
         M = _frame3(self.tgt_e1, self.tgt_e2) @ np.linalg.inv(_frame3(self.src_e1, self.src_e2))
-        U = _polar_rotation(M)
-        # The source canonical frame carried to the target: rows of R00 U^T.
+        self._carry(_polar_rotation(M))
+
+    def _carry(self, U):
+        """The source canonical frame carried to the target by rotations U (N, 3, 3): rows of
+        R00 U^T, and the target rest edges in it."""
         self.Rc = self.R00 @ np.swapaxes(U, -1, -2)
         self.c1 = np.einsum("kij,kj->ki", self.Rc, self.tgt_e1)
         self.c2 = np.einsum("kij,kj->ki", self.Rc, self.tgt_e2)
@@ -160,9 +163,7 @@ class WorldFrameLie(Polar3FrameLie):
     def __init__(self, source_rest, target_rest, faces):
         LieTriangleTransfer.__init__(self, source_rest, target_rest, faces)
         U = _minimal_rotation(self.R00[:, 2], self.R10[:, 2])
-        self.Rc = self.R00 @ np.swapaxes(U, -1, -2)
-        self.c1 = np.einsum("kij,kj->ki", self.Rc, self.tgt_e1)
-        self.c2 = np.einsum("kij,kj->ki", self.Rc, self.tgt_e2)
+        self._carry(U)
 
 
 def mixed_solver(tr: Transfer, alpha: float):
@@ -186,8 +187,8 @@ def mixed_solver(tr: Transfer, alpha: float):
 
 
 class GlobalFrameLie(Polar3FrameLie):
-    """As Polar3FrameLie with U = the one best rotation of the whole target rest onto... from the
-    source rest to the target rest (Kabsch): the source's group element acts on the target in the
+    """As Polar3FrameLie with U = the one best rotation (Kabsch) from the whole source rest to the
+    target rest: the source's group element acts on the target in the
     source's own canonical frame, carried rigidly. Invariant to rotating the target; U = I for
     targets that are translated/scaled copies or that stand like the source."""
 
@@ -195,10 +196,7 @@ class GlobalFrameLie(Polar3FrameLie):
         from liedt_addon.core.reconstruct import kabsch_rotation
 
         LieTriangleTransfer.__init__(self, source_rest, target_rest, faces)
-        G = kabsch_rotation(source_rest, target_rest)
-        self.Rc = self.R00 @ G.T
-        self.c1 = np.einsum("kij,kj->ki", self.Rc, self.tgt_e1)
-        self.c2 = np.einsum("kij,kj->ki", self.Rc, self.tgt_e2)
+        self._carry(np.broadcast_to(kabsch_rotation(source_rest, target_rest), (len(faces), 3, 3)))
 
 
 class PatchFrameLie(Polar3FrameLie):
@@ -233,9 +231,7 @@ class PatchFrameLie(Polar3FrameLie):
         d = np.sign(np.linalg.det(np.swapaxes(Vt, -1, -2) @ np.swapaxes(Uh, -1, -2)))
         Uh[..., :, 2] *= d[:, None]
         U = np.swapaxes(Vt, -1, -2) @ np.swapaxes(Uh, -1, -2)
-        self.Rc = self.R00 @ np.swapaxes(U, -1, -2)
-        self.c1 = np.einsum("kij,kj->ki", self.Rc, self.tgt_e1)
-        self.c2 = np.einsum("kij,kj->ki", self.Rc, self.tgt_e2)
+        self._carry(U)
 
 
 def patch_frame(rings):

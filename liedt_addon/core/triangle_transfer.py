@@ -91,6 +91,8 @@ class LieTriangleTransfer(_TriangleTransfer):
         super().__init__(source_rest, target_rest, faces)
         self.R00, self.a1, self.a2, self.b2, _ = canonical_frames(self.src_e1, self.src_e2)
         self.R10, self.p1, self.p2, self.q2, _ = canonical_frames(self.tgt_e1, self.tgt_e2)
+        # Frame (rows) in which the source's P S acts on the target: eq. 9's target canonical frame.
+        self.stretch_frame = self.R10
         # Target canonical axes seen from the source rest frame: R00 x10 and R00 y10. With them the
         # full transfer W R10^T P S R10 T10 = R01^T (R00 R10^T P S C10) needs no 3x3 products per pose.
         self.alpha = _first(_apply(self.R00, self.R10[:, 0, :]))
@@ -102,6 +104,23 @@ class LieTriangleTransfer(_TriangleTransfer):
         R01, c1, c2, d2, ok = canonical_frames(pe1, pe2)
         S, F, H = inplane_deformation(self.a1[sl], self.a2[sl], self.b2[sl], c1, c2, d2)
         return np.swapaxes(R01, -1, -2) @ self.R00[sl], S, F, H, ok
+
+    def _posed_terms(self, pe1, pe2, sl):
+        """Per-triangle scalars of the full-strength path for posed edges (3, n): the posed normal
+        n = e1 x e2, c2, 1/c1, 1/d2 of its canonical triangle, the in-plane deformation (S, F, H)
+        and the validity mask (degenerate triangles get unit placeholders, replaced by the caller)."""
+        n = cross(pe1, pe2)
+        l11, l22, nn = dot(pe1, pe1), dot(pe2, pe2), dot(n, n)
+        # |n| = |e1| |e2| sin(angle): the same degeneracy test as canonical_axes.
+        ok = (l11 > 0) & (nn > DEGENERATE_SINE**2 * l11 * l22)
+        if not ok.all():
+            l11, nn = np.where(ok, l11, 1.0), np.where(ok, nn, 1.0)
+        c1 = np.sqrt(l11)
+        inv_c1 = 1.0 / c1
+        c2 = dot(pe1, pe2) * inv_c1
+        d2 = np.sqrt(nn) * inv_c1
+        S, F, H = inplane_deformation(self.a1[sl], self.a2[sl], self.b2[sl], c1, c2, d2)
+        return n, c2, inv_c1, 1.0 / d2, S, F, H, ok
 
     def _transfer(self, pe1, pe2, t, T4, sl):
         p1, p2, q2 = self.p1[sl], self.p2[sl], self.q2[sl]
@@ -118,19 +137,7 @@ class LieTriangleTransfer(_TriangleTransfer):
         # Full strength, written as combinations of e1, e2 and n = e1 x e2 of the posed triangle:
         # its canonical axes are x = e1/c1, y = (e2 - (c2/c1) e1)/d2, z = n/(c1 d2), so every
         # R01^T v needs only per-triangle scalars, no normalised vectors.
-        a1, a2, b2 = self.a1[sl], self.a2[sl], self.b2[sl]
-        n = cross(pe1, pe2)
-        l11, l22, nn = dot(pe1, pe1), dot(pe2, pe2), dot(n, n)
-        # |n| = |e1| |e2| sin(angle): the same degeneracy test as canonical_axes.
-        ok = (l11 > 0) & (nn > DEGENERATE_SINE**2 * l11 * l22)
-        if not ok.all():  # degenerate triangles: unit placeholders, replaced by the caller
-            l11, nn = np.where(ok, l11, 1.0), np.where(ok, nn, 1.0)
-        c1 = np.sqrt(l11)
-        inv_c1 = 1.0 / c1
-        c2 = dot(pe1, pe2) * inv_c1
-        d2 = np.sqrt(nn) * inv_c1
-        inv_d2 = 1.0 / d2
-        S, F, H = inplane_deformation(a1, a2, b2, c1, c2, d2)
+        n, c2, inv_c1, inv_d2, S, F, H, ok = self._posed_terms(pe1, pe2, sl)
         k1, k2, k3 = S * p1, S * (p2 + F * q2), S * H * q2
         al, be = self.alpha[:, sl], self.beta[:, sl]
         # R01^T alpha = ae e1 + af e2 + an n, likewise beta.
@@ -157,7 +164,7 @@ class LieTriangleTransfer(_TriangleTransfer):
         P3[..., 0, 0] = P3[..., 2, 2] = S
         P3[..., 0, 1] = S * F
         P3[..., 1, 1] = S * H
-        return W @ np.swapaxes(self.R10, -1, -2) @ P3 @ self.R10
+        return W @ np.swapaxes(self.stretch_frame, -1, -2) @ P3 @ self.stretch_frame
 
 
 def _fourth_edge(e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
@@ -215,8 +222,8 @@ class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
     Same group element per triangle (6 DoF, det > 0, geodesic strength); the in-plane deformation
     keeps the directions it had on the source instead of being re-anchored to the target's first
     edge, which on two bodies in the same rest pose is what makes the paper's frame lose accuracy
-    (measured in docs/quality.md: error -14%, equal to Sumner's). G = I for a target that is a
-    translated or scaled copy of the source, so every exactness property of eq. 9 holds."""
+    (docs/quality.md, 160 Anny transfers: 9.16 -> 8.39 mm, Sumner 8.34). G = I for a target that is
+    a translated or scaled copy of the source, so every exactness property of eq. 9 holds."""
 
     def __init__(self, source_rest, target_rest, faces):
         from .reconstruct import kabsch_rotation
@@ -225,7 +232,7 @@ class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
         G = kabsch_rotation(source_rest, target_rest)
         # Carried frame Rc = R00 G^T (rows); target edges in it, and the basis R00 G R00^T whose
         # columns turn carried coordinates into source-rest canonical ones.
-        self.Rc = self.R00 @ G.T
+        self.Rc = self.stretch_frame = self.R00 @ G.T
         self.c1 = _first(_apply(self.Rc, self.tgt_e1))
         self.c2 = _first(_apply(self.Rc, self.tgt_e2))
         basis = self.R00 @ G @ np.swapaxes(self.R00, -1, -2)
@@ -242,18 +249,7 @@ class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
                 T4[:, j] = _apply(W, np.einsum("kji,kj->ki", Rc, pc)).T
             return ok
         # Full strength, as in the parent: R01^T v written as combinations of the posed e1, e2, n.
-        a1, a2, b2 = self.a1[sl], self.a2[sl], self.b2[sl]
-        n = cross(pe1, pe2)
-        l11, l22, nn = dot(pe1, pe1), dot(pe2, pe2), dot(n, n)
-        ok = (l11 > 0) & (nn > DEGENERATE_SINE**2 * l11 * l22)
-        if not ok.all():
-            l11, nn = np.where(ok, l11, 1.0), np.where(ok, nn, 1.0)
-        c1 = np.sqrt(l11)
-        inv_c1 = 1.0 / c1
-        c2 = dot(pe1, pe2) * inv_c1
-        d2 = np.sqrt(nn) * inv_c1
-        inv_d2 = 1.0 / d2
-        S, F, H = inplane_deformation(a1, a2, b2, c1, c2, d2)
+        n, c2, inv_c1, inv_d2, S, F, H, ok = self._posed_terms(pe1, pe2, sl)
         g0, g1, g2 = (g[:, sl] for g in self.basis)
         for j, c in enumerate((self.c1, self.c2)):
             c = c[:, sl]
@@ -264,12 +260,3 @@ class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
             out += (v[1] * inv_d2) * pe2
             out += (v[2] * inv_c1 * inv_d2) * n
         return ok
-
-    def deformation_matrices(self, posed: np.ndarray) -> np.ndarray:
-        pe1, pe2 = edges(posed, self.faces)
-        W, S, F, H, _ = self.group_elements(pe1, pe2)
-        P3 = np.zeros(S.shape + (3, 3))
-        P3[..., 0, 0] = P3[..., 2, 2] = S
-        P3[..., 0, 1] = S * F
-        P3[..., 1, 1] = S * H
-        return W @ np.swapaxes(self.Rc, -1, -2) @ P3 @ self.Rc

@@ -9,6 +9,12 @@ from liedt_addon.core import metrics
 P, F = grid_mesh(6, 6, seed=4)
 
 
+def _orient(X):
+    """Sign of each triangle's planar (x, y) orientation."""
+    a, b, c = X[F[:, 0], :2], X[F[:, 1], :2], X[F[:, 2], :2]
+    return np.sign((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+
+
 def test_rigid_error_ignores_rigid_motion_but_not_deformation():
     R = Rotation.from_rotvec([0.4, 0.1, -1.0]).as_matrix()
     moved = P @ R.T + [3.0, -1.0, 2.0]
@@ -44,11 +50,7 @@ def test_normal_angle_and_flips():
     folded = flat.copy()
     folded[14, :2] += [2.5, 0.4]
 
-    def orient(X):
-        a, b, c = X[F[:, 0], :2], X[F[:, 1], :2], X[F[:, 2], :2]
-        return np.sign((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
-
-    expected = int(np.count_nonzero(orient(folded) != orient(flat)))
+    expected = int(np.count_nonzero(_orient(folded) != _orient(flat)))
     assert expected > 0
     assert metrics.flipped_triangles(folded, flat, F) == expected
     assert metrics.normal_angle_error(folded, flat, F) > 0.0
@@ -100,11 +102,7 @@ def test_a_fold_counts_exactly_the_reversed_triangles():
     folded = flat.copy()
     folded[14, :2] += [2.5, 0.4]
 
-    def orient(X):
-        a, b, c = X[F[:, 0], :2], X[F[:, 1], :2], X[F[:, 2], :2]
-        return np.sign((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
-
-    reversed_ = orient(folded) != orient(flat)
+    reversed_ = _orient(folded) != _orient(flat)
     assert reversed_.sum() >= 2
     R = random_rotation(np.random.default_rng(9))
     mask = metrics.locally_inverted_mask(folded @ R.T - 1.0, flat, F)
