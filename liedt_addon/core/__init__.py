@@ -6,12 +6,12 @@
 
 from . import metrics
 from .errors import InputError, LiedtError, OutOfMemoryError, ParameterError, TopologyError
-from .solver import METHODS, TargetSolver
+from .solver import FRAMES, METHODS, TargetSolver
 from .transfer import Transfer, transfer
 from .triangulate import triangulate_polygons
 from .validation import STRENGTH_RANGE
 
 __all__ = [
-    "METHODS", "STRENGTH_RANGE", "InputError", "LiedtError", "OutOfMemoryError", "ParameterError",
+    "FRAMES", "METHODS", "STRENGTH_RANGE", "InputError", "LiedtError", "OutOfMemoryError", "ParameterError",
     "TargetSolver", "TopologyError", "Transfer", "metrics", "transfer", "triangulate_polygons",
 ]

@@ -23,13 +23,32 @@ from collections import OrderedDict
 import numpy as np
 
 from . import memory, threads, validation
-from .errors import LiedtError
+from .errors import LiedtError, ParameterError
+from .joint_weights import JointWeights
 from .least_squares import WEIGHTINGS, LeastSquaresSystem, edge_weights
 from .placement import ComponentPlacement, mesh_components
-from .triangle_transfer import LieTriangleTransfer, SumnerTriangleTransfer, valid_triangles
+from .triangle_transfer import (
+    GlobalFrameLieTriangleTransfer,
+    LieTriangleTransfer,
+    SumnerTriangleTransfer,
+    valid_triangles,
+)
 
 METHODS = ("lie", "sumner", "offset")
-_TRIANGLE_TRANSFERS = {"lie": LieTriangleTransfer, "sumner": SumnerTriangleTransfer}
+# The Lie method's frame: "global" carries the source's frame to the target by one rest-to-rest
+# rotation (the default, measured best: docs/quality.md); "canonical" is the paper's eq. 9 (each
+# target triangle's own first-edge frame). Sumner's method has no frame to choose.
+FRAMES = ("global", "canonical")
+_TRIANGLE_TRANSFERS = {("lie", "global"): GlobalFrameLieTriangleTransfer,
+                       ("lie", "canonical"): LieTriangleTransfer,
+                       ("sumner", "global"): SumnerTriangleTransfer,
+                       ("sumner", "canonical"): SumnerTriangleTransfer}
+
+
+def default_weighting(adaptive: bool) -> str:
+    """The reconstruction weighting measured best with and without adaptive joint weights
+    (docs/quality.md and docs/weighting.md): cotangent-gradient with them, area without."""
+    return "gradient" if adaptive else "area"
 
 # Poses are processed a few at a time: per-triangle temporaries of one pose (about 0.7 MB each for a
 # 27k-triangle body) stay in cache, while a few poses give the solve several columns at once. Large
@@ -63,10 +82,11 @@ def _nbytes(obj) -> int:
 
 
 class PreparedPair:
-    """What a transfer needs from one (source rest, target rest) pair: kernel and rest terms."""
+    """What a transfer needs from one (source rest, target rest) pair: kernel and rest terms, and
+    the source rest's joint weights when the solver is adaptive."""
 
-    def __init__(self, kernel, terms, source_rest, target_rest):
-        self.kernel, self.terms = kernel, terms
+    def __init__(self, kernel, terms, source_rest, target_rest, joint=None):
+        self.kernel, self.terms, self.joint = kernel, terms, joint
         self.source_rest, self.target_rest = source_rest, target_rest
         self.nbytes = (_nbytes(kernel) if kernel is not None else 0) + source_rest.nbytes * 2
 
@@ -79,31 +99,36 @@ class TargetSolver:
 
     See the module docstring for ``progress``. Raises ``OutOfMemoryError`` before allocating when the
     estimated need exceeds ``memory.budget()``.
+
+    ``frame`` (Lie method, see ``FRAMES``). ``adaptive``: per pose, triangles the pose bends get
+    less weight (:mod:`~.joint_weights`): the lowest error measured (docs/quality.md), at one
+    factorisation per pose instead of one per target. ``weighting`` None: ``default_weighting``.
     """
 
-    def __init__(self, target_rest, faces, method: str = "lie", weighting: str = "area",
-                 progress=None):
-        method = validation.choice("method", method, METHODS)
-        weighting = validation.choice("weighting", weighting, WEIGHTINGS)
+    def __init__(self, target_rest, faces, method: str = "lie", weighting: str | None = None,
+                 progress=None, frame: str = "global", adaptive: bool = False):
+        method, weighting, frame, adaptive = checked_options(method, weighting, frame, adaptive)
         target_rest = validation.vertices("target_rest", target_rest, reference="the target rest")
         faces = validation.faces(faces, len(target_rest))
-        self._build(target_rest, faces, method, weighting, progress)
+        self._build(target_rest, faces, method, weighting, progress, frame, adaptive)
         self._stage("done", 1.0)
 
     @classmethod
-    def _validated(cls, target_rest, faces, method, weighting, progress) -> TargetSolver:
+    def _validated(cls, target_rest, faces, method, weighting, progress, frame,
+                   adaptive) -> TargetSolver:
         """A solver from inputs the caller has validated (``Transfer``), without a "done" stage."""
         solver = cls.__new__(cls)
-        solver._build(target_rest, faces, method, weighting, progress)
+        solver._build(target_rest, faces, method, weighting, progress, frame, adaptive)
         return solver
 
-    def _build(self, target_rest, faces, method, weighting, progress) -> None:
+    def _build(self, target_rest, faces, method, weighting, progress, frame, adaptive) -> None:
         self.method, self.weighting = method, weighting
+        self.frame, self.adaptive = frame, adaptive
         self.target_rest, self.faces = target_rest, faces
         self.n_vertices = len(target_rest)
         self._progress = progress
         self._pairs: OrderedDict[tuple[bytes, bytes], PreparedPair] = OrderedDict()
-        self._system = self._placement = None
+        self._system = self._placement = self._weights = None
         if method == "offset":
             return
         n_tris = len(faces)
@@ -118,9 +143,17 @@ class TargetSolver:
             free[anchors] = False
             self._system = LeastSquaresSystem(faces, self.n_vertices, weights[:3],
                                               np.flatnonzero(free), self._stage)
+            # Adaptive solves re-weight these per pose (the mask: triangles with a weight).
+            self._weights = weights if adaptive else None
             del weights
             self._stage("placement")
             self._placement = ComponentPlacement(components, used, target_rest)
+
+    def _reweighted(self, factors: np.ndarray) -> LeastSquaresSystem:
+        """The system of this target with each triangle's weight times ``factors`` (N,) > 0: same
+        solved vertices and components, so the placement stays valid."""
+        return LeastSquaresSystem(self.faces, self.n_vertices,
+                                  [m * factors for m in self._weights[:3]], self._system.solved)
 
     def _stage(self, stage: str, fraction: float | None = None) -> None:
         if self._progress is not None:
@@ -156,8 +189,10 @@ class TargetSolver:
             if self.method == "offset":
                 pair = PreparedPair(None, None, src, tgt)
             else:
-                kernel = _TRIANGLE_TRANSFERS[self.method](src, tgt, self.faces)
-                pair = PreparedPair(kernel, self._placement.rest_terms(src, tgt), src, tgt)
+                kernel = _TRIANGLE_TRANSFERS[self.method, self.frame](src, tgt, self.faces)
+                joint = (JointWeights(src, self.faces, self._weights[-1]) if self.adaptive
+                         else None)
+                pair = PreparedPair(kernel, self._placement.rest_terms(src, tgt), src, tgt, joint)
         if finish:
             self._stage("done", 1.0)
         if None not in key:
@@ -202,13 +237,27 @@ class TargetSolver:
                 elif s != 1.0:
                     tri_strength = np.full(len(self.faces), s)
                 out = np.empty_like(posed)
-                chunk = POSE_CHUNK if self._system.wide else 1
+                chunk = POSE_CHUNK if self._system.wide and not self.adaptive else 1
                 for k in range(0, len(posed), chunk):
                     Pv = np.ascontiguousarray(posed[k:k + chunk].transpose(2, 0, 1))
-                    X = self._system.solve(pair.kernel.target_edges(Pv, tri_strength))
+                    system = self._system if pair.joint is None else self._reweighted(
+                        pair.joint(posed[k]))
+                    X = system.solve(pair.kernel.target_edges(Pv, tri_strength))
                     out[k:k + chunk] = self._placement.place(
                         X, src, Pv, tgt, vertex_strength, pair.terms)
         if not np.isfinite(out).all():
             # Every path is built to stay finite; reaching this is a bug, never a silent NaN.
             raise LiedtError("internal error: the transfer produced non-finite coordinates")
         return out[0] if single else out
+
+
+def checked_options(method, weighting, frame, adaptive):
+    """(method, weighting, frame, adaptive) validated, the weighting defaulted for ``adaptive``."""
+    method = validation.choice("method", method, METHODS)
+    frame = validation.choice("frame", frame, FRAMES)
+    if not isinstance(adaptive, (bool, np.bool_)):
+        raise ParameterError(f"adaptive must be True or False, got {adaptive!r}")
+    adaptive = bool(adaptive)
+    if weighting is None:
+        weighting = default_weighting(adaptive)
+    return method, validation.choice("weighting", weighting, WEIGHTINGS), frame, adaptive

@@ -6,10 +6,9 @@ import numpy as np
 
 from . import validation
 from .errors import LiedtError
-from .least_squares import WEIGHTINGS
-from .solver import METHODS, TargetSolver
+from .solver import FRAMES, METHODS, TargetSolver, checked_options
 
-__all__ = ["METHODS", "Transfer", "transfer"]
+__all__ = ["FRAMES", "METHODS", "Transfer", "transfer"]
 
 
 class Transfer:
@@ -26,18 +25,24 @@ class Transfer:
     "factorisation", "placement", "frames", then "done" with 1.0); raising from it cancels the
     setup (the exception propagates; see :mod:`~.solver`). A mesh that needs more memory than the
     process has raises :class:`~.errors.OutOfMemoryError` before the large allocations.
+
+    ``frame``: the Lie method's frame, "global" (default: the source's frame carried to the target
+    by one rest-to-rest rotation) or "canonical" (the paper's eq. 9). ``adaptive``: pose-adaptive
+    joint weights, the lowest error measured, at one factorisation per pose (docs/quality.md).
+    ``weighting`` None: "area", or "gradient" with ``adaptive`` (each measured best).
     """
 
     def __init__(self, source_rest, target_rest, faces, method: str = "lie",
-                 weighting: str = "area", progress=None):
-        self.method = validation.choice("method", method, METHODS)
-        self.weighting = validation.choice("weighting", weighting, WEIGHTINGS)
+                 weighting: str | None = None, progress=None, frame: str = "global",
+                 adaptive: bool = False):
+        self.method, self.weighting, self.frame, self.adaptive = checked_options(
+            method, weighting, frame, adaptive)
         self.source_rest = validation.vertices("source_rest", source_rest)
         self.n_vertices = len(self.source_rest)
         self.target_rest = validation.vertices("target_rest", target_rest, self.n_vertices)
         self.faces = validation.faces(faces, self.n_vertices)
         self.solver = TargetSolver._validated(self.target_rest, self.faces, self.method,
-                                              self.weighting, progress)
+                                              self.weighting, progress, self.frame, self.adaptive)
         # The constructor's pair is kept here as well as in the solver's bounded cache.
         self._pair = self.solver.prepare(self.source_rest, finish=False)
         if progress is not None:
@@ -82,7 +87,9 @@ class Transfer:
 
 
 def transfer(source_rest, source_posed, target_rest, faces, method: str = "lie",
-             strength: float = 1.0, weights=None, weighting: str = "area") -> np.ndarray:
+             strength: float = 1.0, weights=None, weighting: str | None = None,
+             frame: str = "global", adaptive: bool = False) -> np.ndarray:
     """One-shot transfer of ``source_rest -> source_posed`` onto ``target_rest`` (see ``Transfer``)."""
-    return Transfer(source_rest, target_rest, faces, method=method, weighting=weighting)(
-        source_posed, strength=strength, weights=weights)
+    return Transfer(source_rest, target_rest, faces, method=method, weighting=weighting,
+                    frame=frame, adaptive=adaptive)(source_posed, strength=strength,
+                                                    weights=weights)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .fits import kabsch_rotation
 from .lie_group import (
     DEGENERATE_SINE,
     canonical_axes,
@@ -99,6 +100,8 @@ class LieTriangleTransfer(_TriangleTransfer):
     def _prepare(self, src_e1, src_e2, tgt_e1, tgt_e2):
         self.R00, self.a1, self.a2, self.b2, _ = canonical_frames(src_e1, src_e2)
         self.R10, self.p1, self.p2, self.q2, _ = canonical_frames(tgt_e1, tgt_e2)
+        # Frame (rows) in which the source's P S acts on the target: eq. 9's target canonical frame.
+        self.stretch_frame = self.R10
         # Target canonical axes seen from the source rest frame: R00 x10 and R00 y10. With them the
         # full transfer W R10^T P S R10 T10 = R01^T (R00 R10^T P S C10) needs no 3x3 products per pose.
         self.alpha = _first(_apply(self.R00, self.R10[:, 0, :]))
@@ -110,6 +113,23 @@ class LieTriangleTransfer(_TriangleTransfer):
         R01, c1, c2, d2, ok = canonical_frames(pe1, pe2)
         S, F, H = inplane_deformation(self.a1[sl], self.a2[sl], self.b2[sl], c1, c2, d2)
         return np.swapaxes(R01, -1, -2) @ self.R00[sl], S, F, H, ok
+
+    def _posed_terms(self, pe1, pe2, sl):
+        """Per-triangle scalars of the full-strength path for posed edges (3, n): the posed normal
+        n = e1 x e2, c2, 1/c1, 1/d2 of its canonical triangle, the in-plane deformation (S, F, H)
+        and the validity mask (degenerate triangles get unit placeholders, replaced by the caller)."""
+        n = cross(pe1, pe2)
+        l11, l22, nn = dot(pe1, pe1), dot(pe2, pe2), dot(n, n)
+        # |n| = |e1| |e2| sin(angle): the same degeneracy test as canonical_axes.
+        ok = (l11 > 0) & (nn > DEGENERATE_SINE**2 * l11 * l22)
+        if not ok.all():
+            l11, nn = np.where(ok, l11, 1.0), np.where(ok, nn, 1.0)
+        c1 = np.sqrt(l11)
+        inv_c1 = 1.0 / c1
+        c2 = dot(pe1, pe2) * inv_c1
+        d2 = np.sqrt(nn) * inv_c1
+        S, F, H = inplane_deformation(self.a1[sl], self.a2[sl], self.b2[sl], c1, c2, d2)
+        return n, c2, inv_c1, 1.0 / d2, S, F, H, ok
 
     def _transfer(self, pe1, pe2, t, T4, sl):
         p1, p2, q2 = self.p1[sl], self.p2[sl], self.q2[sl]
@@ -126,19 +146,7 @@ class LieTriangleTransfer(_TriangleTransfer):
         # Full strength, written as combinations of e1, e2 and n = e1 x e2 of the posed triangle:
         # its canonical axes are x = e1/c1, y = (e2 - (c2/c1) e1)/d2, z = n/(c1 d2), so every
         # R01^T v needs only per-triangle scalars, no normalised vectors.
-        a1, a2, b2 = self.a1[sl], self.a2[sl], self.b2[sl]
-        n = cross(pe1, pe2)
-        l11, l22, nn = dot(pe1, pe1), dot(pe2, pe2), dot(n, n)
-        # |n| = |e1| |e2| sin(angle): the same degeneracy test as canonical_axes.
-        ok = (l11 > 0) & (nn > DEGENERATE_SINE**2 * l11 * l22)
-        if not ok.all():  # degenerate triangles: unit placeholders, replaced by the caller
-            l11, nn = np.where(ok, l11, 1.0), np.where(ok, nn, 1.0)
-        c1 = np.sqrt(l11)
-        inv_c1 = 1.0 / c1
-        c2 = dot(pe1, pe2) * inv_c1
-        d2 = np.sqrt(nn) * inv_c1
-        inv_d2 = 1.0 / d2
-        S, F, H = inplane_deformation(a1, a2, b2, c1, c2, d2)
+        n, c2, inv_c1, inv_d2, S, F, H, ok = self._posed_terms(pe1, pe2, sl)
         k1, k2, k3 = S * p1, S * (p2 + F * q2), S * H * q2
         al, be = self.alpha[:, sl], self.beta[:, sl]
         # R01^T alpha = ae e1 + af e2 + an n, likewise beta.
@@ -165,7 +173,7 @@ class LieTriangleTransfer(_TriangleTransfer):
         P3[..., 0, 0] = P3[..., 2, 2] = S
         P3[..., 0, 1] = S * F
         P3[..., 1, 1] = S * H
-        return W @ np.swapaxes(self.R10, -1, -2) @ P3 @ self.R10
+        return W @ np.swapaxes(self.stretch_frame, -1, -2) @ P3 @ self.stretch_frame
 
 
 def _fourth_edge(e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
@@ -210,3 +218,55 @@ class SumnerTriangleTransfer(_TriangleTransfer):
                 E = te + np.asarray(t) * (E - te)
             T4[:, j] = E
         return np.ones(pe1.shape[1:], dtype=bool)
+
+
+class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
+    """The Lie transfer with the source's frame carried to the target by one rotation G, the best
+    rotation (Kabsch) of the whole source rest onto the target rest, instead of each target
+    triangle's own first-edge frame (eq. 9's A = R10 R00^T):
+
+        T11 = W G R00^T P3 R00 G^T T10,   W = R01^T R00,  P3 = P S on the plane, S on the normal.
+
+    Same group element per triangle (6 DoF, det > 0, geodesic strength); the in-plane deformation
+    keeps the directions it had on the source instead of being re-anchored to the target's first
+    edge, which on two bodies in the same rest pose is what makes the paper's frame lose accuracy
+    (docs/quality.md, 160 Anny transfers: 9.16 -> 8.39 mm, Sumner 8.34). G = I for a target that is
+    a translated or scaled copy of the source, so every exactness property of eq. 9 holds."""
+
+    def __init__(self, source_rest, target_rest, faces):
+        self.G = kabsch_rotation(source_rest, target_rest)
+        super().__init__(source_rest, target_rest, faces)
+
+    def _prepare(self, src_e1, src_e2, tgt_e1, tgt_e2):
+        super()._prepare(src_e1, src_e2, tgt_e1, tgt_e2)
+        G = self.G
+        # Carried frame Rc = R00 G^T (rows); target edges in it, and the basis R00 G R00^T whose
+        # columns turn carried coordinates into source-rest canonical ones.
+        self.Rc = self.stretch_frame = self.R00 @ G.T
+        self.c1 = _first(_apply(self.Rc, tgt_e1))
+        self.c2 = _first(_apply(self.Rc, tgt_e2))
+        basis = self.R00 @ G @ np.swapaxes(self.R00, -1, -2)
+        self.basis = [_first(basis[:, :, i]) for i in range(3)]
+
+    def _transfer(self, pe1, pe2, t, T4, sl):
+        if t is not None:
+            W, S, F, H, ok = self.group_elements(pe1.T, pe2.T, sl)
+            W, S, F, H = deformation_power(W, S, F, H, t)
+            Rc = self.Rc[sl]
+            for j, c in enumerate((self.c1, self.c2)):
+                c = c[:, sl]
+                pc = np.stack([S * (c[0] + F * c[1]), S * H * c[1], S * c[2]], axis=-1)
+                T4[:, j] = _apply(W, np.einsum("kji,kj->ki", Rc, pc)).T
+            return ok
+        # Full strength, as in the parent: R01^T v written as combinations of the posed e1, e2, n.
+        n, c2, inv_c1, inv_d2, S, F, H, ok = self._posed_terms(pe1, pe2, sl)
+        g0, g1, g2 = (g[:, sl] for g in self.basis)
+        for j, c in enumerate((self.c1, self.c2)):
+            c = c[:, sl]
+            # v = R00 G R00^T P3 (carried coordinates): a vector in the source's canonical frame.
+            v = (S * (c[0] + F * c[1])) * g0 + (S * H * c[1]) * g1 + (S * c[2]) * g2
+            out = T4[:, j]
+            np.multiply(pe1, (v[0] - v[1] * c2 * inv_d2) * inv_c1, out=out)
+            out += (v[1] * inv_d2) * pe2
+            out += (v[2] * inv_c1 * inv_d2) * n
+        return ok

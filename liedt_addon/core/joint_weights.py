@@ -1,0 +1,69 @@
+"""Pose-adaptive joint weights: triangles that a pose bends count less in the reconstruction.
+
+Where the error of a per-triangle transfer comes from (docs/quality.md): on two bodies posed by the
+same skinning, triangles that the pose moves rigidly (bones) are transferred exactly; the few that
+it bends (joints) carry almost all of the per-triangle error, and the least-squares solve adds
+their wrong deformations up along the limbs (the drift of hands and feet). Giving those triangles
+less say, per pose, removes most of it. The weights change with the pose, so each pose costs one
+factorisation (``TargetSolver(adaptive=True)``) instead of one per target.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from .lie_group import canonical_frames, edges
+
+# Chosen on a tuning split of the Anny protocol and
+# measured on held-out subject pairs and poses in docs/quality.md (bench/quality.py).
+JOINT_DISTORTION = 0.05
+JOINT_SMOOTHING = 3
+
+
+class JointWeights:
+    """Per-triangle weight factors in (0, 1] for posed sources of one source rest (call it with a
+    posed (V, 3)): 1 / (1 + (d / distortion)^2), d = |log(s1 / s2)| of the singular values of the
+    source triangle's in-plane map rest -> posed (0 for a rigidly moved or uniformly scaled
+    triangle, whatever its orientation, size or corner order), then averaged ``smoothing`` times
+    over the triangles sharing a vertex. Triangles the pose moves rigidly (bones) keep full weight;
+    those it bends (joints, whose deformation depends on the body's shape and so transfers least
+    well) count less, which removes most of the drift of hands and feet (docs/quality.md).
+    Triangles outside ``mask`` (no weight in the solve) take no part in the averaging, so such a
+    triangle acts exactly as if it were absent; triangles degenerate in the source rest have no
+    distortion to measure and count as rigid. Everything but the posed frames is computed once."""
+
+    def __init__(self, source_rest, faces, mask=None, distortion: float = JOINT_DISTORTION,
+                 smoothing: int = JOINT_SMOOTHING):
+        n = len(faces)
+        self.faces, self.distortion, self.smoothing = faces, distortion, smoothing
+        self.mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        _, self.a1, self.a2, self.b2, self.source_ok = canonical_frames(*edges(source_rest, faces))
+        self.average = None
+        if smoothing:
+            rows = np.repeat(np.arange(n), 3)
+            T = sp.csr_matrix((self.mask[rows].astype(float), (rows, faces.ravel())),
+                              shape=(n, len(source_rest)))
+            A = (T @ T.T).tocsr()
+            deg = np.asarray(A.sum(axis=1)).ravel()
+            self.average = sp.diags(np.divide(1.0, deg, out=np.zeros(n), where=deg > 0)) @ A
+
+    def __call__(self, posed) -> np.ndarray:
+        _, c1, c2, d2, _ = canonical_frames(*edges(posed, self.faces))
+        # C01 C00^-1 is upper triangular [[m00, m01], [0, m11]] with m00, m11 > 0 (degenerate
+        # triangles have unit placeholder coordinates): s1 s2 = m00 m11, s1^2 + s2^2 = |M|_F^2.
+        m00, m01, m11 = c1 / self.a1, (c2 - c1 * self.a2 / self.a1) / self.b2, d2 / self.b2
+        fro, det = m00**2 + m01**2 + m11**2, m00 * m11
+        d = np.log((fro + np.sqrt(np.maximum(fro**2 - 4.0 * det**2, 0.0))) / (2.0 * det))
+        f = np.where(self.source_ok, 1.0 / (1.0 + (d / self.distortion) ** 2), 1.0)
+        for _ in range(self.smoothing):
+            f = np.where(self.mask, self.average @ f, f)
+        return f
+
+
+def joint_weights(source_rest, posed, faces, distortion: float = JOINT_DISTORTION,
+                  smoothing: int = JOINT_SMOOTHING, mask: np.ndarray | None = None) -> np.ndarray:
+    """:class:`JointWeights` for one posed source in one call."""
+    return JointWeights(source_rest, faces, mask, distortion, smoothing)(posed)
+
+
