@@ -92,6 +92,52 @@ def in_view_layer(obj, label, view_layer):
                          "be evaluated")
 
 
+def resolve_targets(names, collection_name, fallback):
+    """The targets named by ``names`` (commas), else the meshes of the collection
+    ``collection_name``, else ``[fallback]`` (the single target); each one once."""
+    if names.strip():
+        found = [resolve_object(n.strip(), None, "Target", "") for n in names.split(",")
+                 if n.strip()]
+    elif collection_name:
+        collection = bpy.data.collections.get(collection_name)
+        if collection is None:
+            raise InputError(f"Target collection: there is no collection named "
+                             f"'{collection_name}'")
+        found = sorted((o for o in collection.all_objects if o.type == "MESH"),
+                       key=lambda o: o.name)
+        if not found:
+            raise InputError(f"Target collection '{collection_name}' has no mesh objects")
+    else:
+        return [fallback]
+    for i, obj in enumerate(found):
+        if obj in found[:i]:
+            raise InputError(f"Target '{obj.name}' is given twice")
+    return found
+
+
+def cache_paths_distinct(paths_by_target):
+    """Several targets must not write one cache file (each would play the last one's bake)."""
+    seen = {}
+    for target, path in paths_by_target:
+        if path in seen:
+            raise InputError(f"Targets '{seen[path]}' and '{target}' would share the cache file "
+                             f"{path}: put {{target}} in the cache file path")
+        seen[path] = target
+
+
+def cache_not_played_elsewhere(path, target, abspath):
+    """No other object's Mesh Cache modifier plays ``path`` (overwriting it would change that
+    object's playback). ``abspath``: modifier file path -> normalised absolute path."""
+    for obj in bpy.data.objects:
+        if obj == target:
+            continue
+        for modifier in obj.modifiers:
+            if modifier.type == "MESH_CACHE" and modifier.filepath \
+                    and abspath(modifier.filepath) == path:
+                raise InputError(f"Cache file {path} is played by the Mesh Cache modifier "
+                                 f"'{modifier.name}' of '{obj.name}': choose another path")
+
+
 # -- meshes ------------------------------------------------------------------------------------
 
 
@@ -130,6 +176,48 @@ def mask_weights(target, group_name):
     if group_name not in target.vertex_groups:
         raise InputError(f"Target '{target.name}' has no vertex group '{group_name}' (mask)")
     return mesh_io.vertex_group_weights(target, group_name)
+
+
+# -- warnings (the operation goes ahead; the user is told what to look at) --------------------
+
+
+def double_deform_warning(result, target):
+    """A new object that keeps the target's Armature modifier is posed twice when the rig moves."""
+    names = [m.name for m in result.modifiers if m.type == "ARMATURE" and m.object is not None
+             and m.show_viewport]
+    if not names:
+        return None
+    return (f"'{result.name}' keeps the Armature modifier {', '.join(names)} of '{target.name}': "
+            "it is already posed, and posing that rig deforms it a second time (disable or "
+            "remove the modifier)")
+
+
+def hidden_keys_warning(target):
+    keys = target.data.shape_keys
+    if keys is None or len(keys.key_blocks) < 2:
+        return None
+    return (f"'{target.name}' has {len(keys.key_blocks) - 1} shape keys of its own: the Mesh "
+            "Cache modifier replaces them during playback (bake as shape keys to keep them "
+            "working)")
+
+
+def nothing_to_transfer_warning(pose_label, rest_label, use_modifiers, pose_has_modifiers):
+    hint = (": enable Use Modifiers to read its armature-posed shape"
+            if not use_modifiers and pose_has_modifiers else "")
+    return (f"Source pose '{pose_label}' equals source rest '{rest_label}': there is nothing to "
+            f"transfer, the result is the target's rest shape{hint}")
+
+
+def object_motion_warning(animated, distance):
+    return (f"Source '{animated.name}' moves by {distance:.3g} m over the bake as an object; "
+            "that motion is not carried to the targets (Object Motion: Carry carries it)")
+
+
+def key_animation_report(carried, not_carried):
+    """INFO text of what Transfer Shape Keys carried, and one WARNING text or None."""
+    info = f"carried {carried['drivers']} drivers and {carried['curves']} key-action curves"
+    warning = ("Not carried: " + "; ".join(not_carried)) if not_carried else None
+    return info, warning
 
 
 # -- context (usable in poll) ------------------------------------------------------------------

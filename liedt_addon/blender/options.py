@@ -43,6 +43,23 @@ BAKE_OUTPUT_ITEMS = (
     ("PC2", "PC2 Cache", "PC2 point cache file played back by a Mesh Cache modifier"),
     ("SHAPE_KEYS", "Shape Keys", "One shape key per frame, keyed on and off"),
 )
+KEY_ANIMATION_ITEMS = (
+    ("COPY", "Drivers + Action Copy", "Recreate each key's drivers on the target (reading the "
+     "target where they read the source) and give the target a copy of the key action"),
+    ("SHARE", "Drivers + Same Action", "Recreate the drivers and assign the source's key action "
+     "itself (edits to it animate both)"),
+    ("NONE", "None", "Carry neither drivers nor the key action"),
+)
+SPACE_ITEMS = (
+    ("AUTO", "Auto", "World space when the objects' rotations or scales differ, else local"),
+    ("WORLD", "World", "Apply each object's rotation and scale before the transfer"),
+    ("LOCAL", "Local", "Use the meshes' local coordinates as they are"),
+)
+OBJECT_MOTION_ITEMS = (
+    ("REPORT", "Report", "Do not carry the source object's own motion; say so when it moves"),
+    ("CARRY", "Carry", "Add the source object's motion since the first frame, its travel scaled "
+     "by the characters' size ratio, to the baked positions"),
+)
 SOURCE_POSE_TYPE_ITEMS = (
     ("OBJECT", "Object", "The source pose is a separate mesh object"),
     ("SHAPE_KEY", "Shape Key", "The source pose is a shape key of the source rest object"),
@@ -86,6 +103,12 @@ OPTIONS = {
                                "Shape key of the source rest object used as the source pose"),
     "target": Option("object", "Target", "Character that receives the deformation (same "
                      "connectivity as the source)"),
+    "targets": Option("string", "Targets", "Several targets at once: object names separated by "
+                      "commas (used instead of Target when set)"),
+    "target_collection": Option("string", "Target Collection", "Every mesh of this collection "
+                                "is a target (used instead of Target when set)"),
+    "space": Option("enum", "Space", "Coordinates the deformation is transferred in", "AUTO",
+                    SPACE_ITEMS),
     "method": Option("enum", "Method", "How each triangle's deformation is transferred", "LIE",
                      METHOD_ITEMS),
     "strength": Option("float", "Strength", "Geodesic fraction of the deformation: 0 rest, "
@@ -104,6 +127,10 @@ OPTIONS = {
                         "the operator cancels", False),
     "name_filter": Option("string", "Filter", "Shape keys to transfer, by name: fnmatch patterns "
                           "separated by commas, e.g. 'mouth_*, eye_?' (empty means all)", "*"),
+    "key_animation": Option("enum", "Key Animation", "What Transfer Shape Keys carries besides "
+                            "the shapes", "COPY", KEY_ANIMATION_ITEMS),
+    "keep_target_shape_keys": Option("bool", "Keep Target Keys", "New objects keep the target's "
+                                     "own shape keys, transferred onto the new pose", False),
     # Bake Animation.
     "frame_start": Option("int", "Start Frame", "First frame to bake (unset: the scene's start "
                           "frame)", 1),
@@ -114,7 +141,10 @@ OPTIONS = {
     "bake_output": Option("enum", "Bake Output", "Where Bake Animation writes the frames", "PC2",
                           BAKE_OUTPUT_ITEMS, prop="output", remember=True),
     "filepath": Option("path", "Cache File", "PC2 file to write ('//' = next to the .blend "
-                       "file)", "//liedt_bake.pc2", remember=True),
+                       "file; {target} = the target's name, so each target gets its own file)",
+                       "//{target}_liedt.pc2", remember=True),
+    "object_motion": Option("enum", "Object Motion", "The animated source object's own motion "
+                            "(root travel)", "REPORT", OBJECT_MOTION_ITEMS),
     "shape_key_prefix": Option("string", "Key Prefix", "Shape keys are named <prefix><frame, "
                                "4 digits>", "liedt_f", remember=True),
     "batch_size": Option("int", "Batch Size", "Frames solved together by the prepared transfer",
@@ -132,8 +162,9 @@ OPTIONS = {
 
 # Options shown in the panel (and kept in the scene).
 PANEL_OPTIONS = ("source_rest", "source_pose_type", "source_pose", "source_shape_key", "target",
-                 "method", "strength", "mask_vertex_group", "use_modifiers", "pose_output",
-                 "output_name", "overwrite", "name_filter")
+                 "targets", "target_collection", "space", "method", "strength",
+                 "mask_vertex_group", "use_modifiers", "pose_output", "output_name", "overwrite",
+                 "keep_target_shape_keys", "name_filter", "key_animation")
 
 
 def _common(option, default=None):

@@ -75,13 +75,18 @@ def _make_active(context, obj):
     view_layer.objects.active = obj
 
 
-def posed_copy(context, target, positions, name, replace=None):
+def posed_copy(context, target, positions, name, replace=None, keep_shape_keys=None):
     """A copy of ``target`` with ``positions``, linked where the target is, named ``name``,
-    selected and active; ``replace`` (an existing object) is removed once the copy is linked."""
+    selected and active; ``replace`` (an existing object) is removed once the copy is linked.
+    ``keep_shape_keys``: {key name: (V, 3)} keeps the target's keys with those shapes."""
     mesh = target.data.copy()
     new_obj = target.copy()
     new_obj.data = mesh
-    if mesh.shape_keys is not None:
+    if mesh.shape_keys is not None and keep_shape_keys:
+        mesh_io.write_shape_key(mesh.shape_keys.reference_key, positions)
+        for key_name, shape in keep_shape_keys.items():
+            mesh_io.write_shape_key(mesh.shape_keys.key_blocks[key_name], shape)
+    elif mesh.shape_keys is not None:
         # The target's keys are rest-pose shapes; on the posed copy they would undo the pose.
         # batch_remove frees the copied Key datablock (shape_key_clear leaves it orphaned).
         bpy.data.batch_remove([mesh.shape_keys])

@@ -1,5 +1,7 @@
-"""The inputs every transfer operator reads the same way: source rest, target, method, strength and
-mask, resolved (operator value, else the panel's), checked and read as arrays."""
+"""The inputs every transfer operator reads the same way: source rest, targets (one or several),
+method, strength, mask and space, resolved (operator value, else the panel's), checked and read as
+arrays. In world space every array here is multiplied by its object's rotation/scale; results are
+brought back with :meth:`TransferInputs.to_target_local`."""
 
 from dataclasses import dataclass
 
@@ -20,6 +22,20 @@ class TransferInputs:
     method: str                 # core method name
     strength: float
     weights: object             # (V,) float64 or None
+    world: bool = False         # arrays in world orientation (objects' rotation/scale applied)
+
+    def source_space(self, positions, obj=None):
+        """Positions of ``obj`` (default: the source rest) in the transfer's space."""
+        return _linear(obj or self.source_rest, positions) if self.world else positions
+
+    def target_space(self, positions):
+        return _linear(self.target, positions) if self.world else positions
+
+    def to_target_local(self, positions):
+        if not self.world:
+            return positions
+        inverse = np.linalg.inv(np.array(self.target.matrix_world, np.float64)[:3, :3])
+        return positions @ inverse.T
 
     def prepared(self):
         """The cached core Transfer for this target and method (factorised on first use)."""
@@ -34,6 +50,46 @@ class TransferInputs:
             target_rest=self.target_rest_co if target_rest is None else target_rest)
 
 
+def _linear(obj, positions):
+    linear = np.array(obj.matrix_world, np.float64)[:3, :3]
+    return np.asarray(positions, np.float64) @ linear.T
+
+
+def _shape(positions):
+    centred = positions - positions.mean(axis=0)
+    return centred / max(float(np.sqrt((centred ** 2).sum(axis=1).mean())), 1e-30)
+
+
+def use_world_space(space, source, source_co, target, target_co):
+    """World space asked for, or ("AUTO") the objects' rotations/scales differ and the two rest
+    shapes line up better in world space than in local space (a Y-up import whose object rotation
+    undoes its mesh rotation: world; a character merely turned in the scene: local)."""
+    if space != "AUTO":
+        return space == "WORLD"
+    if np.allclose(np.array(source.matrix_world)[:3, :3], np.array(target.matrix_world)[:3, :3],
+                   atol=1e-6):
+        return False
+    local = np.abs(_shape(source_co) - _shape(target_co)).mean()
+    world = np.abs(_shape(_linear(source, source_co)) - _shape(_linear(target, target_co))).mean()
+    return bool(world < 0.5 * local)
+
+
+def read_targets(op, settings):
+    """The target objects (``targets`` names, else ``target_collection``, else ``target``), checked
+    as meshes; echoed back to ``op``."""
+    names, collection = resolve(op, settings, "targets", "target_collection")
+    if names.strip() or collection:
+        targets = checks.resolve_targets(names, collection, None)
+    else:
+        targets = [usable_object(op, settings, "target", "Target")]
+    for target in targets:
+        checks.usable_mesh(target, "Target")
+    if len(targets) > 1:
+        op.targets = ", ".join(t.name for t in targets)
+    op.target = targets[0].name
+    return targets
+
+
 def usable_object(op, settings, prop, label):
     """The mesh object named by ``op.<prop>``, else the panel's picker of the same name."""
     obj = checks.resolve_object(getattr(op, prop), getattr(settings, prop, None), label,
@@ -43,20 +99,31 @@ def usable_object(op, settings, prop, label):
 
 
 def read_transfer_inputs(op, context):
-    """Resolve and check source rest, target and the shared options; echoes them back to ``op``."""
+    """Resolve and check source rest, every target and the shared options: one TransferInputs per
+    target (the source is read once), each in its own space. Echoes the values back to ``op``."""
     settings = panel_settings(context)
     source_rest = usable_object(op, settings, "source_rest", "Source rest")
-    target = usable_object(op, settings, "target", "Target")
-    checks.distinct(source_rest, "Source rest", target, "target")
-    target_topo = mesh_io.mesh_topology(target.data)
-    checks.has_faces(target, target_topo)
-    checks.same_topology(target, target_topo, "target", source_rest,
-                         mesh_io.mesh_topology(source_rest.data), "source rest")
-    method, strength, mask = resolve(op, settings, "method", "strength", "mask_vertex_group")
-    weights = checks.mask_weights(target, mask)
-    op.source_rest, op.target = source_rest.name, target.name
-    return TransferInputs(
-        source_rest=source_rest, target=target, topology=target_topo,
-        source_rest_co=mesh_io.rest_positions(source_rest).astype(np.float64),
-        target_rest_co=mesh_io.rest_positions(target).astype(np.float64),
-        method=METHODS[method], strength=float(strength), weights=weights)
+    targets = read_targets(op, settings)
+    source_topo = mesh_io.mesh_topology(source_rest.data)
+    method, strength, mask, space = resolve(op, settings, "method", "strength",
+                                            "mask_vertex_group", "space")
+    source_rest_co = mesh_io.rest_positions(source_rest).astype(np.float64)
+    all_inputs = []
+    for target in targets:
+        checks.distinct(source_rest, "Source rest", target, "target")
+        target_topo = mesh_io.mesh_topology(target.data)
+        checks.has_faces(target, target_topo)
+        checks.same_topology(target, target_topo, "target", source_rest, source_topo,
+                             "source rest")
+        target_rest_co = mesh_io.rest_positions(target).astype(np.float64)
+        world = use_world_space(space, source_rest, source_rest_co, target, target_rest_co)
+        inputs = TransferInputs(
+            source_rest=source_rest, target=target, topology=target_topo,
+            source_rest_co=source_rest_co, target_rest_co=target_rest_co,
+            method=METHODS[method], strength=float(strength),
+            weights=checks.mask_weights(target, mask), world=world)
+        inputs.source_rest_co = inputs.source_space(source_rest_co)
+        inputs.target_rest_co = inputs.target_space(target_rest_co)
+        all_inputs.append(inputs)
+    op.source_rest = source_rest.name
+    return all_inputs

@@ -1,12 +1,12 @@
-"""Transfer Pose: the source's pose (an object or a shape key) onto the target, as a new object or
-a new shape key. Everything is checked and computed before anything is created."""
+"""Transfer Pose: the source's pose (an object or a shape key) onto one or several targets, as new
+objects or new shape keys. Everything is checked and computed before anything is created."""
 
 from dataclasses import dataclass
 
 import bpy
 import numpy as np
 
-from .. import checks, mesh_io
+from .. import checks, mesh_io, transfer_cache
 from ..checks import InputError
 from ..options import operator_options, resolve
 from ..progress import Progress
@@ -23,10 +23,13 @@ class PosePlan:
     name: str
     replace: object = None      # existing object or shape key to overwrite
     pose_object: object = None  # the source pose object (None for a shape key)
+    keep_keys: bool = False     # new object: keep the target's own shape keys
 
 
-@operator_options("source_rest", "source_pose", "source_shape_key", "target", "method", "strength",
-                  "mask_vertex_group", "use_modifiers", "pose_output", "output_name", "overwrite")
+@operator_options("source_rest", "source_pose", "source_shape_key", "target", "targets",
+                  "target_collection", "space", "method", "strength", "mask_vertex_group",
+                  "use_modifiers", "pose_output", "output_name", "overwrite",
+                  "keep_target_shape_keys")
 class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
     """Transfer the source's pose onto the target, as a new object or a new shape key"""
 
@@ -35,14 +38,22 @@ class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
 
     @checks.cancels_on_input_error
     def execute(self, context):
-        plan = self._plan(context)
-        with Progress(context, 2, "transfer pose") as progress:
-            plan.inputs.prepared()
-            progress.update(1, "prepared")
-            result = plan.inputs.transfer(plan.pose_co)
-            created = self._write(context, plan, result)
-            progress.update(2, "written")
-        self.report({"INFO"}, f"Transferred pose onto '{plan.inputs.target.name}': {created}")
+        plans, warnings = self._plan(context)
+        with Progress(context, 2 * len(plans), "transfer pose") as progress:
+            results = []
+            for i, plan in enumerate(plans):  # everything solved before anything is written
+                plan.inputs.prepared()
+                progress.update(2 * i + 1, "prepared")
+                results.append(plan.inputs.to_target_local(plan.inputs.transfer(
+                    plan.inputs.source_space(plan.pose_co, plan.pose_object))))
+            created = []
+            for i, (plan, result) in enumerate(zip(plans, results)):
+                created.append(self._write(context, plan, result, warnings))
+                progress.update(2 * i + 2, "written")
+        for warning in warnings:
+            self.report({"WARNING"}, warning)
+        targets = ", ".join(f"'{plan.inputs.target.name}'" for plan in plans)
+        self.report({"INFO"}, f"Transferred pose onto {targets}: {', '.join(created)}")
         return {"FINISHED"}
 
     def _source_key_name(self, settings):
@@ -57,18 +68,22 @@ class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
         return key_name
 
     def _plan(self, context):
+        """One PosePlan per target, and the warnings to report."""
         settings = panel_settings(context)
-        inputs = read_transfer_inputs(self, context)
-        source_rest, target = inputs.source_rest, inputs.target
         key_name = self._source_key_name(settings)
+        pose_obj = None if key_name else usable_object(self, settings, "source_pose",
+                                                       "Source pose")
+        all_inputs = read_transfer_inputs(self, context)
+        source_rest = all_inputs[0].source_rest
         use_modifiers = bool(resolve(self, settings, "use_modifiers"))
-        pose_obj = None
+        kind, name, overwrite, keep_keys = resolve(self, settings, "output", "output_name",
+                                                   "overwrite", "keep_target_shape_keys")
         if key_name:
             pose_co, pose_label = _shape_key_pose(source_rest, key_name)
             self.source_shape_key = pose_label
         else:
-            pose_obj = usable_object(self, settings, "source_pose", "Source pose")
-            checks.distinct(pose_obj, "Source pose", target, "target")
+            for inputs in all_inputs:
+                checks.distinct(pose_obj, "Source pose", inputs.target, "target")
             if pose_obj == source_rest and not use_modifiers:
                 raise InputError(
                     f"Source rest and source pose are the same object '{source_rest.name}': "
@@ -81,21 +96,36 @@ class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
             else:
                 pose_co = mesh_io.read_positions(pose_obj.data)
                 pose_topo, label = mesh_io.mesh_topology(pose_obj.data), "source pose"
-            checks.same_topology(target, inputs.topology, "target", pose_obj, pose_topo, label)
+            first = all_inputs[0]
+            checks.same_topology(first.target, first.topology, "target", pose_obj, pose_topo,
+                                 label)
             pose_label = self.source_pose = pose_obj.name
+        warnings = []
+        rest_co = mesh_io.rest_positions(source_rest)
+        if np.array_equal(np.asarray(pose_co, np.float32), rest_co):
+            has_modifiers = pose_obj is not None and any(
+                m.show_viewport for m in pose_obj.modifiers)
+            warnings.append(checks.nothing_to_transfer_warning(
+                pose_label, source_rest.name, use_modifiers, has_modifiers))
 
-        kind, name, overwrite = resolve(self, settings, "output", "output_name", "overwrite")
-        plan = PosePlan(inputs, pose_co.astype(np.float64), kind, name, pose_object=pose_obj)
-        if kind == "NEW_OBJECT":
-            _plan_new_object(plan, name, bool(overwrite), pose_label)
-        else:
-            checks.mesh_not_shared(target, [(source_rest, "Source rest"),
-                                            (pose_obj, "Source pose")])
-            _plan_shape_key(plan, name, bool(overwrite), pose_label)
-        return plan
+        plans = []
+        several = len(all_inputs) > 1
+        for inputs in all_inputs:
+            plan = PosePlan(inputs, pose_co.astype(np.float64), kind, name,
+                            pose_object=pose_obj, keep_keys=bool(keep_keys))
+            if kind == "NEW_OBJECT":
+                # Several targets: each new object is named after its target.
+                explicit = f"{inputs.target.name}_{name}" if several and name else name
+                _plan_new_object(plan, explicit, bool(overwrite), pose_label)
+            else:
+                checks.mesh_not_shared(inputs.target, [(source_rest, "Source rest"),
+                                                       (pose_obj, "Source pose")])
+                _plan_shape_key(plan, name, bool(overwrite), pose_label)
+            plans.append(plan)
+        return plans, warnings
 
     @staticmethod
-    def _write(context, plan, result):
+    def _write(context, plan, result, warnings):
         target = plan.inputs.target
         if plan.output == "SHAPE_KEY":
             if plan.replace is not None:
@@ -104,9 +134,30 @@ class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
                 output.ensure_basis(target)
                 key_block = output.add_shape_key(target, plan.name)
             mesh_io.write_shape_key(key_block, result)
-            return f"shape key '{key_block.name}'"
-        new_obj = output.posed_copy(context, target, result, plan.name, plan.replace)
+            return f"shape key '{key_block.name}' on '{target.name}'"
+        keys = _target_keys_on_pose(plan, result) if plan.keep_keys else None
+        new_obj = output.posed_copy(context, target, result, plan.name, plan.replace,
+                                    keep_shape_keys=keys)
+        warning = checks.double_deform_warning(new_obj, target)
+        if warning:
+            warnings.append(warning)
         return f"new object '{new_obj.name}'"
+
+
+def _target_keys_on_pose(plan, result):
+    """The target's own shape keys transferred onto the posed result (each key's deformation of
+    the target rest carried onto the new pose), as {name: (V, 3)} in target local space."""
+    keys = plan.inputs.target.data.shape_keys
+    if keys is None or len(keys.key_blocks) < 2:
+        return None
+    inputs = plan.inputs
+    own = [kb for kb in keys.key_blocks if kb != keys.reference_key]
+    rest = mesh_io.rest_positions(inputs.target).astype(np.float64)
+    shapes = np.stack([mesh_io.read_shape_key(kb) for kb in own]).astype(np.float64)
+    posed = np.asarray(result, np.float64)
+    transfer = transfer_cache.prepared_transfer(inputs.topology, posed, inputs.method)
+    moved = transfer(shapes, source_rest=rest, target_rest=posed)
+    return {kb.name: x for kb, x in zip(own, moved)}
 
 
 def _shape_key_pose(source_rest, key_name):

@@ -1,10 +1,11 @@
-"""Transfer Shape Keys: the source's shape keys onto the target, keeping names, slider ranges and
-relative keys (see ``shape_key_plan``)."""
+"""Transfer Shape Keys: the source's shape keys onto one or several targets, keeping names, slider
+ranges and relative keys (see ``shape_key_plan``), with their drivers and key action
+(see ``drivers``)."""
 
 import bpy
 import numpy as np
 
-from .. import checks, mesh_io
+from .. import checks, drivers, mesh_io
 from ..options import operator_options, resolve
 from ..progress import Progress
 from ..properties import settings as panel_settings
@@ -16,8 +17,8 @@ from .transfer_inputs import read_transfer_inputs
 SHAPE_KEY_BATCH = 32
 
 
-@operator_options("source_rest", "target", "method", "strength", "mask_vertex_group", "overwrite",
-                  "name_filter")
+@operator_options("source_rest", "target", "targets", "target_collection", "space", "method",
+                  "strength", "mask_vertex_group", "overwrite", "name_filter", "key_animation")
 class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
     """Transfer the source's shape keys onto the target, keeping names, ranges and relative keys"""
 
@@ -26,53 +27,67 @@ class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
 
     @checks.cancels_on_input_error
     def execute(self, context):
-        inputs = read_transfer_inputs(self, context)
-        source, target = inputs.source_rest, inputs.target
-        checks.editable(target, "Target")
-        checks.mesh_not_shared(target, [(source, "Source")])
-        pattern, overwrite = resolve(self, panel_settings(context), "name_filter", "overwrite")
-        jobs = plan_jobs(source, target, pattern or "*", bool(overwrite))
+        all_inputs = read_transfer_inputs(self, context)
+        pattern, overwrite, key_animation = resolve(self, panel_settings(context), "name_filter",
+                                                    "overwrite", "key_animation")
+        plans = []
+        for inputs in all_inputs:  # every target checked before any is solved
+            source, target = inputs.source_rest, inputs.target
+            checks.editable(target, "Target")
+            checks.mesh_not_shared(target, [(source, "Source")])
+            plans.append((inputs, plan_jobs(source, target, pattern or "*", bool(overwrite))))
         self.name_filter = pattern or "*"
 
-        n_chunks = sum(-(-len(group) // SHAPE_KEY_BATCH) for group in groups(jobs))
+        n_chunks = sum(-(-len(group) // SHAPE_KEY_BATCH) for _, jobs in plans
+                       for group in groups(jobs))
         with Progress(context, n_chunks + 1, "transfer shape keys") as progress:
-            results = _solve(inputs, jobs, progress)
-            written, warnings = _write(inputs, jobs, results)
+            solved = []
+            done = 0
+            for inputs, jobs in plans:
+                results, done = _solve(inputs, jobs, progress, done)
+                solved.append(results)
+            reports = [_write(inputs, jobs, results, key_animation)
+                       for (inputs, jobs), results in zip(plans, solved)]
             progress.update(n_chunks + 1, "written")
-        for warning in warnings:
-            self.report({"WARNING"}, warning)
-        renamed = [f"'{src}' as '{dst}'" for src, dst in written if src != dst]
-        message = f"Transferred {len(written)} shape keys onto '{target.name}'"
-        if renamed:
-            message += " (renamed: " + ", ".join(renamed) + ")"
-        self.report({"INFO"}, message)
+        for (inputs, _jobs), (written, warnings, carried) in zip(plans, reports):
+            for warning in warnings:
+                self.report({"WARNING"}, warning)
+            renamed = [f"'{src}' as '{dst}'" for src, dst in written if src != dst]
+            message = f"Transferred {len(written)} shape keys onto '{inputs.target.name}'"
+            if renamed:
+                message += " (renamed: " + ", ".join(renamed) + ")"
+            self.report({"INFO"}, f"{message}; {carried}")
         return {"FINISHED"}
 
 
-def _solve(inputs, jobs, progress):
+def _solve(inputs, jobs, progress, done=0):
     results = {}
-    done = 0
     for group in groups(jobs):
         first = group[0]
-        source_base = mesh_io.read_shape_key(first.base_source).astype(np.float64)
+        source_base = inputs.source_space(
+            mesh_io.read_shape_key(first.base_source).astype(np.float64))
         if first.base_target is None:
             target_base = inputs.target_rest_co
         elif isinstance(first.base_target, str):
             target_base = results[first.base_target]
         else:
-            target_base = mesh_io.read_shape_key(first.base_target).astype(np.float64)
+            target_base = inputs.target_space(
+                mesh_io.read_shape_key(first.base_target).astype(np.float64))
         for start in range(0, len(group), SHAPE_KEY_BATCH):
             chunk = group[start:start + SHAPE_KEY_BATCH]
             posed = np.stack([mesh_io.read_shape_key(job.source_key) for job in chunk])
-            solved = inputs.transfer(posed.astype(np.float64), source_base, target_base)
+            solved = inputs.transfer(inputs.source_space(posed.astype(np.float64)), source_base,
+                                     target_base)
             for job, x in zip(chunk, solved):
                 results[job.source_key.name] = x
             done += 1
             progress.update(done, f"{len(results)}/{len(jobs)} keys")
-    return results
+    return results, done
 
 
-def _write(inputs, jobs, results):
+def _write(inputs, jobs, results, key_animation):
+    """Write the solved keys (in the transfer's space) and carry their animation; returns
+    (written name pairs, warnings, the carried-animation text)."""
     target = inputs.target
     output.ensure_basis(target)
     target_keys = target.data.shape_keys
@@ -81,7 +96,7 @@ def _write(inputs, jobs, results):
     for job in jobs:  # source order, so the target keeps the source's key order
         src = job.source_key
         tk = job.replace if job.replace is not None else output.add_shape_key(target, src.name)
-        mesh_io.write_shape_key(tk, results[src.name])
+        mesh_io.write_shape_key(tk, inputs.to_target_local(results[src.name]))
         # Slider limits clamp each other and the value: widen, then set max, min, value.
         tk.slider_min = -10.0
         tk.slider_max = src.slider_max
@@ -102,4 +117,10 @@ def _write(inputs, jobs, results):
             tk.relative_key = created[job.base_target]
         else:
             tk.relative_key = job.base_target
-    return [(job.source_key.name, created[job.source_key.name].name) for job in jobs], warnings
+    names = {job.source_key.name: created[job.source_key.name].name for job in jobs}
+    carried, not_carried = drivers.carry_key_animation(inputs.source_rest, target, names,
+                                                       key_animation)
+    info, warning = checks.key_animation_report(carried, not_carried)
+    if warning:
+        warnings.append(warning)
+    return list(names.items()), warnings, info
