@@ -1,5 +1,6 @@
-"""Bake Animation: an animated source transferred frame by frame onto a target, as a PC2 point
-cache played by a Mesh Cache modifier or as one shape key per frame keyed on and off.
+"""Bake Animation: an animated source transferred frame by frame onto one or several targets (the
+source evaluated once per frame for all of them), as a PC2 point cache per target played by a Mesh
+Cache modifier or as one shape key per frame keyed on and off (the last frame held).
 
 Every check that can fail runs before the first frame is evaluated, and nothing is created in
 ``bpy.data`` or on disk until every frame has been transferred, so a cancelled bake leaves the
@@ -7,24 +8,25 @@ file exactly as it was (including the scene's current frame).
 """
 
 import os
+import re
 
 import bpy
 import numpy as np
 
 from ...core import pc2, validation
-from .. import checks, mesh_io
+from .. import checks, drivers, mesh_io
 from ..checks import InputError
 from ..options import METHODS, operator_options, resolve
 from ..properties import settings as panel_settings
 from . import output
 from .bake_job import BakeJob, bake_frames
-from .transfer_inputs import TransferInputs
+from .transfer_inputs import TransferInputs, read_targets, use_world_space
 
 
-@operator_options("source_rest", "source_pose", "target", "method", "strength",
-                  "mask_vertex_group", "frame_start", "frame_end", "use_scene_range",
-                  "bake_output", "filepath", "shape_key_prefix", "overwrite", "use_modifiers",
-                  "batch_size", use_modifiers=True)
+@operator_options("source_rest", "source_pose", "target", "targets", "target_collection",
+                  "space", "method", "strength", "mask_vertex_group", "frame_start", "frame_end",
+                  "use_scene_range", "bake_output", "filepath", "shape_key_prefix", "overwrite",
+                  "use_modifiers", "batch_size", "object_motion", use_modifiers=True)
 class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     """Bake the source's animation over a frame range onto the target (PC2 cache or shape keys)"""
 
@@ -38,7 +40,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
 
     def _fill_unset_options(self, context):
         """Options the caller did not set follow the panel's settings and the scene's range."""
-        resolve(self, panel_settings(context), "method", "strength", "mask_vertex_group")
+        resolve(self, panel_settings(context), "method", "strength", "mask_vertex_group", "space")
         for name in ("frame_start", "frame_end"):
             if not self.properties.is_property_set(name):
                 setattr(self, name, getattr(context.scene, name))
@@ -53,26 +55,37 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         layout.prop(self, "filepath" if self.output == "PC2" else "shape_key_prefix")
         layout.prop(self, "overwrite")
         layout.prop(self, "batch_size")
+        layout.prop(self, "space")
+        layout.prop(self, "object_motion")
 
     @checks.cancels_on_input_error
     def execute(self, context):
         scene = context.scene
-        job = self._prepare(context)
+        jobs = self._prepare(context)
         frame, subframe = scene.frame_current, scene.frame_subframe
-        writer = None
+        writers = []
         try:
-            if job.output == "PC2":
-                writer = pc2.PC2Writer(job.path, job.n_vertices, job.frames[0])
-            baked = bake_frames(context, job, writer)
-            if writer is not None:
-                writer.close()
+            for job in jobs:
+                if job.output == "PC2":
+                    writers.append(pc2.PC2Writer(job.path, job.n_vertices, job.frames[0]))
+                else:
+                    writers.append(None)
+            baked = bake_frames(context, jobs, writers)
+            for writer in writers:
+                if writer is not None:
+                    writer.close()
         except BaseException:
-            if writer is not None:
-                writer.abort()
+            for writer in writers:
+                if writer is not None:
+                    writer.abort()
             raise
         finally:
             scene.frame_set(frame, subframe=subframe)
-        self._write(job, baked, frame)
+        for job, positions in zip(jobs, baked):
+            self._write(job, positions, frame)
+        if jobs[0].motion_distance > 0.0 and self.object_motion != "CARRY":
+            self.report({"WARNING"}, checks.object_motion_warning(jobs[0].animated,
+                                                                  jobs[0].motion_distance))
         return {"FINISHED"}
 
     def _write(self, job, baked, current_frame):
@@ -86,7 +99,12 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             if later:
                 self.report({"WARNING"}, f"'{target.name}' also has the modifiers "
                             f"{', '.join(later)}: playback is the bake passed through them")
+            hidden = checks.hidden_keys_warning(target)
+            if hidden:
+                self.report({"WARNING"}, hidden)
             return
+        if self.overwrite:
+            _remove_previous_bake(target, self.shape_key_prefix)
         _write_frame_shape_keys(target, job.frames, job.key_names, baked, current_frame)
         self.report({"INFO"}, f"Baked {n} frames onto '{target.name}' as shape keys")
         cache = output.liedt_mesh_cache(target)
@@ -108,16 +126,15 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         animated = checks.resolve_object("", animated or rest, "Animated source",
                                          checks.picker_hint("source_pose"))
         rest = rest or animated
-        target = checks.resolve_object(self.target, picked("target"), "Target",
-                                       checks.picker_hint("target"))
-        for obj, label in ((rest, "Source rest"), (animated, "Animated source"),
-                           (target, "Target")):
+        for obj, label in ((rest, "Source rest"), (animated, "Animated source")):
             checks.usable_mesh(obj, label)
-        checks.distinct(rest, "Source rest", target, "target")
-        checks.distinct(animated, "Animated source", target, "target")
-        checks.editable(target, "Target")
+        targets = read_targets(self, settings)
+        for target in targets:
+            checks.distinct(rest, "Source rest", target, "target")
+            checks.distinct(animated, "Animated source", target, "target")
+            checks.editable(target, "Target")
         checks.in_view_layer(animated, "Animated source", context.view_layer)
-        return rest, animated, target
+        return rest, animated, targets
 
     def _prepare(self, context):
         scene = context.scene
@@ -132,38 +149,54 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             first, last = self.frame_start, self.frame_end
         if last < first:
             raise InputError(f"Frame end ({last}) is before frame start ({first})")
-        rest, animated, target = self._objects(context)
+        rest, animated, targets = self._objects(context)
+        rest_topology = mesh_io.mesh_topology(rest.data)
+        animated_topology = mesh_io.mesh_topology(animated.data) if animated is not rest else None
+        rest_co = mesh_io.rest_positions(rest).astype(np.float64)
+        jobs = []
+        for target in targets:
+            jobs.append(self._target_job(context, rest, rest_topology, rest_co, animated,
+                                         animated_topology, target, first, last))
+        if self.output == "PC2":
+            checks.cache_paths_distinct([(job.inputs.target.name, job.path) for job in jobs])
+        for job in jobs:
+            job.inputs.prepared()  # factorised (and any core error raised) before frame one
+        # Echo what was used, so the redo panel shows it.
+        self.source_rest, self.source_pose = rest.name, animated.name
+        self.frame_start, self.frame_end = first, last
+        return jobs
 
+    def _target_job(self, context, rest, rest_topology, rest_co, animated, animated_topology,
+                    target, first, last):
+        """The checked BakeJob of one target (nothing is created)."""
         topology = mesh_io.mesh_topology(target.data)
         checks.has_faces(target, topology)
-        checks.same_topology(target, topology, "target", rest, mesh_io.mesh_topology(rest.data),
-                             "source rest")
-        if animated is not rest:
-            checks.same_topology(target, topology, "target", animated,
-                                 mesh_io.mesh_topology(animated.data), "animated source")
+        checks.same_topology(target, topology, "target", rest, rest_topology, "source rest")
+        if animated_topology is not None:
+            checks.same_topology(target, topology, "target", animated, animated_topology,
+                                 "animated source")
         evaluated = animated.evaluated_get(context.evaluated_depsgraph_get()).data
         checks.evaluated_vertex_count(animated, len(evaluated.vertices), topology.n_vertices)
+        target_co = mesh_io.rest_positions(target).astype(np.float64)
         inputs = TransferInputs(
-            source_rest=rest, target=target, topology=topology,
-            source_rest_co=mesh_io.rest_positions(rest).astype(np.float64),
-            target_rest_co=mesh_io.rest_positions(target).astype(np.float64),
-            method=METHODS[self.method], strength=float(self.strength),
-            weights=checks.mask_weights(target, self.mask_vertex_group))
+            source_rest=rest, target=target, topology=topology, source_rest_co=rest_co,
+            target_rest_co=target_co, method=METHODS[self.method],
+            strength=float(self.strength),
+            weights=checks.mask_weights(target, self.mask_vertex_group),
+            world=use_world_space(self.space, rest, rest_co, target, target_co))
+        inputs.source_rest_co = inputs.source_space(rest_co)
+        inputs.target_rest_co = inputs.target_space(target_co)
         job = BakeJob(inputs, animated, list(range(first, last + 1)), self.output,
-                      self.batch_size)
+                      self.batch_size, carry_motion=self.object_motion == "CARRY")
         if self.output == "PC2":
             self._check_pc2_output(job)
         else:
             checks.mesh_not_shared(target, [(rest, "Source rest"), (animated, "Animated source")])
             job.key_names = self._check_shape_key_output(target, job.frames)
-        inputs.prepared()  # factorised (and any core error raised) before the first frame
-        # Echo what was used, so the redo panel shows it.
-        self.source_rest, self.source_pose, self.target = rest.name, animated.name, target.name
-        self.frame_start, self.frame_end = first, last
         return job
 
     def _check_pc2_output(self, job):
-        setting = self.filepath
+        setting = self.filepath.replace("{target}", bpy.path.clean_name(job.inputs.target.name))
         if not setting:
             raise InputError("Cache file path is empty")
         if setting.startswith("//") and not bpy.data.filepath:
@@ -175,6 +208,8 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         except pc2.PC2Error as exc:
             raise InputError(f"Cannot write the cache: {exc}") from None
         target = job.inputs.target
+        checks.cache_not_played_elsewhere(
+            path, target, lambda p: os.path.normpath(bpy.path.abspath(p)))
         existing = output.liedt_mesh_cache(target)
         if not self.overwrite:
             if os.path.exists(path):
@@ -202,14 +237,34 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         return names
 
 
+def _remove_previous_bake(target, prefix):
+    """Overwrite: every key named <prefix><4 digits> of an earlier bake and its curves go, so
+    frames outside the new range do not stay animated."""
+    keys = target.data.shape_keys
+    if keys is None:
+        return
+    pattern = re.compile(re.escape(prefix) + r"\d{4}")
+    old = [kb.name for kb in keys.key_blocks
+           if kb != keys.reference_key and pattern.fullmatch(kb.name)]
+    drivers.remove_key_curves(target, old)
+    for name in old:
+        target.shape_key_remove(keys.key_blocks[name])
+
+
 def _write_frame_shape_keys(target, frames, names, baked, current_frame):
     output.ensure_basis(target)
     key_blocks = target.data.shape_keys.key_blocks
+    first, last = frames[0], frames[-1]
     for frame, name, positions in zip(frames, names, baked):
         key = key_blocks.get(name) or output.add_shape_key(target, name)
         mesh_io.write_shape_key(key, positions)
-        for at, value in ((frame - 1, 0.0), (frame + 1, 0.0), (frame, 1.0)):
+        # The first frame holds before the range and the last after it, as a PC2 cache does.
+        offs = [at for at in (frame - 1, frame + 1)
+                if not (frame == first and at < first) and not (frame == last and at > last)]
+        for at, value in [*((at, 0.0) for at in offs), (frame, 1.0)]:
             key.value = value
             key.keyframe_insert("value", frame=at)
         # What the keys evaluate to now (the next frame change would set it anyway).
-        key.value = 1.0 if frame == current_frame else 0.0
+        held = (frame == first and current_frame < first) or (frame == last
+                                                              and current_frame > last)
+        key.value = 1.0 if frame == current_frame or held else 0.0

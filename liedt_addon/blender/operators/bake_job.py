@@ -1,6 +1,7 @@
-"""A checked bake (``BakeJob``) and its frame loop: Blender evaluates frames on the main thread
-while batches are transferred on worker threads (numpy and SuperLU release the GIL; the cached
-Transfer is only read). Results are written in frame order."""
+"""A checked bake (``BakeJob``, one per target) and the frame loop shared by every target: Blender
+evaluates each frame once on the main thread while batches are transferred onto every target on
+worker threads (numpy and SuperLU release the GIL; the cached Transfers are only read). Results are
+written in frame order."""
 
 from __future__ import annotations
 
@@ -31,55 +32,114 @@ class BakeJob:
     filepath_setting: str = ""  # PC2: the path as the user gave it (may be "//" relative)
     existing_modifier: object = None   # PC2: the liedt Mesh Cache modifier to reuse
     key_names: list[str] = field(default_factory=list)  # SHAPE_KEYS: one per frame
+    carry_motion: bool = False  # add the source object's motion since the first frame
+    motion_distance: float = 0.0  # set by the bake: how far the source object travelled
 
     @property
     def n_vertices(self):
         return self.inputs.topology.n_vertices
 
 
-def bake_frames(context, job, writer):
-    """Evaluate, transfer and write (``writer``: a PC2Writer or None) every frame; returns the
-    (F, V, 3) results for a shape-key bake, else None."""
+def _size(obj, positions):
+    world = positions @ np.array(obj.matrix_world, np.float64)[:3, :3].T
+    return float(np.linalg.norm(np.ptp(world, axis=0)))
+
+
+class _TargetStream:
+    """One target's side of the shared frame loop: its solve, its writer, its results."""
+
+    def __init__(self, job, writer, n_frames):
+        inputs = job.inputs
+        self.job, self.writer = job, writer
+        self.solve = functools.partial(
+            inputs.prepared(), strength=inputs.strength, weights=inputs.weights,
+            source_rest=inputs.source_rest_co, target_rest=inputs.target_rest_co)
+        keep = job.output == "SHAPE_KEYS"
+        self.baked = np.empty((n_frames, job.n_vertices, 3), np.float32) if keep else None
+        self.target_matrix = np.array(inputs.target.matrix_world, np.float64)
+        self.scale = (_size(inputs.target, mesh_io.rest_positions(inputs.target))
+                      / max(_size(inputs.source_rest, mesh_io.rest_positions(inputs.source_rest)),
+                            1e-30))
+
+    def submit(self, pool, batch, source_linear):
+        if self.job.inputs.world:
+            batch = batch @ source_linear.T
+        return pool.submit(self.solve, batch)
+
+    def finish(self, first, result, matrices):
+        result = self.job.inputs.to_target_local(result)
+        if self.job.carry_motion:
+            result = self._with_motion(result, matrices[first:first + len(result)], matrices[0])
+        if self.writer is not None:
+            self.writer.write(result)
+        if self.baked is not None:
+            self.baked[first:first + len(result)] = result
+
+    def _with_motion(self, result, frame_matrices, first_matrix):
+        """Each frame moved as the source object moved since the first frame: its rotation about
+        the target's origin, its travel scaled by the characters' size ratio."""
+        t = self.target_matrix
+        inverse = np.linalg.inv(t)
+        origin = t[:3, 3]
+        moved = np.empty_like(result)
+        first_inverse = np.linalg.inv(first_matrix[:3, :3])
+        for k, (x, m) in enumerate(zip(result, frame_matrices)):
+            rotation = m[:3, :3] @ first_inverse
+            travel = self.scale * (m[:3, 3] - first_matrix[:3, 3])
+            world = x @ t[:3, :3].T + origin
+            world = (world - origin) @ rotation.T + origin + travel
+            moved[k] = world @ inverse[:3, :3].T + inverse[:3, 3]
+        return moved
+
+
+def bake_frames(context, jobs, writers):
+    """Evaluate every frame once and transfer it onto every job's target, writing it to that job's
+    writer (a PC2Writer or None); returns each job's (F, V, 3) results for a shape-key bake, else
+    None. Sets each job's ``motion_distance``."""
     scene = context.scene
-    frames, n_vertices = job.frames, job.n_vertices
-    keep = job.output == "SHAPE_KEYS"
-    baked = np.empty((len(frames), n_vertices, 3), np.float32) if keep else None
-    pending = deque()  # (first index, future) in frame order
-    inputs = job.inputs
-    solve = functools.partial(inputs.prepared(), strength=inputs.strength, weights=inputs.weights,
-                              source_rest=inputs.source_rest_co, target_rest=inputs.target_rest_co)
+    first_job = jobs[0]
+    frames, n_vertices, animated = first_job.frames, first_job.n_vertices, first_job.animated
+    streams = [_TargetStream(job, writer, len(frames)) for job, writer in zip(jobs, writers)]
+    matrices = np.empty((len(frames), 4, 4), np.float64)
+    pending = deque()  # (first index, [future per target]) in frame order
 
     def finish_oldest(progress):
-        first, future = pending.popleft()
-        result = future.result()
-        if writer is not None:
-            writer.write(result)
-        if keep:
-            baked[first:first + len(result)] = result
-        progress.update(first + len(result), "frames")
+        first, futures = pending.popleft()
+        for stream, future in zip(streams, futures):
+            stream.finish(first, future.result(), matrices)
+        progress.update(first + len(chunk_of[first]), "frames")
 
+    chunk_of = {}
     with Progress(context, len(frames), "bake") as progress, \
             ThreadPoolExecutor(max_workers=WORKERS) as pool:
         try:
-            for first in range(0, len(frames), job.batch_size):
-                chunk = frames[first:first + job.batch_size]
+            for first in range(0, len(frames), first_job.batch_size):
+                chunk = chunk_of[first] = frames[first:first + first_job.batch_size]
                 batch = np.empty((len(chunk), n_vertices, 3), np.float32)
                 for k, frame in enumerate(chunk):
                     scene.frame_set(frame)
-                    mesh = job.animated.evaluated_get(context.evaluated_depsgraph_get()).data
+                    evaluated = animated.evaluated_get(context.evaluated_depsgraph_get())
+                    mesh = evaluated.data
                     try:
-                        checks.evaluated_vertex_count(job.animated, len(mesh.vertices),
-                                                      n_vertices)
+                        checks.evaluated_vertex_count(animated, len(mesh.vertices), n_vertices)
                     except checks.InputError as err:
                         raise checks.InputError(f"At frame {frame}: {err}") from None
                     batch[k] = mesh_io.read_positions(mesh)
-                pending.append((first, pool.submit(solve, batch)))
-                # Bounded look-ahead: memory stays at a few batches.
-                while len(pending) > WORKERS:
+                    matrices[first + k] = np.array(evaluated.matrix_world, np.float64)
+                # The source's orientation at the first frame: its later object motion is not
+                # part of the deformation (see carry_motion).
+                linear = matrices[0, :3, :3]
+                pending.append((first, [s.submit(pool, batch, linear) for s in streams]))
+                # Bounded look-ahead: memory stays at a few batches per target.
+                while len(pending) > max(1, WORKERS // len(streams)):
                     finish_oldest(progress)
             while pending:
                 finish_oldest(progress)
         finally:
-            for _, future in pending:  # on failure: do not start batches still queued
-                future.cancel()
-    return baked
+            for _, futures in pending:  # on failure: do not start batches still queued
+                for future in futures:
+                    future.cancel()
+    distance = float(np.linalg.norm(matrices[:, :3, 3] - matrices[0, :3, 3], axis=1).max())
+    for job in jobs:
+        job.motion_distance = distance
+    return [stream.baked for stream in streams]

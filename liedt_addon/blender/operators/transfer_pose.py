@@ -71,9 +71,9 @@ class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
         """One PosePlan per target, and the warnings to report."""
         settings = panel_settings(context)
         key_name = self._source_key_name(settings)
+        all_inputs = read_transfer_inputs(self, context)
         pose_obj = None if key_name else usable_object(self, settings, "source_pose",
                                                        "Source pose")
-        all_inputs = read_transfer_inputs(self, context)
         source_rest = all_inputs[0].source_rest
         use_modifiers = bool(resolve(self, settings, "use_modifiers"))
         kind, name, overwrite, keep_keys = resolve(self, settings, "output", "output_name",

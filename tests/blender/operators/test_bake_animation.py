@@ -292,16 +292,13 @@ def test_shape_key_bake_keys_each_frame_on_and_off(scene_setup):
     for frame in range(FIRST - 1, LAST + 2):
         scene.frame_set(frame)
         values = {name: key_blocks[name].value for name in names}
-        on = f"liedt_f{frame:04d}"
+        on = f"liedt_f{min(max(frame, FIRST), LAST):04d}"  # the first/last frame is held
         assert values == {name: (1.0 if name == on else 0.0) for name in names}, frame
-        if frame in expected:
-            key = np.array([p.co for p in key_blocks[on].data])
-            np.testing.assert_allclose(key, expected[frame], rtol=0, atol=ATOL)
-            np.testing.assert_allclose(evaluated_positions(target), expected[frame],
-                                       rtol=0, atol=ATOL)
-        else:  # outside the range the target is back to its rest shape
-            np.testing.assert_allclose(evaluated_positions(target), scene_setup["verts"][1],
-                                       rtol=0, atol=ATOL)
+        held = min(max(frame, FIRST), LAST)  # outside the range: the nearest end, like PC2
+        key = np.array([p.co for p in key_blocks[on].data])
+        np.testing.assert_allclose(key, expected[held], rtol=0, atol=ATOL)
+        np.testing.assert_allclose(evaluated_positions(target), expected[held],
+                                   rtol=0, atol=ATOL)
 
 
 def test_shape_key_names_clash_needs_overwrite(scene_setup):
