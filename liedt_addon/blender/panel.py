@@ -29,6 +29,8 @@ class VIEW3D_PT_liedt(bpy.types.Panel):
         else:
             col.prop(settings, "source_pose")
         col.prop(settings, "target")
+        col.prop(settings, "targets")
+        col.prop_search(settings, "target_collection", bpy.data, "collections")
         row = layout.row(align=True)
         row.operator("liedt.from_selection", icon="RESTRICT_SELECT_OFF")
         row.operator("liedt.swap_sources", icon="FILE_REFRESH", text="Swap Sources")
@@ -43,17 +45,20 @@ class VIEW3D_PT_liedt(bpy.types.Panel):
         else:
             col.prop(settings, "mask_vertex_group", text="Mask")
         col.prop(settings, "use_modifiers")
+        col.prop(settings, "space")
 
         layout.separator()
         col = layout.column()
         col.prop(settings, "output")
         col.prop(settings, "output_name")
         col.prop(settings, "overwrite")
+        col.prop(settings, "keep_target_shape_keys")
         layout.operator("liedt.transfer_pose", icon="ARMATURE_DATA")
 
         layout.separator()
         col = layout.column()
         col.prop(settings, "name_filter")
+        col.prop(settings, "key_animation")
         col.operator("liedt.transfer_shape_keys", icon="SHAPEKEY_DATA")
 
         layout.separator()

@@ -8,11 +8,25 @@ from collections import OrderedDict
 import numpy as np
 
 from .. import core
-from ..core import validation
+from ..core import memory, validation
 from . import mesh_io
 
-_SIZE = 4
-_cache = OrderedDict()
+# Sized by memory, not by a count, so cycling through many characters stays warm: the prepared
+# transfers together may hold this much (a quarter of the memory budget, at most 4 GiB), and the
+# most recently used one is always kept.
+MAX_BYTES = 4 << 30
+_cache = OrderedDict()  # key -> (Transfer, estimated bytes)
+
+
+def entry_bytes(n_vertices, n_triangles):
+    """Estimated memory of one prepared transfer: its factor plus per-triangle terms."""
+    return int(memory.factor_nonzeros(n_vertices) * memory.FACTOR_BYTES_PER_NONZERO
+               + n_triangles * 400 + n_vertices * 200)
+
+
+def limit_bytes():
+    budget = memory.budget()
+    return MAX_BYTES if budget is None else min(MAX_BYTES, budget // 4)
 
 
 def _positions_digest(positions):
@@ -27,15 +41,16 @@ def prepared_transfer(topology, target_rest, method):
     entry = _cache.get(key)
     if entry is not None:
         _cache.move_to_end(key)
-        return entry
+        return entry[0]
     target_rest = validation.vertices("target_rest", target_rest)  # its error names the target
     faces = mesh_io.triangulate(topology, target_rest)
     # The source rest given here is only a default: every call passes its own.
-    entry = core.Transfer(target_rest, target_rest, faces, method=method)
-    _cache[key] = entry
-    while len(_cache) > _SIZE:
+    transfer = core.Transfer(target_rest, target_rest, faces, method=method)
+    _cache[key] = (transfer, entry_bytes(len(target_rest), len(faces)))
+    limit = limit_bytes()
+    while len(_cache) > 1 and sum(nbytes for _, nbytes in _cache.values()) > limit:
         _cache.popitem(last=False)
-    return entry
+    return transfer
 
 
 def size():

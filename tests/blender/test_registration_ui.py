@@ -188,7 +188,7 @@ def test_from_selection_two_meshes_sets_rest_and_target(three, addon):
     assert addon.source_pose is None
 
 
-@pytest.mark.parametrize("count", [1, 4])
+@pytest.mark.parametrize("count", [1])  # 4+: several targets, tests/blender/test_many_targets.py
 def test_from_selection_wrong_count_changes_nothing(three, addon, anny_low, count):
     (c, a, b), _camera = three
     extra = build_mesh_object("D", anny_low[0][3, 0], anny_low[1])
