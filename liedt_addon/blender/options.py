@@ -44,10 +44,11 @@ BAKE_OUTPUT_ITEMS = (
     ("SHAPE_KEYS", "Shape Keys", "One shape key per frame, keyed on and off"),
 )
 KEY_ANIMATION_ITEMS = (
-    ("COPY", "Drivers + Action Copy", "Recreate each key's drivers on the target (reading the "
-     "target where they read the source) and give the target a copy of the key action"),
-    ("SHARE", "Drivers + Same Action", "Recreate the drivers and assign the source's key action "
-     "itself (edits to it animate both)"),
+    ("COPY", "Drivers + Action Copy", ("Recreate each key's drivers on the target (reading the "
+                                       "target where they read the source) and give the target "
+                                       "a copy of the key action")),
+    ("SHARE", "Drivers + Same Action", ("Recreate the drivers and assign the source's key "
+                                        "action itself (edits to it animate both)")),
     ("NONE", "None", "Carry neither drivers nor the key action"),
 )
 SPACE_ITEMS = (
@@ -57,8 +58,8 @@ SPACE_ITEMS = (
 )
 OBJECT_MOTION_ITEMS = (
     ("REPORT", "Report", "Do not carry the source object's own motion; say so when it moves"),
-    ("CARRY", "Carry", "Add the source object's motion since the first frame, its travel scaled "
-     "by the characters' size ratio, to the baked positions"),
+    ("CARRY", "Carry", ("Add the source object's motion since the first frame, its travel "
+                        "scaled by the characters' size ratio, to the baked positions")),
 )
 SOURCE_POSE_TYPE_ITEMS = (
     ("OBJECT", "Object", "The source pose is a separate mesh object"),

@@ -100,3 +100,56 @@ def key_values(obj, frame):
 def rotation_x(angle):
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rig_body(obj, n_bones=3, n_frames=12, travel=0.0):
+    """A bone chain along Z skinning ``obj`` by height (linear weights between neighbouring
+    bones), bones keyed on every other frame; the armature *object* travels ``travel`` m along Y
+    over the frames (root motion), with ``obj`` parented to it."""
+    positions = np.array([v.co for v in obj.data.vertices])
+    z_low, z_high = positions[:, 2].min(), positions[:, 2].max()
+    bones = [f"bone{i}" for i in range(n_bones)]
+    rig = armature(f"{obj.name}_rig", ())
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode="EDIT")
+    parent = None
+    for i, name in enumerate(bones):
+        bone = rig.data.edit_bones.new(name)
+        bone.head = (0.0, 0.0, z_low + (z_high - z_low) * i / n_bones)
+        bone.tail = (0.0, 0.0, z_low + (z_high - z_low) * (i + 1) / n_bones)
+        if parent is not None:
+            bone.parent, bone.use_connect = parent, True
+        parent = bone
+    bpy.ops.object.mode_set(mode="OBJECT")
+    height = (positions[:, 2] - z_low) / (z_high - z_low) * n_bones - 0.5
+    for i, name in enumerate(bones):
+        group = obj.vertex_groups.new(name=name)
+        weights = np.round(np.clip(1.0 - np.abs(height - i), 0.0, 1.0), 3)
+        weights[(height < 0) if i == 0 else np.zeros_like(height, bool)] = 1.0
+        if i == n_bones - 1:
+            weights[height > n_bones - 1] = 1.0
+        for w in np.unique(weights[weights > 0]):
+            group.add(np.flatnonzero(weights == w).tolist(), float(w), "REPLACE")
+    obj.modifiers.new("Armature", "ARMATURE").object = rig
+    obj.parent = rig
+    for frame in range(1, n_frames + 1, 2):
+        for i, pose_bone in enumerate(rig.pose.bones):
+            pose_bone.rotation_mode = "XYZ"
+            pose_bone.rotation_euler = (0.35 * np.sin(0.6 * frame + i), 0.25 * np.cos(frame), 0.0)
+            pose_bone.keyframe_insert("rotation_euler", frame=frame)
+    if travel:
+        for frame in (1, n_frames):
+            rig.location = (0.0, travel * (frame - 1) / (n_frames - 1), 0.0)
+            rig.keyframe_insert("location", frame=frame)
+    return rig
+
+
+def evaluated_positions(obj):
+    mesh = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+    return np.array([v.co[:] for v in mesh.vertices], np.float64)
+
+
+def evaluated_world(obj):
+    obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    m = np.array(obj_eval.matrix_world, np.float64)
+    return evaluated_positions(obj) @ m[:3, :3].T + m[:3, 3]

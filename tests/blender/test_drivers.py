@@ -55,7 +55,7 @@ def test_driver_reading_a_present_property_is_carried(addon, anny_low):
 
 
 def test_renamed_keys_keep_their_drivers_and_curves(addon, anny_low):
-    source, target, _rig = face_scene(anny_low)
+    _source, target, _rig = face_scene(anny_low)
     target.shape_key_add(name="Basis", from_mix=False)
     for name in ("smile", "pucker"):  # FaceB's own: the transferred ones are smile.001, ...
         target.shape_key_add(name=name, from_mix=False).value = 0.0

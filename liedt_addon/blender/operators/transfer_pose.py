@@ -115,7 +115,7 @@ class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
                             pose_object=pose_obj, keep_keys=bool(keep_keys))
             if kind == "NEW_OBJECT":
                 # Several targets: each new object is named after its target.
-                explicit = f"{inputs.target.name}_{name}" if several and name else name
+                explicit = plan.name = f"{inputs.target.name}_{name}" if several and name else name
                 _plan_new_object(plan, explicit, bool(overwrite), pose_label)
             else:
                 checks.mesh_not_shared(inputs.target, [(source_rest, "Source rest"),
