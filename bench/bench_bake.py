@@ -10,6 +10,13 @@ writing a PC2 cache plus its Mesh Cache modifier. "cold" runs clear the prepared
 outside, by timing every call of the core's ``Transfer`` (summed over the worker threads, so it
 overlaps frame evaluation). ``--before TREE`` runs against another checkout too, interleaved (see
 before_after.py). Target: total <= 5 s on the 2-core dev machine.
+
+Then (``--characters N``, default 10; 0 skips) the many-characters line: the same armature source
+baked over ``--character-frames`` (default 100) frames onto one character and onto N characters
+(each a different body, so each has its own factorisation) in one operator call, cold, runs
+interleaved. Target: N characters <= 2 x one bake + N transfers, where "a transfer" is the core
+time one target's frames cost (prepare and solves, measured in the one-target bake); N separate
+calls (all the operator allowed before) cost about N x one bake.
 """
 
 from __future__ import annotations
@@ -125,6 +132,8 @@ def main():
     parser.add_argument("--method", default="LIE", choices=[m.upper() for m in core.METHODS])
     parser.add_argument("--output", default="PC2", choices=("PC2", "SHAPE_KEYS"))
     parser.add_argument("--workers", type=int, help="transfer threads (default: the operator's)")
+    parser.add_argument("--characters", type=int, default=10)
+    parser.add_argument("--character-frames", type=int, default=100)
     add_code_argument(parser)
     args = parser.parse_args()
     if args.before is not None:
@@ -191,6 +200,64 @@ def main():
     cold_total = statistics.median(r["wall"] for r in results["cold"])
     verdict = "OK" if cold_total <= TARGET_SECONDS else "OVER"
     print(f"target: cold total <= {TARGET_SECONDS:.1f} s -> {cold_total:.2f} s {verdict}")
+    if args.characters > 0:
+        many_characters(args, verts, faces, timer)
+
+
+def many_characters(args, verts, faces, timer):
+    """One bake onto 1 character and onto ``args.characters`` in one call, cold, interleaved."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    liedt_addon.register()
+    source = mesh_io.new_mesh_object("source", verts[0], faces)
+    rig(source, args.bones, args.character_frames)
+    names = []
+    for i in range(args.characters):
+        # Different bodies (subjects 1-4, each a little taller per round): no shared factor.
+        body = verts[1 + i % (len(verts) - 1)] * (1.0 + 0.02 * (i // (len(verts) - 1)))
+        names.append(mesh_io.new_mesh_object(f"char{i:02d}", body, faces).name)
+    n, load_before = args.character_frames, os.getloadavg()[0]
+    one, many, core_one = [], [], []
+    with tempfile.TemporaryDirectory() as folder:
+        filepath = os.path.join(folder, "{target}.pc2")
+        for _ in range(args.runs):
+            for label in ("one", "many"):
+                clear_cache()
+                timer.seconds = 0.0
+                tic = time.perf_counter()
+                result = bpy.ops.liedt.bake_animation(
+                    source_pose="source", targets=names[0] if label == "one" else ", ".join(names),
+                    method=args.method, frame_start=1, frame_end=n, filepath=filepath,
+                    overwrite=True, batch_size=args.batch_size)
+                wall = time.perf_counter() - tic
+                assert result == {"FINISHED"}, result
+                if label == "one":
+                    one.append(wall)
+                    core_one.append(timer.seconds + prepare_seconds(verts[1], faces, args.method))
+                else:
+                    many.append(wall)
+    liedt_addon.unregister()
+    t_one, t_many, t_core = (statistics.median(x) for x in (one, many, core_one))
+    limit = 2 * t_one + args.characters * t_core
+    print(f"\nmany characters: {n} frames onto {args.characters} characters in one call "
+          f"(cold, median of {args.runs}; load average {load_before:.1f} before / "
+          f"{os.getloadavg()[0]:.1f} after)")
+    print(f"| {'bake':<34} | {'s':>7} |")
+    print(f"|{'-' * 36}|{'-' * 9}|")
+    print(f"| {'1 character':<34} | {t_one:7.2f} |")
+    print(f"| {f'{args.characters} characters, one call':<34} | {t_many:7.2f} |")
+    print(f"| {f'{args.characters} separate calls (estimate)':<34} | "
+          f"{args.characters * t_one:7.2f} |")
+    print(f"| {'  one transfer (prepare + solves)':<34} | {t_core:7.2f} |")
+    verdict = "OK" if t_many <= limit else "OVER"
+    print(f"target: {args.characters} characters <= 2 x one bake + {args.characters} transfers "
+          f"= {limit:.2f} s -> {t_many:.2f} s {verdict}")
+
+
+def prepare_seconds(target_rest, faces, method):
+    """Wall time of one cold factorisation onto ``target_rest`` (the bake's hidden setup)."""
+    tic = time.perf_counter()
+    core.Transfer(target_rest, target_rest, faces, method=method.lower())
+    return time.perf_counter() - tic
 
 
 if __name__ == "__main__":

@@ -88,6 +88,7 @@ def face_scene(anny_low, target_has_lid=False):
             kb = key.key_blocks[name]
             kb.value = value * scale
             kb.keyframe_insert("value", frame=frame)
+    bpy.context.scene.frame_set(1)  # jaw down: every animated key at 0 when transferred
     return source, target, rig
 
 

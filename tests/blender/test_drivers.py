@@ -64,6 +64,7 @@ def test_renamed_keys_keep_their_drivers_and_curves(addon, anny_low):
     assert got["smile.001"] == 1.0 and got["smile"] == 0.0
     assert got["cheek"] == pytest.approx(1 / 3)  # reads smile.001, not FaceB's own smile
     assert got["pucker.001"] == pytest.approx(0.4) and got["pucker"] == 0.0
+    assert key_values(target, 1)["smile.001"] == 0.0  # animated, not a copied value
 
 
 def test_share_assigns_the_source_action(addon, anny_low):
