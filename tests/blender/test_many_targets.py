@@ -131,6 +131,9 @@ def test_from_selection_fills_several_targets(crowd):
     # The panel's targets drive the operator.
     assert bpy.ops.liedt.transfer_pose() == {"FINISHED"}
     assert all(f"{n}_A_pose" in bpy.data.objects for n in NAMES)
+    # A script naming one target is not redirected to the panel's several.
+    assert bpy.ops.liedt.transfer_pose(target="B", output_name="only_B") == {"FINISHED"}
+    assert "only_B" in bpy.data.objects and "C_only_B" not in bpy.data.objects
 
 
 def test_from_selection_many_needs_the_sources_picked(crowd):

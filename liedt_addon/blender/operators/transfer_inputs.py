@@ -77,7 +77,11 @@ def use_world_space(space, source, source_co, target, target_co):
 def read_targets(op, settings):
     """The target objects (``targets`` names, else ``target_collection``, else ``target``), checked
     as meshes; echoed back to ``op``."""
-    names, collection = resolve(op, settings, "targets", "target_collection")
+    explicit = op.properties.is_property_set
+    if explicit("target") and not (explicit("targets") or explicit("target_collection")):
+        names, collection = "", ""  # a script's one target wins over the panel's several
+    else:
+        names, collection = resolve(op, settings, "targets", "target_collection")
     if names.strip() or collection:
         targets = checks.resolve_targets(names, collection, None)
     else:
