@@ -49,7 +49,7 @@ def test_drivers_and_action_reach_the_target(addon, anny_low, capsys):
 
 
 def test_driver_reading_a_present_property_is_carried(addon, anny_low):
-    source, target, _rig = face_scene(anny_low, target_has_lid=True)
+    _source, target, _rig = face_scene(anny_low, target_has_lid=True)
     assert _transfer() == {"FINISHED"}
     assert key_values(target, FRAME_ON)["lid"] == 0.75  # FaceB's own lid_close
 
