@@ -92,13 +92,15 @@ def in_view_layer(obj, label, view_layer):
                          "be evaluated")
 
 
-def resolve_targets(names, collection_name, fallback):
+def resolve_targets(names, collection_name):
     """The targets named by ``names`` (commas), else the meshes of the collection
-    ``collection_name``, else ``[fallback]`` (the single target); each one once."""
+    ``collection_name``; each one once."""
     if names.strip():
         found = [resolve_object(n.strip(), None, "Target", "") for n in names.split(",")
                  if n.strip()]
-    elif collection_name:
+        if not found:
+            raise InputError(f"Targets '{names}' names no object")
+    else:
         collection = bpy.data.collections.get(collection_name)
         if collection is None:
             raise InputError(f"Target collection: there is no collection named "
@@ -107,8 +109,6 @@ def resolve_targets(names, collection_name, fallback):
                        key=lambda o: o.name)
         if not found:
             raise InputError(f"Target collection '{collection_name}' has no mesh objects")
-    else:
-        return [fallback]
     for i, obj in enumerate(found):
         if obj in found[:i]:
             raise InputError(f"Target '{obj.name}' is given twice")

@@ -65,6 +65,8 @@ def test_one_bad_target_changes_nothing(crowd, anny_low):
         bpy.ops.liedt.transfer_pose(source_rest="A", source_pose="A_pose", targets="B, Other")
     with pytest.raises(RuntimeError, match="Target 'B' is given twice"):
         bpy.ops.liedt.transfer_pose(source_rest="A", source_pose="A_pose", targets="B, C, B")
+    with pytest.raises(RuntimeError, match="Targets ' , ' names no object"):
+        bpy.ops.liedt.transfer_pose(source_rest="A", source_pose="A_pose", targets=" , ")
     with pytest.raises(RuntimeError, match="no collection named 'Nope'"):
         bpy.ops.liedt.transfer_pose(source_rest="A", source_pose="A_pose",
                                     target_collection="Nope")
@@ -166,3 +168,19 @@ def test_prepared_cache_keeps_ten_characters(addon, anny_low):
     finally:
         transfer_cache.MAX_BYTES = limit
         transfer_cache.clear()
+
+
+def test_shape_key_bake_onto_several_targets(crowd):
+    verts, faces = crowd["verts"], crowd["faces"]
+    animated = build_mesh_object("A_anim", verts[0, 0], faces)
+    rig_body(animated)
+    assert bpy.ops.liedt.bake_animation(source_rest="A", source_pose="A_anim",
+                                        target_collection="Crowd", frame_start=1, frame_end=4,
+                                        output="SHAPE_KEYS") == {"FINISHED"}
+    scene = bpy.context.scene
+    for frame in (1, 4):
+        scene.frame_set(frame)
+        posed = evaluated_positions(animated)
+        for i, target in enumerate(crowd["targets"]):
+            want = transfer(verts[0, 0], posed, verts[i + 1, 0], faces)
+            np.testing.assert_allclose(evaluated_positions(target), want, atol=2e-6)

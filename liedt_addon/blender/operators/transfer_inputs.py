@@ -83,7 +83,7 @@ def read_targets(op, settings):
     else:
         names, collection = resolve(op, settings, "targets", "target_collection")
     if names.strip() or collection:
-        targets = checks.resolve_targets(names, collection, None)
+        targets = checks.resolve_targets(names, collection)
     else:
         targets = [usable_object(op, settings, "target", "Target")]
     for target in targets:
