@@ -67,6 +67,10 @@ def _add_common(parser, *, output_help):
     parser.add_argument("--method", choices=METHODS, default="lie",
                         help="lie: Lie-body manifold (default); sumner: deformation gradients "
                         "(Sumner & Popovic 2004); offset: copy vertex offsets")
+    parser.add_argument("--joint-aware", action=argparse.BooleanOptionalAction, default=True,
+                        help="give the triangles the pose bends less say in the reconstruction: "
+                        "the lowest error measured, one factorisation per pose (default: on; "
+                        "--no-joint-aware for one factorisation per target)")
     parser.add_argument("--strength", type=float, default=1.0,
                         help="geodesic fraction of the deformation: 0 rest, 1 full (default), "
                         f"up to {STRENGTH_RANGE[1]:g} exaggerated, down to {STRENGTH_RANGE[0]:g} "
@@ -383,8 +387,8 @@ def _write(obj, path):
 
 
 def _common_operator_options(args):
-    return {"method": args.method.upper(), "strength": args.strength,
-            "mask_vertex_group": args.mask}
+    return {"method": args.method.upper(), "joint_aware": args.joint_aware,
+            "strength": args.strength, "mask_vertex_group": args.mask}
 
 
 def run_pose(args):

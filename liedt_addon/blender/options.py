@@ -112,6 +112,10 @@ OPTIONS = {
                     SPACE_ITEMS),
     "method": Option("enum", "Method", "How each triangle's deformation is transferred", "LIE",
                      METHOD_ITEMS),
+    "joint_aware": Option("bool", "Joint-Aware", "Give the triangles the pose bends (joints) "
+                          "less say in the reconstruction: the lowest error measured "
+                          "(docs/quality.md), at one factorisation per pose instead of one per "
+                          "target (Lie and Sumner methods)", True),
     "strength": Option("float", "Strength", "Geodesic fraction of the deformation: 0 rest, "
                        "1 full, above 1 exaggerated", 1.0, limits=core.STRENGTH_RANGE),
     "mask_vertex_group": Option("string", "Mask", "Optional target vertex group whose weights "
@@ -163,8 +167,8 @@ OPTIONS = {
 
 # Options shown in the panel (and kept in the scene).
 PANEL_OPTIONS = ("source_rest", "source_pose_type", "source_pose", "source_shape_key", "target",
-                 "targets", "target_collection", "space", "method", "strength",
-                 "mask_vertex_group", "use_modifiers", "pose_output", "output_name", "overwrite",
+                 "targets", "target_collection", "space", "method", "joint_aware",
+                 "strength", "mask_vertex_group", "use_modifiers", "pose_output", "output_name", "overwrite",
                  "keep_target_shape_keys", "name_filter", "key_animation")
 
 

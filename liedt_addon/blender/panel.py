@@ -38,6 +38,9 @@ class VIEW3D_PT_liedt(bpy.types.Panel):
         layout.separator()
         col = layout.column()
         col.prop(settings, "method")
+        row = col.row()
+        row.active = settings.method != "OFFSET"  # offsets have no reconstruction to weight
+        row.prop(settings, "joint_aware")
         col.prop(settings, "strength", slider=True)
         if settings.target is not None:
             col.prop_search(settings, "mask_vertex_group", settings.target, "vertex_groups",

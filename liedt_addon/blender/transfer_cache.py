@@ -34,10 +34,12 @@ def _positions_digest(positions):
                            digest_size=16).digest()
 
 
-def prepared_transfer(topology, target_rest, method):
-    """A core ``Transfer`` for this topology, target rest (V, 3) and core method name, factorised
-    once. Triangles come from the topology and the target rest. May raise ``core.LiedtError``."""
-    key = (topology.digest(), _positions_digest(target_rest), method)
+def prepared_transfer(topology, target_rest, method, adaptive=False):
+    """A core ``Transfer`` for this topology, target rest (V, 3), core method name and joint-aware
+    (``adaptive``) choice, factorised once. Triangles come from the topology and the target rest.
+    May raise ``core.LiedtError``."""
+    adaptive = bool(adaptive) and method != "offset"  # offset has no solve to weight
+    key = (topology.digest(), _positions_digest(target_rest), method, adaptive)
     entry = _cache.get(key)
     if entry is not None:
         _cache.move_to_end(key)
@@ -45,7 +47,7 @@ def prepared_transfer(topology, target_rest, method):
     target_rest = validation.vertices("target_rest", target_rest)  # its error names the target
     faces = mesh_io.triangulate(topology, target_rest)
     # The source rest given here is only a default: every call passes its own.
-    transfer = core.Transfer(target_rest, target_rest, faces, method=method)
+    transfer = core.Transfer(target_rest, target_rest, faces, method=method, adaptive=adaptive)
     _cache[key] = (transfer, entry_bytes(len(target_rest), len(faces)))
     limit = limit_bytes()
     while len(_cache) > 1 and sum(nbytes for _, nbytes in _cache.values()) > limit:

@@ -57,3 +57,20 @@ def data_snapshot():
         snap[f"object:{obj.name}"] = (tuple(map(tuple, obj.matrix_world)),
                                       obj.data.name if obj.data else None)
     return snap
+
+
+# What the operators compute with their default options (Joint-Aware on: the core's adaptive joint
+# weights). Tests comparing an operator's default result with the core import these, by the core's
+# names, so the configuration they compare with is stated in one place.
+def default_transfer(*args, **kwargs):
+    from liedt_addon import core
+
+    kwargs.setdefault("adaptive", True)
+    return core.transfer(*args, **kwargs)
+
+
+def DefaultTransfer(*args, **kwargs):  # noqa: N802 (stands for the class core.Transfer)
+    from liedt_addon import core
+
+    kwargs.setdefault("adaptive", True)
+    return core.Transfer(*args, **kwargs)

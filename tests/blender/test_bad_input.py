@@ -6,8 +6,9 @@ import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, data_snapshot
+from bpy_helpers import default_transfer as transfer  # the operators' defaults
 
-from liedt_addon.core import LiedtError, transfer
+from liedt_addon.core import LiedtError
 
 
 @pytest.fixture

@@ -8,10 +8,11 @@ import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, data_snapshot
+from bpy_helpers import default_transfer as transfer  # the operators' defaults
 from rig_scene import evaluated_positions, rig_body
 
 from liedt_addon.blender import transfer_cache
-from liedt_addon.core import pc2, transfer
+from liedt_addon.core import pc2
 
 NAMES = ("B", "C", "D")
 FIRST, LAST = 2, 7

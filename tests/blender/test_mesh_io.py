@@ -5,9 +5,10 @@ import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, key_co, positions_of
+from bpy_helpers import default_transfer as transfer  # the operators' defaults
 
 from liedt_addon.blender import mesh_io
-from liedt_addon.core import transfer, triangulate_polygons
+from liedt_addon.core import triangulate_polygons
 
 
 def quad_grid(n, seed):

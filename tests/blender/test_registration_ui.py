@@ -10,10 +10,10 @@ import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object
+from bpy_helpers import default_transfer as transfer  # the operators' defaults
 
 import liedt_addon
 from liedt_addon.blender import panel, properties
-from liedt_addon.core import transfer
 
 REPO = Path(__file__).resolve().parents[2]
 OPERATORS = ("transfer_pose", "transfer_shape_keys", "bake_animation", "compare_reference",

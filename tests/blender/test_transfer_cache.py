@@ -1,5 +1,5 @@
-"""The one cache of prepared transfers: keyed on topology, target rest and method; any source rest
-is passed per call."""
+"""The one cache of prepared transfers: keyed on topology, target rest, method and the joint-aware
+choice; any source rest is passed per call."""
 
 import numpy as np
 from bpy_helpers import build_mesh_object
@@ -17,7 +17,12 @@ def test_prepared_transfer_cache(addon, anny_low):
     assert transfer_cache.prepared_transfer(topo, verts[1, 0], "lie") is first
     assert transfer_cache.prepared_transfer(topo, verts[1, 0], "sumner") is not first
     assert transfer_cache.prepared_transfer(topo, verts[3, 0], "lie") is not first
-    assert transfer_cache.size() == 3
+    joint_aware = transfer_cache.prepared_transfer(topo, verts[1, 0], "lie", adaptive=True)
+    assert joint_aware is not first and joint_aware.adaptive and not first.adaptive
+    # Offsets have no solve: the joint-aware choice does not make a second entry.
+    offset = transfer_cache.prepared_transfer(topo, verts[1, 0], "offset")
+    assert transfer_cache.prepared_transfer(topo, verts[1, 0], "offset", adaptive=True) is offset
+    assert transfer_cache.size() == 5
     # One cached entry serves any source rest passed per call.
     for subject in (0, 2):
         got = first(verts[subject, 4], source_rest=verts[subject, 0], target_rest=verts[1, 0])

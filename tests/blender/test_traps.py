@@ -8,10 +8,10 @@ import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, data_snapshot
+from bpy_helpers import default_transfer as transfer  # the operators' defaults
 from rig_scene import add_keys, evaluated_positions, rig_body
 
 from liedt_addon.blender import drivers
-from liedt_addon.core import transfer
 
 ATOL = 5e-6
 

@@ -7,9 +7,10 @@ import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object
+from bpy_helpers import default_transfer as transfer  # the operators' defaults
 from rig_scene import evaluated_positions, evaluated_world, rig_body, rotation_x
 
-from liedt_addon.core import pc2, transfer
+from liedt_addon.core import pc2
 
 ATOL = 5e-6
 

@@ -452,3 +452,26 @@ def test_gltf_shape_keys_in_and_out(addon, anny_low, tmp_path):
     assert distance.max() < FLOAT32_TOL
     np.testing.assert_allclose(key_co(blocks["reach"]), verts[0, 3][index], atol=FLOAT32_TOL)
     np.testing.assert_allclose(key_co(blocks["crouch"]), verts[0, 5][index], atol=FLOAT32_TOL)
+
+
+def test_joint_aware_flag_reaches_the_operator(addon, anny_low, tmp_path):
+    """--no-joint-aware gives the core's one-factorisation transfer, the default the adaptive one."""
+    from liedt_addon.core import transfer
+
+    verts, faces = anny_low
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    for name, positions in (("A", verts[0, 0]), ("A_pose", verts[0, 3]), ("B", verts[1, 0])):
+        build_mesh_object(name, positions, faces)
+    scene = str(tmp_path / "joint.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=scene)
+    results = {}
+    for label, extra in (("default", []), ("off", ["--no-joint-aware"])):
+        out = tmp_path / f"{label}.obj"
+        assert cli.main(["pose", "--blend", scene, "--source-rest", "A", "--source-pose", "A_pose",
+                         "--target", "B", "--output", str(out), *extra]) == 0
+        results[label] = read_obj(out)[0]
+    to_obj = [0, 2, 1]  # OBJ export: (x, y, z) -> (x, z, -y)
+    for label, adaptive in (("default", True), ("off", False)):
+        want = transfer(verts[0, 0], verts[0, 3], verts[1, 0], faces, adaptive=adaptive)
+        np.testing.assert_allclose(results[label], want[:, to_obj] * [1, 1, -1], atol=OBJ_TOL)
+    assert np.abs(results["default"] - results["off"]).max() > 10 * OBJ_TOL

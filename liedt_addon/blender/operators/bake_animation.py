@@ -24,8 +24,8 @@ from .transfer_inputs import TransferInputs, read_targets, use_world_space
 
 
 @operator_options("source_rest", "source_pose", "target", "targets", "target_collection",
-                  "space", "method", "strength", "mask_vertex_group", "frame_start", "frame_end",
-                  "use_scene_range", "bake_output", "filepath", "shape_key_prefix", "overwrite",
+                  "space", "method", "joint_aware", "strength", "mask_vertex_group", "frame_start",
+                  "frame_end", "use_scene_range", "bake_output", "filepath", "shape_key_prefix", "overwrite",
                   "use_modifiers", "batch_size", "object_motion", use_modifiers=True)
 class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     """Bake the source's animation over a frame range onto the target (PC2 cache or shape keys)"""
@@ -40,7 +40,8 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
 
     def _fill_unset_options(self, context):
         """Options the caller did not set follow the panel's settings and the scene's range."""
-        resolve(self, panel_settings(context), "method", "strength", "mask_vertex_group", "space")
+        resolve(self, panel_settings(context), "method", "joint_aware", "strength",
+                "mask_vertex_group", "space")
         for name in ("frame_start", "frame_end"):
             if not self.properties.is_property_set(name):
                 setattr(self, name, getattr(context.scene, name))
@@ -183,7 +184,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             target_rest_co=target_co, method=METHODS[self.method],
             strength=float(self.strength),
             weights=checks.mask_weights(target, self.mask_vertex_group),
-            world=use_world_space(self.space, rest, rest_co, target, target_co))
+            joint_aware=self.joint_aware, world=use_world_space(self.space, rest, rest_co, target, target_co))
         inputs.source_rest_co = inputs.source_space(rest_co)
         inputs.target_rest_co = inputs.target_space(target_co)
         job = BakeJob(inputs, animated, list(range(first, last + 1)), self.output,

@@ -22,6 +22,7 @@ class TransferInputs:
     method: str                 # core method name
     strength: float
     weights: object             # (V,) float64 or None
+    joint_aware: bool = True    # the core's adaptive joint weights
     world: bool = False         # arrays in world orientation (objects' rotation/scale applied)
 
     def source_space(self, positions, obj=None):
@@ -38,8 +39,10 @@ class TransferInputs:
         return positions @ inverse.T
 
     def prepared(self):
-        """The cached core Transfer for this target and method (factorised on first use)."""
-        return transfer_cache.prepared_transfer(self.topology, self.target_rest_co, self.method)
+        """The cached core Transfer for this target, method and joint-aware choice (factorised on
+        first use)."""
+        return transfer_cache.prepared_transfer(self.topology, self.target_rest_co, self.method,
+                                                self.joint_aware)
 
     def transfer(self, posed, source_rest=None, target_rest=None):
         """Transfer ``posed`` (V, 3) or (P, V, 3) from the source base ``source_rest`` onto the
@@ -109,8 +112,8 @@ def read_transfer_inputs(op, context):
     source_rest = usable_object(op, settings, "source_rest", "Source rest")
     targets = read_targets(op, settings)
     source_topo = mesh_io.mesh_topology(source_rest.data)
-    method, strength, mask, space = resolve(op, settings, "method", "strength",
-                                            "mask_vertex_group", "space")
+    method, joint_aware, strength, mask, space = resolve(
+        op, settings, "method", "joint_aware", "strength", "mask_vertex_group", "space")
     source_rest_co = mesh_io.rest_positions(source_rest).astype(np.float64)
     all_inputs = []
     for target in targets:
@@ -125,7 +128,7 @@ def read_transfer_inputs(op, context):
             source_rest=source_rest, target=target, topology=target_topo,
             source_rest_co=source_rest_co, target_rest_co=target_rest_co,
             method=METHODS[method], strength=float(strength),
-            weights=checks.mask_weights(target, mask), world=world)
+            weights=checks.mask_weights(target, mask), joint_aware=bool(joint_aware), world=world)
         inputs.source_rest_co = inputs.source_space(source_rest_co)
         inputs.target_rest_co = inputs.target_space(target_rest_co)
         all_inputs.append(inputs)

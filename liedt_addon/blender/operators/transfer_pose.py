@@ -27,8 +27,8 @@ class PosePlan:
 
 
 @operator_options("source_rest", "source_pose", "source_shape_key", "target", "targets",
-                  "target_collection", "space", "method", "strength", "mask_vertex_group",
-                  "use_modifiers", "pose_output", "output_name", "overwrite",
+                  "target_collection", "space", "method", "joint_aware", "strength",
+                  "mask_vertex_group", "use_modifiers", "pose_output", "output_name", "overwrite",
                   "keep_target_shape_keys")
 class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
     """Transfer the source's pose onto the target, as a new object or a new shape key"""
@@ -155,7 +155,8 @@ def _target_keys_on_pose(plan, result):
     rest = mesh_io.rest_positions(inputs.target).astype(np.float64)
     shapes = np.stack([mesh_io.read_shape_key(kb) for kb in own]).astype(np.float64)
     posed = np.asarray(result, np.float64)
-    transfer = transfer_cache.prepared_transfer(inputs.topology, posed, inputs.method)
+    transfer = transfer_cache.prepared_transfer(inputs.topology, posed, inputs.method,
+                                                inputs.joint_aware)
     moved = transfer(shapes, source_rest=rest, target_rest=posed)
     return {kb.name: x for kb, x in zip(own, moved)}
 

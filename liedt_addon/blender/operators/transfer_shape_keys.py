@@ -18,7 +18,7 @@ SHAPE_KEY_BATCH = 32
 
 
 @operator_options("source_rest", "target", "targets", "target_collection", "space", "method",
-                  "strength", "mask_vertex_group", "overwrite", "name_filter", "key_animation")
+                  "joint_aware", "strength", "mask_vertex_group", "overwrite", "name_filter", "key_animation")
 class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
     """Transfer the source's shape keys onto the target, keeping names, ranges and relative keys"""
 

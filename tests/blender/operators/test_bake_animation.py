@@ -11,8 +11,9 @@ import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, data_snapshot
+from bpy_helpers import default_transfer as transfer  # the operators' defaults
 
-from liedt_addon.core import pc2, transfer
+from liedt_addon.core import pc2
 
 FIRST, LAST = 3, 10  # not starting at 1: Mesh Cache frame_start must follow the bake range
 ATOL = 2e-6  # float32 storage of metre-scale coordinates

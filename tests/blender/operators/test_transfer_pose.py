@@ -4,8 +4,8 @@ import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, data_snapshot, key_co, positions_of
+from bpy_helpers import default_transfer as transfer, DefaultTransfer as Transfer  # the operators' defaults
 
-from liedt_addon.core import Transfer, transfer
 
 ATOL = 2e-6  # float32 storage of metre-scale coordinates
 
@@ -40,6 +40,21 @@ def test_new_object_equals_core(bodies, anny_low, method):
     for obj in bodies:
         np.testing.assert_array_equal(positions_of(obj), before[obj.name])
     assert target.data.shape_keys is None
+
+
+@pytest.mark.parametrize("method", ["LIE", "SUMNER"])
+def test_joint_aware_off_is_the_core_with_one_factorisation(bodies, anny_low, method):
+    """Joint-Aware off gives the core's non-adaptive transfer, on (the default) the adaptive one,
+    and the two differ (the option is not ignored)."""
+    for joint_aware, name in ((False, "off"), (True, "on")):
+        assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                           target="Target", method=method, output_name=name,
+                                           joint_aware=joint_aware) == {"FINISHED"}
+    off, on = (positions_of(bpy.data.objects[name]) for name in ("off", "on"))
+    np.testing.assert_allclose(off, expected(anny_low, method=method.lower(), adaptive=False),
+                               atol=ATOL, rtol=0)
+    np.testing.assert_allclose(on, expected(anny_low, method=method.lower()), atol=ATOL, rtol=0)
+    assert np.abs(on - off).max() > 100 * ATOL
 
 
 def test_methods_differ(bodies, anny_low):

@@ -5,9 +5,9 @@ import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, data_snapshot, key_co, positions_of
+from bpy_helpers import DefaultTransfer as Transfer  # the operators' defaults
 
 from liedt_addon.blender import transfer_cache
-from liedt_addon.core import Transfer
 
 ATOL = 2e-6
 
