@@ -12,6 +12,7 @@ import functools
 import bpy
 
 from .. import core
+from ..core import memory
 from . import mesh_io
 
 
@@ -96,6 +97,9 @@ def in_view_layer(obj, label, view_layer):
 
 
 def has_faces(obj, topology):
+    if topology.n_vertices == 0:
+        raise InputError(f"'{obj.name}' is an empty mesh (no vertices): deformation transfer "
+                         "needs a surface")
     if topology.n_polygons == 0:
         raise InputError(f"'{obj.name}' has no faces: deformation transfer needs a surface")
 
@@ -103,6 +107,10 @@ def has_faces(obj, topology):
 def same_topology(reference, reference_topo, reference_label, other, other_topo, other_label):
     """``other`` has the vertices and polygons of ``reference``; the first differing polygon is
     named."""
+    if other_topo.n_vertices == 0:
+        raise InputError(f"{other_label[0].upper()}{other_label[1:]} '{other.name}' is an empty "
+                         "mesh (no vertices): it needs the vertices and polygons of "
+                         f"{reference_label} '{reference.name}'")
     if other_topo.n_vertices != reference_topo.n_vertices:
         raise InputError(
             f"Vertex counts differ: {other_label} '{other.name}' has {other_topo.n_vertices} "
@@ -116,6 +124,9 @@ def same_topology(reference, reference_topo, reference_label, other, other_topo,
 
 
 def evaluated_vertex_count(obj, evaluated_count, expected_count):
+    if evaluated_count == 0:
+        raise InputError(f"the evaluated '{obj.name}' is an empty mesh (no vertices): the mesh "
+                         "is empty or one of its modifiers removes every vertex")
     if evaluated_count != expected_count:
         raise InputError(
             f"the evaluated '{obj.name}' has {evaluated_count} vertices instead of "
@@ -130,6 +141,31 @@ def mask_weights(target, group_name):
     if group_name not in target.vertex_groups:
         raise InputError(f"Target '{target.name}' has no vertex group '{group_name}' (mask)")
     return mesh_io.vertex_group_weights(target, group_name)
+
+
+# -- resources (before a long job starts) ------------------------------------------------------
+
+
+def _size(n_bytes):
+    return f"{n_bytes / 1e9:.1f} GB" if n_bytes >= 1e8 else f"{n_bytes / 1e6:.1f} MB"
+
+
+def fits_on_disk(need, directory, what):
+    """``need`` bytes fit in the free space of ``directory``."""
+    import shutil
+
+    free = shutil.disk_usage(directory).free
+    if need > free:
+        raise InputError(f"{what} needs about {_size(need)} on disk but {directory} has "
+                         f"{_size(free)} free: bake a shorter frame range or free some space")
+
+
+def fits_in_memory(need, what):
+    """``need`` bytes fit in the memory the process may still use (the core's budget)."""
+    have = memory.budget()
+    if have is not None and need > have:
+        raise InputError(f"{what} needs about {_size(need)} of memory, {_size(have)} available: "
+                         "bake a shorter frame range, or to a PC2 cache")
 
 
 # -- context (usable in poll) ------------------------------------------------------------------

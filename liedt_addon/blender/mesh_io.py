@@ -18,7 +18,8 @@ from .. import core
 def read_positions(mesh):
     """(V, 3) float32 vertex positions of a Mesh datablock."""
     buf = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-    mesh.attributes["position"].data.foreach_get("vector", buf)
+    if buf.size:  # an empty mesh has no "position" attribute at all
+        mesh.attributes["position"].data.foreach_get("vector", buf)
     return buf.reshape(-1, 3)
 
 

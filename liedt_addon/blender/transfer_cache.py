@@ -20,9 +20,11 @@ def _positions_digest(positions):
                            digest_size=16).digest()
 
 
-def prepared_transfer(topology, target_rest, method):
+def prepared_transfer(topology, target_rest, method, progress=None):
     """A core ``Transfer`` for this topology, target rest (V, 3) and core method name, factorised
-    once. Triangles come from the topology and the target rest. May raise ``core.LiedtError``."""
+    once. Triangles come from the topology and the target rest. May raise ``core.LiedtError``.
+    ``progress(stage, fraction)`` is the core's setup callback, called only when the transfer is
+    not cached yet."""
     key = (topology.digest(), _positions_digest(target_rest), method)
     entry = _cache.get(key)
     if entry is not None:
@@ -31,7 +33,7 @@ def prepared_transfer(topology, target_rest, method):
     target_rest = validation.vertices("target_rest", target_rest)  # its error names the target
     faces = mesh_io.triangulate(topology, target_rest)
     # The source rest given here is only a default: every call passes its own.
-    entry = core.Transfer(target_rest, target_rest, faces, method=method)
+    entry = core.Transfer(target_rest, target_rest, faces, method=method, progress=progress)
     _cache[key] = entry
     while len(_cache) > _SIZE:
         _cache.popitem(last=False)

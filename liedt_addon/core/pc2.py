@@ -109,7 +109,11 @@ class PC2Writer:
         if not np.isfinite(arr).all():
             self.abort()
             raise PC2Error("PC2 samples contain NaN or infinite values")
-        self._file.write(arr.tobytes())
+        try:
+            self._file.write(arr.tobytes())
+        except OSError as exc:  # a full disk, a lost network share: no partial file is left
+            self.abort()
+            raise PC2Error(f"could not write PC2 file {self.path}: {exc.strerror or exc}") from None
         self.num_samples += arr.shape[0]
 
     def close(self) -> str:

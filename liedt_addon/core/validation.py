@@ -13,6 +13,13 @@ STRENGTH_RANGE = (-1.0, 2.0)
 # Larger coordinates overflow squared lengths and areas; nothing physical is this large.
 MAX_COORDINATE = 1e30
 
+# A vertex farther than this many times the mesh's typical size from the bulk of its vertices is a
+# stray (a typo, a broken import): kept, it would wreck every other vertex of the least-squares
+# solve. The typical size is the median distance from the median vertex, taken on a strided sample
+# of at most OUTLIER_SAMPLE vertices so valid meshes pay a few microseconds.
+OUTLIER_FACTOR = 1e5
+OUTLIER_SAMPLE = 256
+
 
 def vertices(name: str, a, n_vertices: int | None = None, batched: bool = False,
              reference: str = "the source rest") -> np.ndarray:
@@ -42,7 +49,31 @@ def vertices(name: str, a, n_vertices: int | None = None, batched: bool = False,
                 bad = np.argwhere(hits)[0]
                 where = f"pose {bad[0]}, vertex {bad[1]}" if arr.ndim == 3 else f"vertex {bad[0]}"
                 raise InputError(f"{name}: {what} at {where}")
+    _no_outlier(name, arr, lo, hi)
     return arr
+
+
+def _no_outlier(name: str, arr: np.ndarray, lo: float, hi: float) -> None:
+    """InputError naming the first vertex absurdly far (OUTLIER_FACTOR x the mesh's typical size)
+    from the bulk of its mesh; ``lo``/``hi`` are the array's extreme coordinates, so a valid mesh
+    costs one small median and no pass over the full array."""
+    step = max(1, arr.shape[-2] // OUTLIER_SAMPLE)
+    sample = arr[..., ::step, :]
+    mid = sample.shape[-2] // 2  # an upper median is enough for a factor of 1e5
+    center = np.partition(sample, mid, axis=-2)[..., mid:mid + 1, :]             # (..., 1, 3)
+    size = np.partition(np.abs(sample - center).max(axis=-1), mid, axis=-1)[..., mid]  # (...,)
+    reach = OUTLIER_FACTOR * size
+    if lo >= (center.min(axis=(-2, -1)) - reach).min() and \
+            hi <= (center.max(axis=(-2, -1)) + reach).max():
+        return
+    distance = np.abs(arr - center).max(axis=-1)  # (..., V)
+    hits = (distance > reach[..., None]) & (reach[..., None] > 0)
+    if hits.any():
+        bad = np.argwhere(hits)[0]
+        where = f"pose {bad[0]}, vertex {bad[1]}" if arr.ndim == 3 else f"vertex {bad[0]}"
+        ratio = distance[tuple(bad)] / size.reshape(-1)[bad[0] if arr.ndim == 3 else 0]
+        raise InputError(f"{name}: {where} is {ratio:.3g} times the mesh's size away from the "
+                         "other vertices (a stray vertex?)")
 
 
 def faces(a, n_vertices: int) -> np.ndarray:

@@ -125,3 +125,24 @@ def test_metrics_name_the_mesh_that_is_wrong():
         metrics.rigid_error(P, P[:-1])
     with pytest.raises(TopologyError, match="face 0"):
         metrics.face_normals(P, [[0, 1, 99]])
+
+
+def test_a_stray_vertex_far_from_the_mesh_is_refused_by_name():
+    size = np.median(np.abs(P - np.median(P, axis=0)).max(axis=1))
+    for far in (1e6 * size, 1e20):
+        stray = P + 0.1
+        stray[7] = (far, 0.0, 0.0)
+        with pytest.raises(InputError, match=r"source_posed: vertex 7 is .* times the mesh's size"):
+            run(source_posed=stray)
+        batch = np.stack([P + 0.1, stray])
+        with pytest.raises(InputError, match="source_posed: pose 1, vertex 7"):
+            Transfer(P, P * 2, F)(batch)
+    # Far but plausible (a limb stretched 1000 x the body's size) is still transferred.
+    stretched = P + 0.1
+    stretched[7] = (1e3 * size, 0.0, 0.0)
+    assert np.isfinite(run(source_posed=stretched)).all()
+    # A target rest with a stray vertex is refused too (it would wreck the factorisation).
+    rest = P * 2
+    rest[0] = (0.0, 0.0, -1e7 * size)
+    with pytest.raises(InputError, match="target_rest: vertex 0"):
+        run(target_rest=rest)

@@ -7,17 +7,20 @@ file exactly as it was (including the scene's current frame).
 """
 
 import os
+import time
 
 import bpy
 import numpy as np
 
+from ... import core
 from ...core import pc2, validation
 from .. import checks, mesh_io
 from ..checks import InputError
 from ..options import METHODS, operator_options, resolve
+from ..progress import Progress
 from ..properties import settings as panel_settings
-from . import output
-from .bake_job import BakeJob, bake_frames
+from . import bake_limits, output
+from .bake_job import BakeJob, bake_steps, run_to_end
 from .transfer_inputs import TransferInputs
 
 
@@ -32,8 +35,10 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     bl_label = "Bake Animation"
 
     def invoke(self, context, event):
-        # Only the UI gets here (headless Blender runs execute directly): fill, then ask.
+        # Only the UI gets here (headless Blender runs execute directly): fill, then ask; the
+        # dialog's OK then runs execute, which bakes modally (ESC cancels).
         self._fill_unset_options(context)
+        self._modal = True
         return context.window_manager.invoke_props_dialog(self)
 
     def _fill_unset_options(self, context):
@@ -56,24 +61,67 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
 
     @checks.cancels_on_input_error
     def execute(self, context):
-        scene = context.scene
-        job = self._prepare(context)
-        frame, subframe = scene.frame_current, scene.frame_subframe
-        writer = None
-        try:
-            if job.output == "PC2":
-                writer = pc2.PC2Writer(job.path, job.n_vertices, job.frames[0])
-            baked = bake_frames(context, job, writer)
-            if writer is not None:
-                writer.close()
-        except BaseException:
-            if writer is not None:
-                writer.abort()
-            raise
-        finally:
-            scene.frame_set(frame, subframe=subframe)
-        self._write(job, baked, frame)
+        run = BakeRun(context, self._prepare(context))
+        if getattr(self, "_modal", False) and context.window is not None:
+            return self._start_modal(context, run)
+        run.run_to_end()  # scripts and background mode: synchronous
+        self._write(run.job, run.baked, run.frame)
         return {"FINISHED"}
+
+    # -- modal bake (UI): one frame or batch per timer tick, ESC cancels ------------------------
+
+    def _start_modal(self, context, run):
+        self._run = run
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.0, window=context.window)
+        wm.modal_handler_add(self)
+        self._status(context, run)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        run = self._run
+        if event.type == "ESC":
+            self._stop_modal(context)
+            run.cancel()
+            self.report({"WARNING"}, f"Bake cancelled after {run.done}/{run.total} frames: "
+                        "nothing was written")
+            return {"CANCELLED"}
+        if event.type != "TIMER" or event.timer is not self._timer:
+            # View navigation keeps working; anything that could edit the scene waits.
+            return {"PASS_THROUGH"} if event.type in _NAVIGATION_EVENTS else {"RUNNING_MODAL"}
+        try:
+            finished = run.step()
+        except (InputError, core.LiedtError) as err:  # the one error path, as in execute
+            self._stop_modal(context)
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        except BaseException:
+            self._stop_modal(context)
+            raise
+        if not finished:
+            self._status(context, run)
+            return {"RUNNING_MODAL"}
+        self._stop_modal(context)
+        self._write(run.job, run.baked, run.frame)
+        return {"FINISHED"}
+
+    def cancel(self, context):
+        # Blender ends a running modal operator this way (window closed, file loaded).
+        self._stop_modal(context)
+        self._run.cancel()
+
+    def _status(self, context, run):
+        if context.workspace is not None:
+            context.workspace.status_text_set(
+                f"liedt: baking {run.done}/{run.total} frames, {run.elapsed():.1f} s "
+                "(Esc to cancel)")
+
+    def _stop_modal(self, context):
+        if getattr(self, "_timer", None) is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
 
     def _write(self, job, baked, current_frame):
         target = job.inputs.target
@@ -153,10 +201,14 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
                       self.batch_size)
         if self.output == "PC2":
             self._check_pc2_output(job)
+            bake_limits.check(job)
         else:
             checks.mesh_not_shared(target, [(rest, "Source rest"), (animated, "Animated source")])
+            bake_limits.check(job)
             job.key_names = self._check_shape_key_output(target, job.frames)
-        inputs.prepared()  # factorised (and any core error raised) before the first frame
+        # Factorised (and any core error raised) before the first frame, its stages shown.
+        with Progress(context, 1, "bake: prepare", counted=False) as progress:
+            inputs.prepared(progress.stage)
         # Echo what was used, so the redo panel shows it.
         self.source_rest, self.source_pose, self.target = rest.name, animated.name, target.name
         self.frame_start, self.frame_end = first, last
@@ -213,3 +265,71 @@ def _write_frame_shape_keys(target, frames, names, baked, current_frame):
             key.keyframe_insert("value", frame=at)
         # What the keys evaluate to now (the next frame change would set it anyway).
         key.value = 1.0 if frame == current_frame else 0.0
+
+
+_NAVIGATION_EVENTS = {"MOUSEMOVE", "INBETWEEN_MOUSEMOVE", "MIDDLEMOUSE", "WHEELUPMOUSE",
+                      "WHEELDOWNMOUSE", "TRACKPADPAN", "TRACKPADZOOM", "MOUSEROTATE",
+                      "NDOF_MOTION"}
+
+
+class BakeRun:
+    """A checked bake being run: its frame loop (:func:`bake_steps`), the PC2 writer and the scene
+    frame to restore. ``step()`` advances it, ``cancel()`` stops it with nothing written (the PC2
+    temporary file removed, no shape key made, the frame restored); the caller writes the outputs
+    (shape keys, Mesh Cache modifier) only after the last step."""
+
+    def __init__(self, context, job):
+        self.job, self.context = job, context
+        scene = context.scene
+        self.frame, self.subframe = scene.frame_current, scene.frame_subframe
+        self.total, self.done = len(job.frames), 0
+        self.baked = None
+        self.started = time.perf_counter()
+        self.writer = (pc2.PC2Writer(job.path, job.n_vertices, job.frames[0])
+                       if job.output == "PC2" else None)
+        self._steps = bake_steps(context, job, self.writer)
+
+    def elapsed(self):
+        return time.perf_counter() - self.started
+
+    def step(self):
+        """Advance by one evaluated frame or written batch; True once every frame is written (the
+        PC2 file then in place, the frame restored). Any exception cancels first."""
+        try:
+            self.done, _ = next(self._steps)
+            return False
+        except StopIteration as stop:
+            self.baked = stop.value
+        except BaseException:
+            self.cancel()
+            raise
+        self._finish()
+        return True
+
+    def run_to_end(self):
+        try:
+            self.baked = run_to_end(self._steps)
+        except BaseException:
+            self.cancel()
+            raise
+        self._finish()
+
+    def _finish(self):
+        try:
+            if self.writer is not None:
+                self.writer.close()
+        except BaseException:
+            self.cancel()
+            raise
+        self.done = self.total
+        self._restore_frame()
+
+    def cancel(self):
+        self._steps.close()  # joins the worker threads; queued batches are dropped
+        if self.writer is not None:
+            self.writer.abort()
+        self.baked = None
+        self._restore_frame()
+
+    def _restore_frame(self):
+        self.context.scene.frame_set(self.frame, subframe=self.subframe)

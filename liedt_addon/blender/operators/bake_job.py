@@ -40,6 +40,22 @@ class BakeJob:
 def bake_frames(context, job, writer):
     """Evaluate, transfer and write (``writer``: a PC2Writer or None) every frame; returns the
     (F, V, 3) results for a shape-key bake, else None."""
+    return run_to_end(bake_steps(context, job, writer))
+
+
+def run_to_end(steps):
+    """Exhaust a generator of :func:`bake_steps`; its return value."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as stop:
+            return stop.value
+
+
+def bake_steps(context, job, writer):
+    """:func:`bake_frames` as a generator: yields (frames done, frames in total) after every
+    evaluated frame and every written batch, and returns the results. Closing it (a modal bake's
+    cancel) stops at the last yield: queued batches are dropped and the worker threads joined."""
     scene = context.scene
     frames, n_vertices = job.frames, job.n_vertices
     keep = job.output == "SHAPE_KEYS"
@@ -48,6 +64,7 @@ def bake_frames(context, job, writer):
     inputs = job.inputs
     solve = functools.partial(inputs.prepared(), strength=inputs.strength, weights=inputs.weights,
                               source_rest=inputs.source_rest_co, target_rest=inputs.target_rest_co)
+    written = 0
 
     def finish_oldest(progress):
         first, future = pending.popleft()
@@ -57,6 +74,7 @@ def bake_frames(context, job, writer):
         if keep:
             baked[first:first + len(result)] = result
         progress.update(first + len(result), "frames")
+        return first + len(result)
 
     with Progress(context, len(frames), "bake") as progress, \
             ThreadPoolExecutor(max_workers=WORKERS) as pool:
@@ -73,13 +91,16 @@ def bake_frames(context, job, writer):
                     except checks.InputError as err:
                         raise checks.InputError(f"At frame {frame}: {err}") from None
                     batch[k] = mesh_io.read_positions(mesh)
+                    yield written, len(frames)
                 pending.append((first, pool.submit(solve, batch)))
                 # Bounded look-ahead: memory stays at a few batches.
                 while len(pending) > WORKERS:
-                    finish_oldest(progress)
+                    written = finish_oldest(progress)
+                    yield written, len(frames)
             while pending:
-                finish_oldest(progress)
+                written = finish_oldest(progress)
+                yield written, len(frames)
         finally:
-            for _, future in pending:  # on failure: do not start batches still queued
+            for _, future in pending:  # on failure or cancel: do not start batches still queued
                 future.cancel()
     return baked

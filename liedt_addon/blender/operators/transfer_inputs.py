@@ -21,9 +21,11 @@ class TransferInputs:
     strength: float
     weights: object             # (V,) float64 or None
 
-    def prepared(self):
-        """The cached core Transfer for this target and method (factorised on first use)."""
-        return transfer_cache.prepared_transfer(self.topology, self.target_rest_co, self.method)
+    def prepared(self, progress=None):
+        """The cached core Transfer for this target and method (factorised on first use, with the
+        core's setup stages reported to ``progress(stage, fraction)``)."""
+        return transfer_cache.prepared_transfer(self.topology, self.target_rest_co, self.method,
+                                                progress)
 
     def transfer(self, posed, source_rest=None, target_rest=None):
         """Transfer ``posed`` (V, 3) or (P, V, 3) from the source base ``source_rest`` onto the

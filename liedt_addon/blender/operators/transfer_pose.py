@@ -37,7 +37,7 @@ class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
     def execute(self, context):
         plan = self._plan(context)
         with Progress(context, 2, "transfer pose") as progress:
-            plan.inputs.prepared()
+            plan.inputs.prepared(progress.stage)
             progress.update(1, "prepared")
             result = plan.inputs.transfer(plan.pose_co)
             created = self._write(context, plan, result)

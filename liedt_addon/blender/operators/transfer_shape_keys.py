@@ -36,6 +36,7 @@ class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
 
         n_chunks = sum(-(-len(group) // SHAPE_KEY_BATCH) for group in groups(jobs))
         with Progress(context, n_chunks + 1, "transfer shape keys") as progress:
+            inputs.prepared(progress.stage)
             results = _solve(inputs, jobs, progress)
             written, warnings = _write(inputs, jobs, results)
             progress.update(n_chunks + 1, "written")

@@ -6,6 +6,7 @@ through the keyed shape keys, frame by frame.
 """
 
 import os
+import re
 
 import bpy
 import numpy as np
@@ -103,8 +104,17 @@ def test_pc2_bake_plays_back_exactly_on_every_frame(scene_setup, tmp_path, capfd
     assert result == {"FINISHED"}
     assert scene.frame_current == 7
     # Background mode: progress goes to stdout, one line per batch.
-    progress = [line for line in capfd.readouterr().out.splitlines() if "liedt: bake" in line]
+    lines = capfd.readouterr().out.splitlines()
+    progress = [line for line in lines if line.startswith("liedt: bake: ")
+                and "prepare" not in line]
     assert progress == ["liedt: bake: 0/8"] + [f"liedt: bake: {n}/8 frames" for n in (3, 6, 8)]
+    # The factorisation's stages come first, each with the time elapsed.
+    stages = [re.fullmatch(r"liedt: bake: prepare: (\w+) \((\d+\.\d\d) s\)", line)
+              for line in lines if line.startswith("liedt: bake: prepare")]
+    assert [m.group(1) for m in stages] == ["assembly", "factorisation", "placement", "frames",
+                                            "done"]
+    elapsed = [float(m.group(2)) for m in stages]
+    assert elapsed == sorted(elapsed)
 
     target = scene_setup["target"]
     caches = [m for m in target.modifiers if m.type == "MESH_CACHE"]
