@@ -1,0 +1,155 @@
+"""Impossible, broken or absurd bakes and transfers: one clear error, nothing left behind.
+
+Each case is a bpy run of the real operator: a 10^6-frame request (refused up front, in under a
+second), a full disk (an injected ENOSPC from the PC2 file, as a full filesystem raises), an empty
+source mesh and a stray vertex far from the rest of the mesh.
+"""
+
+import errno
+import os
+import re
+import time
+
+import bpy
+import numpy as np
+import pytest
+from bpy_helpers import build_mesh_object, data_snapshot
+
+
+def assert_refused(op, message, **kwargs):
+    before = data_snapshot()
+    with pytest.raises(RuntimeError, match=message):
+        op(**kwargs)
+    assert data_snapshot() == before
+
+
+@pytest.fixture
+def body(addon, anny_full):
+    verts, faces = anny_full
+    build_mesh_object("Rest", verts[0, 0], faces)
+    build_mesh_object("Pose", verts[0, 3], faces)
+    build_mesh_object("Target", verts[1, 0], faces)
+    return verts, faces
+
+
+@pytest.fixture
+def small(addon, anny_low):
+    verts, faces = anny_low
+    build_mesh_object("Rest", verts[0, 0], faces)
+    build_mesh_object("Pose", verts[0, 3], faces)
+    build_mesh_object("Target", verts[1, 0], faces)
+    return verts, faces
+
+
+BAKE = {"source_rest": "Rest", "source_pose": "Pose", "target": "Target"}
+
+
+def test_a_million_frame_pc2_bake_is_refused_in_under_a_second(body, tmp_path):
+    path = tmp_path / "huge.pc2"
+    need = 32 + 10**6 * 13718 * 12  # 165 GB, more than this machine's disk has free
+    assert need > os.statvfs(tmp_path).f_bavail * os.statvfs(tmp_path).f_frsize
+    started = time.perf_counter()
+    assert_refused(bpy.ops.liedt.bake_animation,
+                   r"^Error: Baking 1000000 frames of 13718 vertices needs about 164\.6 GB on "
+                   f"disk but {re.escape(str(tmp_path))} has [0-9.]+ GB free: bake a shorter "
+                   "frame range or free some space\n$",
+                   **BAKE, frame_start=1, frame_end=10**6, filepath=str(path))
+    assert time.perf_counter() - started < 1.0
+    assert os.listdir(tmp_path) == []
+    assert bpy.context.scene.frame_current == 1
+
+
+def test_a_million_frame_shape_key_bake_is_refused_for_memory(body):
+    started = time.perf_counter()
+    assert_refused(bpy.ops.liedt.bake_animation,
+                   r"^Error: Baking 1000000 frames of 13718 vertices as shape keys needs about "
+                   r"[0-9.]+ GB of memory, [0-9.]+ GB available: bake a shorter frame range, or "
+                   "to a PC2 cache\n$",
+                   **BAKE, frame_start=1, frame_end=10**6, output="SHAPE_KEYS")
+    assert time.perf_counter() - started < 1.0
+    assert bpy.data.objects["Target"].data.shape_keys is None
+
+
+class _FullDisk:
+    """The PC2 file object of a disk that fills up after ``room`` bytes (ENOSPC)."""
+
+    def __init__(self, file, room):
+        self._file, self._room = file, room
+
+    def write(self, data):
+        if len(data) > self._room:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        self._room -= len(data)
+        return self._file.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self._file, name)
+
+
+def test_a_full_disk_mid_bake_is_one_error_and_leaves_no_file(small, tmp_path, monkeypatch):
+    real_fdopen = os.fdopen
+    # Room for the header and two frames of 1229 vertices: the disk fills during the bake.
+    monkeypatch.setattr(os, "fdopen",
+                        lambda fd, mode: _FullDisk(real_fdopen(fd, mode), 32 + 2 * 1229 * 12))
+    bpy.context.scene.frame_set(4)
+    path = tmp_path / "bake.pc2"
+    assert_refused(bpy.ops.liedt.bake_animation,
+                   f"^Error: could not write PC2 file {re.escape(str(path))}: No space left on "
+                   "device\n$", **BAKE, frame_start=1, frame_end=12, batch_size=2,
+                   filepath=str(path))
+    assert os.listdir(tmp_path) == []  # no .liedt_*.pc2.tmp left
+    assert bpy.context.scene.frame_current == 4
+
+
+def _empty_object(name):
+    obj = bpy.data.objects.new(name, bpy.data.meshes.new(name))
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+@pytest.mark.parametrize("use_modifiers", [False, True])
+def test_an_empty_source_pose_is_named(small, use_modifiers):
+    _empty_object("Empty")
+    label = "Evaluated source pose" if use_modifiers else "Source pose"
+    assert_refused(bpy.ops.liedt.transfer_pose,
+                   f"^Error: {label} 'Empty' is an empty mesh \\(no vertices\\): it needs the "
+                   "vertices and polygons of target 'Target'\n$",
+                   source_rest="Rest", source_pose="Empty", target="Target",
+                   use_modifiers=use_modifiers)
+
+
+def test_an_empty_source_rest_target_or_animated_source_is_named(small, tmp_path):
+    _empty_object("Empty")
+    assert_refused(bpy.ops.liedt.transfer_pose, "^Error: Source rest 'Empty' is an empty mesh",
+                   source_rest="Empty", source_pose="Pose", target="Target")
+    assert_refused(bpy.ops.liedt.transfer_shape_keys, "^Error: 'Empty' is an empty mesh",
+                   source_rest="Rest", target="Empty")
+    assert_refused(bpy.ops.liedt.bake_animation, "^Error: Animated source 'Empty' is an empty mesh",
+                   source_rest="Rest", source_pose="Empty", target="Target",
+                   filepath=str(tmp_path / "b.pc2"))
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_stray_vertex_in_the_source_pose_is_refused(small, tmp_path):
+    verts, faces = small
+    stray = verts[0, 3].astype(np.float64)
+    stray[100] = (1e20, 0.0, 0.0)
+    build_mesh_object("Stray", stray, faces)
+    assert_refused(bpy.ops.liedt.transfer_pose,
+                   r"^Error: source_posed: vertex 100 is [0-9.e+]+ times the mesh's size away "
+                   r"from the other vertices \(a stray vertex\?\)\n$",
+                   source_rest="Rest", source_pose="Stray", target="Target")
+    # One vertex 1e6 x the body's size away in the animated source: the bake stops, nothing kept.
+    height = np.ptp(verts[0, 3][:, 2])
+    bpy.data.objects["Stray"].data.vertices[100].co = (1e6 * height, 0.0, 0.0)
+    assert_refused(bpy.ops.liedt.bake_animation, "^Error: source_posed: pose 0, vertex 100 is",
+                   source_rest="Rest", source_pose="Stray", target="Target",
+                   frame_start=1, frame_end=3, filepath=str(tmp_path / "b.pc2"))
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_stray_vertex_in_the_target_rest_is_refused(small):
+    target = bpy.data.objects["Target"]
+    target.data.vertices[5].co = (0.0, 0.0, -1e9)
+    assert_refused(bpy.ops.liedt.transfer_pose, "^Error: target_rest: vertex 5 is",
+                   source_rest="Rest", source_pose="Pose", target="Target")

@@ -1,0 +1,158 @@
+"""Progress inside long stages and a bake cancelled half-way.
+
+The UI bake runs modally (one frame or batch per timer tick, ESC cancels); headless Blender cannot
+deliver window events, so these tests drive the operator's own ``modal`` with timer and ESC events
+over the real ``BakeRun``, and interrupt a synchronous bake the way Ctrl-C does in background mode.
+"""
+
+import os
+import re
+from types import SimpleNamespace
+
+import bpy
+import numpy as np
+import pytest
+from bpy_helpers import build_mesh_object, data_snapshot
+
+from liedt_addon.blender.operators import bake_animation
+from liedt_addon.blender.operators.bake_animation import BakeRun, LIEDT_OT_bake_animation
+from liedt_addon.core import pc2
+
+BAKE = {"source_rest": "Rest", "source_pose": "Anim", "target": "Target"}
+
+
+@pytest.fixture
+def scene(addon, anny_low):
+    verts, faces = anny_low
+    build_mesh_object("Rest", verts[0, 0], faces)
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    build_mesh_object("Target", verts[1, 0], faces)
+    # A shape key keyed over the range makes every frame a different pose.
+    anim.shape_key_add(name="Basis", from_mix=False)
+    key = anim.shape_key_add(name="P3", from_mix=False)
+    key.points.foreach_set("co", verts[0, 3].astype(np.float32).ravel())
+    for frame, value in ((1, 0.0), (20, 1.0)):
+        key.value = value
+        key.keyframe_insert("value", frame=frame)
+    bpy.context.scene.frame_set(5)
+    return verts, faces
+
+
+def test_transfer_pose_shows_the_setup_stages_with_elapsed_time(scene, capfd):
+    assert bpy.ops.liedt.transfer_pose(source_rest="Rest", source_pose="Anim", target="Target",
+                                       use_modifiers=True) == {"FINISHED"}
+    lines = [line for line in capfd.readouterr().out.splitlines() if line.startswith("liedt:")]
+    stage = re.compile(r"liedt: transfer pose: (\w+) \((\d+\.\d\d) s\)")
+    found = [stage.fullmatch(line) for line in lines]
+    assert [m.group(1) for m in found if m] == ["assembly", "factorisation", "placement",
+                                                "frames", "done"]
+    assert lines[0] == "liedt: transfer pose: 0/2"
+    assert lines[-1] == "liedt: transfer pose: 2/2 written"
+    # A second transfer reuses the factorisation: no stages.
+    assert bpy.ops.liedt.transfer_pose(source_rest="Rest", source_pose="Anim", target="Target",
+                                       use_modifiers=True, output_name="again") == {"FINISHED"}
+    assert not any(stage.fullmatch(line) for line in capfd.readouterr().out.splitlines())
+
+
+class _Op:
+    """Stand-in for the running operator instance (Blender creates it from the dialog's OK):
+    the operator's own modal and write code, with its reports recorded."""
+
+    modal = LIEDT_OT_bake_animation.modal
+    _write = LIEDT_OT_bake_animation._write
+    _status = LIEDT_OT_bake_animation._status
+
+    def __init__(self, run):
+        self._run, self._timer, self.reports = run, object(), []
+
+    def report(self, kind, message):
+        self.reports.append((set(kind).pop(), message))
+
+    def _stop_modal(self, _context):
+        self._timer = None
+
+
+def _prepared_job(output, tmp_path, **options):
+    """The checked job the operator's execute would run (its _prepare on real properties)."""
+    captured = {}
+    real = BakeRun.__init__
+
+    def capture(run, context, job):
+        captured["job"] = job
+        raise LookupError("job captured")  # stop before any frame: only the job is wanted here
+
+    bake_animation.BakeRun.__init__ = capture
+    try:
+        # bpy.ops reports an exception from execute as a RuntimeError carrying its traceback.
+        with pytest.raises(RuntimeError, match="LookupError: job captured"):
+            bpy.ops.liedt.bake_animation(**BAKE, frame_start=1, frame_end=12, output=output,
+                                         filepath=str(tmp_path / "bake.pc2"), **options)
+    finally:
+        bake_animation.BakeRun.__init__ = real
+    return captured["job"]
+
+
+@pytest.mark.parametrize("output", ["PC2", "SHAPE_KEYS"])
+def test_esc_half_way_leaves_no_keys_no_file_and_the_frame(scene, tmp_path, output):
+    job = _prepared_job(output, tmp_path, batch_size=2)
+    before = data_snapshot()
+    context = bpy.context
+    run = BakeRun(context, job)
+    op = _Op(run)
+    tick = SimpleNamespace(type="TIMER", timer=op._timer)
+    for _ in range(9):  # several frames evaluated, a few batches written
+        assert op.modal(context, tick) == {"RUNNING_MODAL"}
+    assert 0 < run.done < run.total
+    if output == "PC2":
+        assert [n for n in os.listdir(tmp_path) if n.endswith(".pc2.tmp")]  # really half-way
+    assert op.modal(context, SimpleNamespace(type="ESC", timer=None)) == {"CANCELLED"}
+    message = f"Bake cancelled after {run.done}/12 frames: nothing was written"
+    assert op.reports == [("WARNING", message)]
+    assert os.listdir(tmp_path) == []
+    assert data_snapshot() == before
+    assert context.scene.frame_current == 5
+
+
+def test_timer_ticks_finish_the_modal_bake_like_execute(scene, tmp_path):
+    job = _prepared_job("PC2", tmp_path, batch_size=5)
+    run = BakeRun(bpy.context, job)
+    op = _Op(run)
+    tick = SimpleNamespace(type="TIMER", timer=op._timer)
+    other = SimpleNamespace(type="A", timer=None)  # a key press waits, it does not edit
+    results = [op.modal(bpy.context, other)]
+    while results[-1] == {"RUNNING_MODAL"}:
+        results.append(op.modal(bpy.context, tick))
+    assert results[-1] == {"FINISHED"} and len(results) > 12
+    _samples, header = pc2.read_pc2(tmp_path / "bake.pc2")
+    assert header.num_samples == 12
+    modal_bytes = (tmp_path / "bake.pc2").read_bytes()
+    assert bpy.data.objects["Target"].modifiers[0].type == "MESH_CACHE"
+    assert bpy.context.scene.frame_current == 5
+    # The synchronous execute (scripts) writes the same bytes.
+    assert bpy.ops.liedt.bake_animation(**BAKE, frame_start=1, frame_end=12, batch_size=5,
+                                        filepath=str(tmp_path / "sync.pc2"),
+                                        overwrite=True) == {"FINISHED"}
+    assert (tmp_path / "sync.pc2").read_bytes() == modal_bytes
+
+
+def test_ctrl_c_during_a_synchronous_bake_leaves_nothing(scene, tmp_path, monkeypatch):
+    from liedt_addon.blender import mesh_io
+
+    real, calls = mesh_io.read_positions, []
+
+    def interrupted(mesh):
+        calls.append(1)
+        if len(calls) == 7:
+            raise KeyboardInterrupt
+        return real(mesh)
+
+    monkeypatch.setattr(mesh_io, "read_positions", interrupted)
+    for output in ("PC2", "SHAPE_KEYS"):
+        calls.clear()
+        before = data_snapshot()
+        with pytest.raises(RuntimeError, match="KeyboardInterrupt"):
+            bpy.ops.liedt.bake_animation(**BAKE, frame_start=1, frame_end=12, output=output,
+                                         batch_size=2, filepath=str(tmp_path / "bake.pc2"))
+        assert len(calls) == 7
+        assert os.listdir(tmp_path) == []
+        assert data_snapshot() == before
