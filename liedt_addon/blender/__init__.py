@@ -2,7 +2,7 @@
 
 import bpy
 
-from . import operators, panel, properties, transfer_cache
+from . import operators, panel, preview, properties, transfer_cache
 
 # Panel last: it draws properties and operators registered before it.
 CLASSES = properties.CLASSES + operators.CLASSES + panel.CLASSES
@@ -17,12 +17,14 @@ def register():
             bpy.utils.register_class(cls)
             _registered.append(cls)
         properties.register_scene_settings()
+        preview.register()
     except Exception:
         unregister()
         raise
 
 
 def unregister():
+    preview.unregister()
     properties.unregister_scene_settings()
     while _registered:
         cls = _registered.pop()

@@ -43,6 +43,11 @@ BAKE_OUTPUT_ITEMS = (
     ("PC2", "PC2 Cache", "PC2 point cache file played back by a Mesh Cache modifier"),
     ("SHAPE_KEYS", "Shape Keys", "One shape key per frame, keyed on and off"),
 )
+PREVIEW_ACTION_ITEMS = (
+    ("TOGGLE", "Toggle", "Turn the target's live preview on if it is off, else off"),
+    ("ON", "On", "Turn the live preview on (again, with the current settings)"),
+    ("OFF", "Off", "Turn the live preview off, leaving the target as it was"),
+)
 SOURCE_POSE_TYPE_ITEMS = (
     ("OBJECT", "Object", "The source pose is a separate mesh object"),
     ("SHAPE_KEY", "Shape Key", "The source pose is a shape key of the source rest object"),
@@ -119,6 +124,9 @@ OPTIONS = {
                                "4 digits>", "liedt_f", remember=True),
     "batch_size": Option("int", "Batch Size", "Frames solved together by the prepared transfer",
                          32, remember=True, extra={"min": 1, "max": 1024}),
+    # Live Preview.
+    "preview_action": Option("enum", "Action", "What Live Preview does", "TOGGLE",
+                             PREVIEW_ACTION_ITEMS, prop="action"),
     # Compare with Reference.
     "result": Option("object", "Result", "Mesh object to evaluate", unset="the active object"),
     "reference": Option("object", "Reference", "Ground-truth mesh object with the same topology",

@@ -2,6 +2,8 @@
 
 import bpy
 
+from . import preview
+
 
 class VIEW3D_PT_liedt(bpy.types.Panel):
     bl_space_type = "VIEW_3D"
@@ -57,7 +59,10 @@ class VIEW3D_PT_liedt(bpy.types.Panel):
         col.operator("liedt.transfer_shape_keys", icon="SHAPEKEY_DATA")
 
         layout.separator()
-        layout.operator("liedt.bake_animation", text="Bake Animation", icon="RENDER_ANIMATION")
+        row = layout.row(align=True)
+        row.operator("liedt.bake_animation", text="Bake Animation", icon="RENDER_ANIMATION")
+        row.operator("liedt.live_preview", text="Live Preview", icon="PLAY",
+                     depress=preview.is_active(settings.target))
 
         layout.separator()
         layout.operator("liedt.compare_reference", icon="MOD_DATA_TRANSFER")
