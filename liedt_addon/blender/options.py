@@ -76,6 +76,7 @@ class Option:
     prop: str = ""              # operator keyword, when it differs from the table name
     remember: bool = False      # operators keep the last value (no SKIP_SAVE)
     unset: str = "the panel's picker"   # objects: what an operator uses when no name is given
+    hidden: bool = False        # operators: not shown in the redo panel (set by the UI itself)
     extra: dict = field(default_factory=dict)
 
 
@@ -122,6 +123,9 @@ OPTIONS = {
                        "file)", "//liedt_bake.pc2", remember=True),
     "shape_key_prefix": Option("string", "Key Prefix", "Shape keys are named <prefix><frame, "
                                "4 digits>", "liedt_f", remember=True),
+    "bake_modal": Option("bool", "Interactive", "Bake in steps, the interface responsive and Esc "
+                         "cancelling with nothing written (the Bake button sets it; scripts "
+                         "bake synchronously)", False, prop="interactive", hidden=True),
     "batch_size": Option("int", "Batch Size", "Frames solved together by the prepared transfer",
                          32, remember=True, extra={"min": 1, "max": 1024}),
     # Live Preview.
@@ -165,7 +169,7 @@ def _panel_property(option):
 
 def _operator_property(option, default=None):
     kwargs = _common(option, default)
-    flags = set() if option.remember else {"SKIP_SAVE"}
+    flags = (set() if option.remember else {"SKIP_SAVE"}) | ({"HIDDEN"} if option.hidden else set())
     if option.kind == "object":
         # Operators take names: scripts need no UI state. Empty: the operator's fallback.
         kwargs["description"] = f"{option.description} (an object name; empty: {option.unset})"

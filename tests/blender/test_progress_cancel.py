@@ -156,3 +156,15 @@ def test_ctrl_c_during_a_synchronous_bake_leaves_nothing(scene, tmp_path, monkey
         assert len(calls) == 7
         assert os.listdir(tmp_path) == []
         assert data_snapshot() == before
+
+
+def test_the_dialogs_bake_runs_modally_and_blender_ending_it_leaves_nothing(scene, tmp_path):
+    """``interactive`` (set by the Bake button's dialog) starts the modal bake; when Blender ends
+    a running modal operator (here: loading another file) its cancel removes the half-written
+    cache."""
+    result = bpy.ops.liedt.bake_animation(**BAKE, frame_start=1, frame_end=12, interactive=True,
+                                          filepath=str(tmp_path / "bake.pc2"))
+    assert result == {"RUNNING_MODAL"}
+    assert [n for n in os.listdir(tmp_path) if n.endswith(".pc2.tmp")]  # the writer is open
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    assert os.listdir(tmp_path) == []

@@ -17,7 +17,7 @@ from liedt_addon.core import transfer
 
 REPO = Path(__file__).resolve().parents[2]
 OPERATORS = ("transfer_pose", "transfer_shape_keys", "bake_animation", "compare_reference",
-             "from_selection", "swap_sources")
+             "from_selection", "swap_sources", "live_preview")
 
 
 def _registered():

@@ -27,7 +27,7 @@ from .transfer_inputs import TransferInputs
 @operator_options("source_rest", "source_pose", "target", "method", "strength",
                   "mask_vertex_group", "frame_start", "frame_end", "use_scene_range",
                   "bake_output", "filepath", "shape_key_prefix", "overwrite", "use_modifiers",
-                  "batch_size", use_modifiers=True)
+                  "batch_size", "bake_modal", use_modifiers=True)
 class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     """Bake the source's animation over a frame range onto the target (PC2 cache or shape keys)"""
 
@@ -38,7 +38,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         # Only the UI gets here (headless Blender runs execute directly): fill, then ask; the
         # dialog's OK then runs execute, which bakes modally (ESC cancels).
         self._fill_unset_options(context)
-        self._modal = True
+        self.interactive = True
         return context.window_manager.invoke_props_dialog(self)
 
     def _fill_unset_options(self, context):
@@ -62,7 +62,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     @checks.cancels_on_input_error
     def execute(self, context):
         run = BakeRun(context, self._prepare(context))
-        if getattr(self, "_modal", False) and context.window is not None:
+        if self.interactive and context.window is not None:
             return self._start_modal(context, run)
         run.run_to_end()  # scripts and background mode: synchronous
         self._write(run.job, run.baked, run.frame)
