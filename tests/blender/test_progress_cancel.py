@@ -7,6 +7,7 @@ over the real ``BakeRun``, and interrupt a synchronous bake the way Ctrl-C does 
 
 import os
 import re
+import threading
 from types import SimpleNamespace
 
 import bpy
@@ -14,6 +15,7 @@ import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, data_snapshot
 
+from liedt_addon.blender import transfer_cache
 from liedt_addon.blender.operators import bake_animation
 from liedt_addon.blender.operators.bake_animation import BakeRun, LIEDT_OT_bake_animation
 from liedt_addon.core import pc2
@@ -77,7 +79,7 @@ def _prepared_job(output, tmp_path, **options):
     captured = {}
     real = BakeRun.__init__
 
-    def capture(run, context, job):
+    def capture(run, context, job, setup_thread=False):
         captured["job"] = job
         raise LookupError("job captured")  # stop before any frame: only the job is wanted here
 
@@ -93,7 +95,9 @@ def _prepared_job(output, tmp_path, **options):
 
 
 @pytest.mark.parametrize("output", ["PC2", "SHAPE_KEYS"])
-def test_esc_half_way_leaves_no_keys_no_file_and_the_frame(scene, tmp_path, output):
+def test_esc_half_way_leaves_no_keys_no_file_and_the_frame(scene, tmp_path, output,
+                                                           monkeypatch):
+    monkeypatch.setattr(bake_animation, "STEP_SECONDS", 0.0)  # one step per tick
     job = _prepared_job(output, tmp_path, batch_size=2)
     before = data_snapshot()
     context = bpy.context
@@ -113,9 +117,11 @@ def test_esc_half_way_leaves_no_keys_no_file_and_the_frame(scene, tmp_path, outp
     assert context.scene.frame_current == 5
 
 
-def test_timer_ticks_finish_the_modal_bake_like_execute(scene, tmp_path):
+def test_timer_ticks_finish_the_modal_bake_like_execute(scene, tmp_path, monkeypatch):
+    monkeypatch.setattr(bake_animation, "STEP_SECONDS", 0.0)  # one step per tick
     job = _prepared_job("PC2", tmp_path, batch_size=5)
-    run = BakeRun(bpy.context, job)
+    transfer_cache.clear()  # the modal bake factorises on its setup thread
+    run = BakeRun(bpy.context, job, setup_thread=True)
     op = _Op(run)
     tick = SimpleNamespace(type="TIMER", timer=op._timer)
     other = SimpleNamespace(type="A", timer=None)  # a key press waits, it does not edit
@@ -168,3 +174,34 @@ def test_the_dialogs_bake_runs_modally_and_blender_ending_it_leaves_nothing(scen
     assert [n for n in os.listdir(tmp_path) if n.endswith(".pc2.tmp")]  # the writer is open
     bpy.ops.wm.read_factory_settings(use_empty=True)
     assert os.listdir(tmp_path) == []
+
+
+def test_esc_during_the_factorisation_stops_it_at_the_next_stage(scene, tmp_path, monkeypatch):
+    job = _prepared_job("PC2", tmp_path)
+    transfer_cache.clear()
+    reached, gate = threading.Event(), threading.Event()
+    real = transfer_cache.prepared_transfer
+
+    def held_at_factorisation(topology, target_rest, method, progress=None):
+        def stage(name, fraction):
+            if name == "factorisation":  # hold the setup here until the test has pressed ESC
+                reached.set()
+                gate.wait(30)
+            progress(name, fraction)
+        return real(topology, target_rest, method, stage)
+
+    monkeypatch.setattr(transfer_cache, "prepared_transfer", held_at_factorisation)
+    before = data_snapshot()
+    run = BakeRun(bpy.context, job, setup_thread=True)
+    setup = run._setup
+    op = _Op(run)
+    assert reached.wait(30)
+    assert op.modal(bpy.context, SimpleNamespace(type="TIMER", timer=op._timer)) == {
+        "RUNNING_MODAL"}
+    assert run.stage == "assembly"  # the last stage that started
+    assert op.modal(bpy.context, SimpleNamespace(type="ESC", timer=None)) == {"CANCELLED"}
+    gate.set()
+    assert isinstance(setup.exception(timeout=30), bake_animation.BakeCancelled)
+    assert transfer_cache.size() == 0  # the abandoned setup kept nothing
+    assert os.listdir(tmp_path) == []
+    assert data_snapshot() == before

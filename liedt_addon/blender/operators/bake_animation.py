@@ -8,6 +8,7 @@ file exactly as it was (including the scene's current frame).
 
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import bpy
 import numpy as np
@@ -61,8 +62,10 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
 
     @checks.cancels_on_input_error
     def execute(self, context):
-        run = BakeRun(context, self._prepare(context))
-        if self.interactive and context.window is not None:
+        modal = self.interactive and context.window is not None
+        # Modal: the factorisation runs inside the bake's steps, on a thread, cancellable.
+        run = BakeRun(context, self._prepare(context, factorise=not modal), setup_thread=modal)
+        if modal:
             return self._start_modal(context, run)
         run.run_to_end()  # scripts and background mode: synchronous
         self._write(run.job, run.baked, run.frame)
@@ -73,7 +76,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     def _start_modal(self, context, run):
         self._run = run
         wm = context.window_manager
-        self._timer = wm.event_timer_add(0.0, window=context.window)
+        self._timer = wm.event_timer_add(TICK_SECONDS, window=context.window)
         wm.modal_handler_add(self)
         self._status(context, run)
         return {"RUNNING_MODAL"}
@@ -90,7 +93,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             # View navigation keeps working; anything that could edit the scene waits.
             return {"PASS_THROUGH"} if event.type in _NAVIGATION_EVENTS else {"RUNNING_MODAL"}
         try:
-            finished = run.step()
+            finished = run.steps_for(STEP_SECONDS)
         except (InputError, core.LiedtError) as err:  # the one error path, as in execute
             self._stop_modal(context)
             self.report({"ERROR"}, str(err))
@@ -112,9 +115,10 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
 
     def _status(self, context, run):
         if context.workspace is not None:
+            doing = (f"preparing ({run.stage})" if run.stage
+                     else f"baking {run.done}/{run.total} frames")
             context.workspace.status_text_set(
-                f"liedt: baking {run.done}/{run.total} frames, {run.elapsed():.1f} s "
-                "(Esc to cancel)")
+                f"liedt: {doing}, {run.elapsed():.1f} s (Esc to cancel)")
 
     def _stop_modal(self, context):
         if getattr(self, "_timer", None) is not None:
@@ -167,7 +171,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         checks.in_view_layer(animated, "Animated source", context.view_layer)
         return rest, animated, target
 
-    def _prepare(self, context):
+    def _prepare(self, context, factorise=True):
         scene = context.scene
         if not self.use_modifiers:
             raise InputError("Bake Animation evaluates the animated source with its modifiers; "
@@ -206,9 +210,10 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             checks.mesh_not_shared(target, [(rest, "Source rest"), (animated, "Animated source")])
             bake_limits.check(job)
             job.key_names = self._check_shape_key_output(target, job.frames)
-        # Factorised (and any core error raised) before the first frame, its stages shown.
-        with Progress(context, 1, "bake: prepare", counted=False) as progress:
-            inputs.prepared(progress.stage)
+        if factorise:
+            # Factorised (and any core error raised) before the first frame, its stages shown.
+            with Progress(context, 1, "bake: prepare", counted=False) as progress:
+                inputs.prepared(progress.stage)
         # Echo what was used, so the redo panel shows it.
         self.source_rest, self.source_pose, self.target = rest.name, animated.name, target.name
         self.frame_start, self.frame_end = first, last
@@ -267,9 +272,18 @@ def _write_frame_shape_keys(target, frames, names, baked, current_frame):
         key.value = 1.0 if frame == current_frame else 0.0
 
 
+# The modal bake works about STEP_SECONDS per timer tick, every TICK_SECONDS: the interface redraws
+# and answers Esc between ticks.
+TICK_SECONDS = 0.01
+STEP_SECONDS = 0.04
+
 _NAVIGATION_EVENTS = {"MOUSEMOVE", "INBETWEEN_MOUSEMOVE", "MIDDLEMOUSE", "WHEELUPMOUSE",
                       "WHEELDOWNMOUSE", "TRACKPADPAN", "TRACKPADZOOM", "MOUSEROTATE",
                       "NDOF_MOTION"}
+
+
+class BakeCancelled(Exception):
+    """Raised from the core's progress callback to abandon a setup the user cancelled."""
 
 
 class BakeRun:
@@ -278,24 +292,48 @@ class BakeRun:
     temporary file removed, no shape key made, the frame restored); the caller writes the outputs
     (shape keys, Mesh Cache modifier) only after the last step."""
 
-    def __init__(self, context, job):
+    def __init__(self, context, job, setup_thread=False):
+        """``setup_thread``: factorise (if not cached) on a worker thread during the first steps,
+        so the UI stays responsive and a cancel stops it at its next stage (SuperLU releases the
+        GIL); otherwise the job must already be prepared."""
         self.job, self.context = job, context
         scene = context.scene
         self.frame, self.subframe = scene.frame_current, scene.frame_subframe
         self.total, self.done = len(job.frames), 0
         self.baked = None
+        self.stage = ""  # the core setup stage running on the thread, "" when none
         self.started = time.perf_counter()
+        self._cancelled = False
+        self._setup = None
+        if setup_thread:
+            self.stage = "starting"
+            self._setup_pool = ThreadPoolExecutor(max_workers=1)
+            self._setup = self._setup_pool.submit(job.inputs.prepared, self._on_stage)
+            self._setup_pool.shutdown(wait=False)
         self.writer = (pc2.PC2Writer(job.path, job.n_vertices, job.frames[0])
                        if job.output == "PC2" else None)
         self._steps = bake_steps(context, job, self.writer)
+
+    def _on_stage(self, name, _fraction):
+        # Called on the setup thread as each core stage starts: the cancellation point.
+        if self._cancelled:
+            raise BakeCancelled
+        self.stage = name
 
     def elapsed(self):
         return time.perf_counter() - self.started
 
     def step(self):
-        """Advance by one evaluated frame or written batch; True once every frame is written (the
-        PC2 file then in place, the frame restored). Any exception cancels first."""
+        """Advance by one evaluated frame or written batch (or wait for the setup thread); True
+        once every frame is written (the PC2 file then in place, the frame restored). Any
+        exception cancels first."""
         try:
+            if self._setup is not None:
+                if not self._setup.done():
+                    return False
+                setup, self._setup, self.stage = self._setup, None, ""
+                setup.result()  # a core error of the setup is raised here
+                return False
             self.done, _ = next(self._steps)
             return False
         except StopIteration as stop:
@@ -305,6 +343,15 @@ class BakeRun:
             raise
         self._finish()
         return True
+
+    def steps_for(self, seconds):
+        """Steps until done or ``seconds`` have passed (at least one); True once done."""
+        until = time.perf_counter() + seconds
+        while True:
+            if self.step():
+                return True
+            if self._setup is not None or time.perf_counter() >= until:
+                return False
 
     def run_to_end(self):
         try:
@@ -325,6 +372,8 @@ class BakeRun:
         self._restore_frame()
 
     def cancel(self):
+        self._cancelled = True  # a setup still running stops at its next stage, keeping nothing
+        self._setup = None
         self._steps.close()  # joins the worker threads; queued batches are dropped
         if self.writer is not None:
             self.writer.abort()
