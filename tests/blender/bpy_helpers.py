@@ -18,6 +18,29 @@ def build_mesh_object(name, verts, polygons, collection=None):
     return obj
 
 
+def animate_by_shape_key(obj, pose, keys=((1, 0.0), (20, 1.0))):
+    """Give ``obj`` a shape key of ``pose`` (V, 3) whose value is keyed at (frame, value) ``keys``,
+    so that every frame in between is a different pose."""
+    obj.shape_key_add(name="Basis", from_mix=False)
+    key = obj.shape_key_add(name="pose", from_mix=False)
+    key.points.foreach_set("co", np.asarray(pose, np.float32).ravel())
+    for frame, value in keys:
+        key.value = value
+        key.keyframe_insert("value", frame=frame)
+    return key
+
+
+def animated_bodies(verts, faces, frame):
+    """Objects "Rest" and "Target" (subjects 0 and 1 at rest) and "Anim" (subject 0 moving to pose 3
+    by a keyed shape key over frames 1-20), the scene at ``frame``."""
+    build_mesh_object("Rest", verts[0, 0], faces)
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    build_mesh_object("Target", verts[1, 0], faces)
+    animate_by_shape_key(anim, verts[0, 3])
+    bpy.context.scene.frame_set(frame)
+    return verts, faces
+
+
 def positions_of(obj_or_mesh):
     mesh = getattr(obj_or_mesh, "data", obj_or_mesh)
     return np.array([v.co[:] for v in mesh.vertices], dtype=np.float64)

@@ -5,15 +5,19 @@ second), a full disk (an injected ENOSPC from the PC2 file, as a full filesystem
 source mesh and a stray vertex far from the rest of the mesh.
 """
 
-import errno
 import os
 import re
+import sys
 import time
+from pathlib import Path
 
 import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, data_snapshot
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "core"))
+from disk_faults import fill_disk_after  # tests/core/disk_faults.py
 
 
 def assert_refused(op, message, **kwargs):
@@ -23,74 +27,53 @@ def assert_refused(op, message, **kwargs):
     assert data_snapshot() == before
 
 
+def _three_bodies(verts, faces):
+    for name, positions in (("Rest", verts[0, 0]), ("Pose", verts[0, 3]), ("Target", verts[1, 0])):
+        build_mesh_object(name, positions, faces)
+    return verts, faces
+
+
 @pytest.fixture
 def body(addon, anny_full):
-    verts, faces = anny_full
-    build_mesh_object("Rest", verts[0, 0], faces)
-    build_mesh_object("Pose", verts[0, 3], faces)
-    build_mesh_object("Target", verts[1, 0], faces)
-    return verts, faces
+    return _three_bodies(*anny_full)
 
 
 @pytest.fixture
 def small(addon, anny_low):
-    verts, faces = anny_low
-    build_mesh_object("Rest", verts[0, 0], faces)
-    build_mesh_object("Pose", verts[0, 3], faces)
-    build_mesh_object("Target", verts[1, 0], faces)
-    return verts, faces
+    return _three_bodies(*anny_low)
 
 
 BAKE = {"source_rest": "Rest", "source_pose": "Pose", "target": "Target"}
 
 
-def test_a_million_frame_pc2_bake_is_refused_in_under_a_second(body, tmp_path):
-    path = tmp_path / "huge.pc2"
-    need = 32 + 10**6 * 13718 * 12  # 165 GB, more than this machine's disk has free
-    assert need > os.statvfs(tmp_path).f_bavail * os.statvfs(tmp_path).f_frsize
+MILLION_FRAMES = {
+    # 165 GB of PC2, more than this machine's disk has free.
+    "PC2": r"^Error: Baking 1000000 frames of 13718 vertices needs about 164\.6 GB on disk but "
+           r"{dir} has [0-9.]+ GB free: bake a shorter frame range or free some space\n$",
+    "SHAPE_KEYS": r"^Error: Baking 1000000 frames of 13718 vertices as shape keys needs about "
+                  r"[0-9.]+ GB of memory, [0-9.]+ GB available: bake a shorter frame range, or "
+                  r"to a PC2 cache\n$",
+}
+
+
+@pytest.mark.parametrize("output", sorted(MILLION_FRAMES))
+def test_a_million_frame_bake_is_refused_in_under_a_second(body, tmp_path, output):
+    stat = os.statvfs(tmp_path)
+    assert 32 + 10**6 * 13718 * 12 > stat.f_bavail * stat.f_frsize
     started = time.perf_counter()
     assert_refused(bpy.ops.liedt.bake_animation,
-                   r"^Error: Baking 1000000 frames of 13718 vertices needs about 164\.6 GB on "
-                   f"disk but {re.escape(str(tmp_path))} has [0-9.]+ GB free: bake a shorter "
-                   "frame range or free some space\n$",
-                   **BAKE, frame_start=1, frame_end=10**6, filepath=str(path))
+                   MILLION_FRAMES[output].replace("{dir}", re.escape(str(tmp_path))),
+                   **BAKE, frame_start=1, frame_end=10**6, output=output,
+                   filepath=str(tmp_path / "huge.pc2"))
     assert time.perf_counter() - started < 1.0
     assert os.listdir(tmp_path) == []
     assert bpy.context.scene.frame_current == 1
-
-
-def test_a_million_frame_shape_key_bake_is_refused_for_memory(body):
-    started = time.perf_counter()
-    assert_refused(bpy.ops.liedt.bake_animation,
-                   r"^Error: Baking 1000000 frames of 13718 vertices as shape keys needs about "
-                   r"[0-9.]+ GB of memory, [0-9.]+ GB available: bake a shorter frame range, or "
-                   "to a PC2 cache\n$",
-                   **BAKE, frame_start=1, frame_end=10**6, output="SHAPE_KEYS")
-    assert time.perf_counter() - started < 1.0
     assert bpy.data.objects["Target"].data.shape_keys is None
 
 
-class _FullDisk:
-    """The PC2 file object of a disk that fills up after ``room`` bytes (ENOSPC)."""
-
-    def __init__(self, file, room):
-        self._file, self._room = file, room
-
-    def write(self, data):
-        if len(data) > self._room:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        self._room -= len(data)
-        return self._file.write(data)
-
-    def __getattr__(self, name):
-        return getattr(self._file, name)
-
-
 def test_a_full_disk_mid_bake_is_one_error_and_leaves_no_file(small, tmp_path, monkeypatch):
-    real_fdopen = os.fdopen
     # Room for the header and two frames of 1229 vertices: the disk fills during the bake.
-    monkeypatch.setattr(os, "fdopen",
-                        lambda fd, mode: _FullDisk(real_fdopen(fd, mode), 32 + 2 * 1229 * 12))
+    fill_disk_after(monkeypatch, 32 + 2 * 1229 * 12)
     bpy.context.scene.frame_set(4)
     path = tmp_path / "bake.pc2"
     assert_refused(bpy.ops.liedt.bake_animation,

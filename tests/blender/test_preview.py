@@ -4,7 +4,7 @@ reload, and rendering leave the scene as it should be."""
 import bpy
 import numpy as np
 import pytest
-from bpy_helpers import build_mesh_object, data_snapshot, key_co
+from bpy_helpers import animated_bodies, data_snapshot, key_co
 
 import liedt_addon
 from liedt_addon.blender import preview
@@ -16,18 +16,7 @@ PREVIEW = {"source_rest": "Rest", "source_pose": "Anim", "target": "Target"}
 
 @pytest.fixture
 def scene(addon, anny_low):
-    verts, faces = anny_low
-    build_mesh_object("Rest", verts[0, 0], faces)
-    anim = build_mesh_object("Anim", verts[0, 0], faces)
-    build_mesh_object("Target", verts[1, 0], faces)
-    anim.shape_key_add(name="Basis", from_mix=False)
-    key = anim.shape_key_add(name="P3", from_mix=False)
-    key.points.foreach_set("co", verts[0, 3].astype(np.float32).ravel())
-    for frame, value in ((1, 0.0), (20, 1.0)):
-        key.value = value
-        key.keyframe_insert("value", frame=frame)
-    bpy.context.scene.frame_set(1)
-    return verts, faces
+    return animated_bodies(*anny_low, frame=1)
 
 
 def evaluated(obj):

@@ -11,9 +11,8 @@ import threading
 from types import SimpleNamespace
 
 import bpy
-import numpy as np
 import pytest
-from bpy_helpers import build_mesh_object, data_snapshot
+from bpy_helpers import animated_bodies, data_snapshot
 
 from liedt_addon.blender import transfer_cache
 from liedt_addon.blender.operators import bake_animation
@@ -25,19 +24,7 @@ BAKE = {"source_rest": "Rest", "source_pose": "Anim", "target": "Target"}
 
 @pytest.fixture
 def scene(addon, anny_low):
-    verts, faces = anny_low
-    build_mesh_object("Rest", verts[0, 0], faces)
-    anim = build_mesh_object("Anim", verts[0, 0], faces)
-    build_mesh_object("Target", verts[1, 0], faces)
-    # A shape key keyed over the range makes every frame a different pose.
-    anim.shape_key_add(name="Basis", from_mix=False)
-    key = anim.shape_key_add(name="P3", from_mix=False)
-    key.points.foreach_set("co", verts[0, 3].astype(np.float32).ravel())
-    for frame, value in ((1, 0.0), (20, 1.0)):
-        key.value = value
-        key.keyframe_insert("value", frame=frame)
-    bpy.context.scene.frame_set(5)
-    return verts, faces
+    return animated_bodies(*anny_low, frame=5)
 
 
 def test_transfer_pose_shows_the_setup_stages_with_elapsed_time(scene, capfd):

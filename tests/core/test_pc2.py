@@ -5,6 +5,7 @@ import struct
 
 import numpy as np
 import pytest
+from disk_faults import fill_disk_after
 
 from liedt_addon.core import pc2
 
@@ -134,29 +135,10 @@ def test_writer_rejects_bad_parameters(tmp_path):
     assert os.listdir(tmp_path) == []
 
 
-class _DiskWithRoom:
-    """A file object whose disk fills up after ``room`` bytes (ENOSPC, as a full disk raises)."""
-
-    def __init__(self, file, room):
-        self._file, self._room = file, room
-
-    def write(self, data):
-        if len(data) > self._room:
-            import errno
-
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        self._room -= len(data)
-        return self._file.write(data)
-
-    def __getattr__(self, name):
-        return getattr(self._file, name)
-
-
 def test_full_disk_is_a_pc2_error_and_leaves_no_temporary_file(tmp_path, monkeypatch):
     path = tmp_path / "keep.pc2"
     path.write_bytes(b"old content")
-    real_fdopen = os.fdopen
-    monkeypatch.setattr(os, "fdopen", lambda fd, mode: _DiskWithRoom(real_fdopen(fd, mode), 100))
+    fill_disk_after(monkeypatch, 100)
     writer = pc2.PC2Writer(path, 3)
     writer.write(np.zeros((1, 3, 3)))  # 36 bytes after the 32-byte header still fit
     with pytest.raises(pc2.PC2Error, match="could not write PC2 file .*No space left on device"):
