@@ -128,10 +128,11 @@ def stop(target):
     if settings is None:
         return None
     keys = target.data.shape_keys
-    if settings.made_key:
-        # batch_remove frees the Key datablock (removing its blocks one by one leaves it orphaned).
+    if settings.made_key and len(keys.key_blocks) == 2:
+        # Only the basis and preview made here: the target had no keys. batch_remove frees the
+        # Key datablock (removing its blocks one by one leaves it orphaned).
         bpy.data.batch_remove([keys])
-    else:
+    else:  # keys added while previewing (a shape-key transfer or bake) stay, with the basis
         target.shape_key_remove(keys.key_blocks[PREVIEW_KEY])
         del keys[PREVIEW_PROPERTY]
         target.active_shape_key_index = min(settings.active_index, len(keys.key_blocks) - 1)

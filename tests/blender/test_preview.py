@@ -72,6 +72,17 @@ def test_off_keeps_the_targets_own_keys_and_active_key(scene):
                                verts[1, 0] + 0.01, atol=ATOL, rtol=0)
 
 
+def test_keys_written_while_previewing_survive_turning_it_off(scene):
+    assert bpy.ops.liedt.live_preview(**PREVIEW) == {"FINISHED"}
+    assert bpy.ops.liedt.transfer_pose(source_rest="Rest", source_pose="Anim", target="Target",
+                                       use_modifiers=True, output="SHAPE_KEY",
+                                       output_name="kept") == {"FINISHED"}
+    assert bpy.ops.liedt.live_preview(target="Target") == {"FINISHED"}
+    keys = bpy.data.objects["Target"].data.shape_keys
+    assert [k.name for k in keys.key_blocks] == ["Basis", "kept"]
+    assert preview.PREVIEW_PROPERTY not in keys
+
+
 def test_undo_takes_the_preview_away_and_redo_brings_it_back(scene):
     verts, faces = scene
     expected = expected_at(11, verts, faces)
