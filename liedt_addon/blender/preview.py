@@ -67,6 +67,17 @@ class _Prepared:
 _prepared: dict[str, _Prepared] = {}      # by target name
 _suspended: list[PreviewSettings] = []     # taken out for a save, put back after it
 _warned_render = [False]
+_paused = [0]  # bakes running: their frame changes are not previewed
+
+
+def pause():
+    """Stop updating previews until :func:`resume` (a bake steps through frames it evaluates
+    itself; previewing each would only slow it down)."""
+    _paused[0] += 1
+
+
+def resume():
+    _paused[0] = max(_paused[0] - 1, 0)
 
 
 # -- state, as found in the data ---------------------------------------------------------------
@@ -186,6 +197,8 @@ def update(target, settings, depsgraph):
 def update_all(scene, depsgraph):
     """Every preview of ``scene`` at its current frame; a preview that fails is turned off with one
     line on the console (a handler must never raise)."""
+    if _paused[0]:
+        return
     if bpy.app.is_job_running("RENDER") and not scene.render.use_lock_interface:
         if not _warned_render[0]:
             print("liedt: live preview is not updated during a render unless Render > Lock "
@@ -242,6 +255,7 @@ def _on_save_post(*_args):
 def _on_load_pre(*_args):
     _prepared.clear()
     _suspended.clear()
+    _paused[0] = 0
 
 
 HANDLERS = (
@@ -267,3 +281,4 @@ def unregister():
             handlers.remove(handler)
     _prepared.clear()
     _suspended.clear()
+    _paused[0] = 0

@@ -223,3 +223,18 @@ def test_refusals_use_the_one_error_path(scene):
     with pytest.raises(RuntimeError, match="Animated source and target are the same object"):
         bpy.ops.liedt.live_preview(source_rest="Rest", source_pose="Target", target="Target")
     assert data_snapshot() == before
+
+
+def test_a_bake_is_not_previewed_frame_by_frame_and_the_preview_resumes(scene, tmp_path,
+                                                                        monkeypatch):
+    verts, faces = scene
+    expected = expected_at(9, verts, faces)
+    assert bpy.ops.liedt.live_preview(**PREVIEW) == {"FINISHED"}
+    updates, real = [], preview.update
+    monkeypatch.setattr(preview, "update", lambda *a: updates.append(1) or real(*a))
+    assert bpy.ops.liedt.bake_animation(**PREVIEW, frame_start=1, frame_end=12,
+                                        filepath=str(tmp_path / "b.pc2")) == {"FINISHED"}
+    assert len(updates) == 1  # only the frame restored at the end (9), not the 12 baked
+    bpy.data.objects["Target"].modifiers.clear()  # the bake's Mesh Cache would hide the preview
+    np.testing.assert_allclose(evaluated(bpy.data.objects["Target"]), expected, rtol=0,
+                               atol=ATOL)

@@ -15,7 +15,7 @@ import numpy as np
 
 from ... import core
 from ...core import pc2, validation
-from .. import checks, mesh_io
+from .. import checks, mesh_io, preview
 from ..checks import InputError
 from ..options import METHODS, operator_options, resolve
 from ..progress import Progress
@@ -313,6 +313,8 @@ class BakeRun:
         self.writer = (pc2.PC2Writer(job.path, job.n_vertices, job.frames[0])
                        if job.output == "PC2" else None)
         self._steps = bake_steps(context, job, self.writer)
+        preview.pause()
+        self._paused = True
 
     def _on_stage(self, name, _fraction):
         # Called on the setup thread as each core stage starts: the cancellation point.
@@ -381,4 +383,7 @@ class BakeRun:
         self._restore_frame()
 
     def _restore_frame(self):
+        if self._paused:  # previews show the restored frame again
+            self._paused = False
+            preview.resume()
         self.context.scene.frame_set(self.frame, subframe=self.subframe)
