@@ -8,6 +8,7 @@ inside ``poll`` (the message then shows as the greyed-out button's tooltip) and
 """
 
 import functools
+import shutil
 
 import bpy
 
@@ -152,8 +153,6 @@ def _size(n_bytes):
 
 def fits_on_disk(need, directory, what):
     """``need`` bytes fit in the free space of ``directory``."""
-    import shutil
-
     free = shutil.disk_usage(directory).free
     if need > free:
         raise InputError(f"{what} needs about {_size(need)} on disk but {directory} has "
