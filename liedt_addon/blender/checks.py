@@ -8,10 +8,12 @@ inside ``poll`` (the message then shows as the greyed-out button's tooltip) and
 """
 
 import functools
+import shutil
 
 import bpy
 
 from .. import core
+from ..core import memory
 from . import mesh_io
 
 
@@ -142,6 +144,9 @@ def cache_not_played_elsewhere(path, target, abspath):
 
 
 def has_faces(obj, topology):
+    if topology.n_vertices == 0:
+        raise InputError(f"'{obj.name}' is an empty mesh (no vertices): deformation transfer "
+                         "needs a surface")
     if topology.n_polygons == 0:
         raise InputError(f"'{obj.name}' has no faces: deformation transfer needs a surface")
 
@@ -149,6 +154,10 @@ def has_faces(obj, topology):
 def same_topology(reference, reference_topo, reference_label, other, other_topo, other_label):
     """``other`` has the vertices and polygons of ``reference``; the first differing polygon is
     named."""
+    if other_topo.n_vertices == 0:
+        raise InputError(f"{other_label[0].upper()}{other_label[1:]} '{other.name}' is an empty "
+                         "mesh (no vertices): it needs the vertices and polygons of "
+                         f"{reference_label} '{reference.name}'")
     if other_topo.n_vertices != reference_topo.n_vertices:
         raise InputError(
             f"Vertex counts differ: {other_label} '{other.name}' has {other_topo.n_vertices} "
@@ -162,6 +171,9 @@ def same_topology(reference, reference_topo, reference_label, other, other_topo,
 
 
 def evaluated_vertex_count(obj, evaluated_count, expected_count):
+    if evaluated_count == 0:
+        raise InputError(f"the evaluated '{obj.name}' is an empty mesh (no vertices): the mesh "
+                         "is empty or one of its modifiers removes every vertex")
     if evaluated_count != expected_count:
         raise InputError(
             f"the evaluated '{obj.name}' has {evaluated_count} vertices instead of "
@@ -218,6 +230,28 @@ def key_animation_report(carried, not_carried):
     info = f"carried {carried['drivers']} drivers and {carried['curves']} key-action curves"
     warning = ("Not carried: " + "; ".join(not_carried)) if not_carried else None
     return info, warning
+
+# -- resources (before a long job starts) ------------------------------------------------------
+
+
+def _size(n_bytes):
+    return f"{n_bytes / 1e9:.1f} GB" if n_bytes >= 1e8 else f"{n_bytes / 1e6:.1f} MB"
+
+
+def fits_on_disk(need, directory, what):
+    """``need`` bytes fit in the free space of ``directory``."""
+    free = shutil.disk_usage(directory).free
+    if need > free:
+        raise InputError(f"{what} needs about {_size(need)} on disk but {directory} has "
+                         f"{_size(free)} free: bake a shorter frame range or free some space")
+
+
+def fits_in_memory(need, what):
+    """``need`` bytes fit in the memory the process may still use (the core's budget)."""
+    have = memory.budget()
+    if have is not None and need > have:
+        raise InputError(f"{what} needs about {_size(need)} of memory, {_size(have)} available: "
+                         "bake a shorter frame range, or to a PC2 cache")
 
 
 # -- context (usable in poll) ------------------------------------------------------------------

@@ -61,6 +61,11 @@ OBJECT_MOTION_ITEMS = (
     ("CARRY", "Carry", ("Add the source object's motion since the first frame, its travel "
                         "scaled by the characters' size ratio, to the baked positions")),
 )
+PREVIEW_ACTION_ITEMS = (
+    ("TOGGLE", "Toggle", "Turn the target's live preview on if it is off, else off"),
+    ("ON", "On", "Turn the live preview on (again, with the current settings)"),
+    ("OFF", "Off", "Turn the live preview off, leaving the target as it was"),
+)
 SOURCE_POSE_TYPE_ITEMS = (
     ("OBJECT", "Object", "The source pose is a separate mesh object"),
     ("SHAPE_KEY", "Shape Key", "The source pose is a shape key of the source rest object"),
@@ -89,6 +94,7 @@ class Option:
     prop: str = ""              # operator keyword, when it differs from the table name
     remember: bool = False      # operators keep the last value (no SKIP_SAVE)
     unset: str = "the panel's picker"   # objects: what an operator uses when no name is given
+    hidden: bool = False        # operators: not shown in the redo panel (set by the UI itself)
     extra: dict = field(default_factory=dict)
 
 
@@ -152,8 +158,14 @@ OPTIONS = {
                             "(root travel)", "REPORT", OBJECT_MOTION_ITEMS),
     "shape_key_prefix": Option("string", "Key Prefix", "Shape keys are named <prefix><frame, "
                                "4 digits>", "liedt_f", remember=True),
+    "bake_modal": Option("bool", "Interactive", "Bake in steps, the interface responsive and Esc "
+                         "cancelling with nothing written (the Bake button sets it; scripts "
+                         "bake synchronously)", False, prop="interactive", hidden=True),
     "batch_size": Option("int", "Batch Size", "Frames solved together by the prepared transfer",
                          32, remember=True, extra={"min": 1, "max": 1024}),
+    # Live Preview.
+    "preview_action": Option("enum", "Action", "What Live Preview does", "TOGGLE",
+                             PREVIEW_ACTION_ITEMS, prop="action"),
     # Compare with Reference.
     "result": Option("object", "Result", "Mesh object to evaluate", unset="the active object"),
     "reference": Option("object", "Reference", "Ground-truth mesh object with the same topology",
@@ -168,8 +180,8 @@ OPTIONS = {
 # Options shown in the panel (and kept in the scene).
 PANEL_OPTIONS = ("source_rest", "source_pose_type", "source_pose", "source_shape_key", "target",
                  "targets", "target_collection", "space", "method", "joint_aware",
-                 "strength", "mask_vertex_group", "use_modifiers", "pose_output", "output_name", "overwrite",
-                 "keep_target_shape_keys", "name_filter", "key_animation")
+                 "strength", "mask_vertex_group", "use_modifiers", "pose_output", "output_name",
+                 "overwrite", "keep_target_shape_keys", "name_filter", "key_animation")
 
 
 def _common(option, default=None):
@@ -193,7 +205,7 @@ def _panel_property(option):
 
 def _operator_property(option, default=None):
     kwargs = _common(option, default)
-    flags = set() if option.remember else {"SKIP_SAVE"}
+    flags = (set() if option.remember else {"SKIP_SAVE"}) | ({"HIDDEN"} if option.hidden else set())
     if option.kind == "object":
         # Operators take names: scripts need no UI state. Empty: the operator's fallback.
         kwargs["description"] = f"{option.description} (an object name; empty: {option.unset})"

@@ -34,10 +34,11 @@ def _positions_digest(positions):
                            digest_size=16).digest()
 
 
-def prepared_transfer(topology, target_rest, method, adaptive=False):
+def prepared_transfer(topology, target_rest, method, adaptive=False, progress=None):
     """A core ``Transfer`` for this topology, target rest (V, 3), core method name and joint-aware
     (``adaptive``) choice, factorised once. Triangles come from the topology and the target rest.
-    May raise ``core.LiedtError``."""
+    May raise ``core.LiedtError``. ``progress(stage, fraction)`` is the core's setup callback,
+    called only when the transfer is not cached yet."""
     adaptive = bool(adaptive) and method != "offset"  # offset has no solve to weight
     key = (topology.digest(), _positions_digest(target_rest), method, adaptive)
     entry = _cache.get(key)
@@ -47,7 +48,8 @@ def prepared_transfer(topology, target_rest, method, adaptive=False):
     target_rest = validation.vertices("target_rest", target_rest)  # its error names the target
     faces = mesh_io.triangulate(topology, target_rest)
     # The source rest given here is only a default: every call passes its own.
-    transfer = core.Transfer(target_rest, target_rest, faces, method=method, adaptive=adaptive)
+    transfer = core.Transfer(target_rest, target_rest, faces, method=method, adaptive=adaptive,
+                             progress=progress)
     _cache[key] = (transfer, entry_bytes(len(target_rest), len(faces)))
     limit = limit_bytes()
     while len(_cache) > 1 and sum(nbytes for _, nbytes in _cache.values()) > limit:

@@ -6,6 +6,7 @@ import struct
 
 import numpy as np
 import pytest
+from disk_faults import fill_disk_after
 
 from liedt_addon.core import pc2
 
@@ -146,3 +147,15 @@ def test_writer_rejects_bad_parameters(tmp_path):
     with pytest.raises(pc2.PC2Error):
         pc2.write_pc2(tmp_path / "x.pc2", np.zeros((2, 3, 2)))
     assert os.listdir(tmp_path) == []
+
+
+def test_full_disk_is_a_pc2_error_and_leaves_no_temporary_file(tmp_path, monkeypatch):
+    path = tmp_path / "keep.pc2"
+    path.write_bytes(b"old content")
+    fill_disk_after(monkeypatch, 100)
+    writer = pc2.PC2Writer(path, 3)
+    writer.write(np.zeros((1, 3, 3)))  # 36 bytes after the 32-byte header still fit
+    with pytest.raises(pc2.PC2Error, match="could not write PC2 file .*No space left on device"):
+        writer.write(np.zeros((2, 3, 3)))
+    assert path.read_bytes() == b"old content"
+    assert sorted(os.listdir(tmp_path)) == ["keep.pc2"]

@@ -13,20 +13,24 @@ import re
 import bpy
 import numpy as np
 
+from ... import core
 from ...core import pc2, validation
 from .. import checks, drivers, mesh_io
 from ..checks import InputError
 from ..options import METHODS, operator_options, resolve
+from ..progress import Progress
 from ..properties import settings as panel_settings
-from . import output
-from .bake_job import BakeJob, bake_frames
+from . import bake_limits, output
+from .bake_job import BakeJob
+from .bake_run import BakeRun
 from .transfer_inputs import TransferInputs, read_targets, use_world_space
 
 
 @operator_options("source_rest", "source_pose", "target", "targets", "target_collection",
                   "space", "method", "joint_aware", "strength", "mask_vertex_group", "frame_start",
-                  "frame_end", "use_scene_range", "bake_output", "filepath", "shape_key_prefix", "overwrite",
-                  "use_modifiers", "batch_size", "object_motion", use_modifiers=True)
+                  "frame_end", "use_scene_range", "bake_output", "filepath", "shape_key_prefix",
+                  "overwrite", "use_modifiers", "batch_size", "object_motion", "bake_modal",
+                  use_modifiers=True)
 class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     """Bake the source's animation over a frame range onto the target (PC2 cache or shape keys)"""
 
@@ -34,8 +38,10 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     bl_label = "Bake Animation"
 
     def invoke(self, context, event):
-        # Only the UI gets here (headless Blender runs execute directly): fill, then ask.
+        # Only the UI gets here (headless Blender runs execute directly): fill, then ask; the
+        # dialog's OK then runs execute, which bakes modally (ESC cancels).
         self._fill_unset_options(context)
+        self.interactive = True
         return context.window_manager.invoke_props_dialog(self)
 
     def _fill_unset_options(self, context):
@@ -61,33 +67,78 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
 
     @checks.cancels_on_input_error
     def execute(self, context):
-        scene = context.scene
-        jobs = self._prepare(context)
-        frame, subframe = scene.frame_current, scene.frame_subframe
-        writers = []
-        try:
-            for job in jobs:
-                if job.output == "PC2":
-                    writers.append(pc2.PC2Writer(job.path, job.n_vertices, job.frames[0]))
-                else:
-                    writers.append(None)
-            baked = bake_frames(context, jobs, writers)
-            for writer in writers:
-                if writer is not None:
-                    writer.close()
-        except BaseException:
-            for writer in writers:
-                if writer is not None:
-                    writer.abort()
-            raise
-        finally:
-            scene.frame_set(frame, subframe=subframe)
-        for job, positions in zip(jobs, baked):
-            self._write(job, positions, frame)
-        if jobs[0].motion_distance > 0.0 and self.object_motion != "CARRY":
-            self.report({"WARNING"}, checks.object_motion_warning(jobs[0].animated,
-                                                                  jobs[0].motion_distance))
+        modal = self.interactive and context.window is not None
+        # Modal: the factorisation runs inside the bake's steps, on a thread, cancellable.
+        run = BakeRun(context, self._prepare(context, factorise=not modal), setup_thread=modal)
+        if modal:
+            return self._start_modal(context, run)
+        run.run_to_end()  # scripts and background mode: synchronous
+        self._write_all(run)
         return {"FINISHED"}
+
+    # -- modal bake (UI): one frame or batch per timer tick, ESC cancels ------------------------
+
+    def _start_modal(self, context, run):
+        self._run = run
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(TICK_SECONDS, window=context.window)
+        wm.modal_handler_add(self)
+        self._status(context, run)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        run = self._run
+        if event.type == "ESC":
+            self._stop_modal(context)
+            run.cancel()
+            self.report({"WARNING"}, f"Bake cancelled after {run.done}/{run.total} frames: "
+                        "nothing was written")
+            return {"CANCELLED"}
+        if event.type != "TIMER" or event.timer is not self._timer:
+            # View navigation keeps working; anything that could edit the scene waits.
+            return {"PASS_THROUGH"} if event.type in _NAVIGATION_EVENTS else {"RUNNING_MODAL"}
+        try:
+            finished = run.steps_for(STEP_SECONDS)
+        except (InputError, core.LiedtError) as err:  # the one error path, as in execute
+            self._stop_modal(context)
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        except BaseException:
+            self._stop_modal(context)
+            raise
+        if not finished:
+            self._status(context, run)
+            return {"RUNNING_MODAL"}
+        self._stop_modal(context)
+        self._write_all(run)
+        return {"FINISHED"}
+
+    def cancel(self, context):
+        # Blender ends a running modal operator this way (window closed, file loaded).
+        self._stop_modal(context)
+        self._run.cancel()
+
+    def _status(self, context, run):
+        if context.workspace is not None:
+            doing = (f"preparing ({run.stage})" if run.stage
+                     else f"baking {run.done}/{run.total} frames")
+            context.workspace.status_text_set(
+                f"liedt: {doing}, {run.elapsed():.1f} s (Esc to cancel)")
+
+    def _stop_modal(self, context):
+        if getattr(self, "_timer", None) is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+
+    def _write_all(self, run):
+        for job, positions in zip(run.jobs, run.baked):
+            self._write(job, positions, run.frame)
+        first = run.jobs[0]
+        if first.motion_distance > 0.0 and self.object_motion != "CARRY":
+            self.report({"WARNING"}, checks.object_motion_warning(first.animated,
+                                                                  first.motion_distance))
 
     def _write(self, job, baked, current_frame):
         target = job.inputs.target
@@ -137,7 +188,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         checks.in_view_layer(animated, "Animated source", context.view_layer)
         return rest, animated, targets
 
-    def _prepare(self, context):
+    def _prepare(self, context, factorise=True):
         scene = context.scene
         if not self.use_modifiers:
             raise InputError("Bake Animation evaluates the animated source with its modifiers; "
@@ -160,8 +211,11 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
                                          animated_topology, target, first, last))
         if self.output == "PC2":
             checks.cache_paths_distinct([(job.inputs.target.name, job.path) for job in jobs])
-        for job in jobs:
-            job.inputs.prepared()  # factorised (and any core error raised) before frame one
+        if factorise:
+            # Factorised (and any core error raised) before the first frame, its stages shown.
+            with Progress(context, 1, "bake: prepare", counted=False) as progress:
+                for job in jobs:
+                    job.inputs.prepared(progress.stage)
         # Echo what was used, so the redo panel shows it.
         self.source_rest, self.source_pose = rest.name, animated.name
         self.frame_start, self.frame_end = first, last
@@ -184,15 +238,19 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             target_rest_co=target_co, method=METHODS[self.method],
             strength=float(self.strength),
             weights=checks.mask_weights(target, self.mask_vertex_group),
-            joint_aware=self.joint_aware, world=use_world_space(self.space, rest, rest_co, target, target_co))
+            joint_aware=self.joint_aware,
+            world=use_world_space(self.space, rest, rest_co, target, target_co))
         inputs.source_rest_co = inputs.source_space(rest_co)
         inputs.target_rest_co = inputs.target_space(target_co)
         job = BakeJob(inputs, animated, list(range(first, last + 1)), self.output,
                       self.batch_size, carry_motion=self.object_motion == "CARRY")
+        # The size check comes before anything per frame: a huge range is refused at once.
         if self.output == "PC2":
             self._check_pc2_output(job)
+            bake_limits.check(job)
         else:
             checks.mesh_not_shared(target, [(rest, "Source rest"), (animated, "Animated source")])
+            bake_limits.check(job)
             job.key_names = self._check_shape_key_output(target, job.frames)
         return job
 
@@ -269,3 +327,13 @@ def _write_frame_shape_keys(target, frames, names, baked, current_frame):
         held = (frame == first and current_frame < first) or (frame == last
                                                               and current_frame > last)
         key.value = 1.0 if frame == current_frame or held else 0.0
+
+
+# The modal bake works about STEP_SECONDS per timer tick, every TICK_SECONDS: the interface redraws
+# and answers Esc between ticks.
+TICK_SECONDS = 0.01
+STEP_SECONDS = 0.04
+
+_NAVIGATION_EVENTS = {"MOUSEMOVE", "INBETWEEN_MOUSEMOVE", "MIDDLEMOUSE", "WHEELUPMOUSE",
+                      "WHEELDOWNMOUSE", "TRACKPADPAN", "TRACKPADZOOM", "MOUSEROTATE",
+                      "NDOF_MOTION"}

@@ -1,7 +1,8 @@
 """A checked bake (``BakeJob``, one per target) and the frame loop shared by every target: Blender
 evaluates each frame once on the main thread while batches are transferred onto every target on
 worker threads (numpy and SuperLU release the GIL; the cached Transfers are only read). Results are
-written in frame order."""
+written in frame order. The loop is a generator (``bake_steps``) so that a modal bake can run it a
+step per timer tick and cancel it between steps."""
 
 from __future__ import annotations
 
@@ -96,20 +97,39 @@ def bake_frames(context, jobs, writers):
     """Evaluate every frame once and transfer it onto every job's target, writing it to that job's
     writer (a PC2Writer or None); returns each job's (F, V, 3) results for a shape-key bake, else
     None. Sets each job's ``motion_distance``."""
+    return run_to_end(bake_steps(context, jobs, writers))
+
+
+def run_to_end(steps):
+    """Exhaust a generator of :func:`bake_steps`; its return value."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as stop:
+            return stop.value
+
+
+def bake_steps(context, jobs, writers):
+    """:func:`bake_frames` as a generator: yields (frames done, frames in total) after every
+    evaluated frame and every written batch, and returns the results. Closing it (a modal bake's
+    cancel) stops at the last yield: queued batches are dropped and the worker threads joined."""
     scene = context.scene
     first_job = jobs[0]
     frames, n_vertices, animated = first_job.frames, first_job.n_vertices, first_job.animated
     streams = [_TargetStream(job, writer, len(frames)) for job, writer in zip(jobs, writers)]
     matrices = np.empty((len(frames), 4, 4), np.float64)
     pending = deque()  # (first index, [future per target]) in frame order
+    chunk_of = {}
+    written = 0
 
     def finish_oldest(progress):
         first, futures = pending.popleft()
         for stream, future in zip(streams, futures):
             stream.finish(first, future.result(), matrices)
-        progress.update(first + len(chunk_of[first]), "frames")
+        done = first + len(chunk_of[first])
+        progress.update(done, "frames")
+        return done
 
-    chunk_of = {}
     with Progress(context, len(frames), "bake") as progress, \
             ThreadPoolExecutor(max_workers=WORKERS) as pool:
         try:
@@ -126,17 +146,20 @@ def bake_frames(context, jobs, writers):
                         raise checks.InputError(f"At frame {frame}: {err}") from None
                     batch[k] = mesh_io.read_positions(mesh)
                     matrices[first + k] = np.array(evaluated.matrix_world, np.float64)
+                    yield written, len(frames)
                 # The source's orientation at the first frame: its later object motion is not
                 # part of the deformation (see carry_motion).
                 linear = matrices[0, :3, :3]
                 pending.append((first, [s.submit(pool, batch, linear) for s in streams]))
                 # Bounded look-ahead: memory stays at a few batches per target.
                 while len(pending) > max(1, WORKERS // len(streams)):
-                    finish_oldest(progress)
+                    written = finish_oldest(progress)
+                    yield written, len(frames)
             while pending:
-                finish_oldest(progress)
+                written = finish_oldest(progress)
+                yield written, len(frames)
         finally:
-            for _, futures in pending:  # on failure: do not start batches still queued
+            for _, futures in pending:  # on failure or cancel: do not start batches still queued
                 for future in futures:
                     future.cancel()
     distance = float(np.linalg.norm(matrices[:, :3, 3] - matrices[0, :3, 3], axis=1).max())

@@ -38,11 +38,11 @@ class TransferInputs:
         inverse = np.linalg.inv(np.array(self.target.matrix_world, np.float64)[:3, :3])
         return positions @ inverse.T
 
-    def prepared(self):
+    def prepared(self, progress=None):
         """The cached core Transfer for this target, method and joint-aware choice (factorised on
-        first use)."""
+        first use, with the core's setup stages reported to ``progress(stage, fraction)``)."""
         return transfer_cache.prepared_transfer(self.topology, self.target_rest_co, self.method,
-                                                self.joint_aware)
+                                                self.joint_aware, progress)
 
     def transfer(self, posed, source_rest=None, target_rest=None):
         """Transfer ``posed`` (V, 3) or (P, V, 3) from the source base ``source_rest`` onto the
@@ -80,6 +80,10 @@ def use_world_space(space, source, source_co, target, target_co):
 def read_targets(op, settings):
     """The target objects (``targets`` names, else ``target_collection``, else ``target``), checked
     as meshes; echoed back to ``op``."""
+    if "targets" not in op.properties.bl_rna.properties:  # one target only (the live preview)
+        targets = [usable_object(op, settings, "target", "Target")]
+        op.target = targets[0].name
+        return targets
     explicit = op.properties.is_property_set
     if explicit("target") and not (explicit("targets") or explicit("target_collection")):
         names, collection = "", ""  # a script's one target wins over the panel's several
@@ -112,8 +116,13 @@ def read_transfer_inputs(op, context):
     source_rest = usable_object(op, settings, "source_rest", "Source rest")
     targets = read_targets(op, settings)
     source_topo = mesh_io.mesh_topology(source_rest.data)
-    method, joint_aware, strength, mask, space = resolve(
-        op, settings, "method", "joint_aware", "strength", "mask_vertex_group", "space")
+    method, strength, mask = resolve(op, settings, "method", "strength", "mask_vertex_group")
+    space = (resolve(op, settings, "space") if "space" in op.properties.bl_rna.properties
+             else settings.space)
+    # Operators without the option (the live preview) use one factorisation per target, so that
+    # scrubbing stays interactive.
+    joint_aware = ("joint_aware" in op.properties.bl_rna.properties
+                   and resolve(op, settings, "joint_aware"))
     source_rest_co = mesh_io.rest_positions(source_rest).astype(np.float64)
     all_inputs = []
     for target in targets:

@@ -42,7 +42,7 @@ class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
         with Progress(context, 2 * len(plans), "transfer pose") as progress:
             results = []
             for i, plan in enumerate(plans):  # everything solved before anything is written
-                plan.inputs.prepared()
+                plan.inputs.prepared(progress.stage)
                 progress.update(2 * i + 1, "prepared")
                 results.append(plan.inputs.to_target_local(plan.inputs.transfer(
                     plan.inputs.source_space(plan.pose_co, plan.pose_object))))

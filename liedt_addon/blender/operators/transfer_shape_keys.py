@@ -18,7 +18,8 @@ SHAPE_KEY_BATCH = 32
 
 
 @operator_options("source_rest", "target", "targets", "target_collection", "space", "method",
-                  "joint_aware", "strength", "mask_vertex_group", "overwrite", "name_filter", "key_animation")
+                  "joint_aware", "strength", "mask_vertex_group", "overwrite", "name_filter",
+                  "key_animation")
 class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
     """Transfer the source's shape keys onto the target, keeping names, ranges and relative keys"""
 
@@ -44,6 +45,7 @@ class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
             solved = []
             done = 0
             for inputs, jobs in plans:
+                inputs.prepared(progress.stage)
                 results, done = _solve(inputs, jobs, progress, done)
                 solved.append(results)
             reports = [_write(inputs, jobs, results, key_animation)

@@ -1,0 +1,134 @@
+"""A checked bake being run, step by step or to the end: the modal bake (Esc) and scripts share it.
+
+Nothing is created until the last step: a cancel or an error leaves no PC2 file (the temporary ones
+are removed), no shape key and the scene frame as it was.
+"""
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+from ...core import pc2
+from .. import preview
+from .bake_job import bake_steps, run_to_end
+
+
+class BakeCancelled(Exception):
+    """Raised from the core's progress callback to abandon a setup the user cancelled."""
+
+
+class BakeRun:
+    """A checked bake being run: its frame loop (:func:`bake_steps`) over every target's job, their
+    PC2 writers and the scene frame to restore. ``step()`` advances it, ``cancel()`` stops it with
+    nothing written (the PC2 temporary files removed, no shape key made, the frame restored); the
+    caller writes the outputs (shape keys, Mesh Cache modifiers) only after the last step."""
+
+    def __init__(self, context, jobs, setup_thread=False):
+        """``setup_thread``: factorise (if not cached) on a worker thread during the first steps,
+        so the UI stays responsive and a cancel stops it at its next stage (SuperLU releases the
+        GIL); otherwise the job must already be prepared."""
+        self.jobs, self.context = jobs, context
+        scene = context.scene
+        self.frame, self.subframe = scene.frame_current, scene.frame_subframe
+        self.total, self.done = len(jobs[0].frames), 0
+        self.baked = None
+        self.stage = ""  # the core setup stage running on the thread, "" when none
+        self.started = time.perf_counter()
+        self._cancelled = False
+        self._setup = None
+        if setup_thread:
+            self.stage = "starting"
+            self._setup_pool = ThreadPoolExecutor(max_workers=1)
+            self._setup = self._setup_pool.submit(self._prepare_all)
+            self._setup_pool.shutdown(wait=False)
+        self.writers = []
+        try:
+            for job in jobs:
+                self.writers.append(pc2.PC2Writer(job.path, job.n_vertices, job.frames[0])
+                                    if job.output == "PC2" else None)
+        except BaseException:
+            self._abort_writers()
+            raise
+        self._steps = bake_steps(context, jobs, self.writers)
+        preview.pause()
+        self._paused = True
+
+    def _prepare_all(self):
+        for job in self.jobs:
+            job.inputs.prepared(self._on_stage)
+
+    def _on_stage(self, name, _fraction):
+        # Called on the setup thread as each core stage starts: the cancellation point.
+        if self._cancelled:
+            raise BakeCancelled
+        self.stage = name
+
+    def elapsed(self):
+        return time.perf_counter() - self.started
+
+    def step(self):
+        """Advance by one evaluated frame or written batch (or wait for the setup thread); True
+        once every frame is written (the PC2 file then in place, the frame restored). Any
+        exception cancels first."""
+        try:
+            if self._setup is not None:
+                if not self._setup.done():
+                    return False
+                setup, self._setup, self.stage = self._setup, None, ""
+                setup.result()  # a core error of the setup is raised here
+                return False
+            self.done, _ = next(self._steps)
+            return False
+        except StopIteration as stop:
+            self.baked = stop.value
+        except BaseException:
+            self.cancel()
+            raise
+        self._finish()
+        return True
+
+    def steps_for(self, seconds):
+        """Steps until done or ``seconds`` have passed (at least one); True once done."""
+        until = time.perf_counter() + seconds
+        while True:
+            if self.step():
+                return True
+            if self._setup is not None or time.perf_counter() >= until:
+                return False
+
+    def run_to_end(self):
+        try:
+            self.baked = run_to_end(self._steps)
+        except BaseException:
+            self.cancel()
+            raise
+        self._finish()
+
+    def _finish(self):
+        try:
+            for writer in self.writers:
+                if writer is not None:
+                    writer.close()
+        except BaseException:
+            self.cancel()
+            raise
+        self.done = self.total
+        self._restore_frame()
+
+    def cancel(self):
+        self._cancelled = True  # a setup still running stops at its next stage, keeping nothing
+        self._setup = None
+        self._steps.close()  # joins the worker threads; queued batches are dropped
+        self._abort_writers()
+        self.baked = None
+        self._restore_frame()
+
+    def _abort_writers(self):
+        for writer in self.writers:
+            if writer is not None:
+                writer.abort()  # removes its temporary file; a closed writer's file stays
+
+    def _restore_frame(self):
+        if self._paused:  # previews show the restored frame again
+            self._paused = False
+            preview.resume()
+        self.context.scene.frame_set(self.frame, subframe=self.subframe)
