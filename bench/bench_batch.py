@@ -48,12 +48,13 @@ def build(folder, bodies):
         batch_job._mesh_object(name, verts[i, 0], faces)
     batch_job.save_blend(folder / "all.blend")
     batch_job.new_scene()
-    lines = ['[output]', 'folder = "out"', 'name = "{target}/{clip}.pc2"', ""]
+    lines = ["[output]", 'folder = "out"', 'name = "{target}/{clip}.pc2"', ""]
     for clip, (first, last) in CLIPS.items():
         lines += ["[[clip]]", f'name = "{clip}"', 'blend = "all.blend"', 'object = "Src"',
                   f"frames = [{first}, {last}]", ""]
     for target, obj in TARGETS.items():
-        lines += ["[[target]]", f'name = "{target}"', 'blend = "all.blend"', f'object = "{obj}"', ""]
+        lines += ["[[target]]", f'name = "{target}"', 'blend = "all.blend"',
+                  f'object = "{obj}"', ""]
     (folder / "job.toml").write_text("\n".join(lines))
 
 
@@ -117,8 +118,8 @@ def main():
         load_after = os.getloadavg()
     loop = statistics.median(times["shell loop (1 process per bake)"])
     print(f"liedt batch throughput: {len(CLIPS)} clips x {len(TARGETS)} targets = {n_bakes} bakes "
-          f"of 24 frames, {BODIES[args.bodies]} bodies; median of {args.rounds} interleaved rounds, "
-          "end to end")
+          f"of 24 frames, {BODIES[args.bodies]} bodies; median of {args.rounds} interleaved "
+          "rounds, end to end")
     print(f"{'variant':32} {'wall s':>7} {'bakes/min':>10} {'vs loop':>8} {'factorised':>11} "
           f"{'tasks s':>8} {'bakes/min':>10}")
     print(f"{'':32} {'(end to end)':>26} {'':>11} {'(after start-up)':>19}")

@@ -1,5 +1,5 @@
-"""Which least-squares weighting should be the default? Accuracy of every (method, weighting) pair on
-the shared Anny protocol (full mesh: rest -> every other pose, every ordered pair of subjects).
+"""Which least-squares weighting should be the default? Accuracy of every (method, weighting) pair
+on the shared Anny protocol (full mesh: rest -> every other pose, every ordered pair of subjects).
 
     .venv/bin/python bench/weighting.py [--write docs/weighting.md]
 
@@ -44,7 +44,8 @@ def main(argv=None) -> int:
                     ang.append(metrics.normal_angle_error(X[q], gt, F))
                     flips.append(metrics.flipped_triangles(X[q], gt, F))
             rows[weighting, method] = (1e3 * np.mean(err), np.mean(ang), np.mean(flips))
-            print(f"  {weighting:8s} {method:6s} {rows[weighting, method][0]:.3f} mm", file=sys.stderr)
+            print(f"  {weighting:8s} {method:6s} {rows[weighting, method][0]:.3f} mm",
+                  file=sys.stderr)
     print(f"Anny protocol, {V.shape[0] * (V.shape[0] - 1) * (V.shape[1] - 1)} transfers per row.\n",
           file=out)
     print("| weighting | method | mean error (mm) | normal error (deg) | flipped / transfer | "

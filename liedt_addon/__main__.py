@@ -1,4 +1,4 @@
-"""``python -m liedt_addon <command> ...``: the ``blender -c liedt`` command run with the bpy module.
+"""``python -m liedt_addon <command>``: the ``blender -c liedt`` command run with the bpy module.
 
 The add-on is registered for the run (the bpy module starts without it) and unregistered after.
 """

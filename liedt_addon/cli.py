@@ -142,7 +142,8 @@ def _check_output(path, allowed, overwrite, label="--output"):
     if os.path.isdir(path):
         raise UsageError(f"{label} '{path}' is a folder; give a file name")
     if _suffix(path) not in allowed:
-        raise UsageError(f"{label} '{path}': unsupported file type; use one of {', '.join(allowed)}")
+        raise UsageError(f"{label} '{path}': unsupported file type; "
+                         f"use one of {', '.join(allowed)}")
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise UsageError(f"{label} '{path}': folder '{folder}' does not exist")
@@ -229,7 +230,8 @@ def _import_mesh(path, label):
             else:
                 bpy.ops.import_scene.gltf(filepath=filepath)
     except RuntimeError as err:
-        raise UsageError(f"{label} '{path}': cannot be imported: {_operator_message(err)}") from None
+        raise UsageError(f"{label} '{path}': cannot be imported: "
+                         f"{_operator_message(err)}") from None
     meshes = [obj for obj in bpy.data.objects if obj not in before and obj.type == "MESH"]
     if len(meshes) != 1:
         raise UsageError(f"{label} '{path}' holds {len(meshes)} mesh objects; one is needed")

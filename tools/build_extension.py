@@ -4,15 +4,17 @@
     python tools/build_extension.py                      # every platform in the manifest
     python tools/build_extension.py --platform linux-x64 # just one (the install test does this)
 
-The repository's ``blender_manifest.toml`` lists every bundled wheel; this script downloads those exact,
-unmodified files from PyPI (``pip download --only-binary=:all: --no-deps``) into a git-ignored cache,
-writes one staging tree per platform with only that platform's wheels, and lets Blender's own
-``blender_ext.py`` (from the installed ``bpy`` wheel) validate the tree, build the zip, and validate the
-zip, with Blender's tags file. Output: ``dist/liedt-<version>-<platform>.zip``.
+The repository's ``blender_manifest.toml`` lists every bundled wheel; this script downloads those
+exact, unmodified files from PyPI (``pip download --only-binary=:all: --no-deps``) into a
+git-ignored cache, writes one staging tree per platform with only that platform's wheels, and lets
+Blender's own ``blender_ext.py`` (from the installed ``bpy`` wheel) validate the tree, build the
+zip, and validate the zip, with Blender's tags file. Output:
+``dist/liedt-<version>-<platform>.zip``.
 
 Reproducible and idempotent: Blender's build adds files in directory-scan order, which depends on
-the file system, so the zip is then rewritten with the same entries in sorted order, a fixed time and
-mode (and validated again): the same sources and wheels give a byte-identical zip on any machine.
+the file system, so the zip is then rewritten with the same entries in sorted order, a fixed time
+and mode (and validated again): the same sources and wheels give a byte-identical zip on any
+machine.
 """
 
 from __future__ import annotations
@@ -37,13 +39,15 @@ DEFAULT_CACHE = REPO_ROOT / "wheels_cache"
 DEFAULT_STAGING = REPO_ROOT / "build" / "extension"
 DEFAULT_OUTPUT = REPO_ROOT / "dist"
 
-# The platform names Blender knows; a misspelled one passes Blender's validation and installs nothing.
+# The platform names Blender knows; a misspelled one passes Blender's validation and installs
+# nothing.
 BLENDER_PLATFORMS = ("linux-x64", "windows-x64", "windows-arm64", "macos-arm64", "macos-x64")
 # Blender 4.2-5.0 run Python 3.11, Blender 5.1+ runs 3.13.
 PYTHON_TAGS = ("cp311", "cp313")
 # Blender ships numpy itself; bundling another copy would shadow it for every extension.
 NEVER_BUNDLE = {"numpy"}
-# Zip entries carry the file time; a fixed one keeps rebuilds byte-identical (zip times start in 1980).
+# Zip entries carry the file time; a fixed one keeps rebuilds byte-identical (zip times start in
+# 1980).
 DEFAULT_EPOCH = 1704067200  # 2024-01-01T00:00:00Z
 # Not part of the extension: caches and editor leftovers.
 EXCLUDED_DIR_NAMES = {"__pycache__"}
@@ -58,13 +62,15 @@ def log(message: str) -> None:
     print(message, flush=True)
 
 
-# --- Blender's own tooling, taken from the installed bpy module ------------------------------------
+# --- Blender's own tooling, taken from the installed bpy module -----------------------------------
 
 def find_bpy_scripts_dir() -> Path:
     spec = importlib.util.find_spec("bpy")
     if spec is None or spec.origin is None:
-        raise BuildError("the bpy module is not installed in this Python; run from the project venv")
-    candidates = sorted(Path(spec.origin).parent.glob("*/scripts/addons_core/bl_pkg/cli/blender_ext.py"))
+        raise BuildError("the bpy module is not installed in this Python; "
+                         "run from the project venv")
+    candidates = sorted(
+        Path(spec.origin).parent.glob("*/scripts/addons_core/bl_pkg/cli/blender_ext.py"))
     if not candidates:
         raise BuildError(f"blender_ext.py not found inside {Path(spec.origin).parent}")
     return candidates[-1].parents[3]
@@ -91,7 +97,8 @@ def load_blender_ext_module(blender_ext: Path):
 def run_blender_ext(blender_ext: Path, *args: str) -> None:
     env = dict(os.environ, TZ="UTC")  # zipfile stores local time: pin it for reproducible zips
     result = subprocess.run(
-        [sys.executable, str(blender_ext), *args], check=False, env=env, capture_output=True, text=True
+        [sys.executable, str(blender_ext), *args],
+        check=False, env=env, capture_output=True, text=True,
     )
     output = (result.stdout + result.stderr).strip()
     if result.returncode != 0:
@@ -100,7 +107,7 @@ def run_blender_ext(blender_ext: Path, *args: str) -> None:
         log(f"    blender_ext {args[0]}: {line}")
 
 
-# --- Manifest and wheels -----------------------------------------------------------------------------
+# --- Manifest and wheels --------------------------------------------------------------------------
 
 def parse_wheel_filename(filename: str) -> dict:
     if not filename.endswith(".whl"):
@@ -120,7 +127,8 @@ def parse_wheel_filename(filename: str) -> dict:
 
 
 def is_pure_python(info: dict) -> bool:
-    return info["python_tag"] == "py3" and info["abi_tag"] == "none" and info["platform_field"] == "any"
+    return (info["python_tag"] == "py3" and info["abi_tag"] == "none"
+            and info["platform_field"] == "any")
 
 
 def read_manifest(path: Path) -> dict:
@@ -131,7 +139,8 @@ def read_manifest(path: Path) -> dict:
             raise BuildError(f"{path.name}: missing '{key}'")
     unknown = [p for p in manifest["platforms"] if p not in BLENDER_PLATFORMS]
     if unknown:
-        raise BuildError(f"{path.name}: unknown platform(s) {unknown}; Blender's are {BLENDER_PLATFORMS}")
+        raise BuildError(f"{path.name}: unknown platform(s) {unknown}; "
+                         f"Blender's are {BLENDER_PLATFORMS}")
     return manifest
 
 
@@ -180,7 +189,7 @@ def wheels_by_platform(manifest: dict, blender_ext_module) -> dict[str, list[dic
 
 
 def wheel_is_intact(path: Path, info: dict) -> bool:
-    """A cached wheel is reused only if it is a readable wheel whose WHEEL metadata matches its name."""
+    """Reuse a cached wheel only if it is readable and its WHEEL metadata matches its name."""
     try:
         with zipfile.ZipFile(path) as zf:
             wheel_meta = [n for n in zf.namelist() if n.endswith(".dist-info/WHEEL")]
@@ -216,7 +225,8 @@ def ensure_wheel(info: dict, cache_dir: Path, offline: bool) -> Path:
         log(f"  downloading {info['filename']}")
         result = subprocess.run(command, check=False, capture_output=True, text=True)
         if result.returncode != 0:
-            raise BuildError(f"pip download failed for {info['filename']}:\n{result.stderr.strip()}")
+            raise BuildError(f"pip download failed for {info['filename']}:\n"
+                             f"{result.stderr.strip()}")
         downloaded = Path(tmp) / info["filename"]
         if not downloaded.is_file():
             got = sorted(p.name for p in Path(tmp).iterdir())
@@ -235,7 +245,7 @@ def sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-# --- Staging tree ------------------------------------------------------------------------------------
+# --- Staging tree ---------------------------------------------------------------------------------
 
 def addon_source_files(addon_dir: Path) -> list[str]:
     """Relative paths (with '/') of the add-on's files, sorted, without caches and dot-files."""
@@ -333,7 +343,8 @@ def check_zip(zip_path: Path, platform: str, wheels: list[dict], source_files: l
         bad = zf.testzip()
     if bad is not None:
         raise BuildError(f"{zip_path.name}: corrupt entry {bad}")
-    expected = set(source_files) | {"blender_manifest.toml"} | {f"wheels/{w['filename']}" for w in wheels}
+    expected = (set(source_files) | {"blender_manifest.toml"}
+                | {f"wheels/{w['filename']}" for w in wheels})
     if set(names) != expected:
         raise BuildError(
             f"{zip_path.name}: unexpected content; extra {sorted(set(names) - expected)}, "
@@ -343,7 +354,7 @@ def check_zip(zip_path: Path, platform: str, wheels: list[dict], source_files: l
         raise BuildError(f"{zip_path.name} bundles numpy")
 
 
-# --- Main --------------------------------------------------------------------------------------------
+# --- Main -----------------------------------------------------------------------------------------
 
 def build(
     platforms: list[str] | None = None,
@@ -365,7 +376,8 @@ def build(
     platforms = list(platforms or manifest["platforms"])
     unknown = [p for p in platforms if p not in plan]
     if unknown:
-        raise BuildError(f"platform(s) {unknown} not in the manifest's platforms {manifest['platforms']}")
+        raise BuildError(f"platform(s) {unknown} not in the manifest's platforms "
+                         f"{manifest['platforms']}")
 
     source_files = addon_source_files(addon_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -377,7 +389,8 @@ def build(
         wheel_paths = {w["filename"]: ensure_wheel(w, cache_dir, offline) for w in wheels}
         for w in wheels:
             path = wheel_paths[w["filename"]]
-            log(f"  wheel {w['filename']}  {path.stat().st_size / 1e6:.1f} MB  sha256 {sha256(path)}")
+            log(f"  wheel {w['filename']}  {path.stat().st_size / 1e6:.1f} MB  "
+                f"sha256 {sha256(path)}")
         stage = stage_platform(
             platform, manifest, wheels, wheel_paths, source_files, staging_root, epoch, addon_dir
         )
@@ -385,12 +398,14 @@ def build(
         valid_tags = f"--valid-tags={tags_file}"
         run_blender_ext(blender_ext, "validate", valid_tags, str(stage))
         run_blender_ext(
-            blender_ext, "build", "--source-dir", str(stage), "--output-filepath", str(zip_path), valid_tags
+            blender_ext, "build", "--source-dir", str(stage), "--output-filepath", str(zip_path),
+            valid_tags,
         )
         normalise_zip(zip_path, epoch)
         run_blender_ext(blender_ext, "validate", valid_tags, str(zip_path))
         check_zip(zip_path, platform, wheels, source_files)
-        log(f"  -> {zip_path.relative_to(REPO_ROOT) if zip_path.is_relative_to(REPO_ROOT) else zip_path}"
+        shown = zip_path.relative_to(REPO_ROOT) if zip_path.is_relative_to(REPO_ROOT) else zip_path
+        log(f"  -> {shown}"
             f"  {zip_path.stat().st_size / 1e6:.1f} MB  sha256 {sha256(zip_path)}")
         results[platform] = zip_path
     return results
@@ -399,15 +414,17 @@ def build(
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--platform", action="append", choices=BLENDER_PLATFORMS,
-                        help="platform to build (repeatable; default: every platform in the manifest)")
+                        help="platform to build "
+                             "(repeatable; default: every platform in the manifest)")
     parser.add_argument("--output-dir", type=Path, default=DEFAULT_OUTPUT, help="where the zips go")
     parser.add_argument("--cache-dir", type=Path, default=DEFAULT_CACHE, help="downloaded wheels")
     parser.add_argument("--staging-dir", type=Path, default=DEFAULT_STAGING, help="staging trees")
     parser.add_argument("--offline", action="store_true", help="fail instead of downloading wheels")
     args = parser.parse_args(argv)
     try:
-        build(args.platform, output_dir=args.output_dir.resolve(), cache_dir=args.cache_dir.resolve(),
-              staging_root=args.staging_dir.resolve(), offline=args.offline)
+        build(args.platform, output_dir=args.output_dir.resolve(),
+              cache_dir=args.cache_dir.resolve(), staging_root=args.staging_dir.resolve(),
+              offline=args.offline)
     except BuildError as ex:
         print(f"build_extension: error: {ex}", file=sys.stderr)
         return 1

@@ -51,7 +51,7 @@ whose inputs and output are unchanged.
 
 
 def main(argv) -> int:
-    """Entry point of ``liedt batch``; returns the exit code (0 done, 1 some failed, 2 bad input)."""
+    """``liedt batch`` entry point; returns the exit code (0 done, 1 some failed, 2 bad input)."""
     from .runner import main as run_main
 
     return run_main(argv)

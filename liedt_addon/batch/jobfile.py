@@ -79,7 +79,8 @@ class Output:
         return "blend" if self.name.lower().endswith(".blend") else "pc2"
 
     def path(self, clip: str, target: str) -> str:
-        return os.path.normpath(os.path.join(self.folder, self.name.format(clip=clip, target=target)))
+        return os.path.normpath(
+            os.path.join(self.folder, self.name.format(clip=clip, target=target)))
 
 
 @dataclass(frozen=True)
@@ -144,7 +145,8 @@ def _entries(data, section, base, build):
             raise JobFileError(f"{label}: expected a table")
         name = table.get("name")
         if not isinstance(name, str) or not _NAME.match(name):
-            raise JobFileError(f"{label}: 'name' must be a string of letters, digits, '_', '-', '.'")
+            raise JobFileError(f"{label}: 'name' must be a string of letters, digits, "
+                               "'_', '-', '.'")
         label = f"{section} '{name}'"
         if name in seen:
             raise JobFileError(f"{label}: the name is used twice")
@@ -203,7 +205,8 @@ def _clip(table, label, base):
     if "rest" in table:
         extra = sorted(set(table) & {"object", "rest_object", "frames", "shape_keys"})
         if extra:
-            raise JobFileError(f"{label}: '{extra[0]}' needs 'blend'; mesh clips take 'rest' + 'poses'")
+            raise JobFileError(f"{label}: '{extra[0]}' needs 'blend'; "
+                               "mesh clips take 'rest' + 'poses'")
         rest = _file(_string(table, "rest", label), label, "rest", base, MESH_SUFFIXES)
         poses = table.get("poses")
         if not isinstance(poses, list) or not poses or not all(isinstance(p, str) for p in poses):

@@ -12,6 +12,7 @@ from .triangulate import triangulate_polygons
 from .validation import STRENGTH_RANGE
 
 __all__ = [
-    "FRAMES", "METHODS", "STRENGTH_RANGE", "InputError", "LiedtError", "OutOfMemoryError", "ParameterError",
-    "TargetSolver", "TopologyError", "Transfer", "metrics", "transfer", "triangulate_polygons",
+    "FRAMES", "METHODS", "STRENGTH_RANGE", "InputError", "LiedtError", "OutOfMemoryError",
+    "ParameterError", "TargetSolver", "TopologyError", "Transfer", "metrics", "transfer",
+    "triangulate_polygons",
 ]

@@ -35,5 +35,5 @@ def similarity_fit(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 def kabsch_rotation(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Rotations R (..., 3, 3) minimising |R (A - mean A) - (B - mean B)|, batched over leading axes."""
+    """Rotations R (..., 3, 3) minimising |R (A - mean A) - (B - mean B)| per leading index."""
     return similarity_fit(A, B)[0]

@@ -1,9 +1,9 @@
 """The triangle deformation group G_T = SO(3) x G_P x G_S of Lie Bodies, vectorised.
 
 A triangle with edges e1 = v1 - v0, e2 = v2 - v0 has a canonical rotation R (rows x, y, z) with
-R e1 = (a1, 0, 0), R e2 = (a2, b2, 0), a1 > 0, b2 > 0. Between two canonical triangles there is a unique
-in-plane deformation P S, P = [[1, F], [0, H]], H > 0, S > 0. Every function broadcasts over any
-number of leading axes (triangles, poses).
+R e1 = (a1, 0, 0), R e2 = (a2, b2, 0), a1 > 0, b2 > 0. Between two canonical triangles there is a
+unique in-plane deformation P S, P = [[1, F], [0, H]], H > 0, S > 0. Every function broadcasts over
+any number of leading axes (triangles, poses).
 
 log/exp avoid fixed epsilons: sinc-style factors are evaluated with numpy's ``sinc`` and ``expm1``,
 which are exact at and near zero, and the SO(3) log switches to the symmetric part of R for angles
@@ -15,8 +15,9 @@ from __future__ import annotations
 import numpy as np
 
 # Relative size of |e1 x e2| against |e1| |e2| (the sine of the corner angle) below which a triangle
-# has no meaningful canonical frame. float32 input carries ~1e-7 relative precision, so a sine of 1e-12
-# computed in float64 is pure noise: such triangles are treated as degenerate, never divided by.
+# has no meaningful canonical frame. float32 input carries ~1e-7 relative precision, so a sine
+# of 1e-12 computed in float64 is pure noise: such triangles are treated as degenerate, never
+# divided by.
 DEGENERATE_SINE = 1e-12
 
 
@@ -46,8 +47,9 @@ def canonical_axes(e1: np.ndarray, e2: np.ndarray):
     """Canonical axes and coordinates of triangles given by component-first edges (3, ...).
 
     x = e1/|e1|, y = the unit part of e2 orthogonal to x, z = x cross y, so that R = [x; y; z] maps
-    e1 to (a1, 0, 0) and e2 to (a2, b2, 0) with a1, b2 > 0. Returns ``(x, y, z, a1, a2, b2, valid)``;
-    degenerate triangles (``valid`` False) get the identity frame and unit coordinates, never NaN.
+    e1 to (a1, 0, 0) and e2 to (a2, b2, 0) with a1, b2 > 0.
+    Returns ``(x, y, z, a1, a2, b2, valid)``; degenerate triangles (``valid`` False) get the
+    identity frame and unit coordinates, never NaN.
     """
     len1 = np.sqrt(dot(e1, e1))
     x = e1 * (1.0 / np.where(len1 > 0, len1, 1.0))
@@ -78,7 +80,7 @@ def canonical_frames(e1: np.ndarray, e2: np.ndarray):
 
 
 def inplane_deformation(a1, a2, b2, c1, c2, d2):
-    """(S, F, H) with C_b = P S C_a for canonical triangles C_a = (a1, a2, b2), C_b = (c1, c2, d2)."""
+    """(S, F, H) with C_b = P S C_a, canonical triangles C_a = (a1, a2, b2), C_b = (c1, c2, d2)."""
     S = c1 / a1
     Sb2 = S * b2
     return S, (c2 - S * a2) / Sb2, d2 / Sb2
@@ -109,7 +111,8 @@ def so3_exp(w: np.ndarray) -> np.ndarray:
 def so3_log(R: np.ndarray) -> np.ndarray:
     """Axis-angle vectors of rotation matrices, angle in [0, pi], accurate near 0 and near pi."""
     s = 0.5 * np.stack(
-        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
+        axis=-1,
     )
     cos_t = np.clip(0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0), -1.0, 1.0)
     sin_t = np.sqrt(np.einsum("...i,...i->...", s, s))
@@ -118,8 +121,8 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     w = s / np.sinc(theta / np.pi)[..., None]
     large = cos_t < 0.0
     if np.any(large):
-        # Near pi the antisymmetric part vanishes; (R + R^T)/2 - cos I = (1 - cos) a a^T recovers the
-        # axis from the column with the largest diagonal entry, its sign from s.
+        # Near pi the antisymmetric part vanishes; (R + R^T)/2 - cos I = (1 - cos) a a^T recovers
+        # the axis from the column with the largest diagonal entry, its sign from s.
         Rl, cl, sl, tl = R[large], cos_t[large], s[large], theta[large]
         B = 0.5 * (Rl + np.swapaxes(Rl, -1, -2)) - cl[:, None, None] * np.eye(3)
         B /= (1.0 - cl)[:, None, None]

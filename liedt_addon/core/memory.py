@@ -17,8 +17,8 @@ from .errors import OutOfMemoryError
 
 BUDGET_BYTES: int | None = None
 
-# Peak bytes of a Transfer's setup per triangle (lie method, everything but the factor), bytes of the
-# SuperLU factor per stored non-zero, and the factor's non-zeros for n unknowns, about
+# Peak bytes of a Transfer's setup per triangle (lie method, everything but the factor), bytes of
+# the SuperLU factor per stored non-zero, and the factor's non-zeros for n unknowns, about
 # FILL_BASE * n ** (1 + FILL_EXPONENT). Fitted on the sweep of bench/bench_scale.py: tori (the worst
 # fill measured: 52M non-zeros at 219k unknowns, 271M at 876k; bodies have about half) and the peak
 # above data of bodies and tori at 27k-1.75M triangles; rounded up, so the estimate errs high.
@@ -79,7 +79,7 @@ def _address_space_left() -> int | None:
 
 
 def budget() -> int | None:
-    """Bytes the engine may still allocate, or None if unknown (then nothing is refused up front)."""
+    """Bytes the engine may still allocate; None if unknown (then nothing is refused up front)."""
     if BUDGET_BYTES is not None:
         return int(BUDGET_BYTES)
     env = os.environ.get("LIEDT_MEMORY_BUDGET")

@@ -91,8 +91,8 @@ def nonpositive_determinants(deformations) -> int:
 # -- What artists see: local inversions, error by body region, error by frequency band -------------
 
 def triangle_neighbourhoods(faces, n_vertices: int):
-    """Sparse (N, V) 0/1 matrix: row k marks triangle k's neighbourhood, its three vertices and every
-    vertex sharing an edge with one of them (the union of the corners' one-rings)."""
+    """Sparse (N, V) 0/1 matrix: row k marks triangle k's neighbourhood, its three vertices and
+    every vertex sharing an edge with one of them (the union of the corners' one-rings)."""
     f = validation.faces(faces, n_vertices)
     n = len(f)
     rows = np.repeat(np.arange(n), 3)
@@ -109,8 +109,8 @@ def locally_inverted_mask(X, rest, faces, neighbourhoods=None) -> np.ndarray:
     """(N,) True where triangle k of X is locally inverted: its normal points against (negative dot
     product) the rest normal carried by the best rotation (Kabsch, no reflection) of the triangle's
     neighbourhood (:func:`triangle_neighbourhoods`) from ``rest`` to X. Unlike
-    :func:`flipped_triangles` this ignores any large rotation of a whole limb and counts only creases
-    and folds. Triangles degenerate in either shape are not counted."""
+    :func:`flipped_triangles` this ignores any large rotation of a whole limb and counts only
+    creases and folds. Triangles degenerate in either shape are not counted."""
     X = validation.vertices("result", X)
     rest = validation.vertices("rest", rest, len(X), reference="the result")
     f = validation.faces(faces, len(X))
@@ -163,7 +163,7 @@ def a_pose_regions(rest) -> np.ndarray:
 
 
 def error_by_region(per_vertex, regions, n_regions: int = len(REGIONS)) -> np.ndarray:
-    """Mean of a per-vertex quantity over each region label 0..n_regions-1 (NaN for an empty one)."""
+    """Mean of a per-vertex quantity per region label 0..n_regions-1 (NaN for an empty one)."""
     e = np.asarray(per_vertex, dtype=np.float64)
     r = np.asarray(regions)
     total = np.bincount(r, weights=e, minlength=n_regions)
@@ -172,8 +172,8 @@ def error_by_region(per_vertex, regions, n_regions: int = len(REGIONS)) -> np.nd
 
 
 def cotangent_laplacian(rest, faces):
-    """Cotangent stiffness matrix L (V, V), positive semi-definite, and the lumped (barycentric) mass
-    (V,): a third of the area of every incident triangle."""
+    """Cotangent stiffness matrix L (V, V), positive semi-definite, and the lumped (barycentric)
+    mass (V,): a third of the area of every incident triangle."""
     P = validation.vertices("rest", rest)
     f = validation.faces(faces, len(P))
     n = len(P)

@@ -41,7 +41,7 @@ def mesh_components(faces: np.ndarray, mask: np.ndarray, n_vertices: int):
 
 
 class ComponentPlacement:
-    """Places solved components (each known up to translation) so that each follows its source motion.
+    """Places solved components (each known up to translation) so each follows its source motion.
 
     - The largest component keeps the target rest centroid moved by the source's centroid motion,
       scaled by the target/source size ratio.
@@ -50,7 +50,8 @@ class ComponentPlacement:
       motion in the result, plus what the source's own similarity motion did not explain (carried
       into the target's frame and scaled by size). This is exact for identity transfers, uniformly
       scaled targets, rigid motions or uniform scalings of the source, and every strength of those.
-    - Vertices in no weighted triangle copy their source offset, scaled by the whole mesh's size ratio.
+    - Vertices in no weighted triangle copy their source offset, scaled by the whole mesh's size
+      ratio.
     """
 
     def __init__(self, components: list[np.ndarray], used: np.ndarray, target_rest: np.ndarray):
@@ -79,7 +80,8 @@ class ComponentPlacement:
                     dist.append(np.atleast_1d(d))
                     idx.append(placed[np.atleast_1d(j)])
                 dist, idx = np.concatenate(dist), np.concatenate(idx)
-                self.neighbourhoods.append(idx[np.argsort(dist, kind="stable")[:NEIGHBOURHOOD_SIZE]])
+                self.neighbourhoods.append(
+                    idx[np.argsort(dist, kind="stable")[:NEIGHBOURHOOD_SIZE]])
             if ci < len(components) - 1:
                 trees.append(cKDTree(target_rest[comp]))
         self.mesh = idx if len(idx) else np.arange(n)
@@ -106,7 +108,8 @@ class ComponentPlacement:
 
     def place(self, Xv: np.ndarray, source_rest: np.ndarray, Pv: np.ndarray,
               target_rest: np.ndarray, vertex_strength: np.ndarray, terms: dict) -> np.ndarray:
-        """Placed vertices (K, V, 3) from solved components Xv (V, 3, K); posed sources Pv (3, K, V).
+        """Placed vertices (K, V, 3) from solved components Xv (V, 3, K), posed sources Pv
+        (3, K, V).
 
         ``vertex_strength`` (V,) is the transfer strength of each vertex (strength times mask);
         ``terms`` come from :meth:`rest_terms` for the same rest shapes.

@@ -2,8 +2,9 @@
 
 The solve is memory-bound: more BLAS threads than one do not make it faster, and on a machine busy
 with other work (Blender's own threads, other processes) OpenBLAS's default of one thread per core
-made a batch of 100 poses 2x slower than 100 single calls. The engine therefore runs its factorisation
-and solves with ``BLAS_THREADS`` BLAS threads (default 1) and restores the caller's setting after.
+made a batch of 100 poses 2x slower than 100 single calls. The engine therefore runs its
+factorisation and solves with ``BLAS_THREADS`` BLAS threads (default 1) and restores the caller's
+setting after.
 
 This uses threadpoolctl (BSD, pure Python, one ``py3-none-any`` wheel for every platform; shipped in
 the extension). Without it (a plain ``pip install`` of the core without threadpoolctl) the caller's

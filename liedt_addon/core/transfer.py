@@ -1,4 +1,4 @@
-"""Public engine: ``Transfer`` (prepare once per topology and target) and ``transfer`` (one call)."""
+"""Public engine: ``Transfer`` (prepare once per topology and target), ``transfer`` (one call)."""
 
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ class Transfer:
                                               ("target_rest", target_rest, self.target_rest)))
 
     def deformation_matrices(self, source_posed) -> np.ndarray:
-        """Per-triangle 3x3 deformations (N, 3, 3) the method applies to the target (lie, sumner)."""
+        """Per-triangle deformations (N, 3, 3) the method applies to the target (lie, sumner)."""
         if self.method == "offset":
             raise LiedtError("the offset method has no per-triangle deformations")
         posed = validation.vertices("source_posed", source_posed, self.n_vertices)
@@ -89,7 +89,8 @@ class Transfer:
 def transfer(source_rest, source_posed, target_rest, faces, method: str = "lie",
              strength: float = 1.0, weights=None, weighting: str | None = None,
              frame: str = "global", adaptive: bool = False) -> np.ndarray:
-    """One-shot transfer of ``source_rest -> source_posed`` onto ``target_rest`` (see ``Transfer``)."""
+    """One-shot transfer of ``source_rest -> source_posed`` onto ``target_rest``
+    (see ``Transfer``)."""
     return Transfer(source_rest, target_rest, faces, method=method, weighting=weighting,
                     frame=frame, adaptive=adaptive)(source_posed, strength=strength,
                                                     weights=weights)

@@ -1,18 +1,18 @@
 """Per-triangle deformation transfer: target edges for every triangle, before reconstruction.
 
-``LieTriangleTransfer`` is the paper's eq. 9, T11 = (A R01)^T P S R10 T10 with A = R10 R00^T, read as
-"apply the source's in-plane deformation P S to the target triangle in its own canonical frame, then
-the world rotation W = R01^T R00 that carried the source triangle from rest to pose".
+``LieTriangleTransfer`` is the paper's eq. 9, T11 = (A R01)^T P S R10 T10 with A = R10 R00^T, read
+as "apply the source's in-plane deformation P S to the target triangle in its own canonical frame,
+then the world rotation W = R01^T R00 that carried the source triangle from rest to pose".
 ``SumnerTriangleTransfer`` is Sumner & Popovic 2004 (fourth vertex, Q = V' V^-1) as the baseline.
 
 Both prepare everything that depends only on the rest shapes once. Per call they take posed sources
 component-first, ``Pv`` (3, K, V), and return target edges ``T4`` (3, 2, N, K): coordinate, edge
 (e1 or e2), triangle, pose. Each pose is computed on contiguous (3, N) arrays that fit in cache,
-which is what makes a pose cost a few milliseconds. ``strength`` per triangle scales the deformation: on the group
-(geodesic) for the Lie method, linearly (I + t (Q - I)) for Sumner, which has no group structure.
-Triangles degenerate in a rest shape (and, for the Lie method, collapsed by the pose, which the
-group cannot represent) copy the source's edge offsets instead; those degenerate in the target
-rest also get zero weight in the solve.
+which is what makes a pose cost a few milliseconds. ``strength`` per triangle scales the
+deformation: on the group (geodesic) for the Lie method, linearly (I + t (Q - I)) for Sumner, which
+has no group structure. Triangles degenerate in a rest shape (and, for the Lie method, collapsed by
+the pose, which the group cannot represent) copy the source's edge offsets instead; those degenerate
+in the target rest also get zero weight in the solve.
 """
 
 from __future__ import annotations
@@ -70,8 +70,9 @@ class _TriangleTransfer:
         self._prepare(src_e1, src_e2, tgt_e1, tgt_e2)
 
     def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
-        """Target edges T4 (3, 2, N, K) for posed sources Pv (3, K, V); ``t`` None or (N,) strengths.
-        T4[c] reshaped to (2N, K) is the right-hand side layout of the solve, with no copy."""
+        """Target edges T4 (3, 2, N, K) for posed sources Pv (3, K, V); ``t`` None or (N,)
+        strengths. T4[c] reshaped to (2N, K) is the right-hand side layout of the solve, with no
+        copy."""
         f0, f1, f2 = self._corners
         n_tris = len(f0)
         T4 = np.empty((3, 2, n_tris, Pv.shape[1]))
@@ -103,7 +104,8 @@ class LieTriangleTransfer(_TriangleTransfer):
         # Frame (rows) in which the source's P S acts on the target: eq. 9's target canonical frame.
         self.stretch_frame = self.R10
         # Target canonical axes seen from the source rest frame: R00 x10 and R00 y10. With them the
-        # full transfer W R10^T P S R10 T10 = R01^T (R00 R10^T P S C10) needs no 3x3 products per pose.
+        # full transfer W R10^T P S R10 T10 = R01^T (R00 R10^T P S C10) needs no 3x3 products per
+        # pose.
         self.alpha = _first(_apply(self.R00, self.R10[:, 0, :]))
         self.beta = _first(_apply(self.R00, self.R10[:, 1, :]))
 
@@ -117,7 +119,8 @@ class LieTriangleTransfer(_TriangleTransfer):
     def _posed_terms(self, pe1, pe2, sl):
         """Per-triangle scalars of the full-strength path for posed edges (3, n): the posed normal
         n = e1 x e2, c2, 1/c1, 1/d2 of its canonical triangle, the in-plane deformation (S, F, H)
-        and the validity mask (degenerate triangles get unit placeholders, replaced by the caller)."""
+        and the validity mask (degenerate triangles get unit placeholders, replaced by the
+        caller)."""
         n = cross(pe1, pe2)
         l11, l22, nn = dot(pe1, pe1), dot(pe2, pe2), dot(n, n)
         # |n| = |e1| |e2| sin(angle): the same degeneracy test as canonical_axes.

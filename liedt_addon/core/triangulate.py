@@ -2,7 +2,8 @@
 
 Blender's ``loop_triangles`` depend on geometry: two meshes with the same topology can be split
 differently, which breaks a per-triangle correspondence. Triangulate once here (from the arrays
-Blender stores: ``loop_start``, ``loop_total``, ``corner_vert``) and reuse the triples for every mesh.
+Blender stores: ``loop_start``, ``loop_total``, ``corner_vert``) and reuse the triples for all
+meshes.
 """
 
 from __future__ import annotations
@@ -60,15 +61,16 @@ def triangulate_polygons(loop_start, loop_total, corner_vert, positions,
     """Triangles (N, 3) int64 of a polygon mesh, optionally with the polygon of each triangle.
 
     Triangles keep polygon winding. Quads are split along their shorter diagonal in ``positions``;
-    n-gons are ear-clipped in their best-fit plane. Only ``positions`` (one reference shape) decides,
-    so every mesh of this topology reuses the same triples.
+    n-gons are ear-clipped in their best-fit plane. Only ``positions`` (one reference shape)
+    decides, so every mesh of this topology reuses the same triples.
     """
     ls = np.asarray(loop_start, dtype=np.int64)
     lt = np.asarray(loop_total, dtype=np.int64)
     cv = np.asarray(corner_vert, dtype=np.int64)
     P = np.asarray(positions, dtype=np.float64)
     if ls.ndim != 1 or lt.shape != ls.shape or cv.ndim != 1:
-        raise InputError("triangulate: loop_start and loop_total must be 1-D arrays of equal length")
+        raise InputError("triangulate: loop_start and loop_total must be "
+                         "1-D arrays of equal length")
     if P.ndim != 2 or P.shape[1] != 3:
         raise InputError(f"triangulate: positions must be (V, 3), got {P.shape}")
     if len(ls) and ((lt < 3).any() or (ls < 0).any() or (ls + lt > len(cv)).any()):

@@ -6,7 +6,8 @@ Clips (all from subject 0):
   anim  - object 'Src' in src.blend, animated by shape-key values: frame f shows pose 1 + (f-1) % 8
   keys  - the shape keys p05..p08 of 'Src' (filter "p0[5-8]")
   files - rest.obj + pose files p02.obj, p04.ply, p06.obj
-Targets: t1, t2 (subjects 1, 2) objects in crowd.blend; t3 (subject 3) t3.obj; t4 (subject 4) t4.ply.
+Targets: t1, t2 (subjects 1, 2) objects in crowd.blend; t3 (subject 3) t3.obj;
+  t4 (subject 4) t4.ply.
 """
 
 from __future__ import annotations

@@ -3,7 +3,8 @@
 computed by direct core transfers.
 
 These tests need Dask distributed (requirements-batch.txt): in an environment without it each test
-module is skipped with that reason (the batch tool is optional; `make test` runs them on .venv-bpy45).
+module is skipped with that reason (the batch tool is optional; `make test` runs them on
+.venv-bpy45).
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ import pytest
 from liedt_addon import core
 
 NEEDS_DISTRIBUTED = ("the batch tool needs Dask distributed "
-                     "(pip install -r requirements-batch.txt; the development venv .venv-bpy45 has it)")
+                     "(pip install -r requirements-batch.txt; "
+                     "the development venv .venv-bpy45 has it)")
 
 ROOT = Path(__file__).resolve().parents[2]
 N_FRAMES = 24

@@ -50,11 +50,11 @@ CASES = {
     "duplicate name": (('name = "t2"', 'name = "t1"'), None, "target 't1': the name is used twice"),
     "unknown key": (('object = "T1"', 'object = "T1"\ncolour = "red"'), None,
                     "target 't1': unknown key 'colour'"),
-    "bad method": (('[output]', '[output]\nmethod = "magic"'), None,
+    "bad method": (("[output]", '[output]\nmethod = "magic"'), None,
                    "[output] method 'magic': use one of lie, sumner, offset"),
     "naming without target": (('name = "{target}/{clip}.pc2"', 'name = "{clip}.pc2"'), None,
                               "[output] name '{clip}.pc2' must contain both {clip} and {target}"),
-    "not toml": (('[output]', '[output'), None, "is not valid TOML"),
+    "not toml": (("[output]", "[output"), None, "is not valid TOML"),
 }
 
 

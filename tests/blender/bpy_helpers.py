@@ -69,7 +69,7 @@ def default_transfer(*args, **kwargs):
     return core.transfer(*args, **kwargs)
 
 
-def DefaultTransfer(*args, **kwargs):  # noqa: N802 (stands for the class core.Transfer)
+def DefaultTransfer(*args, **kwargs):  # named like the class core.Transfer it stands for
     from liedt_addon import core
 
     kwargs.setdefault("adaptive", True)

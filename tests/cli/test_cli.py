@@ -455,7 +455,7 @@ def test_gltf_shape_keys_in_and_out(addon, anny_low, tmp_path):
 
 
 def test_joint_aware_flag_reaches_the_operator(addon, anny_low, tmp_path):
-    """--no-joint-aware gives the core's one-factorisation transfer, the default the adaptive one."""
+    """--no-joint-aware gives the core's one-factorisation transfer; default: the adaptive one."""
     from liedt_addon.core import transfer
 
     verts, faces = anny_low

@@ -115,7 +115,8 @@ def test_failure_is_exit_2_with_one_line_and_no_file(case, inputs, tmp_path):
     lines = run.stderr.strip().splitlines()
     assert run.returncode == 2, run.stdout + run.stderr
     assert len(lines) == 1, run.stderr
-    assert lines[0].startswith("liedt pose: ") and subject in lines[0] and message in lines[0], lines
+    assert (lines[0].startswith("liedt pose: ") and subject in lines[0]
+            and message in lines[0]), lines
     assert "Traceback" not in run.stdout + run.stderr
     assert "liedt: wrote" not in run.stdout
     assert snapshot(tmp_path) == before  # no file written, none changed, no probe left

@@ -1,4 +1,4 @@
-"""Shared fixtures of the core tests: the CC0 Anny bodies (copied into tests/data) and small meshes."""
+"""Fixtures of the core tests: the CC0 Anny bodies (copied into tests/data) and small meshes."""
 
 from pathlib import Path
 

@@ -10,7 +10,8 @@ def grid_mesh(n=6, m=5, seed=0, jitter=0.1):
     P = np.stack([u, v, 0.1 * (u - n / 2) ** 2 - 0.05 * (v - m / 2) ** 2], axis=-1).reshape(-1, 3)
     P += jitter * rng.standard_normal(P.shape)
     idx = np.arange(n * m).reshape(n, m)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
     faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
     return P, faces
 

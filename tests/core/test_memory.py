@@ -1,5 +1,5 @@
-"""Out of memory is one clear OutOfMemoryError: refused up front from the estimate, or converted from
-a failed allocation; never a topology message or a bare MemoryError."""
+"""Out of memory is one clear OutOfMemoryError: refused up front from the estimate, or converted
+from a failed allocation; never a topology message or a bare MemoryError."""
 
 import os
 import subprocess
@@ -37,8 +37,8 @@ def test_a_budget_below_the_estimate_refuses_up_front(anny_low, monkeypatch, no_
     V, F = anny_low["verts"], anny_low["faces"]
     need = memory.setup_estimate(V.shape[2], len(F))
     monkeypatch.setattr(memory, "BUDGET_BYTES", need // 2)
-    with pytest.raises(OutOfMemoryError, match=r"not enough memory for a 2454-triangle mesh: it needs "
-                                               r"about \d+ MB, \d+ MB available"):
+    with pytest.raises(OutOfMemoryError, match=r"not enough memory for a 2454-triangle mesh: "
+                                               r"it needs about \d+ MB, \d+ MB available"):
         Transfer(V[0, 0], V[1, 0], F)
 
 
@@ -53,7 +53,8 @@ def test_the_budget_can_come_from_the_environment(anny_low, monkeypatch, no_fact
 def test_the_estimate_grows_with_the_mesh_and_a_huge_one_is_refused(monkeypatch, no_factorisation):
     """7M triangles (3.5M vertices) against a 4 GB budget: one clear line, no allocation of the mesh
     arrays beyond the inputs (faces are referenced, not copied, before the check)."""
-    small, large = memory.setup_estimate(13_718, 27_420), memory.setup_estimate(3_500_000, 7_000_000)
+    small = memory.setup_estimate(13_718, 27_420)
+    large = memory.setup_estimate(3_500_000, 7_000_000)
     assert 0 < small < large and large > 4 << 30
     monkeypatch.setattr(memory, "BUDGET_BYTES", 4 << 30)
     with pytest.raises(OutOfMemoryError, match=r"7000000-triangle mesh: it needs about [\d.]+ GB, "
@@ -83,7 +84,8 @@ def test_a_zero_pivot_from_exhausted_memory_is_not_blamed_on_the_mesh(anny_low, 
 
     monkeypatch.setattr(memory, "BUDGET_BYTES", 1 << 40)
     monkeypatch.setattr(least_squares, "splu",
-                        lambda *a, **k: (_ for _ in ()).throw(RuntimeError("Factor is exactly singular")))
+                        lambda *a, **k: (_ for _ in ()).throw(
+                            RuntimeError("Factor is exactly singular")))
     with pytest.raises(TopologyError, match="singular"):
         Transfer(V[0, 0], V[1, 0], F)
 
@@ -126,8 +128,9 @@ _LIMITED = textwrap.dedent("""
 def test_a_real_address_space_limit_gives_the_clear_error(no_estimate, headroom):
     """In a subprocess with RLIMIT_AS a few hundred MB above its data: refused up front from the
     estimate, or (estimate disabled) failing inside the assembly; the clear error, never a topology
-    message or a bare MemoryError. (With the estimate disabled and the limit reached inside SuperLU's
-    own allocations, SuperLU itself can hang: the up-front estimate is what prevents that.)"""
+    message or a bare MemoryError. (With the estimate disabled and the limit reached inside
+    SuperLU's own allocations, SuperLU itself can hang: the up-front estimate is what prevents
+    that.)"""
     code = _LIMITED.format(root=str(ROOT), tests=str(ROOT / "tests" / "core"),
                            no_estimate=no_estimate, headroom=headroom)
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(ROOT))

@@ -67,7 +67,8 @@ def _strip(n=40, m=4, length=10.0, width=1.0):
     u, v = np.meshgrid(np.linspace(0, length, n), np.linspace(0, width, m), indexing="ij")
     flat = np.stack([u, v, np.zeros_like(u)], -1).reshape(-1, 3)
     idx = np.arange(n * m).reshape(n, m)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
     return flat, np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
 
 
@@ -84,8 +85,8 @@ def test_neighbourhood_is_the_corners_one_rings():
 
 
 def test_a_rolled_strip_has_no_local_inversions_but_global_flips():
-    # Rolling the strip isometrically onto a cylinder through 300 degrees turns far triangles' normals
-    # by more than 90 degrees (global "flipped"), yet nothing is creased.
+    # Rolling the strip isometrically onto a cylinder through 300 degrees turns far triangles'
+    # normals by more than 90 degrees (global "flipped"), yet nothing is creased.
     flat, f = _strip()
     r = 10.0 / np.radians(300.0)
     ang = flat[:, 0] / r
@@ -137,7 +138,8 @@ def test_cotangent_laplacian_has_linear_precision_and_the_mass_is_the_area():
     lin = 2.0 * flat[:, 0] - 0.7 * flat[:, 1] + 3.0
     np.testing.assert_allclose((L @ lin)[inner], 0.0, atol=1e-12)
     assert np.abs(L @ lin).max() > 1e-3  # boundary vertices do see the gradient
-    area = 0.5 * np.abs(np.cross(flat[F[:, 1]] - flat[F[:, 0]], flat[F[:, 2]] - flat[F[:, 0]])).sum()
+    area = 0.5 * np.abs(np.cross(flat[F[:, 1]] - flat[F[:, 0]],
+                                 flat[F[:, 2]] - flat[F[:, 0]])).sum()
     np.testing.assert_allclose(mass.sum(), area, rtol=1e-12)
 
 

@@ -15,7 +15,8 @@ from liedt_addon.core.triangle_transfer import GlobalFrameLieTriangleTransfer
 TOL = 1e-9
 CONFIGS = {
     "lie-global": {"method": "lie", "frame": "global"},
-    "lie-global-adaptive": {"method": "lie", "frame": "global", "weighting": "gradient", "adaptive": True},
+    "lie-global-adaptive": {"method": "lie", "frame": "global", "weighting": "gradient",
+                            "adaptive": True},
     "sumner-adaptive": {"method": "sumner", "weighting": "gradient", "adaptive": True},
 }
 LIE = ["lie-global", "lie-global-adaptive"]

@@ -39,7 +39,8 @@ def test_triangles_pass_through_and_quads_split_in_two():
 def test_every_polygon_keeps_its_area_and_winding():
     rng = np.random.default_rng(3)
     # A convex hexagon, a concave (L-shaped) hexagon and a star-like octagon, all in tilted planes.
-    hexagon = np.stack([np.cos(np.arange(6) / 6 * 2 * np.pi), np.sin(np.arange(6) / 6 * 2 * np.pi)], 1)
+    hexagon = np.stack([np.cos(np.arange(6) / 6 * 2 * np.pi),
+                        np.sin(np.arange(6) / 6 * 2 * np.pi)], 1)
     ell = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], float)
     ang = np.arange(8) / 8 * 2 * np.pi
     star = np.stack([np.cos(ang), np.sin(ang)], 1) * np.where(np.arange(8) % 2, 0.4, 1.0)[:, None]

@@ -32,7 +32,8 @@ HIDDEN_PREFIXES = ("scipy", "threadpoolctl", "liedt")
 @pytest.fixture(scope="session")
 def no_scipy_python(tmp_path_factory):
     """Python of a throw-away venv that sees every package of this run's venv (bpy, numpy, their
-    dependencies, the same files through symbolic links) except SciPy: each bpy is installed once."""
+    dependencies, the same files through symbolic links) except SciPy: each bpy is installed
+    once."""
     venv = tmp_path_factory.mktemp("noscipy") / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
     python = venv / "bin" / "python"

@@ -107,7 +107,8 @@ def main(zip_path, data_path):
     check(not hasattr(bpy.types, "LIEDT_OT_transfer_pose"), "operator still registered")
     check(cli._cli_handle is None, "`blender -c liedt` still registered after uninstall")
     check(not (repo_dir / EXTENSION_ID).exists(), "extension folder left after uninstall")
-    # Blender keeps its own bookkeeping (compatibility cache, repository index); nothing else may stay.
+    # Blender keeps its own bookkeeping (compatibility cache, repository index); nothing else may
+    # stay.
     new_files = files_under(user_resources) - before
     bookkeeping = {p for p in new_files
                    if p.startswith("extensions/.cache/") or "/.blender_ext/" in p}

@@ -99,8 +99,8 @@ def manifest_variant(tmp_path, old, new):
     ("./wheels/scipy-1.17.1-cp313-cp313-win_arm64.whl",
      "./wheels/scipy-1.17.1-cp312-cp312-win_arm64.whl", "Python tag must be one of"),
     ('"./wheels/threadpoolctl-3.8.0-py3-none-any.whl",',
-     '"./wheels/threadpoolctl-3.8.0-py3-none-any.whl", '
-     '"./wheels/threadpoolctl-3.7.0-py3-none-any.whl",', "expected 1 threadpoolctl wheel"),
+     ('"./wheels/threadpoolctl-3.8.0-py3-none-any.whl", '
+      '"./wheels/threadpoolctl-3.7.0-py3-none-any.whl",'), "expected 1 threadpoolctl wheel"),
     ('files = "Export point caches (PC2) and import meshes"',
      'files = "Export point caches (PC2) and import meshes."', "permissions"),
 ])

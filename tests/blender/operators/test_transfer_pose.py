@@ -3,9 +3,9 @@
 import bpy
 import numpy as np
 import pytest
+from bpy_helpers import DefaultTransfer as Transfer  # the operators' defaults
 from bpy_helpers import build_mesh_object, data_snapshot, key_co, positions_of
-from bpy_helpers import default_transfer as transfer, DefaultTransfer as Transfer  # the operators' defaults
-
+from bpy_helpers import default_transfer as transfer  # the operators' defaults
 
 ATOL = 2e-6  # float32 storage of metre-scale coordinates
 

@@ -4,8 +4,8 @@ coordinates equal the core's, keys relative to other keys use those keys as base
 import bpy
 import numpy as np
 import pytest
-from bpy_helpers import build_mesh_object, data_snapshot, key_co, positions_of
 from bpy_helpers import DefaultTransfer as Transfer  # the operators' defaults
+from bpy_helpers import build_mesh_object, data_snapshot, key_co, positions_of
 
 from liedt_addon.blender import transfer_cache
 
