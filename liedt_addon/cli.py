@@ -121,7 +121,10 @@ def build_parser():
     bake.add_argument("--source-rest", default="", metavar="OBJECT",
                       help="object whose undeformed mesh is the source rest (default: the "
                       "animated source's own mesh)")
-    bake.add_argument("--target", required=True, metavar="OBJECT", help="object receiving it")
+    bake.add_argument("--target", required=True, metavar="OBJECT", action="append",
+                      help="object receiving it; repeat for several targets (the source is "
+                      "evaluated once per frame for all of them; --output then names "
+                      "{target}, e.g. 'caches/{target}.pc2')")
     bake.add_argument("--frame-start", type=int, help="first frame (default: the scene's)")
     bake.add_argument("--frame-end", type=int, help="last frame (default: the scene's)")
     bake.add_argument("--save-blend", metavar="FILE",
@@ -437,26 +440,42 @@ def run_bake(args):
 
     if _suffix(args.output) != ".pc2":
         raise UsageError(f"--output '{args.output}': a bake writes a .pc2 point cache")
-    _check_output(args.output, (".pc2",), args.overwrite)
+    targets = list(dict.fromkeys(args.target))
+    if len(targets) < len(args.target):
+        raise UsageError("--target: the same target is given twice")
+    if len(targets) > 1 and "{target}" not in args.output:
+        raise UsageError(f"--output '{args.output}': with several targets it must contain "
+                         "{target}, so each target gets its own cache file")
+    outputs = {name: args.output.replace("{target}", bpy.path.clean_name(name))
+               for name in targets}
+    for path in outputs.values():
+        _check_output(path, (".pc2",), args.overwrite)
     if args.save_blend:
         _check_output(args.save_blend, (".blend",), args.overwrite, label="--save-blend")
     _check_strength(args.strength)
     if not args.blend:
         raise UsageError("bake needs --blend FILE: the animated source lives in a .blend")
+    args.target = targets[0]  # looked up like any object; the others below
     names = _object_names(args, (("source", "--source"), ("source_rest", "--source-rest"),
                                  ("target", "--target")))
+    for name in targets[1:]:
+        if bpy.data.objects.get(name) is None:
+            raise UsageError(f"--target: '{args.blend}' has no object named '{name}'")
     scene = bpy.context.scene
     frame_start = scene.frame_start if args.frame_start is None else args.frame_start
     frame_end = scene.frame_end if args.frame_end is None else args.frame_end
+    chosen = ({"targets": ", ".join(targets)} if len(targets) > 1
+              else {"target": names["target"]})
     _run_operator(bpy.ops.liedt.bake_animation, source_pose=names["source"],
-                  source_rest=names["source_rest"], target=names["target"],
+                  source_rest=names["source_rest"], **chosen,
                   frame_start=frame_start, frame_end=frame_end, use_scene_range=False,
                   output="PC2", filepath=os.path.abspath(args.output), overwrite=args.overwrite,
                   **_common_operator_options(args))
     if args.save_blend:
         _save_blend(args.save_blend)
-    print(f"liedt: wrote {args.output} (frames {frame_start}-{frame_end} of '{names['source']}' "
-          f"on '{names['target']}')")
+    for name, path in outputs.items():
+        print(f"liedt: wrote {path} (frames {frame_start}-{frame_end} of '{names['source']}' "
+              f"on '{name}')")
 
 
 COMMANDS = {"pose": run_pose, "shape-keys": run_shape_keys, "bake": run_bake}

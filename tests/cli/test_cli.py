@@ -475,3 +475,32 @@ def test_joint_aware_flag_reaches_the_operator(addon, anny_low, tmp_path):
         want = transfer(verts[0, 0], verts[0, 3], verts[1, 0], faces, adaptive=adaptive)
         np.testing.assert_allclose(results[label], want[:, to_obj] * [1, 1, -1], atol=OBJ_TOL)
     assert np.abs(results["default"] - results["off"]).max() > 10 * OBJ_TOL
+
+
+def test_bake_onto_several_targets_writes_one_cache_each(addon, anny_low, tmp_path, capsys):
+    """--target repeated: one call bakes every target, each into its own {target} file, each equal
+    to the bake of that target alone; without {target} in --output nothing runs."""
+    verts, faces = anny_low
+    source = keyed_pair(verts, faces, "Anim", "T1", {"reach": 3})
+    build_mesh_object("T2", verts[2, 0], faces)
+    key = source.data.shape_keys.key_blocks["reach"]
+    for frame, value in {1: 0.0, 2: 0.5, 3: 1.0}.items():
+        key.value = value
+        key.keyframe_insert("value", frame=frame)
+    scene = str(tmp_path / "crowd.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=scene)
+    common = ["bake", "--blend", scene, "--source", "Anim", "--frame-start", "1",
+              "--frame-end", "3"]
+    assert cli.main([*common, "--target", "T1", "--target", "T2", "--output",
+                     str(tmp_path / "shared.pc2")]) == 2
+    assert "must contain {target}" in capsys.readouterr().err
+    assert not (tmp_path / "shared.pc2").exists()
+    assert cli.main([*common, "--target", "T1", "--target", "T2", "--output",
+                     str(tmp_path / "{target}.pc2")]) == 0
+    for name in ("T1", "T2"):
+        alone = tmp_path / f"alone_{name}.pc2"
+        assert cli.main([*common, "--target", name, "--output", str(alone)]) == 0
+        together, _ = pc2.read_pc2(tmp_path / f"{name}.pc2")
+        np.testing.assert_array_equal(together, pc2.read_pc2(alone)[0])
+    assert np.abs(pc2.read_pc2(tmp_path / "T1.pc2")[0]
+                  - pc2.read_pc2(tmp_path / "T2.pc2")[0]).max() > 0.01
