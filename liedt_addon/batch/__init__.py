@@ -13,6 +13,7 @@ Job file (TOML; relative paths are relative to the job file)::
     name = "{target}/{clip}.pc2"       # must hold {clip} and {target}; .pc2 or .blend
     method = "lie"                     # lie | sumner | offset
     strength = 1.0                     # [-1, 2]
+    joint_aware = true                 # joint-aware weights (best); false: faster
     key_prefix = "liedt_f"             # .blend outputs: shape keys <prefix><frame or key name>
 
     [[clip]]                           # an animated object, evaluated at every frame

@@ -73,6 +73,7 @@ class Output:
     method: str = "lie"
     strength: float = 1.0
     key_prefix: str = DEFAULT_KEY_PREFIX
+    joint_aware: bool = True  # the core's adaptive joint weights, as in the panel and the CLI
 
     @property
     def format(self):
@@ -94,7 +95,7 @@ class Job:
 
 _CLIP_KEYS = {"name", "blend", "object", "rest_object", "frames", "shape_keys", "rest", "poses"}
 _TARGET_KEYS = {"name", "blend", "object", "mesh"}
-_OUTPUT_KEYS = {"folder", "name", "method", "strength", "key_prefix"}
+_OUTPUT_KEYS = {"folder", "name", "method", "strength", "key_prefix", "joint_aware"}
 
 
 def load(path: str) -> Job:
@@ -264,4 +265,7 @@ def _output(table, base):
     if not low <= strength <= high:
         raise JobFileError(f"{label} strength {strength:g} is outside [{low:g}, {high:g}]")
     prefix = _string(table, "key_prefix", label) or DEFAULT_KEY_PREFIX
-    return Output(folder, name, method, float(strength), prefix)
+    joint_aware = table.get("joint_aware", True)
+    if not isinstance(joint_aware, bool):
+        raise JobFileError(f"{label} joint_aware must be true or false")
+    return Output(folder, name, method, float(strength), prefix, joint_aware)

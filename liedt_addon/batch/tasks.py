@@ -30,8 +30,9 @@ class Task:
     method: str
     strength: float
     key_prefix: str
+    joint_aware: bool
     clip_key: str  # worker cache key of the evaluated clip (its spec and file contents)
-    target_key: str  # worker cache key of the prepared transfer (target, method)
+    target_key: str  # worker cache key of the prepared transfer (target, method, joint-aware)
     input_key: str  # everything the output depends on: the journal's skip test
 
     @property
@@ -75,13 +76,15 @@ def expand(job: Job, clips, hasher=None) -> list[Task]:
     clip_keys = {c.name: _digest(SCHEMA, *_spec(c, hasher)) for c in clips}
     tasks = []
     for target in job.targets:
-        target_key = _digest(SCHEMA, *_spec(target, hasher), out.method)
+        target_key = _digest(SCHEMA, *_spec(target, hasher), out.method, out.joint_aware)
         for clip in clips:
             path = out.path(clip.name, target.name)
-            options = [out.method, out.strength, out.key_prefix if path.endswith(".blend") else ""]
+            options = [out.method, out.strength, out.joint_aware,
+                       out.key_prefix if path.endswith(".blend") else ""]
             input_key = _digest(SCHEMA, clip_keys[clip.name], target_key, options, path)
             tasks.append(Task(f"{clip.name}@{target.name}", clip, target, path, out.method,
-                              out.strength, out.key_prefix, clip_keys[clip.name], target_key,
+                              out.strength, out.key_prefix, out.joint_aware, clip_keys[clip.name],
+                              target_key,
                               input_key))
     return tasks
 

@@ -41,7 +41,8 @@ def _prepared_target(task: Task):
         _targets.move_to_end(task.target_key)
         return entry, False
     data = scene_io.read_target(task.target)
-    transfer = core.Transfer(data.rest, data.rest, data.faces, method=task.method)
+    transfer = core.Transfer(data.rest, data.rest, data.faces, method=task.method,
+                             adaptive=task.joint_aware)
     _targets[task.target_key] = entry = (data, transfer)
     while len(_targets) > MAX_TARGETS:
         _targets.popitem(last=False)

@@ -62,7 +62,8 @@ def expected():
     verts, faces = batch_job.anny()
     out = {}
     for target, subject in batch_job.TARGET_SUBJECTS.items():
-        transfer = core.Transfer(verts[0, 0], verts[subject, 0], faces)
+        # The job file's default is joint-aware, like the panel and the CLI.
+        transfer = core.Transfer(verts[0, 0], verts[subject, 0], faces, adaptive=True)
         for clip in ("anim", "keys", "files"):
             poses = verts[0, batch_job.source_poses(clip, N_FRAMES)]
             out[clip, target] = transfer(poses)

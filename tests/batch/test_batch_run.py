@@ -69,7 +69,7 @@ def test_cluster_outputs_rerun_and_changed_input(job_dir, expected, shared_clust
     assert "3 done, 9 skipped, 0 failed" in changed.stdout
     after = _stamps(out)
     assert {p.parent.name for p in after if after[p] != stamps[p]} == {"t4"}
-    transfer = core.Transfer(verts[0, 0], new_rest, faces)
+    transfer = core.Transfer(verts[0, 0], new_rest, faces, adaptive=True)
     new_expected = {(clip, "t4"): transfer(verts[0, batch_job.source_poses(clip, N_FRAMES)])
                     for clip in ("anim", "keys", "files")}
     assert_outputs(out, new_expected)
