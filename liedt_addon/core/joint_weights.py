@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .lie_group import canonical_frames, edges
+from .lie_group import canonical_axes, canonical_frames, edges
 
 # Chosen on a tuning split of the Anny protocol and
 # measured on held-out subject pairs and poses in docs/quality.md (bench/quality.py).
@@ -31,7 +31,8 @@ class JointWeights:
     well) count less, which removes most of the drift of hands and feet (docs/quality.md).
     Triangles outside ``mask`` (no weight in the solve) take no part in the averaging, so such a
     triangle acts exactly as if it were absent; triangles degenerate in the source rest have no
-    distortion to measure and count as rigid. Everything but the posed frames is computed once."""
+    distortion to measure and count as rigid. Everything but the posed frames is computed once;
+    a batch of poses (K, V, 3) gives (K, N) in one pass."""
 
     def __init__(self, source_rest, faces, mask=None, distortion: float = JOINT_DISTORTION,
                  smoothing: int = JOINT_SMOOTHING):
@@ -49,15 +50,38 @@ class JointWeights:
             self.average = sp.diags(np.divide(1.0, deg, out=np.zeros(n), where=deg > 0)) @ A
 
     def __call__(self, posed) -> np.ndarray:
-        _, c1, c2, d2, _ = canonical_frames(*edges(posed, self.faces))
+        """Factors (N,) for one posed (V, 3), or (K, N) for a batch (K, V, 3)."""
+        posed = np.asarray(posed, dtype=np.float64)
+        if posed.ndim == 3:
+            # The poses side by side: one pass of the arithmetic and of each averaging step.
+            P = np.ascontiguousarray(posed.transpose(1, 2, 0)).reshape(posed.shape[1], -1)
+            return self._factors(P, len(posed)).T
+        return self._factors(posed, 1)[:, 0]
+
+    def _factors(self, P: np.ndarray, k: int) -> np.ndarray:
+        """Factors (N, k) for poses laid out as P (V, 3 k) (coordinate-major, pose-minor)."""
+        n = len(self.faces)
+        v0 = P[self.faces[:, 0]].reshape(n, 3, k)
+        e1 = P[self.faces[:, 1]].reshape(n, 3, k) - v0
+        e2 = P[self.faces[:, 2]].reshape(n, 3, k) - v0
+        del v0
+        c1, c2, d2 = canonical_axes(e1.transpose(1, 0, 2), e2.transpose(1, 0, 2))[3:6]
+        a1, a2, b2 = self.a1[:, None], self.a2[:, None], self.b2[:, None]
         # C01 C00^-1 is upper triangular [[m00, m01], [0, m11]] with m00, m11 > 0 (degenerate
-        # triangles have unit placeholder coordinates): s1 s2 = m00 m11, s1^2 + s2^2 = |M|_F^2.
-        m00, m01, m11 = c1 / self.a1, (c2 - c1 * self.a2 / self.a1) / self.b2, d2 / self.b2
-        fro, det = m00**2 + m01**2 + m11**2, m00 * m11
-        d = np.log((fro + np.sqrt(np.maximum(fro**2 - 4.0 * det**2, 0.0))) / (2.0 * det))
-        f = np.where(self.source_ok, 1.0 / (1.0 + (d / self.distortion) ** 2), 1.0)
-        for _ in range(self.smoothing):
-            f = np.where(self.mask, self.average @ f, f)
+        # triangles have unit placeholder coordinates). Its singular values s1 >= s2 have
+        # (s1 - s2)^2 = (m00 - m11)^2 + m01^2 and (s1 + s2)^2 = (m00 + m11)^2 + m01^2, so
+        # d = log(s1 / s2) = 2 artanh(sqrt(ratio)) without cancellation: exactly 0 up to round-off
+        # of the inputs for a rigidly moved or uniformly scaled triangle, whose factor is then 1.
+        m00, m01, m11 = c1 / a1, (c2 - c1 * a2 / a1) / b2, d2 / b2
+        m01sq = m01 * m01
+        d = 2.0 * np.arctanh(np.sqrt(((m00 - m11) ** 2 + m01sq) / ((m00 + m11) ** 2 + m01sq)))
+        f = np.where(self.source_ok[:, None], 1.0 / (1.0 + (d / self.distortion) ** 2), 1.0)
+        if self.smoothing:
+            # Averages of 1 - f (rows of ``average`` sum to 1): all-ones stays exactly ones.
+            g = 1.0 - f
+            for _ in range(self.smoothing):
+                g = np.where(self.mask[:, None], self.average @ g, g)
+            f = 1.0 - g
         return f
 
 

@@ -128,7 +128,7 @@ class TargetSolver:
         self.n_vertices = len(target_rest)
         self._progress = progress
         self._pairs: OrderedDict[tuple[bytes, bytes], PreparedPair] = OrderedDict()
-        self._system = self._placement = self._weights = None
+        self._system = self._placement = self._weighted = None
         if method == "offset":
             return
         n_tris = len(faces)
@@ -142,18 +142,20 @@ class TargetSolver:
             free = used.copy()
             free[anchors] = False
             self._system = LeastSquaresSystem(faces, self.n_vertices, weights[:3],
-                                              np.flatnonzero(free), self._stage)
-            # Adaptive solves re-weight these per pose (the mask: triangles with a weight).
-            self._weights = weights if adaptive else None
+                                              np.flatnonzero(free), self._stage,
+                                              reweightable=adaptive)
+            # Adaptive solves re-weight the system per pose; the joint weights average over the
+            # triangles that have a weight.
+            self._weighted = weights[-1] if adaptive else None
             del weights
             self._stage("placement")
             self._placement = ComponentPlacement(components, used, target_rest)
 
-    def _reweighted(self, factors: np.ndarray) -> LeastSquaresSystem:
+    def _reweighted(self, factors: np.ndarray):
         """The system of this target with each triangle's weight times ``factors`` (N,) > 0: same
-        solved vertices and components, so the placement stays valid."""
-        return LeastSquaresSystem(self.faces, self.n_vertices,
-                                  [m * factors for m in self._weights[:3]], self._system.solved)
+        solved vertices and components, so the placement stays valid; the target's own system
+        when every factor is 1 (rigidly moved or uniformly scaled poses)."""
+        return self._system.reweighted(factors)
 
     def _stage(self, stage: str, fraction: float | None = None) -> None:
         if self._progress is not None:
@@ -190,7 +192,7 @@ class TargetSolver:
                 pair = PreparedPair(None, None, src, tgt)
             else:
                 kernel = _TRIANGLE_TRANSFERS[self.method, self.frame](src, tgt, self.faces)
-                joint = (JointWeights(src, self.faces, self._weights[-1]) if self.adaptive
+                joint = (JointWeights(src, self.faces, self._weighted) if self.adaptive
                          else None)
                 pair = PreparedPair(kernel, self._placement.rest_terms(src, tgt), src, tgt, joint)
         if finish:
@@ -237,12 +239,18 @@ class TargetSolver:
                 elif s != 1.0:
                     tri_strength = np.full(len(self.faces), s)
                 out = np.empty_like(posed)
-                chunk = POSE_CHUNK if self._system.wide and not self.adaptive else 1
+                chunk = POSE_CHUNK if self._system.wide else 1
                 for k in range(0, len(posed), chunk):
                     Pv = np.ascontiguousarray(posed[k:k + chunk].transpose(2, 0, 1))
-                    system = self._system if pair.joint is None else self._reweighted(
-                        pair.joint(posed[k]))
-                    X = system.solve(pair.kernel.target_edges(Pv, tri_strength))
+                    T4 = pair.kernel.target_edges(Pv, tri_strength)
+                    if pair.joint is None:
+                        X = self._system.solve(T4)
+                    else:
+                        # One system per pose: the chunk's joint weights in one pass, then each
+                        # pose's factorisation and solve.
+                        factors = pair.joint(posed[k:k + chunk])
+                        X = np.concatenate([self._reweighted(f).solve(T4[..., j:j + 1])
+                                            for j, f in enumerate(factors)], axis=2)
                     out[k:k + chunk] = self._placement.place(
                         X, src, Pv, tgt, vertex_strength, pair.terms)
         if not np.isfinite(out).all():

@@ -19,8 +19,9 @@ class _Counting:
 
 @pytest.fixture
 def count_kernels(monkeypatch):
-    counter = _Counting(solver._TRIANGLE_TRANSFERS["lie"])
-    monkeypatch.setitem(solver._TRIANGLE_TRANSFERS, "lie", counter)
+    key = ("lie", "global")  # the default method and frame
+    counter = _Counting(solver._TRIANGLE_TRANSFERS[key])
+    monkeypatch.setitem(solver._TRIANGLE_TRANSFERS, key, counter)
     return counter
 
 

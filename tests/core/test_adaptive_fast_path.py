@@ -1,0 +1,117 @@
+"""The fast re-weighting path of adaptive solves (one ordering per target, values re-assembled by a
+scatter matrix, factorised in natural order) gives what a fresh system with the re-weighted
+triangles gives; exactly ones skip the re-factorisation; batches equal single calls."""
+
+import numpy as np
+import pytest
+from core_meshes import grid_mesh, random_rotation
+
+from liedt_addon.core import Transfer
+from liedt_addon.core.joint_weights import JointWeights
+from liedt_addon.core.least_squares import LeastSquaresSystem, ReweightedSystem, edge_weights
+from liedt_addon.core.placement import mesh_components
+from liedt_addon.core.triangle_transfer import valid_triangles
+
+ADAPTIVE = {"method": "lie", "frame": "global", "weighting": "gradient", "adaptive": True}
+
+
+def _systems(rest, faces, weighting):
+    """The reweightable system of a target (what TargetSolver builds) and its ingredients."""
+    mask = valid_triangles(rest, faces)
+    weights = edge_weights(rest, faces, weighting, mask)
+    components, used = mesh_components(faces, weights[-1], len(rest))
+    free = used.copy()
+    free[[c[0] for c in components]] = False
+    solved = np.flatnonzero(free)
+    system = LeastSquaresSystem(faces, len(rest), weights[:3], solved, reweightable=True)
+    return system, weights, solved
+
+
+@pytest.mark.parametrize("weighting", ["gradient", "area"])
+def test_reweighted_solve_equals_a_fresh_system_with_the_reweighted_triangles(anny_full, weighting):
+    V = anny_full["verts"].astype(np.float64)
+    F = anny_full["faces"]
+    system, weights, solved = _systems(V[1, 0], F, weighting)
+    rng = np.random.default_rng(7)
+    factors = rng.uniform(0.02, 1.0, len(F))  # far wider than the joint weights' spread
+    T4 = rng.standard_normal((3, 2, len(F), 2))
+    fresh = LeastSquaresSystem(F, len(V[1, 0]), [m * factors for m in weights[:3]], solved)
+    expected = fresh.solve(T4)
+    got = system.reweighted(factors).solve(T4)
+    assert isinstance(system.reweighted(factors), ReweightedSystem)
+    scale = np.abs(expected).max()
+    np.testing.assert_allclose(got, expected, atol=1e-10 * scale, rtol=0)
+    # The fast path factorises in the base system's ordering: its fill is the fresh system's.
+    fast = system.reweighted(factors)._lu
+    assert fast.L.nnz + fast.U.nnz == fresh._lu.L.nnz + fresh._lu.U.nnz
+
+
+def test_adaptive_transfer_equals_the_straightforward_reweighted_solve(anny_full):
+    """The whole adaptive transfer against kernel -> fresh re-weighted system -> placement."""
+    V = anny_full["verts"].astype(np.float64)
+    F = anny_full["faces"]
+    S00, T10 = V[0, 0], V[2, 0]
+    t = Transfer(S00, T10, F, **ADAPTIVE)
+    _, weights, solved = _systems(T10, F, "gradient")
+    joint = JointWeights(S00, F, weights[-1])
+    pair, solver = t._pair, t.solver
+    for q in (3, 6):
+        posed = V[0, q]
+        f = joint(posed)
+        assert f.min() < 0.5  # the pose bends joints: a real re-weighting
+        Pv = np.ascontiguousarray(posed[None].transpose(2, 0, 1))
+        fresh = LeastSquaresSystem(F, len(S00), [m * f for m in weights[:3]], solved)
+        X = fresh.solve(pair.kernel.target_edges(Pv))
+        expected = solver._placement.place(X, S00, Pv, T10, np.ones(len(S00)), pair.terms)[0]
+        np.testing.assert_allclose(t(posed), expected, atol=1e-10, rtol=0)
+
+
+def test_rigid_and_scaled_poses_give_exactly_one_and_skip_the_refactorisation(anny_full):
+    V = anny_full["verts"].astype(np.float64)
+    F = anny_full["faces"]
+    S00, T10 = V[0, 0], V[1, 0]
+    R = random_rotation(np.random.default_rng(3))
+    joint = JointWeights(S00, F)
+    adaptive = Transfer(S00, T10, F, **ADAPTIVE)
+    plain = Transfer(S00, T10, F, method="lie", frame="global", weighting="gradient")
+    for posed in (S00, S00 @ R.T + [0.3, -1.0, 2.0], 1.7 * S00):
+        assert (joint(posed) == 1.0).all()
+        assert adaptive.solver._reweighted(joint(posed)) is adaptive.solver._system
+        # The target's own system, so bit for bit the non-adaptive result with the same weighting.
+        assert np.array_equal(adaptive(posed), plain(posed))
+    # A bent pose does re-factorise.
+    assert adaptive.solver._reweighted(joint(V[0, 4])) is not adaptive.solver._system
+
+
+def test_joint_weights_of_a_batch_equal_single_calls(anny_low):
+    V = anny_low["verts"].astype(np.float64)
+    F = anny_low["faces"]
+    joint = JointWeights(V[0, 0], F)
+    batch = joint(V[0, 1:7])
+    assert batch.shape == (6, len(F))
+    for k in range(6):
+        np.testing.assert_allclose(batch[k], joint(V[0, k + 1]), rtol=1e-14, atol=0)
+
+
+def test_joint_weights_distortion_is_accurate_near_rigid():
+    """d = log(s1 / s2) of an in-plane map close to a rotation, against numpy's SVD: the
+    cancellation-free form keeps relative accuracy where s1^2 - s2^2 is tiny."""
+    P, F = grid_mesh(5, 4, seed=2)
+    flat = P.copy()
+    flat[:, 2] = 0.0
+    for eps in (1e-9, 1e-6, 1e-3):
+        A = np.array([[1.0 + eps, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+        d = np.log1p(eps)
+        expected = 1.0 / (1.0 + (d / 0.05) ** 2)
+        w = JointWeights(flat, F, smoothing=0)(flat @ A.T)
+        np.testing.assert_allclose(1.0 - w, 1.0 - expected, rtol=1e-6)
+
+
+def test_adaptive_batches_longer_than_a_chunk_equal_single_calls(anny_low):
+    V = anny_low["verts"].astype(np.float64)
+    F = anny_low["faces"]
+    t = Transfer(V[0, 0], V[3, 0], F, **ADAPTIVE)
+    poses = V[0, [1, 2, 3, 4, 5, 6, 0]]  # more than POSE_CHUNK, and the rest pose (no re-weighting)
+    batch = t(poses)
+    for k in range(len(poses)):
+        np.testing.assert_allclose(batch[k], t(poses[k]), atol=1e-12, rtol=0)
