@@ -3,12 +3,15 @@
     .venv/bin/python bench/bench_core.py            # full table (a few minutes)
     .venv/bin/python bench/bench_core.py --quick    # fewer repeats
     .venv/bin/python bench/bench_core.py --write docs/speed-core.md   # also into the generated doc
+    .venv/bin/python bench/bench_core.py --adaptive  # lie with and without adaptive joint weights
 
 Meshes: the shared Anny body (13.7k vertices, 27k triangles, four components), two synthetic closed
 tubes (a torus grid bent and twisted as the "pose") with 14k and 120k triangles, and the body
 subdivided once (55k vertices, 110k triangles: a dense human mesh). Each
 (method, mesh) case runs in a fresh subprocess so that its peak resident memory is its own.
-Times are medians of wall-clock repeats; the machine is printed with the table.
+Times are medians of wall-clock repeats; the machine is printed with the table. Method
+"lie+adaptive" is ``Transfer(..., adaptive=True)`` (pose-adaptive joint weights, one factorisation
+per pose); ``--adaptive`` measures it beside plain "lie" on the two body meshes.
 """
 
 from __future__ import annotations
@@ -90,10 +93,12 @@ def run_case(method: str, name: str, repeats: int) -> dict:
 
     S00, T10, F, poses = mesh_case(name)
     base_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    options = ({"method": "lie", "adaptive": True} if method == "lie+adaptive"
+               else {"method": method})
     setup = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        t = Transfer(S00, T10, F, method=method)
+        t = Transfer(S00, T10, F, **options)
         setup.append(time.perf_counter() - t0)
     t(poses[0])  # warm caches once
     single = []
@@ -120,6 +125,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer repeats")
     ap.add_argument("--write", metavar="MARKDOWN", help="also write the table to this file")
+    ap.add_argument("--adaptive", action="store_true",
+                    help="only lie and lie+adaptive on the body meshes")
     ap.add_argument("--case", nargs=3, metavar=("METHOD", "MESH", "REPEATS"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.case:
@@ -128,13 +135,17 @@ def main(argv=None) -> int:
         return 0
     repeats = 3 if args.quick else 7
     rows = []
-    for name in ("body", "torus14k", "torus120k", "body110k"):
-        for method in ("lie", "sumner", "offset"):
+    meshes = (("body", "body110k") if args.adaptive
+              else ("body", "torus14k", "torus120k", "body110k"))
+    methods = ("lie", "lie+adaptive") if args.adaptive else ("lie", "sumner", "offset",
+                                                             "lie+adaptive")
+    for name in meshes:
+        for method in methods:
             out = subprocess.run([sys.executable, __file__, "--case", method, name, str(repeats)],
                                  capture_output=True, text=True, check=True)
             rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
             r = rows[-1]
-            print(f"  measured {method:6s} {name:9s} pose {r['pose_ms']:.2f} ms", file=sys.stderr)
+            print(f"  measured {method:12s} {name:9s} pose {r['pose_ms']:.2f} ms", file=sys.stderr)
     from liedt_addon.core import threads
 
     blas = (f"{threads.BLAS_THREADS} (threadpoolctl)" if threads.CONTROLLED

@@ -45,8 +45,8 @@ LOW_MODES = 10
 
 # -- Methods: each builds a callable posed (K, V, 3) -> (K, V, 3) for one (source, target) pair -------
 
-# "Before": the engine as it was (paper frame, one factorisation per target), spelt out so that a
-# change of the core's defaults does not move these rows.
+# The engine before issue 13 (paper frame, area weighting, one factorisation per target), spelt out
+# so that a change of the core's defaults does not move these rows.
 TODAY = {"weighting": "area", "frame": "canonical", "adaptive": False}
 
 
@@ -66,7 +66,7 @@ def wrapped(method, kernel=None, iterations=0, lam=1.0, alpha=None):
     def build(src, tgt, faces):
         tr = Transfer(src, tgt, faces, method=method, **TODAY)
         if alpha is not None:
-            tr._solver = qv.mixed_solver(tr, alpha)
+            tr.study_system = qv.mixed_system(tr, alpha)
         k = None if kernel is None else kernel(src, tgt, faces)
         return lambda posed: qv.run(tr, posed, k, iterations, lam)
     return build
@@ -81,9 +81,10 @@ def adaptive(method, delta0, alpha, smooth, kernel=None):
 
 
 BEFORE = {
-    "lie": ("liedt Lie, paper eq. 9 (today's default)", core("lie")),
-    "sumner": ("liedt Sumner & Popovic", core("sumner")),
-    "offset": ("liedt Offset", core("offset")),
+    "lie": ("Lie, paper eq. 9 (frame='canonical', weighting='area'; the default before issue 13)",
+            core("lie")),
+    "sumner": ("Sumner & Popovic (weighting='area')", core("sumner")),
+    "offset": ("Offset", core("offset")),
     "lie/gradient": ("Lie, gradient (cotangent) weighting", core("lie", "gradient")),
     "sumner/gradient": ("Sumner, gradient (cotangent) weighting", core("sumner", "gradient")),
 }
@@ -278,6 +279,7 @@ def oracle_study(scorer, transfers):
     for a, b, q in transfers:
         tr = Transfer(V[a, 0], V[b, 0], F, method="sumner", **TODAY)
         truth = SumnerTriangleTransfer(V[b, 0], V[b, 0], F)
+        system, placement, terms = tr.solver._system, tr.solver._placement, tr._pair.terms
         Ds, Dt = tr.deformation_matrices(V[a, q]), truth.deformation_matrices(V[b, q])
         eps = np.linalg.norm(Ds - Dt, axis=(1, 2))
         out["rigid"].append(np.mean(eps < 1e-3))
@@ -288,38 +290,48 @@ def oracle_study(scorer, transfers):
         for key, frac in (("top5", 0.05), ("top20", 0.2)):
             worst = eps >= np.quantile(eps, 1 - frac)
             D = np.where(worst[:, None, None], Dt, Ds)
-            T = np.einsum("kij,kjl->kil", D, np.stack([truth.tgt_e1, truth.tgt_e2], -1))
-            X = tr._solver.solve(np.ascontiguousarray(T.transpose(1, 2, 0))[..., None])
-            X = tr._placement.place(X, V[a, 0], Pv, V[b, 0], np.ones(V.shape[2]), tr._rest_terms)[0]
+            T = np.einsum("kij,kjl->kil", D, np.stack([truth.tgt_f1.T, truth.tgt_f2.T], -1))
+            X = system.solve(np.ascontiguousarray(T.transpose(1, 2, 0))[..., None])
+            X = placement.place(X, V[a, 0], Pv, V[b, 0], np.ones(V.shape[2]), terms)[0]
             out[key].append(metrics.rigid_error(X, V[b, q]))
     return {k: float(np.mean(v)) for k, v in out.items()}
 
 
 def null_space_study(scorer, a=0, b=1, q=5):
     """One anchor per component (the core's solve) against a soft constraint on every vertex,
-    (L + eps I) x = B t with eps = 1e-12 x the mean diagonal: the largest vertex difference once each
-    component's mean is removed (the error metric aligns rigidly, so only shape differences count)."""
+    (L + eps I) x = G^T M t with eps = 1e-12 x the mean diagonal: the largest vertex difference once
+    each component's mean is removed (the error metric aligns rigidly, so only shape differences
+    count)."""
     import scipy.sparse as sp
     from scipy.sparse.linalg import spsolve
 
+    from liedt_addon.core.least_squares import edge_weights
+
     V, F = scorer.V, scorer.faces
     tr = Transfer(V[a, 0], V[b, 0], F, method="sumner", **TODAY)
-    s = tr._solver
-    T4 = tr._kernel.target_edges(np.ascontiguousarray(V[a, q][None].transpose(2, 0, 1)))
-    X = s.solve(T4)[:, :, 0]
-    # The normal matrix is B G with G the edge operator in the solve's layout (rows: e1 of every
-    # triangle, then e2) and B = G^T M the solver's right-hand-side operator.
+    system, components = tr.solver._system, tr.solver._placement.components
+    T4 = tr._pair.kernel.target_edges(np.ascontiguousarray(V[a, q][None].transpose(2, 0, 1)))
+    X = system.solve(T4)[:, :, 0]
+    # The full normal matrix G^T M G on every vertex, G the edge operator in the solve's layout
+    # (rows: e1 of every triangle, then e2) and M the per-triangle 2x2 weights of the same solve.
     n, N = V.shape[2], len(F)
     r = np.arange(2 * N)
     G = sp.csr_matrix((np.concatenate([np.ones(2 * N), -np.ones(2 * N)]),
                        (np.concatenate([r, r]),
                         np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0]]))), shape=(2 * N, n))
-    L = (s.B @ G).tocsc()
+    m00, m01, m11, _ = edge_weights(V[b, 0], F, "area", tr._pair.kernel.target_valid)
+    k = np.arange(N)
+    M = sp.csr_matrix((np.concatenate([m00, m01, m01, m11]),
+                       (np.concatenate([k, k, N + k, N + k]),
+                        np.concatenate([k, N + k, k, N + k]))),
+                      shape=(2 * N, 2 * N))
+    B = (G.T @ M).tocsr()
+    L = (B @ G).tocsc()
     eps = 1e-12 * float(np.abs(L.diagonal()).mean())
-    rhs = np.stack([s.B @ T4[c, :, :, 0].reshape(2 * N) for c in range(3)], -1)
+    rhs = np.stack([B @ T4[c, :, :, 0].reshape(2 * N) for c in range(3)], -1)
     Y = spsolve((L + eps * sp.identity(n, format="csc")).tocsc(), rhs)
     return max(float(np.abs((X[c] - X[c].mean(0)) - (Y[c] - Y[c].mean(0))).max())
-               for c in s.components)
+               for c in components)
 
 
 # -- Report ------------------------------------------------------------------------------------------
@@ -347,17 +359,17 @@ NAMES_MAIN = ["lie", "sumner", "offset", "lie/gradient", "sumner/gradient", "aft
 
 
 def after_methods():
-    """The proposed settings as the core implements them (reconstruct's constants, gradient
-    weighting = grid share 1); ``select`` must pick the same on the tuning split (checked in the
-    report)."""
+    """The settings the core implements (joint_weights' constants, gradient weighting = grid share
+    1); ``select`` must pick the same on the tuning split (checked in the report). The two
+    recommended configurations are in bold."""
     return {
-        "after/sumner": ("**proposed: Sumner, gradient weighting, adaptive joint weights**",
+        "after/sumner": ("Sumner, gradient, adaptive joint weights",
                          core_opts(method="sumner", weighting="gradient", frame="canonical",
                                    adaptive=True)),
-        "after/lie": (("**proposed default: Lie, global frame, gradient weighting, adaptive joint "
-                      "weights**"), core_opts(method="lie", weighting="gradient", frame="global",
-                                             adaptive=True)),
-        "after/lie-global": ("Lie, global frame alone (area weighting, one factorisation)",
+        "after/lie": (("**Lie, global frame, gradient, adaptive joint weights (best; Blender's "
+                       "default)**"), core_opts(method="lie", weighting="gradient", frame="global",
+                                                adaptive=True)),
+        "after/lie-global": ("**Lie, global frame (core default, fast)**",
                              core_opts(method="lie", weighting="area", frame="global",
                                        adaptive=False)),
     }
@@ -412,7 +424,10 @@ def main() -> int:
     ap.add_argument("--cache", default=str(ROOT / "out" / "quality"))
     args = ap.parse_args()
     machine = describe()
-    threads = os.environ.get("OPENBLAS_NUM_THREADS", "default (2)")
+    from liedt_addon.core import threads as core_threads
+
+    blas = (f"{core_threads.BLAS_THREADS} inside the engine's calls (threadpoolctl)"
+            if core_threads.CONTROLLED else os.environ.get("OPENBLAS_NUM_THREADS", "default (2)"))
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
 
@@ -424,23 +439,30 @@ def main() -> int:
         scorer = Scorer(V, F)
         for part in parts:
             if part != "report":
+                load0 = os.getloadavg()[0]
                 data = run_part(part, scorer, splits, args.faust)
-                (cache / f"{part}.pkl").write_bytes(pickle.dumps({"data": data, "machine": machine}))
+                (cache / f"{part}.pkl").write_bytes(pickle.dumps(
+                    {"data": data, "machine": machine, "blas": blas,
+                     "load": (load0, os.getloadavg()[0])}))
     if "report" not in parts:
         return 0
     loaded = {p: pickle.loads((cache / f"{p}.pkl").read_bytes()) for p in PARTS if p != "report"}
-    machine = loaded["main0"]["machine"]
+    machine, blas = loaded["main0"]["machine"], loaded["main0"]["blas"]
+    loads = [x for p in loaded.values() for x in p["load"]]
+    load_note = (f"1-minute load average {min(loads):.1f}-{max(loads):.1f} at the starts and ends "
+                 f"of the {len(loaded)} parts (`--part`, run side by side on the 2 cores "
+                 "with other work)")
     grid, tuned_sumner = loaded["grid"]["data"]["grid"], loaded["grid"]["data"]["tuned_sumner"]
     results = {**loaded["main0"]["data"], **loaded["main1"]["data"], **loaded["study"]["data"]}
     oracle, null_diff = loaded["extra"]["data"]["oracle"], loaded["extra"]["data"]["null"]
     faust = loaded["extra"]["data"]["faust"]
     tuned = {"sumner": tuned_sumner}
     chosen = select(grid, tuned_sumner)
-    from liedt_addon.core import reconstruct
+    from liedt_addon.core import joint_weights
 
-    core_choice = grid_name(reconstruct.JOINT_DISTORTION, 1.0, reconstruct.JOINT_SMOOTHING)
-    choice_note = ("the core's constants (reconstruct.JOINT_DISTORTION, JOINT_SMOOTHING, gradient "
-                   "weighting) are that choice" if chosen == core_choice else
+    core_choice = grid_name(joint_weights.JOINT_DISTORTION, 1.0, joint_weights.JOINT_SMOOTHING)
+    choice_note = ("the core's constants (joint_weights.JOINT_DISTORTION, JOINT_SMOOTHING, "
+                   "gradient weighting) are that choice" if chosen == core_choice else
                    f"WARNING: the core's constants are `{core_choice}`, not the tuned choice")
     labels = {k: v[0] for k, v in {**BEFORE, **STUDY, **after_methods()}.items()}
     names_main = NAMES_MAIN
@@ -450,7 +472,7 @@ def main() -> int:
     best = min(fr[k]["mean"] for k in names_main)
     targets = [
         "| target (issue 13) | held-out | all 160 | met |", "|---|---:|---:|---|",
-        ("| mean error of the default <= 0.95 x today's Sumner (mm) | "
+        ("| mean error of the best configuration <= 0.95 x Sumner before (mm) | "
         f"{1e3 * hr['after/lie']['mean']:.2f} <= {0.95e3 * hr['sumner']['mean']:.2f} | "
         f"{1e3 * fr['after/lie']['mean']:.2f} <= {0.95e3 * fr['sumner']['mean']:.2f} | "
         f"{'yes' if fr['after/lie']['mean'] <= 0.95 * fr['sumner']['mean'] else 'no'} |"),
@@ -470,9 +492,10 @@ def main() -> int:
         "",
         "Do not edit by hand: `.venv/bin/python bench/quality.py` regenerates this page.",
         "",
-        (f"Machine: {machine}; BLAS threads {threads}. Timings are medians per pose of one call on all "
-        "of a pair's poses (the transfer and its solve; the adaptive rows factorise once per pose) "
-        "on a shared, busy machine."),
+        (f"Machine: {machine}; BLAS threads {blas}; {load_note}. Timings are medians per pose of "
+        "one call on all of a pair's poses (the transfer and its solve; the adaptive rows "
+        "factorise once per pose) on that shared, busy machine: compare them within a table, and "
+        "see `bench/bench_core.py --adaptive` for speed."),
         "",
         "## Measures (`liedt_addon.core.metrics`)",
         ("- mean / median / max: per-vertex distance to the ground truth after rigid alignment; mean "
@@ -498,15 +521,31 @@ def main() -> int:
         "transfers): no subject pair and no pose shared with the tuning split. Every choice below was "
         "made on the tuning split only."),
         "",
-        "## Targets",
+        "## Recommended configurations",
+        "",
+        ("- **Lie, global frame (core default, fast)**: `Transfer(source_rest, target_rest, "
+         "faces)`, i.e. method='lie', frame='global' (the source's canonical frame carried to the "
+         "target by one rest-to-rest rotation), weighting='area', adaptive=False; one "
+         "factorisation per target. All 160 transfers: "
+         f"{1e3 * fr['after/lie-global']['mean']:.2f} mm, normals "
+         f"{fr['after/lie-global']['normal']:.3f} deg."),
+        (f"- **Lie, global frame, gradient, adaptive joint weights (best; Blender's default)**: "
+         "`Transfer(..., adaptive=True)` (weighting then defaults to 'gradient'); per pose the "
+         "triangles the pose bends count less (`joint_weights`), one factorisation per pose in the "
+         f"target's own ordering. All 160 transfers: {1e3 * fr['after/lie']['mean']:.2f} mm, "
+         f"normals {fr['after/lie']['normal']:.3f} deg."),
+        (f"- The paper's eq. 9 stays available as frame='canonical', weighting='area': "
+         f"{1e3 * fr['lie']['mean']:.2f} mm, normals {fr['lie']['normal']:.3f} deg."),
+        "",
+        "## Targets (for the best configuration)",
         "",
         *targets,
         "",
-        "## Before and after (held-out split)",
+        "## Configurations (held-out split)",
         "",
         table({k: results["held", k] for k in names_main}, names_main, labels),
         "",
-        "## Before and after (all 160 transfers)",
+        "## Configurations (all 160 transfers)",
         "",
         table({k: results["full", k] for k in names_main}, names_main, labels),
         "",

@@ -1,10 +1,16 @@
-"""Study variants of the transfer for bench/quality.py, built by wrapping the core classes (the
-core's own files are not modified here).
+"""Study variants of the transfer for bench/quality.py, built on the core's own pieces (the core's
+files are not modified here): a ``Transfer``'s target solver (``tr.solver``: its
+``LeastSquaresSystem`` ``_system`` and ``ComponentPlacement`` ``_placement``) and prepared pair
+(``tr._pair``: kernel and placement rest terms).
 
-- ``PolarFrameLie``: the Lie kernel with the target's in-plane frame carried from the source rest
-  triangle (frame="polar") instead of each triangle's first edge (the paper's canonical frame).
-- ``refine``: a few ARAP-style local/global iterations after the solve, toward the transferred
-  per-triangle rotations, reusing the factorisation.
+- frame variants of the Lie kernel (``PolarFrameLie``, ``Polar3FrameLie``, ``WorldFrameLie``,
+  ``GlobalFrameLie``, ``PatchFrameLie``): the source's canonical frame carried to the target by
+  other rotations than the paper's first-edge frames;
+- ``run``: a few ARAP-style local/global iterations after the solve, toward the transferred
+  per-triangle rotations, reusing the factorisation;
+- ``mixed_system`` / ``run_adaptive``: reconstructions with area and gradient weights mixed, and
+  the adaptive-weighting grid (the study's own distortion and smoothing, chosen before the core's
+  ``joint_weights`` existed).
 """
 
 from __future__ import annotations
@@ -12,12 +18,23 @@ from __future__ import annotations
 import numpy as np
 
 from liedt_addon.core import Transfer
+from liedt_addon.core.fits import kabsch_rotation
+from liedt_addon.core.least_squares import LeastSquaresSystem, edge_weights
 from liedt_addon.core.lie_group import deformation_power, edges
 from liedt_addon.core.triangle_transfer import LieTriangleTransfer
 
 
 def _first(v):
     return np.ascontiguousarray(v.T)
+
+
+class _RestEdges:
+    """The rest edges (N, 3) of a core kernel, which keeps them component-first (3, N) only."""
+
+    src_e1 = property(lambda self: self.src_f1.T)
+    src_e2 = property(lambda self: self.src_f2.T)
+    tgt_e1 = property(lambda self: self.tgt_f1.T)
+    tgt_e2 = property(lambda self: self.tgt_f2.T)
 
 
 def inplane_polar_angle(a1, a2, b2, p1, p2, q2):
@@ -29,7 +46,7 @@ def inplane_polar_angle(a1, a2, b2, p1, p2, q2):
     return np.arctan2(-m01, m00 + m11)
 
 
-class PolarFrameLie(LieTriangleTransfer):
+class PolarFrameLie(_RestEdges, LieTriangleTransfer):
     """T11 = W R'^T P S R' T10 with R' = Q^T R10, Q the in-plane rotation part of C10 C00^-1: the
     source's canonical frame carried to the target triangle by the best rotation of the rest-to-rest
     map, instead of the target's own first-edge frame. Same group, same exactness (Q = I when the
@@ -87,7 +104,8 @@ def run(tr: Transfer, posed: np.ndarray, kernel=None, iterations: int = 0, lam: 
     ``iterations`` local/global refinement steps: local, per triangle the rotation
     R = polar(E_x S^T + lam * area * W) between the current result's edges E_x and the transferred
     rotation-free edges S = W^T T (both with Sumner's normal column); global, solve for the edges R S."""
-    kernel = tr._kernel if kernel is None else kernel
+    kernel = tr._pair.kernel if kernel is None else kernel
+    system = getattr(tr, "study_system", tr.solver._system)
     src, tgt = tr.source_rest, tr.target_rest
     vs = np.ones(tr.n_vertices)
     out = np.empty_like(posed)
@@ -95,7 +113,7 @@ def run(tr: Transfer, posed: np.ndarray, kernel=None, iterations: int = 0, lam: 
     for k in range(len(posed)):
         Pv = np.ascontiguousarray(posed[k:k + 1].transpose(2, 0, 1))
         T4 = kernel.target_edges(Pv)
-        X = tr._solver.solve(T4)
+        X = system.solve(T4)
         if iterations:
             W = transferred_rotations(kernel, posed[k])
             T = np.stack([T4[:, 0, :, 0].T, T4[:, 1, :, 0].T], axis=-1)  # (N, 3, 2)
@@ -108,12 +126,12 @@ def run(tr: Transfer, posed: np.ndarray, kernel=None, iterations: int = 0, lam: 
                 R = _polar_rotation(Ex @ np.swapaxes(Sf, -1, -2) + lam * size * W)
                 Tn = R @ Sf[..., :2]
                 T4 = np.ascontiguousarray(Tn.transpose(1, 2, 0))[..., None]
-                X = tr._solver.solve(T4)
-        out[k] = tr._placement.place(X, src, Pv, tgt, vs, tr._rest_terms)[0]
+                X = system.solve(T4)
+        out[k] = tr.solver._placement.place(X, src, Pv, tgt, vs, tr._pair.terms)[0]
     return out
 
 
-class Polar3FrameLie(LieTriangleTransfer):
+class Polar3FrameLie(_RestEdges, LieTriangleTransfer):
     """T11 = W U (R00^T P3 R00) U^T T10 with U the rotation of the polar decomposition of the 3D map
     V10 V00^-1 between the rest triangles (Sumner's fourth-vertex frames, so normals count): the
     source's in-plane deformation carried to the target by the best rotation between the rest
@@ -166,24 +184,20 @@ class WorldFrameLie(Polar3FrameLie):
         self._carry(U)
 
 
-def mixed_solver(tr: Transfer, alpha: float):
-    """A LeastSquaresReconstruction for ``tr``'s target with weights (1 - alpha) M_area + alpha
-    M_gradient, each normalised to mean trace 1 (both are dimensionless, but differently scaled)."""
-    from liedt_addon.core import reconstruct
+def mixed_weights(tr: Transfer, alpha: float):
+    """(m00, m01, m11) of (1 - alpha) M_area + alpha M_gradient for ``tr``'s target, each normalised
+    to mean trace 1 (both are dimensionless, but differently scaled); the mask of the solve."""
+    mask = tr._pair.kernel.target_valid
+    *ma, m = edge_weights(tr.target_rest, tr.faces, "area", mask)
+    *mg, _ = edge_weights(tr.target_rest, tr.faces, "gradient", mask)
+    ta, tg = (ma[0] + ma[2])[m].mean(), (mg[0] + mg[2])[m].mean()
+    return [(1 - alpha) * a / ta + alpha * g / tg for a, g in zip(ma, mg)]
 
-    def mixed(rest, faces, weighting, mask):
-        Ma, m = original(rest, faces, "area", mask)
-        Mg, _ = original(rest, faces, "gradient", mask)
-        ta, tg = np.trace(Ma, axis1=1, axis2=2)[m].mean(), np.trace(Mg, axis1=1, axis2=2)[m].mean()
-        return (1 - alpha) * Ma / ta + alpha * Mg / tg, m
 
-    original = reconstruct.edge_weights
-    reconstruct.edge_weights = mixed
-    try:
-        return reconstruct.LeastSquaresReconstruction(tr.faces, tr.n_vertices, tr.target_rest,
-                                                      "area", tr._kernel.target_valid)
-    finally:
-        reconstruct.edge_weights = original
+def mixed_system(tr: Transfer, alpha: float, reweightable: bool = False) -> LeastSquaresSystem:
+    """A LeastSquaresSystem for ``tr``'s target (same solved vertices) with ``mixed_weights``."""
+    return LeastSquaresSystem(tr.faces, tr.n_vertices, mixed_weights(tr, alpha),
+                              tr.solver._system.solved, reweightable=reweightable)
 
 
 class GlobalFrameLie(Polar3FrameLie):
@@ -193,8 +207,6 @@ class GlobalFrameLie(Polar3FrameLie):
     targets that are translated/scaled copies or that stand like the source."""
 
     def __init__(self, source_rest, target_rest, faces):
-        from liedt_addon.core.reconstruct import kabsch_rotation
-
         LieTriangleTransfer.__init__(self, source_rest, target_rest, faces)
         self._carry(np.broadcast_to(kabsch_rotation(source_rest, target_rest), (len(faces), 3, 3)))
 
@@ -269,42 +281,30 @@ def smooth_over_triangles(f, faces, n_vertices, steps):
     return f
 
 
-def adaptive_solver(tr: Transfer, posed, delta0: float, alpha: float = 0.0, smooth: int = 0):
-    """A reconstruction for one pose whose triangle weights are multiplied by 1 / (1 + (d / delta0)^2),
-    d the source triangle's in-plane distortion: triangles the pose bends non-rigidly (joints, where
-    the deformation depends on the body's shape) count less than the rigidly moving ones."""
-    from liedt_addon.core import reconstruct
-
+def adaptive_factors(tr: Transfer, posed, delta0: float, smooth: int = 0):
+    """The study's per-triangle weight factors 1 / (1 + (d / delta0)^2), d the source triangle's
+    in-plane distortion, averaged ``smooth`` times: triangles the pose bends non-rigidly (joints,
+    where the deformation depends on the body's shape) count less than the rigidly moving ones."""
     f = 1.0 / (1.0 + (inplane_distortion(tr.source_rest, posed, tr.faces) / delta0) ** 2)
     if smooth:
         f = smooth_over_triangles(f, tr.faces, tr.n_vertices, smooth)
-
-    def weighted(rest, faces, weighting, mask):
-        Ma, m = original(rest, faces, "area", mask)
-        if alpha:
-            Mg, _ = original(rest, faces, "gradient", mask)
-            ta, tg = np.trace(Ma, axis1=1, axis2=2)[m].mean(), np.trace(Mg, axis1=1, axis2=2)[m].mean()
-            Ma = (1 - alpha) * Ma / ta + alpha * Mg / tg
-        return Ma * f[:, None, None], m
-
-    original = reconstruct.edge_weights
-    reconstruct.edge_weights = weighted
-    try:
-        return reconstruct.LeastSquaresReconstruction(tr.faces, tr.n_vertices, tr.target_rest,
-                                                      "area", tr._kernel.target_valid)
-    finally:
-        reconstruct.edge_weights = original
+    return f
 
 
 def run_adaptive(tr: Transfer, posed, delta0, alpha=0.0, kernel=None, smooth=0):
-    kernel = tr._kernel if kernel is None else kernel
+    """Transfer of a batch with the study's adaptive factors on weights mixed by ``alpha``: a
+    reweightable system per target (the core's fast path: the same solve as a fresh system with the
+    re-weighted triangles, to round-off), re-weighted per pose."""
+    kernel = tr._pair.kernel if kernel is None else kernel
+    system = mixed_system(tr, alpha, reweightable=True)
     out = np.empty_like(posed)
     vs = np.ones(tr.n_vertices)
     for k in range(len(posed)):
-        solver = adaptive_solver(tr, posed[k], delta0, alpha, smooth)
+        solver = system.reweighted(adaptive_factors(tr, posed[k], delta0, smooth))
         Pv = np.ascontiguousarray(posed[k:k + 1].transpose(2, 0, 1))
         X = solver.solve(kernel.target_edges(Pv))
-        out[k] = tr._placement.place(X, tr.source_rest, Pv, tr.target_rest, vs, tr._rest_terms)[0]
+        out[k] = tr.solver._placement.place(X, tr.source_rest, Pv, tr.target_rest, vs,
+                                            tr._pair.terms)[0]
     return out
 
 
