@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from core_meshes import grid_mesh, random_rotation
 
-from liedt_addon.core import Transfer
+from liedt_addon.core import Transfer, least_squares
 from liedt_addon.core.joint_weights import JointWeights
 from liedt_addon.core.least_squares import LeastSquaresSystem, ReweightedSystem, edge_weights
 from liedt_addon.core.placement import mesh_components
@@ -27,11 +27,16 @@ def _systems(rest, faces, weighting):
     return system, weights, solved
 
 
+@pytest.mark.parametrize("ordering", ["MMD_AT_PLUS_A", "COLAMD"])
 @pytest.mark.parametrize("weighting", ["gradient", "area"])
-def test_reweighted_solve_equals_a_fresh_system_with_the_reweighted_triangles(anny_full, weighting):
+def test_reweighted_solve_equals_a_fresh_system_with_the_reweighted_triangles(
+        anny_full, weighting, ordering, monkeypatch):
+    if ordering == "COLAMD":  # what meshes above least_squares.MMD_MAX_UNKNOWNS get
+        monkeypatch.setattr(least_squares, "MMD_MAX_UNKNOWNS", 0)
     V = anny_full["verts"].astype(np.float64)
     F = anny_full["faces"]
     system, weights, solved = _systems(V[1, 0], F, weighting)
+    assert system.ordering == ordering
     rng = np.random.default_rng(7)
     factors = rng.uniform(0.02, 1.0, len(F))  # far wider than the joint weights' spread
     T4 = rng.standard_normal((3, 2, len(F), 2))
