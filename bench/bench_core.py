@@ -4,6 +4,8 @@
     .venv/bin/python bench/bench_core.py --quick    # fewer repeats
     .venv/bin/python bench/bench_core.py --write docs/speed-core.md   # also into the generated doc
     .venv/bin/python bench/bench_core.py --adaptive  # lie with and without adaptive joint weights
+    .venv/bin/python bench/bench_core.py --adaptive --before TREE   # adaptive poses, TREE's
+        # liedt_addon against this one, interleaved in one process (TREE: e.g. a `git archive`)
 
 Meshes: the shared Anny body (13.7k vertices, 27k triangles, four components), two synthetic closed
 tubes (a torus grid bent and twisted as the "pose") with 14k and 120k triangles, and the body
@@ -121,12 +123,61 @@ def run_case(method: str, name: str, repeats: int) -> dict:
     }
 
 
+def compare_adaptive(before_tree: str, repeats: int) -> str:
+    """ms per adaptive pose of ``before_tree``'s engine against this one, interleaved in one
+    process (the before tree's package imported under another name), wall and CPU medians."""
+    import importlib
+    import os
+    import shutil
+    import tempfile
+
+    from liedt_addon.core import Transfer, threads
+
+    tmp = Path(tempfile.mkdtemp())
+    shutil.copytree(Path(before_tree) / "liedt_addon", tmp / "liedt_before",
+                    ignore=shutil.ignore_patterns("blender", "samples", "__pycache__"))
+    sys.path.insert(0, str(tmp))
+    before = importlib.import_module("liedt_before.core")
+    lines = [f"Machine: {describe_machine()}; BLAS threads {threads.BLAS_THREADS} "
+             f"(threadpoolctl: {threads.CONTROLLED}); medians of {repeats} poses per row, the rows "
+             "interleaved pose by pose.", "",
+             "| mesh | triangles | engine | ms / pose (wall) | ms / pose (CPU) | load (start-end) "
+             "|",
+             "|---|---:|---|---:|---:|---|"]
+    for name in ("body", "body110k"):
+        S00, T10, F, poses = mesh_case(name)
+        engines = {"before: adaptive": before.Transfer(S00, T10, F, adaptive=True),
+                   "after: adaptive": Transfer(S00, T10, F, adaptive=True),
+                   "after: not adaptive": Transfer(S00, T10, F)}
+        diff = np.abs(engines["before: adaptive"](poses[2])
+                      - engines["after: adaptive"](poses[2])).max()
+        wall = {k: [] for k in engines}
+        cpu = {k: [] for k in engines}
+        load0 = os.getloadavg()[0]
+        for r in range(repeats):
+            for label, t in engines.items():
+                p = poses[r % len(poses)]
+                w0, c0 = time.perf_counter(), time.process_time()
+                t(p)
+                wall[label].append(time.perf_counter() - w0)
+                cpu[label].append(time.process_time() - c0)
+        load1 = os.getloadavg()[0]
+        for label in engines:
+            lines.append(f"| {name} | {len(F)} | {label} | {1e3 * np.median(wall[label]):.1f} | "
+                         f"{1e3 * np.median(cpu[label]):.1f} | {load0:.1f}-{load1:.1f} |")
+        lines.append(f"| {name} | | before - after, largest vertex difference | {diff:.1e} | | |")
+    shutil.rmtree(tmp, ignore_errors=True)
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer repeats")
     ap.add_argument("--write", metavar="MARKDOWN", help="also write the table to this file")
     ap.add_argument("--adaptive", action="store_true",
                     help="only lie and lie+adaptive on the body meshes")
+    ap.add_argument("--before", metavar="TREE",
+                    help="with --adaptive: compare TREE's engine with this one in one process")
     ap.add_argument("--case", nargs=3, metavar=("METHOD", "MESH", "REPEATS"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.case:
@@ -134,6 +185,9 @@ def main(argv=None) -> int:
         print(json.dumps(run_case(method, name, int(repeats))))
         return 0
     repeats = 3 if args.quick else 7
+    if args.adaptive and args.before:
+        print(compare_adaptive(args.before, 5 * repeats), end="")
+        return 0
     rows = []
     meshes = (("body", "body110k") if args.adaptive
               else ("body", "torus14k", "torus120k", "body110k"))
