@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -448,10 +449,13 @@ def main() -> int:
         return 0
     loaded = {p: pickle.loads((cache / f"{p}.pkl").read_bytes()) for p in PARTS if p != "report"}
     machine, blas = loaded["main0"]["machine"], loaded["main0"]["blas"]
-    loads = [x for p in loaded.values() for x in p["load"]]
-    load_note = (f"1-minute load average {min(loads):.1f}-{max(loads):.1f} at the starts and ends "
-                 f"of the {len(loaded)} parts (`--part`, run side by side on the 2 cores "
-                 "with other work)")
+    # The load when each part's process started (in its machine line), began and ended its part.
+    loads = [x for p in loaded.values() for x in p["load"]] + [
+        float(m.group(1)) for p in loaded.values()
+        if (m := re.search(r"load average ([0-9.]+)", p["machine"]))]
+    machine = re.sub(r" \(1-minute load average [0-9.]+\)", "", machine)
+    load_note = (f"1-minute load average {min(loads):.1f}-{max(loads):.1f} while the "
+                 f"{len(loaded)} parts ran (`--part`, side by side on the 2 cores with other work)")
     grid, tuned_sumner = loaded["grid"]["data"]["grid"], loaded["grid"]["data"]["tuned_sumner"]
     results = {**loaded["main0"]["data"], **loaded["main1"]["data"], **loaded["study"]["data"]}
     oracle, null_diff = loaded["extra"]["data"]["oracle"], loaded["extra"]["data"]["null"]
@@ -494,8 +498,8 @@ def main() -> int:
         "",
         (f"Machine: {machine}; BLAS threads {blas}; {load_note}. Timings are medians per pose of "
         "one call on all of a pair's poses (the transfer and its solve; the adaptive rows "
-        "factorise once per pose) on that shared, busy machine: compare them within a table, and "
-        "see `bench/bench_core.py --adaptive` for speed."),
+        "factorise once per pose) on that shared machine, whose load varied: they show orders of "
+        "magnitude; `bench/bench_core.py --adaptive` measures speed."),
         "",
         "## Measures (`liedt_addon.core.metrics`)",
         ("- mean / median / max: per-vertex distance to the ground truth after rigid alignment; mean "
