@@ -79,7 +79,8 @@ class LeastSquaresSystem:
     """Normal equations reduced to the vertices ``solved``, factorised once; ``solve`` per pose.
 
     ``progress(stage)`` is called before the factorisation (the caller's cancellation point).
-    ``reweightable``: also prepare :meth:`reweighted` (about 24 bytes per triangle more).
+    ``reweightable``: also prepare :meth:`reweighted` (its scatter matrix: about 140 bytes per
+    triangle more, not in ``memory.setup_estimate``).
     """
 
     def __init__(self, faces: np.ndarray, n_vertices: int, weights, solved: np.ndarray,
