@@ -86,7 +86,7 @@ BEFORE = {
             core("lie")),
     "sumner": ("Sumner & Popovic (weighting='area')", core("sumner")),
     "offset": ("Offset", core("offset")),
-    "lie/gradient": ("Lie, gradient (cotangent) weighting", core("lie", "gradient")),
+    "lie/gradient": ("Lie, paper eq. 9, gradient (cotangent) weighting", core("lie", "gradient")),
     "sumner/gradient": ("Sumner, gradient (cotangent) weighting", core("sumner", "gradient")),
 }
 STUDY = {
