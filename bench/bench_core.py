@@ -35,7 +35,8 @@ from machine import describe as describe_machine
 
 
 def torus(n_around: int, n_tube: int, R: float = 1.0, r: float = 0.3):
-    """Closed torus grid with 2 * n_around * n_tube triangles, plus a 'posed' copy (bend + twist)."""
+    """Closed torus grid with 2 * n_around * n_tube triangles, plus a 'posed' copy
+    (bend + twist)."""
     u = np.linspace(0, 2 * np.pi, n_around, endpoint=False)[:, None]
     v = np.linspace(0, 2 * np.pi, n_tube, endpoint=False)[None, :]
     rr = r * (1 + 0.15 * np.sin(3 * u))  # uneven thickness: target and source differ in shape
@@ -138,11 +139,11 @@ def compare_adaptive(before_tree: str, repeats: int) -> str:
                     ignore=shutil.ignore_patterns("blender", "samples", "__pycache__"))
     sys.path.insert(0, str(tmp))
     before = importlib.import_module("liedt_before.core")
-    lines = [f"Machine: {describe_machine()}; BLAS threads {threads.BLAS_THREADS} "
-             f"(threadpoolctl: {threads.CONTROLLED}); medians of {repeats} poses per row, the rows "
-             "interleaved pose by pose.", "",
-             "| mesh | triangles | engine | ms / pose (wall) | ms / pose (CPU) | load (start-end) "
-             "|",
+    lines = [(f"Machine: {describe_machine()}; BLAS threads {threads.BLAS_THREADS} "
+              f"(threadpoolctl: {threads.CONTROLLED}); medians of {repeats} poses per row, "
+              "the rows interleaved pose by pose."), "",
+             ("| mesh | triangles | engine | ms / pose (wall) | ms / pose (CPU) | load (start-end) "
+              "|"),
              "|---|---:|---|---:|---:|---|"]
     for name in ("body", "body110k"):
         S00, T10, F, poses = mesh_case(name)
@@ -178,7 +179,8 @@ def main(argv=None) -> int:
                     help="only lie and lie+adaptive on the body meshes")
     ap.add_argument("--before", metavar="TREE",
                     help="with --adaptive: compare TREE's engine with this one in one process")
-    ap.add_argument("--case", nargs=3, metavar=("METHOD", "MESH", "REPEATS"), help=argparse.SUPPRESS)
+    ap.add_argument("--case", nargs=3, metavar=("METHOD", "MESH", "REPEATS"),
+                    help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.case:
         method, name, repeats = args.case
@@ -205,7 +207,8 @@ def main(argv=None) -> int:
     blas = (f"{threads.BLAS_THREADS} (threadpoolctl)" if threads.CONTROLLED
             else "not controlled (no threadpoolctl)")
     lines = [f"Machine: {describe_machine()}; BLAS threads {blas}",
-             f"Medians of {repeats} setups, {max(10, 4 * repeats)} single poses, {repeats} batches.", "",
+             (f"Medians of {repeats} setups, {max(10, 4 * repeats)} single poses, "
+              f"{repeats} batches."), "",
              ("| mesh | vertices | triangles | method | setup | per pose | 100 poses | peak RSS "
               "(above data) |"), "|---|---:|---:|---|---:|---:|---:|---:|"]
     for r in rows:

@@ -1,5 +1,5 @@
-"""What artists see, measured: creases (locally inverted triangles), normals, drift by body region and
-by Laplacian band, for every method and the study variants of issue 13; writes docs/quality.md.
+"""What artists see, measured: creases (locally inverted triangles), normals, drift by body region
+and by Laplacian band, for every method and the study variants of issue 13; writes docs/quality.md.
 
 Anny protocol (tests/data/README.md): for every ordered pair of distinct subjects (A, B) and every
 pose q other than p00_rest, transfer (A_rest -> A_q) onto B_rest; the exact answer is B_q
@@ -10,9 +10,9 @@ pose q other than p00_rest, transfer (A_rest -> A_q) onto B_rest; the exact answ
 Every free parameter (the adaptive weighting grid) is chosen on the tuning split by the rule printed
 in the report; results are reported on the held-out split and on all 160 transfers.
 
-    .venv/bin/python bench/quality.py                    # -> docs/quality.md
-    .venv/bin/python bench/quality.py --faust DIR        # also DIR/tr_reg_000.ply ... tr_reg_099.ply
-    .venv/bin/python bench/quality.py --quick            # tuning split only, to stdout
+    .venv/bin/python bench/quality.py                # -> docs/quality.md
+    .venv/bin/python bench/quality.py --faust DIR    # also DIR/tr_reg_000.ply ... tr_reg_099.ply
+    .venv/bin/python bench/quality.py --quick        # tuning split only, to stdout
 
 FAUST registrations are research-only: the script reads the user's own copy; never commit it.
 """
@@ -44,7 +44,7 @@ HELD_POSES = (2, 4, 6, 8)
 LOW_MODES = 10
 
 
-# -- Methods: each builds a callable posed (K, V, 3) -> (K, V, 3) for one (source, target) pair -------
+# -- Methods: each builds a callable posed (K, V, 3) -> (K, V, 3) for one (source, target) pair ----
 
 # The engine before issue 13 (paper frame, area weighting, one factorisation per target), spelt out
 # so that a change of the core's defaults does not move these rows.
@@ -90,8 +90,9 @@ BEFORE = {
     "sumner/gradient": ("Sumner, gradient (cotangent) weighting", core("sumner", "gradient")),
 }
 STUDY = {
-    "lie/polar-frame": ("Lie, frame carried by the polar rotation of each rest-to-rest triangle map",
-                        wrapped("lie", qv.Polar3FrameLie)),
+    "lie/polar-frame": (
+        "Lie, frame carried by the polar rotation of each rest-to-rest triangle map",
+        wrapped("lie", qv.Polar3FrameLie)),
     "lie/patch-frame-3": ("Lie, frame carried by the Kabsch rotation of each triangle's 3-ring",
                           wrapped("lie", qv.patch_frame(3))),
     "lie/normal-transport": ("Lie, source frame turned onto the target plane (minimal rotation)",
@@ -100,7 +101,8 @@ STUDY = {
                          wrapped("lie", qv.GlobalFrameLie)),
     "sumner/arap-3-l1": ("Sumner + 3 ARAP local/global steps toward transferred rotations (lam 1)",
                          wrapped("sumner", iterations=3, lam=1.0)),
-    "sumner/arap-3-l0.1": ("Sumner + 3 ARAP steps (lam 0.1)", wrapped("sumner", iterations=3, lam=0.1)),
+    "sumner/arap-3-l0.1": ("Sumner + 3 ARAP steps (lam 0.1)",
+                           wrapped("sumner", iterations=3, lam=0.1)),
     "sumner/mixed-0.5": ("Sumner, weights half area, half gradient", wrapped("sumner", alpha=0.5)),
 }
 GRID = [(d0, a, s) for d0 in (0.05, 0.1, 0.2) for a in (0.0, 0.5, 1.0) for s in (0, 3)]
@@ -110,7 +112,7 @@ def grid_name(d0, a, s):
     return f"sumner/adaptive d0={d0} a={a} smooth={s}"
 
 
-# -- Data --------------------------------------------------------------------------------------------
+# -- Data ------------------------------------------------------------------------------------------
 
 def load_anny():
     d = np.load(ROOT / "tests" / "data" / "anny_full_13718v.npz")
@@ -183,23 +185,26 @@ def load_faust(folder):
     cands = [folder, folder / "training" / "registrations", folder / "registrations"]
     base = next((c for c in cands if (c / "tr_reg_000.ply").exists()), None)
     if base is None:
-        raise SystemExit(f"--faust: no tr_reg_000.ply under {folder} (or its training/registrations)")
+        raise SystemExit(f"--faust: no tr_reg_000.ply under {folder} "
+                         "(or its training/registrations)")
     meshes = [read_ply(base / f"tr_reg_{i:03d}.ply") for i in range(100)]
     faces = meshes[0][1]
     V = np.stack([m[0] for m in meshes]).reshape(10, 10, -1, 3)
     return V, faces
 
 
-# -- Scoring -----------------------------------------------------------------------------------------
+# -- Scoring ---------------------------------------------------------------------------------------
 
 class Scorer:
-    """Per-target cached structures (neighbourhoods, Laplacian modes, regions) and per-transfer rows."""
+    """Per-target cached structures (neighbourhoods, Laplacian modes, regions) and per-transfer
+    rows."""
 
     def __init__(self, V, faces, regions=True):
         self.V, self.faces = V, faces
         self.nb = metrics.triangle_neighbourhoods(faces, V.shape[2])
         self.modes = {b: metrics.laplacian_modes(V[b, 0], faces, LOW_MODES) for b in range(len(V))}
-        self.regions = {b: metrics.a_pose_regions(V[b, 0]) for b in range(len(V))} if regions else None
+        self.regions = ({b: metrics.a_pose_regions(V[b, 0]) for b in range(len(V))}
+                        if regions else None)
         self.gt_inv = {(b, q): metrics.locally_inverted_triangles(V[b, q], V[b, 0], faces, self.nb)
                        for b in range(len(V)) for q in range(1, V.shape[1])}
 
@@ -263,16 +268,18 @@ def select(grid_rows, base):
     """The rule: among grid settings whose mean error on the tuning split is at most 0.95x the
     baseline (Sumner, area weighting), the fewest locally inverted triangles per transfer; ties by
     lower mean error. None if no setting qualifies."""
-    ok = [(r["inv"], r["mean"], key) for key, r in grid_rows.items() if r["mean"] <= 0.95 * base["mean"]]
+    ok = [(r["inv"], r["mean"], key) for key, r in grid_rows.items()
+          if r["mean"] <= 0.95 * base["mean"]]
     return min(ok)[2] if ok else None
 
 
-# -- Where the error comes from ---------------------------------------------------------------------
+# -- Where the error comes from --------------------------------------------------------------------
 
 def oracle_study(scorer, transfers):
     """Sumner's per-triangle transfer error eps_k = |D_src - D_truth|_F (D_truth: the ground truth's
     own deformation gradients on the target) and the error left when the worst triangles get the
-    truth: how concentrated the transfer error is, and whether a better reconstruction could help."""
+    truth: how concentrated the transfer error is, and whether a better reconstruction could
+    help."""
     from liedt_addon.core.triangle_transfer import SumnerTriangleTransfer
 
     V, F = scorer.V, scorer.faces
@@ -335,19 +342,21 @@ def null_space_study(scorer, a=0, b=1, q=5):
                for c in components)
 
 
-# -- Report ------------------------------------------------------------------------------------------
+# -- Report ----------------------------------------------------------------------------------------
 
 def table(results, names, labels, regions=True):
-    out = [("| method | mean (mm) | median (mm) | max (mm) | normal (deg) | locally inverted / transfer "
-           "(ground truth) | low-band fraction | ms / pose |"), "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    out = [("| method | mean (mm) | median (mm) | max (mm) | normal (deg) | locally inverted / "
+            "transfer (ground truth) | low-band fraction | ms / pose |"),
+           "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for k in names:
         r = results[k]
         out.append(f"| {labels.get(k, k)} | {1e3 * r['mean']:.2f} | {1e3 * r['median']:.2f} | "
-                   f"{1e3 * r['max']:.1f} | {r['normal']:.3f} | {r['inv']:.2f} ({r['inv_gt']:.2f}) | "
-                   f"{r['low']:.3f} | {r['ms']:.1f} |")
+                   f"{1e3 * r['max']:.1f} | {r['normal']:.3f} | "
+                   f"{r['inv']:.2f} ({r['inv_gt']:.2f}) | {r['low']:.3f} | {r['ms']:.1f} |")
     if regions and "regions" in results[names[0]]:
         out += ["", "Mean error by region (mm; regions of `metrics.a_pose_regions`):", "",
-                "| method | " + " | ".join(metrics.REGIONS) + " |", "|---|" + "---:|" * len(metrics.REGIONS)]
+                "| method | " + " | ".join(metrics.REGIONS) + " |",
+                "|---|" + "---:|" * len(metrics.REGIONS)]
         for k in names:
             out.append(f"| {labels.get(k, k)} | " + " | ".join(
                 f"{1e3 * v:.2f}" for v in results[k]["regions"]) + " |")
@@ -385,11 +394,13 @@ def run_part(part, scorer, splits, faust_dir):
     if part == "grid":
         out = {"tuned_sumner": summary(*evaluate(BEFORE["sumner"][1], scorer, tune)), "grid": {}}
         for g in GRID:
-            out["grid"][grid_name(*g)] = r = summary(*evaluate(adaptive("sumner", *g), scorer, tune))
+            r = summary(*evaluate(adaptive("sumner", *g), scorer, tune))
+            out["grid"][grid_name(*g)] = r
             log(f"tune {grid_name(*g)}: {1e3 * r['mean']:.3f} mm, inv {r['inv']:.2f}")
         return out
     if part == "extra":
-        out = {"oracle": oracle_study(scorer, tune), "null": null_space_study(scorer), "faust": None}
+        out = {"oracle": oracle_study(scorer, tune), "null": null_space_study(scorer),
+               "faust": None}
         if faust_dir:
             FV, FF = load_faust(faust_dir)
             fs = Scorer(FV, FF, regions=False)
@@ -485,7 +496,8 @@ def main() -> int:
         f"{fr['after/lie']['inv']:.2f} vs {fr['after/lie']['inv_gt']:.2f} | "
         f"{'yes' if fr['after/lie']['inv'] <= fr['after/lie']['inv_gt'] else 'no'} |"),
         (f"| normal-angle error <= 1.05 deg | {hr['after/lie']['normal']:.3f} | "
-        f"{fr['after/lie']['normal']:.3f} | {'yes' if fr['after/lie']['normal'] <= 1.05 else 'no'} |"),
+        f"{fr['after/lie']['normal']:.3f} | "
+        f"{'yes' if fr['after/lie']['normal'] <= 1.05 else 'no'} |"),
         ("| Lie mode within 2% of the best mode on error | "
         f"{hr['after/lie']['mean'] / min(hr[k]['mean'] for k in names_main):.3f} x best | "
         f"{fr['after/lie']['mean'] / best:.3f} x best | "
@@ -502,28 +514,31 @@ def main() -> int:
         "magnitude; `bench/bench_core.py --adaptive` measures speed."),
         "",
         "## Measures (`liedt_addon.core.metrics`)",
-        ("- mean / median / max: per-vertex distance to the ground truth after rigid alignment; mean "
-        "and median are averaged over transfers, max is the largest over all transfers."),
-        "- normal: mean angle between face normals of the aligned result and of the ground truth.",
-        ("- locally inverted (`locally_inverted_triangles`): triangles whose normal points against the "
-        "target-rest normal carried by the Kabsch rotation of the triangle's neighbourhood (its three "
-        "vertices and their one-rings) from the target rest to the result; in brackets the ground "
-        "truth's own count against the same target rest. Large rotations of whole limbs do not count, "
-        "creases and folds do."),
-        (f"- low-band fraction (`low_band_fraction`): share of the mass-weighted squared error field "
-        f"(aligned result minus ground truth) in the {LOW_MODES} lowest eigenmodes of the target "
-        "rest's cotangent Laplacian (generalised problem with the lumped mass, `eigsh` in shift-invert "
-        "mode); the full mesh has 4 components, so 4 of the modes are per-component constants."),
-        ("- regions (`a_pose_regions`): head / torso / arms / hands / legs / feet by position bands of "
-        "the target's A-pose rest in units of its height (the eyes and mouth piece fall in the head)."),
+        ("- mean / median / max: per-vertex distance to the ground truth after rigid alignment; "
+        "mean and median are averaged over transfers, max is the largest over all transfers."),
+        ("- normal: mean angle between face normals of the aligned result and of the ground "
+        "truth."),
+        ("- locally inverted (`locally_inverted_triangles`): triangles whose normal points against "
+        "the target-rest normal carried by the Kabsch rotation of the triangle's neighbourhood "
+        "(its three vertices and their one-rings) from the target rest to the result; in brackets "
+        "the ground truth's own count against the same target rest. Large rotations of whole limbs "
+        "do not count, creases and folds do."),
+        (f"- low-band fraction (`low_band_fraction`): share of the mass-weighted squared error "
+        f"field (aligned result minus ground truth) in the {LOW_MODES} lowest eigenmodes of the "
+        "target rest's cotangent Laplacian (generalised problem with the lumped mass, `eigsh` in "
+        "shift-invert mode); the full mesh has 4 components, so 4 of the modes are per-component "
+        "constants."),
+        ("- regions (`a_pose_regions`): head / torso / arms / hands / legs / feet by position "
+        "bands of the target's A-pose rest in units of its height (the eyes and mouth piece fall "
+        "in the head)."),
         "",
         "## Protocol and held-out split",
-        (f"Anny full mesh ({V.shape[2]} vertices, {len(F)} triangles, 4 components). All: every ordered "
-        "pair of distinct subjects, rest -> each of the 8 other poses (160 transfers). Tuning split: "
-        f"ordered pairs within subjects s0, s1, s2 x poses p01, p03, p05, p07 ({len(tune)} transfers). "
-        f"Held-out split: ordered pairs involving s3 or s4 x poses p02, p04, p06, p08 ({len(held)} "
-        "transfers): no subject pair and no pose shared with the tuning split. Every choice below was "
-        "made on the tuning split only."),
+        (f"Anny full mesh ({V.shape[2]} vertices, {len(F)} triangles, 4 components). All: every "
+        "ordered pair of distinct subjects, rest -> each of the 8 other poses (160 transfers). "
+        "Tuning split: ordered pairs within subjects s0, s1, s2 x poses p01, p03, p05, p07 "
+        f"({len(tune)} transfers). Held-out split: ordered pairs involving s3 or s4 x poses p02, "
+        f"p04, p06, p08 ({len(held)} transfers): no subject pair and no pose shared with the "
+        "tuning split. Every choice below was made on the tuning split only."),
         "",
         "## Recommended configurations",
         "",
@@ -561,27 +576,30 @@ def main() -> int:
         "",
         "## Where the error comes from (tuning split, Sumner)",
         "",
-        (f"- Per-triangle transfer error eps = |D_source - D_truth|_F (D_truth: the ground truth's own "
-        f"deformation gradients on the target): {100 * oracle['rigid']:.0f}% of the triangles have "
-        f"eps < 1e-3 (bones moved rigidly by the same skinning transforms on both bodies are "
-        f"transferred exactly); the worst 5% of the triangles carry {100 * oracle['top5_share']:.0f}% "
-        "of the total eps^2."),
+        (f"- Per-triangle transfer error eps = |D_source - D_truth|_F (D_truth: the ground truth's "
+        f"own deformation gradients on the target): {100 * oracle['rigid']:.0f}% of the triangles "
+        f"have eps < 1e-3 (bones moved rigidly by the same skinning transforms on both bodies are "
+        f"transferred exactly); the worst 5% of the triangles carry "
+        f"{100 * oracle['top5_share']:.0f}% of the total eps^2."),
         (f"- Oracle: giving only those worst 5% their true deformation leaves "
         f"{1e3 * oracle['top5']:.2f} mm of the {1e3 * oracle['base']:.2f} mm mean error, the worst "
-        f"20% {1e3 * oracle['top20']:.2f} mm. The drift (hands and feet, low Laplacian band) is the "
-        "integral of the few joint triangles' wrong deformations, so a different reconstruction of "
-        "the same targets (multi-resolution, a different null-space fix, ARAP toward the same "
-        "rotations) cannot remove it; giving those triangles less say can (the adaptive weights)."),
-        (f"- Null space: one anchor per component against a soft constraint on every vertex differs "
-        f"by at most {null_diff:.1e} m in shape (pair s0 -> s1, pose p05): the fix only picks a "
-        "translation per component, which the placement then sets; it is not a source of error."),
+        f"20% {1e3 * oracle['top20']:.2f} mm. The drift (hands and feet, low Laplacian band) is "
+        "the integral of the few joint triangles' wrong deformations, so a different "
+        "reconstruction of the same targets (multi-resolution, a different null-space fix, ARAP "
+        "toward the same rotations) cannot remove it; giving those triangles less say can (the "
+        "adaptive weights)."),
+        (f"- Null space: one anchor per component against a soft constraint on every vertex "
+        f"differs by at most {null_diff:.1e} m in shape (pair s0 -> s1, pose p05): the fix only "
+        "picks a translation per component, which the placement then sets; it is not a source of "
+        "error."),
         "",
         "## Adaptive weighting grid (tuning split)",
         "",
-        ("Per pose, each triangle's weight is multiplied by 1 / (1 + (d / d0)^2), d = |log(s1/s2)| of "
-        "the singular values of the source triangle's in-plane map rest -> pose (0 for a rigidly moved "
-        "or uniformly scaled triangle), optionally averaged `smooth` times over triangles sharing a "
-        "vertex; `a` is the share of the gradient (cotangent) weighting mixed into the area weighting. "
+        ("Per pose, each triangle's weight is multiplied by 1 / (1 + (d / d0)^2), d = |log(s1/s2)| "
+        "of the singular values of the source triangle's in-plane map rest -> pose (0 for a "
+        "rigidly moved or uniformly scaled triangle), optionally averaged `smooth` times over "
+        "triangles sharing a vertex; `a` is the share of the gradient (cotangent) weighting mixed "
+        "into the area weighting. "
         f"Selection rule: {' '.join(select.__doc__.split(':', 1)[1].split())} Chosen: "
         f"`{chosen}`; {choice_note}."),
         "",
@@ -596,11 +614,12 @@ def main() -> int:
                   "pose 0 -> poses 1-9."),
                   "", table(faust, fn, labels, regions=False)]
     else:
-        lines += [("Not run here: the FAUST registrations may not be redistributed and are not on this "
-                  "machine. Run `bench/quality.py --faust DIR` with your own copy (DIR holding "
-                  "tr_reg_000.ply ... tr_reg_099.ply, or FAUST's training/registrations below it); "
-                  "the same tables are then added here for 810 transfers (pose 0 -> poses 1-9, every "
-                  "ordered pair of the 10 subjects; no region table, FAUST rests are not A-poses).")]
+        lines += [("Not run here: the FAUST registrations may not be redistributed and are not on "
+                  "this machine. Run `bench/quality.py --faust DIR` with your own copy (DIR "
+                  "holding tr_reg_000.ply ... tr_reg_099.ply, or FAUST's training/registrations "
+                  "below it); the same tables are then added here for 810 transfers (pose 0 -> "
+                  "poses 1-9, every ordered pair of the 10 subjects; no region table, FAUST rests "
+                  "are not A-poses).")]
     Path(args.out).write_text("\n".join(lines) + "\n")
     log(f"wrote {args.out}")
     return 0

@@ -39,7 +39,8 @@ class _RestEdges:
 
 def inplane_polar_angle(a1, a2, b2, p1, p2, q2):
     """Angle of the rotation part (polar decomposition) of the 2x2 map C10 C00^-1 between canonical
-    triangles C00 = [[a1, a2], [0, b2]] (source rest) and C10 = [[p1, p2], [0, q2]] (target rest)."""
+    triangles C00 = [[a1, a2], [0, b2]] (source rest) and C10 = [[p1, p2], [0, q2]]
+    (target rest)."""
     # M = C10 C00^-1 = [[p1/a1, (p2 - p1 a2/a1)/b2], [0, q2/b2]]; the closest rotation to
     # [[m00, m01], [m10, m11]] has angle atan2(m10 - m01, m00 + m11).
     m00, m01, m11 = p1 / a1, (p2 - p1 * a2 / a1) / b2, q2 / b2
@@ -103,7 +104,8 @@ def run(tr: Transfer, posed: np.ndarray, kernel=None, iterations: int = 0, lam: 
     """Transfer of a batch ``posed`` (K, V, 3) with an optional kernel replacing ``tr``'s and
     ``iterations`` local/global refinement steps: local, per triangle the rotation
     R = polar(E_x S^T + lam * area * W) between the current result's edges E_x and the transferred
-    rotation-free edges S = W^T T (both with Sumner's normal column); global, solve for the edges R S."""
+    rotation-free edges S = W^T T (both with Sumner's normal column); global, solve for the
+    edges R S."""
     kernel = tr._pair.kernel if kernel is None else kernel
     system = getattr(tr, "study_system", tr.solver._system)
     src, tgt = tr.source_rest, tr.target_rest

@@ -42,9 +42,9 @@ WEIGHTINGS = ("gradient", "area", "uniform")
 SOLVE_COLUMNS = 12
 WIDE_SOLVE_MAX_UNKNOWNS = 60_000
 
-# Fill-reducing ordering by size (bench/bench_scale.py): SuperLU's multiple minimum degree on A + A^T
-# factorises the 13.7k-unknown body in 0.03 s against COLAMD's 0.05 s, but grows ~n^2 (10 s at 220k
-# unknowns against COLAMD's 1.7-2.9 s); they are level at about 55k unknowns.
+# Fill-reducing ordering by size (bench/bench_scale.py): SuperLU's multiple minimum degree on
+# A + A^T factorises the 13.7k-unknown body in 0.03 s against COLAMD's 0.05 s, but grows ~n^2 (10 s
+# at 220k unknowns against COLAMD's 1.7-2.9 s); they are level at about 55k unknowns.
 MMD_MAX_UNKNOWNS = 60_000
 
 
@@ -52,14 +52,16 @@ def edge_weights(rest: np.ndarray, faces: np.ndarray, weighting: str, mask: np.n
     """Per-triangle weights (m00, m01, m11), each (N,), of the symmetric M_k, and the mask of
     triangles that got a weight (``mask`` without those whose area is exactly zero)."""
     if weighting not in WEIGHTINGS:
-        raise ParameterError(f"unknown weighting {weighting!r}; expected one of {', '.join(WEIGHTINGS)}")
+        raise ParameterError(f"unknown weighting {weighting!r}; "
+                             f"expected one of {', '.join(WEIGHTINGS)}")
     e1, e2 = edges(rest, faces)
     # |e1 x e2|, not sqrt(g11 g22 - g12^2): the Gram form cancels to 0 for corner sines below ~1e-8
     # and left vertices with an all-zero row (a singular factor).
     twice_area = np.linalg.norm(np.cross(e1, e2), axis=1)
     m = mask & (twice_area > 0)
     if weighting == "gradient":
-        # area * G^-1 = adj(G) / (2 * twice_area): finite for every masked-in (non-degenerate) triangle.
+        # area * G^-1 = adj(G) / (2 * twice_area): finite for every masked-in (non-degenerate)
+        # triangle.
         scale = np.zeros_like(twice_area)
         scale[m] = 1.0 / (2.0 * twice_area[m])
         g11 = np.einsum("ki,ki->k", e1, e1)
@@ -107,8 +109,9 @@ class LeastSquaresSystem:
         rows = np.empty((2, n_tris, 3), dtype=itype)
         for i in range(3):
             rows[0, :, i] = rows[1, :, i] = corners[i]
-        B = sp.csc_matrix((data.ravel(), rows.ravel(), np.arange(0, 6 * n_tris + 1, 3, dtype=itype)),
-                          shape=(n + 1, 2 * n_tris))
+        B = sp.csc_matrix(
+            (data.ravel(), rows.ravel(), np.arange(0, 6 * n_tris + 1, 3, dtype=itype)),
+            shape=(n + 1, 2 * n_tris))
         del data, rows
         self.B = B.tocsr()[:n]
         del B

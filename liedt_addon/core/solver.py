@@ -97,8 +97,8 @@ class TargetSolver:
     >>> solver = TargetSolver(target_rest, faces)                 # doctest: +SKIP
     >>> X = solver(source_rest, source_posed)   # (V, 3) -> (V, 3); (K, V, 3) -> (K, V, 3)
 
-    See the module docstring for ``progress``. Raises ``OutOfMemoryError`` before allocating when the
-    estimated need exceeds ``memory.budget()``.
+    See the module docstring for ``progress``. Raises ``OutOfMemoryError`` before allocating when
+    the estimated need exceeds ``memory.budget()``.
 
     ``frame`` (Lie method, see ``FRAMES``). ``adaptive``: per pose, triangles the pose bends get
     less weight (:mod:`~.joint_weights`): the lowest error measured (docs/quality.md), at one

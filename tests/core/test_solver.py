@@ -1,4 +1,5 @@
-"""TargetSolver: the factorisation's object, the cache of per-source work, progress and cancellation."""
+"""TargetSolver: the factorisation's object, the cache of per-source work, progress and
+cancellation."""
 
 import numpy as np
 import pytest
@@ -101,7 +102,8 @@ def test_raising_from_progress_cancels_before_the_next_stage(anny_low, monkeypat
 
     factorised = []
     real = least_squares.splu
-    monkeypatch.setattr(least_squares, "splu", lambda *a, **k: factorised.append(1) or real(*a, **k))
+    monkeypatch.setattr(least_squares, "splu",
+                        lambda *a, **k: factorised.append(1) or real(*a, **k))
 
     def progress(stage, fraction):
         if stage == at:
