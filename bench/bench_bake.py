@@ -131,6 +131,8 @@ def main():
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--method", default="LIE", choices=[m.upper() for m in core.METHODS])
     parser.add_argument("--output", default="PC2", choices=("PC2", "SHAPE_KEYS"))
+    parser.add_argument("--joint-aware", action=argparse.BooleanOptionalAction, default=True,
+                        help="the operator's Joint-Aware option (default on, as in the panel)")
     parser.add_argument("--workers", type=int, help="transfer threads (default: the operator's)")
     parser.add_argument("--characters", type=int, default=10)
     parser.add_argument("--character-frames", type=int, default=100)
@@ -162,6 +164,7 @@ def main():
                 tic, cpu = time.perf_counter(), time.process_time()
                 result = bpy.ops.liedt.bake_animation(
                     source_pose="source", target="target", method=args.method,
+                    joint_aware=args.joint_aware,
                     frame_start=1, frame_end=args.frames, output=args.output, filepath=path,
                     overwrite=True, batch_size=args.batch_size,
                 )
@@ -183,7 +186,8 @@ def main():
           f"{written}")
     load_after = os.getloadavg()[0]
     print(f"machine: {describe_machine()}; load average {load_before:.1f} before / "
-          f"{load_after:.1f} after | median of {args.runs} runs each")
+          f"{load_after:.1f} after | median of {args.runs} runs each | method {args.method}, "
+          f"joint-aware {'on' if args.joint_aware else 'off'}")
     rows = (
         ("total (operator call)", "wall"),
         ("  CPU time of this process", "cpu"),
@@ -226,13 +230,15 @@ def many_characters(args, verts, faces, timer):
                 tic = time.perf_counter()
                 result = bpy.ops.liedt.bake_animation(
                     source_pose="source", targets=names[0] if label == "one" else ", ".join(names),
-                    method=args.method, frame_start=1, frame_end=n, filepath=filepath,
+                    method=args.method, joint_aware=args.joint_aware, frame_start=1,
+                    frame_end=n, filepath=filepath,
                     overwrite=True, batch_size=args.batch_size)
                 wall = time.perf_counter() - tic
                 assert result == {"FINISHED"}, result
                 if label == "one":
                     one.append(wall)
-                    core_one.append(timer.seconds + prepare_seconds(verts[1], faces, args.method))
+                    core_one.append(timer.seconds + prepare_seconds(verts[1], faces, args.method,
+                                                                    args.joint_aware))
                 else:
                     many.append(wall)
     liedt_addon.unregister()
@@ -253,10 +259,10 @@ def many_characters(args, verts, faces, timer):
           f"= {limit:.2f} s -> {t_many:.2f} s {verdict}")
 
 
-def prepare_seconds(target_rest, faces, method):
+def prepare_seconds(target_rest, faces, method, joint_aware):
     """Wall time of one cold factorisation onto ``target_rest`` (the bake's hidden setup)."""
     tic = time.perf_counter()
-    core.Transfer(target_rest, target_rest, faces, method=method.lower())
+    core.Transfer(target_rest, target_rest, faces, method=method.lower(), adaptive=joint_aware)
     return time.perf_counter() - tic
 
 
