@@ -217,6 +217,8 @@ def _import_mesh(path, label):
     """Import one mesh file with Blender's importer; return the name of its single mesh object."""
     import bpy
 
+    from .blender import mesh_io
+
     suffix = _suffix(path)
     if suffix not in MESH_IMPORT_SUFFIXES:
         raise UsageError(f"{label} '{path}': unsupported file type; use .obj, .ply, .glb or .gltf, "
@@ -226,12 +228,7 @@ def _import_mesh(path, label):
     filepath = os.path.abspath(path)
     try:
         with held_output():
-            if suffix == ".obj":
-                bpy.ops.wm.obj_import(filepath=filepath)
-            elif suffix == ".ply":
-                bpy.ops.wm.ply_import(filepath=filepath)
-            else:
-                bpy.ops.import_scene.gltf(filepath=filepath)
+            mesh_io.import_mesh_file(filepath)
     except RuntimeError as err:
         raise UsageError(f"{label} '{path}': cannot be imported: "
                          f"{_operator_message(err)}") from None

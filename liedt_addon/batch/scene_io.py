@@ -17,6 +17,7 @@ import numpy as np
 
 from ..blender.mesh_io import (  # the Blender layer's readers, used read-only
     first_differing_polygon,
+    import_mesh_file,
     mesh_topology,
     read_positions,
     read_shape_key,
@@ -98,15 +99,9 @@ def import_mesh(path, label):
     import bpy
 
     empty_scene()
-    suffix = os.path.splitext(path)[1].lower()
     try:
         with quiet():
-            if suffix == ".obj":
-                bpy.ops.wm.obj_import(filepath=path)
-            elif suffix == ".ply":
-                bpy.ops.wm.ply_import(filepath=path)
-            else:
-                bpy.ops.import_scene.gltf(filepath=path)
+            import_mesh_file(path)
     except RuntimeError as err:
         raise EntryError(f"{label}: cannot import '{path}': {_first_line(err)}") from None
     meshes = [obj for obj in bpy.data.objects if obj.type == "MESH"]

@@ -33,34 +33,35 @@ _targets: OrderedDict = OrderedDict()  # target_key -> (TargetData, core.Transfe
 _clips: OrderedDict = OrderedDict()  # clip_key -> ClipData
 
 
+def _cached(cache: OrderedDict, key, build, too_big):
+    """(value, built) for ``key``: the cached value (made most recent), else ``build()`` kept and
+    the oldest entries dropped while ``too_big(cache)`` (the newest always stays)."""
+    value = cache.get(key)
+    if value is not None:
+        cache.move_to_end(key)
+        return value, False
+    cache[key] = value = build()
+    while len(cache) > 1 and too_big(cache):
+        cache.popitem(last=False)
+    return value, True
+
+
 def _prepared_target(task: Task):
     from . import scene_io
 
-    entry = _targets.get(task.target_key)
-    if entry is not None:
-        _targets.move_to_end(task.target_key)
-        return entry, False
-    data = scene_io.read_target(task.target)
-    transfer = core.Transfer(data.rest, data.rest, data.faces, method=task.method,
-                             adaptive=task.joint_aware)
-    _targets[task.target_key] = entry = (data, transfer)
-    while len(_targets) > MAX_TARGETS:
-        _targets.popitem(last=False)
-    return entry, True
+    def build():
+        data = scene_io.read_target(task.target)
+        return data, core.Transfer(data.rest, data.rest, data.faces, method=task.method,
+                                   adaptive=task.joint_aware)
+
+    return _cached(_targets, task.target_key, build, lambda c: len(c) > MAX_TARGETS)
 
 
 def _clip_data(task: Task):
     from . import scene_io
 
-    data = _clips.get(task.clip_key)
-    if data is not None:
-        _clips.move_to_end(task.clip_key)
-        return data, False
-    data = scene_io.read_clip(task.clip)
-    _clips[task.clip_key] = data
-    while len(_clips) > 1 and sum(c.nbytes for c in _clips.values()) > MAX_CLIP_BYTES:
-        _clips.popitem(last=False)
-    return data, True
+    return _cached(_clips, task.clip_key, lambda: scene_io.read_clip(task.clip),
+                   lambda c: sum(clip.nbytes for clip in c.values()) > MAX_CLIP_BYTES)
 
 
 def run_task(task: Task, run_id: str = "") -> dict:

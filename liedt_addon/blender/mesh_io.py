@@ -6,6 +6,7 @@ the core, never from ``loop_triangles``, whose split of quads depends on each me
 """
 
 import hashlib
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -181,3 +182,17 @@ def new_mesh_object(name, verts, faces, collection=None):
     obj = bpy.data.objects.new(name, new_mesh(name, verts, faces))
     (collection or bpy.context.scene.collection).objects.link(obj)
     return obj
+
+
+def import_mesh_file(filepath):
+    """Run Blender's importer for ``filepath`` by its suffix: .obj, .ply, else glTF/GLB. Raises
+    what the importer raises (a RuntimeError carrying its report)."""
+    import bpy
+
+    suffix = os.path.splitext(filepath)[1].lower()
+    if suffix == ".obj":
+        bpy.ops.wm.obj_import(filepath=filepath)
+    elif suffix == ".ply":
+        bpy.ops.wm.ply_import(filepath=filepath)
+    else:
+        bpy.ops.import_scene.gltf(filepath=filepath)

@@ -177,6 +177,10 @@ OPTIONS = {
                                "Solid shading coloured by attribute", True, remember=True),
 }
 
+# What every operator that reads transfer_inputs.read_transfer_inputs takes (besides the sources).
+TRANSFER_OPTIONS = ("target", "targets", "target_collection", "space", "method", "joint_aware",
+                    "strength", "mask_vertex_group")
+
 # Options shown in the panel (and kept in the scene).
 PANEL_OPTIONS = ("source_rest", "source_pose_type", "source_pose", "source_shape_key", "target",
                  "targets", "target_collection", "space", "method", "joint_aware",

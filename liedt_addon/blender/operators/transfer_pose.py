@@ -8,7 +8,7 @@ import numpy as np
 
 from .. import checks, mesh_io, transfer_cache
 from ..checks import InputError
-from ..options import operator_options, resolve
+from ..options import TRANSFER_OPTIONS, operator_options, resolve
 from ..progress import Progress
 from ..properties import settings as panel_settings
 from . import output
@@ -26,9 +26,8 @@ class PosePlan:
     keep_keys: bool = False     # new object: keep the target's own shape keys
 
 
-@operator_options("source_rest", "source_pose", "source_shape_key", "target", "targets",
-                  "target_collection", "space", "method", "joint_aware", "strength",
-                  "mask_vertex_group", "use_modifiers", "pose_output", "output_name", "overwrite",
+@operator_options("source_rest", "source_pose", "source_shape_key", *TRANSFER_OPTIONS,
+                  "use_modifiers", "pose_output", "output_name", "overwrite",
                   "keep_target_shape_keys")
 class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
     """Transfer the source's pose onto the target, as a new object or a new shape key"""

@@ -6,7 +6,7 @@ import bpy
 import numpy as np
 
 from .. import checks, drivers, mesh_io
-from ..options import operator_options, resolve
+from ..options import TRANSFER_OPTIONS, operator_options, resolve
 from ..progress import Progress
 from ..properties import settings as panel_settings
 from . import output
@@ -17,9 +17,7 @@ from .transfer_inputs import read_transfer_inputs
 SHAPE_KEY_BATCH = 32
 
 
-@operator_options("source_rest", "target", "targets", "target_collection", "space", "method",
-                  "joint_aware", "strength", "mask_vertex_group", "overwrite", "name_filter",
-                  "key_animation")
+@operator_options("source_rest", *TRANSFER_OPTIONS, "overwrite", "name_filter", "key_animation")
 class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
     """Transfer the source's shape keys onto the target, keeping names, ranges and relative keys"""
 
