@@ -8,12 +8,21 @@ Exit codes: 0 done, 2 bad usage or bad input (one line on stderr says why), 1 un
 """
 
 import argparse
-import contextlib
 import os
 import sys
-import tempfile
 import traceback
 
+from .cli_files import (
+    UsageError,
+    check_output,
+    check_strength,
+    file_suffix,
+    new_objects,
+    object_names,
+    run_operator,
+    save_blend,
+    write,
+)
 from .core import METHODS, STRENGTH_RANGE
 
 EXIT_OK = 0
@@ -22,7 +31,6 @@ EXIT_USAGE = 2
 
 CLI_COMMAND_ID = "liedt"
 
-MESH_IMPORT_SUFFIXES = (".obj", ".ply", ".glb", ".gltf")
 POSE_OUTPUT_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".blend")
 SHAPE_KEY_OUTPUT_SUFFIXES = (".glb", ".gltf", ".blend")  # OBJ and PLY cannot hold shape keys
 
@@ -43,10 +51,6 @@ examples:
   blender -c liedt bake --blend anim.blend --source A_rigged --target B --output b.pc2
 
 exit codes: 0 done, 2 bad usage or input (reason on stderr), 1 unexpected failure"""
-
-
-class UsageError(Exception):
-    """Bad usage or input; the message is the one line printed on stderr."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -133,261 +137,6 @@ def build_parser():
     return parser
 
 
-# -- checks that need no Blender data -------------------------------------------------------------
-
-
-def _suffix(path):
-    return os.path.splitext(path)[1].lower()
-
-
-def _check_output(path, allowed, overwrite, label="--output"):
-    """Refuse, before any work, an output that could not be written at the end."""
-    if os.path.isdir(path):
-        raise UsageError(f"{label} '{path}' is a folder; give a file name")
-    if _suffix(path) not in allowed:
-        raise UsageError(f"{label} '{path}': unsupported file type; "
-                         f"use one of {', '.join(allowed)}")
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise UsageError(f"{label} '{path}': folder '{folder}' does not exist")
-    exists = os.path.lexists(path)
-    if exists and not overwrite:
-        raise UsageError(f"{label} '{path}' already exists; pass --overwrite to replace it")
-    # Really try, as the writers will: permission bits do not tell about read-only mounts, ACLs,
-    # /proc or a process without the rights of the file's owner. Nothing is left behind.
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".liedt-probe-", dir=folder)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as err:
-        raise UsageError(f"{label} '{path}': folder '{folder}' is not writable "
-                         f"({err.strerror})") from None
-    if exists:
-        try:
-            os.close(os.open(path, os.O_WRONLY))  # no O_TRUNC: the file is not changed
-        except OSError as err:
-            raise UsageError(f"{label} '{path}' cannot be replaced ({err.strerror})") from None
-
-
-def _check_input(path, label):
-    if not os.path.lexists(path):
-        raise UsageError(f"{label} '{path}': no such file")
-    if os.path.isdir(path):
-        raise UsageError(f"{label} '{path}' is a folder, not a file")
-    try:
-        with open(path, "rb"):
-            pass
-    except OSError as err:
-        raise UsageError(f"{label} '{path}' cannot be read ({err.strerror})") from None
-
-
-def _check_strength(strength):
-    low, high = STRENGTH_RANGE
-    # The operator property clamps silently; a pipeline must hear that its value was refused.
-    if not low <= strength <= high:
-        raise UsageError(f"--strength {strength:g} is outside [{low:g}, {high:g}]")
-
-
-def _check_blend(path):
-    if _suffix(path) != ".blend":
-        raise UsageError(f"--blend '{path}' is not a .blend file")
-    _check_input(path, "--blend")
-
-
-# -- loading --------------------------------------------------------------------------------------
-
-
-def _open_blend(path):
-    import bpy
-
-    try:
-        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path))
-    except RuntimeError as err:
-        raise UsageError(f"cannot open '{path}': {_operator_message(err)}") from None
-
-
-def _start_empty():
-    import bpy
-
-    # Empty scene, preferences (and so the enabled add-on) kept.
-    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-
-
-def _import_mesh(path, label):
-    """Import one mesh file with Blender's importer; return the name of its single mesh object."""
-    import bpy
-
-    from .blender import mesh_io
-
-    suffix = _suffix(path)
-    if suffix not in MESH_IMPORT_SUFFIXES:
-        raise UsageError(f"{label} '{path}': unsupported file type; use .obj, .ply, .glb or .gltf, "
-                         "or --blend FILE with object names")
-    _check_input(path, label)
-    before = set(bpy.data.objects)
-    filepath = os.path.abspath(path)
-    try:
-        with held_output():
-            mesh_io.import_mesh_file(filepath)
-    except RuntimeError as err:
-        raise UsageError(f"{label} '{path}': cannot be imported: "
-                         f"{_operator_message(err)}") from None
-    meshes = [obj for obj in bpy.data.objects if obj not in before and obj.type == "MESH"]
-    if len(meshes) != 1:
-        raise UsageError(f"{label} '{path}' holds {len(meshes)} mesh objects; one is needed")
-    obj = meshes[0]
-    # Names tell the inputs apart in a saved .blend and in messages.
-    obj.name = os.path.splitext(os.path.basename(path))[0]
-    return obj.name
-
-
-@contextlib.contextmanager
-def held_output(replay=lambda captured: captured):
-    """Hold back what Blender prints inside the block (file descriptors 1 and 2: its log, reports,
-    the tracebacks of Python importers) and print ``replay(captured bytes)`` of each stream only if
-    the block succeeds. The command line uses it so that a file an importer cannot read gets one
-    line, not the importer's traceback; the demo to filter known harmless noise."""
-    with tempfile.TemporaryFile() as held_out, tempfile.TemporaryFile() as held_err:
-        held = ((1, sys.stdout, held_out), (2, sys.stderr, held_err))
-        originals = []
-        for fd, stream, temporary in held:
-            stream.flush()
-            originals.append(os.dup(fd))
-            os.dup2(temporary.fileno(), fd)
-        succeeded = False
-        try:
-            yield
-            succeeded = True
-        finally:
-            for (fd, stream, temporary), original in zip(held, originals):
-                stream.flush()
-                os.dup2(original, fd)
-                os.close(original)
-                if succeeded:
-                    temporary.seek(0)
-                    stream.buffer.write(replay(temporary.read()))
-                    stream.flush()
-
-
-def _shape_key(obj, name):
-    keys = getattr(obj.data, "shape_keys", None) if obj is not None else None
-    return None if keys is None else keys.key_blocks.get(name)
-
-
-def _object_names(args, pairs, pose_may_be_key=False):
-    """Object names for ``pairs`` of (attribute, label): looked up in --blend, or imported.
-
-    With ``pose_may_be_key``, a --source-pose that is no object of the .blend may name a shape key
-    of the source rest object (the panel's "Shape Key" source pose); it is then returned as
-    ``source_shape_key`` instead of ``source_pose``. An object of that name wins."""
-    import bpy
-
-    if args.blend:
-        _check_blend(args.blend)
-        _open_blend(args.blend)
-        names = {}
-        for attr, label in pairs:
-            value = getattr(args, attr)
-            if value and bpy.data.objects.get(value) is None:
-                rest = bpy.data.objects.get(args.source_rest)
-                if attr == "source_pose" and pose_may_be_key:
-                    if _shape_key(rest, value) is None:
-                        raise UsageError(f"{label}: '{args.blend}' has no object named '{value}' "
-                                         f"and '{args.source_rest}' no shape key of that name")
-                    names["source_shape_key"] = value
-                    continue
-                raise UsageError(f"{label}: '{args.blend}' has no object named '{value}'")
-            names[attr] = value
-        return names
-    _start_empty()
-    paths = [getattr(args, attr) for attr, _ in pairs if getattr(args, attr)]
-    if len(set(map(os.path.abspath, paths))) != len(paths):
-        raise UsageError("the same file is given twice; each input needs its own file")
-    return {attr: (_import_mesh(getattr(args, attr), label) if getattr(args, attr) else "")
-            for attr, label in pairs}
-
-
-# -- running operators and writing ----------------------------------------------------------------
-
-
-def _operator_message(err):
-    """The first report line of an operator error, without Blender's 'Error: ' prefix; for an
-    exception inside a Python operator (an importer), the exception's own last line."""
-    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
-    if not lines:
-        return "unknown error"
-    if "Python: Traceback" in lines[0]:
-        # Blender 5.x appends "Location: <caller>" after the exception's own line.
-        return [line for line in lines if not line.startswith("Location:")][-1]
-    return lines[0].removeprefix("Error: ")
-
-
-class OperatorCrash(RuntimeError):
-    """An operator raised (a bug, not bad input): exit code 1 with the traceback."""
-
-
-def _run_operator(operator, **kwargs):
-    try:
-        result = operator(**kwargs)
-    except RuntimeError as err:
-        # Blender turns an exception inside execute() into "Error: Python: Traceback ...";
-        # any other error report is the operator refusing bad input with nothing changed.
-        if "Python: Traceback" in str(err):
-            raise OperatorCrash(str(err)) from None
-        raise UsageError(_operator_message(err)) from None
-    if "FINISHED" not in result:
-        raise UsageError(f"{operator.idname_py()} did not run ({', '.join(sorted(result))})")
-
-
-def _new_objects(before):
-    import bpy
-
-    return [obj for obj in bpy.data.objects if obj not in before]
-
-
-def _select_only(obj):
-    import bpy
-
-    view_layer = bpy.context.view_layer
-    for other in view_layer.objects:
-        other.select_set(False)
-    obj.select_set(True)
-    view_layer.objects.active = obj
-
-
-def _export_object(obj, path):
-    """Write ``obj`` alone with Blender's exporter for the file type of ``path``."""
-    import bpy
-
-    _select_only(obj)
-    filepath = os.path.abspath(path)
-    suffix = _suffix(path)
-    # Modifiers are not applied: a rigged target's armature would pose the result a second time.
-    if suffix == ".obj":
-        bpy.ops.wm.obj_export(filepath=filepath, export_selected_objects=True,
-                              apply_modifiers=False, export_materials=False)
-    elif suffix == ".ply":
-        bpy.ops.wm.ply_export(filepath=filepath, export_selected_objects=True,
-                              apply_modifiers=False)
-    else:
-        bpy.ops.export_scene.gltf(filepath=filepath, use_selection=True, export_apply=False,
-                                  export_format="GLB" if suffix == ".glb" else "GLTF_SEPARATE")
-
-
-def _save_blend(path):
-    import bpy
-
-    # copy=True: the session keeps its own file name, the output is just a snapshot.
-    bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(path), copy=True)
-
-
-def _write(obj, path):
-    if _suffix(path) == ".blend":
-        _save_blend(path)
-    else:
-        _export_object(obj, path)
-
-
 def _common_operator_options(args):
     return {"method": args.method.upper(), "joint_aware": args.joint_aware,
             "strength": args.strength, "mask_vertex_group": args.mask}
@@ -396,20 +145,20 @@ def _common_operator_options(args):
 def run_pose(args):
     import bpy
 
-    _check_output(args.output, POSE_OUTPUT_SUFFIXES, args.overwrite)
-    _check_strength(args.strength)
+    check_output(args.output, POSE_OUTPUT_SUFFIXES, args.overwrite)
+    check_strength(args.strength)
     pairs = (("source_rest", "--source-rest"), ("source_pose", "--source-pose"),
              ("target", "--target"))
-    names = _object_names(args, pairs, pose_may_be_key=True)
+    names = object_names(args, pairs, pose_may_be_key=True)
     pose = {key: names[key] for key in ("source_pose", "source_shape_key") if key in names}
     before = set(bpy.data.objects)
-    _run_operator(bpy.ops.liedt.transfer_pose, source_rest=names["source_rest"],
+    run_operator(bpy.ops.liedt.transfer_pose, source_rest=names["source_rest"],
                   target=names["target"], output="NEW_OBJECT", **pose,
                   **_common_operator_options(args))
-    created = [obj for obj in _new_objects(before) if obj.type == "MESH"]
+    created = [obj for obj in new_objects(before) if obj.type == "MESH"]
     if len(created) != 1:
         raise RuntimeError(f"liedt.transfer_pose created {len(created)} objects, expected 1")
-    _write(created[0], args.output)
+    write(created[0], args.output)
     what = (f"shape key '{names['source_shape_key']}'" if "source_shape_key" in names
             else f"'{names['source_pose']}'")
     print(f"liedt: wrote {args.output} (pose of {what} on "
@@ -419,23 +168,23 @@ def run_pose(args):
 def run_shape_keys(args):
     import bpy
 
-    _check_output(args.output, SHAPE_KEY_OUTPUT_SUFFIXES, args.overwrite)
-    _check_strength(args.strength)
-    names = _object_names(args, (("source", "--source"), ("target", "--target")))
+    check_output(args.output, SHAPE_KEY_OUTPUT_SUFFIXES, args.overwrite)
+    check_strength(args.strength)
+    names = object_names(args, (("source", "--source"), ("target", "--target")))
     target = bpy.data.objects[names["target"]]
-    _run_operator(bpy.ops.liedt.transfer_shape_keys, source_rest=names["source"],
+    run_operator(bpy.ops.liedt.transfer_shape_keys, source_rest=names["source"],
                   target=names["target"], name_filter=args.filter,
                   overwrite=args.overwrite, **_common_operator_options(args))
     keys = target.data.shape_keys
     n_keys = 0 if keys is None else len(keys.key_blocks) - 1
-    _write(target, args.output)
+    write(target, args.output)
     print(f"liedt: wrote {args.output} ('{names['target']}' now has {n_keys} shape keys)")
 
 
 def run_bake(args):
     import bpy
 
-    if _suffix(args.output) != ".pc2":
+    if file_suffix(args.output) != ".pc2":
         raise UsageError(f"--output '{args.output}': a bake writes a .pc2 point cache")
     targets = list(dict.fromkeys(args.target))
     if len(targets) < len(args.target):
@@ -446,14 +195,14 @@ def run_bake(args):
     outputs = {name: args.output.replace("{target}", bpy.path.clean_name(name))
                for name in targets}
     for path in outputs.values():
-        _check_output(path, (".pc2",), args.overwrite)
+        check_output(path, (".pc2",), args.overwrite)
     if args.save_blend:
-        _check_output(args.save_blend, (".blend",), args.overwrite, label="--save-blend")
-    _check_strength(args.strength)
+        check_output(args.save_blend, (".blend",), args.overwrite, label="--save-blend")
+    check_strength(args.strength)
     if not args.blend:
         raise UsageError("bake needs --blend FILE: the animated source lives in a .blend")
     args.target = targets[0]  # looked up like any object; the others below
-    names = _object_names(args, (("source", "--source"), ("source_rest", "--source-rest"),
+    names = object_names(args, (("source", "--source"), ("source_rest", "--source-rest"),
                                  ("target", "--target")))
     for name in targets[1:]:
         if bpy.data.objects.get(name) is None:
@@ -463,13 +212,13 @@ def run_bake(args):
     frame_end = scene.frame_end if args.frame_end is None else args.frame_end
     chosen = ({"targets": ", ".join(targets)} if len(targets) > 1
               else {"target": names["target"]})
-    _run_operator(bpy.ops.liedt.bake_animation, source_pose=names["source"],
+    run_operator(bpy.ops.liedt.bake_animation, source_pose=names["source"],
                   source_rest=names["source_rest"], **chosen,
                   frame_start=frame_start, frame_end=frame_end, use_scene_range=False,
                   output="PC2", filepath=os.path.abspath(args.output), overwrite=args.overwrite,
                   **_common_operator_options(args))
     if args.save_blend:
-        _save_blend(args.save_blend)
+        save_blend(args.save_blend)
     for name, path in outputs.items():
         print(f"liedt: wrote {path} (frames {frame_start}-{frame_end} of '{names['source']}' "
               f"on '{name}')")

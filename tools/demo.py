@@ -52,7 +52,7 @@ def _without_egl_noise(captured):
 def _render(bpy, png, rows, faces, labels):
     import render
 
-    from liedt_addon.cli import held_output
+    from liedt_addon.cli_files import held_output
 
     scene = render.new_render_scene("liedt_demo_render")
     render.set_shading(scene, "studio")

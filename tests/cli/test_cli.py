@@ -15,7 +15,7 @@ import pytest
 from bpy_helpers import build_mesh_object, key_co, positions_of
 from cli_helpers import REPO_ROOT, imported_checkout, run_liedt
 
-from liedt_addon import cli
+from liedt_addon import cli, cli_files
 from liedt_addon.core import pc2
 
 OBJ_TOL = 2e-6  # Blender's OBJ exporter writes 6 decimals (metres)
@@ -353,7 +353,7 @@ def test_unexpected_failure_exits_1_with_traceback(addon, bodies, tmp_path, caps
     def broken_export(obj, path):
         raise OSError("disk on fire")
 
-    monkeypatch.setattr(cli, "_export_object", broken_export)
+    monkeypatch.setattr(cli_files, "export_object", broken_export)
     assert cli.main(pose_args(files, "b_rest", tmp_path / "out.obj")) == 1
     err = capsys.readouterr().err
     assert "Traceback" in err and "disk on fire" in err and "internal error" in err
