@@ -1,6 +1,6 @@
 """Benchmark: Bake Animation of an armature-driven 13.7k-vertex body over 250 frames, I/O included.
 
-Run:  .venv/bin/python bench/bench_bake.py [--runs 3] [--frames 250] [--method LIE]
+Run:  .venv-bpy45/bin/python bench/bench_bake.py [--runs 3] [--frames 250] [--method LIE]
                                            [--before OTHER_TREE]
 
 Builds (untimed) the Anny full body, subject 0 driven by a chain of bones weighted by height and

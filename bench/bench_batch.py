@@ -11,7 +11,7 @@ bpy start-up, pre-flight and cluster start included):
   no affinity     `... --workers 2 --force --no-affinity` (the scheduler places tasks freely)
 
 Run with the batch environment:
-    .venv-batch/bin/python bench/bench_batch.py [--rounds 3] [--bodies low|full]
+    .venv-bpy45/bin/python bench/bench_batch.py [--rounds 3] [--bodies low|full]
 """
 
 from __future__ import annotations

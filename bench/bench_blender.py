@@ -1,6 +1,6 @@
 """Benchmark of the Blender layer inside (headless) Blender, I/O included.
 
-    .venv/bin/python bench/bench_blender.py [--repeats 7] [--before OTHER_TREE]
+    .venv-bpy45/bin/python bench/bench_blender.py [--repeats 7] [--before OTHER_TREE]
 
 Scenario of the issue: 50 shape keys of the 13,718-vertex Anny body transferred with
 ``bpy.ops.liedt.transfer_shape_keys`` (target: at most 1 s), plus single-pose transfers. "cold"

@@ -1,10 +1,10 @@
 """Speed of the core engine: setup, one pose, a batch of 100 poses, peak memory.
 
-    .venv/bin/python bench/bench_core.py            # full table (a few minutes)
-    .venv/bin/python bench/bench_core.py --quick    # fewer repeats
-    .venv/bin/python bench/bench_core.py --write docs/speed-core.md   # also into the generated doc
-    .venv/bin/python bench/bench_core.py --adaptive  # lie with and without adaptive joint weights
-    .venv/bin/python bench/bench_core.py --adaptive --before TREE   # adaptive poses, TREE's
+    .venv-bpy45/bin/python bench/bench_core.py            # full table (a few minutes)
+    .venv-bpy45/bin/python bench/bench_core.py --quick    # fewer repeats
+    .venv-bpy45/bin/python bench/bench_core.py --write docs/speed-core.md  # into the generated doc
+    .venv-bpy45/bin/python bench/bench_core.py --adaptive  # lie with and without joint weights
+    .venv-bpy45/bin/python bench/bench_core.py --adaptive --before TREE   # adaptive poses, TREE's
         # liedt_addon against this one, interleaved in one process (TREE: e.g. a `git archive`)
 
 Meshes: the shared Anny body (13.7k vertices, 27k triangles, four components), two synthetic closed

@@ -1,6 +1,6 @@
 """Benchmark: Live Preview throughput on the 13.7k-vertex body, in frames per second.
 
-Run:  .venv/bin/python bench/bench_preview.py [--rounds 5] [--frames 60] [--method LIE]
+Run:  .venv-bpy45/bin/python bench/bench_preview.py [--rounds 5] [--frames 60] [--method LIE]
 
 Builds (untimed) the Anny full body: subject 0 driven by a bone chain keyed over the range (as in
 bench_bake.py) and subject 1 as the target, turns the live preview on, then plays the range with

@@ -1,8 +1,8 @@
 """Core engine size sweep: setup, one pose, a batch of 16, peak memory, growth, solver chosen.
 
-    .venv/bin/python bench/bench_scale.py                    # bodies, tori: 27k-1.75M (~6 min idle)
-    .venv/bin/python bench/bench_scale.py --sizes 27k,110k   # pick sizes (27k, 110k, 440k, 1.75M)
-    .venv/bin/python bench/bench_scale.py --meshes body --write docs/scale.md
+    .venv-bpy45/bin/python bench/bench_scale.py                # bodies, tori: 27k-1.75M (~6 min)
+    .venv-bpy45/bin/python bench/bench_scale.py --sizes 27k,110k  # of 27k, 110k, 440k, 1.75M
+    .venv-bpy45/bin/python bench/bench_scale.py --meshes body --write docs/scale.md
 
 Meshes: the shared Anny body (27k triangles) subdivided 1-to-4 once, twice, three times, with its
 rest shapes and poses subdivided alike; and closed tori (uneven thickness, bent and twisted poses)

@@ -7,8 +7,8 @@ three modes (run through bpy) are scored with liedt_addon.core.metrics.
 
 Writes <out>/results.md and <out>/figures/*.png (rendered headless with bpy's Workbench engine).
 
-    .venv/bin/python bench/evaluate.py            # full protocol -> docs/
-    .venv/bin/python bench/evaluate.py --quick    # 3 subjects, 3 poses, small figures -> out/quick/
+    .venv-bpy45/bin/python bench/evaluate.py            # full protocol -> docs/
+    .venv-bpy45/bin/python bench/evaluate.py --quick    # 3 subjects, 3 poses -> out/quick/
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Which least-squares weighting should be the default? Accuracy of every (method, weighting) pair
 on the shared Anny protocol (full mesh: rest -> every other pose, every ordered pair of subjects).
 
-    .venv/bin/python bench/weighting.py [--write docs/weighting.md]
+    .venv-bpy45/bin/python bench/weighting.py [--write docs/weighting.md]
 
 Prints a Markdown table: mean per-vertex error after rigid alignment (mm), mean normal angle error
 (degrees), flipped triangles per transfer, and the lie/sumner ratio for each weighting.
