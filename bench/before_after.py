@@ -32,6 +32,18 @@ def use_code(argv):
         sys.path.insert(0, str(REPO))
 
 
+def clear_cache():
+    """The prepared-transfer cache of whichever tree is benchmarked (called after ``use_code``)."""
+    try:
+        from liedt_addon.blender import transfer_cache
+    except ImportError:  # before the cache had its own module
+        from liedt_addon.blender import mesh_io
+
+        mesh_io.clear_cache()
+    else:
+        transfer_cache.clear()
+
+
 def run_interleaved(script, argv, before, rounds, after=REPO):
     passthrough = [a for a in argv if a != "--json"]
     for option in ("--before", "--after", "--rounds"):

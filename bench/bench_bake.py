@@ -33,7 +33,12 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from before_after import add_code_argument, run_interleaved, use_code  # bench/before_after.py
+from before_after import (  # bench/before_after.py
+    add_code_argument,
+    clear_cache,
+    run_interleaved,
+    use_code,
+)
 
 use_code(sys.argv)
 
@@ -82,16 +87,6 @@ def rig(obj, n_bones, n_frames):
             pose_bone.rotation_euler = (0.3 * np.sin(0.05 * frame + i), 0.2 * np.cos(0.03 * frame),
                                         0.1 * np.sin(0.02 * frame * i))
             pose_bone.keyframe_insert("rotation_euler", frame=frame)
-
-
-def clear_cache():
-    """The prepared-transfer cache of whichever tree is benchmarked."""
-    try:
-        from liedt_addon.blender import transfer_cache
-    except ImportError:  # before the cache had its own module
-        mesh_io.clear_cache()
-    else:
-        transfer_cache.clear()
 
 
 def set_workers(n):

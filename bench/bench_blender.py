@@ -20,7 +20,12 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from before_after import add_code_argument, run_interleaved, use_code  # bench/before_after.py
+from before_after import (  # bench/before_after.py
+    add_code_argument,
+    clear_cache,
+    run_interleaved,
+    use_code,
+)
 
 use_code(sys.argv)
 
@@ -33,16 +38,6 @@ from liedt_addon.blender import mesh_io
 REPO = Path(__file__).resolve().parents[1]
 
 N_KEYS = 50
-
-
-def clear_cache():
-    """The prepared-transfer cache of whichever tree is benchmarked."""
-    try:
-        from liedt_addon.blender import transfer_cache
-    except ImportError:  # before the cache had its own module
-        mesh_io.clear_cache()
-    else:
-        transfer_cache.clear()
 
 
 def scene(verts, faces):
