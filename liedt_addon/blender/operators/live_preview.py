@@ -9,7 +9,7 @@ from ..properties import settings as panel_settings
 from .transfer_inputs import read_transfer_inputs, usable_object
 
 
-@operator_options("source_rest", "source_pose", "target", "method", "strength",
+@operator_options("source_rest", "source_pose", "target", "space", "method", "strength",
                   "mask_vertex_group", "preview_action")
 class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
     """Make the target follow the animated source while scrubbing or playing, without baking
@@ -33,7 +33,7 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
             return {"FINISHED"}
         if running:
             preview.stop(target)  # on again: with the settings given now
-        inputs = read_transfer_inputs(self, context)[0]  # one target: read_targets sees no list
+        inputs = read_transfer_inputs(self, context, several_targets=False, joint_aware=False)[0]
         target = inputs.target
         rest = inputs.source_rest
         animated = (usable_object(self, settings, "source_pose", "Animated source")

@@ -77,10 +77,10 @@ def use_world_space(space, source, source_co, target, target_co):
     return bool(world < 0.5 * local)
 
 
-def read_targets(op, settings):
-    """The target objects (``targets`` names, else ``target_collection``, else ``target``), checked
-    as meshes; echoed back to ``op``."""
-    if "targets" not in op.properties.bl_rna.properties:  # one target only (the live preview)
+def read_targets(op, settings, several=True):
+    """The target objects (``targets`` names, else ``target_collection``, else ``target``; only
+    ``target`` when not ``several``), checked as meshes; echoed back to ``op``."""
+    if not several:
         targets = [usable_object(op, settings, "target", "Target")]
         op.target = targets[0].name
         return targets
@@ -109,20 +109,19 @@ def usable_object(op, settings, prop, label):
     return obj
 
 
-def read_transfer_inputs(op, context):
+def read_transfer_inputs(op, context, several_targets=True, joint_aware=None):
     """Resolve and check source rest, every target and the shared options: one TransferInputs per
-    target (the source is read once), each in its own space. Echoes the values back to ``op``."""
+    target (the source is read once), each in its own space. Echoes the values back to ``op``.
+    ``joint_aware`` None: the operator's option (else the panel's); the live preview passes False
+    (one factorisation per target keeps scrubbing interactive)."""
     settings = panel_settings(context)
     source_rest = usable_object(op, settings, "source_rest", "Source rest")
-    targets = read_targets(op, settings)
+    targets = read_targets(op, settings, several_targets)
     source_topo = mesh_io.mesh_topology(source_rest.data)
-    method, strength, mask = resolve(op, settings, "method", "strength", "mask_vertex_group")
-    space = (resolve(op, settings, "space") if "space" in op.properties.bl_rna.properties
-             else settings.space)
-    # Operators without the option (the live preview) use one factorisation per target, so that
-    # scrubbing stays interactive.
-    joint_aware = ("joint_aware" in op.properties.bl_rna.properties
-                   and resolve(op, settings, "joint_aware"))
+    method, strength, mask, space = resolve(op, settings, "method", "strength",
+                                            "mask_vertex_group", "space")
+    if joint_aware is None:
+        joint_aware = resolve(op, settings, "joint_aware")
     source_rest_co = mesh_io.rest_positions(source_rest).astype(np.float64)
     all_inputs = []
     for target in targets:
