@@ -13,52 +13,12 @@ import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, data_snapshot
 from bpy_helpers import default_transfer as transfer  # the operators' defaults
+from rig_scene import rig_body
 
 from liedt_addon.core import pc2
 
 FIRST, LAST = 3, 10  # not starting at 1: Mesh Cache frame_start must follow the bake range
 ATOL = 2e-6  # float32 storage of metre-scale coordinates
-
-
-def rig_by_height(obj, n_bones=3, n_frames=12):
-    """Chain of bones along Z; each vertex weighted to the two bones nearest its height;
-    bone rotations keyed on every other frame so that consecutive frames differ."""
-    positions = np.array([v.co for v in obj.data.vertices])
-    z_low, z_high = positions[:, 2].min(), positions[:, 2].max()
-    armature = bpy.data.armatures.new("rig")
-    rig = bpy.data.objects.new("rig", armature)
-    bpy.context.scene.collection.objects.link(rig)
-    bpy.context.view_layer.objects.active = rig
-    bpy.ops.object.mode_set(mode="EDIT")
-    parent = None
-    for i in range(n_bones):
-        bone = armature.edit_bones.new(f"bone{i}")
-        bone.head = (0.0, 0.0, z_low + (z_high - z_low) * i / n_bones)
-        bone.tail = (0.0, 0.0, z_low + (z_high - z_low) * (i + 1) / n_bones)
-        if parent is not None:
-            bone.parent, bone.use_connect = parent, True
-        parent = bone
-    bpy.ops.object.mode_set(mode="OBJECT")
-
-    height = (positions[:, 2] - z_low) / (z_high - z_low) * n_bones - 0.5
-    for i in range(n_bones):
-        group = obj.vertex_groups.new(name=f"bone{i}")
-        weights = np.round(np.clip(1.0 - np.abs(height - i), 0.0, 1.0), 3)
-        if i == 0:
-            weights[height < 0] = 1.0
-        if i == n_bones - 1:
-            weights[height > n_bones - 1] = 1.0
-        for w in np.unique(weights[weights > 0]):
-            group.add(np.flatnonzero(weights == w).tolist(), float(w), "REPLACE")
-    modifier = obj.modifiers.new("Armature", "ARMATURE")
-    modifier.object = rig
-
-    for frame in range(1, n_frames + 1, 2):
-        for i, pose_bone in enumerate(rig.pose.bones):
-            pose_bone.rotation_mode = "XYZ"
-            pose_bone.rotation_euler = (0.35 * np.sin(0.6 * frame + i), 0.25 * np.cos(frame), 0.0)
-            pose_bone.keyframe_insert("rotation_euler", frame=frame)
-    return rig
 
 
 def evaluated_positions(obj):
@@ -75,7 +35,8 @@ def scene_setup(addon, anny_low):
     rest = build_mesh_object("source_rest", verts[0], faces)
     animated = build_mesh_object("source_anim", verts[0], faces)
     target = build_mesh_object("target", verts[1], faces)
-    rig = rig_by_height(animated)
+    rig = rig_body(animated)
+    rig.name = "rig"  # the refusal cases name it
     return {"rest": rest, "animated": animated, "target": target, "rig": rig,
             "verts": verts, "faces": faces}
 
