@@ -8,8 +8,8 @@ call costs.
 
 Progress and cancellation: ``progress(stage, fraction)`` (optional) is called as each setup stage
 starts, in this order: ``"assembly"`` (weights, connected components, the sparse normal matrix),
-``"factorisation"`` (SuperLU: its fill-reducing ordering runs inside the same call, so there is no
-separate ordering stage), ``"placement"``, ``"frames"`` (per-triangle canonical frames of the rest
+``"factorisation"`` (its fill-reducing ordering runs inside the same call, so there is no separate
+ordering stage; ``least_squares.FACTORISATIONS``), ``"placement"``, ``"frames"`` (per-triangle canonical frames of the rest
 shapes; also when a call brings new bases), then ``("done", 1.0)``. ``fraction`` is the approximate
 share of the setup already done, in [0, 1]. Anything the callback raises propagates unchanged and
 abandons the setup between stages: no object is built, nothing is kept.
@@ -167,9 +167,10 @@ class TargetSolver:
         return 0 if self._placement is None else len(self._placement.components)
 
     @property
-    def ordering(self) -> str | None:
-        """The fill-reducing ordering SuperLU used (chosen by size), None without a solve."""
-        return None if self._system is None else self._system.ordering
+    def factorisation(self) -> str | None:
+        """The factorisation of the solve (``least_squares.FACTORISATIONS``, chosen by size and
+        use), None without a solve (the offset method)."""
+        return None if self._system is None else self._system.factorisation
 
     def prepare(self, source_rest, target_rest=None, validate=None,
                 finish: bool = True) -> PreparedPair:

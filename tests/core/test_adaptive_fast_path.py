@@ -27,28 +27,41 @@ def _systems(rest, faces, weighting):
     return system, weights, solved
 
 
-@pytest.mark.parametrize("ordering", ["MMD_AT_PLUS_A", "COLAMD"])
+# qdldl (its numeric update), and SciPy alone: SuperLU in the base factor's MMD or COLAMD ordering.
+@pytest.mark.parametrize("factorisation", ["qdldl", "superlu-mmd", "superlu-colamd"])
 @pytest.mark.parametrize("weighting", ["gradient", "area"])
 def test_reweighted_solve_equals_a_fresh_system_with_the_reweighted_triangles(
-        anny_full, weighting, ordering, monkeypatch):
-    if ordering == "COLAMD":  # what meshes above least_squares.MMD_MAX_UNKNOWNS get
+        anny_full, weighting, factorisation, monkeypatch):
+    if factorisation != "qdldl":
+        monkeypatch.setattr(least_squares, "qdldl", None)
+    if factorisation == "superlu-colamd":  # what meshes above MMD_MAX_UNKNOWNS get without qdldl
         monkeypatch.setattr(least_squares, "MMD_MAX_UNKNOWNS", 0)
     V = anny_full["verts"].astype(np.float64)
     F = anny_full["faces"]
     system, weights, solved = _systems(V[1, 0], F, weighting)
-    assert system.ordering == ordering
+    assert system.factorisation == factorisation
     rng = np.random.default_rng(7)
     factors = rng.uniform(0.02, 1.0, len(F))  # far wider than the joint weights' spread
     T4 = rng.standard_normal((3, 2, len(F), 2))
     fresh = LeastSquaresSystem(F, len(V[1, 0]), [m * factors for m in weights[:3]], solved)
     expected = fresh.solve(T4)
-    got = system.reweighted(factors).solve(T4)
-    assert isinstance(system.reweighted(factors), ReweightedSystem)
     scale = np.abs(expected).max()
-    np.testing.assert_allclose(got, expected, atol=1e-10 * scale, rtol=0)
-    # The fast path factorises in the base system's ordering: its fill is the fresh system's.
-    fast = system.reweighted(factors)._lu
-    assert fast.L.nnz + fast.U.nnz == fresh._lu.L.nnz + fresh._lu.U.nnz
+    # Twice: with qdldl the second pose re-factorises the first one's factor in place.
+    for f in (factors, factors[::-1]):
+        if f is not factors:
+            expected = LeastSquaresSystem(F, len(V[1, 0]), [m * f for m in weights[:3]],
+                                          solved).solve(T4)
+        reweighted = system.reweighted(f)
+        assert isinstance(reweighted, ReweightedSystem)
+        np.testing.assert_allclose(reweighted.solve(T4), expected, atol=1e-10 * scale, rtol=0)
+    # The base system's own factor is untouched by the re-weighted poses.
+    np.testing.assert_allclose(system.solve(T4), LeastSquaresSystem(
+        F, len(V[1, 0]), weights[:3], solved).solve(T4), atol=1e-10 * scale, rtol=0)
+    if factorisation != "qdldl":
+        # The fast path factorises in the base system's ordering: its fill is the fresh system's.
+        fast = system.reweighted(factors)._lu
+        fresh_lu = fresh._factor._lu
+        assert fast.L.nnz + fast.U.nnz == fresh_lu.L.nnz + fresh_lu.U.nnz
 
 
 def test_adaptive_transfer_equals_the_straightforward_reweighted_solve(anny_full):

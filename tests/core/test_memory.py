@@ -21,12 +21,26 @@ from liedt_addon.core import (
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def fail_factorisation(monkeypatch, library, fail):
+    """Make ``library``'s factorisation ("qdldl" or "superlu", the other one unused) call
+    ``fail()`` instead."""
+    def failing(*args, **kwargs):
+        return fail()
+    if library == "qdldl":
+        monkeypatch.setattr(least_squares.qdldl, "Solver", failing)
+    else:
+        monkeypatch.setattr(least_squares, "qdldl", None)
+        monkeypatch.setattr(least_squares, "splu", failing)
+
+
 @pytest.fixture
 def no_factorisation(monkeypatch):
-    """Fails the test if SuperLU is reached (the refusal must come before the large allocations)."""
+    """Fails the test if a factorisation is reached (the refusal must come before the large
+    allocations)."""
     def forbidden(*args, **kwargs):
         raise AssertionError("the factorisation was reached")
     monkeypatch.setattr(least_squares, "splu", forbidden)
+    monkeypatch.setattr(least_squares.qdldl, "Solver", forbidden)
 
 
 def test_the_error_is_a_liedt_error_and_a_memory_error():
@@ -62,30 +76,43 @@ def test_the_estimate_grows_with_the_mesh_and_a_huge_one_is_refused(monkeypatch,
         memory.check(large, "a 7000000-triangle mesh")
 
 
-def test_a_failed_allocation_in_the_factorisation_says_out_of_memory(anny_low, monkeypatch):
-    def no_memory(*args, **kwargs):
-        raise MemoryError()  # what SuperLU raises when it cannot expand its work space
-    monkeypatch.setattr(least_squares, "splu", no_memory)
+@pytest.mark.parametrize("library", ["qdldl", "superlu"])
+def test_a_failed_allocation_in_the_factorisation_says_out_of_memory(anny_low, monkeypatch,
+                                                                     library):
+    def no_memory():
+        # What SuperLU raises when it cannot expand its work space, and pybind11 for qdldl's
+        # std::bad_alloc.
+        raise MemoryError()
+    fail_factorisation(monkeypatch, library, no_memory)
     V, F = anny_low["verts"], anny_low["faces"]
     with pytest.raises(OutOfMemoryError, match="out of memory during the solver's setup"):
         Transfer(V[0, 0], V[1, 0], F)
 
 
-def test_a_zero_pivot_from_exhausted_memory_is_not_blamed_on_the_mesh(anny_low, monkeypatch):
+# The RuntimeError messages each library gives for a zero pivot.
+ZERO_PIVOT = {"superlu": "Factor is exactly singular",
+              "qdldl": "Error in matric factorization. Input matrix is not quasi-definite, "
+                       "factor_status = -1"}
+
+
+@pytest.mark.parametrize("library", ["qdldl", "superlu"])
+def test_a_zero_pivot_from_exhausted_memory_is_not_blamed_on_the_mesh(anny_low, monkeypatch,
+                                                                      library):
     """SuperLU can report a failed allocation as a zero pivot; with memory gone that must not become
     the 'triangles too thin' TopologyError, while a real singular factor still is one."""
-    def singular_after_memory_ran_out(*args, **kwargs):
+    def singular_after_memory_ran_out():
         monkeypatch.setattr(memory, "BUDGET_BYTES", 1)
-        raise RuntimeError("Factor is exactly singular")
+        raise RuntimeError(ZERO_PIVOT[library])
     V, F = anny_low["verts"], anny_low["faces"]
-    monkeypatch.setattr(least_squares, "splu", singular_after_memory_ran_out)
+    fail_factorisation(monkeypatch, library, singular_after_memory_ran_out)
     with pytest.raises(OutOfMemoryError, match="out of memory while factorising"):
         Transfer(V[0, 0], V[1, 0], F)
 
     monkeypatch.setattr(memory, "BUDGET_BYTES", 1 << 40)
-    monkeypatch.setattr(least_squares, "splu",
-                        lambda *a, **k: (_ for _ in ()).throw(
-                            RuntimeError("Factor is exactly singular")))
+
+    def singular():
+        raise RuntimeError(ZERO_PIVOT[library])
+    fail_factorisation(monkeypatch, library, singular)
     with pytest.raises(TopologyError, match="singular"):
         Transfer(V[0, 0], V[1, 0], F)
 

@@ -4,7 +4,7 @@ cancellation."""
 import numpy as np
 import pytest
 
-from liedt_addon.core import TargetSolver, Transfer, solver, transfer
+from liedt_addon.core import TargetSolver, Transfer, least_squares, solver, transfer
 
 
 class _Counting:
@@ -98,11 +98,9 @@ class _Cancelled(Exception):
 
 @pytest.mark.parametrize("at", ["assembly", "factorisation", "frames"])
 def test_raising_from_progress_cancels_before_the_next_stage(anny_low, monkeypatch, at):
-    from liedt_addon.core import least_squares
-
     factorised = []
-    real = least_squares.splu
-    monkeypatch.setattr(least_squares, "splu",
+    real = least_squares.factorise
+    monkeypatch.setattr(least_squares, "factorise",
                         lambda *a, **k: factorised.append(1) or real(*a, **k))
 
     def progress(stage, fraction):
@@ -124,16 +122,34 @@ def test_later_calls_report_no_progress(anny_low):
     assert len(calls) == n
 
 
-def test_the_ordering_chosen_by_size_does_not_change_the_result(anny_full, monkeypatch):
-    from liedt_addon.core import least_squares
-
+@pytest.mark.parametrize("factorisation", least_squares.FACTORISATIONS)
+def test_every_factorisation_gives_the_same_result(anny_full, factorisation, monkeypatch):
     V, F = anny_full["verts"], anny_full["faces"]
-    small = Transfer(V[0, 0], V[1, 0], F)
-    assert small.solver.ordering == "MMD_AT_PLUS_A"  # 13.7k unknowns: minimum degree
-    monkeypatch.setattr(least_squares, "MMD_MAX_UNKNOWNS", 1000)
-    large = Transfer(V[0, 0], V[1, 0], F)
-    assert large.solver.ordering == "COLAMD"
-    np.testing.assert_allclose(large(V[0, 1:4]), small(V[0, 1:4]), atol=1e-9, rtol=0)
+    default = Transfer(V[0, 0], V[1, 0], F)
+    assert default.solver.factorisation == "qdldl"  # 13.7k unknowns, qdldl installed
+    monkeypatch.setattr(least_squares, "choose_factorisation", lambda n, r: factorisation)
+    other = Transfer(V[0, 0], V[1, 0], F)
+    assert other.solver.factorisation == factorisation
+    np.testing.assert_allclose(other(V[0, 1:4]), default(V[0, 1:4]), atol=1e-9, rtol=0)
+
+
+def test_the_factorisation_is_chosen_by_size_and_use(monkeypatch):
+    choose = least_squares.choose_factorisation
+    assert choose(13_714, False) == "qdldl"
+    assert choose(219_364, False) == "superlu-amd"  # blocked solves above 60k unknowns
+    assert choose(219_364, True) == "qdldl"  # re-weighted poses: numeric-only re-factorisation
+    monkeypatch.setattr(least_squares, "qdldl", None)  # SciPy alone
+    assert choose(13_714, False) == choose(13_714, True) == "superlu-mmd"
+    assert choose(219_364, False) == "superlu-colamd"
+
+
+def test_without_qdldl_the_superlu_path_gives_the_same_result(anny_low, monkeypatch):
+    V, F = anny_low["verts"], anny_low["faces"]
+    expected = Transfer(V[0, 0], V[1, 0], F, adaptive=True)(V[0, 1:3])
+    monkeypatch.setattr(least_squares, "qdldl", None)
+    t = Transfer(V[0, 0], V[1, 0], F, adaptive=True)
+    assert t.solver.factorisation == "superlu-mmd"
+    np.testing.assert_allclose(t(V[0, 1:3]), expected, atol=1e-9, rtol=0)
 
 
 def test_large_mesh_path_one_pose_per_solve_gives_the_same_batch(anny_low, monkeypatch):

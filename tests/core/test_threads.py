@@ -41,9 +41,9 @@ def test_factorisation_and_solves_run_under_the_limit(anny_low, monkeypatch, fak
     seen = []
     real_factorise = least_squares.factorise
 
-    def factorise(A):
+    def factorise(A, factorisation):
         seen.append(list(fake_threadpoolctl.active))
-        return real_factorise(A)
+        return real_factorise(A, factorisation)
     monkeypatch.setattr(least_squares, "factorise", factorise)
     V, F = anny_low["verts"], anny_low["faces"]
     t = Transfer(V[0, 0], V[1, 0], F)
