@@ -17,6 +17,8 @@ in the target rest also get zero weight in the solve.
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from .fits import kabsch_rotation
@@ -45,29 +47,56 @@ def _first(v: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(v.T)
 
 
+def _corners(faces: np.ndarray) -> list[np.ndarray]:
+    # Contiguous corner index arrays: np.take on them is ~5x faster than fancy indexing.
+    return [np.ascontiguousarray(faces[:, i], dtype=np.intp) for i in range(3)]
+
+
+def first_edges(positions: np.ndarray, corners) -> tuple[np.ndarray, np.ndarray]:
+    """Edges e1, e2 of every triangle, component-first (3, N), from positions (V, 3) and the
+    faces' corner index arrays: gathered straight into the layout the arithmetic uses."""
+    P = np.ascontiguousarray(positions.T)
+    p0 = np.take(P, corners[0], axis=1)
+    return np.take(P, corners[1], axis=1) - p0, np.take(P, corners[2], axis=1) - p0
+
+
 def valid_triangles(rest: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(N,) mask of triangles of ``rest`` that have a canonical frame (not degenerate)."""
-    e1, e2 = edges(rest, faces)
-    return canonical_axes(_first(e1), _first(e2))[-1]
+    return canonical_axes(*first_edges(rest, _corners(faces)))[-1]
+
+
+def _frame_matrices(axes) -> np.ndarray:
+    """Rotations (N, 3, 3) with rows x, y, z from component-first axes (3, N)."""
+    return np.stack([a.T for a in axes[:3]], axis=1)
 
 
 class _TriangleTransfer:
     def __init__(self, source_rest: np.ndarray, target_rest: np.ndarray, faces: np.ndarray):
         self.faces = faces
-        # Contiguous corner index arrays: np.take on them is ~5x faster than fancy indexing.
-        self._corners = [np.ascontiguousarray(faces[:, i], dtype=np.intp) for i in range(3)]
-        # Rest edges component-first (3, N) only; subclasses get the (N, 3) forms as arguments of
-        # _prepare and do not keep them (they would double the kernel's memory).
-        src_e1, src_e2 = edges(source_rest, faces)
-        tgt_e1, tgt_e2 = edges(target_rest, faces)
-        self.src_f1, self.src_f2 = _first(src_e1), _first(src_e2)
-        self.tgt_f1, self.tgt_f2 = _first(tgt_e1), _first(tgt_e2)
+        self._corners = _corners(faces)
+        # Rest edges component-first (3, N) only: every other per-triangle array derives from them
+        # (3x3 frames are rebuilt from them on demand, ``R00``).
+        self.src_f1, self.src_f2 = first_edges(source_rest, self._corners)
+        self.tgt_f1, self.tgt_f2 = first_edges(target_rest, self._corners)
+        src_axes = canonical_axes(self.src_f1, self.src_f2)
+        tgt_axes = canonical_axes(self.tgt_f1, self.tgt_f2)
         # The solve's weights may depend on the target rest only (the factorisation is cached per
         # target and reused with other source bases); source-degenerate triangles keep their weight
         # and copy offsets.
-        self.target_valid = canonical_axes(self.tgt_f1, self.tgt_f2)[-1]
-        self.rest_valid = canonical_axes(self.src_f1, self.src_f2)[-1] & self.target_valid
-        self._prepare(src_e1, src_e2, tgt_e1, tgt_e2)
+        self.target_valid = tgt_axes[-1]
+        self.rest_valid = src_axes[-1] & self.target_valid
+        self._prepare(src_axes, tgt_axes)
+
+    @cached_property
+    def R00(self) -> np.ndarray:
+        """Canonical rotations (N, 3, 3) of the source rest triangles (rows x, y, z), built on
+        first use (strength paths, deformation matrices)."""
+        return _frame_matrices(canonical_axes(self.src_f1, self.src_f2))
+
+    @cached_property
+    def R10(self) -> np.ndarray:
+        """Canonical rotations (N, 3, 3) of the target rest triangles, built on first use."""
+        return _frame_matrices(canonical_axes(self.tgt_f1, self.tgt_f2))
 
     def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
         """Target edges T4 (3, 2, N, K) for posed sources Pv (3, K, V); ``t`` None or (N,)
@@ -98,16 +127,20 @@ class _TriangleTransfer:
 class LieTriangleTransfer(_TriangleTransfer):
     """The paper's transfer on SO(3) x G_P x G_S (6 DoF per triangle, determinant > 0)."""
 
-    def _prepare(self, src_e1, src_e2, tgt_e1, tgt_e2):
-        self.R00, self.a1, self.a2, self.b2, _ = canonical_frames(src_e1, src_e2)
-        self.R10, self.p1, self.p2, self.q2, _ = canonical_frames(tgt_e1, tgt_e2)
-        # Frame (rows) in which the source's P S acts on the target: eq. 9's target canonical frame.
-        self.stretch_frame = self.R10
+    def _prepare(self, src_axes, tgt_axes):
+        x0, y0, z0, self.a1, self.a2, self.b2, _ = src_axes
+        x1, y1, _, self.p1, self.p2, self.q2, _ = tgt_axes
         # Target canonical axes seen from the source rest frame: R00 x10 and R00 y10. With them the
         # full transfer W R10^T P S R10 T10 = R01^T (R00 R10^T P S C10) needs no 3x3 products per
         # pose.
-        self.alpha = _first(_apply(self.R00, self.R10[:, 0, :]))
-        self.beta = _first(_apply(self.R00, self.R10[:, 1, :]))
+        self.alpha = np.stack([dot(x0, x1), dot(y0, x1), dot(z0, x1)])
+        self.beta = np.stack([dot(x0, y1), dot(y0, y1), dot(z0, y1)])
+
+    @property
+    def stretch_frame(self) -> np.ndarray:
+        """Frame (rows) in which the source's P S acts on the target: eq. 9's target canonical
+        frame."""
+        return self.R10
 
     def group_elements(self, pe1, pe2, sl=slice(None)):
         """(W, S, F, H, valid) of the source deformation rest -> posed for edges (..., N, 3) of
@@ -195,7 +228,9 @@ def _fourth_vertex_frame(e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
 class SumnerTriangleTransfer(_TriangleTransfer):
     """Sumner & Popovic 2004 deformation gradients with identity correspondence."""
 
-    def _prepare(self, src_e1, src_e2, tgt_e1, tgt_e2):
+    def _prepare(self, src_axes, tgt_axes):
+        src_e1, src_e2, tgt_e1, tgt_e2 = (f.T for f in (self.src_f1, self.src_f2, self.tgt_f1,
+                                                         self.tgt_f2))
         V = _fourth_vertex_frame(src_e1, src_e2)
         # A frame can still be singular in floating point (fourth edge underflowing at absurd
         # scales): such triangles copy offsets like degenerate ones instead of failing the inverse.
@@ -240,16 +275,25 @@ class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
         self.G = kabsch_rotation(source_rest, target_rest)
         super().__init__(source_rest, target_rest, faces)
 
-    def _prepare(self, src_e1, src_e2, tgt_e1, tgt_e2):
-        super()._prepare(src_e1, src_e2, tgt_e1, tgt_e2)
-        G = self.G
-        # Carried frame Rc = R00 G^T (rows); target edges in it, and the basis R00 G R00^T whose
-        # columns turn carried coordinates into source-rest canonical ones.
-        self.Rc = self.stretch_frame = self.R00 @ G.T
-        self.c1 = _first(_apply(self.Rc, tgt_e1))
-        self.c2 = _first(_apply(self.Rc, tgt_e2))
-        basis = self.R00 @ G @ np.swapaxes(self.R00, -1, -2)
-        self.basis = [_first(basis[:, :, i]) for i in range(3)]
+    def _prepare(self, src_axes, tgt_axes):
+        x0, y0, z0, self.a1, self.a2, self.b2, _ = src_axes
+        # Carried frame Rc = R00 G^T, whose rows are G x0, G y0, G z0; the target edges in it, and
+        # the basis R00 G R00^T (entry a, b: axis_a . G axis_b) whose columns turn carried
+        # coordinates into source-rest canonical ones. All component-first, no 3x3 products.
+        axes = (x0, y0, z0)
+        turned = [self.G @ a for a in axes]
+        self.c1 = np.stack([dot(g, self.tgt_f1) for g in turned])
+        self.c2 = np.stack([dot(g, self.tgt_f2) for g in turned])
+        self.basis = [np.stack([dot(a, g) for a in axes]) for g in turned]
+
+    @cached_property
+    def Rc(self) -> np.ndarray:
+        """The carried frames (N, 3, 3), rows R00 G^T, built on first use (strength paths)."""
+        return self.R00 @ self.G.T
+
+    @property
+    def stretch_frame(self) -> np.ndarray:
+        return self.Rc
 
     def _transfer(self, pe1, pe2, t, T4, sl):
         if t is not None:
