@@ -23,7 +23,10 @@ the core, which falls back to SciPy alone):
   (``update``); one right-hand side per call, which is as fast as SuperLU's blocked solve up to
   about 60k unknowns and up to 2x slower above (the factor is read once per column).
 - ``"superlu-amd"``: SuperLU (symmetric mode, no pivoting) on the matrix permuted by qdldl's AMD
-  ordering: above 60k unknowns, the per-pose solve reads the factor once for three columns.
+  ordering: the per-pose solve reads the factor once for three columns, but getting there costs
+  qdldl's factorisation and about as much again. So a large system starts with qdldl (the
+  quickest setup) and moves to it once its solves have cost more than the move (``_Upgrade``, a
+  rent-or-buy rule: never more than about twice the time of the better choice made in hindsight).
 - ``"superlu-mmd"`` / ``"superlu-colamd"``: SciPy's own orderings, without qdldl. COLAMD orders
   A^T A (the two-ring graph), not A: about 30% more fill and 2x the factorisation time of AMD.
 
@@ -40,6 +43,7 @@ side operator G^T (M f) is the unweighted one applied to f-scaled target edges.
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 import scipy.sparse as sp
@@ -68,9 +72,13 @@ FACTORISATIONS = ("qdldl", "superlu-amd", "superlu-mmd", "superlu-colamd")
 
 # qdldl solves one column per call, reading the whole factor each time: level with SuperLU's
 # blocked three-column solve at 55k unknowns (9.3 vs 8.6 ms), 1.9x slower at 220k (119 vs 63 ms;
-# idle 2-core machine, bench/bench_solvers.py). Above this, non-adaptive systems solve with SuperLU
-# in qdldl's ordering.
+# idle 2-core machine, bench/bench_solvers.py). Above this, non-adaptive systems move to SuperLU in
+# qdldl's ordering once their qdldl solves have cost UPGRADE_AFTER times the qdldl factorisation:
+# the move costs about one qdldl factorisation (220k unknowns: 0.33 s to read qdldl's ordering +
+# 0.75 s SuperLU, against 0.82 s) and saves about half of each solve, so that is where renting
+# (solving with qdldl) has cost what buying (moving) would have.
 LDL_SOLVE_MAX_UNKNOWNS = 60_000
+UPGRADE_AFTER = 2.0
 
 # Without qdldl: SuperLU's multiple minimum degree on A + A^T factorises the 13.7k-unknown body in
 # 0.03 s against COLAMD's 0.05 s, but grows ~n^2 (10 s at 220k unknowns against COLAMD's 1.7 s);
@@ -82,9 +90,7 @@ def choose_factorisation(n_unknowns: int, reweightable: bool) -> str:
     """The factorisation (``FACTORISATIONS``) measured fastest for this size and use."""
     if qdldl is None:
         return "superlu-mmd" if n_unknowns <= MMD_MAX_UNKNOWNS else "superlu-colamd"
-    if reweightable or n_unknowns <= LDL_SOLVE_MAX_UNKNOWNS:
-        return "qdldl"  # re-weighted poses need its numeric-only re-factorisation
-    return "superlu-amd"
+    return "qdldl"  # large non-adaptive systems move to "superlu-amd" as they are used
 
 
 def edge_weights(rest: np.ndarray, faces: np.ndarray, weighting: str, mask: np.ndarray):
@@ -177,6 +183,7 @@ class LeastSquaresSystem:
             del r, c, v  # not alive during the factorisation (the peak of a large mesh)
         A = A[:n, :n].tocsc()
         self._factor = None
+        self._upgrade = None
         self._scatter = None
         # Re-weighted poses with qdldl: a second LDL^T of this pattern, re-factorised in place
         # (made at the first such pose), and the lock that makes update + solve one step.
@@ -185,7 +192,11 @@ class LeastSquaresSystem:
         if n:
             if progress is not None:
                 progress("factorisation", 0.0)
+            started = time.perf_counter()
             self._factor = factorise(A, self.factorisation)
+            if (self.factorisation == "qdldl" and not reweightable
+                    and n > LDL_SOLVE_MAX_UNKNOWNS):
+                self._upgrade = _Upgrade(A, time.perf_counter() - started)
             del A
             if reweightable:
                 if self.factorisation == "qdldl":
@@ -230,8 +241,41 @@ class LeastSquaresSystem:
         b = self._right_hand_sides(T4)
         step = SOLVE_COLUMNS if self.wide else 3
         for c in range(0, b.shape[1], step):
+            started = time.perf_counter()
             b[:, c:c + step] = self._factor.solve(b[:, c:c + step])
+            if self._upgrade is not None:
+                self._upgrade.spent(time.perf_counter() - started, self)
         return self._vertices(b, K)
+
+
+class _Upgrade:
+    """The move of a large system from qdldl to SuperLU in qdldl's ordering (see the module
+    docstring), made when its qdldl solves have taken UPGRADE_AFTER times its factorisation. The
+    result does not change beyond round-off; without memory for SuperLU's factor (``memory``) the
+    system stays on qdldl."""
+
+    def __init__(self, A: sp.csc_matrix, factor_seconds: float):
+        self.A, self.budget_seconds = A, UPGRADE_AFTER * factor_seconds
+        self.solve_seconds = 0.0
+        self.lock = threading.Lock()
+
+    def spent(self, seconds: float, system: LeastSquaresSystem) -> None:
+        self.solve_seconds += seconds
+        if self.solve_seconds < self.budget_seconds:
+            return
+        with self.lock:
+            if system._upgrade is not self:
+                return  # another thread moved it
+            need = memory.FACTOR_BYTES_PER_NONZERO * memory.factor_nonzeros(self.A.shape[0])
+            have = memory.budget()
+            if have is None or need <= have:
+                try:
+                    system._factor = _SuperLUFactor(self.A, "NATURAL",
+                                                    system._factor.ordering())
+                    system.factorisation = "superlu-amd"
+                except (MemoryError, OutOfMemoryError):
+                    pass  # qdldl's factor is intact and keeps solving
+            system._upgrade = None
 
 
 class _Scatter:

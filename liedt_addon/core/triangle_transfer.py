@@ -284,7 +284,10 @@ class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
         turned = [self.G @ a for a in axes]
         self.c1 = np.stack([dot(g, self.tgt_f1) for g in turned])
         self.c2 = np.stack([dot(g, self.tgt_f2) for g in turned])
-        self.basis = [np.stack([dot(a, g) for a in axes]) for g in turned]
+        g0, g1, g2 = (np.stack([dot(a, g) for a in axes]) for g in turned)
+        # Per pose v = basis P3 c = S (u + F w + H h) for each target edge c (see _transfer): the
+        # pose-independent products, once.
+        self._uwh = [(c[0] * g0 + c[2] * g2, c[1] * g0, c[1] * g1) for c in (self.c1, self.c2)]
 
     @cached_property
     def Rc(self) -> np.ndarray:
@@ -305,15 +308,20 @@ class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
                 pc = np.stack([S * (c[0] + F * c[1]), S * H * c[1], S * c[2]], axis=-1)
                 T4[:, j] = _apply(W, np.einsum("kji,kj->ki", Rc, pc)).T
             return ok
-        # Full strength, as in the parent: R01^T v written as combinations of the posed e1, e2, n.
+        # Full strength, as in the parent: R01^T v written as combinations of the posed e1, e2, n,
+        # v = R00 G R00^T P3 c (carried coordinates c of the target edge) a vector in the source's
+        # canonical frame, v = S (u + F w + H h) with P3 = S [[1, F, 0], [0, H, 0], [0, 0, 1]].
         n, c2, inv_c1, inv_d2, S, F, H, ok = self._posed_terms(pe1, pe2, sl)
-        g0, g1, g2 = (g[:, sl] for g in self.basis)
-        for j, c in enumerate((self.c1, self.c2)):
-            c = c[:, sl]
-            # v = R00 G R00^T P3 (carried coordinates): a vector in the source's canonical frame.
-            v = (S * (c[0] + F * c[1])) * g0 + (S * H * c[1]) * g1 + (S * c[2]) * g2
+        q = S * inv_c1
+        m = q * c2 * inv_d2
+        r = S * inv_d2
+        qd = q * inv_d2
+        for j, (u, w, h) in enumerate(self._uwh):
+            v = F * w[:, sl]
+            v += u[:, sl]
+            v += H * h[:, sl]
             out = T4[:, j]
-            np.multiply(pe1, (v[0] - v[1] * c2 * inv_d2) * inv_c1, out=out)
-            out += (v[1] * inv_d2) * pe2
-            out += (v[2] * inv_c1 * inv_d2) * n
+            np.multiply(pe1, q * v[0] - m * v[1], out=out)
+            out += (r * v[1]) * pe2
+            out += (qd * v[2]) * n
         return ok

@@ -135,12 +135,47 @@ def test_every_factorisation_gives_the_same_result(anny_full, factorisation, mon
 
 def test_the_factorisation_is_chosen_by_size_and_use(monkeypatch):
     choose = least_squares.choose_factorisation
-    assert choose(13_714, False) == "qdldl"
-    assert choose(219_364, False) == "superlu-amd"  # blocked solves above 60k unknowns
-    assert choose(219_364, True) == "qdldl"  # re-weighted poses: numeric-only re-factorisation
+    assert choose(13_714, False) == choose(219_364, False) == choose(219_364, True) == "qdldl"
     monkeypatch.setattr(least_squares, "qdldl", None)  # SciPy alone
     assert choose(13_714, False) == choose(13_714, True) == "superlu-mmd"
     assert choose(219_364, False) == "superlu-colamd"
+
+
+def _large(monkeypatch, upgrade_after):
+    """Make the 1.2k-vertex body count as a large system (above LDL_SOLVE_MAX_UNKNOWNS)."""
+    monkeypatch.setattr(least_squares, "LDL_SOLVE_MAX_UNKNOWNS", 100)
+    monkeypatch.setattr(least_squares, "UPGRADE_AFTER", upgrade_after)
+
+
+def test_a_large_system_moves_to_superlu_once_its_solves_cost_more_than_the_move(
+        anny_low, monkeypatch):
+    V, F = anny_low["verts"], anny_low["faces"]
+    expected = Transfer(V[0, 0], V[1, 0], F)(V[0, 1:5])
+    _large(monkeypatch, 1e9)  # never pays off: stays on qdldl
+    stays = Transfer(V[0, 0], V[1, 0], F)
+    np.testing.assert_allclose(stays(V[0, 1:5]), expected, atol=1e-12, rtol=0)
+    assert stays.solver.factorisation == "qdldl"
+    _large(monkeypatch, 0.0)  # pays off at the first solve
+    moves = Transfer(V[0, 0], V[1, 0], F)
+    assert moves.solver.factorisation == "qdldl"
+    first = moves(V[0, 1])
+    assert moves.solver.factorisation == "superlu-amd"
+    assert moves.solver._system._upgrade is None  # moved once; A released
+    np.testing.assert_allclose(first, expected[0], atol=1e-12, rtol=0)
+    np.testing.assert_allclose(moves(V[0, 1:5]), expected, atol=1e-9, rtol=0)
+
+
+def test_a_large_system_without_memory_for_superlu_stays_on_qdldl(anny_low, monkeypatch):
+    from liedt_addon.core import memory
+
+    V, F = anny_low["verts"], anny_low["faces"]
+    _large(monkeypatch, 0.0)
+    t = Transfer(V[0, 0], V[1, 0], F)
+    expected = t.solver._system._factor
+    monkeypatch.setattr(memory, "BUDGET_BYTES", 1)  # after the setup: only the move is refused
+    t(V[0, 1])
+    assert t.solver.factorisation == "qdldl" and t.solver._system._factor is expected
+    assert t.solver._system._upgrade is None  # not tried again on every solve
 
 
 def test_without_qdldl_the_superlu_path_gives_the_same_result(anny_low, monkeypatch):
