@@ -61,13 +61,12 @@ def _median_time(fn, n):
     return float(np.median(times))
 
 
-def run_case(mesh: str, level: int, ordering: str | None) -> dict:
+def run_case(mesh: str, level: int, scipy_only: bool) -> dict:
     from liedt_addon.core import Transfer, least_squares, memory, threads
 
     S, T, F, P = build(mesh, level)
-    if ordering == "other":  # the ordering the size rule did not choose (unknowns ~ vertices)
-        mmd = len(S) <= least_squares.MMD_MAX_UNKNOWNS
-        least_squares.MMD_MAX_UNKNOWNS = 0 if mmd else 1 << 62
+    if scipy_only:  # the engine without qdldl: SuperLU in SciPy's own orderings
+        least_squares.qdldl = None
     data_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     stages = {}
     before = [0]
@@ -89,30 +88,49 @@ def run_case(mesh: str, level: int, ordering: str | None) -> dict:
         t0 = time.perf_counter()
         t = Transfer(S, T, F, progress=progress)
         setups.append(time.perf_counter() - t0)
-    t(P[0])
-    pose = _median_time(lambda: t(P[1]), 10 if level <= 1 else 5)
+    first_factorisation = t.solver.factorisation
+    system = t.solver._system
+    first_nnz = system._factor.nonzeros()
+    # Single poses as they come after the setup (before any move of a large system to SuperLU).
+    first = [_time(lambda: t(P[k % 8])) for k in range(5)]
+    # Then as many single poses as the move takes (rent or buy), and the steady state after it.
+    moved_after = None
+    for k in range(5, 200):
+        if system._upgrade is None:
+            moved_after = k if t.solver.factorisation != first_factorisation else None
+            break
+        t(P[k % 8])
+    steady = [_time(lambda: t(P[k % 8])) for k in range(5)]
     batch = np.concatenate([P, P])[:16]
     batch16 = _median_time(lambda: t(batch), 3 if level <= 1 else 1) / 16
-    lu = t.solver._system._lu
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     return {
         "mesh": mesh, "triangles": len(F), "vertices": len(S), "setup_s": float(np.median(setups)),
-        "factor_s": stages.get("factorisation", float("nan")), "pose_s": pose,
+        "factor_s": stages.get("factorisation", float("nan")),
+        "first_pose_s": float(np.median(first)), "pose_s": float(np.median(steady)),
+        "moved_after": moved_after,
         "batch16_s": batch16, "peak_b": peak, "above_b": peak - data_rss,
         "before_factor_b": before[0] - data_rss,
         "estimate_b": memory.setup_estimate(len(S), len(F)),
-        "factor_nnz": int(lu.L.nnz + lu.U.nnz), "ordering": t.solver.ordering,
+        "factor_nnz": first_nnz, "steady_nnz": system._factor.nonzeros(),
+        "factorisation": first_factorisation, "steady_factorisation": t.solver.factorisation,
+        "scipy_only": scipy_only,
         "blas": (f"{threads.BLAS_THREADS} (threadpoolctl)" if threads.CONTROLLED
                  else "not controlled (no threadpoolctl)"),
     }
 
 
+def _time(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
 def growth(rows: list[dict], key: str) -> str:
-    """Exponent k of cost ~ triangles^k from the previous size of the same mesh."""
+    """Exponent k of cost ~ triangles^k from the previous size of the same mesh and engine."""
     out = {}
     for prev, row in itertools.pairwise(rows):
-        if (prev["mesh"] == row["mesh"]
-                and prev["ordering_forced"] is row["ordering_forced"] is None):
+        if prev["mesh"] == row["mesh"] and prev["scipy_only"] == row["scipy_only"]:
             out[id(row)] = (np.log(row[key] / prev[key])
                             / np.log(row["triangles"] / prev["triangles"]))
     return out
@@ -122,20 +140,28 @@ def table(rows: list[dict]) -> str:
     gs, gp = growth(rows, "setup_s"), growth(rows, "pose_s")
     mib = 1 << 20
     lines = [
-        ("| mesh | triangles | ordering | setup s (factorisation) | one pose | batch-16 per pose | "
+        ("| mesh | triangles | factorisation | setup s (factorisation) | first poses | "
+         "steady pose (moved after) | batch-16 per pose | "
          "peak RSS (above data; before factorising; estimate) | factor non-zeros | "
          "growth k setup / pose |"),
-        "|---|---:|---|---:|---:|---:|---:|---:|---:|",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         k = (f"{gs[id(r)]:.2f} / {gp[id(r)]:.2f}" if id(r) in gs else "-")
-        forced = " (forced)" if r["ordering_forced"] else ""
+        name = r["factorisation"] + (" (SciPy alone)" if r["scipy_only"] else "")
+        nnz = f"{r['factor_nnz'] / 1e6:.2f}M"
+        moved = ""
+        if r["steady_factorisation"] != r["factorisation"]:
+            name += f" -> {r['steady_factorisation']}"
+            nnz += f" -> {r['steady_nnz'] / 1e6:.2f}M"
+            moved = f" ({r['moved_after']} poses)"
         lines.append(
-            f"| {r['mesh']} | {r['triangles']:,} | {r['ordering']}{forced} | {r['setup_s']:.2f} "
-            f"({r['factor_s']:.2f}) | {1e3 * r['pose_s']:.1f} ms | {1e3 * r['batch16_s']:.1f} ms | "
+            f"| {r['mesh']} | {r['triangles']:,} | {name} | {r['setup_s']:.2f} "
+            f"({r['factor_s']:.2f}) | {1e3 * r['first_pose_s']:.1f} ms | "
+            f"{1e3 * r['pose_s']:.1f} ms{moved} | {1e3 * r['batch16_s']:.1f} ms | "
             f"{r['peak_b'] / mib:,.0f} MiB ({r['above_b'] / mib:,.0f}; "
             f"{r['before_factor_b'] / mib:,.0f}; {r['estimate_b'] / mib:,.0f}) | "
-            f"{r['factor_nnz'] / 1e6:.2f}M | {k} |")
+            f"{nnz} | {k} |")
     return "\n".join(lines)
 
 
@@ -144,14 +170,14 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default=",".join(SIZES),
                     help="comma-separated of " + ", ".join(SIZES))
     ap.add_argument("--meshes", default="body,torus", help="body, torus or both")
-    ap.add_argument("--compare-orderings", action="store_true",
-                    help="also run the ordering not chosen, up to 110k triangles (MMD grows ~F^2)")
+    ap.add_argument("--compare-scipy", action="store_true",
+                    help="also run the engine without qdldl (SuperLU in SciPy's orderings)")
     ap.add_argument("--write", metavar="MARKDOWN", help="also write the table to this file")
     ap.add_argument("--case", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.case:
-        mesh, level, ordering = args.case
-        print(json.dumps(run_case(mesh, int(level), None if ordering == "-" else ordering)))
+        mesh, level, engine = args.case
+        print(json.dumps(run_case(mesh, int(level), engine == "scipy")))
         return 0
     sizes = [s.strip() for s in args.sizes.split(",")]
     unknown = [s for s in sizes if s not in SIZES]
@@ -161,22 +187,19 @@ def main(argv=None) -> int:
     for mesh in args.meshes.split(","):
         for size in sizes:
             level = SIZES[size]
-            runs = [None]
-            if args.compare_orderings and level <= 1:
-                runs.append("other")
-            for forced in runs:
+            for engine in ["qdldl", "scipy"] if args.compare_scipy else ["qdldl"]:
                 loads.append(os.getloadavg()[0])
                 out = subprocess.run(
-                    [sys.executable, __file__, "--case", mesh, str(level), forced or "-"],
+                    [sys.executable, __file__, "--case", mesh, str(level), engine],
                     capture_output=True, text=True, check=False)
                 if out.returncode:
                     print(out.stderr, file=sys.stderr)
                     return 1
                 row = json.loads(out.stdout.strip().splitlines()[-1])
-                row["ordering_forced"] = forced
                 rows.append(row)
-                print(f"  {mesh} {row['triangles']:,} {row['ordering']}: "
-                      f"setup {row['setup_s']:.2f} s, pose {1e3 * row['pose_s']:.1f} ms "
+                print(f"  {mesh} {row['triangles']:,} {row['factorisation']}: "
+                      f"setup {row['setup_s']:.2f} s, first pose "
+                      f"{1e3 * row['first_pose_s']:.1f} ms, steady {1e3 * row['pose_s']:.1f} ms "
                       f"(load {loads[-1]:.1f})", file=sys.stderr)
     loads.append(os.getloadavg()[0])
     header = (f"Machine: {describe_machine()}; 1-minute load during the sweep "

@@ -362,6 +362,11 @@ class _LDLFactor:
         """The AMD ordering: position j of the factor holds unknown ordering()[j]."""
         return np.asarray(self._solver.factors()[2], dtype=np.int64)
 
+    def nonzeros(self) -> int:
+        """Stored non-zeros of the factor (L and D); costs a copy of L (benchmarks only)."""
+        L, d, _ = self._solver.factors()
+        return int(L.nnz + len(d))
+
 
 class _SuperLUFactor:
     """SuperLU of the SPD matrix, optionally symmetrically permuted first by ``order`` (position j
@@ -374,6 +379,10 @@ class _SuperLUFactor:
         self._lu = splu_factor(A, spec)
         # Position of each unknown in the factor (what the re-weighting scatter permutes by).
         self.column_order = self._lu.perm_c if order is None else None
+
+    def nonzeros(self) -> int:
+        """Stored non-zeros of the factor (L and U)."""
+        return int(self._lu.L.nnz + self._lu.U.nnz)
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         if self.order is None:

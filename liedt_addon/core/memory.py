@@ -13,7 +13,14 @@ import contextlib
 import os
 import sys
 
+import numpy as np
+
 from .errors import OutOfMemoryError
+
+try:  # numpy's switch for madvise(MADV_HUGEPAGE) on large arrays (private; numpy 2 moved it)
+    _set_madvise_hugepage = np._core.multiarray._set_madvise_hugepage
+except AttributeError:
+    _set_madvise_hugepage = getattr(np.core.multiarray, "_set_madvise_hugepage", None)
 
 BUDGET_BYTES: int | None = None
 
@@ -113,6 +120,26 @@ def check(need: int, what: str) -> None:
     if have is not None and need > have:
         raise OutOfMemoryError(
             f"not enough memory for {what}: it needs about {_gib(need)}, {_gib(have)} available")
+
+
+@contextlib.contextmanager
+def small_pages():
+    """Run the block with numpy's transparent-huge-page hint off, then restore the caller's.
+
+    numpy asks Linux for huge pages on every array of 4 MB or more. The engine's setup touches
+    hundreds of MB of fresh, short-lived arrays once, and with the kernel's common ``defrag=madvise``
+    setting each huge-page fault may first compact memory: measured on the project machine, a fresh
+    100 MB array took 0.153 s to fill with the hint and 0.038 s without, and the 440k-triangle
+    setup 1.95-2.11 s against 1.55-1.61 s (system time 0.64-0.75 vs 0.24-0.27 s); single poses did
+    not change (bench/bench_scale.py). Only a hint: no effect where it does not exist."""
+    if _set_madvise_hugepage is None:
+        yield
+        return
+    previous = _set_madvise_hugepage(False)
+    try:
+        yield
+    finally:
+        _set_madvise_hugepage(previous)
 
 
 @contextlib.contextmanager

@@ -134,7 +134,7 @@ class TargetSolver:
         n_tris = len(faces)
         memory.check(memory.setup_estimate(self.n_vertices, n_tris), f"a {n_tris}-triangle mesh")
         self._stage("assembly")
-        with memory.guard("the solver's setup"), threads.limited():
+        with memory.guard("the solver's setup"), memory.small_pages(), threads.limited():
             mask = valid_triangles(target_rest, faces)
             weights = edge_weights(target_rest, faces, weighting, mask)
             components, used = mesh_components(faces, weights[-1], self.n_vertices)
@@ -188,7 +188,7 @@ class TargetSolver:
         src, tgt = (source_rest, target_rest) if validate is None else validate(source_rest,
                                                                                 target_rest)
         self._stage("frames")
-        with memory.guard("preparing the rest shapes"):
+        with memory.guard("preparing the rest shapes"), memory.small_pages():
             if self.method == "offset":
                 pair = PreparedPair(None, None, src, tgt)
             else:
