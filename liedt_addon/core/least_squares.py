@@ -203,6 +203,7 @@ class LeastSquaresSystem:
                     self._scatter = _Scatter(r, c, v, n, None, itype)
                 else:
                     self._scatter = _Scatter(r, c, v, n, self._factor.column_order, itype)
+        self._solve_with = (self.B, self.solved, self._factor)
 
     def reweighted(self, factors: np.ndarray):
         """This system with every triangle's weight times ``factors`` (N,) > 0 (same solved
@@ -216,19 +217,20 @@ class LeastSquaresSystem:
             return self
         return ReweightedSystem(self, factors)
 
-    def _right_hand_sides(self, T4: np.ndarray, edge_factors=None) -> np.ndarray:
+    def _right_hand_sides(self, T4: np.ndarray, edge_factors=None, B=None) -> np.ndarray:
         """B applied to target edges T4 (3, 2, N, K), optionally f-scaled: (n, 3 K), F order."""
+        B = self.B if B is None else B
         N, K = T4.shape[2], T4.shape[3]
-        b = np.empty((len(self.solved), 3 * K), order="F")
+        b = np.empty((B.shape[0], 3 * K), order="F")
         for c in range(3):
             edges_c = T4[c].reshape(2 * N, K)
-            b[:, c * K:(c + 1) * K] = self.B @ (edges_c if edge_factors is None
-                                                else edges_c * edge_factors)
+            b[:, c * K:(c + 1) * K] = B @ (edges_c if edge_factors is None
+                                           else edges_c * edge_factors)
         return b
 
-    def _vertices(self, x: np.ndarray, K: int) -> np.ndarray:
+    def _vertices(self, x: np.ndarray, K: int, solved=None) -> np.ndarray:
         X = np.zeros((self.n_vertices, 3 * K))
-        X[self.solved] = x
+        X[self.solved if solved is None else solved] = x
         return X.reshape(self.n_vertices, 3, K)
 
     def solve(self, T4: np.ndarray) -> np.ndarray:
@@ -238,14 +240,16 @@ class LeastSquaresSystem:
         K = T4.shape[3]
         if self._factor is None:
             return np.zeros((self.n_vertices, 3, K))
-        b = self._right_hand_sides(T4)
+        # One read of what the move to SuperLU replaces, so a concurrent move cannot mix them.
+        B, solved, factor = self._solve_with
+        b = self._right_hand_sides(T4, B=B)
         step = SOLVE_COLUMNS if self.wide else 3
         for c in range(0, b.shape[1], step):
             started = time.perf_counter()
-            b[:, c:c + step] = self._factor.solve(b[:, c:c + step])
+            b[:, c:c + step] = factor.solve(b[:, c:c + step])
             if self._upgrade is not None:
                 self._upgrade.spent(time.perf_counter() - started, self)
-        return self._vertices(b, K)
+        return self._vertices(b, K, solved)
 
 
 class _Upgrade:
@@ -270,11 +274,17 @@ class _Upgrade:
             have = memory.budget()
             if have is None or need <= have:
                 try:
-                    system._factor = _SuperLUFactor(self.A, "NATURAL",
-                                                    system._factor.ordering())
-                    system.factorisation = "superlu-amd"
+                    order = system._factor.ordering()
+                    factor = _SuperLUFactor(self.A[order][:, order].tocsc(), "NATURAL")
+                    # The ordering folded into B's rows and the solved vertices: right-hand
+                    # sides come out in the factor's order and nothing is permuted per pose.
+                    B, solved = system.B[order], system.solved[order]
                 except (MemoryError, OutOfMemoryError):
                     pass  # qdldl's factor is intact and keeps solving
+                else:
+                    system._solve_with = (B, solved, factor)
+                    system.B, system.solved, system._factor = B, solved, factor
+                    system.factorisation = "superlu-amd"
             system._upgrade = None
 
 
