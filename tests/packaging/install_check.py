@@ -33,6 +33,7 @@ def main(zip_path, data_path):
     check(importlib.util.find_spec("scipy") is None, "the test venv must not have SciPy")
     check(importlib.util.find_spec("threadpoolctl") is None,
           "the test venv must not have threadpoolctl")
+    check(importlib.util.find_spec("qdldl") is None, "the test venv must not have qdldl")
     check(importlib.util.find_spec("liedt_addon") is None,
           "liedt_addon is importable from the checkout: the test would not use the installed zip")
     user_resources = os.environ["BLENDER_USER_RESOURCES"]
@@ -69,9 +70,16 @@ def main(zip_path, data_path):
     threadpoolctl_file = Path(threadpoolctl.__file__).resolve()
     check(threadpoolctl_file.is_relative_to(site_packages.resolve()),
           f"threadpoolctl was imported from {threadpoolctl_file}, not the bundled wheel")
+    import qdldl
+
+    qdldl_file = Path(qdldl.__file__).resolve()
+    check(qdldl_file.is_relative_to(site_packages.resolve()),
+          f"qdldl was imported from {qdldl_file}, not the bundled wheel")
     core = sys.modules.get(f"{ADDON_MODULE}.core")
     check(core is not None and Path(core.__file__).resolve().is_relative_to(repo_dir.resolve()),
           "the add-on's core was not loaded from the installed extension")
+    least_squares = sys.modules[f"{ADDON_MODULE}.core.least_squares"]
+    check(least_squares.qdldl is qdldl, "the core does not use the bundled qdldl")
     print(f"scipy {scipy.__version__} from {scipy_file}")
 
     # Target = source rest: the transferred pose must be the source pose itself.

@@ -18,6 +18,14 @@ PLATFORM_WHEEL_SUFFIX = {
     "macos-arm64": "macosx_12_0_arm64.whl",
     "macos-x64": "macosx_10_14_x86_64.whl",
 }
+# qdldl's platform tags (cp311, cp313) where they differ from SciPy's.
+QDLDL_WHEEL_SUFFIX = {
+    "linux-x64": ("manylinux_2_24_x86_64.manylinux_2_28_x86_64.whl",) * 2,
+    "windows-x64": ("win_amd64.whl",) * 2,
+    "windows-arm64": ("win_arm64.whl",) * 2,
+    "macos-arm64": ("macosx_11_0_arm64.whl",) * 2,
+    "macos-x64": ("macosx_10_9_x86_64.whl", "macosx_10_13_x86_64.whl"),
+}
 
 
 def sha256(path):
@@ -52,7 +60,7 @@ def test_repository_manifest():
     assert not any("numpy" in w for w in manifest["wheels"])
 
 
-def test_one_zip_per_platform_with_its_scipy_and_threadpoolctl_wheels(all_zips):
+def test_one_zip_per_platform_with_its_scipy_qdldl_and_threadpoolctl_wheels(all_zips):
     assert sorted(all_zips) == sorted(PLATFORM_WHEEL_SUFFIX)
     version = tomllib.loads((REPO_ROOT / "blender_manifest.toml").read_text())["version"]
     for platform, zip_path in all_zips.items():
@@ -62,11 +70,14 @@ def test_one_zip_per_platform_with_its_scipy_and_threadpoolctl_wheels(all_zips):
             manifest = tomllib.loads(zf.read("blender_manifest.toml").decode())
         wheels = sorted(n for n in names if n.endswith(".whl"))
         suffix = PLATFORM_WHEEL_SUFFIX[platform]
-        assert wheels == [f"wheels/scipy-1.17.1-cp311-cp311-{suffix}",
+        q311, q313 = QDLDL_WHEEL_SUFFIX[platform]
+        assert wheels == [f"wheels/qdldl-0.1.9.post1-cp311-cp311-{q311}",
+                          f"wheels/qdldl-0.1.9.post1-cp313-cp313-{q313}",
+                          f"wheels/scipy-1.17.1-cp311-cp311-{suffix}",
                           f"wheels/scipy-1.17.1-cp313-cp313-{suffix}",
                           "wheels/threadpoolctl-3.8.0-py3-none-any.whl"], platform
         assert manifest["platforms"] == [platform]
-        assert manifest["wheels"] == [f"./{w}" for w in wheels]
+        assert sorted(manifest["wheels"]) == [f"./{w}" for w in wheels]
         assert "__init__.py" in names and "core/transfer.py" in names and "cli.py" in names
         assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
 

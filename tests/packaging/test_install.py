@@ -9,14 +9,18 @@ from packaging_helpers import DATA, clean_env
 INSTALL_CHECK = __file__.replace("test_install.py", "install_check.py")
 
 
-def test_zip_bundles_scipy_for_both_pythons_threadpoolctl_and_no_numpy(linux_zip):
+def test_zip_bundles_scipy_and_qdldl_for_both_pythons_threadpoolctl_and_no_numpy(linux_zip):
     with zipfile.ZipFile(linux_zip) as zf:
         wheels = sorted(n for n in zf.namelist() if n.startswith("wheels/"))
         manifest = zf.read("blender_manifest.toml").decode()
-    scipy = [w for w in wheels if w.startswith("wheels/scipy-")]
-    assert [w.split("-")[2] for w in scipy] == ["cp311", "cp313"]
-    assert all("x86_64" in w for w in scipy)
-    assert [w for w in wheels if w not in scipy] == ["wheels/threadpoolctl-3.8.0-py3-none-any.whl"]
+    compiled = []
+    for name in ("scipy", "qdldl"):
+        found = [w for w in wheels if w.startswith(f"wheels/{name}-")]
+        assert [w.split("-")[2] for w in found] == ["cp311", "cp313"], name
+        assert all("x86_64" in w for w in found)
+        compiled += found
+    assert [w for w in wheels if w not in compiled] == [
+        "wheels/threadpoolctl-3.8.0-py3-none-any.whl"]
     assert 'platforms = [\n  "linux-x64",\n]' in manifest
     assert not any("numpy" in w for w in wheels)
 
