@@ -1,4 +1,4 @@
-"""Core engine size sweep: setup, one pose, a batch of 16, peak memory, growth, solver chosen.
+"""Core engine size sweep: setup, one pose, a batch of 16, peak memory, growth, factorisation.
 
     .venv-bpy45/bin/python bench/bench_scale.py                # bodies, tori: 27k-1.75M (~6 min)
     .venv-bpy45/bin/python bench/bench_scale.py --sizes 27k,110k  # of 27k, 110k, 440k, 1.75M
@@ -8,8 +8,10 @@ Meshes: the shared Anny body (27k triangles) subdivided 1-to-4 once, twice, thre
 rest shapes and poses subdivided alike; and closed tori (uneven thickness, bent and twisted poses)
 of about the same sizes. Each case runs in a fresh subprocess so that its peak resident memory is
 its own; "above data" subtracts what the process held once the meshes were built. Method lie, area
-weighting. Times are medians (setup: 3 repeats up to 110k, 1 above; single poses: 5-10 calls; batch:
-16 poses in one call, per pose). "estimate" is the engine's up-front memory estimate for the setup
+weighting. Times are medians (setup: 3 repeats up to 110k, 1 above; "first poses": the 5 single
+calls right after the setup; "steady pose": 5 single calls once a large system has moved to SuperLU
+(``least_squares._Upgrade``; "moved after" counts the single calls it took); batch: 3 calls of 16
+poses, per pose). "estimate" is the engine's up-front memory estimate for the setup
 (``liedt_addon.core.memory``), which refuses meshes that do not fit before allocating.
 """
 
@@ -102,7 +104,7 @@ def run_case(mesh: str, level: int, scipy_only: bool) -> dict:
         t(P[k % 8])
     steady = [_time(lambda: t(P[k % 8])) for k in range(5)]
     batch = np.concatenate([P, P])[:16]
-    batch16 = _median_time(lambda: t(batch), 3 if level <= 1 else 1) / 16
+    batch16 = _median_time(lambda: t(batch), 3) / 16
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     return {
         "mesh": mesh, "triangles": len(F), "vertices": len(S), "setup_s": float(np.median(setups)),

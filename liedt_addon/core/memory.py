@@ -24,15 +24,22 @@ except AttributeError:
 
 BUDGET_BYTES: int | None = None
 
-# Peak bytes of a Transfer's setup per triangle (lie method, everything but the factor), bytes of
-# the SuperLU factor per stored non-zero, and the factor's non-zeros for n unknowns, about
-# FILL_BASE * n ** (1 + FILL_EXPONENT). Fitted on the sweep of bench/bench_scale.py: tori (the worst
-# fill measured: 52M non-zeros at 219k unknowns, 271M at 876k; bodies have about half) and the peak
-# above data of bodies and tori at 27k-1.75M triangles; rounded up, so the estimate errs high.
+# Peak bytes of a Transfer's setup per triangle (lie method, everything but the factor), bytes per
+# stored non-zero of SuperLU's factor (12) while qdldl's L (half as many, 12 each) is still alive
+# during a large system's move to SuperLU (least_squares._Upgrade): 18; and SuperLU's non-zeros in
+# qdldl's AMD ordering for n unknowns, about FILL_BASE * n ** (1 + FILL_EXPONENT). Fitted on the
+# sweep of bench/bench_scale.py: tori (the worst fill measured: 28.9M non-zeros at 219k unknowns,
+# 131M at 876k; bodies 18.3M and 101M) and the peak above data of bodies and tori at 27k-1.75M
+# triangles (1.75M: 3.03 GB body, 3.70 GB torus); rounded up, so the estimate errs high (by at most
+# about 30% on that sweep).
 SETUP_BYTES = 32 << 20  # scratch of SciPy/SuperLU beyond the per-triangle arrays, any size
 SETUP_BYTES_PER_TRIANGLE = 1100
-FACTOR_BYTES_PER_NONZERO = 16
-FILL_BASE, FILL_EXPONENT = 23.0, 0.19
+FACTOR_BYTES_PER_NONZERO = 18
+FILL_BASE, FILL_EXPONENT = 42.0, 0.093
+# The re-weighting scatter matrix (least_squares._Scatter): about 7 stored entries per triangle
+# (the upper triangle of A, one per triangle and entry) at 8 bytes of value and 4 of index, its
+# pattern, and the second qdldl factor re-factorised per pose (that one is counted in the fill).
+REWEIGHT_BYTES_PER_TRIANGLE = 140
 
 
 def _parse(text: str) -> int:
@@ -104,9 +111,11 @@ def factor_nonzeros(n_unknowns: int) -> float:
     return FILL_BASE * n_unknowns ** (1.0 + FILL_EXPONENT)
 
 
-def setup_estimate(n_vertices: int, n_triangles: int) -> int:
-    """Peak bytes a Transfer's setup is expected to need above its inputs."""
+def setup_estimate(n_vertices: int, n_triangles: int, reweightable: bool = False) -> int:
+    """Peak bytes a Transfer's setup is expected to need above its inputs (``reweightable``: with
+    the scatter matrix of per-pose re-weighting, ``adaptive=True``)."""
     return int(SETUP_BYTES + SETUP_BYTES_PER_TRIANGLE * n_triangles
+               + REWEIGHT_BYTES_PER_TRIANGLE * n_triangles * reweightable
                + FACTOR_BYTES_PER_NONZERO * factor_nonzeros(n_vertices))
 
 

@@ -132,7 +132,8 @@ class TargetSolver:
         if method == "offset":
             return
         n_tris = len(faces)
-        memory.check(memory.setup_estimate(self.n_vertices, n_tris), f"a {n_tris}-triangle mesh")
+        memory.check(memory.setup_estimate(self.n_vertices, n_tris, adaptive),
+                     f"a {n_tris}-triangle mesh")
         self._stage("assembly")
         with memory.guard("the solver's setup"), memory.small_pages(), threads.limited():
             mask = valid_triangles(target_rest, faces)
@@ -222,7 +223,16 @@ class TargetSolver:
     def transfer(self, pair: PreparedPair, source_posed, strength: float = 1.0,
                  weights=None) -> np.ndarray:
         """``__call__`` for an already prepared pair (see :meth:`prepare`)."""
-        posed = validation.vertices("source_posed", source_posed, self.n_vertices, batched=True)
+        # The whole call, validation's copy of the poses included, without numpy's huge-page hint
+        # (memory.small_pages): a first batch of 16 poses at 440k triangles cost 168 instead of
+        # 139 ms per pose with it.
+        with memory.small_pages():
+            return self._transfer(pair, source_posed, strength, weights)
+
+    def _transfer(self, pair: PreparedPair, source_posed, strength, weights) -> np.ndarray:
+        # Only read from here on: validated in place, not copied.
+        posed = validation.vertices("source_posed", source_posed, self.n_vertices, batched=True,
+                                    copy=False)
         s = validation.strength(strength)
         w = None if weights is None else validation.weights(weights, self.n_vertices)
         src, tgt = pair.source_rest, pair.target_rest

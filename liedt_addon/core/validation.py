@@ -22,11 +22,12 @@ OUTLIER_SAMPLE = 256
 
 
 def vertices(name: str, a, n_vertices: int | None = None, batched: bool = False,
-             reference: str = "the source rest") -> np.ndarray:
+             reference: str = "the source rest", copy: bool = True) -> np.ndarray:
     """(V, 3) float positions, or (K, V, 3) when ``batched``; finite; V == n_vertices (the vertex
-    count of ``reference``) if given."""
+    count of ``reference``) if given. ``copy`` False: the caller's float64 array itself when it is
+    one (for arrays the engine only reads: no copy of a large batch of poses per call)."""
     try:
-        arr = np.array(a, dtype=np.float64, copy=True)
+        arr = np.array(a, dtype=np.float64, copy=True) if copy else np.asarray(a, np.float64)
     except (TypeError, ValueError) as exc:
         raise InputError(f"{name}: cannot read as a float array ({exc})") from None
     ok_ndim = (2, 3) if batched else (2,)

@@ -167,3 +167,40 @@ def test_a_real_address_space_limit_gives_the_clear_error(no_estimate, headroom)
     line = out.stdout.strip().splitlines()[-1]
     assert line.startswith("OutOfMemoryError | "), line
     assert ("not enough memory" if not no_estimate else "out of memory") in line
+
+
+def test_setups_run_without_numpy_huge_pages_and_restore_the_callers_setting(anny_low,
+                                                                             monkeypatch):
+    """memory.small_pages turns numpy's madvise(MADV_HUGEPAGE) hint off inside the engine's setup
+    and gives the caller back exactly what it had, also when the setup fails."""
+    calls = []
+    state = {"on": True}
+
+    def fake(enabled):
+        calls.append(enabled)
+        previous, state["on"] = state["on"], enabled
+        return previous
+    monkeypatch.setattr(memory, "_set_madvise_hugepage", fake)
+    real = least_squares.factorise
+    seen = []
+
+    def factorise(A, factorisation):
+        seen.append(state["on"])
+        return real(A, factorisation)
+    monkeypatch.setattr(least_squares, "factorise", factorise)
+    V, F = anny_low["verts"], anny_low["faces"]
+    Transfer(V[0, 0], V[1, 0], F)
+    assert seen == [False] and state["on"] is True
+    state["on"] = False  # a caller who had turned it off keeps it off
+    Transfer(V[0, 0], V[1, 0], F)
+    assert state["on"] is False
+    state["on"] = True
+
+    def singular(A, factorisation):
+        assert state["on"] is False
+        raise TopologyError("singular")
+    monkeypatch.setattr(least_squares, "factorise", singular)
+    with pytest.raises(TopologyError):
+        Transfer(V[0, 0], V[1, 0], F)
+    assert state["on"] is True
+    assert calls[0] is False

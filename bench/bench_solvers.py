@@ -1,0 +1,131 @@
+"""The engine's factorisations side by side on the same normal matrices (why least_squares chooses
+what it chooses): factorisation time, solve time for one pose (3 columns) and for four (12), the
+numeric-only re-factorisation of re-weighted poses, factor non-zeros.
+
+    .venv-bpy45/bin/python bench/bench_solvers.py                 # 27k, 110k, 440k triangles
+    .venv-bpy45/bin/python bench/bench_solvers.py --sizes 27k,110k,440k,1.75M
+
+Matrices: the area-weighted normal matrix of the body meshes of bench/bench_scale.py (the Anny body
+subdivided 1-to-4), built by the engine itself. Rows run interleaved, round by round, in one
+process (BLAS at one thread); times are medians over the rounds.
+- qdldl: LDL^T in qdldl's AMD ordering (``least_squares._LDLFactor``); re-factorisation is its
+  ``update`` (numeric only).
+- superlu-amd: SuperLU (symmetric mode, no pivoting) on the matrix permuted by qdldl's ordering,
+  natural order; "factorise" counts qdldl's factorisation and the reading of its ordering too
+  (what a system pays to get there), "+ from qdldl" only what the move from an existing qdldl
+  factor costs; re-factorisation is SuperLU in natural order on the permuted values.
+- superlu-colamd / superlu-mmd: SciPy alone (MMD only up to 60k unknowns: it grows ~n^2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_scale import SIZES, build
+from machine import describe
+
+from liedt_addon.core import Transfer, least_squares, threads
+
+
+def normal_matrix(level: int):
+    """The engine's normal matrix (CSC, both triangles) of the body at this subdivision level."""
+    S, T, F, _ = build("body", level)
+    captured = []
+    real = least_squares.factorise
+
+    def capture(A, factorisation):
+        captured.append(A.copy())
+        return real(A, factorisation)
+    least_squares.factorise = capture
+    try:
+        Transfer(S, T, F)
+    finally:
+        least_squares.factorise = real
+    return captured[0], len(F)
+
+
+def _timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
+
+
+def measure(name: str, A, b3, b12) -> dict:
+    """One round of one factorisation: seconds for each step."""
+    row = {}
+    if name == "qdldl":
+        row["factorise"], f = _timed(lambda: least_squares.factorise(A, "qdldl"))
+        upper = least_squares.sp.triu(A, format="csc")
+        row["refactorise"], _ = _timed(lambda: f.update(upper))
+        row["nonzeros"] = f.nonzeros()
+    elif name == "superlu-amd":
+        t_ldl, ldl = _timed(lambda: least_squares.factorise(A, "qdldl"))
+        t_order, order = _timed(ldl.ordering)
+        del ldl
+        t_lu, f = _timed(lambda: least_squares._SuperLUFactor(
+            A[order][:, order].tocsc(), "NATURAL"))
+        row["factorise"], row["move"] = t_ldl + t_order + t_lu, t_order + t_lu
+        Ap = A[order][:, order].tocsc()
+        row["refactorise"], _ = _timed(lambda: least_squares.splu_factor(Ap, "NATURAL"))
+        row["nonzeros"] = f.nonzeros()
+        b3, b12 = b3[order], b12[order]
+    else:
+        row["factorise"], f = _timed(lambda: least_squares.factorise(A, name))
+        row["nonzeros"] = f.nonzeros()
+    row["solve3"], _ = _timed(lambda: f.solve(b3))
+    row["solve12"], _ = _timed(lambda: f.solve(b12))
+    return row
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--sizes", default="27k,110k,440k", help="comma-separated of " + ", ".join(SIZES))
+    ap.add_argument("--rounds", type=int, default=3)
+    args = ap.parse_args(argv)
+    lines = ["| triangles | unknowns | factorisation | factorise s | + from qdldl s | "
+             "re-factorise s | solve 1 pose (3 col) ms | solve 4 poses (12 col) ms | "
+             "factor non-zeros |", "|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
+    loads = [os.getloadavg()[0]]
+    for size in args.sizes.split(","):
+        A, n_tris = normal_matrix(SIZES[size])
+        n = A.shape[0]
+        rng = np.random.default_rng(0)
+        b3 = np.asfortranarray(rng.standard_normal((n, 3)))
+        b12 = np.asfortranarray(rng.standard_normal((n, 12)))
+        names = ["qdldl", "superlu-amd", "superlu-colamd"]
+        if n <= least_squares.MMD_MAX_UNKNOWNS:
+            names.append("superlu-mmd")
+        rounds = {name: [] for name in names}
+        with threads.limited():
+            for _ in range(args.rounds):
+                for name in names:
+                    rounds[name].append(measure(name, A, b3, b12))
+        loads.append(os.getloadavg()[0])
+        for name in names:
+            med = {k: float(np.median([r[k] for r in rounds[name]])) for k in rounds[name][0]}
+            move = f"{med['move']:.3f}" if "move" in med else "-"
+            refac = f"{med['refactorise']:.3f}" if "refactorise" in med else "-"
+            lines.append(
+                f"| {n_tris:,} | {n:,} | {name} | {med['factorise']:.3f} | {move} | {refac} | "
+                f"{1e3 * med['solve3']:.1f} | {1e3 * med['solve12']:.1f} | "
+                f"{med['nonzeros'] / 1e6:.2f}M |")
+        print(f"  {size} done (load {loads[-1]:.1f})", file=sys.stderr)
+    print(f"Machine: {describe()}; 1-minute load {min(loads):.1f}-{max(loads):.1f}; BLAS threads "
+          f"{threads.BLAS_THREADS} (threadpoolctl: {threads.CONTROLLED}); medians of "
+          f"{args.rounds} interleaved rounds.\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
