@@ -94,7 +94,7 @@ def run_case(mesh: str, level: int, scipy_only: bool) -> dict:
     system = t.solver._system
     first_nnz = system._factor.nonzeros()
     # Single poses as they come after the setup (before any move of a large system to SuperLU).
-    first = [_time(lambda: t(P[k % 8])) for k in range(5)]
+    first = [_time(t, P[k % 8]) for k in range(5)]
     # Then as many single poses as the move takes (rent or buy), and the steady state after it.
     moved_after = None
     for k in range(5, 200):
@@ -102,7 +102,7 @@ def run_case(mesh: str, level: int, scipy_only: bool) -> dict:
             moved_after = k if t.solver.factorisation != first_factorisation else None
             break
         t(P[k % 8])
-    steady = [_time(lambda: t(P[k % 8])) for k in range(5)]
+    steady = [_time(t, P[k % 8]) for k in range(5)]
     batch = np.concatenate([P, P])[:16]
     batch16 = _median_time(lambda: t(batch), 3) / 16
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
@@ -122,9 +122,9 @@ def run_case(mesh: str, level: int, scipy_only: bool) -> dict:
     }
 
 
-def _time(fn) -> float:
+def _time(fn, *args) -> float:
     t0 = time.perf_counter()
-    fn()
+    fn(*args)
     return time.perf_counter() - t0
 
 

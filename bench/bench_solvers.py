@@ -89,12 +89,13 @@ def measure(name: str, A, b3, b12) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--sizes", default="27k,110k,440k", help="comma-separated of " + ", ".join(SIZES))
+    ap.add_argument("--sizes", default="27k,110k,440k",
+                    help="comma-separated of " + ", ".join(SIZES))
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args(argv)
-    lines = ["| triangles | unknowns | factorisation | factorise s | + from qdldl s | "
-             "re-factorise s | solve 1 pose (3 col) ms | solve 4 poses (12 col) ms | "
-             "factor non-zeros |", "|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
+    lines = [("| triangles | unknowns | factorisation | factorise s | + from qdldl s | "
+              "re-factorise s | solve 1 pose (3 col) ms | solve 4 poses (12 col) ms | "
+              "factor non-zeros |"), "|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
     loads = [os.getloadavg()[0]]
     for size in args.sizes.split(","):
         A, n_tris = normal_matrix(SIZES[size])

@@ -136,11 +136,12 @@ def small_pages():
     """Run the block with numpy's transparent-huge-page hint off, then restore the caller's.
 
     numpy asks Linux for huge pages on every array of 4 MB or more. The engine's setup touches
-    hundreds of MB of fresh, short-lived arrays once, and with the kernel's common ``defrag=madvise``
-    setting each huge-page fault may first compact memory: measured on the project machine, a fresh
-    100 MB array took 0.153 s to fill with the hint and 0.038 s without, and the 440k-triangle
-    setup 1.95-2.11 s against 1.55-1.61 s (system time 0.64-0.75 vs 0.24-0.27 s); single poses did
-    not change (bench/bench_scale.py). Only a hint: no effect where it does not exist."""
+    hundreds of MB of fresh, short-lived arrays once, and with the kernel's common
+    ``defrag=madvise`` setting each huge-page fault may first compact memory: measured on the
+    project machine, a fresh 100 MB array took 0.153 s to fill with the hint and 0.038 s without,
+    and the 440k-triangle setup 1.95-2.11 s against 1.55-1.61 s (system time 0.64-0.75 vs
+    0.24-0.27 s); single poses did not change (bench/bench_scale.py). Only a hint: no effect where
+    it does not exist."""
     if _set_madvise_hugepage is None:
         yield
         return

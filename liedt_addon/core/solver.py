@@ -9,10 +9,11 @@ call costs.
 Progress and cancellation: ``progress(stage, fraction)`` (optional) is called as each setup stage
 starts, in this order: ``"assembly"`` (weights, connected components, the sparse normal matrix),
 ``"factorisation"`` (its fill-reducing ordering runs inside the same call, so there is no separate
-ordering stage; ``least_squares.FACTORISATIONS``), ``"placement"``, ``"frames"`` (per-triangle canonical frames of the rest
-shapes; also when a call brings new bases), then ``("done", 1.0)``. ``fraction`` is the approximate
-share of the setup already done, in [0, 1]. Anything the callback raises propagates unchanged and
-abandons the setup between stages: no object is built, nothing is kept.
+ordering stage; ``least_squares.FACTORISATIONS``), ``"placement"``, ``"frames"`` (per-triangle
+canonical frames of the rest shapes; also when a call brings new bases), then ``("done", 1.0)``.
+``fraction`` is the approximate share of the setup already done, in [0, 1]. Anything the callback
+raises propagates unchanged and abandons the setup between stages: no object is built, nothing is
+kept.
 """
 
 from __future__ import annotations

@@ -49,5 +49,6 @@ def no_scipy_python(tmp_path_factory):
              "u.find_spec('bpy') is not None)")
     found = subprocess.run([str(python), "-c", probe],
                            check=True, capture_output=True, text=True).stdout.split()
-    assert found == ["True", "True"], f"{venv} must have bpy and no scipy/threadpoolctl/qdldl: {found}"
+    assert found == ["True", "True"], (
+        f"{venv} must have bpy and no scipy/threadpoolctl/qdldl: {found}")
     return python
