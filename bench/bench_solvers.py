@@ -5,8 +5,8 @@ numeric-only re-factorisation of re-weighted poses, factor non-zeros.
     .venv-bpy45/bin/python bench/bench_solvers.py                 # 27k, 110k, 440k triangles
     .venv-bpy45/bin/python bench/bench_solvers.py --sizes 27k,110k,440k,1.75M
 
-Matrices: the area-weighted normal matrix of the body meshes of bench/bench_scale.py (the Anny body
-subdivided 1-to-4), built by the engine itself. Rows run interleaved, round by round, in one
+Matrices: the area-weighted normal matrix of the meshes of bench/bench_scale.py (the Anny body
+subdivided 1-to-4, and tori), built by the engine itself. Rows run interleaved, round by round, in one
 process (BLAS at one thread); times are medians over the rounds.
 - qdldl: LDL^T in qdldl's AMD ordering (``least_squares._LDLFactor``); re-factorisation is its
   ``update`` (numeric only).
@@ -37,9 +37,9 @@ from machine import describe
 from liedt_addon.core import Transfer, least_squares, threads
 
 
-def normal_matrix(level: int):
-    """The engine's normal matrix (CSC, both triangles) of the body at this subdivision level."""
-    S, T, F, _ = build("body", level)
+def normal_matrix(mesh: str, level: int):
+    """The engine's normal matrix (CSC, both triangles) of ``mesh`` at this size level."""
+    S, T, F, _ = build(mesh, level)
     captured = []
     real = least_squares.factorise
 
@@ -91,14 +91,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--sizes", default="27k,110k,440k",
                     help="comma-separated of " + ", ".join(SIZES))
+    ap.add_argument("--meshes", default="body", help="body, torus or both")
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args(argv)
-    lines = [("| triangles | unknowns | factorisation | factorise s | + from qdldl s | "
+    lines = [("| mesh | triangles | unknowns | factorisation | factorise s | + from qdldl s | "
               "re-factorise s | solve 1 pose (3 col) ms | solve 4 poses (12 col) ms | "
-              "factor non-zeros |"), "|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
+              "factor non-zeros |"), "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
     loads = [os.getloadavg()[0]]
-    for size in args.sizes.split(","):
-        A, n_tris = normal_matrix(SIZES[size])
+    cases = [(m, s) for m in args.meshes.split(",") for s in args.sizes.split(",")]
+    for mesh, size in cases:
+        A, n_tris = normal_matrix(mesh, SIZES[size])
         n = A.shape[0]
         rng = np.random.default_rng(0)
         b3 = np.asfortranarray(rng.standard_normal((n, 3)))
@@ -117,10 +119,10 @@ def main(argv=None) -> int:
             move = f"{med['move']:.3f}" if "move" in med else "-"
             refac = f"{med['refactorise']:.3f}" if "refactorise" in med else "-"
             lines.append(
-                f"| {n_tris:,} | {n:,} | {name} | {med['factorise']:.3f} | {move} | {refac} | "
+                f"| {mesh} | {n_tris:,} | {n:,} | {name} | {med['factorise']:.3f} | {move} | {refac} | "
                 f"{1e3 * med['solve3']:.1f} | {1e3 * med['solve12']:.1f} | "
                 f"{med['nonzeros'] / 1e6:.2f}M |")
-        print(f"  {size} done (load {loads[-1]:.1f})", file=sys.stderr)
+        print(f"  {mesh} {size} done (load {loads[-1]:.1f})", file=sys.stderr)
     print(f"Machine: {describe()}; 1-minute load {min(loads):.1f}-{max(loads):.1f}; BLAS threads "
           f"{threads.BLAS_THREADS} (threadpoolctl: {threads.CONTROLLED}); medians of "
           f"{args.rounds} interleaved rounds.\n")

@@ -70,14 +70,16 @@ WIDE_SOLVE_MAX_UNKNOWNS = 60_000
 
 FACTORISATIONS = ("qdldl", "superlu-amd", "superlu-mmd", "superlu-colamd")
 
-# qdldl solves one column per call, reading the whole factor each time: level with SuperLU's
-# blocked three-column solve at 55k unknowns (9.3 vs 8.6 ms), 1.9x slower at 220k (119 vs 63 ms;
-# idle 2-core machine, bench/bench_solvers.py). Above this, non-adaptive systems move to SuperLU in
+# qdldl solves one column per call, reading the whole factor each time (bench/bench_solvers.py, one
+# pose = 3 columns, qdldl vs SuperLU in qdldl's ordering): level on the 13.7k- and 55k-unknown
+# bodies (1.5 vs 1.7 ms, 13.5 vs 13.1 ms), 1.75x slower on the 55k-unknown torus (34 vs 20 ms: 2x
+# the fill), 1.9x on the 220k-unknown body (119 vs 63 ms); four poses at once favour SuperLU from
+# 55k unknowns on (body 45 vs 33 ms). Above this size, non-adaptive systems move to SuperLU in
 # qdldl's ordering once their qdldl solves have cost UPGRADE_AFTER times the qdldl factorisation:
 # the move costs about one qdldl factorisation (220k unknowns: 0.33 s to read qdldl's ordering +
-# 0.75 s SuperLU, against 0.82 s) and saves about half of each solve, so that is where renting
+# 0.75 s SuperLU, against 0.82 s) and saves up to half of each solve, so that is where renting
 # (solving with qdldl) has cost what buying (moving) would have.
-LDL_SOLVE_MAX_UNKNOWNS = 60_000
+LDL_SOLVE_MAX_UNKNOWNS = 30_000
 UPGRADE_AFTER = 2.0
 
 # Without qdldl: SuperLU's multiple minimum degree on A + A^T factorises the 13.7k-unknown body in

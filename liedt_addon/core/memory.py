@@ -24,17 +24,17 @@ except AttributeError:
 
 BUDGET_BYTES: int | None = None
 
-# Peak bytes of a Transfer's setup per triangle (lie method, everything but the factor), bytes per
+# Peak bytes of a Transfer's setup per triangle (lie method, everything but the factor); bytes per
 # stored non-zero of SuperLU's factor (12) while qdldl's L (half as many, 12 each) is still alive
-# during a large system's move to SuperLU (least_squares._Upgrade): 18; and SuperLU's non-zeros in
-# qdldl's AMD ordering for n unknowns, about FILL_BASE * n ** (1 + FILL_EXPONENT). Fitted on the
-# sweep of bench/bench_scale.py: tori (the worst fill measured: 28.9M non-zeros at 219k unknowns,
-# 131M at 876k; bodies 18.3M and 101M) and the peak above data of bodies and tori at 27k-1.75M
-# triangles (1.75M: 3.03 GB body, 3.70 GB torus); rounded up, so the estimate errs high (by at most
-# about 30% on that sweep).
+# during a large system's move to SuperLU (least_squares._Upgrade), rounded up to 20; and SuperLU's
+# non-zeros in qdldl's AMD ordering for n unknowns, about FILL_BASE * n ** (1 + FILL_EXPONENT).
+# Fitted on the sweep of bench/bench_scale.py: tori (the worst fill measured: 6.5M non-zeros at 55k
+# unknowns, 28.9M at 219k, 131M at 876k; bodies 3.2M, 18.3M and 101M) and the peak above data of
+# bodies and tori at 27k-1.75M triangles (110k torus 267 MB; 1.75M: 3.03 GB body, 3.70 GB torus);
+# rounded up, so the estimate errs high (by at most about 50% on that sweep).
 SETUP_BYTES = 32 << 20  # scratch of SciPy/SuperLU beyond the per-triangle arrays, any size
 SETUP_BYTES_PER_TRIANGLE = 1100
-FACTOR_BYTES_PER_NONZERO = 18
+FACTOR_BYTES_PER_NONZERO = 20
 FILL_BASE, FILL_EXPONENT = 42.0, 0.093
 # The re-weighting scatter matrix (least_squares._Scatter): about 7 stored entries per triangle
 # (the upper triangle of A, one per triangle and entry) at 8 bytes of value and 4 of index, its
