@@ -33,7 +33,7 @@ BUDGET_BYTES: int | None = None
 # bodies and tori at 27k-1.75M triangles (110k torus 267 MB; 1.75M: 3.03 GB body, 3.70 GB torus);
 # rounded up, so the estimate errs high (by at most about 50% on that sweep).
 SETUP_BYTES = 32 << 20  # scratch of SciPy/SuperLU beyond the per-triangle arrays, any size
-SETUP_BYTES_PER_TRIANGLE = 1100
+SETUP_BYTES_PER_TRIANGLE = 1200
 FACTOR_BYTES_PER_NONZERO = 20
 FILL_BASE, FILL_EXPONENT = 42.0, 0.093
 # The re-weighting scatter matrix (least_squares._Scatter): about 7 stored entries per triangle
