@@ -1,6 +1,7 @@
 """A checked bake (``BakeJob``, one per target) and the frame loop shared by every target: Blender
 evaluates each frame once on the main thread while batches are transferred onto every target on
-worker threads (numpy and SuperLU release the GIL; the cached Transfers are only read). Results are
+worker threads (numpy, qdldl and SuperLU release the GIL; the cached Transfers are only read, but
+for Joint-Aware's per-pose re-factorisation, which the core serialises per target). Results are
 written in frame order. The loop is a generator (``bake_steps``) so that a modal bake can run it a
 step per timer tick and cancel it between steps."""
 

@@ -24,8 +24,9 @@ class BakeRun:
 
     def __init__(self, context, jobs, setup_thread=False):
         """``setup_thread``: factorise (if not cached) on a worker thread during the first steps,
-        so the UI stays responsive and a cancel stops it at its next stage (SuperLU releases the
-        GIL); otherwise the job must already be prepared."""
+        so the UI stays responsive and a cancel stops it at its next stage (the factorisation
+        releases the GIL: the main thread's longest wait during qdldl's 440k-triangle one was
+        10 ms); otherwise the job must already be prepared."""
         self.jobs, self.context = jobs, context
         scene = context.scene
         self.frame, self.subframe = scene.frame_current, scene.frame_subframe
