@@ -12,7 +12,9 @@ weighting. Times are medians (setup: 3 repeats up to 110k, 1 above; "first poses
 calls right after the setup; "steady pose": 5 single calls once a large system has moved to SuperLU
 (``least_squares._Upgrade``; "moved after" counts the single calls it took); batch: 3 calls of 16
 poses, per pose). "estimate" is the engine's up-front memory estimate for the setup
-(``liedt_addon.core.memory``), which refuses meshes that do not fit before allocating.
+(``liedt_addon.core.memory``), which refuses meshes that do not fit before allocating, and, for a
+system that moves to SuperLU, the move's own estimate (checked when it happens; the peak RSS
+includes the move).
 """
 
 from __future__ import annotations
@@ -113,7 +115,8 @@ def run_case(mesh: str, level: int, scipy_only: bool) -> dict:
         "moved_after": moved_after,
         "batch16_s": batch16, "peak_b": peak, "above_b": peak - data_rss,
         "before_factor_b": before[0] - data_rss,
-        "estimate_b": memory.setup_estimate(len(S), len(F)),
+        "estimate_b": memory.setup_estimate(len(S), len(F), ldl=least_squares.qdldl is not None),
+        "move_estimate_b": memory.move_estimate(len(S)),
         "factor_nnz": first_nnz, "steady_nnz": system._factor.nonzeros(),
         "factorisation": first_factorisation, "steady_factorisation": t.solver.factorisation,
         "scipy_only": scipy_only,
@@ -144,7 +147,7 @@ def table(rows: list[dict]) -> str:
     lines = [
         ("| mesh | triangles | factorisation | setup s (factorisation) | first poses | "
          "steady pose (moved after) | batch-16 per pose | "
-         "peak RSS (above data; before factorising; estimate) | factor non-zeros | "
+         "peak RSS (above data; before factorising; estimate: setup + move) | factor non-zeros | "
          "growth k setup / pose |"),
         "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
@@ -152,8 +155,9 @@ def table(rows: list[dict]) -> str:
         k = (f"{gs[id(r)]:.2f} / {gp[id(r)]:.2f}" if id(r) in gs else "-")
         name = r["factorisation"] + (" (SciPy alone)" if r["scipy_only"] else "")
         nnz = f"{r['factor_nnz'] / 1e6:.2f}M"
-        moved = ""
+        moved = move_est = ""
         if r["steady_factorisation"] != r["factorisation"]:
+            move_est = f" + {r['move_estimate_b'] / mib:,.0f}"
             name += f" -> {r['steady_factorisation']}"
             nnz += f" -> {r['steady_nnz'] / 1e6:.2f}M"
             moved = f" ({r['moved_after']} poses)"
@@ -162,7 +166,8 @@ def table(rows: list[dict]) -> str:
             f"({r['factor_s']:.2f}) | {1e3 * r['first_pose_s']:.1f} ms | "
             f"{1e3 * r['pose_s']:.1f} ms{moved} | {1e3 * r['batch16_s']:.1f} ms | "
             f"{r['peak_b'] / mib:,.0f} MiB ({r['above_b'] / mib:,.0f}; "
-            f"{r['before_factor_b'] / mib:,.0f}; {r['estimate_b'] / mib:,.0f}) | "
+            f"{r['before_factor_b'] / mib:,.0f}; {r['estimate_b'] / mib:,.0f}"
+            f"{move_est}) | "
             f"{nnz} | {k} |")
     return "\n".join(lines)
 

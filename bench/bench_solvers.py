@@ -6,8 +6,8 @@ numeric-only re-factorisation of re-weighted poses, factor non-zeros.
     .venv-bpy45/bin/python bench/bench_solvers.py --sizes 27k,110k,440k,1.75M
 
 Matrices: the area-weighted normal matrix of the meshes of bench/bench_scale.py (the Anny body
-subdivided 1-to-4, and tori), built by the engine itself. Rows run interleaved, round by round, in one
-process (BLAS at one thread); times are medians over the rounds.
+subdivided 1-to-4, and tori), built by the engine itself. Rows run interleaved, round by round, in
+one process (BLAS at one thread); times are medians over the rounds.
 - qdldl: LDL^T in qdldl's AMD ordering (``least_squares._LDLFactor``); re-factorisation is its
   ``update`` (numeric only).
 - superlu-amd: SuperLU (symmetric mode, no pivoting) on the matrix permuted by qdldl's ordering,
@@ -119,7 +119,8 @@ def main(argv=None) -> int:
             move = f"{med['move']:.3f}" if "move" in med else "-"
             refac = f"{med['refactorise']:.3f}" if "refactorise" in med else "-"
             lines.append(
-                f"| {mesh} | {n_tris:,} | {n:,} | {name} | {med['factorise']:.3f} | {move} | {refac} | "
+                f"| {mesh} | {n_tris:,} | {n:,} | {name} | {med['factorise']:.3f} | {move} | "
+                f"{refac} | "
                 f"{1e3 * med['solve3']:.1f} | {1e3 * med['solve12']:.1f} | "
                 f"{med['nonzeros'] / 1e6:.2f}M |")
         print(f"  {mesh} {size} done (load {loads[-1]:.1f})", file=sys.stderr)

@@ -272,7 +272,7 @@ class _Upgrade:
         with self.lock:
             if system._upgrade is not self:
                 return  # another thread moved it
-            need = memory.FACTOR_BYTES_PER_NONZERO * memory.factor_nonzeros(self.A.shape[0])
+            need = memory.move_estimate(self.A.shape[0])
             have = memory.budget()
             if have is None or need <= have:
                 try:

@@ -25,17 +25,19 @@ except AttributeError:
 BUDGET_BYTES: int | None = None
 
 # Peak bytes of a Transfer's setup per triangle (lie method, everything but the factor); bytes per
-# stored non-zero of SuperLU's factor (12) while qdldl's L (half as many, 12 each) is still alive
-# during a large system's move to SuperLU (least_squares._Upgrade), rounded up to 20; and SuperLU's
-# non-zeros in qdldl's AMD ordering for n unknowns, about FILL_BASE * n ** (1 + FILL_EXPONENT).
-# Fitted on the sweep of bench/bench_scale.py: tori (the worst fill measured: 6.5M non-zeros at 55k
-# unknowns, 28.9M at 219k, 131M at 876k; bodies 3.2M, 18.3M and 101M) and the peak above data of
-# bodies and tori at 27k-1.75M triangles (110k torus 267 MB; 1.75M: 3.03 GB body, 3.70 GB torus);
-# rounded up, so the estimate errs high (by at most about 50% on that sweep).
+# stored non-zero of a factor (8 of value, 4 of index); and SuperLU's non-zeros (L and U) in qdldl's
+# AMD ordering for n unknowns, about FILL_BASE * n ** (1 + FILL_EXPONENT), of which qdldl's L holds
+# half and SciPy's COLAMD about COLAMD_FILL times as many. Fitted on the sweep of
+# bench/bench_scale.py, tori (the worst fill measured: 6.5M non-zeros at 55k unknowns, 28.9M at
+# 219k, 131M at 876k; bodies 3.2M, 18.3M and 101M), and on the setup peaks: 7.0M triangles (3.5M
+# unknowns) took 9.45 GiB above its data, estimated 11.2 GiB; rounded up, so estimates err high.
+# The setup factorises with qdldl; a large system's later move to SuperLU (least_squares._Upgrade)
+# checks its own need (``move_estimate``) when it happens.
 SETUP_BYTES = 32 << 20  # scratch of SciPy/SuperLU beyond the per-triangle arrays, any size
 SETUP_BYTES_PER_TRIANGLE = 1200
-FACTOR_BYTES_PER_NONZERO = 20
+FACTOR_BYTES_PER_NONZERO = 12
 FILL_BASE, FILL_EXPONENT = 42.0, 0.093
+COLAMD_FILL = 1.4  # 23.6M vs 18.3M at 219k unknowns, 135M vs 101M at 877k (bodies)
 # The re-weighting scatter matrix (least_squares._Scatter): about 7 stored entries per triangle
 # (the upper triangle of A, one per triangle and entry) at 8 bytes of value and 4 of index, its
 # pattern, and the second qdldl factor re-factorised per pose (that one is counted in the fill).
@@ -107,16 +109,25 @@ def budget() -> int | None:
 
 
 def factor_nonzeros(n_unknowns: int) -> float:
-    """Estimated non-zeros of the SuperLU factor (L and U) for ``n_unknowns`` vertices."""
+    """Estimated non-zeros of SuperLU's factor (L and U) in an AMD ordering for ``n_unknowns``
+    vertices."""
     return FILL_BASE * n_unknowns ** (1.0 + FILL_EXPONENT)
 
 
-def setup_estimate(n_vertices: int, n_triangles: int, reweightable: bool = False) -> int:
+def setup_estimate(n_vertices: int, n_triangles: int, reweightable: bool = False,
+                   ldl: bool = True) -> int:
     """Peak bytes a Transfer's setup is expected to need above its inputs (``reweightable``: with
-    the scatter matrix of per-pose re-weighting, ``adaptive=True``)."""
+    the scatter matrix of per-pose re-weighting, ``adaptive=True``; ``ldl``: factorised by qdldl,
+    else by SuperLU alone in SciPy's orderings)."""
+    share = 0.5 if ldl else COLAMD_FILL
     return int(SETUP_BYTES + SETUP_BYTES_PER_TRIANGLE * n_triangles
                + REWEIGHT_BYTES_PER_TRIANGLE * n_triangles * reweightable
-               + FACTOR_BYTES_PER_NONZERO * factor_nonzeros(n_vertices))
+               + share * FACTOR_BYTES_PER_NONZERO * factor_nonzeros(n_vertices))
+
+
+def move_estimate(n_unknowns: int) -> int:
+    """Bytes a large system's move to SuperLU in qdldl's ordering needs: the new factor."""
+    return int(FACTOR_BYTES_PER_NONZERO * factor_nonzeros(n_unknowns))
 
 
 def _gib(n: float) -> str:

@@ -23,7 +23,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from . import memory, threads, validation
+from . import least_squares, memory, threads, validation
 from .errors import LiedtError, ParameterError
 from .joint_weights import JointWeights
 from .least_squares import WEIGHTINGS, LeastSquaresSystem, edge_weights
@@ -133,7 +133,8 @@ class TargetSolver:
         if method == "offset":
             return
         n_tris = len(faces)
-        memory.check(memory.setup_estimate(self.n_vertices, n_tris, adaptive),
+        memory.check(memory.setup_estimate(self.n_vertices, n_tris, adaptive,
+                                           ldl=least_squares.qdldl is not None),
                      f"a {n_tris}-triangle mesh")
         self._stage("assembly")
         with memory.guard("the solver's setup"), memory.small_pages(), threads.limited():
