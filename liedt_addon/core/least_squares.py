@@ -190,6 +190,7 @@ class LeastSquaresSystem:
         # Re-weighted poses with qdldl: a second LDL^T of this pattern, re-factorised in place
         # (made at the first such pose), and the lock that makes update + solve one step.
         self._work = None
+        self._work_values = None  # the token of the ReweightedSystem whose values it holds
         self._work_lock = threading.Lock()
         if n:
             if progress is not None:
@@ -324,8 +325,10 @@ class ReweightedSystem:
     ``solve``, factorised in the base system's ordering.
 
     With qdldl the base system keeps one more LDL^T factor of its pattern for re-weighted poses
-    (made at the first one), re-factorised in place by ``update``: the base's lock makes each
-    pose's re-factorisation and solve one step, so threads sharing a solver stay correct."""
+    (made at the first one), re-factorised in place by ``update`` when this system is made; it
+    records that the factor holds its values, so more solves (a crease repair's) cost one
+    back-substitution each, and a solve after another system's update (threads sharing a solver)
+    re-factorises first. The base's lock makes that check, update and solve one step."""
 
     def __init__(self, base: LeastSquaresSystem, factors: np.ndarray):
         self.base, self.n_vertices, self.solved = base, base.n_vertices, base.solved
@@ -335,6 +338,19 @@ class ReweightedSystem:
         self._lu = None
         if base._scatter.perm is not None:
             self._lu = splu_factor(self._matrix, "NATURAL")
+        else:
+            self._token = object()
+            with base._work_lock:
+                self._factorise_work()
+
+    def _factorise_work(self) -> None:
+        """The base's work factor re-factorised with this system's values (under its lock)."""
+        base, n = self.base, len(self.solved)
+        if base._work is None:
+            base._work = _with_singular_message(lambda: _LDLFactor(self._matrix), n)
+        else:
+            _with_singular_message(lambda: base._work.update(self._matrix), n)
+        base._work_values = self._token
 
     def solve(self, T4: np.ndarray) -> np.ndarray:
         """As :meth:`LeastSquaresSystem.solve`, for the re-weighted energy."""
@@ -346,11 +362,8 @@ class ReweightedSystem:
             x[perm] = b
             return base._vertices(self._lu.solve(x)[perm], K)
         with base._work_lock:
-            if base._work is None:
-                base._work = _with_singular_message(lambda: _LDLFactor(self._matrix),
-                                                    len(self.solved))
-            else:
-                _with_singular_message(lambda: base._work.update(self._matrix), len(self.solved))
+            if base._work_values is not self._token:
+                self._factorise_work()  # another system's values are in the factor now
             return base._vertices(base._work.solve(b), K)
 
 

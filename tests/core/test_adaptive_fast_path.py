@@ -133,3 +133,27 @@ def test_adaptive_batches_longer_than_a_chunk_equal_single_calls(anny_low):
     batch = t(poses)
     for k in range(len(poses)):
         np.testing.assert_allclose(batch[k], t(poses[k]), atol=1e-12, rtol=0)
+
+
+def test_reweighted_systems_keep_their_own_values_when_interleaved(anny_low, monkeypatch):
+    """With qdldl one work factor per target is re-factorised in place: a system made, then another
+    made (another pose, another thread), then the first solved again must still solve its own
+    weights; solving twice without anything in between re-factorises nothing."""
+    V = anny_low["verts"].astype(np.float64)
+    F = anny_low["faces"]
+    system, weights, solved = _systems(V[1, 0], F, "gradient")
+    assert system.factorisation == "qdldl"
+    rng = np.random.default_rng(11)
+    f1, f2 = rng.uniform(0.05, 1.0, (2, len(F)))
+    T4 = rng.standard_normal((3, 2, len(F), 1))
+    expected = [LeastSquaresSystem(F, len(V[1, 0]), [m * f for m in weights[:3]], solved).solve(T4)
+                for f in (f1, f2)]
+    scale = max(np.abs(e).max() for e in expected)
+    first, second = system.reweighted(f1), system.reweighted(f2)
+    updates = []
+    real = least_squares._LDLFactor.update
+    monkeypatch.setattr(least_squares._LDLFactor, "update",
+                        lambda self, upper: updates.append(1) or real(self, upper))
+    for system_, want in ((first, expected[0]), (first, expected[0]), (second, expected[1])):
+        np.testing.assert_allclose(system_.solve(T4), want, atol=1e-10 * scale, rtol=0)
+    assert len(updates) == 2  # first's values back once, then second's; the repeat solved only
