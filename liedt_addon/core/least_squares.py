@@ -42,8 +42,10 @@ side operator G^T (M f) is the unweighted one applied to f-scaled target edges.
 
 from __future__ import annotations
 
+import hashlib
 import threading
 import time
+from collections import OrderedDict
 
 import numpy as np
 import scipy.sparse as sp
@@ -81,6 +83,37 @@ FACTORISATIONS = ("qdldl", "superlu-amd", "superlu-mmd", "superlu-colamd")
 # (solving with qdldl) has cost what buying (moving) would have.
 LDL_SOLVE_MAX_UNKNOWNS = 30_000
 UPGRADE_AFTER = 2.0
+
+# AMD orderings read from qdldl at a large system's move, kept by the pattern of the normal matrix
+# (which alone decides them): a later target with the same pattern (another body of the same
+# topology: a crowd) factorises with SuperLU in it at once, without qdldl and without the move. A
+# few are kept (8 bytes per unknown each).
+ORDERINGS_KEPT = 4
+_orderings: OrderedDict[bytes, np.ndarray] = OrderedDict()
+_orderings_lock = threading.Lock()
+
+
+def _pattern_key(A: sp.csc_matrix) -> bytes:
+    A.sort_indices()
+    h = hashlib.sha1(np.int64(A.shape[0]).tobytes())
+    h.update(A.indptr.tobytes())
+    h.update(A.indices.tobytes())
+    return h.digest()
+
+
+def _known_ordering(key: bytes):
+    with _orderings_lock:
+        order = _orderings.get(key)
+        if order is not None:
+            _orderings.move_to_end(key)
+        return order
+
+
+def _keep_ordering(key: bytes, order: np.ndarray) -> None:
+    with _orderings_lock:
+        _orderings[key] = order
+        while len(_orderings) > ORDERINGS_KEPT:
+            _orderings.popitem(last=False)
 
 # Without qdldl: SuperLU's multiple minimum degree on A + A^T factorises the 13.7k-unknown body in
 # 0.03 s against COLAMD's 0.05 s, but grows ~n^2 (10 s at 220k unknowns against COLAMD's 1.7 s);
@@ -195,11 +228,19 @@ class LeastSquaresSystem:
         if n:
             if progress is not None:
                 progress("factorisation", 0.0)
-            started = time.perf_counter()
-            self._factor = factorise(A, self.factorisation)
-            if (self.factorisation == "qdldl" and not reweightable
-                    and n > LDL_SOLVE_MAX_UNKNOWNS):
-                self._upgrade = _Upgrade(A, time.perf_counter() - started)
+            movable = (self.factorisation == "qdldl" and not reweightable
+                       and n > LDL_SOLVE_MAX_UNKNOWNS)
+            key = _pattern_key(A) if movable else None
+            order = _known_ordering(key) if movable else None
+            if order is not None and _fits(memory.move_estimate(n)):
+                self._factor = _SuperLUFactor(A[order][:, order].tocsc(), "NATURAL")
+                self.B, self.solved = self.B[order], self.solved[order]
+                self.factorisation = "superlu-amd"
+            else:
+                started = time.perf_counter()
+                self._factor = factorise(A, self.factorisation)
+                if movable:
+                    self._upgrade = _Upgrade(A, time.perf_counter() - started, key)
             del A
             if reweightable:
                 if self.factorisation == "qdldl":
@@ -261,8 +302,8 @@ class _Upgrade:
     result does not change beyond round-off; without memory for SuperLU's factor (``memory``) the
     system stays on qdldl."""
 
-    def __init__(self, A: sp.csc_matrix, factor_seconds: float):
-        self.A, self.budget_seconds = A, UPGRADE_AFTER * factor_seconds
+    def __init__(self, A: sp.csc_matrix, factor_seconds: float, key: bytes):
+        self.A, self.budget_seconds, self.key = A, UPGRADE_AFTER * factor_seconds, key
         self.solve_seconds = 0.0
         self.lock = threading.Lock()
 
@@ -273,11 +314,10 @@ class _Upgrade:
         with self.lock:
             if system._upgrade is not self:
                 return  # another thread moved it
-            need = memory.move_estimate(self.A.shape[0])
-            have = memory.budget()
-            if have is None or need <= have:
+            if _fits(memory.move_estimate(self.A.shape[0])):
                 try:
                     order = system._factor.ordering()
+                    _keep_ordering(self.key, order)
                     factor = _SuperLUFactor(self.A[order][:, order].tocsc(), "NATURAL")
                     # The ordering folded into B's rows and the solved vertices: right-hand
                     # sides come out in the factor's order and nothing is permuted per pose.
@@ -289,6 +329,11 @@ class _Upgrade:
                     system.B, system.solved, system._factor = B, solved, factor
                     system.factorisation = "superlu-amd"
             system._upgrade = None
+
+
+def _fits(need: int) -> bool:
+    have = memory.budget()
+    return have is None or need <= have
 
 
 class _Scatter:

@@ -165,6 +165,41 @@ def test_a_large_system_moves_to_superlu_once_its_solves_cost_more_than_the_move
     np.testing.assert_allclose(moves(V[0, 1:5]), expected, atol=1e-9, rtol=0)
 
 
+def test_a_target_with_the_same_pattern_factorises_in_the_known_ordering_at_once(
+        anny_low, monkeypatch):
+    """After one large system's move, another target of the same topology starts on SuperLU in
+    the kept ordering (no qdldl, no move) and gives what a qdldl system gives; another pattern
+    does not use it; only ORDERINGS_KEPT orderings are kept."""
+    V, F = anny_low["verts"], anny_low["faces"]
+    _large(monkeypatch, 0.0)
+    first = Transfer(V[0, 0], V[1, 0], F)
+    first(V[0, 1])  # moves, and keeps its ordering
+    assert len(least_squares._orderings) == 1
+    factorised = []
+    real = least_squares.factorise
+    monkeypatch.setattr(least_squares, "factorise",
+                        lambda *a, **k: factorised.append(a[1]) or real(*a, **k))
+    other = Transfer(V[0, 0], V[2, 0], F)  # another body, same topology
+    assert other.solver.factorisation == "superlu-amd" and factorised == []
+    assert other.solver._system._upgrade is None
+    _large(monkeypatch, 1e9)
+    least_squares._orderings.clear()
+    reference = Transfer(V[0, 0], V[2, 0], F)
+    assert reference.solver.factorisation == "qdldl"
+    np.testing.assert_allclose(other(V[0, 1:5]), reference(V[0, 1:5]), atol=1e-9, rtol=0)
+    # Another pattern (the vertices numbered otherwise) is factorised by qdldl, and the kept
+    # orderings are bounded.
+    _large(monkeypatch, 0.0)
+    rng = np.random.default_rng(5)
+    for _ in range(least_squares.ORDERINGS_KEPT + 2):
+        p = rng.permutation(V.shape[2])
+        W, G = V[:, :, p], np.argsort(p)[F]
+        t = Transfer(W[0, 0], W[1, 0], G)
+        assert t.solver.factorisation == "qdldl"
+        t(W[0, 1])
+    assert len(least_squares._orderings) == least_squares.ORDERINGS_KEPT
+
+
 def test_a_large_system_without_memory_for_superlu_stays_on_qdldl(anny_low, monkeypatch):
     from liedt_addon.core import memory
 
