@@ -105,17 +105,11 @@ def triangle_neighbourhoods(faces, n_vertices: int):
     return N
 
 
-def locally_inverted_mask(X, rest, faces, neighbourhoods=None) -> np.ndarray:
-    """(N,) True where triangle k of X is locally inverted: its normal points against (negative dot
-    product) the rest normal carried by the best rotation (Kabsch, no reflection) of the triangle's
-    neighbourhood (:func:`triangle_neighbourhoods`) from ``rest`` to X. Unlike
-    :func:`flipped_triangles` this ignores any large rotation of a whole limb and counts only
-    creases and folds. Triangles degenerate in either shape are not counted."""
-    X = validation.vertices("result", X)
-    rest = validation.vertices("rest", rest, len(X), reference="the result")
-    f = validation.faces(faces, len(X))
-    N = triangle_neighbourhoods(f, len(X)) if neighbourhoods is None else neighbourhoods
-    count = np.asarray(N.sum(axis=1)).ravel()
+def neighbourhood_rotations(X, rest, neighbourhoods, rows=None) -> np.ndarray:
+    """Kabsch rotations (no reflection) (n, 3, 3) of the neighbourhoods (rows of the sparse (N, V)
+    0/1 matrix ``neighbourhoods``, all or ``rows``) from ``rest`` to X, both (V, 3) float64."""
+    N = neighbourhoods if rows is None else neighbourhoods[rows]
+    count = np.maximum(np.asarray(N.sum(axis=1)).ravel(), 1.0)
     # Cross-covariance of each neighbourhood from sums over its vertices, all triangles at once:
     # H = sum a b^T - (sum a)(sum b)^T / n.
     sa, sb = N @ rest, N @ X
@@ -124,7 +118,23 @@ def locally_inverted_mask(X, rest, faces, neighbourhoods=None) -> np.ndarray:
     U, _, Vt = np.linalg.svd(H)
     d = np.sign(np.linalg.det(np.swapaxes(Vt, -1, -2) @ np.swapaxes(U, -1, -2)))
     U[..., :, 2] *= np.where(d == 0, 1.0, d)[:, None]
-    R = np.swapaxes(Vt, -1, -2) @ np.swapaxes(U, -1, -2)
+    return np.swapaxes(Vt, -1, -2) @ np.swapaxes(U, -1, -2)
+
+
+def locally_inverted_mask(X, rest, faces, neighbourhoods=None, rows=None) -> np.ndarray:
+    """(N,) True where triangle k of X is locally inverted: its normal points against (negative dot
+    product) the rest normal carried by the best rotation (Kabsch, no reflection) of the triangle's
+    neighbourhood (:func:`triangle_neighbourhoods`) from ``rest`` to X. Unlike
+    :func:`flipped_triangles` this ignores any large rotation of a whole limb and counts only
+    creases and folds. Triangles degenerate in either shape are not counted. ``rows``: test only
+    these triangles (the mask is then (len(rows),))."""
+    X = validation.vertices("result", X)
+    rest = validation.vertices("rest", rest, len(X), reference="the result")
+    f = validation.faces(faces, len(X))
+    N = triangle_neighbourhoods(f, len(X)) if neighbourhoods is None else neighbourhoods
+    R = neighbourhood_rotations(X, rest, N, rows)
+    if rows is not None:
+        f = f[rows]
     n_rest, ok_rest = face_normals(rest, f)
     n_x, ok_x = face_normals(X, f)
     carried = np.einsum("kij,kj->ki", R, n_rest)
