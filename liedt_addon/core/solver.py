@@ -22,7 +22,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from . import memory, threads, validation
+from . import creases, memory, threads, validation
 from .errors import LiedtError, ParameterError
 from .joint_weights import JointWeights
 from .least_squares import WEIGHTINGS, LeastSquaresSystem, edge_weights
@@ -103,23 +103,35 @@ class TargetSolver:
     ``frame`` (Lie method, see ``FRAMES``). ``adaptive``: per pose, triangles the pose bends get
     less weight (:mod:`~.joint_weights`): the lowest error measured (docs/quality.md), at one
     factorisation per pose instead of one per target. ``weighting`` None: ``default_weighting``.
+    ``repair_creases``: triangles that fold in the result are solved again as turned rest
+    triangles (:mod:`~.creases`; poses that do not fold come out unchanged); None: with
+    ``adaptive`` only (``creases.checked``).
     """
 
     def __init__(self, target_rest, faces, method: str = "lie", weighting: str | None = None,
-                 progress=None, frame: str = "global", adaptive: bool = False):
+                 progress=None, frame: str = "global", adaptive: bool = False,
+                 repair_creases: bool | None = None):
         method, weighting, frame, adaptive = checked_options(method, weighting, frame, adaptive)
+        repair_creases = creases.checked(repair_creases, adaptive)
         target_rest = validation.vertices("target_rest", target_rest, reference="the target rest")
         faces = validation.faces(faces, len(target_rest))
         self._build(target_rest, faces, method, weighting, progress, frame, adaptive)
+        self._build_creases(repair_creases)
         self._stage("done", 1.0)
 
     @classmethod
     def _validated(cls, target_rest, faces, method, weighting, progress, frame,
-                   adaptive) -> TargetSolver:
+                   adaptive, repair_creases: bool | None = None) -> TargetSolver:
         """A solver from inputs the caller has validated (``Transfer``), without a "done" stage."""
         solver = cls.__new__(cls)
         solver._build(target_rest, faces, method, weighting, progress, frame, adaptive)
+        solver._build_creases(creases.checked(repair_creases, adaptive))
         return solver
+
+    def _build_creases(self, repair_creases: bool) -> None:
+        self.repair_creases = repair_creases
+        self._creases = (creases.CreaseRepair(self.faces, self.n_vertices, self._placement.loose)
+                         if repair_creases and self._system is not None else None)
 
     def _build(self, target_rest, faces, method, weighting, progress, frame, adaptive) -> None:
         self.method, self.weighting = method, weighting
@@ -244,12 +256,15 @@ class TargetSolver:
                     Pv = np.ascontiguousarray(posed[k:k + chunk].transpose(2, 0, 1))
                     T4 = pair.kernel.target_edges(Pv, tri_strength)
                     if pair.joint is None:
-                        X = self._system.solve(T4)
+                        X = creases.solve(self._system, T4, self._creases, tgt, src,
+                                          posed[k:k + chunk])
                     else:
                         # One system per pose: the chunk's joint weights in one pass, then each
                         # pose's factorisation and solve.
                         factors = pair.joint(posed[k:k + chunk])
-                        X = np.concatenate([self._reweighted(f).solve(T4[..., j:j + 1])
+                        X = np.concatenate([creases.solve(self._reweighted(f), T4[..., j:j + 1],
+                                                          self._creases, tgt, src,
+                                                          posed[k + j:k + j + 1])
                                             for j, f in enumerate(factors)], axis=2)
                     out[k:k + chunk] = self._placement.place(
                         X, src, Pv, tgt, vertex_strength, pair.terms)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import validation
+from . import creases, validation
 from .errors import LiedtError
 from .solver import FRAMES, METHODS, TargetSolver, checked_options
 
@@ -30,19 +30,24 @@ class Transfer:
     by one rest-to-rest rotation) or "canonical" (the paper's eq. 9). ``adaptive``: pose-adaptive
     joint weights, the lowest error measured, at one factorisation per pose (docs/quality.md).
     ``weighting`` None: "area", or "gradient" with ``adaptive`` (each measured best).
+    ``repair_creases``: triangles that fold in the result are solved again as turned rest
+    triangles (:mod:`~.creases`, measured in docs/quality.md); poses that do not fold are unchanged.
+    None: on with ``adaptive``, off without (there the detection would triple a pose's cost).
     """
 
     def __init__(self, source_rest, target_rest, faces, method: str = "lie",
                  weighting: str | None = None, progress=None, frame: str = "global",
-                 adaptive: bool = False):
+                 adaptive: bool = False, repair_creases: bool | None = None):
         self.method, self.weighting, self.frame, self.adaptive = checked_options(
             method, weighting, frame, adaptive)
+        self.repair_creases = creases.checked(repair_creases, self.adaptive)
         self.source_rest = validation.vertices("source_rest", source_rest)
         self.n_vertices = len(self.source_rest)
         self.target_rest = validation.vertices("target_rest", target_rest, self.n_vertices)
         self.faces = validation.faces(faces, self.n_vertices)
         self.solver = TargetSolver._validated(self.target_rest, self.faces, self.method,
-                                              self.weighting, progress, self.frame, self.adaptive)
+                                              self.weighting, progress, self.frame, self.adaptive,
+                                              self.repair_creases)
         # The constructor's pair is kept here as well as in the solver's bounded cache.
         self._pair = self.solver.prepare(self.source_rest, finish=False)
         if progress is not None:
@@ -88,9 +93,10 @@ class Transfer:
 
 def transfer(source_rest, source_posed, target_rest, faces, method: str = "lie",
              strength: float = 1.0, weights=None, weighting: str | None = None,
-             frame: str = "global", adaptive: bool = False) -> np.ndarray:
+             frame: str = "global", adaptive: bool = False,
+             repair_creases: bool | None = None) -> np.ndarray:
     """One-shot transfer of ``source_rest -> source_posed`` onto ``target_rest``
     (see ``Transfer``)."""
     return Transfer(source_rest, target_rest, faces, method=method, weighting=weighting,
-                    frame=frame, adaptive=adaptive)(source_posed, strength=strength,
-                                                    weights=weights)
+                    frame=frame, adaptive=adaptive, repair_creases=repair_creases)(
+                        source_posed, strength=strength, weights=weights)

@@ -1,5 +1,6 @@
 """The options of issue 13 (Lie frame carried by one rest-to-rest rotation, pose-adaptive joint
-weights) keep every exactness property of the paper's method, on the 4-component body mesh."""
+weights, crease repair) keep every exactness property of the paper's method, on the 4-component
+body mesh."""
 
 import numpy as np
 import pytest
@@ -18,8 +19,9 @@ CONFIGS = {
     "lie-global-adaptive": {"method": "lie", "frame": "global", "weighting": "gradient",
                             "adaptive": True},
     "sumner-adaptive": {"method": "sumner", "weighting": "gradient", "adaptive": True},
+    "lie-global-repair": {"method": "lie", "frame": "global", "repair_creases": True},
 }
-LIE = ["lie-global", "lie-global-adaptive"]
+LIE = ["lie-global", "lie-global-adaptive", "lie-global-repair"]
 
 
 @pytest.fixture(scope="module")
