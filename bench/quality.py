@@ -363,9 +363,64 @@ def table(results, names, labels, regions=True):
     return "\n".join(out)
 
 
-PARTS = ("grid", "main0", "main1", "study", "extra", "report")
+PARTS = ("grid", "main0", "main1", "study", "extra", "creases", "report")
 NAMES_MAIN = ["lie", "sumner", "offset", "lie/gradient", "sumner/gradient", "after/lie-global",
-              "after/sumner", "after/lie"]
+              "after/lie-global-repair", "after/sumner", "after/lie-norepair", "after/lie"]
+
+# Crease repair (liedt_addon.core.creases): passes x rings of the core's repair, and the variants
+# that replace the folded triangles' targets or weights otherwise (bench/quality_variants.py).
+CREASE_GRID = [(p, r) for p in (1, 2) for r in (0, 1, 3)]
+CREASE_VARIANTS = {
+    "crease/shape": (("transferred triangle turned to the neighbourhood's rotation (2 passes, "
+                      "1 ring)"), {"passes": 2, "rings": 1, "target": "shape"}),
+    "crease/weight": (("joint factor raised to 1, targets unchanged (2 passes, 1 ring; one more "
+                       "factorisation)"), {"passes": 2, "rings": 1, "target": None,
+                                           "weight": 1.0}),
+    "crease/rest+weight": ("turned rest edges and joint factor raised to 1 (2 passes, 1 ring)",
+                           {"passes": 2, "rings": 1, "target": "rest", "weight": 1.0}),
+}
+
+
+def crease_name(passes, rings):
+    return f"crease passes={passes} rings={rings}"
+
+
+def select_crease(rows):
+    """The rule: among the settings with the fewest locally inverted triangles per transfer on the
+    tuning split, the smallest repair: fewest passes (each costs a detection, and a
+    back-substitution where something folds), then fewest rings (each replaces more transferred
+    triangles by rigid ones). Mean-error differences between those settings are not used."""
+    best = min(r["inv"] for r in rows.values())
+    return min((p, r) for (p, r), row in rows.items() if row["inv"] <= best + 1e-12)
+
+
+def crease_analysis(scorer, transfers):
+    """Where the default (adaptive, no repair) result folds: joint factors of the folded triangles,
+    and how many are folded in the ground truth and in the source pose at the same triangle."""
+    from liedt_addon.core.joint_weights import JointWeights
+
+    V, F = scorer.V, scorer.faces
+    out = {"folded": 0, "gt": 0, "source": 0, "factors": [], "by_pose": {}, "n": 0}
+    by_pair = {}
+    for a, b, q in transfers:
+        by_pair.setdefault((a, b), []).append(q)
+    for (a, b), qs in by_pair.items():
+        tr = Transfer(V[a, 0], V[b, 0], F, adaptive=True, repair_creases=False)
+        joint = JointWeights(V[a, 0], F, tr.solver._weighted)
+        X = tr(V[a, qs])
+        for i, q in enumerate(qs):
+            m = metrics.locally_inverted_mask(X[i], V[b, 0], F, scorer.nb)
+            out["folded"] += int(m.sum())
+            out["gt"] += int((m & metrics.locally_inverted_mask(V[b, q], V[b, 0], F,
+                                                                  scorer.nb)).sum())
+            out["source"] += int((m & metrics.locally_inverted_mask(V[a, q], V[a, 0], F,
+                                                                      scorer.nb)).sum())
+            out["factors"] += list(joint(V[a, q])[m])
+            out["by_pose"][q] = out["by_pose"].get(q, 0) + int(m.sum())
+            out["n"] += 1
+    out["factors"] = np.asarray(out["factors"])
+    return out
+
 
 
 def after_methods():
@@ -373,16 +428,101 @@ def after_methods():
     1); ``select`` must pick the same on the tuning split (checked in the report). The two
     recommended configurations are in bold."""
     return {
-        "after/sumner": ("Sumner, gradient, adaptive joint weights",
+        "after/sumner": ("Sumner, gradient, adaptive joint weights, crease repair",
                          core_opts(method="sumner", weighting="gradient", frame="canonical",
-                                   adaptive=True)),
-        "after/lie": (("**Lie, global frame, gradient, adaptive joint weights (best; Blender's "
-                       "default)**"), core_opts(method="lie", weighting="gradient", frame="global",
-                                                adaptive=True)),
+                                   adaptive=True, repair_creases=True)),
+        "after/lie-norepair": (("Lie, global frame, gradient, adaptive joint weights, no crease "
+                                "repair (the best before the repair)"),
+                               core_opts(method="lie", weighting="gradient", frame="global",
+                                         adaptive=True, repair_creases=False)),
+        "after/lie": (("**Lie, global frame, gradient, adaptive joint weights, crease repair "
+                       "(best; Blender's default)**"),
+                      core_opts(method="lie", weighting="gradient", frame="global", adaptive=True,
+                                repair_creases=True)),
         "after/lie-global": ("**Lie, global frame (core default, fast)**",
                              core_opts(method="lie", weighting="area", frame="global",
-                                       adaptive=False)),
+                                       adaptive=False, repair_creases=False)),
+        "after/lie-global-repair": ("Lie, global frame, crease repair (repair_creases=True)",
+                                    core_opts(method="lie", weighting="area", frame="global",
+                                              adaptive=False, repair_creases=True)),
     }
+
+
+def crease_report(crease, results):
+    """Lines of the crease-repair section from the 'creases' part."""
+    from liedt_addon.core import creases as core_creases
+
+    an, rows = crease["analysis"], crease["rows"]
+    f = an["factors"]
+    chosen = select_crease({k: v["tune"] for k, v in rows.items() if isinstance(k, tuple)})
+    core = (core_creases.CREASE_PASSES, core_creases.CREASE_RINGS)
+    note = ("the core's constants (creases.CREASE_PASSES, CREASE_RINGS) are that choice"
+            if chosen == core else f"WARNING: the core's constants are {core}, not the choice")
+    by_mean = min((v["tune"]["mean"], k) for k, v in rows.items() if isinstance(k, tuple))[1]
+    labels = {**{k: crease_name(*k) for k in rows if isinstance(k, tuple)},
+              **{k: v[0] for k, v in CREASE_VARIANTS.items()}}
+    keys = [k for k in rows if isinstance(k, tuple)] + list(CREASE_VARIANTS)
+    per_pose = an["n"] / len(an["by_pose"])
+    by_pose = ", ".join(f"p{q:02d} {n / per_pose:.2f}" for q, n in sorted(an["by_pose"].items()))
+    top = sorted(an["by_pose"], key=an["by_pose"].get)[-2:]
+    top_share = sum(an["by_pose"][q] for q in top) / an["folded"]
+    none = results["full", "after/lie-norepair"]
+    return [
+        "## Crease repair (`liedt_addon.core.creases`)",
+        "",
+        ("Where the best configuration without the repair folds (all 160 transfers, "
+         f"{none['inv']:.2f} locally inverted triangles per transfer against the ground truth's "
+         f"{none['inv_gt']:.2f}): {an['folded']} folded triangles, every one a joint triangle "
+         f"freed by the adaptive weights (joint factor at most {f.max():.3f}, median "
+         f"{np.median(f):.4f}); only {an['gt']} of them ({100 * an['gt'] / an['folded']:.0f}%) "
+         "are folded in the ground truth at the same triangle, and "
+         f"{an['source']} ({100 * an['source'] / an['folded']:.0f}%) in the source pose "
+         "(the source's own creases, which a transfer should carry over). Per transfer by pose: "
+         f"{by_pose}: the two poses p{top[0]:02d} and p{top[1]:02d} carry "
+         f"{100 * top_share:.0f}%."),
+        ("- The repair: after the solve, the triangles locally inverted in the result (the "
+         "metric's own test, evaluated by Newton iterations of the neighbourhoods' polar factors "
+         "instead of one SVD per triangle; identical masks) but not in the source pose get their "
+         "target-rest edges turned by their neighbourhood's rotation as target edges, and the "
+         "pose is solved again with the same factor (one back-substitution; none for poses that "
+         "do not fold, whose result is bit-identical)."),
+        ("- Selection rule (tuning split): "
+         f"{' '.join(select_crease.__doc__.split(':', 1)[1].split())} "
+         f"Chosen: `{crease_name(*chosen)}`; {note}. The tuning split has few folds "
+         f"({rows[chosen]['tune']['inv']:.2f} left per transfer by the chosen setting, a "
+         "crease of the source kept by design), so it does not separate the settings on creases; "
+         "the smallest repair is a rule of economy, not a measurement. Choosing by the lowest "
+         f"tuning mean instead would give `{crease_name(*by_mean)}`: all 160 "
+         f"{1e3 * rows[by_mean]['full']['mean']:.2f} mm and {rows[by_mean]['full']['inv']:.2f} "
+         "inverted (below)."),
+        "",
+        "Tuning split:",
+        "",
+        table({k: v["tune"] for k, v in rows.items()}, keys, labels, regions=False),
+        "",
+        "Held-out split:",
+        "",
+        table({k: v["held"] for k, v in rows.items()}, keys, labels, regions=False),
+        "",
+        "All 160 transfers:",
+        "",
+        table({k: v["full"] for k, v in rows.items()}, keys, labels, regions=False),
+        "",
+        ("What did not win (numbers above): raising the joint factor of the folded triangles "
+         "and a ring around them to 1 with their targets unchanged leaves "
+         f"{rows['crease/weight']['tune']['inv']:.2f} folds per transfer on the tuning split "
+         f"and costs a factorisation and accuracy (all 160: "
+         f"{1e3 * rows['crease/weight']['full']['mean']:.2f} mm); with the turned rest edges as "
+         f"well it ties on the tuning split ({rows['crease/rest+weight']['tune']['inv']:.2f}) "
+         "but is a larger repair (a factorisation per folding pose) and loses accuracy elsewhere "
+         f"(held-out {1e3 * rows['crease/rest+weight']['held']['mean']:.2f} mm, all 160 "
+         f"{1e3 * rows['crease/rest+weight']['full']['mean']:.2f} mm against "
+         f"{1e3 * rows[chosen]['full']['mean']:.2f}); keeping the transferred triangle's shape "
+         f"and only turning it leaves more folds ({rows['crease/shape']['tune']['inv']:.2f} on "
+         f"the tuning split, {rows['crease/shape']['full']['inv']:.2f} on all 160); more rings "
+         "and passes remove more folds on the held-out split and all 160 but rings raise the mean "
+         "error there (they replace more transferred triangles by rigid ones)."),
+    ]
 
 
 def log(msg):
@@ -397,6 +537,19 @@ def run_part(part, scorer, splits, faust_dir):
             r = summary(*evaluate(adaptive("sumner", *g), scorer, tune))
             out["grid"][grid_name(*g)] = r
             log(f"tune {grid_name(*g)}: {1e3 * r['mean']:.3f} mm, inv {r['inv']:.2f}")
+        return out
+    if part == "creases":
+        keys = set(tune), set(held)
+        out = {"analysis": crease_analysis(scorer, full), "rows": {}}
+        builds = {**{(p, r): qv.crease_core(p, r, adaptive=True) for p, r in CREASE_GRID},
+                  **{k: qv.crease_variant(**v[1]) for k, v in CREASE_VARIANTS.items()}}
+        for key, build in builds.items():
+            rows, ms = evaluate(build, scorer, full, keep_keys=True)
+            out["rows"][key] = {
+                "tune": summary([r for k, r in rows if k in keys[0]], ms),
+                "held": summary([r for k, r in rows if k in keys[1]], ms),
+                "full": summary([r for _, r in rows], ms)}
+            log(f"{key}: full {out['rows'][key]['full']['inv']:.2f} inverted")
         return out
     if part == "extra":
         out = {"oracle": oracle_study(scorer, tune), "null": null_space_study(scorer),
@@ -466,11 +619,14 @@ def main() -> int:
         if (m := re.search(r"load average ([0-9.]+)", p["machine"]))]
     machine = re.sub(r" \(1-minute load average [0-9.]+\)", "", machine)
     load_note = (f"1-minute load average {min(loads):.1f}-{max(loads):.1f} while the "
-                 f"{len(loaded)} parts ran (`--part`, side by side on the 2 cores with other work)")
+                 f"{len(loaded)} parts ran (`--part`, in turn or side by side, on the 2 cores "
+                 "shared with other work)")
     grid, tuned_sumner = loaded["grid"]["data"]["grid"], loaded["grid"]["data"]["tuned_sumner"]
     results = {**loaded["main0"]["data"], **loaded["main1"]["data"], **loaded["study"]["data"]}
     oracle, null_diff = loaded["extra"]["data"]["oracle"], loaded["extra"]["data"]["null"]
     faust = loaded["extra"]["data"]["faust"]
+    crease = loaded["creases"]["data"]
+    crease_lines = crease_report(crease, results)
     tuned = {"sumner": tuned_sumner}
     chosen = select(grid, tuned_sumner)
     from liedt_addon.core import joint_weights
@@ -548,11 +704,15 @@ def main() -> int:
          "factorisation per target. All 160 transfers: "
          f"{1e3 * fr['after/lie-global']['mean']:.2f} mm, normals "
          f"{fr['after/lie-global']['normal']:.3f} deg."),
-        (f"- **Lie, global frame, gradient, adaptive joint weights (best; Blender's default)**: "
-         "`Transfer(..., adaptive=True)` (weighting then defaults to 'gradient'); per pose the "
-         "triangles the pose bends count less (`joint_weights`), one factorisation per pose in the "
-         f"target's own ordering. All 160 transfers: {1e3 * fr['after/lie']['mean']:.2f} mm, "
-         f"normals {fr['after/lie']['normal']:.3f} deg."),
+        (f"- **Lie, global frame, gradient, adaptive joint weights, crease repair (best; Blender's "
+         "default)**: `Transfer(..., adaptive=True)` (weighting then defaults to 'gradient', "
+         "repair_creases to True); per pose the triangles the pose bends count less "
+         "(`joint_weights`), one factorisation per pose in the target's own ordering, and "
+         "triangles that fold in the result but not in the source pose are solved again as "
+         "turned rest triangles (`creases`). All 160 transfers: "
+         f"{1e3 * fr['after/lie']['mean']:.2f} mm, normals {fr['after/lie']['normal']:.3f} deg, "
+         f"{fr['after/lie']['inv']:.2f} locally inverted triangles per transfer (ground truth "
+         f"{fr['after/lie']['inv_gt']:.2f})."),
         (f"- The paper's eq. 9 stays available as frame='canonical', weighting='area': "
          f"{1e3 * fr['lie']['mean']:.2f} mm, normals {fr['lie']['normal']:.3f} deg."),
         "",
@@ -604,6 +764,8 @@ def main() -> int:
         f"`{chosen}`; {choice_note}."),
         "",
         table({**grid, "sumner": tuned["sumner"]}, ["sumner", *grid], labels, regions=False),
+        "",
+        *crease_lines,
         "",
         "## FAUST",
         "",

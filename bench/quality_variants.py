@@ -332,3 +332,95 @@ def run_lowpass_blend(tr_plain: Transfer, tr_adaptive: Transfer, posed, tau: flo
         D = Xa[k] - Xp[k]
         out[k] = Xp[k] + lu.solve(mass[:, None] * D)
     return out
+
+
+# -- Crease repair variants (core: liedt_addon.core.creases) ---------------------------------------
+
+def crease_core(passes: int, rings: int, **options):
+    """The core's crease repair (``repair_creases=True``) with other passes / rings."""
+    def build(src, tgt, faces):
+        tr = Transfer(src, tgt, faces, repair_creases=True, **options)
+        tr.solver._creases.passes, tr.solver._creases.rings = passes, rings
+        return tr
+    return build
+
+
+def _shape_targets(T, idx, R, e1, e2):
+    """Target edges T (3, 2, N) of triangles ``idx``: the transferred triangle's own shape, turned
+    into the plane of its rest triangle carried by R (neighbourhood rotation) and rotated in that
+    plane to fit it best: its deformation kept, its orientation the neighbourhood's."""
+    A1, A2 = np.einsum("kij,kj->ki", R, e1[idx]), np.einsum("kij,kj->ki", R, e2[idx])
+    T1, T2 = T[:, 0, idx].T, T[:, 1, idx].T
+
+    def frame(a, b):
+        x = a / np.linalg.norm(a, axis=1)[:, None]
+        z = np.cross(a, b)
+        z /= np.linalg.norm(z, axis=1)[:, None]
+        return x, np.cross(z, x)
+
+    (xa, ya), (xt, yt) = frame(A1, A2), frame(T1, T2)
+    dot = lambda u, v: np.einsum("ki,ki->k", u, v)
+    ua, va = [dot(v, xa) for v in (A1, A2)], [dot(v, ya) for v in (A1, A2)]
+    ut, vt = [dot(v, xt) for v in (T1, T2)], [dot(v, yt) for v in (T1, T2)]
+    th = np.arctan2(sum(ut[j] * va[j] - vt[j] * ua[j] for j in range(2)),
+                    sum(ut[j] * ua[j] + vt[j] * va[j] for j in range(2)))
+    c, s = np.cos(th), np.sin(th)
+    for j in range(2):
+        u, v = c * ut[j] - s * vt[j], s * ut[j] + c * vt[j]
+        T[:, j, idx] = (u[:, None] * xa + v[:, None] * ya).T
+
+
+def run_crease_variant(tr: Transfer, posed, passes=2, rings=1, target="rest", weight=None):
+    """Adaptive transfer of a batch with a crease repair the core does not do: the same detection
+    (folded in the result, not in the source pose), then for the folded triangles and ``rings``
+    rings around them target edges ``target`` ("rest": rest edges turned by the neighbourhood's
+    rotation, as the core; "shape": the transferred triangle turned, see ``_shape_targets``;
+    None: unchanged) and joint factor raised to at least ``weight`` (None: unchanged; a new
+    factorisation), ``passes`` times."""
+    from liedt_addon.core import metrics
+
+    solver, pair = tr.solver, tr._pair
+    cr, faces = solver._creases, tr.faces
+    src, tgt = tr.source_rest, tr.target_rest
+    e1, e2 = cr._terms(tgt)[3:5]
+    out = np.empty_like(posed)
+    vs = np.ones(tr.n_vertices)
+    for k in range(len(posed)):
+        Pv = np.ascontiguousarray(posed[k:k + 1].transpose(2, 0, 1))
+        T4 = pair.kernel.target_edges(Pv)
+        f = pair.joint(posed[k])
+        system = solver._reweighted(f)
+        X = system.solve(T4)
+        for _ in range(passes):
+            mask = cr.folded(tgt, X[:, :, 0])
+            if mask.any():
+                idx = np.flatnonzero(mask)
+                mask[idx[metrics.locally_inverted_mask(posed[k], src, faces, cr.neighbourhoods,
+                                                       idx)]] = False
+            if not mask.any():
+                break
+            cr.rings = rings
+            region = cr._grow(mask)
+            idx = np.flatnonzero(region)
+            if target is not None:
+                T4 = T4.copy()
+                R = metrics.neighbourhood_rotations(X[:, :, 0], tgt, cr.neighbourhoods, idx)
+                if target == "rest":
+                    T4[:, 0, idx, 0] = np.einsum("kij,kj->ik", R, e1[idx])
+                    T4[:, 1, idx, 0] = np.einsum("kij,kj->ik", R, e2[idx])
+                else:
+                    _shape_targets(T4[..., 0], idx, R, e1, e2)
+            if weight is not None:
+                f = f.copy()
+                f[idx] = np.maximum(f[idx], weight)
+                system = solver._system.reweighted(f)
+            X = system.solve(T4)
+        out[k] = solver._placement.place(X, src, Pv, tgt, vs, pair.terms)[0]
+    return out
+
+
+def crease_variant(**kw):
+    def build(src, tgt, faces):
+        tr = Transfer(src, tgt, faces, adaptive=True, repair_creases=True)
+        return lambda posed: run_crease_variant(tr, posed, **kw)
+    return build
