@@ -13,9 +13,10 @@ replaces their target edges (and those of ``rings`` rings of triangles around th
 target-rest edges turned by that R, which cannot be folded against R; then it solves again with the
 same factorisation: one more back-substitution for a pose that folds, none for one that does not,
 whose result is returned untouched (bit-identical, so every exactness property of the transfer
-holds wherever nothing folds). The test runs on every triangle of every pose without a 3x3 SVD per
-triangle: R is the polar factor of the neighbourhood's cross-covariance, found by scaled Newton
-iterations that stop per triangle as soon as the sign of the test is certain.
+holds wherever nothing folds). The test runs on every triangle of every pose (with adaptive joint
+weights: on those the pose distorts, ``JOINT_CANDIDATE``) without a 3x3 SVD per triangle: R is the
+polar factor of the neighbourhood's cross-covariance, found by scaled Newton iterations that stop
+per triangle as soon as the sign of the test is certain.
 """
 
 from __future__ import annotations
@@ -32,6 +33,12 @@ from .lie_group import cross, dot
 # neighbouring triangles repaired with the folded ones.
 CREASE_PASSES = 1
 CREASE_RINGS = 0
+# With pose-adaptive joint weights, folds are looked for only among the triangles whose joint factor
+# is below this: those the pose measurably distorts (in-plane distortion above about 0.0016) or
+# that lie within the weights' smoothing rings of one; rigidly moved ones, transferred exactly at
+# full weight, are skipped (a third to a tenth of the triangles are looked at on the Anny poses).
+# Not tuned: every folded triangle measured had a factor below 0.16 (docs/quality.md).
+JOINT_CANDIDATE = 0.999
 
 # Newton iterations of the polar factor: the scaled iteration converges quadratically (a few steps
 # for the conditioning of a surface patch); rows still undecided after this many use an SVD.
@@ -199,23 +206,29 @@ class CreaseRepair:
             self._rest = rest
         return self._rest_terms
 
-    def folded(self, rest: np.ndarray, X: np.ndarray) -> np.ndarray:
-        """(N,) mask of the triangles of X (V, 3) locally inverted against ``rest``."""
+    def folded(self, rest: np.ndarray, X: np.ndarray, among: np.ndarray | None = None
+               ) -> np.ndarray:
+        """(N,) mask of the triangles of X (V, 3) locally inverted against ``rest``, looking only
+        at the triangles ``among`` (a mask; None: all)."""
         sa, n_rest, ok_rest, _, _ = self._terms(rest)
         n_x, ok_x = _normals(np.ascontiguousarray(X.T), self._corners)
+        cand = ok_rest & ok_x & (self.count > 0)
+        if among is not None:
+            cand &= among
         # Neighbourhood sums of X and of the products rest_i X_j in one pass.
         prod = np.empty((len(X), 12))
         prod[:, :9] = (rest[:, :, None] * X[:, None, :]).reshape(len(X), 9)
         prod[:, 9:] = X
-        sums = np.ascontiguousarray((self.neighbourhoods @ prod).T)
-        cand = ok_rest & ok_x & (self.count > 0)
-        inv_count = self.inv_count
         mask = np.zeros(len(self.faces), dtype=bool)
         idx = None
-        if not cand.all():
+        if cand.all():
+            sums, inv_count = np.ascontiguousarray((self.neighbourhoods @ prod).T), self.inv_count
+        else:
             idx = np.flatnonzero(cand)
-            sums, sa, n_rest, n_x, inv_count = (v[..., idx] for v in (sums, sa, n_rest, n_x,
-                                                                      inv_count))
+            if not len(idx):
+                return mask
+            sums = np.ascontiguousarray((self.neighbourhoods[idx] @ prod).T)
+            sa, n_rest, n_x, inv_count = (v[..., idx] for v in (sa, n_rest, n_x, self.inv_count))
         # M = H^T, H = sum a b^T - (sum a)(sum b)^T / n: M_ij = H_ji.
         sbc = sums[9:] * inv_count
         z = [sums[3 * j + i] - sa[j] * sbc[i] for i in range(3) for j in range(3)]
@@ -226,18 +239,21 @@ class CreaseRepair:
         return mask
 
     def repair(self, system, T4: np.ndarray, X: np.ndarray, rest: np.ndarray,
-               source_rest: np.ndarray, posed: np.ndarray) -> np.ndarray:
+               source_rest: np.ndarray, posed: np.ndarray, joint=None) -> np.ndarray:
         """X (V, 3, K) = system.solve(T4) for posed sources ``posed`` (K, V, 3) of
         ``source_rest``, with the triangles that fold in X but not in their source pose (the
         source's own creases are meant to transfer) repaired; X itself when none does.
-        ``rest``: the target rest of the transfer."""
+        ``rest``: the target rest of the transfer. ``joint``: the poses' joint factors (K, N) of an
+        adaptive solve, or None; with them only the triangles below ``JOINT_CANDIDATE`` are
+        looked at."""
+        among = None if joint is None else np.asarray(joint) < JOINT_CANDIDATE
         todo = list(range(X.shape[2]))
         out = X
         replaced = None
         for _ in range(self.passes):
             fixes = []
             for k in todo:
-                mask = self.folded(rest, out[:, :, k])
+                mask = self.folded(rest, out[:, :, k], None if among is None else among[k])
                 if mask.any():
                     idx = np.flatnonzero(mask)
                     # The source's own creases are meant to transfer: keep them.
@@ -279,11 +295,12 @@ class CreaseRepair:
 
 
 def solve(system, T4: np.ndarray, repair: CreaseRepair | None, target_rest: np.ndarray,
-          source_rest: np.ndarray, posed: np.ndarray) -> np.ndarray:
+          source_rest: np.ndarray, posed: np.ndarray, joint=None) -> np.ndarray:
     """``system.solve(T4)`` for the posed sources ``posed`` (K, V, 3), repaired by ``repair``
-    (None: as solved; see :meth:`CreaseRepair.repair`)."""
+    (None: as solved; see :meth:`CreaseRepair.repair`, also for ``joint``)."""
     X = system.solve(T4)
-    return X if repair is None else repair.repair(system, T4, X, target_rest, source_rest, posed)
+    return X if repair is None else repair.repair(system, T4, X, target_rest, source_rest, posed,
+                                                  joint)
 
 
 def checked(repair_creases, adaptive: bool) -> bool:

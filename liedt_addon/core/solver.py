@@ -264,7 +264,7 @@ class TargetSolver:
                         factors = pair.joint(posed[k:k + chunk])
                         X = np.concatenate([creases.solve(self._reweighted(f), T4[..., j:j + 1],
                                                           self._creases, tgt, src,
-                                                          posed[k + j:k + j + 1])
+                                                          posed[k + j:k + j + 1], f[None])
                                             for j, f in enumerate(factors)], axis=2)
                     out[k:k + chunk] = self._placement.place(
                         X, src, Pv, tgt, vertex_strength, pair.terms)
