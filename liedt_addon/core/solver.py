@@ -130,8 +130,12 @@ class TargetSolver:
 
     def _build_creases(self, repair_creases: bool) -> None:
         self.repair_creases = repair_creases
-        self._creases = (creases.CreaseRepair(self.faces, self.n_vertices, self._placement.loose)
-                         if repair_creases and self._system is not None else None)
+        self._creases = None
+        if repair_creases and self._system is not None:
+            # About 170 bytes per triangle (the neighbourhood operator), not in setup_estimate.
+            with memory.guard("the crease repair's setup"):
+                self._creases = creases.CreaseRepair(self.faces, self.n_vertices,
+                                                     self._placement.loose)
 
     def _build(self, target_rest, faces, method, weighting, progress, frame, adaptive) -> None:
         self.method, self.weighting = method, weighting
