@@ -482,7 +482,10 @@ def crease_report(crease, results):
          f"{100 * top_share:.0f}%."),
         ("- The repair: after the solve, the triangles locally inverted in the result (the "
          "metric's own test, evaluated by Newton iterations of the neighbourhoods' polar factors "
-         "instead of one SVD per triangle; identical masks) but not in the source pose get their "
+         "instead of one SVD per triangle; identical masks; with the adaptive weights only among "
+         "the triangles whose joint factor is below creases.JOINT_CANDIDATE = "
+         f"{core_creases.JOINT_CANDIDATE}, not tuned, far above the largest factor of a folded "
+         "triangle above) but not in the source pose get their "
          "target-rest edges turned by their neighbourhood's rotation as target edges, and the "
          "pose is solved again with the same factor (one back-substitution; none for poses that "
          "do not fold, whose result is bit-identical)."),
