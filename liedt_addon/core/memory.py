@@ -42,6 +42,8 @@ COLAMD_FILL = 1.4  # 23.6M vs 18.3M at 219k unknowns, 135M vs 101M at 877k (bodi
 # (the upper triangle of A, one per triangle and entry) at 8 bytes of value and 4 of index, its
 # pattern, and the second qdldl factor re-factorised per pose (that one is counted in the fill).
 REWEIGHT_BYTES_PER_TRIANGLE = 140
+# The crease repair's neighbourhood operator (creases.CreaseRepair), checked when it is built.
+CREASE_BYTES_PER_TRIANGLE = 170
 
 
 def _parse(text: str) -> int:
