@@ -18,10 +18,13 @@ MAX_BYTES = 4 << 30
 _cache = OrderedDict()  # key -> (Transfer, estimated bytes)
 
 
-def entry_bytes(n_vertices, n_triangles):
-    """Estimated memory of one prepared transfer: its factor plus per-triangle terms."""
+def entry_bytes(n_vertices, n_triangles, adaptive=False):
+    """Estimated memory of one prepared transfer: its factor plus per-triangle terms (with
+    Joint-Aware also its re-weighting scatter matrix and crease repair operator)."""
+    per_triangle = 400 + adaptive * (memory.REWEIGHT_BYTES_PER_TRIANGLE
+                                     + memory.CREASE_BYTES_PER_TRIANGLE)
     return int(memory.factor_nonzeros(n_vertices) * memory.FACTOR_BYTES_PER_NONZERO
-               + n_triangles * 400 + n_vertices * 200)
+               + n_triangles * per_triangle + n_vertices * 200)
 
 
 def limit_bytes():
@@ -50,7 +53,7 @@ def prepared_transfer(topology, target_rest, method, adaptive=False, progress=No
     # The source rest given here is only a default: every call passes its own.
     transfer = core.Transfer(target_rest, target_rest, faces, method=method, adaptive=adaptive,
                              progress=progress)
-    _cache[key] = (transfer, entry_bytes(len(target_rest), len(faces)))
+    _cache[key] = (transfer, entry_bytes(len(target_rest), len(faces), adaptive))
     limit = limit_bytes()
     while len(_cache) > 1 and sum(nbytes for _, nbytes in _cache.values()) > limit:
         _cache.popitem(last=False)

@@ -193,18 +193,19 @@ class CreaseRepair:
         self.inv_count = np.divide(1.0, self.count, out=np.zeros_like(self.count),
                                    where=self.count > 0)
         self._adjacency = None  # triangles sharing a vertex, built when rings are repaired
-        self._rest = self._rest_terms = None
+        self._rest_terms = (None, None)  # (rest, its terms): one tuple, so threads see a pair
 
     def _terms(self, rest: np.ndarray):
         """What :meth:`folded` needs of the rest shape (kept for the last rest seen): its
         neighbourhood sums and unit normals component-first, and its edges."""
-        if self._rest is not rest:
+        seen, terms = self._rest_terms
+        if seen is not rest:
             f = self.faces
             n_rest, ok = _normals(np.ascontiguousarray(rest.T), self._corners)
-            self._rest_terms = (np.ascontiguousarray((self.neighbourhoods @ rest).T), n_rest, ok,
-                                rest[f[:, 1]] - rest[f[:, 0]], rest[f[:, 2]] - rest[f[:, 0]])
-            self._rest = rest
-        return self._rest_terms
+            terms = (np.ascontiguousarray((self.neighbourhoods @ rest).T), n_rest, ok,
+                     rest[f[:, 1]] - rest[f[:, 0]], rest[f[:, 2]] - rest[f[:, 0]])
+            self._rest_terms = (rest, terms)
+        return terms
 
     def folded(self, rest: np.ndarray, X: np.ndarray, among: np.ndarray | None = None
                ) -> np.ndarray:
