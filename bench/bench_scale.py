@@ -116,7 +116,7 @@ def run_case(mesh: str, level: int, scipy_only: bool) -> dict:
         "batch16_s": batch16, "peak_b": peak, "above_b": peak - data_rss,
         "before_factor_b": before[0] - data_rss,
         "estimate_b": memory.setup_estimate(len(S), len(F), ldl=least_squares.qdldl is not None),
-        "move_estimate_b": memory.move_estimate(len(S)),
+        "move_estimate_b": memory.factor_bytes(len(S)),
         "factor_nnz": first_nnz, "steady_nnz": system._factor.nonzeros(),
         "factorisation": first_factorisation, "steady_factorisation": t.solver.factorisation,
         "scipy_only": scipy_only,

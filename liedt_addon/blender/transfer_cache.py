@@ -23,8 +23,7 @@ def entry_bytes(n_vertices, n_triangles, adaptive=False):
     Joint-Aware also its re-weighting scatter matrix and crease repair operator)."""
     per_triangle = 400 + adaptive * (memory.REWEIGHT_BYTES_PER_TRIANGLE
                                      + memory.CREASE_BYTES_PER_TRIANGLE)
-    return int(memory.factor_nonzeros(n_vertices) * memory.FACTOR_BYTES_PER_NONZERO
-               + n_triangles * per_triangle + n_vertices * 200)
+    return int(memory.factor_bytes(n_vertices) + n_triangles * per_triangle + n_vertices * 200)
 
 
 def limit_bytes():

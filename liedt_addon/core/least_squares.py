@@ -171,13 +171,16 @@ class LeastSquaresSystem:
         m00, m01, m11 = weights
         n_tris = len(faces)
         self.n_vertices = n_vertices
-        self.solved = solved
         n = len(solved)
         self.wide = n <= WIDE_SOLVE_MAX_UNKNOWNS  # several poses per solve call pay off
         self.factorisation = factorisation or choose_factorisation(n, reweightable)
         if self.factorisation not in FACTORISATIONS:
             raise ParameterError(f"unknown factorisation {self.factorisation!r}; "
                                  f"expected one of {', '.join(FACTORISATIONS)}")
+        if reweightable and self.factorisation == "superlu-amd":
+            # Its unknowns are renumbered by the ordering, which the re-weighting scatter (in the
+            # assembly's numbering) does not follow; re-weighted systems use qdldl or SciPy alone.
+            raise ParameterError("the 'superlu-amd' factorisation cannot be re-weighted")
         # Reduced index of every vertex; anchors and unused vertices go to a dummy row/column n
         # that is sliced off (cheaper than filtering the 9N assembly entries).
         itype = np.int32 if max(n_vertices, 2 * n_tris) < 2**31 - 1 else np.int64
@@ -198,7 +201,7 @@ class LeastSquaresSystem:
             (data.ravel(), rows.ravel(), np.arange(0, 6 * n_tris + 1, 3, dtype=itype)),
             shape=(n + 1, 2 * n_tris))
         del data, rows
-        self.B = B.tocsr()[:n]
+        rhs = B.tocsr()[:n]
         del B
 
         # Local stiffness c M c^T with c = [[-1, -1], [1, 0], [0, 1]] (rows: v0, v1, v2).
@@ -217,7 +220,7 @@ class LeastSquaresSystem:
         if not reweightable:
             del r, c, v  # not alive during the factorisation (the peak of a large mesh)
         A = A[:n, :n].tocsc()
-        self._factor = None
+        factor = None
         self._upgrade = None
         self._scatter = None
         # Re-weighted poses with qdldl: a second LDL^T of this pattern, re-factorised in place
@@ -232,22 +235,37 @@ class LeastSquaresSystem:
                        and n > LDL_SOLVE_MAX_UNKNOWNS)
             key = _pattern_key(A) if movable else None
             order = _known_ordering(key) if movable else None
-            if order is not None and _fits(memory.move_estimate(n)):
-                self._factor = _SuperLUFactor(A[order][:, order].tocsc(), "NATURAL")
-                self.B, self.solved = self.B[order], self.solved[order]
+            if order is None and self.factorisation == "superlu-amd":  # asked for by name
+                order = _ldl(A).ordering()
+            if order is not None and (not movable or memory.fits(memory.factor_bytes(n))):
+                rhs, solved, factor = _superlu_in(order, A, rhs, solved)
                 self.factorisation = "superlu-amd"
             else:
                 started = time.perf_counter()
-                self._factor = factorise(A, self.factorisation)
+                factor = factorise(A, self.factorisation)
                 if movable:
                     self._upgrade = _Upgrade(A, time.perf_counter() - started, key)
             del A
             if reweightable:
-                if self.factorisation == "qdldl":
-                    self._scatter = _Scatter(r, c, v, n, None, itype)
-                else:
-                    self._scatter = _Scatter(r, c, v, n, self._factor.column_order, itype)
-        self._solve_with = (self.B, self.solved, self._factor)
+                self._scatter = _Scatter(r, c, v, n, getattr(factor, "column_order", None),
+                                         itype)
+        # What a solve reads, one tuple: a large system's move to SuperLU replaces it whole, so a
+        # concurrent solve never mixes the operator, vertex order and factor of the two.
+        self._solve_with = (rhs, solved, factor)
+
+    @property
+    def B(self):
+        """Right-hand side operator (solved vertices x 2N), rows in the solved vertices' order."""
+        return self._solve_with[0]
+
+    @property
+    def solved(self) -> np.ndarray:
+        """The solved vertices, in the order of the factor's unknowns."""
+        return self._solve_with[1]
+
+    @property
+    def _factor(self):
+        return self._solve_with[2]
 
     def reweighted(self, factors: np.ndarray):
         """This system with every triangle's weight times ``factors`` (N,) > 0 (same solved
@@ -284,8 +302,7 @@ class LeastSquaresSystem:
         K = T4.shape[3]
         if self._factor is None:
             return np.zeros((self.n_vertices, 3, K))
-        # One read of what the move to SuperLU replaces, so a concurrent move cannot mix them.
-        B, solved, factor = self._solve_with
+        B, solved, factor = self._solve_with  # one read: see __init__
         b = self._right_hand_sides(T4, B=B)
         step = SOLVE_COLUMNS if self.wide else 3
         for c in range(0, b.shape[1], step):
@@ -314,26 +331,25 @@ class _Upgrade:
         with self.lock:
             if system._upgrade is not self:
                 return  # another thread moved it
-            if _fits(memory.move_estimate(self.A.shape[0])):
+            if memory.fits(memory.factor_bytes(self.A.shape[0])):
                 try:
                     order = system._factor.ordering()
                     _keep_ordering(self.key, order)
-                    factor = _SuperLUFactor(self.A[order][:, order].tocsc(), "NATURAL")
-                    # The ordering folded into B's rows and the solved vertices: right-hand
-                    # sides come out in the factor's order and nothing is permuted per pose.
-                    B, solved = system.B[order], system.solved[order]
+                    moved = _superlu_in(order, self.A, system.B, system.solved)
                 except (MemoryError, OutOfMemoryError):
                     pass  # qdldl's factor is intact and keeps solving
                 else:
-                    system._solve_with = (B, solved, factor)
-                    system.B, system.solved, system._factor = B, solved, factor
+                    system._solve_with = moved
                     system.factorisation = "superlu-amd"
             system._upgrade = None
 
 
-def _fits(need: int) -> bool:
-    have = memory.budget()
-    return have is None or need <= have
+def _superlu_in(order: np.ndarray, A: sp.csc_matrix, rhs, solved):
+    """(right-hand side operator, solved vertices, factor), as ``_solve_with``, for SuperLU in the
+    symmetric ordering ``order`` (position j holds unknown order[j]) folded into the operator's
+    rows and the solved vertices: right-hand sides come out in the factor's order and no pose
+    permutes anything."""
+    return rhs[order], solved[order], _SuperLUFactor(A[order][:, order].tocsc(), "NATURAL")
 
 
 class _Scatter:
@@ -439,44 +455,37 @@ class _LDLFactor:
 
 
 class _SuperLUFactor:
-    """SuperLU of the SPD matrix, optionally symmetrically permuted first by ``order`` (position j
-    holds unknown order[j]) and then factorised in natural order."""
+    """SuperLU of the SPD matrix in the ordering ``spec`` ("NATURAL": ``A`` is permuted
+    already)."""
 
-    def __init__(self, A: sp.csc_matrix, spec: str, order: np.ndarray | None = None):
-        self.order = order
-        if order is not None:
-            A = A[order][:, order].tocsc()
+    def __init__(self, A: sp.csc_matrix, spec: str):
         self._lu = splu_factor(A, spec)
         # Position of each unknown in the factor (what the re-weighting scatter permutes by).
-        self.column_order = self._lu.perm_c if order is None else None
+        self.column_order = self._lu.perm_c
 
     def nonzeros(self) -> int:
         """Stored non-zeros of the factor (L and U)."""
         return int(self._lu.L.nnz + self._lu.U.nnz)
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        if self.order is None:
-            return self._lu.solve(b)
-        x = np.empty_like(b)
-        x[self.order] = self._lu.solve(b[self.order])
-        return x
+        return self._lu.solve(b)
 
 
 def factorise(A: sp.csc_matrix, factorisation: str):
-    """The factor of the symmetric positive definite ``A`` (both triangles, CSC) for one of
-    ``FACTORISATIONS``: an object with ``solve(b)`` for b (n, k)."""
+    """The factor of the symmetric positive definite ``A`` (both triangles, CSC) for "qdldl",
+    "superlu-mmd" or "superlu-colamd": an object with ``solve(b)`` for b (n, k). ("superlu-amd"
+    also permutes the system: ``LeastSquaresSystem`` makes it.)"""
     if factorisation == "superlu-mmd":
         return _SuperLUFactor(A, "MMD_AT_PLUS_A")
     if factorisation == "superlu-colamd":
         return _SuperLUFactor(A, "COLAMD")
+    return _ldl(A)
+
+
+def _ldl(A: sp.csc_matrix) -> _LDLFactor:
     if qdldl is None:
-        raise ParameterError(f"the {factorisation!r} factorisation needs the qdldl package")
-    ldl = _with_singular_message(lambda: _LDLFactor(sp.triu(A, format="csc")), A.shape[0])
-    if factorisation == "qdldl":
-        return ldl
-    order = ldl.ordering()
-    del ldl  # only its ordering is kept: free its factor before SuperLU's
-    return _SuperLUFactor(A, "NATURAL", order)
+        raise ParameterError("the qdldl factorisations need the qdldl package")
+    return _with_singular_message(lambda: _LDLFactor(sp.triu(A, format="csc")), A.shape[0])
 
 
 def splu_factor(A, spec: str):
@@ -492,8 +501,7 @@ def _with_singular_message(factor, n_unknowns: int):
     except RuntimeError as exc:
         # SuperLU reports some failed allocations as a zero pivot: with less memory left than the
         # factor needs, say out of memory rather than blame the mesh.
-        need = memory.FACTOR_BYTES_PER_NONZERO * memory.factor_nonzeros(n_unknowns)
-        have = memory.budget()
+        need, have = memory.factor_bytes(n_unknowns), memory.budget()
         if have is not None and have < need:
             raise OutOfMemoryError(
                 f"out of memory while factorising ({exc}): the factor needs about "

@@ -32,7 +32,7 @@ BUDGET_BYTES: int | None = None
 # 219k, 131M at 876k; bodies 3.2M, 18.3M and 101M), and on the setup peaks: 7.0M triangles (3.5M
 # unknowns) took 9.45 GiB above its data, estimated 11.2 GiB; rounded up, so estimates err high.
 # The setup factorises with qdldl; a large system's later move to SuperLU (least_squares._Upgrade)
-# checks its own need (``move_estimate``) when it happens.
+# checks its own need (``factor_bytes``) when it happens.
 SETUP_BYTES = 32 << 20  # scratch of SciPy/SuperLU beyond the per-triangle arrays, any size
 SETUP_BYTES_PER_TRIANGLE = 1200
 FACTOR_BYTES_PER_NONZERO = 12
@@ -127,13 +127,20 @@ def setup_estimate(n_vertices: int, n_triangles: int, reweightable: bool = False
                + share * FACTOR_BYTES_PER_NONZERO * factor_nonzeros(n_vertices))
 
 
-def move_estimate(n_unknowns: int) -> int:
-    """Bytes a large system's move to SuperLU in qdldl's ordering needs: the new factor."""
+def factor_bytes(n_unknowns: int) -> int:
+    """Estimated bytes of SuperLU's factor in an AMD ordering for ``n_unknowns`` vertices: what a
+    large system's move to SuperLU needs, and what a kept factor holds."""
     return int(FACTOR_BYTES_PER_NONZERO * factor_nonzeros(n_unknowns))
 
 
 def _gib(n: float) -> str:
     return f"{n / (1 << 30):.2f} GB" if n >= 1 << 28 else f"{n / (1 << 20):.0f} MB"
+
+
+def fits(need: int) -> bool:
+    """``need`` bytes fit in the budget (always, when the budget is unknown)."""
+    have = budget()
+    return have is None or need <= have
 
 
 def check(need: int, what: str) -> None:

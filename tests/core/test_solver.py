@@ -252,3 +252,14 @@ def test_bad_per_call_bases_are_refused_every_time(anny_low):
             t(V[0, 5], target_rest=V[1, 0][:3])
     assert len(t.solver._pairs) == 1  # only the constructor's pair
     np.testing.assert_allclose(t(V[0, 5]), transfer(V[0, 0], V[0, 5], V[1, 0], F), atol=1e-12)
+
+
+def test_superlu_amd_by_name_is_not_reweightable(anny_low):
+    from liedt_addon.core import ParameterError
+    from liedt_addon.core.least_squares import LeastSquaresSystem
+
+    V, F = anny_low["verts"], anny_low["faces"]
+    weights = (np.ones(len(F)), np.zeros(len(F)), np.ones(len(F)))
+    with pytest.raises(ParameterError, match="'superlu-amd' factorisation cannot be re-weighted"):
+        LeastSquaresSystem(F, V.shape[2], weights, np.arange(1, V.shape[2]),
+                           reweightable=True, factorisation="superlu-amd")
