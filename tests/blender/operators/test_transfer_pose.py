@@ -6,6 +6,7 @@ import pytest
 from bpy_helpers import DefaultTransfer as Transfer  # the operators' defaults
 from bpy_helpers import build_mesh_object, data_snapshot, key_co, positions_of
 from bpy_helpers import default_transfer as transfer  # the operators' defaults
+from rig_scene import add_keys
 
 ATOL = 2e-6  # float32 storage of metre-scale coordinates
 
@@ -180,10 +181,7 @@ def test_derived_shape_key_name_is_made_unique(bodies, anny_low):
 def test_source_pose_as_shape_key_of_source_rest(bodies, anny_low):
     verts, _faces = anny_low
     rest, _pose, _target = bodies
-    rest.shape_key_add(name="Basis")
-    key = rest.shape_key_add(name="P5")
-    for point, co in zip(key.data, verts[0, 5]):
-        point.co = co
+    add_keys(rest, {"P5": verts[0, 5]})
     source_before = data_snapshot()
     bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_shape_key="P5", target="Target")
     new = bpy.data.objects["Target_P5"]
@@ -215,11 +213,7 @@ def test_use_modifiers_reads_evaluated_source_pose(bodies, anny_low):
     shape key mixed in at 1.0, as an armature or any modifier would deform it)."""
     verts, _faces = anny_low
     rest, _pose, _target = bodies
-    rest.shape_key_add(name="Basis")
-    key = rest.shape_key_add(name="P4")
-    for point, co in zip(key.data, verts[0, 4]):
-        point.co = co
-    key.value = 1.0
+    add_keys(rest, {"P4": verts[0, 4]}).key_blocks["P4"].value = 1.0
     bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcRest", target="Target",
                                 use_modifiers=True, output_name="evaluated")
     np.testing.assert_allclose(positions_of(bpy.data.objects["evaluated"]),
@@ -287,10 +281,7 @@ def test_panel_settings_are_used_when_operator_options_are_unset(bodies, anny_lo
 def test_panel_shape_key_pose_type(bodies, anny_low, addon):
     verts, _faces = anny_low
     rest, _pose, target = bodies
-    rest.shape_key_add(name="Basis")
-    key = rest.shape_key_add(name="P6")
-    for point, co in zip(key.data, verts[0, 6]):
-        point.co = co
+    add_keys(rest, {"P6": verts[0, 6]})
     addon.source_rest, addon.target = rest, target
     addon.source_pose_type = "SHAPE_KEY"
     addon.source_shape_key = "P6"
