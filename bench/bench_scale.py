@@ -9,12 +9,13 @@ rest shapes and poses subdivided alike; and closed tori (uneven thickness, bent 
 of about the same sizes. Each case runs in a fresh subprocess so that its peak resident memory is
 its own; "above data" subtracts what the process held once the meshes were built. Method lie, area
 weighting. Times are medians (setup: 3 repeats up to 110k, 1 above; "first poses": the 5 single
-calls right after the setup; "steady pose": 5 single calls once a large system has moved to SuperLU
-(``least_squares._Upgrade``; "moved after" counts the single calls it took); batch: 3 calls of 16
-poses, per pose). "estimate" is the engine's up-front memory estimate for the setup
-(``liedt_addon.core.memory``), which refuses meshes that do not fit before allocating, and, for a
-system that moves to SuperLU, the move's own estimate (checked when it happens; the peak RSS
-includes the move).
+calls right after the setup; "later poses": 5 single calls after 15 more; batch: 3 calls of 16
+poses, per pose). "solve" says how the factor is solved: "triangular" is qdldl's factor read out and
+solved by SuperLU's triangular solves (``least_squares._BlockedLDL``), "qdldl" its own per-column
+solve. "estimate" is the engine's up-front memory estimate for the setup
+(``liedt_addon.core.memory``), which refuses meshes that do not fit before allocating, and, where
+qdldl's factor is read out, the read-out's own estimate (checked when it happens; the peak RSS
+includes it).
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ from bench_core import deform, mesh_case, subdivide, torus
 from machine import describe as describe_machine
 
 SIZES = {"27k": 0, "110k": 1, "440k": 2, "1.75M": 3}
+# How each factor class solves (the table's "solve" column).
+SOLVES = {"_BlockedLDL": "triangular", "_LDLFactor": "qdldl", "_SuperLUFactor": "SuperLU"}
 # Torus grids with 2 * a * b triangles close to the body's sizes.
 TORI = {0: (234, 59), 1: (468, 117), 2: (936, 234), 3: (1872, 468)}
 
@@ -92,33 +95,25 @@ def run_case(mesh: str, level: int, scipy_only: bool) -> dict:
         t0 = time.perf_counter()
         t = Transfer(S, T, F, progress=progress)
         setups.append(time.perf_counter() - t0)
-    first_factorisation = t.solver.factorisation
     system = t.solver._system
-    first_nnz = system._factor.nonzeros()
-    # Single poses as they come after the setup (before any move of a large system to SuperLU).
+    solve = SOLVES[type(system._factor).__name__]
     first = [_time(t, P[k % 8]) for k in range(5)]
-    # Then as many single poses as the move takes (rent or buy), and the steady state after it.
-    moved_after = None
-    for k in range(5, 200):
-        if system._upgrade is None:
-            moved_after = k if t.solver.factorisation != first_factorisation else None
-            break
+    for k in range(5, 20):
         t(P[k % 8])
-    steady = [_time(t, P[k % 8]) for k in range(5)]
+    later = [_time(t, P[k % 8]) for k in range(5)]
     batch = np.concatenate([P, P])[:16]
     batch16 = _median_time(lambda: t(batch), 3) / 16
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     return {
         "mesh": mesh, "triangles": len(F), "vertices": len(S), "setup_s": float(np.median(setups)),
         "factor_s": stages.get("factorisation", float("nan")),
-        "first_pose_s": float(np.median(first)), "pose_s": float(np.median(steady)),
-        "moved_after": moved_after,
+        "first_pose_s": float(np.median(first)), "pose_s": float(np.median(later)),
         "batch16_s": batch16, "peak_b": peak, "above_b": peak - data_rss,
         "before_factor_b": before[0] - data_rss,
         "estimate_b": memory.setup_estimate(len(S), len(F), ldl=least_squares.qdldl is not None),
-        "move_estimate_b": memory.factor_bytes(len(S)),
-        "factor_nnz": first_nnz, "steady_nnz": system._factor.nonzeros(),
-        "factorisation": first_factorisation, "steady_factorisation": t.solver.factorisation,
+        "read_out_estimate_b": memory.factor_bytes(len(S)) if solve == "triangular" else 0,
+        "factor_nnz": system._factor.nonzeros(),
+        "factorisation": t.solver.factorisation, "solve": solve,
         "scipy_only": scipy_only,
         "blas": (f"{threads.BLAS_THREADS} (threadpoolctl)" if threads.CONTROLLED
                  else "not controlled (no threadpoolctl)"),
@@ -145,30 +140,23 @@ def table(rows: list[dict]) -> str:
     gs, gp = growth(rows, "setup_s"), growth(rows, "pose_s")
     mib = 1 << 20
     lines = [
-        ("| mesh | triangles | factorisation | setup s (factorisation) | first poses | "
-         "steady pose (moved after) | batch-16 per pose | "
-         "peak RSS (above data; before factorising; estimate: setup + move) | factor non-zeros | "
-         "growth k setup / pose |"),
+        ("| mesh | triangles | factorisation, solve | setup s (factorisation) | first poses | "
+         "later poses | batch-16 per pose | "
+         "peak RSS (above data; before factorising; estimate: setup + read-out) | "
+         "factor non-zeros | growth k setup / pose |"),
         "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         k = (f"{gs[id(r)]:.2f} / {gp[id(r)]:.2f}" if id(r) in gs else "-")
-        name = r["factorisation"] + (" (SciPy alone)" if r["scipy_only"] else "")
-        nnz = f"{r['factor_nnz'] / 1e6:.2f}M"
-        moved = move_est = ""
-        if r["steady_factorisation"] != r["factorisation"]:
-            move_est = f" + {r['move_estimate_b'] / mib:,.0f}"
-            name += f" -> {r['steady_factorisation']}"
-            nnz += f" -> {r['steady_nnz'] / 1e6:.2f}M"
-            moved = f" ({r['moved_after']} poses)"
+        name = f"{r['factorisation']}, {r['solve']}" + (" (SciPy alone)" if r["scipy_only"] else "")
+        read_out = f" + {r['read_out_estimate_b'] / mib:,.0f}" if r["read_out_estimate_b"] else ""
         lines.append(
             f"| {r['mesh']} | {r['triangles']:,} | {name} | {r['setup_s']:.2f} "
             f"({r['factor_s']:.2f}) | {1e3 * r['first_pose_s']:.1f} ms | "
-            f"{1e3 * r['pose_s']:.1f} ms{moved} | {1e3 * r['batch16_s']:.1f} ms | "
+            f"{1e3 * r['pose_s']:.1f} ms | {1e3 * r['batch16_s']:.1f} ms | "
             f"{r['peak_b'] / mib:,.0f} MiB ({r['above_b'] / mib:,.0f}; "
-            f"{r['before_factor_b'] / mib:,.0f}; {r['estimate_b'] / mib:,.0f}"
-            f"{move_est}) | "
-            f"{nnz} | {k} |")
+            f"{r['before_factor_b'] / mib:,.0f}; {r['estimate_b'] / mib:,.0f}{read_out}) | "
+            f"{r['factor_nnz'] / 1e6:.2f}M | {k} |")
     return "\n".join(lines)
 
 
@@ -204,9 +192,9 @@ def main(argv=None) -> int:
                     return 1
                 row = json.loads(out.stdout.strip().splitlines()[-1])
                 rows.append(row)
-                print(f"  {mesh} {row['triangles']:,} {row['factorisation']}: "
-                      f"setup {row['setup_s']:.2f} s, first pose "
-                      f"{1e3 * row['first_pose_s']:.1f} ms, steady {1e3 * row['pose_s']:.1f} ms "
+                print(f"  {mesh} {row['triangles']:,} {row['factorisation']}, {row['solve']}: "
+                      f"setup {row['setup_s']:.2f} s, first poses "
+                      f"{1e3 * row['first_pose_s']:.1f} ms, later {1e3 * row['pose_s']:.1f} ms "
                       f"(load {loads[-1]:.1f})", file=sys.stderr)
     loads.append(os.getloadavg()[0])
     header = (f"Machine: {describe_machine()}; 1-minute load during the sweep "

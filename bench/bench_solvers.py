@@ -8,12 +8,15 @@ numeric-only re-factorisation of re-weighted poses, factor non-zeros.
 Matrices: the area-weighted normal matrix of the meshes of bench/bench_scale.py (the Anny body
 subdivided 1-to-4, and tori), built by the engine itself. Rows run interleaved, round by round, in
 one process (BLAS at one thread); times are medians over the rounds.
-- qdldl: LDL^T in qdldl's AMD ordering (``least_squares._LDLFactor``); re-factorisation is its
-  ``update`` (numeric only).
-- superlu-amd: SuperLU (symmetric mode, no pivoting) on the matrix permuted by qdldl's ordering,
-  natural order; "factorise" counts qdldl's factorisation and the reading of its ordering too
-  (what a system pays to get there), "+ from qdldl" only what the move from an existing qdldl
-  factor costs; re-factorisation is SuperLU in natural order on the permuted values.
+- qdldl: LDL^T in qdldl's AMD ordering solved by qdldl itself, one column per call
+  (``least_squares._LDLFactor``: re-weighted systems); re-factorisation is its ``update`` (numeric
+  only).
+- qdldl, triangular: the same factor read out and solved by SuperLU's triangular solves
+  (``least_squares._fixed_ldl``: what every fixed system uses); "factorise" counts qdldl's
+  factorisation and the read-out, "+ read-out" the read-out alone.
+- superlu-amd: for reference, SuperLU's own supernodal factor (symmetric mode, no pivoting) of the
+  matrix permuted by qdldl's ordering; "factorise" counts qdldl's factorisation and the reading of
+  its ordering too, "+ read-out" those two and SuperLU's factorisation after qdldl's.
 - superlu-colamd / superlu-mmd: SciPy alone (MMD only up to 60k unknowns: it grows ~n^2).
 """
 
@@ -41,16 +44,16 @@ def normal_matrix(mesh: str, level: int):
     """The engine's normal matrix (CSC, both triangles) of ``mesh`` at this size level."""
     S, T, F, _ = build(mesh, level)
     captured = []
-    real = least_squares.factorise
+    real = least_squares._ldl
 
-    def capture(A, factorisation):
+    def capture(A):
         captured.append(A.copy())
-        return real(A, factorisation)
-    least_squares.factorise = capture
+        return real(A)
+    least_squares._ldl = capture
     try:
         Transfer(S, T, F)
     finally:
-        least_squares.factorise = real
+        least_squares._ldl = real
     return captured[0], len(F)
 
 
@@ -64,19 +67,28 @@ def measure(name: str, A, b3, b12) -> dict:
     """One round of one factorisation: seconds for each step."""
     row = {}
     if name == "qdldl":
-        row["factorise"], f = _timed(lambda: least_squares.factorise(A, "qdldl"))
+        row["factorise"], f = _timed(lambda: least_squares._ldl(A))
         upper = least_squares.sp.triu(A, format="csc")
         row["refactorise"], _ = _timed(lambda: f.update(upper))
         row["nonzeros"] = f.nonzeros()
+    elif name == "qdldl, triangular":
+        t_ldl, ldl = _timed(lambda: least_squares._ldl(A))
+        real, least_squares._ldl = least_squares._ldl, lambda _: ldl
+        try:
+            row["read_out"], (f, order) = _timed(lambda: least_squares._fixed_ldl(A))
+        finally:
+            least_squares._ldl = real
+        del ldl
+        row["factorise"] = t_ldl + row["read_out"]
+        row["nonzeros"] = f.nonzeros()
+        b3, b12 = b3[order], b12[order]
     elif name == "superlu-amd":
-        t_ldl, ldl = _timed(lambda: least_squares.factorise(A, "qdldl"))
-        t_order, order = _timed(ldl.ordering)
+        t_ldl, ldl = _timed(lambda: least_squares._ldl(A))
+        t_order, order = _timed(lambda: np.asarray(ldl._solver.factors()[2], dtype=np.int64))
         del ldl
         t_lu, f = _timed(lambda: least_squares._SuperLUFactor(
             A[order][:, order].tocsc(), "NATURAL"))
-        row["factorise"], row["move"] = t_ldl + t_order + t_lu, t_order + t_lu
-        Ap = A[order][:, order].tocsc()
-        row["refactorise"], _ = _timed(lambda: least_squares.splu_factor(Ap, "NATURAL"))
+        row["factorise"], row["read_out"] = t_ldl + t_order + t_lu, t_order + t_lu
         row["nonzeros"] = f.nonzeros()
         b3, b12 = b3[order], b12[order]
     else:
@@ -94,7 +106,7 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", default="body", help="body, torus or both")
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args(argv)
-    lines = [("| mesh | triangles | unknowns | factorisation | factorise s | + from qdldl s | "
+    lines = [("| mesh | triangles | unknowns | factorisation | factorise s | + read-out s | "
               "re-factorise s | solve 1 pose (3 col) ms | solve 4 poses (12 col) ms | "
               "factor non-zeros |"), "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
     loads = [os.getloadavg()[0]]
@@ -105,7 +117,7 @@ def main(argv=None) -> int:
         rng = np.random.default_rng(0)
         b3 = np.asfortranarray(rng.standard_normal((n, 3)))
         b12 = np.asfortranarray(rng.standard_normal((n, 12)))
-        names = ["qdldl", "superlu-amd", "superlu-colamd"]
+        names = ["qdldl", "qdldl, triangular", "superlu-amd", "superlu-colamd"]
         if n <= least_squares.MMD_MAX_UNKNOWNS:
             names.append("superlu-mmd")
         rounds = {name: [] for name in names}
@@ -116,7 +128,7 @@ def main(argv=None) -> int:
         loads.append(os.getloadavg()[0])
         for name in names:
             med = {k: float(np.median([r[k] for r in rounds[name]])) for k in rounds[name][0]}
-            move = f"{med['move']:.3f}" if "move" in med else "-"
+            move = f"{med['read_out']:.3f}" if "read_out" in med else "-"
             refac = f"{med['refactorise']:.3f}" if "refactorise" in med else "-"
             lines.append(
                 f"| {mesh} | {n_tris:,} | {n:,} | {name} | {med['factorise']:.3f} | {move} | "

@@ -18,15 +18,12 @@ bench/bench_solvers.py measure them). The normal matrix is symmetric positive de
 decides the cost is a symmetric fill-reducing ordering of it: approximate minimum degree (AMD) on
 the pattern of A, which qdldl computes (bundled with the extension for every platform; optional for
 the core, which falls back to SciPy alone):
-- ``"qdldl"``: LDL^T by qdldl in its AMD ordering. Fastest factorisation at every size and the only
-  one that re-factorises new values of the same pattern without redoing the ordering
-  (``update``); one right-hand side per call, which is as fast as SuperLU's blocked solve up to
-  about 60k unknowns and up to 2x slower above (the factor is read once per column).
-- ``"superlu-amd"``: SuperLU (symmetric mode, no pivoting) on the matrix permuted by qdldl's AMD
-  ordering: the per-pose solve reads the factor once for three columns, but getting there costs
-  qdldl's factorisation and about as much again. So a large system starts with qdldl (the
-  quickest setup) and moves to it once its solves have cost more than the move (``_Upgrade``, a
-  rent-or-buy rule: never more than about twice the time of the better choice made in hindsight).
+- ``"qdldl"``: LDL^T by qdldl in its AMD ordering: the fastest factorisation at every size, and the
+  only one that re-factorises new values of the same pattern without redoing the ordering
+  (``update``, what re-weighted systems use). qdldl's own solve takes one right-hand side per call
+  and reads the whole factor for each, so a fixed system reads qdldl's factor out once and solves
+  with SciPy's SuperLU triangular solves on it (``_BlockedLDL``): one pass over the factor for all
+  the columns of a call.
 - ``"superlu-mmd"`` / ``"superlu-colamd"``: SciPy's own orderings, without qdldl. COLAMD orders
   A^T A (the two-ring graph), not A: about 30% more fill and 2x the factorisation time of AMD.
 
@@ -42,10 +39,7 @@ side operator G^T (M f) is the unweighted one applied to f-scaled target edges.
 
 from __future__ import annotations
 
-import hashlib
 import threading
-import time
-from collections import OrderedDict
 
 import numpy as np
 import scipy.sparse as sp
@@ -62,58 +56,39 @@ from .lie_group import edges
 
 WEIGHTINGS = ("gradient", "area", "uniform")
 
-# Right-hand sides per SuperLU solve call. Measured on an idle 2-core machine (ms per column):
+# Right-hand sides per triangular-solve call. Measured on an idle 2-core machine (ms per column):
 # 13.7k-vertex body 0.53 / 0.44 / 0.40 / 0.41 and 60k-vertex torus 5.2 / 4.1 / 3.6 / 3.5 for
-# 3 / 6 / 12 / 24 columns. Beyond about 60k unknowns wide blocks turn slower per column (220k: 3
-# columns 167 ms, 12 columns 2.4 s; the work arrays leave the cache), so large meshes solve one pose
-# (3 columns) per call and a batch costs what single calls cost.
+# 3 / 6 / 12 / 24 columns (SuperLU); qdldl's factor solved by SuperLU's triangular solves, 3 / 12
+# columns: 55k-unknown body 11.7 / 8.2 ms per pose, 219k 63.7 / 62.4, 877k 321 / 301 (the work
+# arrays leave the cache). So meshes above about 60k unknowns solve one pose (3 columns) per call
+# and a batch costs what single calls cost.
 SOLVE_COLUMNS = 12
 WIDE_SOLVE_MAX_UNKNOWNS = 60_000
 
-FACTORISATIONS = ("qdldl", "superlu-amd", "superlu-mmd", "superlu-colamd")
+FACTORISATIONS = ("qdldl", "superlu-mmd", "superlu-colamd")
 
-# qdldl solves one column per call, reading the whole factor each time (bench/bench_solvers.py, one
-# pose = 3 columns, qdldl vs SuperLU in qdldl's ordering): level on the 13.7k- and 55k-unknown
-# bodies (1.5 vs 1.7 ms, 13.5 vs 13.1 ms), 1.75x slower on the 55k-unknown torus (34 vs 20 ms: 2x
-# the fill), 1.9x on the 220k-unknown body (119 vs 63 ms); four poses at once favour SuperLU from
-# 55k unknowns on (body 45 vs 33 ms). Above this size, non-adaptive systems move to SuperLU in
-# qdldl's ordering once their qdldl solves have cost UPGRADE_AFTER times the qdldl factorisation:
-# the move costs about one qdldl factorisation (220k unknowns: 0.33 s to read qdldl's ordering +
-# 0.75 s SuperLU, against 0.82 s) and saves up to half of each solve, so that is where renting
-# (solving with qdldl) has cost what buying (moving) would have.
-LDL_SOLVE_MAX_UNKNOWNS = 30_000
-UPGRADE_AFTER = 2.0
-
-# AMD orderings read from qdldl at a large system's move, kept by the pattern of the normal matrix
-# (which alone decides them): a later target with the same pattern (another body of the same
-# topology: a crowd) factorises with SuperLU in it at once, without qdldl and without the move. A
-# few are kept (8 bytes per unknown each).
-ORDERINGS_KEPT = 4
-_orderings: OrderedDict[bytes, np.ndarray] = OrderedDict()
-_orderings_lock = threading.Lock()
+try:  # SciPy's SuperLU triangular solves on factors given as arrays (private API)
+    from scipy.sparse.linalg._dsolve._superlu import gstrs as _gstrs
+except ImportError:  # pragma: no cover - checked below; qdldl's own solve is used instead
+    _gstrs = None
 
 
-def _pattern_key(A: sp.csc_matrix) -> bytes:
-    A.sort_indices()
-    h = hashlib.sha1(np.int64(A.shape[0]).tobytes())
-    h.update(A.indptr.tobytes())
-    h.update(A.indices.tobytes())
-    return h.digest()
+def _gstrs_works() -> bool:
+    """The private gstrs exists with the signature ``_BlockedLDL`` calls (checked once, on a 2x2
+    system whose solution is known), so another SciPy falls back to qdldl's own solve."""
+    if _gstrs is None:
+        return False
+    one = np.ones(2)
+    try:  # L = [[1, 0], [0.5, 1]] (its diagonal holds U's), U = [[2, 1], [0, 4]]: A = L U
+        x, info = _gstrs("N", 2, 3, np.array([2.0, 0.5, 4.0]), np.array([0, 1, 1], np.intc),
+                         np.array([0, 2, 3], np.intc), 2, 1, one[:1], np.array([0], np.intc),
+                         np.array([0, 0, 1], np.intc), np.asfortranarray([[3.0], [5.5]]))
+    except (TypeError, ValueError, SystemError):
+        return False
+    return info == 0 and np.allclose(x[:, 0], one)
 
 
-def _known_ordering(key: bytes):
-    with _orderings_lock:
-        order = _orderings.get(key)
-        if order is not None:
-            _orderings.move_to_end(key)
-        return order
-
-
-def _keep_ordering(key: bytes, order: np.ndarray) -> None:
-    with _orderings_lock:
-        _orderings[key] = order
-        while len(_orderings) > ORDERINGS_KEPT:
-            _orderings.popitem(last=False)
+BLOCKED_SOLVES = _gstrs_works()
 
 # Without qdldl: SuperLU's multiple minimum degree on A + A^T factorises the 13.7k-unknown body in
 # 0.03 s against COLAMD's 0.05 s, but grows ~n^2 (10 s at 220k unknowns against COLAMD's 1.7 s);
@@ -125,7 +100,7 @@ def choose_factorisation(n_unknowns: int, reweightable: bool) -> str:
     """The factorisation (``FACTORISATIONS``) measured fastest for this size and use."""
     if qdldl is None:
         return "superlu-mmd" if n_unknowns <= MMD_MAX_UNKNOWNS else "superlu-colamd"
-    return "qdldl"  # large non-adaptive systems move to "superlu-amd" as they are used
+    return "qdldl"
 
 
 def edge_weights(rest: np.ndarray, faces: np.ndarray, weighting: str, mask: np.ndarray):
@@ -177,10 +152,6 @@ class LeastSquaresSystem:
         if self.factorisation not in FACTORISATIONS:
             raise ParameterError(f"unknown factorisation {self.factorisation!r}; "
                                  f"expected one of {', '.join(FACTORISATIONS)}")
-        if reweightable and self.factorisation == "superlu-amd":
-            # Its unknowns are renumbered by the ordering, which the re-weighting scatter (in the
-            # assembly's numbering) does not follow; re-weighted systems use qdldl or SciPy alone.
-            raise ParameterError("the 'superlu-amd' factorisation cannot be re-weighted")
         # Reduced index of every vertex; anchors and unused vertices go to a dummy row/column n
         # that is sliced off (cheaper than filtering the 9N assembly entries).
         itype = np.int32 if max(n_vertices, 2 * n_tris) < 2**31 - 1 else np.int64
@@ -221,7 +192,6 @@ class LeastSquaresSystem:
             del r, c, v  # not alive during the factorisation (the peak of a large mesh)
         A = A[:n, :n].tocsc()
         factor = None
-        self._upgrade = None
         self._scatter = None
         # Re-weighted poses with qdldl: a second LDL^T of this pattern, re-factorised in place
         # (made at the first such pose), and the lock that makes update + solve one step.
@@ -231,26 +201,19 @@ class LeastSquaresSystem:
         if n:
             if progress is not None:
                 progress("factorisation", 0.0)
-            movable = (self.factorisation == "qdldl" and not reweightable
-                       and n > LDL_SOLVE_MAX_UNKNOWNS)
-            key = _pattern_key(A) if movable else None
-            order = _known_ordering(key) if movable else None
-            if order is None and self.factorisation == "superlu-amd":  # asked for by name
-                order = _ldl(A).ordering()
-            if order is not None and (not movable or memory.fits(memory.factor_bytes(n))):
-                rhs, solved, factor = _superlu_in(order, A, rhs, solved)
-                self.factorisation = "superlu-amd"
+            if self.factorisation == "qdldl" and not reweightable:
+                factor, order = _fixed_ldl(A)
+                if order is not None:
+                    # The ordering folded into the operator's rows and the solved vertices:
+                    # right-hand sides come out in the factor's order and no pose permutes.
+                    rhs, solved = rhs[order], solved[order]
             else:
-                started = time.perf_counter()
                 factor = factorise(A, self.factorisation)
-                if movable:
-                    self._upgrade = _Upgrade(A, time.perf_counter() - started, key)
             del A
             if reweightable:
                 self._scatter = _Scatter(r, c, v, n, getattr(factor, "column_order", None),
                                          itype)
-        # What a solve reads, one tuple: a large system's move to SuperLU replaces it whole, so a
-        # concurrent solve never mixes the operator, vertex order and factor of the two.
+        # What a solve reads, one tuple (B's rows and the solved vertices in the factor's order).
         self._solve_with = (rhs, solved, factor)
 
     @property
@@ -302,54 +265,12 @@ class LeastSquaresSystem:
         K = T4.shape[3]
         if self._factor is None:
             return np.zeros((self.n_vertices, 3, K))
-        B, solved, factor = self._solve_with  # one read: see __init__
+        B, solved, factor = self._solve_with
         b = self._right_hand_sides(T4, B=B)
         step = SOLVE_COLUMNS if self.wide else 3
         for c in range(0, b.shape[1], step):
-            started = time.perf_counter()
             b[:, c:c + step] = factor.solve(b[:, c:c + step])
-            if self._upgrade is not None:
-                self._upgrade.spent(time.perf_counter() - started, self)
         return self._vertices(b, K, solved)
-
-
-class _Upgrade:
-    """The move of a large system from qdldl to SuperLU in qdldl's ordering (see the module
-    docstring), made when its qdldl solves have taken UPGRADE_AFTER times its factorisation. The
-    result does not change beyond round-off; without memory for SuperLU's factor (``memory``) the
-    system stays on qdldl."""
-
-    def __init__(self, A: sp.csc_matrix, factor_seconds: float, key: bytes):
-        self.A, self.budget_seconds, self.key = A, UPGRADE_AFTER * factor_seconds, key
-        self.solve_seconds = 0.0
-        self.lock = threading.Lock()
-
-    def spent(self, seconds: float, system: LeastSquaresSystem) -> None:
-        self.solve_seconds += seconds
-        if self.solve_seconds < self.budget_seconds:
-            return
-        with self.lock:
-            if system._upgrade is not self:
-                return  # another thread moved it
-            if memory.fits(memory.factor_bytes(self.A.shape[0])):
-                try:
-                    order = system._factor.ordering()
-                    _keep_ordering(self.key, order)
-                    moved = _superlu_in(order, self.A, system.B, system.solved)
-                except (MemoryError, OutOfMemoryError):
-                    pass  # qdldl's factor is intact and keeps solving
-                else:
-                    system._solve_with = moved
-                    system.factorisation = "superlu-amd"
-            system._upgrade = None
-
-
-def _superlu_in(order: np.ndarray, A: sp.csc_matrix, rhs, solved):
-    """(right-hand side operator, solved vertices, factor), as ``_solve_with``, for SuperLU in the
-    symmetric ordering ``order`` (position j holds unknown order[j]) folded into the operator's
-    rows and the solved vertices: right-hand sides come out in the factor's order and no pose
-    permutes anything."""
-    return rhs[order], solved[order], _SuperLUFactor(A[order][:, order].tocsc(), "NATURAL")
 
 
 class _Scatter:
@@ -444,14 +365,102 @@ class _LDLFactor:
             out[:, j] = self._solver.solve(np.ascontiguousarray(b[:, j]))
         return out
 
-    def ordering(self) -> np.ndarray:
-        """The AMD ordering: position j of the factor holds unknown ordering()[j]."""
-        return np.asarray(self._solver.factors()[2], dtype=np.int64)
-
     def nonzeros(self) -> int:
         """Stored non-zeros of the factor (L and D); costs a copy of L (benchmarks only)."""
         L, d, _ = self._solver.factors()
         return int(L.nnz + len(d))
+
+
+# Entries scaled or moved per step while qdldl's factor is read out (``_BlockedLDL``): bounds the
+# temporary arrays to a few MB at any size.
+_SHIFT_CHUNK = 1 << 20
+
+
+class _BlockedLDL:
+    """qdldl's L D L^T of a fixed system, read out once and solved by SciPy's SuperLU triangular
+    solves (``gstrs``): L, unit lower, as SuperLU's L (one column per supernode, each column's
+    first entry the diagonal of U: D), and U = D L^T as its U. One pass over the factor solves
+    every column of a call, where qdldl's solve reads it once per column; the results agree to
+    round-off. Keeps L and U (twice qdldl's L), in the factor's order (see ``_fixed_ldl``)."""
+
+    def __init__(self, data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, d: np.ndarray):
+        """From qdldl's strictly lower L (CSC, sorted rows, owned arrays that are then reused:
+        grown in place to hold the diagonal) and D."""
+        n, nnz = len(indptr) - 1, len(data)
+        self.n = n
+        indptr = indptr.astype(np.intc, copy=False)
+        # U's CSC is the CSR of L, entry (i, j) times d[i].
+        self._U = (np.empty(nnz), np.empty(nnz, np.intc), np.empty(n + 1, np.intc))
+        sp._sparsetools.csr_tocsc(n, n, indptr, indices, data, self._U[2], self._U[1], self._U[0])
+        scale = np.empty(min(nnz, _SHIFT_CHUNK))
+        for s in range(0, nnz, _SHIFT_CHUNK):
+            e = min(s + _SHIFT_CHUNK, nnz)
+            np.take(d, self._U[1][s:e], out=scale[:e - s])
+            self._U[0][s:e] *= scale[:e - s]
+        del scale
+        # L with its diagonal, in place (realloc, no copy of the pages): each column's entries
+        # move right by the number of diagonal entries before them, a window of columns at a
+        # time from the end, so that nothing is overwritten unread.
+        data.resize(nnz + n, refcheck=False)
+        indices.resize(nnz + n, refcheck=False)
+        cuts = np.searchsorted(indptr, np.arange(0, nnz, _SHIFT_CHUNK), side="right") - 1
+        stop = n
+        for start in cuts[::-1]:
+            lo, hi = indptr[start], indptr[stop]
+            off_diagonal = np.ones(hi - lo + stop - start, dtype=bool)
+            off_diagonal[indptr[start:stop] - lo + np.arange(stop - start)] = False
+            for a in (data, indices):
+                a[lo + start:hi + stop][off_diagonal] = a[lo:hi].copy()
+            stop = start
+        indptr = indptr + np.arange(n + 1, dtype=np.intc)
+        data[indptr[:-1]] = d
+        indices[indptr[:-1]] = np.arange(n, dtype=np.intc)
+        self._L = (data, indices, indptr)
+
+    def nonzeros(self) -> int:
+        """Stored non-zeros of the factor (L with its diagonal, and U)."""
+        return int(len(self._L[0]) + len(self._U[0]))
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        x, info = _gstrs("N", self.n, len(self._L[0]), *self._L,
+                         self.n, len(self._U[0]), *self._U, b)
+        if info:  # pragma: no cover - only invalid arguments make gstrs fail
+            raise RuntimeError(f"SuperLU's triangular solve failed (info {info})")
+        return x
+
+
+def _fixed_ldl(A: sp.csc_matrix):
+    """(factor, ordering) of a system that is never re-weighted: ``_BlockedLDL`` and qdldl's AMD
+    ordering (position j of the factor holds unknown order[j]); or, where SciPy's triangular
+    solves are missing or the memory to read the factor out is not there (about twice qdldl's L
+    more, checked first), qdldl's own factor and None (unknowns in the assembly's order)."""
+    factor = _ldl(A)
+    n = A.shape[0]
+    if not BLOCKED_SOLVES or not memory.fits(memory.factor_bytes(n)):
+        return factor, None
+    try:
+        L, d, order = factor._solver.factors()
+    except MemoryError:
+        return factor, None  # qdldl's factor is intact and solves alone
+    if L.nnz + n >= np.iinfo(np.intc).max:  # SuperLU indexes with C ints
+        return factor, None
+    arrays = [_owned(a) for a in (L.data, L.indices, L.indptr)]
+    # No view of L may outlive this (its arrays are grown in place next), and qdldl's own copy
+    # goes before U is allocated: the peak stays at two L's, and U reuses the pages just freed
+    # (fresh pages cost most of a large read-out on a virtual machine).
+    del L, factor
+    return _BlockedLDL(*arrays, d), np.asarray(order, dtype=np.int64)
+
+
+def _owned(a: np.ndarray) -> np.ndarray:
+    """The array that owns ``a``'s memory when ``a`` is a plain view of all of it (what SciPy
+    makes of qdldl's arrays), so that it can be resized in place; else a copy."""
+    base = a.base
+    if (isinstance(base, np.ndarray) and base.flags.owndata and base.dtype == a.dtype
+            and base.size == a.size and base.flags.c_contiguous
+            and base.ctypes.data == a.ctypes.data):
+        return base
+    return a.copy()
 
 
 class _SuperLUFactor:
@@ -472,9 +481,9 @@ class _SuperLUFactor:
 
 
 def factorise(A: sp.csc_matrix, factorisation: str):
-    """The factor of the symmetric positive definite ``A`` (both triangles, CSC) for "qdldl",
-    "superlu-mmd" or "superlu-colamd": an object with ``solve(b)`` for b (n, k). ("superlu-amd"
-    also permutes the system: ``LeastSquaresSystem`` makes it.)"""
+    """The factor of the symmetric positive definite ``A`` (both triangles, CSC) for one of
+    ``FACTORISATIONS``: an object with ``solve(b)`` for b (n, k), in the order of A's unknowns
+    (a fixed qdldl system is solved in qdldl's order instead: ``_fixed_ldl``)."""
     if factorisation == "superlu-mmd":
         return _SuperLUFactor(A, "MMD_AT_PLUS_A")
     if factorisation == "superlu-colamd":

@@ -31,8 +31,9 @@ BUDGET_BYTES: int | None = None
 # bench/bench_scale.py, tori (the worst fill measured: 6.5M non-zeros at 55k unknowns, 28.9M at
 # 219k, 131M at 876k; bodies 3.2M, 18.3M and 101M), and on the setup peaks: 7.0M triangles (3.5M
 # unknowns) took 9.45 GiB above its data, estimated 11.2 GiB; rounded up, so estimates err high.
-# The setup factorises with qdldl; a large system's later move to SuperLU (least_squares._Upgrade)
-# checks its own need (``factor_bytes``) when it happens.
+# The setup factorises with qdldl; reading its factor out for the triangular solves of a fixed
+# system (least_squares._fixed_ldl: L and U, twice qdldl's L) checks its own need (``factor_bytes``)
+# when it happens, and without it the system solves with qdldl alone.
 SETUP_BYTES = 32 << 20  # scratch of SciPy/SuperLU beyond the per-triangle arrays, any size
 SETUP_BYTES_PER_TRIANGLE = 1200
 FACTOR_BYTES_PER_NONZERO = 12
@@ -128,8 +129,9 @@ def setup_estimate(n_vertices: int, n_triangles: int, reweightable: bool = False
 
 
 def factor_bytes(n_unknowns: int) -> int:
-    """Estimated bytes of SuperLU's factor in an AMD ordering for ``n_unknowns`` vertices: what a
-    large system's move to SuperLU needs, and what a kept factor holds."""
+    """Estimated bytes of a factor with L and U in an AMD ordering for ``n_unknowns`` vertices
+    (SuperLU's, or qdldl's L read out with U = D L^T): what reading qdldl's factor out for the
+    triangular solves needs on top of qdldl's own, and what a kept factor holds."""
     return int(FACTOR_BYTES_PER_NONZERO * factor_nonzeros(n_unknowns))
 
 

@@ -23,15 +23,3 @@ def anny_full():
 def anny_low():
     """verts (5, 9, 1229, 3) float32, faces (2454, 3); one closed piece."""
     return _load("anny_lowres_1229v.npz")
-
-
-@pytest.fixture(autouse=True)
-def no_known_orderings():
-    """Each test starts without the AMD orderings earlier tests' systems left behind (the core keeps
-    a few per process, least_squares._orderings), so a system's factorisation depends on the test
-    alone."""
-    from liedt_addon.core import least_squares
-
-    least_squares._orderings.clear()
-    yield
-    least_squares._orderings.clear()

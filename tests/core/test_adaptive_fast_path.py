@@ -95,8 +95,9 @@ def test_rigid_and_scaled_poses_give_exactly_one_and_skip_the_refactorisation(an
     for posed in (S00, S00 @ R.T + [0.3, -1.0, 2.0], 1.7 * S00):
         assert (joint(posed) == 1.0).all()
         assert adaptive.solver._reweighted(joint(posed)) is adaptive.solver._system
-        # The target's own system, so bit for bit the non-adaptive result with the same weighting.
-        assert np.array_equal(adaptive(posed), plain(posed))
+        # The target's own system, so the non-adaptive result with the same weighting (the same
+        # factor; the non-adaptive system solves it by SuperLU's triangular solves: round-off).
+        np.testing.assert_allclose(adaptive(posed), plain(posed), atol=1e-12, rtol=0)
     # A bent pose does re-factorise.
     assert adaptive.solver._reweighted(joint(V[0, 4])) is not adaptive.solver._system
 

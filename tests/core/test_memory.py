@@ -181,13 +181,13 @@ def test_setups_run_without_numpy_huge_pages_and_restore_the_callers_setting(ann
         previous, state["on"] = state["on"], enabled
         return previous
     monkeypatch.setattr(memory, "_set_madvise_hugepage", fake)
-    real = least_squares.factorise
+    real = least_squares._ldl
     seen = []
 
-    def factorise(A, factorisation):
+    def ldl(A):
         seen.append(state["on"])
-        return real(A, factorisation)
-    monkeypatch.setattr(least_squares, "factorise", factorise)
+        return real(A)
+    monkeypatch.setattr(least_squares, "_ldl", ldl)
     V, F = anny_low["verts"], anny_low["faces"]
     Transfer(V[0, 0], V[1, 0], F)
     assert seen == [False] and state["on"] is True
@@ -196,10 +196,10 @@ def test_setups_run_without_numpy_huge_pages_and_restore_the_callers_setting(ann
     assert state["on"] is False
     state["on"] = True
 
-    def singular(A, factorisation):
+    def singular(A):
         assert state["on"] is False
         raise TopologyError("singular")
-    monkeypatch.setattr(least_squares, "factorise", singular)
+    monkeypatch.setattr(least_squares, "_ldl", singular)
     with pytest.raises(TopologyError):
         Transfer(V[0, 0], V[1, 0], F)
     assert state["on"] is True

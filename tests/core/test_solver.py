@@ -99,9 +99,8 @@ class _Cancelled(Exception):
 @pytest.mark.parametrize("at", ["assembly", "factorisation", "frames"])
 def test_raising_from_progress_cancels_before_the_next_stage(anny_low, monkeypatch, at):
     factorised = []
-    real = least_squares.factorise
-    monkeypatch.setattr(least_squares, "factorise",
-                        lambda *a, **k: factorised.append(1) or real(*a, **k))
+    real = least_squares._ldl  # qdldl's factorisation, of every system here
+    monkeypatch.setattr(least_squares, "_ldl", lambda A: factorised.append(1) or real(A))
 
     def progress(stage, fraction):
         if stage == at:
@@ -141,76 +140,102 @@ def test_the_factorisation_is_chosen_by_size_and_use(monkeypatch):
     assert choose(219_364, False) == "superlu-colamd"
 
 
-def _large(monkeypatch, upgrade_after):
-    """Make the 1.2k-vertex body count as a large system (above LDL_SOLVE_MAX_UNKNOWNS)."""
-    monkeypatch.setattr(least_squares, "LDL_SOLVE_MAX_UNKNOWNS", 100)
-    monkeypatch.setattr(least_squares, "UPGRADE_AFTER", upgrade_after)
-
-
-def test_a_large_system_moves_to_superlu_once_its_solves_cost_more_than_the_move(
-        anny_low, monkeypatch):
+def test_a_fixed_system_solves_on_qdldls_factor_read_out_as_qdldl_itself_does(anny_low,
+                                                                             monkeypatch):
+    """A system that is never re-weighted reads qdldl's factor out once and solves it with
+    SuperLU's triangular solves; qdldl's own per-column solve gives the same poses."""
     V, F = anny_low["verts"], anny_low["faces"]
-    expected = Transfer(V[0, 0], V[1, 0], F)(V[0, 1:5])
-    _large(monkeypatch, 1e9)  # never pays off: stays on qdldl
-    stays = Transfer(V[0, 0], V[1, 0], F)
-    np.testing.assert_allclose(stays(V[0, 1:5]), expected, atol=1e-12, rtol=0)
-    assert stays.solver.factorisation == "qdldl"
-    _large(monkeypatch, 0.0)  # pays off at the first solve
-    moves = Transfer(V[0, 0], V[1, 0], F)
-    assert moves.solver.factorisation == "qdldl"
-    first = moves(V[0, 1])
-    assert moves.solver.factorisation == "superlu-amd"
-    assert moves.solver._system._upgrade is None  # moved once; A released
-    np.testing.assert_allclose(first, expected[0], atol=1e-12, rtol=0)
-    np.testing.assert_allclose(moves(V[0, 1:5]), expected, atol=1e-9, rtol=0)
+    blocked = Transfer(V[0, 0], V[1, 0], F)
+    assert blocked.solver.factorisation == "qdldl"
+    assert isinstance(blocked.solver._system._factor, least_squares._BlockedLDL)
+    monkeypatch.setattr(least_squares, "BLOCKED_SOLVES", False)
+    own = Transfer(V[0, 0], V[1, 0], F)
+    assert isinstance(own.solver._system._factor, least_squares._LDLFactor)
+    np.testing.assert_allclose(blocked(V[0, 1:5]), own(V[0, 1:5]), atol=1e-9, rtol=0)
+    np.testing.assert_allclose(blocked(V[0, 2]), own(V[0, 2]), atol=1e-9, rtol=0)
 
 
-def test_a_target_with_the_same_pattern_factorises_in_the_known_ordering_at_once(
-        anny_low, monkeypatch):
-    """After one large system's move, another target of the same topology starts on SuperLU in
-    the kept ordering (no qdldl, no move) and gives what a qdldl system gives; another pattern
-    does not use it; only ORDERINGS_KEPT orderings are kept."""
-    V, F = anny_low["verts"], anny_low["faces"]
-    _large(monkeypatch, 0.0)
-    first = Transfer(V[0, 0], V[1, 0], F)
-    first(V[0, 1])  # moves, and keeps its ordering
-    assert len(least_squares._orderings) == 1
-    factorised = []
-    real = least_squares.factorise
-    monkeypatch.setattr(least_squares, "factorise",
-                        lambda *a, **k: factorised.append(a[1]) or real(*a, **k))
-    other = Transfer(V[0, 0], V[2, 0], F)  # another body, same topology
-    assert other.solver.factorisation == "superlu-amd" and factorised == []
-    assert other.solver._system._upgrade is None
-    _large(monkeypatch, 1e9)
-    least_squares._orderings.clear()
-    reference = Transfer(V[0, 0], V[2, 0], F)
-    assert reference.solver.factorisation == "qdldl"
-    np.testing.assert_allclose(other(V[0, 1:5]), reference(V[0, 1:5]), atol=1e-9, rtol=0)
-    # Another pattern (the vertices numbered otherwise) is factorised by qdldl, and the kept
-    # orderings are bounded.
-    _large(monkeypatch, 0.0)
-    rng = np.random.default_rng(5)
-    for _ in range(least_squares.ORDERINGS_KEPT + 2):
-        p = rng.permutation(V.shape[2])
-        W, G = V[:, :, p], np.argsort(p)[F]
-        t = Transfer(W[0, 0], W[1, 0], G)
-        assert t.solver.factorisation == "qdldl"
-        t(W[0, 1])
-    assert len(least_squares._orderings) == least_squares.ORDERINGS_KEPT
+def _spd(n, seed, density=0.03):
+    """A random sparse symmetric positive definite matrix (CSC, both triangles)."""
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(seed)
+    S = sp.random(n, n, density=density, random_state=rng, format="csc")
+    return (S @ S.T + sp.identity(n)).tocsc()
 
 
-def test_a_large_system_without_memory_for_superlu_stays_on_qdldl(anny_low, monkeypatch):
+@pytest.mark.parametrize("chunk", [1 << 20, 7])
+def test_the_read_out_factor_solves_like_a_dense_solver(monkeypatch, chunk):
+    """_BlockedLDL against numpy's dense solve, several columns, also with the read-out moving a
+    few entries at a time (chunk 7: many windows) and on a diagonal matrix (L empty)."""
+    import scipy.sparse as sp
+
+    monkeypatch.setattr(least_squares, "_SHIFT_CHUNK", chunk)
+    rng = np.random.default_rng(3)
+    for A in (_spd(300, 1), _spd(60, 2, density=0.2), sp.diags(rng.uniform(1, 2, 40)).tocsc()):
+        factor, order = least_squares._fixed_ldl(A)
+        assert isinstance(factor, least_squares._BlockedLDL)
+        b = rng.standard_normal((A.shape[0], 5))
+        x = np.empty_like(b)
+        x[order] = factor.solve(np.asfortranarray(b[order]))
+        np.testing.assert_allclose(x, np.linalg.solve(A.toarray(), b), rtol=1e-9, atol=1e-12)
+
+
+def test_without_memory_to_read_the_factor_out_qdldl_solves_alone(anny_low, monkeypatch):
     from liedt_addon.core import memory
+    from liedt_addon.core.least_squares import LeastSquaresSystem, edge_weights
 
     V, F = anny_low["verts"], anny_low["faces"]
-    _large(monkeypatch, 0.0)
-    t = Transfer(V[0, 0], V[1, 0], F)
-    expected = t.solver._system._factor
-    monkeypatch.setattr(memory, "BUDGET_BYTES", 1)  # after the setup: only the move is refused
-    t(V[0, 1])
-    assert t.solver.factorisation == "qdldl" and t.solver._system._factor is expected
-    assert t.solver._system._upgrade is None  # not tried again on every solve
+    weights = edge_weights(V[1, 0].astype(float), F, "area", np.ones(len(F), bool))[:3]
+    solved = np.arange(1, V.shape[2])
+    blocked = LeastSquaresSystem(F, V.shape[2], weights, solved)
+    monkeypatch.setattr(memory, "BUDGET_BYTES", 1)
+    alone = LeastSquaresSystem(F, V.shape[2], weights, solved)
+    assert isinstance(alone._factor, least_squares._LDLFactor)
+    np.testing.assert_array_equal(alone.solved, solved)  # the assembly's order, not qdldl's
+    T4 = np.random.default_rng(0).standard_normal((3, 2, len(F), 2))
+    np.testing.assert_allclose(alone.solve(T4), blocked.solve(T4), atol=1e-9, rtol=0)
+
+
+def test_out_of_memory_while_reading_the_factor_out_keeps_qdldls_factor(monkeypatch):
+    real = least_squares._ldl
+
+    class Failing:
+        def factors(self):
+            raise MemoryError
+
+    def ldl(A):
+        factor = real(A)
+        factor._solver, factor.real_solver = Failing(), factor._solver
+        return factor
+    monkeypatch.setattr(least_squares, "_ldl", ldl)
+    A = _spd(50, 4)
+    factor, order = least_squares._fixed_ldl(A)
+    assert isinstance(factor, least_squares._LDLFactor) and order is None
+    factor._solver = factor.real_solver
+    b = np.random.default_rng(1).standard_normal((50, 2))
+    np.testing.assert_allclose(factor.solve(b), np.linalg.solve(A.toarray(), b), rtol=1e-9)
+
+
+def test_the_triangular_solves_are_used_only_if_scipy_has_them_as_called(monkeypatch):
+    assert least_squares._gstrs_works()  # the pinned SciPy has them
+    monkeypatch.setattr(least_squares, "_gstrs", None)
+    assert not least_squares._gstrs_works()
+
+    def other_signature(*args):
+        raise TypeError("gstrs() takes 3 arguments")
+    monkeypatch.setattr(least_squares, "_gstrs", other_signature)
+    assert not least_squares._gstrs_works()
+    monkeypatch.setattr(least_squares, "_gstrs", lambda *a: (np.zeros((2, 1)), 0))
+    assert not least_squares._gstrs_works()  # runs, but not as expected
+
+
+def test_owned_gives_the_owner_of_a_whole_view_and_a_copy_of_anything_else():
+    owner = np.arange(10.0)
+    assert least_squares._owned(owner[:]) is owner
+    part = least_squares._owned(owner[2:])
+    assert part.base is None and part.flags.owndata and list(part) == list(owner[2:])
+    assert least_squares._owned(owner[::2]).flags.owndata
 
 
 def test_without_qdldl_the_superlu_path_gives_the_same_result(anny_low, monkeypatch):
@@ -252,14 +277,3 @@ def test_bad_per_call_bases_are_refused_every_time(anny_low):
             t(V[0, 5], target_rest=V[1, 0][:3])
     assert len(t.solver._pairs) == 1  # only the constructor's pair
     np.testing.assert_allclose(t(V[0, 5]), transfer(V[0, 0], V[0, 5], V[1, 0], F), atol=1e-12)
-
-
-def test_superlu_amd_by_name_is_not_reweightable(anny_low):
-    from liedt_addon.core import ParameterError
-    from liedt_addon.core.least_squares import LeastSquaresSystem
-
-    V, F = anny_low["verts"], anny_low["faces"]
-    weights = (np.ones(len(F)), np.zeros(len(F)), np.ones(len(F)))
-    with pytest.raises(ParameterError, match="'superlu-amd' factorisation cannot be re-weighted"):
-        LeastSquaresSystem(F, V.shape[2], weights, np.arange(1, V.shape[2]),
-                           reweightable=True, factorisation="superlu-amd")

@@ -39,12 +39,12 @@ def test_factorisation_and_solves_run_under_the_limit(anny_low, monkeypatch, fak
     from liedt_addon.core import least_squares
 
     seen = []
-    real_factorise = least_squares.factorise
+    real_ldl = least_squares._ldl  # qdldl's factorisation, of every system here
 
-    def factorise(A, factorisation):
+    def ldl(A):
         seen.append(list(fake_threadpoolctl.active))
-        return real_factorise(A, factorisation)
-    monkeypatch.setattr(least_squares, "factorise", factorise)
+        return real_ldl(A)
+    monkeypatch.setattr(least_squares, "_ldl", ldl)
     V, F = anny_low["verts"], anny_low["faces"]
     t = Transfer(V[0, 0], V[1, 0], F)
     assert seen == [[(1, "blas")]]
