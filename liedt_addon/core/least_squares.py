@@ -388,7 +388,7 @@ class _BlockedLDL:
         grown in place to hold the diagonal) and D."""
         n, nnz = len(indptr) - 1, len(data)
         self.n = n
-        indptr = indptr.astype(np.intc, copy=False)
+        indptr, indices = indptr.astype(np.intc, copy=False), indices.astype(np.intc, copy=False)
         # U's CSC is the CSR of L, entry (i, j) times d[i].
         self._U = (np.empty(nnz), np.empty(nnz, np.intc), np.empty(n + 1, np.intc))
         sp._sparsetools.csr_tocsc(n, n, indptr, indices, data, self._U[2], self._U[1], self._U[0])
