@@ -4,8 +4,9 @@
     .venv-bpy45/bin/python bench/bench_core.py --quick    # fewer repeats
     .venv-bpy45/bin/python bench/bench_core.py --write docs/speed-core.md  # into the generated doc
     .venv-bpy45/bin/python bench/bench_core.py --adaptive  # lie with and without joint weights
-    .venv-bpy45/bin/python bench/bench_core.py --adaptive --before TREE   # adaptive poses, TREE's
+    .venv-bpy45/bin/python bench/bench_core.py --before TREE   # setup and poses of TREE's
         # liedt_addon against this one, interleaved in one process (TREE: e.g. a `git archive`)
+    .venv-bpy45/bin/python bench/bench_core.py --adaptive --before TREE   # the same, Joint-Aware
 
 Meshes: the shared Anny body (13.7k vertices, 27k triangles, four components), two synthetic closed
 tubes (a torus grid bent and twisted as the "pose") with 14k and 120k triangles, and the body
@@ -124,9 +125,10 @@ def run_case(method: str, name: str, repeats: int) -> dict:
     }
 
 
-def compare_adaptive(before_tree: str, repeats: int) -> str:
-    """ms per adaptive pose of ``before_tree``'s engine against this one, interleaved in one
-    process (the before tree's package imported under another name), wall and CPU medians."""
+def compare(before_tree: str, repeats: int, adaptive: bool) -> str:
+    """Setup and ms per pose of ``before_tree``'s engine against this one (``adaptive``: the
+    Joint-Aware transfer, and this tree's plain one for scale), interleaved in one process (the
+    before tree's package imported under another name), wall and CPU medians."""
     import importlib
     import os
     import shutil
@@ -139,22 +141,33 @@ def compare_adaptive(before_tree: str, repeats: int) -> str:
                     ignore=shutil.ignore_patterns("blender", "samples", "__pycache__"))
     sys.path.insert(0, str(tmp))
     before = importlib.import_module("liedt_before.core")
+    kind = "adaptive" if adaptive else "not adaptive"
     lines = [(f"Machine: {describe_machine()}; BLAS threads {threads.BLAS_THREADS} "
-              f"(threadpoolctl: {threads.CONTROLLED}); medians of {repeats} poses per row, "
-              "the rows interleaved pose by pose."), "",
-             ("| mesh | triangles | engine | ms / pose (wall) | ms / pose (CPU) | load (start-end) "
-              "|"),
-             "|---|---:|---|---:|---:|---|"]
+              f"(threadpoolctl: {threads.CONTROLLED}); medians of {repeats} poses per row and "
+              f"{max(3, repeats // 5)} setups, the rows interleaved pose by pose (setup by "
+              "setup)."),
+             "", ("| mesh | triangles | engine | setup ms | ms / pose (wall) | ms / pose (CPU) | "
+                  "load (start-end) |"),
+             "|---|---:|---|---:|---:|---:|---|"]
     for name in ("body", "body110k"):
         S00, T10, F, poses = mesh_case(name)
-        engines = {"before: adaptive": before.Transfer(S00, T10, F, adaptive=True),
-                   "after: adaptive": Transfer(S00, T10, F, adaptive=True),
-                   "after: not adaptive": Transfer(S00, T10, F)}
-        diff = np.abs(engines["before: adaptive"](poses[2])
-                      - engines["after: adaptive"](poses[2])).max()
+        makers = {f"before: {kind}": (before.Transfer, adaptive),
+                  f"after: {kind}": (Transfer, adaptive)}
+        if adaptive:
+            makers["after: not adaptive"] = (Transfer, False)
+        setup = {k: [] for k in makers}
+        load0 = os.getloadavg()[0]
+        for _ in range(max(3, repeats // 5)):
+            for label, (make, joint) in makers.items():
+                w0 = time.perf_counter()
+                make(S00, T10, F, adaptive=joint)
+                setup[label].append(time.perf_counter() - w0)
+        engines = {label: make(S00, T10, F, adaptive=joint)
+                   for label, (make, joint) in makers.items()}
+        first, second = list(engines.values())[:2]
+        diff = np.abs(first(poses[2]) - second(poses[2])).max()
         wall = {k: [] for k in engines}
         cpu = {k: [] for k in engines}
-        load0 = os.getloadavg()[0]
         for r in range(repeats):
             for label, t in engines.items():
                 p = poses[r % len(poses)]
@@ -164,9 +177,10 @@ def compare_adaptive(before_tree: str, repeats: int) -> str:
                 cpu[label].append(time.process_time() - c0)
         load1 = os.getloadavg()[0]
         for label in engines:
-            lines.append(f"| {name} | {len(F)} | {label} | {1e3 * np.median(wall[label]):.1f} | "
-                         f"{1e3 * np.median(cpu[label]):.1f} | {load0:.1f}-{load1:.1f} |")
-        lines.append(f"| {name} | | before - after, largest vertex difference | {diff:.1e} | | |")
+            lines.append(f"| {name} | {len(F)} | {label} | {1e3 * np.median(setup[label]):.1f} | "
+                         f"{1e3 * np.median(wall[label]):.2f} | "
+                         f"{1e3 * np.median(cpu[label]):.2f} | {load0:.1f}-{load1:.1f} |")
+        lines.append(f"| {name} | | before - after, largest vertex difference | | {diff:.1e} | | |")
     shutil.rmtree(tmp, ignore_errors=True)
     return "\n".join(lines) + "\n"
 
@@ -178,7 +192,8 @@ def main(argv=None) -> int:
     ap.add_argument("--adaptive", action="store_true",
                     help="only lie and lie+adaptive on the body meshes")
     ap.add_argument("--before", metavar="TREE",
-                    help="with --adaptive: compare TREE's engine with this one in one process")
+                    help="compare TREE's engine with this one in one process (with --adaptive: "
+                         "the Joint-Aware one)")
     ap.add_argument("--case", nargs=3, metavar=("METHOD", "MESH", "REPEATS"),
                     help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -187,8 +202,8 @@ def main(argv=None) -> int:
         print(json.dumps(run_case(method, name, int(repeats))))
         return 0
     repeats = 3 if args.quick else 7
-    if args.adaptive and args.before:
-        print(compare_adaptive(args.before, 5 * repeats), end="")
+    if args.before:
+        print(compare(args.before, 5 * repeats, args.adaptive), end="")
         return 0
     rows = []
     meshes = (("body", "body110k") if args.adaptive

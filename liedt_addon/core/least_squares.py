@@ -453,8 +453,10 @@ def _fixed_ldl(A: sp.csc_matrix):
 
 
 def _owned(a: np.ndarray) -> np.ndarray:
-    """The array that owns ``a``'s memory when ``a`` is a plain view of all of it (what SciPy
-    makes of qdldl's arrays), so that it can be resized in place; else a copy."""
+    """``a`` if it owns its memory, the array that does when ``a`` is a plain view of all of it
+    (what SciPy makes of qdldl's arrays), so that it can be resized in place; else a copy."""
+    if a.flags.owndata:
+        return a
     base = a.base
     if (isinstance(base, np.ndarray) and base.flags.owndata and base.dtype == a.dtype
             and base.size == a.size and base.flags.c_contiguous

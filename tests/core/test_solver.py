@@ -230,8 +230,9 @@ def test_the_triangular_solves_are_used_only_if_scipy_has_them_as_called(monkeyp
     assert not least_squares._gstrs_works()  # runs, but not as expected
 
 
-def test_owned_gives_the_owner_of_a_whole_view_and_a_copy_of_anything_else():
+def test_owned_gives_the_owner_of_a_whole_view_and_a_copy_of_any_other_view():
     owner = np.arange(10.0)
+    assert least_squares._owned(owner) is owner
     assert least_squares._owned(owner[:]) is owner
     part = least_squares._owned(owner[2:])
     assert part.base is None and part.flags.owndata and list(part) == list(owner[2:])
