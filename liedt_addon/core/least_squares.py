@@ -59,9 +59,11 @@ WEIGHTINGS = ("gradient", "area", "uniform")
 # Right-hand sides per triangular-solve call. Measured on an idle 2-core machine (ms per column):
 # 13.7k-vertex body 0.53 / 0.44 / 0.40 / 0.41 and 60k-vertex torus 5.2 / 4.1 / 3.6 / 3.5 for
 # 3 / 6 / 12 / 24 columns (SuperLU); qdldl's factor solved by SuperLU's triangular solves, 3 / 12
-# columns: 55k-unknown body 11.7 / 8.2 ms per pose, 219k 63.7 / 62.4, 877k 321 / 301 (the work
-# arrays leave the cache). So meshes above about 60k unknowns solve one pose (3 columns) per call
-# and a batch costs what single calls cost.
+# columns: 55k-unknown body 11.7 / 8.2 ms per pose, 219k 63.7 / 62.4, 877k 321 / 301; but whole
+# transfers of 4 poses per call (the kernel's and the solve's arrays for 4 poses) ran 172 against
+# 149 ms per pose at 219k unknowns and 1331 against 785 at 877k (out of cache, fresh pages). So
+# meshes above about 60k unknowns solve one pose (3 columns) per call and a batch costs what single
+# calls cost.
 SOLVE_COLUMNS = 12
 WIDE_SOLVE_MAX_UNKNOWNS = 60_000
 
