@@ -391,9 +391,12 @@ class _BlockedLDL:
         n, nnz = len(indptr) - 1, len(data)
         self.n = n
         indptr, indices = indptr.astype(np.intc, copy=False), indices.astype(np.intc, copy=False)
-        # U's CSC is the CSR of L, entry (i, j) times d[i].
-        self._U = (np.empty(nnz), np.empty(nnz, np.intc), np.empty(n + 1, np.intc))
-        sp._sparsetools.csr_tocsc(n, n, indptr, indices, data, self._U[2], self._U[1], self._U[0])
+        # U's CSC is the CSR of L (L's arrays read as the CSR of L^T, turned to CSC), entry (i, j)
+        # times d[i].
+        U = sp.csr_matrix((data, indices, indptr), shape=(n, n)).tocsc()
+        self._U = (U.data, U.indices.astype(np.intc, copy=False),
+                   U.indptr.astype(np.intc, copy=False))
+        del U
         scale = np.empty(min(nnz, _SHIFT_CHUNK))
         for s in range(0, nnz, _SHIFT_CHUNK):
             e = min(s + _SHIFT_CHUNK, nnz)
