@@ -215,22 +215,9 @@ class LeastSquaresSystem:
             if reweightable:
                 self._scatter = _Scatter(r, c, v, n, getattr(factor, "column_order", None),
                                          itype)
-        # What a solve reads, one tuple (B's rows and the solved vertices in the factor's order).
-        self._solve_with = (rhs, solved, factor)
-
-    @property
-    def B(self):
-        """Right-hand side operator (solved vertices x 2N), rows in the solved vertices' order."""
-        return self._solve_with[0]
-
-    @property
-    def solved(self) -> np.ndarray:
-        """The solved vertices, in the order of the factor's unknowns."""
-        return self._solve_with[1]
-
-    @property
-    def _factor(self):
-        return self._solve_with[2]
+        # Right-hand side operator (solved vertices x 2N) and the solved vertices, both in the
+        # order of the factor's unknowns; the factor (None: nothing to solve).
+        self.B, self.solved, self._factor = rhs, solved, factor
 
     def reweighted(self, factors: np.ndarray):
         """This system with every triangle's weight times ``factors`` (N,) > 0 (same solved
@@ -244,20 +231,19 @@ class LeastSquaresSystem:
             return self
         return ReweightedSystem(self, factors)
 
-    def _right_hand_sides(self, T4: np.ndarray, edge_factors=None, B=None) -> np.ndarray:
+    def _right_hand_sides(self, T4: np.ndarray, edge_factors=None) -> np.ndarray:
         """B applied to target edges T4 (3, 2, N, K), optionally f-scaled: (n, 3 K), F order."""
-        B = self.B if B is None else B
         N, K = T4.shape[2], T4.shape[3]
-        b = np.empty((B.shape[0], 3 * K), order="F")
+        b = np.empty((self.B.shape[0], 3 * K), order="F")
         for c in range(3):
             edges_c = T4[c].reshape(2 * N, K)
-            b[:, c * K:(c + 1) * K] = B @ (edges_c if edge_factors is None
-                                           else edges_c * edge_factors)
+            b[:, c * K:(c + 1) * K] = self.B @ (edges_c if edge_factors is None
+                                                else edges_c * edge_factors)
         return b
 
-    def _vertices(self, x: np.ndarray, K: int, solved=None) -> np.ndarray:
+    def _vertices(self, x: np.ndarray, K: int) -> np.ndarray:
         X = np.zeros((self.n_vertices, 3 * K))
-        X[self.solved if solved is None else solved] = x
+        X[self.solved] = x
         return X.reshape(self.n_vertices, 3, K)
 
     def solve(self, T4: np.ndarray) -> np.ndarray:
@@ -267,12 +253,11 @@ class LeastSquaresSystem:
         K = T4.shape[3]
         if self._factor is None:
             return np.zeros((self.n_vertices, 3, K))
-        B, solved, factor = self._solve_with
-        b = self._right_hand_sides(T4, B=B)
+        b = self._right_hand_sides(T4)
         step = SOLVE_COLUMNS if self.wide else 3
         for c in range(0, b.shape[1], step):
-            b[:, c:c + step] = factor.solve(b[:, c:c + step])
-        return self._vertices(b, K, solved)
+            b[:, c:c + step] = self._factor.solve(b[:, c:c + step])
+        return self._vertices(b, K)
 
 
 class _Scatter:
