@@ -8,6 +8,8 @@ numeric-only re-factorisation of re-weighted poses, factor non-zeros.
 Matrices: the area-weighted normal matrix of the meshes of bench/bench_scale.py (the Anny body
 subdivided 1-to-4, and tori), built by the engine itself. Rows run interleaved, round by round, in
 one process (BLAS at one thread); times are medians over the rounds.
+- cholmod: CHOLMOD's L L^T in its nested-dissection ordering (METIS), through cholespy
+  (``least_squares._CholmodFactor``), where cholespy is installed; it reports no non-zeros.
 - qdldl: LDL^T in qdldl's AMD ordering solved by qdldl itself, one column per call
   (``least_squares._LDLFactor``: re-weighted systems); re-factorisation is its ``update`` (numeric
   only).
@@ -50,10 +52,12 @@ def normal_matrix(mesh: str, level: int):
         captured.append(A.copy())
         return real(A)
     least_squares._ldl = capture
+    choose, least_squares.choose_factorisation = (least_squares.choose_factorisation,
+                                                  lambda n, reweightable: "qdldl")
     try:
         Transfer(S, T, F)
     finally:
-        least_squares._ldl = real
+        least_squares._ldl, least_squares.choose_factorisation = real, choose
     return captured[0], len(F)
 
 
@@ -66,7 +70,10 @@ def _timed(fn):
 def measure(name: str, A, b3, b12) -> dict:
     """One round of one factorisation: seconds for each step."""
     row = {}
-    if name == "qdldl":
+    if name == "cholmod":
+        row["factorise"], f = _timed(lambda: least_squares.factorise(A, name))
+        row["nonzeros"] = None  # cholespy does not report them
+    elif name == "qdldl":
         row["factorise"], f = _timed(lambda: least_squares._ldl(A))
         upper = least_squares.sp.triu(A, format="csc")
         row["refactorise"], _ = _timed(lambda: f.update(upper))
@@ -117,7 +124,8 @@ def main(argv=None) -> int:
         rng = np.random.default_rng(0)
         b3 = np.asfortranarray(rng.standard_normal((n, 3)))
         b12 = np.asfortranarray(rng.standard_normal((n, 12)))
-        names = ["qdldl", "qdldl, triangular", "superlu-amd", "superlu-colamd"]
+        names = (["cholmod"] if least_squares.cholespy is not None else []) + [
+            "qdldl", "qdldl, triangular", "superlu-amd", "superlu-colamd"]
         if n <= least_squares.MMD_MAX_UNKNOWNS:
             names.append("superlu-mmd")
         rounds = {name: [] for name in names}
@@ -127,14 +135,16 @@ def main(argv=None) -> int:
                     rounds[name].append(measure(name, A, b3, b12))
         loads.append(os.getloadavg()[0])
         for name in names:
-            med = {k: float(np.median([r[k] for r in rounds[name]])) for k in rounds[name][0]}
+            med = {k: float(np.median([r[k] for r in rounds[name]])) for k in rounds[name][0]
+               if rounds[name][0][k] is not None}
             move = f"{med['read_out']:.3f}" if "read_out" in med else "-"
             refac = f"{med['refactorise']:.3f}" if "refactorise" in med else "-"
+            nonzeros = "-" if rounds[name][0]["nonzeros"] is None else f"{med['nonzeros'] / 1e6:.2f}M"
             lines.append(
                 f"| {mesh} | {n_tris:,} | {n:,} | {name} | {med['factorise']:.3f} | {move} | "
                 f"{refac} | "
                 f"{1e3 * med['solve3']:.1f} | {1e3 * med['solve12']:.1f} | "
-                f"{med['nonzeros'] / 1e6:.2f}M |")
+                f"{nonzeros} |")
         print(f"  {mesh} {size} done (load {loads[-1]:.1f})", file=sys.stderr)
     print(f"Machine: {describe()}; 1-minute load {min(loads):.1f}-{max(loads):.1f}; BLAS threads "
           f"{threads.BLAS_THREADS} (threadpoolctl: {threads.CONTROLLED}); medians of "

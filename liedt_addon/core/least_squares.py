@@ -50,6 +50,11 @@ try:  # bundled with the extension (every platform); the core also runs on SciPy
 except ImportError:  # pragma: no cover - the fallback is tested by disabling it (tests/core)
     qdldl = None
 
+try:  # CHOLMOD, bundled where wheels exist (every platform but windows-arm64)
+    import cholespy
+except ImportError:  # pragma: no cover - the fallback is tested by disabling it (tests/core)
+    cholespy = None
+
 from . import memory
 from .errors import OutOfMemoryError, ParameterError, TopologyError
 from .lie_group import edges
@@ -67,7 +72,7 @@ WEIGHTINGS = ("gradient", "area", "uniform")
 SOLVE_COLUMNS = 12
 WIDE_SOLVE_MAX_UNKNOWNS = 60_000
 
-FACTORISATIONS = ("qdldl", "superlu-mmd", "superlu-colamd")
+FACTORISATIONS = ("cholmod", "qdldl", "superlu-mmd", "superlu-colamd")
 
 try:  # SciPy's SuperLU triangular solves on factors given as arrays (private API)
     from scipy.sparse.linalg._dsolve._superlu import gstrs as _gstrs
@@ -92,6 +97,15 @@ def _gstrs_works() -> bool:
 
 BLOCKED_SOLVES = _gstrs_works()
 
+# CHOLMOD (nested dissection) against qdldl (AMD, factor read out for the triangular solves), whole
+# setups and poses in one process, interleaved (AMD EPYC 2-core VM, load 0.5-1.0; setup s / pose ms):
+# body 27k triangles 0.09 / 12.5 vs 0.14 / 9.6; 110k 0.54 / 47.5 vs 0.74 / 39.6; 440k 3.12 / 152
+# vs 2.89 / 122; 1.75M 25.7 / 1324 vs 24.7 / 854; tori 110k 1.01 / 59.8 vs 0.81 / 33.3, 876k
+# 28.4 / 432 vs 10.3 / 240. Its METIS ordering costs more than AMD on small meshes, and every pose
+# solves faster: fixed systems of about 200k triangles and more (where the setup is no slower
+# either) use it; smaller ones keep qdldl's faster setup.
+CHOLMOD_MIN_UNKNOWNS = 100_000
+
 # Without qdldl: SuperLU's multiple minimum degree on A + A^T factorises the 13.7k-unknown body in
 # 0.03 s against COLAMD's 0.05 s, but grows ~n^2 (10 s at 220k unknowns against COLAMD's 1.7 s);
 # they are level at about 55k unknowns.
@@ -100,9 +114,20 @@ MMD_MAX_UNKNOWNS = 60_000
 
 def choose_factorisation(n_unknowns: int, reweightable: bool) -> str:
     """The factorisation (``FACTORISATIONS``) measured fastest for this size and use."""
+    if (cholespy is not None and not reweightable and n_unknowns >= CHOLMOD_MIN_UNKNOWNS
+            and _cholmod_fits(n_unknowns)):
+        return "cholmod"
     if qdldl is None:
         return "superlu-mmd" if n_unknowns <= MMD_MAX_UNKNOWNS else "superlu-colamd"
     return "qdldl"
+
+
+def _cholmod_fits(n_unknowns: int) -> bool:
+    """Room for CHOLMOD's factorisation, with a margin of one more factor: cholespy does not
+    report a failed allocation (nor CHOLMOD's 32-bit index limit), so it is only called where
+    neither can happen; qdldl, which reports both, takes the rest."""
+    return (memory.factor_nonzeros(n_unknowns) < np.iinfo(np.int32).max
+            and memory.fits(memory.factor_bytes(n_unknowns)))
 
 
 def edge_weights(rest: np.ndarray, faces: np.ndarray, weighting: str, mask: np.ndarray):
@@ -154,6 +179,9 @@ class LeastSquaresSystem:
         if self.factorisation not in FACTORISATIONS:
             raise ParameterError(f"unknown factorisation {self.factorisation!r}; "
                                  f"expected one of {', '.join(FACTORISATIONS)}")
+        if reweightable and self.factorisation == "cholmod":
+            raise ParameterError("the cholmod factorisation has no numeric re-factorisation; "
+                                 "re-weighted systems use qdldl or SuperLU")
         # Reduced index of every vertex; anchors and unused vertices go to a dummy row/column n
         # that is sliced off (cheaper than filtering the 9N assembly entries).
         itype = np.int32 if max(n_vertices, 2 * n_tris) < 2**31 - 1 else np.int64
@@ -472,6 +500,32 @@ class _SuperLUFactor:
         return self._lu.solve(b)
 
 
+class _CholmodFactor:
+    """CHOLMOD's L L^T (through cholespy: simplicial, in CHOLMOD's nested-dissection ordering by
+    METIS) of a symmetric positive definite matrix. Its ordering fills about 30% less than AMD
+    on surface meshes, so it factorises and solves faster at large sizes (bench/bench_solvers.py);
+    it takes the right-hand sides row-major and keeps its own copy of the factor only."""
+
+    def __init__(self, A: sp.csc_matrix):
+        upper = sp.triu(A, format="csc")
+        # The upper triangle's CSC arrays are the CSR of the lower one, which CHOLMOD factorises.
+        # Given as CSR, cholespy converts a copy; given CSC, it would sort and re-allocate the
+        # caller's arrays in place.
+        self._solver = cholespy.CholeskySolverD(
+            A.shape[0], upper.indptr.astype(np.int32), upper.indices.astype(np.int32),
+            np.ascontiguousarray(upper.data), cholespy.MatrixType.CSR)
+
+    def nonzeros(self) -> None:
+        """Not reported by cholespy."""
+        return None
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        b = np.ascontiguousarray(b)
+        x = np.empty_like(b)
+        self._solver.solve(b, x)
+        return x
+
+
 def factorise(A: sp.csc_matrix, factorisation: str):
     """The factor of the symmetric positive definite ``A`` (both triangles, CSC) for one of
     ``FACTORISATIONS``: an object with ``solve(b)`` for b (n, k), in the order of A's unknowns
@@ -480,6 +534,13 @@ def factorise(A: sp.csc_matrix, factorisation: str):
         return _SuperLUFactor(A, "MMD_AT_PLUS_A")
     if factorisation == "superlu-colamd":
         return _SuperLUFactor(A, "COLAMD")
+    if factorisation == "cholmod":
+        if cholespy is None:
+            raise ParameterError("the cholmod factorisation needs the cholespy package")
+        if not _cholmod_fits(A.shape[0]):
+            raise OutOfMemoryError("not enough memory (or too many unknowns) for CHOLMOD's "
+                                   f"factorisation of {A.shape[0]} unknowns")
+        return _with_singular_message(lambda: _CholmodFactor(A), A.shape[0])
     return _ldl(A)
 
 
@@ -499,7 +560,7 @@ def splu_factor(A, spec: str):
 def _with_singular_message(factor, n_unknowns: int):
     try:
         return factor()
-    except RuntimeError as exc:
+    except (RuntimeError, ValueError) as exc:  # SuperLU, qdldl: RuntimeError; cholespy: ValueError
         # SuperLU reports some failed allocations as a zero pivot: with less memory left than the
         # factor needs, say out of memory rather than blame the mesh.
         need, have = memory.factor_bytes(n_unknowns), memory.budget()

@@ -133,11 +133,80 @@ def test_every_factorisation_gives_the_same_result(anny_full, factorisation, mon
 
 
 def test_the_factorisation_is_chosen_by_size_and_use(monkeypatch):
+    from liedt_addon.core import memory
+
     choose = least_squares.choose_factorisation
-    assert choose(13_714, False) == choose(219_364, False) == choose(219_364, True) == "qdldl"
+    assert choose(13_714, False) == choose(54_844, False) == choose(219_364, True) == "qdldl"
+    assert choose(219_364, False) == choose(877_444, False) == "cholmod"  # fixed, large
+    monkeypatch.setattr(memory, "BUDGET_BYTES", memory.factor_bytes(219_364) - 1)
+    assert choose(219_364, False) == "qdldl"  # no room for CHOLMOD's margin: never called
+    monkeypatch.setattr(memory, "BUDGET_BYTES", None)
+    assert choose(40_000_000, False) == "qdldl"  # its 32-bit indices would overflow
+    monkeypatch.setattr(least_squares, "cholespy", None)  # windows-arm64: no cholespy wheel
+    assert choose(219_364, False) == "qdldl"
     monkeypatch.setattr(least_squares, "qdldl", None)  # SciPy alone
     assert choose(13_714, False) == choose(13_714, True) == "superlu-mmd"
     assert choose(219_364, False) == "superlu-colamd"
+
+
+def test_cholmod_solves_like_a_dense_solver():
+    """CHOLMOD's factor (through cholespy) against numpy's dense solve: several columns, one
+    column, column-major right-hand sides (what the system passes), a diagonal matrix."""
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(5)
+    for A in (_spd(300, 1), _spd(60, 2, density=0.2), sp.diags(rng.uniform(1, 2, 40)).tocsc()):
+        factor = least_squares.factorise(A, "cholmod")
+        assert isinstance(factor, least_squares._CholmodFactor)
+        expected = np.linalg.solve(A.toarray(), b := rng.standard_normal((A.shape[0], 5)))
+        np.testing.assert_allclose(factor.solve(np.asfortranarray(b)), expected, rtol=1e-9,
+                                   atol=1e-12)
+        np.testing.assert_allclose(factor.solve(b[:, :1]), expected[:, :1], rtol=1e-9,
+                                   atol=1e-12)
+
+
+def test_cholmod_leaves_the_callers_matrix_as_it_was():
+    """cholespy sorts and re-allocates CSC arrays in place; the engine hands it a copy."""
+    A = _spd(200, 6)
+    A.sort_indices()
+    before = [a.copy() for a in (A.data, A.indices, A.indptr)]
+    least_squares.factorise(A, "cholmod")
+    for a, b in zip((A.data, A.indices, A.indptr), before):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_a_singular_system_with_cholmod_is_a_topology_error():
+    import scipy.sparse as sp
+
+    from liedt_addon.core import TopologyError
+
+    A = sp.csc_matrix(np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]))
+    with pytest.raises(TopologyError, match="singular .*Matrix is not positive definite"):
+        least_squares.factorise(A, "cholmod")
+
+
+def test_cholmod_is_refused_clearly_where_it_would_not_fit(monkeypatch):
+    from liedt_addon.core import OutOfMemoryError, memory
+
+    monkeypatch.setattr(memory, "BUDGET_BYTES", 1)
+    with pytest.raises(OutOfMemoryError, match="CHOLMOD's factorisation of 300 unknowns"):
+        least_squares.factorise(_spd(300, 1), "cholmod")
+    monkeypatch.setattr(least_squares, "cholespy", None)
+    with pytest.raises(least_squares.ParameterError, match="needs the cholespy package"):
+        least_squares.factorise(_spd(300, 1), "cholmod")
+
+
+def test_a_large_fixed_system_solves_with_cholmod_as_qdldl_does(anny_low, monkeypatch):
+    """Above CHOLMOD_MIN_UNKNOWNS fixed systems factorise with CHOLMOD; the poses are qdldl's."""
+    V, F = anny_low["verts"], anny_low["faces"]
+    small = Transfer(V[0, 0], V[1, 0], F)
+    assert small.solver.factorisation == "qdldl"
+    monkeypatch.setattr(least_squares, "CHOLMOD_MIN_UNKNOWNS", 100)
+    large = Transfer(V[0, 0], V[1, 0], F)
+    assert large.solver.factorisation == "cholmod"
+    assert isinstance(large.solver._system._factor, least_squares._CholmodFactor)
+    assert Transfer(V[0, 0], V[1, 0], F, adaptive=True).solver.factorisation == "qdldl"
+    np.testing.assert_allclose(large(V[0, 1:5]), small(V[0, 1:5]), atol=1e-9, rtol=0)
 
 
 def test_a_fixed_system_solves_on_qdldls_factor_read_out_as_qdldl_itself_does(anny_low,
@@ -278,3 +347,13 @@ def test_bad_per_call_bases_are_refused_every_time(anny_low):
             t(V[0, 5], target_rest=V[1, 0][:3])
     assert len(t.solver._pairs) == 1  # only the constructor's pair
     np.testing.assert_allclose(t(V[0, 5]), transfer(V[0, 0], V[0, 5], V[1, 0], F), atol=1e-12)
+
+
+def test_cholmod_is_not_offered_for_re_weighted_systems(anny_low):
+    from liedt_addon.core.least_squares import LeastSquaresSystem, edge_weights
+
+    V, F = anny_low["verts"], anny_low["faces"]
+    weights = edge_weights(V[1, 0].astype(float), F, "area", np.ones(len(F), bool))[:3]
+    with pytest.raises(least_squares.ParameterError, match="no numeric re-factorisation"):
+        LeastSquaresSystem(F, V.shape[2], weights, np.arange(1, V.shape[2]), reweightable=True,
+                           factorisation="cholmod")
