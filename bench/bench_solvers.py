@@ -139,7 +139,8 @@ def main(argv=None) -> int:
                if rounds[name][0][k] is not None}
             move = f"{med['read_out']:.3f}" if "read_out" in med else "-"
             refac = f"{med['refactorise']:.3f}" if "refactorise" in med else "-"
-            nonzeros = "-" if rounds[name][0]["nonzeros"] is None else f"{med['nonzeros'] / 1e6:.2f}M"
+            nonzeros = ("-" if rounds[name][0]["nonzeros"] is None
+                        else f"{med['nonzeros'] / 1e6:.2f}M")
             lines.append(
                 f"| {mesh} | {n_tris:,} | {n:,} | {name} | {med['factorise']:.3f} | {move} | "
                 f"{refac} | "

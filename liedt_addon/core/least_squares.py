@@ -98,7 +98,8 @@ def _gstrs_works() -> bool:
 BLOCKED_SOLVES = _gstrs_works()
 
 # CHOLMOD (nested dissection) against qdldl (AMD, factor read out for the triangular solves), whole
-# setups and poses in one process, interleaved (AMD EPYC 2-core VM, load 0.5-1.0; setup s / pose ms):
+# setups and poses in one process, interleaved (AMD EPYC 2-core VM, load 0.5-1.0; setup s / pose
+# ms):
 # body 27k triangles 0.09 / 12.5 vs 0.14 / 9.6; 110k 0.54 / 47.5 vs 0.74 / 39.6; 440k 3.12 / 152
 # vs 2.89 / 122; 1.75M 25.7 / 1324 vs 24.7 / 854; tori 110k 1.01 / 59.8 vs 0.81 / 33.3, 876k
 # 28.4 / 432 vs 10.3 / 240. Its METIS ordering costs more than AMD on small meshes, and every pose
@@ -515,8 +516,8 @@ class _CholmodFactor:
             A.shape[0], upper.indptr.astype(np.int32), upper.indices.astype(np.int32),
             np.ascontiguousarray(upper.data), cholespy.MatrixType.CSR)
 
-    def nonzeros(self) -> None:
-        """Not reported by cholespy."""
+    def nonzeros(self) -> int | None:
+        """Stored non-zeros of the factor: None, cholespy does not report them."""
         return None
 
     def solve(self, b: np.ndarray) -> np.ndarray:
