@@ -46,6 +46,10 @@ BLENDER_PLATFORMS = ("linux-x64", "windows-x64", "windows-arm64", "macos-arm64",
 PYTHON_TAGS = ("cp311", "cp313")
 # Blender ships numpy itself; bundling another copy would shadow it for every extension.
 NEVER_BUNDLE = {"numpy"}
+# Packages with no wheel for some platforms: their zips go without (the engine runs without them)
+# and must not list one; every other platform needs one per Python, as for any package.
+# cholespy (CHOLMOD): none for windows-arm64 on PyPI.
+WITHOUT_WHEELS = {"cholespy": {"windows-arm64"}}
 # Zip entries carry the file time; a fixed one keeps rebuilds byte-identical (zip times start in
 # 1980).
 DEFAULT_EPOCH = 1704067200  # 2024-01-01T00:00:00Z
@@ -131,6 +135,15 @@ def is_pure_python(info: dict) -> bool:
             and info["platform_field"] == "any")
 
 
+def serves(info: dict) -> set[str]:
+    """The ``PYTHON_TAGS`` a compiled wheel runs on: its own, or with the stable ABI (abi3) every
+    later one (a cp312-abi3 wheel serves cp313)."""
+    if info["abi_tag"] != "abi3":
+        return {info["python_tag"]} & set(PYTHON_TAGS)
+    own = int(info["python_tag"][2:]) if info["python_tag"][2:].isdigit() else 1 << 30
+    return {tag for tag in PYTHON_TAGS if int(tag[2:]) >= own}
+
+
 def read_manifest(path: Path) -> dict:
     with path.open("rb") as fh:
         manifest = tomllib.load(fh)
@@ -159,8 +172,9 @@ def wheels_by_platform(manifest: dict, blender_ext_module) -> dict[str, list[dic
             info["blender_platforms"] = list(manifest["platforms"])
             wheels.append(info)
             continue
-        if info["python_tag"] not in PYTHON_TAGS:
-            raise BuildError(f"{info['filename']}: Python tag must be one of {PYTHON_TAGS}")
+        if info["python_tag"] not in PYTHON_TAGS and not serves(info):
+            raise BuildError(f"{info['filename']}: Python tag must be one of {PYTHON_TAGS}, "
+                             "or a stable-ABI (abi3) wheel for one of them")
         info["blender_platforms"] = blender_ext_module.blender_platforms_from_wheel_platform(
             info["platform_field"]
         )
@@ -176,11 +190,12 @@ def wheels_by_platform(manifest: dict, blender_ext_module) -> dict[str, list[dic
                     raise BuildError(f"{platform}: expected 1 {name} wheel in the manifest, "
                                      f"found {len(mine)}")
                 continue
+            expected = 0 if platform in WITHOUT_WHEELS.get(name, ()) else 1
             for python_tag in PYTHON_TAGS:
-                count = sum(w["python_tag"] == python_tag for w in mine)
-                if count != 1:
-                    raise BuildError(f"{platform}: expected 1 {python_tag} {name} wheel in the "
-                                     f"manifest, found {count}")
+                count = sum(python_tag in serves(w) for w in mine)
+                if count != expected:
+                    raise BuildError(f"{platform}: expected {expected} {python_tag} {name} wheel "
+                                     f"in the manifest, found {count}")
         result[platform] = selected
     orphans = [w["filename"] for w in wheels if not set(w["blender_platforms"]) & set(result)]
     if orphans:

@@ -26,7 +26,7 @@ def linux_zip(tmp_path_factory):
 
 # Hidden from the no-SciPy view of this venv: what the extension must bring itself, and the
 # Makefile's liedt-checkout.pth (the add-on must come from the installed zip).
-HIDDEN_PREFIXES = ("scipy", "threadpoolctl", "qdldl", "liedt")
+HIDDEN_PREFIXES = ("scipy", "threadpoolctl", "qdldl", "cholespy", "liedt")
 
 
 @pytest.fixture(scope="session")
@@ -45,10 +45,11 @@ def no_scipy_python(tmp_path_factory):
         if not entry.name.lower().startswith(HIDDEN_PREFIXES) and not (view / entry.name).exists():
             (view / entry.name).symlink_to(entry)
     probe = ("import importlib.util as u; "
-             "print(all(u.find_spec(m) is None for m in ('scipy', 'threadpoolctl', 'qdldl')), "
+             "print(all(u.find_spec(m) is None for m in "
+             "('scipy', 'threadpoolctl', 'qdldl', 'cholespy')), "
              "u.find_spec('bpy') is not None)")
     found = subprocess.run([str(python), "-c", probe],
                            check=True, capture_output=True, text=True).stdout.split()
     assert found == ["True", "True"], (
-        f"{venv} must have bpy and no scipy/threadpoolctl/qdldl: {found}")
+        f"{venv} must have bpy and no scipy/threadpoolctl/qdldl/cholespy: {found}")
     return python

@@ -9,14 +9,15 @@ from packaging_helpers import DATA, clean_env
 INSTALL_CHECK = __file__.replace("test_install.py", "install_check.py")
 
 
-def test_zip_bundles_scipy_and_qdldl_for_both_pythons_threadpoolctl_and_no_numpy(linux_zip):
+def test_zip_bundles_scipy_qdldl_cholespy_for_both_pythons_threadpoolctl_and_no_numpy(linux_zip):
     with zipfile.ZipFile(linux_zip) as zf:
         wheels = sorted(n for n in zf.namelist() if n.startswith("wheels/"))
         manifest = zf.read("blender_manifest.toml").decode()
     compiled = []
-    for name in ("scipy", "qdldl"):
+    for name, tags in (("scipy", ["cp311", "cp313"]), ("qdldl", ["cp311", "cp313"]),
+                       ("cholespy", ["cp311", "cp312"])):  # cp312-abi3: Python 3.12 and later
         found = [w for w in wheels if w.startswith(f"wheels/{name}-")]
-        assert [w.split("-")[2] for w in found] == ["cp311", "cp313"], name
+        assert [w.split("-")[2] for w in found] == tags, name
         assert all("x86_64" in w for w in found)
         compiled += found
     assert [w for w in wheels if w not in compiled] == [
