@@ -10,12 +10,14 @@ of about the same sizes. Each case runs in a fresh subprocess so that its peak r
 its own; "above data" subtracts what the process held once the meshes were built. Method lie, area
 weighting. Times are medians (setup: 3 repeats up to 110k, 1 above; "first poses": the 5 single
 calls right after the setup; "later poses": 5 single calls after 15 more; batch: 3 calls of 16
-poses, per pose). "solve" says how the factor is solved: "triangular" is qdldl's factor read out and
-solved by SuperLU's triangular solves (``least_squares._BlockedLDL``), "qdldl" its own per-column
-solve. "estimate" is the engine's up-front memory estimate for the setup
-(``liedt_addon.core.memory``), which refuses meshes that do not fit before allocating, and, where
-qdldl's factor is read out, the read-out's own estimate (checked when it happens; the peak RSS
-includes it).
+poses, per pose). "solve" says how the factor is solved: "CHOLMOD" is CHOLMOD's own (cholmod:
+nested-dissection ordering, ``least_squares._CholmodFactor``, which reports no non-zeros),
+"triangular" qdldl's factor read out and solved by SuperLU's triangular solves
+(``least_squares._BlockedLDL``), "qdldl" its own per-column solve. "estimate" is the engine's
+up-front memory estimate for the setup (``liedt_addon.core.memory``), which refuses meshes that
+do not fit before allocating, and, where qdldl's factor is read out, the read-out's own estimate
+(checked when it happens; the peak RSS includes it). ``--compare-no-cholmod`` adds the engine
+without cholespy (what the windows-arm64 zip runs), ``--compare-scipy`` SciPy alone.
 """
 
 from __future__ import annotations
@@ -40,7 +42,8 @@ from machine import describe as describe_machine
 
 SIZES = {"27k": 0, "110k": 1, "440k": 2, "1.75M": 3}
 # How each factor class solves (the table's "solve" column).
-SOLVES = {"_BlockedLDL": "triangular", "_LDLFactor": "qdldl", "_SuperLUFactor": "SuperLU"}
+SOLVES = {"_BlockedLDL": "triangular", "_LDLFactor": "qdldl", "_SuperLUFactor": "SuperLU",
+          "_CholmodFactor": "CHOLMOD"}
 # Torus grids with 2 * a * b triangles close to the body's sizes.
 TORI = {0: (234, 59), 1: (468, 117), 2: (936, 234), 3: (1872, 468)}
 
@@ -68,11 +71,19 @@ def _median_time(fn, n):
     return float(np.median(times))
 
 
-def run_case(mesh: str, level: int, scipy_only: bool) -> dict:
+# What each engine of the sweep leaves installed: "default" everything the extension bundles;
+# "no-cholmod" without cholespy (the windows-arm64 zip); "scipy" SciPy alone (SuperLU in SciPy's
+# own orderings: the core without the bundled wheels).
+ENGINES = {"default": "", "no-cholmod": " (no cholespy: windows-arm64)", "scipy": " (SciPy alone)"}
+
+
+def run_case(mesh: str, level: int, engine: str) -> dict:
     from liedt_addon.core import Transfer, least_squares, memory, threads
 
     S, T, F, P = build(mesh, level)
-    if scipy_only:  # the engine without qdldl: SuperLU in SciPy's own orderings
+    if engine in ("no-cholmod", "scipy"):
+        least_squares.cholespy = None
+    if engine == "scipy":
         least_squares.qdldl = None
     data_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     stages = {}
@@ -114,7 +125,7 @@ def run_case(mesh: str, level: int, scipy_only: bool) -> dict:
         "read_out_estimate_b": memory.factor_bytes(len(S)) if solve == "triangular" else 0,
         "factor_nnz": system._factor.nonzeros(),
         "factorisation": t.solver.factorisation, "solve": solve,
-        "scipy_only": scipy_only,
+        "engine": engine,
         "blas": (f"{threads.BLAS_THREADS} (threadpoolctl)" if threads.CONTROLLED
                  else "not controlled (no threadpoolctl)"),
     }
@@ -130,7 +141,7 @@ def growth(rows: list[dict], key: str) -> str:
     """Exponent k of cost ~ triangles^k from the previous size of the same mesh and engine."""
     out = {}
     for prev, row in itertools.pairwise(rows):
-        if prev["mesh"] == row["mesh"] and prev["scipy_only"] == row["scipy_only"]:
+        if prev["mesh"] == row["mesh"] and prev["engine"] == row["engine"]:
             out[id(row)] = (np.log(row[key] / prev[key])
                             / np.log(row["triangles"] / prev["triangles"]))
     return out
@@ -148,15 +159,16 @@ def table(rows: list[dict]) -> str:
     ]
     for r in rows:
         k = (f"{gs[id(r)]:.2f} / {gp[id(r)]:.2f}" if id(r) in gs else "-")
-        name = f"{r['factorisation']}, {r['solve']}" + (" (SciPy alone)" if r["scipy_only"] else "")
+        name = f"{r['factorisation']}, {r['solve']}{ENGINES[r['engine']]}"
         read_out = f" + {r['read_out_estimate_b'] / mib:,.0f}" if r["read_out_estimate_b"] else ""
+        nnz = "-" if r["factor_nnz"] is None else f"{r['factor_nnz'] / 1e6:.2f}M"
         lines.append(
             f"| {r['mesh']} | {r['triangles']:,} | {name} | {r['setup_s']:.2f} "
             f"({r['factor_s']:.2f}) | {1e3 * r['first_pose_s']:.1f} ms | "
             f"{1e3 * r['pose_s']:.1f} ms | {1e3 * r['batch16_s']:.1f} ms | "
             f"{r['peak_b'] / mib:,.0f} MiB ({r['above_b'] / mib:,.0f}; "
             f"{r['before_factor_b'] / mib:,.0f}; {r['estimate_b'] / mib:,.0f}{read_out}) | "
-            f"{r['factor_nnz'] / 1e6:.2f}M | {k} |")
+            f"{nnz} | {k} |")
     return "\n".join(lines)
 
 
@@ -166,13 +178,15 @@ def main(argv=None) -> int:
                     help="comma-separated of " + ", ".join(SIZES))
     ap.add_argument("--meshes", default="body,torus", help="body, torus or both")
     ap.add_argument("--compare-scipy", action="store_true",
-                    help="also run the engine without qdldl (SuperLU in SciPy's orderings)")
+                    help="also run the engine with SciPy alone (SuperLU in SciPy's orderings)")
+    ap.add_argument("--compare-no-cholmod", action="store_true",
+                    help="also run the engine without cholespy (what windows-arm64 runs)")
     ap.add_argument("--write", metavar="MARKDOWN", help="also write the table to this file")
     ap.add_argument("--case", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.case:
         mesh, level, engine = args.case
-        print(json.dumps(run_case(mesh, int(level), engine == "scipy")))
+        print(json.dumps(run_case(mesh, int(level), engine)))
         return 0
     sizes = [s.strip() for s in args.sizes.split(",")]
     unknown = [s for s in sizes if s not in SIZES]
@@ -182,7 +196,9 @@ def main(argv=None) -> int:
     for mesh in args.meshes.split(","):
         for size in sizes:
             level = SIZES[size]
-            for engine in ["qdldl", "scipy"] if args.compare_scipy else ["qdldl"]:
+            engines = (["default"] + ["no-cholmod"] * args.compare_no_cholmod
+                       + ["scipy"] * args.compare_scipy)
+            for engine in engines:
                 loads.append(os.getloadavg()[0])
                 out = subprocess.run(
                     [sys.executable, __file__, "--case", mesh, str(level), engine],
