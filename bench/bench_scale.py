@@ -23,7 +23,6 @@ without cholespy (what the windows-arm64 zip runs), ``--compare-scipy`` SciPy al
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import os
 import resource
@@ -138,12 +137,15 @@ def _time(fn, *args) -> float:
 
 
 def growth(rows: list[dict], key: str) -> str:
-    """Exponent k of cost ~ triangles^k from the previous size of the same mesh and engine."""
-    out = {}
-    for prev, row in itertools.pairwise(rows):
-        if prev["mesh"] == row["mesh"] and prev["engine"] == row["engine"]:
+    """Exponent k of cost ~ triangles^k from the previous size of the same mesh and engine (rows of
+    other engines may lie between)."""
+    out, last = {}, {}
+    for row in rows:
+        prev = last.get((row["mesh"], row["engine"]))
+        if prev is not None:
             out[id(row)] = (np.log(row[key] / prev[key])
                             / np.log(row["triangles"] / prev["triangles"]))
+        last[(row["mesh"], row["engine"])] = row
     return out
 
 

@@ -512,9 +512,16 @@ class _CholmodFactor:
         # The upper triangle's CSC arrays are the CSR of the lower one, which CHOLMOD factorises.
         # Given as CSR, cholespy converts a copy; given CSC, it would sort and re-allocate the
         # caller's arrays in place.
-        self._solver = cholespy.CholeskySolverD(
-            A.shape[0], upper.indptr.astype(np.int32), upper.indices.astype(np.int32),
-            np.ascontiguousarray(upper.data), cholespy.MatrixType.CSR)
+        try:
+            self._solver = cholespy.CholeskySolverD(
+                A.shape[0], upper.indptr.astype(np.int32), upper.indices.astype(np.int32),
+                np.ascontiguousarray(upper.data), cholespy.MatrixType.CSR)
+        except ValueError as exc:  # its only report of a zero or negative pivot
+            if "positive definite" not in str(exc):
+                raise
+            raise RuntimeError(str(exc)) from None
+        # cholespy solves through one scratch buffer per factor: one solve at a time.
+        self._lock = threading.Lock()
 
     def nonzeros(self) -> int | None:
         """Stored non-zeros of the factor: None, cholespy does not report them."""
@@ -523,7 +530,8 @@ class _CholmodFactor:
     def solve(self, b: np.ndarray) -> np.ndarray:
         b = np.ascontiguousarray(b)
         x = np.empty_like(b)
-        self._solver.solve(b, x)
+        with self._lock:
+            self._solver.solve(b, x)
         return x
 
 
@@ -561,7 +569,7 @@ def splu_factor(A, spec: str):
 def _with_singular_message(factor, n_unknowns: int):
     try:
         return factor()
-    except (RuntimeError, ValueError) as exc:  # SuperLU, qdldl: RuntimeError; cholespy: ValueError
+    except RuntimeError as exc:
         # SuperLU reports some failed allocations as a zero pivot: with less memory left than the
         # factor needs, say out of memory rather than blame the mesh.
         need, have = memory.factor_bytes(n_unknowns), memory.budget()
