@@ -147,7 +147,10 @@ class TargetSolver:
         self.n_vertices = len(target_rest)
         self._progress = progress
         self._pairs: OrderedDict[tuple[bytes, bytes], PreparedPair] = OrderedDict()
-        self._system = self._placement = self._weighted = None
+        self._system = self._placement = self._weighted = self._target_valid = None
+        # The target rest's content when its valid triangles were found (a base edited in place
+        # since then is a new one).
+        self._target_key = digest(target_rest)
         if method == "offset":
             return
         n_tris = len(faces)
@@ -156,7 +159,8 @@ class TargetSolver:
                      f"a {n_tris}-triangle mesh")
         self._stage("assembly")
         with memory.guard("the solver's setup"), memory.small_pages(), threads.limited():
-            mask = valid_triangles(target_rest, faces)
+            # Also what the kernels of this target rest need of its canonical frames.
+            mask = self._target_valid = valid_triangles(target_rest, faces)
             weights = edge_weights(target_rest, faces, weighting, mask)
             components, used = mesh_components(faces, weights[-1], self.n_vertices)
             anchors = np.array([c[0] for c in components], dtype=np.int64)
@@ -213,7 +217,9 @@ class TargetSolver:
             if self.method == "offset":
                 pair = PreparedPair(None, None, src, tgt)
             else:
-                kernel = _TRIANGLE_TRANSFERS[self.method, self.frame](src, tgt, self.faces)
+                known = self._target_valid if key[1] == self._target_key else None
+                kernel = _TRIANGLE_TRANSFERS[self.method, self.frame](src, tgt, self.faces,
+                                                                      known)
                 joint = (JointWeights(src, self.faces, self._weighted) if self.adaptive
                          else None)
                 pair = PreparedPair(kernel, self._placement.rest_terms(src, tgt), src, tgt, joint)

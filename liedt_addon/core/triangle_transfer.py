@@ -71,7 +71,13 @@ def _frame_matrices(axes) -> np.ndarray:
 
 
 class _TriangleTransfer:
-    def __init__(self, source_rest: np.ndarray, target_rest: np.ndarray, faces: np.ndarray):
+    # Whether ``_prepare`` reads the target rest's canonical axes; else only which triangles have
+    # one is needed, which the solver knows already (``target_valid``).
+    USES_TARGET_AXES = True
+
+    def __init__(self, source_rest: np.ndarray, target_rest: np.ndarray, faces: np.ndarray,
+                 target_valid: np.ndarray | None = None):
+        """``target_valid``: ``valid_triangles(target_rest, faces)`` if the caller has it."""
         self.faces = faces
         self._corners = _corners(faces)
         # Rest edges component-first (3, N) only: every other per-triangle array derives from them
@@ -79,11 +85,14 @@ class _TriangleTransfer:
         self.src_f1, self.src_f2 = first_edges(source_rest, self._corners)
         self.tgt_f1, self.tgt_f2 = first_edges(target_rest, self._corners)
         src_axes = canonical_axes(self.src_f1, self.src_f2)
-        tgt_axes = canonical_axes(self.tgt_f1, self.tgt_f2)
+        tgt_axes = None
+        if self.USES_TARGET_AXES or target_valid is None:
+            tgt_axes = canonical_axes(self.tgt_f1, self.tgt_f2)
+            target_valid = tgt_axes[-1]
         # The solve's weights may depend on the target rest only (the factorisation is cached per
         # target and reused with other source bases); source-degenerate triangles keep their weight
         # and copy offsets.
-        self.target_valid = tgt_axes[-1]
+        self.target_valid = target_valid
         self.rest_valid = src_axes[-1] & self.target_valid
         self._prepare(src_axes, tgt_axes)
 
@@ -228,6 +237,8 @@ def _fourth_vertex_frame(e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
 class SumnerTriangleTransfer(_TriangleTransfer):
     """Sumner & Popovic 2004 deformation gradients with identity correspondence."""
 
+    USES_TARGET_AXES = False
+
     def _prepare(self, src_axes, tgt_axes):
         src_e1, src_e2, tgt_e1, tgt_e2 = (f.T for f in (self.src_f1, self.src_f2, self.tgt_f1,
                                                          self.tgt_f2))
@@ -271,9 +282,11 @@ class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
     (docs/quality.md, 160 Anny transfers: 9.16 -> 8.39 mm, Sumner 8.34). G = I for a target that is
     a translated or scaled copy of the source, so every exactness property of eq. 9 holds."""
 
-    def __init__(self, source_rest, target_rest, faces):
+    USES_TARGET_AXES = False
+
+    def __init__(self, source_rest, target_rest, faces, target_valid=None):
         self.G = kabsch_rotation(source_rest, target_rest)
-        super().__init__(source_rest, target_rest, faces)
+        super().__init__(source_rest, target_rest, faces, target_valid)
 
     def _prepare(self, src_axes, tgt_axes):
         x0, y0, z0, self.a1, self.a2, self.b2, _ = src_axes

@@ -357,3 +357,25 @@ def test_cholmod_is_not_offered_for_re_weighted_systems(anny_low):
     with pytest.raises(least_squares.ParameterError, match="no numeric re-factorisation"):
         LeastSquaresSystem(F, V.shape[2], weights, np.arange(1, V.shape[2]), reweightable=True,
                            factorisation="cholmod")
+
+
+def test_kernels_of_the_solvers_own_target_reuse_its_valid_triangles(anny_low):
+    """The global-frame and Sumner kernels need only which target triangles have a frame, which
+    the solver found already: reused for its own target rest (same content), found again for any
+    other, and the poses are bit for bit those of a kernel that finds them itself."""
+    V, F = anny_low["verts"], anny_low["faces"]
+    for method in ("lie", "sumner"):
+        t = Transfer(V[0, 0], V[1, 0], F, method=method)
+        assert t._pair.kernel.target_valid is t.solver._target_valid
+        alone = type(t._pair.kernel)(t.source_rest, t.target_rest, t.faces)
+        assert alone.target_valid is not t.solver._target_valid
+        np.testing.assert_array_equal(alone.target_valid, t.solver._target_valid)
+        Pv = np.ascontiguousarray(np.moveaxis(V[0, 1:4], 0, -1).transpose(1, 2, 0))
+        np.testing.assert_array_equal(t._pair.kernel.target_edges(Pv), alone.target_edges(Pv))
+        other = t.solver.prepare(V[0, 0], V[2, 0].astype(np.float64))
+        assert other.kernel.target_valid is not t.solver._target_valid
+    edited = V[1, 0].astype(np.float64)
+    t = Transfer(V[0, 0], edited, F)
+    edited[:10] *= 2.0  # the same array, new content: a new base, found again
+    pair = t.solver.prepare(V[0, 0], edited)
+    assert pair.kernel.target_valid is not t.solver._target_valid
