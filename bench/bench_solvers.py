@@ -53,7 +53,7 @@ def normal_matrix(mesh: str, level: int):
         return real(A)
     least_squares._ldl = capture
     choose, least_squares.choose_factorisation = (least_squares.choose_factorisation,
-                                                  lambda n, reweightable: "qdldl")
+                                                  lambda n, reweightable, gil: "qdldl")
     try:
         Transfer(S, T, F)
     finally:

@@ -36,11 +36,14 @@ def _positions_digest(positions):
                            digest_size=16).digest()
 
 
-def prepared_transfer(topology, target_rest, method, adaptive=False, progress=None):
+def prepared_transfer(topology, target_rest, method, adaptive=False, progress=None,
+                      release_gil=False):
     """A core ``Transfer`` for this topology, target rest (V, 3), core method name and joint-aware
     (``adaptive``) choice, factorised once. Triangles come from the topology and the target rest.
     May raise ``core.LiedtError``. ``progress(stage, fraction)`` is the core's setup callback,
-    called only when the transfer is not cached yet."""
+    called only when the transfer is not cached yet. ``release_gil``: a setup on a worker thread
+    beside the UI factorises only with what releases the GIL (``core.Transfer``); not part of the
+    key: a cached transfer is the same answer, and solves release it either way."""
     adaptive = bool(adaptive) and method != "offset"  # offset has no solve to weight
     key = (topology.digest(), _positions_digest(target_rest), method, adaptive)
     entry = _cache.get(key)
@@ -51,7 +54,7 @@ def prepared_transfer(topology, target_rest, method, adaptive=False, progress=No
     faces = mesh_io.triangulate(topology, target_rest)
     # The source rest given here is only a default: every call passes its own.
     transfer = core.Transfer(target_rest, target_rest, faces, method=method, adaptive=adaptive,
-                             progress=progress)
+                             progress=progress, release_gil=release_gil)
     _cache[key] = (transfer, entry_bytes(len(target_rest), len(faces), adaptive))
     limit = limit_bytes()
     while len(_cache) > 1 and sum(nbytes for _, nbytes in _cache.values()) > limit:

@@ -113,10 +113,12 @@ CHOLMOD_MIN_UNKNOWNS = 100_000
 MMD_MAX_UNKNOWNS = 60_000
 
 
-def choose_factorisation(n_unknowns: int, reweightable: bool) -> str:
-    """The factorisation (``FACTORISATIONS``) measured fastest for this size and use."""
-    if (cholespy is not None and not reweightable and n_unknowns >= CHOLMOD_MIN_UNKNOWNS
-            and _cholmod_fits(n_unknowns)):
+def choose_factorisation(n_unknowns: int, reweightable: bool, release_gil: bool = False) -> str:
+    """The factorisation (``FACTORISATIONS``) measured fastest for this size and use;
+    ``release_gil``: only those that release Python's GIL while they factorise (qdldl, SuperLU;
+    CHOLMOD through cholespy holds it throughout), for a setup on a thread beside a UI."""
+    if (cholespy is not None and not reweightable and not release_gil
+            and n_unknowns >= CHOLMOD_MIN_UNKNOWNS and _cholmod_fits(n_unknowns)):
         return "cholmod"
     if qdldl is None:
         return "superlu-mmd" if n_unknowns <= MMD_MAX_UNKNOWNS else "superlu-colamd"
@@ -166,17 +168,18 @@ class LeastSquaresSystem:
     ``progress(stage)`` is called before the factorisation (the caller's cancellation point).
     ``reweightable``: also prepare :meth:`reweighted` (its scatter matrix: about 140 bytes per
     triangle more). ``factorisation``: one of ``FACTORISATIONS``, by default
-    ``choose_factorisation``'s.
+    ``choose_factorisation``'s (``release_gil`` passed on to it).
     """
 
     def __init__(self, faces: np.ndarray, n_vertices: int, weights, solved: np.ndarray,
-                 progress=None, reweightable: bool = False, factorisation: str | None = None):
+                 progress=None, reweightable: bool = False, factorisation: str | None = None,
+                 release_gil: bool = False):
         m00, m01, m11 = weights
         n_tris = len(faces)
         self.n_vertices = n_vertices
         n = len(solved)
         self.wide = n <= WIDE_SOLVE_MAX_UNKNOWNS  # several poses per solve call pay off
-        self.factorisation = factorisation or choose_factorisation(n, reweightable)
+        self.factorisation = factorisation or choose_factorisation(n, reweightable, release_gil)
         if self.factorisation not in FACTORISATIONS:
             raise ParameterError(f"unknown factorisation {self.factorisation!r}; "
                                  f"expected one of {', '.join(FACTORISATIONS)}")

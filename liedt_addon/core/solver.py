@@ -106,26 +106,29 @@ class TargetSolver:
     factorisation per pose instead of one per target. ``weighting`` None: ``default_weighting``.
     ``repair_creases``: triangles that fold in the result are solved again as turned rest
     triangles (:mod:`~.creases`; poses that do not fold come out unchanged); None: with
-    ``adaptive`` only (``creases.checked``).
+    ``adaptive`` only (``creases.checked``). ``release_gil``: as in :class:`~.transfer.Transfer`.
     """
 
     def __init__(self, target_rest, faces, method: str = "lie", weighting: str | None = None,
                  progress=None, frame: str = "global", adaptive: bool = False,
-                 repair_creases: bool | None = None):
+                 repair_creases: bool | None = None, release_gil: bool = False):
         method, weighting, frame, adaptive = checked_options(method, weighting, frame, adaptive)
         repair_creases = creases.checked(repair_creases, adaptive)
         target_rest = validation.vertices("target_rest", target_rest, reference="the target rest")
         faces = validation.faces(faces, len(target_rest))
-        self._build(target_rest, faces, method, weighting, progress, frame, adaptive)
+        self._build(target_rest, faces, method, weighting, progress, frame, adaptive,
+                    bool(release_gil))
         self._build_creases(repair_creases)
         self._stage("done", 1.0)
 
     @classmethod
     def _validated(cls, target_rest, faces, method, weighting, progress, frame,
-                   adaptive, repair_creases: bool | None = None) -> TargetSolver:
+                   adaptive, repair_creases: bool | None = None,
+                   release_gil: bool = False) -> TargetSolver:
         """A solver from inputs the caller has validated (``Transfer``), without a "done" stage."""
         solver = cls.__new__(cls)
-        solver._build(target_rest, faces, method, weighting, progress, frame, adaptive)
+        solver._build(target_rest, faces, method, weighting, progress, frame, adaptive,
+                      bool(release_gil))
         solver._build_creases(creases.checked(repair_creases, adaptive))
         return solver
 
@@ -140,7 +143,8 @@ class TargetSolver:
                 self._creases = creases.CreaseRepair(self.faces, self.n_vertices,
                                                      self._placement.loose)
 
-    def _build(self, target_rest, faces, method, weighting, progress, frame, adaptive) -> None:
+    def _build(self, target_rest, faces, method, weighting, progress, frame, adaptive,
+               release_gil) -> None:
         self.method, self.weighting = method, weighting
         self.frame, self.adaptive = frame, adaptive
         self.target_rest, self.faces = target_rest, faces
@@ -168,7 +172,7 @@ class TargetSolver:
             free[anchors] = False
             self._system = LeastSquaresSystem(faces, self.n_vertices, weights[:3],
                                               np.flatnonzero(free), self._stage,
-                                              reweightable=adaptive)
+                                              reweightable=adaptive, release_gil=release_gil)
             # Adaptive solves re-weight the system per pose; the joint weights average over the
             # triangles that have a weight.
             self._weighted = weights[-1] if adaptive else None

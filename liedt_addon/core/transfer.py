@@ -33,11 +33,15 @@ class Transfer:
     ``repair_creases``: triangles that fold in the result are solved again as turned rest
     triangles (:mod:`~.creases`, measured in docs/quality.md); poses that do not fold are unchanged.
     None: on with ``adaptive``, off without (there the detection would triple a pose's cost).
+    ``release_gil``: factorise only with what releases Python's GIL (qdldl, SuperLU), for a setup
+    on a worker thread beside an interactive UI; by default large meshes use CHOLMOD, faster,
+    which holds the GIL for its whole factorisation (``least_squares.choose_factorisation``).
     """
 
     def __init__(self, source_rest, target_rest, faces, method: str = "lie",
                  weighting: str | None = None, progress=None, frame: str = "global",
-                 adaptive: bool = False, repair_creases: bool | None = None):
+                 adaptive: bool = False, repair_creases: bool | None = None,
+                 release_gil: bool = False):
         self.method, self.weighting, self.frame, self.adaptive = checked_options(
             method, weighting, frame, adaptive)
         self.repair_creases = creases.checked(repair_creases, self.adaptive)
@@ -47,7 +51,7 @@ class Transfer:
         self.faces = validation.faces(faces, self.n_vertices)
         self.solver = TargetSolver._validated(self.target_rest, self.faces, self.method,
                                               self.weighting, progress, self.frame, self.adaptive,
-                                              self.repair_creases)
+                                              self.repair_creases, release_gil)
         # The constructor's pair is kept here as well as in the solver's bounded cache.
         self._pair = self.solver.prepare(self.source_rest, finish=False)
         if progress is not None:

@@ -195,3 +195,33 @@ def test_esc_during_the_factorisation_stops_it_at_the_next_stage(scene, tmp_path
     assert transfer_cache.size() == 0  # the abandoned setup kept nothing
     assert os.listdir(tmp_path) == []
     assert data_snapshot() == before
+
+
+def test_the_modal_bakes_setup_thread_factorises_with_what_releases_the_gil(scene, tmp_path,
+                                                                            monkeypatch):
+    """CHOLMOD holds Python's GIL for its whole factorisation, which would freeze the UI the setup
+    thread is there to keep responsive: the modal bake's setup uses qdldl; a synchronous bake
+    (scripts, background) the faster CHOLMOD."""
+    from liedt_addon.core import least_squares
+
+    monkeypatch.setattr(least_squares, "CHOLMOD_MIN_UNKNOWNS", 100)  # this small body: CHOLMOD
+    monkeypatch.setattr(bake_animation, "STEP_SECONDS", 0.0)
+    job = _prepared_job("PC2", tmp_path, batch_size=5, joint_aware=False)
+    transfer_cache.clear()
+    run = BakeRun(bpy.context, job, setup_thread=True)
+    op = _Op(run)
+    tick = SimpleNamespace(type="TIMER", timer=op._timer)
+    while op.modal(bpy.context, tick) == {"RUNNING_MODAL"}:
+        pass
+    assert job[0].inputs.prepared().solver.factorisation == "qdldl"
+    modal_bytes = (tmp_path / "bake.pc2").read_bytes()
+    transfer_cache.clear()
+    assert bpy.ops.liedt.bake_animation(**BAKE, frame_start=1, frame_end=12, batch_size=5,
+                                        joint_aware=False, filepath=str(tmp_path / "sync.pc2"),
+                                        overwrite=True) == {"FINISHED"}
+    assert job[0].inputs.prepared().solver.factorisation == "cholmod"
+    import numpy as np
+
+    modal, sync = (pc2.read_pc2(tmp_path / name)[0] for name in ("bake.pc2", "sync.pc2"))
+    assert len(modal_bytes) > 0
+    np.testing.assert_allclose(modal, sync, atol=1e-5, rtol=0)  # float32 caches, two solvers

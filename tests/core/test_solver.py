@@ -126,7 +126,7 @@ def test_every_factorisation_gives_the_same_result(anny_full, factorisation, mon
     V, F = anny_full["verts"], anny_full["faces"]
     default = Transfer(V[0, 0], V[1, 0], F)
     assert default.solver.factorisation == "qdldl"  # 13.7k unknowns, qdldl installed
-    monkeypatch.setattr(least_squares, "choose_factorisation", lambda n, r: factorisation)
+    monkeypatch.setattr(least_squares, "choose_factorisation", lambda n, r, g: factorisation)
     other = Transfer(V[0, 0], V[1, 0], F)
     assert other.solver.factorisation == factorisation
     np.testing.assert_allclose(other(V[0, 1:4]), default(V[0, 1:4]), atol=1e-9, rtol=0)
@@ -138,6 +138,7 @@ def test_the_factorisation_is_chosen_by_size_and_use(monkeypatch):
     choose = least_squares.choose_factorisation
     assert choose(13_714, False) == choose(54_844, False) == choose(219_364, True) == "qdldl"
     assert choose(219_364, False) == choose(877_444, False) == "cholmod"  # fixed, large
+    assert choose(219_364, False, release_gil=True) == "qdldl"  # CHOLMOD holds the GIL
     monkeypatch.setattr(memory, "BUDGET_BYTES", memory.factor_bytes(219_364) - 1)
     assert choose(219_364, False) == "qdldl"  # no room for CHOLMOD's margin: never called
     monkeypatch.setattr(memory, "BUDGET_BYTES", None)
@@ -206,6 +207,9 @@ def test_a_large_fixed_system_solves_with_cholmod_as_qdldl_does(anny_low, monkey
     assert large.solver.factorisation == "cholmod"
     assert isinstance(large.solver._system._factor, least_squares._CholmodFactor)
     assert Transfer(V[0, 0], V[1, 0], F, adaptive=True).solver.factorisation == "qdldl"
+    assert Transfer(V[0, 0], V[1, 0], F, release_gil=True).solver.factorisation == "qdldl"
+    assert TargetSolver(V[1, 0], F, release_gil=True).factorisation == "qdldl"
+    assert TargetSolver(V[1, 0], F).factorisation == "cholmod"
     np.testing.assert_allclose(large(V[0, 1:5]), small(V[0, 1:5]), atol=1e-9, rtol=0)
 
 

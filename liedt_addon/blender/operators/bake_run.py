@@ -24,9 +24,10 @@ class BakeRun:
 
     def __init__(self, context, jobs, setup_thread=False):
         """``setup_thread``: factorise (if not cached) on a worker thread during the first steps,
-        so the UI stays responsive and a cancel stops it at its next stage (the factorisation
-        releases the GIL: the main thread's longest wait during qdldl's 440k-triangle one was
-        10 ms); otherwise the job must already be prepared."""
+        so the UI stays responsive and a cancel stops it at its next stage (with factorisations
+        that release the GIL, ``release_gil``: the main thread's longest wait during qdldl's
+        440k-triangle one was 10 ms, where CHOLMOD would hold it for all of its 2.7 s);
+        otherwise the job must already be prepared."""
         self.jobs, self.context = jobs, context
         scene = context.scene
         self.frame, self.subframe = scene.frame_current, scene.frame_subframe
@@ -55,7 +56,7 @@ class BakeRun:
 
     def _prepare_all(self):
         for job in self.jobs:
-            job.inputs.prepared(self._on_stage)
+            job.inputs.prepared(self._on_stage, release_gil=True)
 
     def _on_stage(self, name, _fraction):
         # Called on the setup thread as each core stage starts: the cancellation point.

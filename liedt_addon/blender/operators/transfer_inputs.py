@@ -38,11 +38,12 @@ class TransferInputs:
         inverse = np.linalg.inv(np.array(self.target.matrix_world, np.float64)[:3, :3])
         return positions @ inverse.T
 
-    def prepared(self, progress=None):
+    def prepared(self, progress=None, release_gil=False):
         """The cached core Transfer for this target, method and joint-aware choice (factorised on
-        first use, with the core's setup stages reported to ``progress(stage, fraction)``)."""
+        first use, with the core's setup stages reported to ``progress(stage, fraction)``;
+        ``release_gil``: see ``transfer_cache.prepared_transfer``)."""
         return transfer_cache.prepared_transfer(self.topology, self.target_rest_co, self.method,
-                                                self.joint_aware, progress)
+                                                self.joint_aware, progress, release_gil)
 
     def transfer(self, posed, source_rest=None, target_rest=None):
         """Transfer ``posed`` (V, 3) or (P, V, 3) from the source base ``source_rest`` onto the
