@@ -172,13 +172,14 @@ def test_esc_during_the_factorisation_stops_it_at_the_next_stage(scene, tmp_path
     reached, gate = threading.Event(), threading.Event()
     real = transfer_cache.prepared_transfer
 
-    def held_at_factorisation(topology, target_rest, method, adaptive=False, progress=None):
+    def held_at_factorisation(topology, target_rest, method, adaptive=False, progress=None,
+                              release_gil=False):
         def stage(name, fraction):
             if name == "factorisation":  # hold the setup here until the test has pressed ESC
                 reached.set()
                 gate.wait(30)
             progress(name, fraction)
-        return real(topology, target_rest, method, adaptive, stage)
+        return real(topology, target_rest, method, adaptive, stage, release_gil)
 
     monkeypatch.setattr(transfer_cache, "prepared_transfer", held_at_factorisation)
     before = data_snapshot()
