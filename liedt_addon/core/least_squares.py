@@ -52,8 +52,8 @@ except ImportError:  # pragma: no cover - the fallback is tested by disabling it
 
 try:  # CHOLMOD, bundled where wheels exist (every platform but windows-arm64)
     import cholespy
-except ImportError:  # pragma: no cover - the fallback is tested by disabling it (tests/core)
-    cholespy = None
+except (ImportError, OSError):  # pragma: no cover - tested by disabling it (tests/core)
+    cholespy = None  # also a compiled library that fails to load: the engine runs on qdldl
 
 from . import memory
 from .errors import OutOfMemoryError, ParameterError, TopologyError
