@@ -36,6 +36,9 @@ from .lie_group import (
 # Triangles per block of the per-pose arithmetic: (3, 16384) float64 temporaries are 384 KiB, so the
 # dozen alive at once fit in a 2 MiB L2 cache.
 TRIANGLE_BLOCK = 16384
+# From this many vertices the posed positions no longer fit a core's L2 cache (24 bytes each), and
+# each pose first gathers them in the order the triangles first use them (``_pose_order``).
+POSE_ORDER_MIN_VERTICES = 100_000
 
 
 def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -45,6 +48,27 @@ def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:
 def _first(v: np.ndarray) -> np.ndarray:
     """(N, 3) rest vectors as component-first (3, N)."""
     return np.ascontiguousarray(v.T)
+
+
+def _pose_order(corners, n_vertices: int):
+    """(order, corners): the used vertices in the order the triangles first reference them, and
+    the corner index arrays renumbered into it; (None, corners) when that is the vertices' own
+    order. Consecutive triangles then gather nearby positions: on the 1.75M-triangle subdivided
+    body a pose's nine corner gathers took 63-65 ms instead of 153-195 ms, for 27-29 ms more to
+    gather the posed vertices into the order once."""
+    flat = np.stack(corners, axis=1).ravel()  # triangle by triangle, corners in order
+    position = np.arange(len(flat), dtype=np.intp)
+    # One of each vertex's positions in ``flat`` (the first, as numpy assigns in order; any one
+    # keeps the order valid, only less local), then each vertex once, at that position.
+    first = np.full(n_vertices, -1, dtype=np.intp)
+    first[flat[::-1]] = position[::-1]
+    order = flat[first[flat] == position]
+    del flat, position, first
+    if len(order) == n_vertices and (order == np.arange(n_vertices)).all():
+        return None, corners
+    renumber = np.empty(n_vertices, dtype=np.intp)
+    renumber[order] = np.arange(len(order), dtype=np.intp)
+    return order, [np.take(renumber, c) for c in corners]
 
 
 def _corners(faces: np.ndarray) -> list[np.ndarray]:
@@ -89,6 +113,11 @@ class _TriangleTransfer:
         if self.USES_TARGET_AXES or target_valid is None:
             tgt_axes = canonical_axes(self.tgt_f1, self.tgt_f2)
             target_valid = tgt_axes[-1]
+        # Per pose the corners index the posed vertices gathered into _vertex_order (None: as
+        # given).
+        self._vertex_order = None
+        if len(source_rest) >= POSE_ORDER_MIN_VERTICES:
+            self._vertex_order, self._corners = _pose_order(self._corners, len(source_rest))
         # The solve's weights may depend on the target rest only (the factorisation is cached per
         # target and reused with other source bases); source-degenerate triangles keep their weight
         # and copy offsets.
@@ -117,7 +146,8 @@ class _TriangleTransfer:
         # One pose and one block of triangles at a time: the (3, block) temporaries stay in cache
         # (measured: a 120k-triangle pose in one piece took 19 ms, about twice the blocked time).
         for k in range(Pv.shape[1]):
-            P = Pv[:, k]
+            P = Pv[:, k] if self._vertex_order is None else np.take(Pv[:, k], self._vertex_order,
+                                                                    axis=1)
             for start in range(0, n_tris, TRIANGLE_BLOCK):
                 sl = slice(start, start + TRIANGLE_BLOCK)
                 p0 = np.take(P, f0[sl], axis=1)
