@@ -506,8 +506,9 @@ class _SuperLUFactor:
 
 class _CholmodFactor:
     """CHOLMOD's L L^T (through cholespy: simplicial, in CHOLMOD's nested-dissection ordering by
-    METIS) of a symmetric positive definite matrix. Its ordering fills about 30% less than AMD
-    on surface meshes, so it factorises and solves faster at large sizes (bench/bench_solvers.py);
+    METIS) of a symmetric positive definite matrix. On surface meshes its solves took about half
+    the time of qdldl's factor in AMD order at every size measured, and its factorisation less
+    time from about 200k triangles (bench/bench_solvers.py; cholespy does not report the fill);
     it takes the right-hand sides row-major and keeps its own copy of the factor only."""
 
     def __init__(self, A: sp.csc_matrix):
