@@ -70,10 +70,7 @@ def _timed(fn):
 def measure(name: str, A, b3, b12) -> dict:
     """One round of one factorisation: seconds for each step."""
     row = {}
-    if name == "cholmod":
-        row["factorise"], f = _timed(lambda: least_squares.factorise(A, name))
-        row["nonzeros"] = None  # cholespy does not report them
-    elif name == "qdldl":
+    if name == "qdldl":
         row["factorise"], f = _timed(lambda: least_squares._ldl(A))
         upper = least_squares.sp.triu(A, format="csc")
         row["refactorise"], _ = _timed(lambda: f.update(upper))
@@ -135,12 +132,12 @@ def main(argv=None) -> int:
                     rounds[name].append(measure(name, A, b3, b12))
         loads.append(os.getloadavg()[0])
         for name in names:
+            # Factors that report no non-zeros (CHOLMOD) give None: left out, printed "-".
             med = {k: float(np.median([r[k] for r in rounds[name]])) for k in rounds[name][0]
-               if rounds[name][0][k] is not None}
+                   if rounds[name][0][k] is not None}
             move = f"{med['read_out']:.3f}" if "read_out" in med else "-"
             refac = f"{med['refactorise']:.3f}" if "refactorise" in med else "-"
-            nonzeros = ("-" if rounds[name][0]["nonzeros"] is None
-                        else f"{med['nonzeros'] / 1e6:.2f}M")
+            nonzeros = f"{med['nonzeros'] / 1e6:.2f}M" if "nonzeros" in med else "-"
             lines.append(
                 f"| {mesh} | {n_tris:,} | {n:,} | {name} | {med['factorise']:.3f} | {move} | "
                 f"{refac} | "

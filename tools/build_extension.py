@@ -172,7 +172,7 @@ def wheels_by_platform(manifest: dict, blender_ext_module) -> dict[str, list[dic
             info["blender_platforms"] = list(manifest["platforms"])
             wheels.append(info)
             continue
-        if info["python_tag"] not in PYTHON_TAGS and not serves(info):
+        if not serves(info):
             raise BuildError(f"{info['filename']}: Python tag must be one of {PYTHON_TAGS}, "
                              "or a stable-ABI (abi3) wheel for one of them")
         info["blender_platforms"] = blender_ext_module.blender_platforms_from_wheel_platform(
