@@ -152,11 +152,12 @@ class TargetSolver:
         self._progress = progress
         self._pairs: OrderedDict[tuple[bytes, bytes], PreparedPair] = OrderedDict()
         self._system = self._placement = self._weighted = self._target_valid = None
+        self._target_key = None
+        if method == "offset":
+            return
         # The target rest's content when its valid triangles were found (a base edited in place
         # since then is a new one).
         self._target_key = digest(target_rest)
-        if method == "offset":
-            return
         n_tris = len(faces)
         memory.check(memory.setup_estimate(self.n_vertices, n_tris, adaptive,
                                            ldl=least_squares.qdldl is not None),
