@@ -43,7 +43,8 @@ def prepared_transfer(topology, target_rest, method, adaptive=False, progress=No
     May raise ``core.LiedtError``. ``progress(stage, fraction)`` is the core's setup callback,
     called only when the transfer is not cached yet. ``release_gil``: a setup on a worker thread
     beside the UI factorises only with what releases the GIL (``core.Transfer``); not part of the
-    key: a cached transfer is the same answer, and solves release it either way."""
+    key: a cached transfer gives the same answer, and needs no factorisation (a CHOLMOD one still
+    holds the GIL during each solve)."""
     adaptive = bool(adaptive) and method != "offset"  # offset has no solve to weight
     key = (topology.digest(), _positions_digest(target_rest), method, adaptive)
     entry = _cache.get(key)
