@@ -11,6 +11,8 @@ import sys
 import time
 import uuid
 
+from ..core import threads as core_threads
+from ..core.errors import ParameterError
 from . import jobfile, scene_io, worker_setup
 from .journal import Journal, JournalBusy, remove_stale_temporaries
 from .tasks import FileHasher, expand, place
@@ -72,6 +74,10 @@ def main(argv) -> int:
         return _usage("--workers must be at least 1")
     if args.retries < 0:
         return _usage("--retries must be 0 or more")
+    try:
+        core_threads.work_threads()  # a bad LIEDT_THREADS fails here, not in every task
+    except ParameterError as err:
+        return _usage(str(err))
     if importlib.util.find_spec("distributed") is None:
         return _usage(INSTALL_HINT, prefix=False)
     try:
@@ -153,9 +159,14 @@ def _submit(todo, journal, args):
         n_workers = args.workers or os.cpu_count() or 1
         # One bpy per process, one thread per worker: bpy is not thread-safe.
         os.environ[worker_setup.ENV] = json.dumps(worker_setup.clean_sys_path())
+        # The processes fill the cores: the engine's work threads only use the cores left over,
+        # unless the user set their number.
+        work_threads = os.environ.get(core_threads.THREADS_VARIABLE) or str(
+            max(1, min(2, (os.cpu_count() or 1) // n_workers)))
         cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address=":0" if has_bokeh else None,
                                preload=[worker_setup.__name__],
+                               env={core_threads.THREADS_VARIABLE: work_threads},
                                # Failed attempts are reported in the summary, not as log spam.
                                silence_logs=logging.CRITICAL)
         client = Client(cluster)

@@ -16,6 +16,7 @@ from collections import OrderedDict
 
 from .. import core
 from ..core import pc2
+from ..core import threads as core_threads
 from .jobfile import JobFileError
 from .tasks import FileHasher, Task
 
@@ -95,6 +96,7 @@ def _run(task: Task) -> dict:
         "frames": len(results), "seconds": round(time.perf_counter() - started, 4),
         "worker": _worker_address(), "pid": os.getpid(),
         "factorised": factorised, "evaluated": evaluated,
+        "work_threads": core_threads.work_threads(),
     }
 
 

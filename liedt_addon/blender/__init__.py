@@ -2,6 +2,7 @@
 
 import bpy
 
+from ..core import threads
 from . import operators, panel, preview, properties, transfer_cache
 
 # Panel last: it draws properties and operators registered before it.
@@ -31,3 +32,4 @@ def unregister():
         if getattr(cls, "is_registered", True):
             bpy.utils.unregister_class(cls)
     transfer_cache.clear()
+    threads.shutdown()  # no idle engine thread outlives the add-on

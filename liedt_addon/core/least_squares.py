@@ -55,7 +55,7 @@ try:  # CHOLMOD, bundled where wheels exist (every platform but windows-arm64)
 except (ImportError, OSError):  # pragma: no cover - tested by disabling it (tests/core)
     cholespy = None  # also a compiled library that fails to load: the engine runs on qdldl
 
-from . import memory
+from . import memory, threads
 from .errors import OutOfMemoryError, ParameterError, TopologyError
 from .lie_group import edges
 
@@ -71,6 +71,9 @@ WEIGHTINGS = ("gradient", "area", "uniform")
 # calls cost.
 SOLVE_COLUMNS = 12
 WIDE_SOLVE_MAX_UNKNOWNS = 60_000
+# From this many triangles a pose's three right-hand sides (one sparse product per coordinate) run
+# on the work threads (``threads.in_parts``); below it the hand-over costs what it saves.
+THREAD_MIN_TRIANGLES = 50_000
 
 FACTORISATIONS = ("cholmod", "qdldl", "superlu-mmd", "superlu-colamd")
 
@@ -267,10 +270,15 @@ class LeastSquaresSystem:
         """B applied to target edges T4 (3, 2, N, K), optionally f-scaled: (n, 3 K), F order."""
         N, K = T4.shape[2], T4.shape[3]
         b = np.empty((self.B.shape[0], 3 * K), order="F")
-        for c in range(3):
-            edges_c = T4[c].reshape(2 * N, K)
-            b[:, c * K:(c + 1) * K] = self.B @ (edges_c if edge_factors is None
-                                                else edges_c * edge_factors)
+
+        def coordinates(first, stop):
+            for c in range(first, stop):
+                edges_c = T4[c].reshape(2 * N, K)
+                b[:, c * K:(c + 1) * K] = self.B @ (edges_c if edge_factors is None
+                                                    else edges_c * edge_factors)
+        # SciPy's sparse products release the GIL: large meshes share the coordinates between
+        # the work threads.
+        threads.in_parts(coordinates, 3, 3 if N >= THREAD_MIN_TRIANGLES else 1)
         return b
 
     def _vertices(self, x: np.ndarray, K: int) -> np.ndarray:

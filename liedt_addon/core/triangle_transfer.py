@@ -17,10 +17,11 @@ in the target rest also get zero weight in the solve.
 
 from __future__ import annotations
 
-from functools import cached_property
+from functools import cached_property, partial
 
 import numpy as np
 
+from . import threads
 from .fits import kabsch_rotation
 from .lie_group import (
     DEGENERATE_SINE,
@@ -39,6 +40,9 @@ TRIANGLE_BLOCK = 16384
 # From this many vertices the posed positions no longer fit a core's L2 cache (24 bytes each), and
 # each pose first gathers them in the order the triangles first use them (``_pose_order``).
 POSE_ORDER_MIN_VERTICES = 100_000
+# Blocks per work thread at least (``threads.in_parts``): a 27k-triangle pose (2 blocks) gained
+# nothing from two threads, a 110k one (7 blocks) 13% of its kernel time.
+THREAD_MIN_BLOCKS = 3
 
 
 def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -140,27 +144,35 @@ class _TriangleTransfer:
         """Target edges T4 (3, 2, N, K) for posed sources Pv (3, K, V); ``t`` None or (N,)
         strengths. T4[c] reshaped to (2N, K) is the right-hand side layout of the solve, with no
         copy."""
-        f0, f1, f2 = self._corners
-        n_tris = len(f0)
+        n_tris = len(self._corners[0])
         T4 = np.empty((3, 2, n_tris, Pv.shape[1]))
+        n_blocks = -(-n_tris // TRIANGLE_BLOCK)
         # One pose and one block of triangles at a time: the (3, block) temporaries stay in cache
         # (measured: a 120k-triangle pose in one piece took 19 ms, about twice the blocked time).
+        # Large meshes share a pose's blocks between the work threads.
         for k in range(Pv.shape[1]):
             P = Pv[:, k] if self._vertex_order is None else np.take(Pv[:, k], self._vertex_order,
                                                                     axis=1)
-            for start in range(0, n_tris, TRIANGLE_BLOCK):
-                sl = slice(start, start + TRIANGLE_BLOCK)
-                p0 = np.take(P, f0[sl], axis=1)
-                pe1, pe2 = np.take(P, f1[sl], axis=1) - p0, np.take(P, f2[sl], axis=1) - p0
-                out = T4[:, :, sl, k]
-                tk = None if t is None else np.asarray(t)[sl]
-                bad = ~(self._transfer(pe1, pe2, tk, out, sl) & self.rest_valid[sl])
-                if bad.any():
-                    tt = 1.0 if tk is None else tk
-                    for j, (pe, se, te) in enumerate(((pe1, self.src_f1, self.tgt_f1),
-                                                      (pe2, self.src_f2, self.tgt_f2))):
-                        out[:, j] = np.where(bad, te[:, sl] + tt * (pe - se[:, sl]), out[:, j])
+            threads.in_parts(partial(self._blocks, P, t, T4[..., k]), n_blocks,
+                             n_blocks // THREAD_MIN_BLOCKS)
         return T4
+
+    def _blocks(self, P: np.ndarray, t, out4: np.ndarray, first: int, stop: int) -> None:
+        """Target edges of one pose's triangle blocks first..stop-1 into out4 (3, 2, N), from its
+        posed vertices P (3, V) in the corners' order."""
+        f0, f1, f2 = self._corners
+        for start in range(first * TRIANGLE_BLOCK, stop * TRIANGLE_BLOCK, TRIANGLE_BLOCK):
+            sl = slice(start, start + TRIANGLE_BLOCK)
+            p0 = np.take(P, f0[sl], axis=1)
+            pe1, pe2 = np.take(P, f1[sl], axis=1) - p0, np.take(P, f2[sl], axis=1) - p0
+            out = out4[:, :, sl]
+            tk = None if t is None else np.asarray(t)[sl]
+            bad = ~(self._transfer(pe1, pe2, tk, out, sl) & self.rest_valid[sl])
+            if bad.any():
+                tt = 1.0 if tk is None else tk
+                for j, (pe, se, te) in enumerate(((pe1, self.src_f1, self.tgt_f1),
+                                                  (pe2, self.src_f2, self.tgt_f2))):
+                    out[:, j] = np.where(bad, te[:, sl] + tt * (pe - se[:, sl]), out[:, j])
 
 
 class LieTriangleTransfer(_TriangleTransfer):

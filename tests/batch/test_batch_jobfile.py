@@ -114,3 +114,12 @@ def test_unreachable_scheduler_is_one_line(job_dir, capsys):
     assert code == 2
     assert len(lines) == 1
     assert lines[0].startswith(f"liedt batch: cannot reach the scheduler tcp://127.0.0.1:{port}")
+
+
+def test_bad_thread_count_in_the_environment_is_one_line(job_dir, capsys, monkeypatch):
+    monkeypatch.setenv("LIEDT_THREADS", "lots")
+    assert runner.main([str(job_dir / "job.toml")]) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert lines == [("liedt batch: LIEDT_THREADS must be a positive whole number of threads, "
+                      "got 'lots'")]
+    assert not (Path(job_dir) / "out").exists()

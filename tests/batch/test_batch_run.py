@@ -115,6 +115,8 @@ def test_embedded_local_cluster_runs_the_same_job(job_dir, expected):
     assert f"{n_workers} workers" in result.stdout
     assert "dashboard" in result.stdout
     assert_outputs(job_dir / "out", expected)
+    # One process per core: the engine's work threads do not add threads on top.
+    assert {r["work_threads"] for r in journal_records(job_dir / "out")} == {1}
 
 
 def test_failing_task_is_retried_then_reported_while_the_rest_finish(job_dir, expected,

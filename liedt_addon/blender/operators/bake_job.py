@@ -15,12 +15,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...core import threads
 from .. import checks, mesh_io
 from ..progress import Progress
 from .transfer_inputs import TransferInputs
 
 # Batches in flight at once: two workers use both cores of a 2-core machine.
 WORKERS = max(1, min(2, os.cpu_count() or 1))
+
+
+def _serially(solve, batch):
+    # The bake's workers already use the cores side by side: each batch on its own thread only.
+    with threads.serial():
+        return solve(batch)
 
 
 @dataclass
@@ -66,7 +73,7 @@ class _TargetStream:
     def submit(self, pool, batch, source_linear):
         if self.job.inputs.world:
             batch = batch @ source_linear.T
-        return pool.submit(self.solve, batch)
+        return pool.submit(_serially, self.solve, batch)
 
     def finish(self, first, result, matrices):
         result = self.job.inputs.to_target_local(result)

@@ -7,6 +7,7 @@ through the keyed shape keys, frame by frame.
 
 import os
 import re
+import threading
 
 import bpy
 import numpy as np
@@ -427,3 +428,24 @@ def test_new_object_from_a_baked_target_drops_the_liedt_cache(scene_setup, tmp_p
     assert [m.name for m in scene_setup["target"].modifiers] == ["liedt Mesh Cache"]
     np.testing.assert_allclose(evaluated_positions(posed),
                                np.array([v.co[:] for v in posed.data.vertices]), atol=0)
+
+
+def test_bake_batches_do_not_split_onto_more_threads(scene_setup, monkeypatch):
+    # The bake's own workers already run batches side by side: the engine's work threads
+    # (core.threads.in_parts) must stay off inside them, or the two would oversubscribe the cores.
+    from liedt_addon.core import threads
+
+    monkeypatch.setattr(threads, "WORK_THREADS", 2)
+    calls = []
+    real_in_parts = threads.in_parts
+
+    def in_parts(work, n_items, max_parts):
+        calls.append((threading.current_thread() is threading.main_thread(),
+                      getattr(threads._local, "serial", False)))
+        return real_in_parts(work, n_items, max_parts)
+    monkeypatch.setattr(threads, "in_parts", in_parts)
+    result = bpy.ops.liedt.bake_animation(
+        source_rest="source_rest", source_pose="source_anim", target="target",
+        frame_start=FIRST, frame_end=LAST, output="SHAPE_KEYS", batch_size=4)
+    assert result == {"FINISHED"}
+    assert calls and all(not on_main and serial for on_main, serial in calls)
