@@ -209,17 +209,29 @@ class LeastSquaresSystem:
             (data.ravel(), rows.ravel(), np.arange(0, 6 * n_tris + 1, 3, dtype=itype)),
             shape=(n + 1, 2 * n_tris))
         del data, rows
-        rhs = B.tocsr()[:n]
+        # The dummy row n is the last: dropping it is cutting the CSR arrays short.
+        rhs = _leading(B.tocsr(), n)
         del B
 
         # Local stiffness c M c^T with c = [[-1, -1], [1, 0], [0, 1]] (rows: v0, v1, v2).
         local = {(0, 0): m00 + 2 * m01 + m11, (1, 1): m00, (2, 2): m11,
                  (0, 1): -(m00 + m01), (0, 2): -(m01 + m11), (1, 2): m01}
-        r = np.empty((9, n_tris), dtype=itype)
-        c = np.empty((9, n_tris), dtype=itype)
-        v = np.empty((9, n_tris))
+        # A fixed system factorised by CHOLMOD or qdldl needs its upper triangle only: six entries
+        # per triangle instead of nine, and no triangle to cut out of the whole matrix later.
+        upper = not reweightable and self.factorisation in ("cholmod", "qdldl")
+        n_entries = 6 if upper else 9
+        r = np.empty((n_entries, n_tris), dtype=itype)
+        c = np.empty((n_entries, n_tris), dtype=itype)
+        v = np.empty((n_entries, n_tris))
         e = 0
         for (i, j), kv in local.items():
+            if upper:
+                # Entry (min, max) of the two corners' unknowns.
+                np.minimum(corners[i], corners[j], out=r[e])
+                np.maximum(corners[i], corners[j], out=c[e])
+                v[e] = kv
+                e += 1
+                continue
             for a, b in ((i, j), (j, i)) if i != j else ((i, j),):
                 r[e], c[e], v[e] = corners[a], corners[b], kv
                 e += 1
@@ -227,7 +239,8 @@ class LeastSquaresSystem:
         A = sp.csc_matrix((v.ravel(), (r.ravel(), c.ravel())), shape=(n + 1, n + 1))
         if not reweightable:
             del r, c, v  # not alive during the factorisation (the peak of a large mesh)
-        A = A[:n, :n].tocsc()
+        # The dummy column n is the last (and in the upper triangle the only one with row n).
+        A = _leading(A, n) if upper else A[:n, :n].tocsc()
         factor = None
         self._scatter = None
         # Re-weighted poses with qdldl: a second LDL^T of this pattern, re-factorised in place
@@ -239,13 +252,13 @@ class LeastSquaresSystem:
             if progress is not None:
                 progress("factorisation", 0.0)
             if self.factorisation == "qdldl" and not reweightable:
-                factor, order = _fixed_ldl(A)
+                factor, order = _fixed_ldl(A, upper=True)
                 if order is not None:
                     # The ordering folded into the operator's rows and the solved vertices:
                     # right-hand sides come out in the factor's order and no pose permutes.
                     rhs, solved = rhs[order], solved[order]
             else:
-                factor = factorise(A, self.factorisation)
+                factor = factorise(A, self.factorisation, upper=upper)
             del A
             if reweightable:
                 self._scatter = _Scatter(r, c, v, n, getattr(factor, "column_order", None),
@@ -459,12 +472,13 @@ class _BlockedLDL:
         return x
 
 
-def _fixed_ldl(A: sp.csc_matrix):
-    """(factor, ordering) of a system that is never re-weighted: ``_BlockedLDL`` and qdldl's AMD
+def _fixed_ldl(A: sp.csc_matrix, upper: bool = False):
+    """(factor, ordering) of a system that is never re-weighted (``A`` both triangles, or with
+    ``upper`` the upper one only): ``_BlockedLDL`` and qdldl's AMD
     ordering (position j of the factor holds unknown order[j]); or, where SciPy's triangular
     solves are missing or the memory to read the factor out is not there (about twice qdldl's L
     more, checked first), qdldl's own factor and None (unknowns in the assembly's order)."""
-    factor = _ldl(A)
+    factor = _ldl(A, upper)
     n = A.shape[0]
     if not BLOCKED_SOLVES or not memory.fits(memory.factor_bytes(n)):
         return factor, None
@@ -519,8 +533,9 @@ class _CholmodFactor:
     time from about 200k triangles (bench/bench_solvers.py; cholespy does not report the fill);
     it takes the right-hand sides row-major and keeps its own copy of the factor only."""
 
-    def __init__(self, A: sp.csc_matrix):
-        upper = sp.triu(A, format="csc")
+    def __init__(self, A: sp.csc_matrix, upper: bool = False):
+        """``A``: both triangles, or with ``upper`` the upper triangle only (CSC)."""
+        upper = A if upper else sp.triu(A, format="csc")
         # The upper triangle's CSC arrays are the CSR of the lower one, which CHOLMOD factorises.
         # Given as CSR, cholespy converts a copy; given CSC, it would sort and re-allocate the
         # caller's arrays in place.
@@ -547,10 +562,13 @@ class _CholmodFactor:
         return x
 
 
-def factorise(A: sp.csc_matrix, factorisation: str):
-    """The factor of the symmetric positive definite ``A`` (both triangles, CSC) for one of
-    ``FACTORISATIONS``: an object with ``solve(b)`` for b (n, k), in the order of A's unknowns
-    (a fixed qdldl system is solved in qdldl's order instead: ``_fixed_ldl``)."""
+def factorise(A: sp.csc_matrix, factorisation: str, upper: bool = False):
+    """The factor of the symmetric positive definite ``A`` (both triangles, CSC; with ``upper``
+    its upper triangle only, which CHOLMOD and qdldl take) for one of ``FACTORISATIONS``: an
+    object with ``solve(b)`` for b (n, k), in the order of A's unknowns (a fixed qdldl system is
+    solved in qdldl's order instead: ``_fixed_ldl``)."""
+    if upper and factorisation.startswith("superlu"):
+        raise ValueError("internal error: SuperLU factorises both triangles")
     if factorisation == "superlu-mmd":
         return _SuperLUFactor(A, "MMD_AT_PLUS_A")
     if factorisation == "superlu-colamd":
@@ -561,14 +579,24 @@ def factorise(A: sp.csc_matrix, factorisation: str):
         if not _cholmod_fits(A.shape[0]):
             raise OutOfMemoryError("not enough memory (or too many unknowns) for CHOLMOD's "
                                    f"factorisation of {A.shape[0]} unknowns")
-        return _with_singular_message(lambda: _CholmodFactor(A), A.shape[0])
-    return _ldl(A)
+        return _with_singular_message(lambda: _CholmodFactor(A, upper), A.shape[0])
+    return _ldl(A, upper)
 
 
-def _ldl(A: sp.csc_matrix) -> _LDLFactor:
+def _ldl(A: sp.csc_matrix, upper: bool = False) -> _LDLFactor:
+    """qdldl's factor of ``A`` (both triangles; with ``upper`` its upper triangle only)."""
     if qdldl is None:
         raise ParameterError("the qdldl factorisations need the qdldl package")
-    return _with_singular_message(lambda: _LDLFactor(sp.triu(A, format="csc")), A.shape[0])
+    return _with_singular_message(
+        lambda: _LDLFactor(A if upper else sp.triu(A, format="csc")), A.shape[0])
+
+
+def _leading(M, n: int):
+    """As views of M's arrays: the leading n rows of a CSR M, or the leading n x n block of an
+    upper-triangular CSC M (whose rows from n on only have entries in the columns cut off)."""
+    end = M.indptr[n]
+    shape = (n, M.shape[1]) if M.format == "csr" else (n, n)
+    return type(M)((M.data[:end], M.indices[:end], M.indptr[:n + 1]), shape=shape)
 
 
 def splu_factor(A, spec: str):

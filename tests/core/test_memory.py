@@ -184,9 +184,9 @@ def test_setups_run_without_numpy_huge_pages_and_restore_the_callers_setting(ann
     real = least_squares._ldl
     seen = []
 
-    def ldl(A):
+    def ldl(A, *args):
         seen.append(state["on"])
-        return real(A)
+        return real(A, *args)
     monkeypatch.setattr(least_squares, "_ldl", ldl)
     V, F = anny_low["verts"], anny_low["faces"]
     Transfer(V[0, 0], V[1, 0], F)
@@ -196,7 +196,7 @@ def test_setups_run_without_numpy_huge_pages_and_restore_the_callers_setting(ann
     assert state["on"] is False
     state["on"] = True
 
-    def singular(A):
+    def singular(A, *args):
         assert state["on"] is False
         raise TopologyError("singular")
     monkeypatch.setattr(least_squares, "_ldl", singular)

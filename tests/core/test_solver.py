@@ -100,7 +100,8 @@ class _Cancelled(Exception):
 def test_raising_from_progress_cancels_before_the_next_stage(anny_low, monkeypatch, at):
     factorised = []
     real = least_squares._ldl  # qdldl's factorisation, of every system here
-    monkeypatch.setattr(least_squares, "_ldl", lambda A: factorised.append(1) or real(A))
+    monkeypatch.setattr(least_squares, "_ldl",
+                        lambda A, *args: factorised.append(1) or real(A, *args))
 
     def progress(stage, fraction):
         if stage == at:
@@ -277,8 +278,8 @@ def test_out_of_memory_while_reading_the_factor_out_keeps_qdldls_factor(monkeypa
         def factors(self):
             raise MemoryError
 
-    def ldl(A):
-        factor = real(A)
+    def ldl(A, *args):
+        factor = real(A, *args)
         factor._solver, factor.real_solver = Failing(), factor._solver
         return factor
     monkeypatch.setattr(least_squares, "_ldl", ldl)

@@ -47,9 +47,9 @@ def test_factorisation_and_solves_run_under_the_limit(anny_low, monkeypatch, fak
     seen = []
     real_ldl = least_squares._ldl  # qdldl's factorisation, of every system here
 
-    def ldl(A):
+    def ldl(A, *args):
         seen.append(list(fake_threadpoolctl.active))
-        return real_ldl(A)
+        return real_ldl(A, *args)
     monkeypatch.setattr(least_squares, "_ldl", ldl)
     V, F = anny_low["verts"], anny_low["faces"]
     t = Transfer(V[0, 0], V[1, 0], F)
