@@ -127,6 +127,7 @@ def run_case(mesh: str, level: int, engine: str) -> dict:
         "engine": engine,
         "blas": (f"{threads.BLAS_THREADS} (threadpoolctl)" if threads.CONTROLLED
                  else "not controlled (no threadpoolctl)"),
+        "work_threads": threads.work_threads(),
     }
 
 
@@ -216,7 +217,8 @@ def main(argv=None) -> int:
                       f"(load {loads[-1]:.1f})", file=sys.stderr)
     loads.append(os.getloadavg()[0])
     header = (f"Machine: {describe_machine()}; 1-minute load during the sweep "
-              f"{min(loads):.1f}-{max(loads):.1f}; BLAS threads {rows[0]['blas']}.")
+              f"{min(loads):.1f}-{max(loads):.1f}; BLAS threads {rows[0]['blas']}; the engine's "
+              f"work threads {rows[0]['work_threads']} (bench/bench_threads.py).")
     text = f"{header}\n\n{table(rows)}\n"
     print(text)
     if args.write:
