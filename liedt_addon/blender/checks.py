@@ -220,6 +220,26 @@ def nothing_to_transfer_warning(pose_label, rest_label, use_modifiers, pose_has_
             f"transfer, the result is the target's rest shape{hint}")
 
 
+# From this many triangles Joint-Aware's factorisation per pose is most of a pose's time. Measured
+# (core, one pose, project machine): 41-70 against 9-13 ms without it at 27k triangles, 168-327
+# against 41-51 ms at 110k, 1.3-2.6 s against 0.16-0.18 s at 440k.
+JOINT_AWARE_SLOW_TRIANGLES = 200_000
+
+
+def joint_aware_cost_warning(inputs, n_poses):
+    """For a Joint-Aware transfer of ``n_poses`` onto a large target: what it cost, and the
+    faster choice (None for small targets, or without Joint-Aware)."""
+    n_triangles = inputs.topology.n_triangles
+    if (not inputs.joint_aware or inputs.method == "offset"
+            or n_triangles < JOINT_AWARE_SLOW_TRIANGLES):
+        return None
+    each = "the pose" if n_poses == 1 else f"each of the {n_poses} poses"
+    return (f"Joint-Aware factorised the {n_triangles:,}-triangle system of "
+            f"'{inputs.target.name}' again for {each}, which is most of the time at this size: "
+            "without Joint-Aware one factorisation serves every pose, several times faster "
+            "(slightly less accurate at the joints)")
+
+
 def object_motion_warning(animated, distance):
     return (f"Source '{animated.name}' moves by {distance:.3g} m over the bake as an object; "
             "that motion is not carried to the targets (Object Motion: Carry carries it)")

@@ -93,6 +93,11 @@ class Topology:
     def n_polygons(self):
         return len(self.loop_start)
 
+    @property
+    def n_triangles(self):
+        """Triangles of the polygons (an n-gon has n - 2)."""
+        return int(self.loop_total.sum(dtype=np.int64)) - 2 * self.n_polygons
+
     def digest(self):
         h = hashlib.blake2b(digest_size=16)
         h.update(np.int64(self.n_vertices).tobytes())

@@ -153,3 +153,14 @@ def test_topology_digest_changes_with_connectivity():
     assert a.digest() != b.digest()
     assert a.digest() != _topology([[0, 1, 2], [2, 3, 4, 5]], n_vertices=11).digest()
 
+
+
+def test_topology_counts_the_triangles_of_its_polygons():
+    mesh = bpy.data.meshes.new("ngons")
+    verts = [(x, y, 0.0) for x in range(4) for y in range(3)]
+    # A triangle, a quad and a pentagon: 1 + 2 + 3 triangles.
+    mesh.from_pydata(verts, [], [(0, 1, 4), (1, 2, 5, 4), (3, 4, 7, 10, 6)])
+    try:
+        assert mesh_io.mesh_topology(mesh).n_triangles == 6
+    finally:
+        bpy.data.meshes.remove(mesh)

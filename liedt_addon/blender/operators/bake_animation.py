@@ -143,6 +143,9 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     def _write(self, job, baked, current_frame):
         target = job.inputs.target
         n = len(job.frames)
+        cost = checks.joint_aware_cost_warning(job.inputs, n)
+        if cost:
+            self.report({"WARNING"}, cost)
         if job.output == "PC2":
             cache = output.set_up_mesh_cache(target, job.filepath_setting, job.frames[0],
                                              job.existing_modifier)

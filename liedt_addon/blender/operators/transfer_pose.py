@@ -49,6 +49,9 @@ class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
             for i, (plan, result) in enumerate(zip(plans, results)):
                 created.append(self._write(context, plan, result, warnings))
                 progress.update(2 * i + 2, "written")
+                cost = checks.joint_aware_cost_warning(plan.inputs, 1)
+                if cost:
+                    warnings.append(cost)
         for warning in warnings:
             self.report({"WARNING"}, warning)
         targets = ", ".join(f"'{plan.inputs.target.name}'" for plan in plans)

@@ -49,8 +49,9 @@ class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
             reports = [_write(inputs, jobs, results, key_animation)
                        for (inputs, jobs), results in zip(plans, solved)]
             progress.update(n_chunks + 1, "written")
-        for (inputs, _jobs), (written, warnings, carried) in zip(plans, reports):
-            for warning in warnings:
+        for (inputs, jobs), (written, warnings, carried) in zip(plans, reports):
+            cost = checks.joint_aware_cost_warning(inputs, len(jobs))
+            for warning in warnings + ([cost] if cost else []):
                 self.report({"WARNING"}, warning)
             renamed = [f"'{src}' as '{dst}'" for src, dst in written if src != dst]
             message = f"Transferred {len(written)} shape keys onto '{inputs.target.name}'"

@@ -449,3 +449,16 @@ def test_bake_batches_do_not_split_onto_more_threads(scene_setup, monkeypatch):
         frame_start=FIRST, frame_end=LAST, output="SHAPE_KEYS", batch_size=4)
     assert result == {"FINISHED"}
     assert calls and all(not on_main and serial for on_main, serial in calls)
+
+
+def test_joint_aware_bake_of_a_large_target_says_what_it_costs(scene_setup, monkeypatch, capfd):
+    from liedt_addon.blender import checks
+
+    monkeypatch.setattr(checks, "JOINT_AWARE_SLOW_TRIANGLES", 1000)
+    n_triangles = len(scene_setup["faces"])
+    capfd.readouterr()
+    assert bpy.ops.liedt.bake_animation(
+        source_rest="source_rest", source_pose="source_anim", target="target",
+        frame_start=FIRST, frame_end=LAST, output="SHAPE_KEYS") == {"FINISHED"}
+    assert (f"Joint-Aware factorised the {n_triangles:,}-triangle system of 'target' again for "
+            f"each of the {LAST - FIRST + 1} poses") in capfd.readouterr().out

@@ -339,3 +339,25 @@ def test_pose_from_a_key_relative_to_another_key_is_what_blender_shows(bodies, a
                                               - verts[0, 2].astype(np.float64))
     expected = transfer(verts[0, 0], shown, verts[1, 0], faces)
     np.testing.assert_allclose(positions_of(bpy.data.objects["out"]), expected, atol=2e-5)
+
+
+def test_joint_aware_on_a_large_target_says_what_it_costs(bodies, monkeypatch, capfd):
+    # The 2.4k-triangle body stands in for a large one (the threshold lowered): with Joint-Aware
+    # the report says the factorisation ran per pose and what is faster; without it, nothing.
+    from liedt_addon.blender import checks
+
+    monkeypatch.setattr(checks, "JOINT_AWARE_SLOW_TRIANGLES", 1000)
+    n_triangles = len(bodies[2].data.polygons)  # a triangle mesh
+    capfd.readouterr()
+    for joint_aware, name in ((True, "on"), (False, "off")):
+        assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                           target="Target", output_name=name,
+                                           joint_aware=joint_aware) == {"FINISHED"}
+        out = capfd.readouterr().out
+        warned = (f"Joint-Aware factorised the {n_triangles:,}-triangle system of 'Target' "
+                  "again for the pose") in out
+        assert warned == joint_aware, out
+    monkeypatch.setattr(checks, "JOINT_AWARE_SLOW_TRIANGLES", n_triangles + 1)
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Target", output_name="small") == {"FINISHED"}
+    assert "Joint-Aware factorised" not in capfd.readouterr().out

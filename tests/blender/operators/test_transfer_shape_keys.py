@@ -294,3 +294,15 @@ def test_filter_accepts_comma_separated_patterns(keyed):
     bpy.ops.liedt.transfer_shape_keys(source_rest="Source", target="Target",
                                       name_filter="P2, other_*")
     assert [k.name for k in target.data.shape_keys.key_blocks] == ["Basis", "P2", "other_key"]
+
+
+def test_joint_aware_on_a_large_target_says_what_it_costs(keyed, monkeypatch, capfd):
+    from liedt_addon.blender import checks
+
+    monkeypatch.setattr(checks, "JOINT_AWARE_SLOW_TRIANGLES", 1000)
+    n_triangles = len(keyed[1].data.polygons)
+    capfd.readouterr()
+    assert bpy.ops.liedt.transfer_shape_keys(source_rest="Source", target="Target",
+                                             name_filter="P*") == {"FINISHED"}
+    assert (f"Joint-Aware factorised the {n_triangles:,}-triangle system of 'Target' again for "
+            "each of the 3 poses") in capfd.readouterr().out
