@@ -51,9 +51,9 @@ def limited():
 # The engine's own work threads. NumPy's and SciPy's loops release the GIL, so a large pose's
 # per-triangle arithmetic (by blocks of triangles) and its right-hand sides (one sparse product per
 # coordinate) are shared between WORK_THREADS threads, the calling thread being one of them. On the
-# 2-core project machine (bench/bench_threads.py, interleaved in one process) two threads took a
-# 1.75M-triangle pose's kernel from 318 to 229 ms and its right-hand sides from 140 to 104 ms (the
-# whole pose 992 -> 882 ms; 440k: 179 -> 161 ms; 110k: 55 -> 49 ms), and gave the same bits; a
+# 2-core project machine (docs/threads.md, bench/bench_threads.py: interleaved in one process,
+# two runs) two threads made a 1.75M-triangle pose's kernel 1.39-1.47x and its right-hand sides
+# 1.35-1.42x faster (the whole pose 1.12-1.21x; 440k 1.12-1.15x), with the same bits; a
 # 27k-triangle pose is too small to split. Callers that already run transfers side by side do not
 # split them again: the bake's worker threads run in ``serial()``, and the batch runner's local
 # processes, one per core, get LIEDT_THREADS=1. ``LIEDT_THREADS`` (a positive whole number)
