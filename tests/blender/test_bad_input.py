@@ -267,3 +267,13 @@ def test_shape_key_outputs_refuse_a_target_sharing_the_source_mesh(scene):
     # A new object is a copy: sharing is harmless there.
     assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
                                        target="Twin", output="NEW_OBJECT") == {"FINISHED"}
+
+
+@pytest.mark.parametrize("operator, kwargs", [
+    ("transfer_pose", POSE),
+    ("transfer_shape_keys", {"source_rest": "SrcRest", "target": "Target"}),
+])
+def test_bad_thread_count_in_the_environment_is_one_error(scene, monkeypatch, operator, kwargs):
+    monkeypatch.setenv("LIEDT_THREADS", "0")
+    assert_cancelled(getattr(bpy.ops.liedt, operator),
+                     "LIEDT_THREADS must be a positive whole number of threads, got '0'", **kwargs)
