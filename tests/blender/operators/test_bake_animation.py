@@ -462,3 +462,17 @@ def test_joint_aware_bake_of_a_large_target_says_what_it_costs(scene_setup, monk
         frame_start=FIRST, frame_end=LAST, output="SHAPE_KEYS") == {"FINISHED"}
     assert (f"Joint-Aware factorised the {n_triangles:,}-triangle system of 'target' again for "
             f"each of the {LAST - FIRST + 1} poses") in capfd.readouterr().out
+
+
+def test_bad_thread_count_in_the_environment_cancels_the_bake_leaving_nothing(scene_setup,
+                                                                              monkeypatch,
+                                                                              tmp_path):
+    # The bake's workers run serially, but a bad LIEDT_THREADS is still reported, not ignored.
+    monkeypatch.setenv("LIEDT_THREADS", "0")
+    before = data_snapshot()
+    with pytest.raises(RuntimeError, match="LIEDT_THREADS must be a positive whole number"):
+        bpy.ops.liedt.bake_animation(
+            source_rest="source_rest", source_pose="source_anim", target="target",
+            frame_start=FIRST, frame_end=LAST, output="PC2", filepath=str(tmp_path / "x.pc2"))
+    assert data_snapshot() == before
+    assert list(tmp_path.iterdir()) == []
