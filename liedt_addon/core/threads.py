@@ -110,6 +110,18 @@ def _executor(workers: int) -> ThreadPoolExecutor:
         return _pool
 
 
+def _forget_pool_in_child() -> None:
+    # A forked child has the pool object but none of its threads: work submitted to it would
+    # wait forever (a script's multiprocessing pool after a first transfer). The child starts its
+    # own pool when it needs one.
+    global _pool, _pool_lock
+    _pool, _pool_lock = None, threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):  # POSIX
+    os.register_at_fork(after_in_child=_forget_pool_in_child)
+
+
 def shutdown() -> None:
     """Stop the work threads (they start again on the next large call)."""
     global _pool

@@ -192,3 +192,24 @@ def test_two_threads_give_the_poses_of_one_bit_for_bit(anny_low, monkeypatch, me
     assert any(on_work_threads) and not all(on_work_threads)
     assert np.isfinite(results[1]).all()
     assert np.array_equal(results[1], results[2])
+
+
+def _split_sum(_):
+    out = np.zeros(8)
+
+    def work(start, stop):
+        out[start:stop] = np.arange(start, stop)
+    threads.in_parts(work, 8, 8)
+    return float(out.sum())
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="fork is POSIX only")
+# Forking with threads alive is the very case (Python 3.12+ warns about it).
+@pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")
+def test_a_forked_child_gets_work_threads_of_its_own(two_threads):
+    import multiprocessing
+
+    assert _split_sum(None) == 28.0  # the parent's pool exists now
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        # Without its own pool the child's call would wait forever on threads it does not have.
+        assert pool.apply_async(_split_sum, (None,)).get(timeout=60) == 28.0
