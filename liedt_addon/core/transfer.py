@@ -72,7 +72,9 @@ class Transfer:
         bases for this call (relative shape keys) while reusing the factorisation; what depends on
         the bases is cached by their content, so repeated bases cost no more than a prepared call.
         """
-        posed = validation.vertices("source_posed", source_posed, self.n_vertices, batched=True)
+        # Checked here, before any base is prepared; only read after (no copy of the poses).
+        posed = validation.vertices("source_posed", source_posed, self.n_vertices, batched=True,
+                                    copy=False)
         s = validation.strength(strength)
         w = None if weights is None else validation.weights(weights, self.n_vertices)
         pair = self._pair

@@ -134,3 +134,18 @@ def test_sliver_triangle_does_not_flip_neighbours(anny_full):
     for weighting in ("area", "gradient", "uniform"):
         X = Transfer(V[0, 0], V[2, 0], F, weighting=weighting)(V[0, 2])
         assert metrics.flipped_triangles(X, V[2, 2], F) < 0.01 * len(F)
+
+
+@pytest.mark.parametrize("adaptive", [False, True])
+def test_the_callers_poses_and_bases_are_only_read(anny_low, adaptive):
+    # The poses are validated without a copy: the engine must never write into them.
+    V, F = anny_low["verts"], anny_low["faces"]
+    t = Transfer(V[0, 0], V[1, 0], F, adaptive=adaptive)
+    arrays = {"single": V[0, 3].copy(), "batch": V[0, 1:6].copy(), "base": V[0, 1].copy(),
+              "target base": V[1, 0].copy() * 1.01}
+    before = {k: a.copy() for k, a in arrays.items()}
+    t(arrays["single"])
+    t(arrays["batch"], strength=0.6, weights=np.linspace(0, 1, len(V[0, 0])))
+    t(arrays["single"], source_rest=arrays["base"], target_rest=arrays["target base"])
+    for name, a in arrays.items():
+        np.testing.assert_array_equal(a, before[name], err_msg=name)
