@@ -52,8 +52,8 @@ def limited():
 # per-triangle arithmetic (by blocks of triangles) and its right-hand sides (one sparse product per
 # coordinate) are shared between WORK_THREADS threads, the calling thread being one of them. On the
 # 2-core project machine (docs/threads.md, bench/bench_threads.py: interleaved in one process,
-# two runs) two threads made a 1.75M-triangle pose's kernel 1.39-1.47x and its right-hand sides
-# 1.35-1.42x faster (the whole pose 1.12-1.21x; 440k 1.12-1.15x), with the same bits; a
+# three runs) two threads made a 1.75M-triangle pose's kernel 1.39-1.62x and its right-hand sides
+# 1.35-1.42x faster (the whole pose 1.11-1.21x; 440k 1.06-1.15x), with the same bits; a
 # 27k-triangle pose is too small to split. Callers that already run transfers side by side do not
 # split them again: the bake's worker threads run in ``serial()``, and the batch runner's local
 # processes, one per core, get LIEDT_THREADS=1. ``LIEDT_THREADS`` (a positive whole number)
