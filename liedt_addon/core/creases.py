@@ -26,7 +26,7 @@ import scipy.sparse as sp
 
 from . import metrics
 from .errors import ParameterError
-from .lie_group import cross, dot
+from .lie_group import corner_indices, cross, dot
 
 # Chosen on the tuning split of the Anny protocol (bench/quality.py, docs/quality.md): repair
 # passes (each a detection and, where something folds, one more back-substitution) and rings of
@@ -186,7 +186,7 @@ class CreaseRepair:
     def __init__(self, faces: np.ndarray, n_vertices: int, loose=(), passes: int = CREASE_PASSES,
                  rings: int = CREASE_RINGS):
         self.faces, self.n_vertices = faces, n_vertices
-        self._corners = [np.ascontiguousarray(faces[:, i], dtype=np.intp) for i in range(3)]
+        self._corners = corner_indices(faces)
         self.passes, self.rings = passes, rings
         self.neighbourhoods = _neighbourhoods(faces, n_vertices, np.asarray(loose, dtype=np.intp))
         self.count = np.asarray(self.neighbourhoods.sum(axis=1)).ravel()

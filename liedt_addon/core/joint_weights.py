@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .lie_group import canonical_axes, canonical_frames, edges
+from .lie_group import canonical_coordinates, canonical_frames, corner_indices, edges
 
 # Chosen on a tuning split of the Anny protocol and
 # measured on held-out subject pairs and poses in docs/quality.md (bench/quality.py).
@@ -39,7 +39,9 @@ class JointWeights:
         n = len(faces)
         self.faces, self.distortion, self.smoothing = faces, distortion, smoothing
         self.mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        _, self.a1, self.a2, self.b2, self.source_ok = canonical_frames(*edges(source_rest, faces))
+        self._corners = corner_indices(faces)
+        _, self.a1, self.a2, self.b2, self.source_ok = canonical_frames(
+            *edges(source_rest, faces, self._corners))
         self.average = None
         if smoothing:
             rows = np.repeat(np.arange(n), 3)
@@ -61,11 +63,12 @@ class JointWeights:
     def _factors(self, P: np.ndarray, k: int) -> np.ndarray:
         """Factors (N, k) for poses laid out as P (V, 3 k) (coordinate-major, pose-minor)."""
         n = len(self.faces)
-        v0 = P[self.faces[:, 0]].reshape(n, 3, k)
-        e1 = P[self.faces[:, 1]].reshape(n, 3, k) - v0
-        e2 = P[self.faces[:, 2]].reshape(n, 3, k) - v0
-        del v0
-        c1, c2, d2 = canonical_axes(e1.transpose(1, 0, 2), e2.transpose(1, 0, 2))[3:6]
+        v0, v1, v2 = (np.take(P, c, axis=0).reshape(n, 3, k) for c in self._corners)
+        e1, e2 = v1 - v0, v2 - v0
+        del v0, v1, v2
+        # Only the posed triangles' canonical coordinates (measured with the gathers above: 9.0
+        # -> 6.5 ms per pose at 27k triangles, 28.2 -> 21.1 at 110k, the same values).
+        c1, c2, d2 = canonical_coordinates(e1.transpose(1, 0, 2), e2.transpose(1, 0, 2))[:3]
         a1, a2, b2 = self.a1[:, None], self.a2[:, None], self.b2[:, None]
         # C01 C00^-1 is upper triangular [[m00, m01], [0, m11]] with m00, m11 > 0 (degenerate
         # triangles have unit placeholder coordinates). Its singular values s1 >= s2 have

@@ -21,12 +21,17 @@ import numpy as np
 DEGENERATE_SINE = 1e-12
 
 
-def edges(positions: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Edge vectors e1 = v1 - v0 and e2 = v2 - v0, shape (..., N, 3) for positions (..., V, 3)."""
-    # np.take with contiguous corner indices: 2.5-4x faster than indexing with the strided
-    # faces[:, i] (0.15-0.33 against 0.58-0.74 s at 1.75M triangles), the same values.
-    v0, v1, v2 = (np.take(positions, np.ascontiguousarray(faces[:, i]), axis=-2)
-                  for i in range(3))
+def corner_indices(faces: np.ndarray) -> list[np.ndarray]:
+    """The faces' three corner index arrays, each contiguous: np.take with them is 2.5-5x faster
+    than indexing with the strided faces[:, i] (edges() at 1.75M triangles: 0.15-0.33 against
+    0.58-0.74 s), with the same values."""
+    return [np.ascontiguousarray(faces[:, i], dtype=np.intp) for i in range(3)]
+
+
+def edges(positions: np.ndarray, faces: np.ndarray, corners=None) -> tuple[np.ndarray, np.ndarray]:
+    """Edge vectors e1 = v1 - v0 and e2 = v2 - v0, shape (..., N, 3) for positions (..., V, 3);
+    ``corners``: ``corner_indices(faces)`` if the caller keeps them."""
+    v0, v1, v2 = (np.take(positions, c, axis=-2) for c in corners or corner_indices(faces))
     return v1 - v0, v2 - v0
 
 
@@ -46,6 +51,28 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def _first_axis(e1: np.ndarray, e2: np.ndarray):
+    """(|e1|, x, a2, r, b2, valid) of component-first edges: the canonical x axis, e2's coordinate
+    along it, e2's part r orthogonal to it and its length b2 (no placeholders yet)."""
+    len1 = np.sqrt(dot(e1, e1))
+    x = e1 * (1.0 / np.where(len1 > 0, len1, 1.0))
+    a2 = dot(x, e2)
+    r = e2 - a2 * x
+    b2 = np.sqrt(dot(r, r))
+    # b2 = |e2| sin(corner angle), so b2 / |e2| is the corner's sine.
+    valid = (len1 > 0) & (b2 > DEGENERATE_SINE * np.sqrt(dot(e2, e2)))
+    return len1, x, a2, r, b2, valid
+
+
+def canonical_coordinates(e1: np.ndarray, e2: np.ndarray):
+    """``(a1, a2, b2, valid)`` of :func:`canonical_axes`, the same values, without building the
+    axes (degenerate triangles get the same unit placeholders)."""
+    a1, _, a2, _, b2, valid = _first_axis(e1, e2)
+    if not valid.all():
+        a1, a2, b2 = np.where(valid, a1, 1.0), np.where(valid, a2, 0.0), np.where(valid, b2, 1.0)
+    return a1, a2, b2, valid
+
+
 def canonical_axes(e1: np.ndarray, e2: np.ndarray):
     """Canonical axes and coordinates of triangles given by component-first edges (3, ...).
 
@@ -54,13 +81,7 @@ def canonical_axes(e1: np.ndarray, e2: np.ndarray):
     Returns ``(x, y, z, a1, a2, b2, valid)``; degenerate triangles (``valid`` False) get the
     identity frame and unit coordinates, never NaN.
     """
-    len1 = np.sqrt(dot(e1, e1))
-    x = e1 * (1.0 / np.where(len1 > 0, len1, 1.0))
-    a2 = dot(x, e2)
-    r = e2 - a2 * x
-    b2 = np.sqrt(dot(r, r))
-    # b2 = |e2| sin(corner angle), so b2 / |e2| is the corner's sine.
-    valid = (len1 > 0) & (b2 > DEGENERATE_SINE * np.sqrt(dot(e2, e2)))
+    len1, x, a2, r, b2, valid = _first_axis(e1, e2)
     if valid.all():
         y = r * (1.0 / b2)
     else:

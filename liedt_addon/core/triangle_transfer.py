@@ -26,7 +26,9 @@ from .fits import kabsch_rotation
 from .lie_group import (
     DEGENERATE_SINE,
     canonical_axes,
+    canonical_coordinates,
     canonical_frames,
+    corner_indices,
     cross,
     deformation_power,
     dot,
@@ -75,11 +77,6 @@ def _pose_order(corners, n_vertices: int):
     return order, [np.take(renumber, c) for c in corners]
 
 
-def _corners(faces: np.ndarray) -> list[np.ndarray]:
-    # Contiguous corner index arrays: np.take on them is ~5x faster than fancy indexing.
-    return [np.ascontiguousarray(faces[:, i], dtype=np.intp) for i in range(3)]
-
-
 def first_edges(positions: np.ndarray, corners) -> tuple[np.ndarray, np.ndarray]:
     """Edges e1, e2 of every triangle, component-first (3, N), from positions (V, 3) and the
     faces' corner index arrays: gathered straight into the layout the arithmetic uses."""
@@ -90,7 +87,7 @@ def first_edges(positions: np.ndarray, corners) -> tuple[np.ndarray, np.ndarray]
 
 def valid_triangles(rest: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(N,) mask of triangles of ``rest`` that have a canonical frame (not degenerate)."""
-    return canonical_axes(*first_edges(rest, _corners(faces)))[-1]
+    return canonical_coordinates(*first_edges(rest, corner_indices(faces)))[-1]
 
 
 def _frame_matrices(axes) -> np.ndarray:
@@ -107,7 +104,7 @@ class _TriangleTransfer:
                  target_valid: np.ndarray | None = None):
         """``target_valid``: ``valid_triangles(target_rest, faces)`` if the caller has it."""
         self.faces = faces
-        self._corners = _corners(faces)
+        self._corners = corner_indices(faces)
         # Rest edges component-first (3, N) only: every other per-triangle array derives from them
         # (3x3 frames are rebuilt from them on demand, ``R00``).
         self.src_f1, self.src_f2 = first_edges(source_rest, self._corners)

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from liedt_addon.core import Transfer, triangle_transfer
+from liedt_addon.core import Transfer, lie_group, triangle_transfer
 
 
 def test_the_pose_order_lists_each_used_vertex_once_where_the_triangles_first_use_it():
     faces = np.array([[4, 2, 7], [2, 4, 0], [7, 0, 5]])  # 1, 3 and 6 are loose
-    order, corners = triangle_transfer._pose_order(triangle_transfer._corners(faces), 8)
+    order, corners = triangle_transfer._pose_order(lie_group.corner_indices(faces), 8)
     assert order.tolist() == [4, 2, 7, 0, 5]
     renumbered = np.stack(corners, axis=1)
     assert renumbered.tolist() == [[0, 1, 2], [1, 0, 3], [2, 3, 4]]
@@ -17,7 +17,7 @@ def test_the_pose_order_lists_each_used_vertex_once_where_the_triangles_first_us
 
 def test_vertices_already_in_that_order_are_gathered_as_given():
     faces = np.array([[0, 1, 2], [2, 1, 3]])
-    corners = triangle_transfer._corners(faces)
+    corners = lie_group.corner_indices(faces)
     order, same = triangle_transfer._pose_order(corners, 4)
     assert order is None and same is corners
 
