@@ -254,18 +254,26 @@ class TargetSolver:
     def transfer(self, pair: PreparedPair, source_posed, strength: float = 1.0,
                  weights=None) -> np.ndarray:
         """``__call__`` for an already prepared pair (see :meth:`prepare`)."""
-        # The whole call, validation's copy of the poses included, without numpy's huge-page hint
-        # (memory.small_pages): a first batch of 16 poses at 440k triangles cost 168 instead of
-        # 139 ms per pose with it.
-        with memory.small_pages():
-            return self._transfer(pair, source_posed, strength, weights)
+        return self._transfer(pair, *self._checked(source_posed, strength, weights))
 
-    def _transfer(self, pair: PreparedPair, source_posed, strength, weights) -> np.ndarray:
-        # Only read from here on: validated in place, not copied.
+    def _checked(self, source_posed, strength, weights):
+        """(posed, strength, weights) of a call, validated; the poses are only read from here on,
+        so they are validated in place, not copied."""
         posed = validation.vertices("source_posed", source_posed, self.n_vertices, batched=True,
                                     copy=False)
         s = validation.strength(strength)
         w = None if weights is None else validation.weights(weights, self.n_vertices)
+        return posed, s, w
+
+    def _transfer(self, pair: PreparedPair, posed, s, w) -> np.ndarray:
+        """The transfer of validated inputs (``_checked``)."""
+        # Without numpy's huge-page hint (memory.small_pages): a first batch of 16 poses at 440k
+        # triangles cost 168 instead of 139 ms per pose with it.
+        with memory.small_pages():
+            return self._run(pair, posed, s, w)
+
+    def _run(self, pair: PreparedPair, posed, s, w) -> np.ndarray:
+        """:meth:`_transfer`'s work, inside its memory setting."""
         src, tgt = pair.source_rest, pair.target_rest
         single = posed.ndim == 2
         if single:

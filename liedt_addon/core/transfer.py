@@ -72,17 +72,14 @@ class Transfer:
         bases for this call (relative shape keys) while reusing the factorisation; what depends on
         the bases is cached by their content, so repeated bases cost no more than a prepared call.
         """
-        # Checked here, before any base is prepared; only read after (no copy of the poses).
-        posed = validation.vertices("source_posed", source_posed, self.n_vertices, batched=True,
-                                    copy=False)
-        s = validation.strength(strength)
-        w = None if weights is None else validation.weights(weights, self.n_vertices)
+        # Checked once, before any base is prepared.
+        checked = self.solver._checked(source_posed, strength, weights)
         pair = self._pair
         if source_rest is not None or target_rest is not None:
             pair = self.solver.prepare(
                 self.source_rest if source_rest is None else source_rest,
                 self.target_rest if target_rest is None else target_rest, self._validate_bases)
-        return self.solver.transfer(pair, posed, s, w)
+        return self.solver._transfer(pair, *checked)
 
     def _validate_bases(self, source_rest, target_rest):
         return tuple(base if base is mine else validation.vertices(name, base, self.n_vertices)
