@@ -26,7 +26,7 @@ import scipy.sparse as sp
 
 from . import metrics
 from .errors import ParameterError
-from .lie_group import corner_indices, cross, dot
+from .lie_group import corner_indices, cross, dot, edges
 
 # Chosen on the tuning split of the Anny protocol (bench/quality.py, docs/quality.md): repair
 # passes (each a detection and, where something folds, one more back-substitution) and rings of
@@ -200,10 +200,9 @@ class CreaseRepair:
         neighbourhood sums and unit normals component-first, and its edges."""
         seen, terms = self._rest_terms
         if seen is not rest:
-            f = self.faces
             n_rest, ok = _normals(np.ascontiguousarray(rest.T), self._corners)
             terms = (np.ascontiguousarray((self.neighbourhoods @ rest).T), n_rest, ok,
-                     rest[f[:, 1]] - rest[f[:, 0]], rest[f[:, 2]] - rest[f[:, 0]])
+                     *edges(rest, self.faces, self._corners))
             self._rest_terms = (rest, terms)
         return terms
 
