@@ -137,12 +137,13 @@ def in_parts(work, n_items: int, max_parts: int) -> None:
     all are done (the first failure re-raised). One call ``work(0, n_items)`` with one work
     thread, inside ``serial()`` and on the work threads themselves. ``work`` must only write what
     its own part owns."""
-    count = min(work_threads(), n_items, max_parts)
+    available = work_threads()
+    count = min(available, n_items, max_parts)
     if count <= 1 or getattr(_local, "serial", False):
         work(0, n_items)
         return
     cuts = [n_items * i // count for i in range(count + 1)]
-    pool = _executor(work_threads() - 1)
+    pool = _executor(available - 1)
     futures = [pool.submit(work, cuts[i], cuts[i + 1]) for i in range(1, count)]
     try:
         work(cuts[0], cuts[1])
