@@ -11,9 +11,9 @@ its own; "above data" subtracts what the process held once the meshes were built
 weighting. Times are medians (setup: 3 repeats up to 110k, 1 above; "first poses": the 5 single
 calls right after the setup; "later poses": 5 single calls after 15 more; batch: 3 calls of 16
 poses, per pose). "solve" says how the factor is solved: "CHOLMOD" is CHOLMOD's own (cholmod:
-nested-dissection ordering, ``least_squares._CholmodFactor``, which reports no non-zeros),
+nested-dissection ordering, ``cholmod.CholmodFactor``, which reports no non-zeros),
 "triangular" qdldl's factor read out and solved by SuperLU's triangular solves
-(``least_squares._BlockedLDL``), "qdldl" its own per-column solve. "estimate" is the engine's
+(``qdldl_ldl.BlockedLDL``), "qdldl" its own per-column solve. "estimate" is the engine's
 up-front memory estimate for the setup (``liedt_addon.core.memory``), which refuses meshes that
 do not fit before allocating, and, where qdldl's factor is read out, the read-out's own estimate
 (checked when it happens; the peak RSS includes it). ``--compare-no-cholmod`` adds the engine
@@ -77,13 +77,14 @@ ENGINES = {"default": "", "no-cholmod": " (no cholespy: windows-arm64)", "scipy"
 
 
 def run_case(mesh: str, level: int, engine: str) -> dict:
-    from liedt_addon.core import Transfer, least_squares, memory, threads
+    from liedt_addon.core import Transfer, memory, threads
+    from liedt_addon.core.factorisations import cholmod, qdldl_ldl
 
     S, T, F, P = build(mesh, level)
     if engine in ("no-cholmod", "scipy"):
-        least_squares.cholespy = None
+        cholmod.cholespy = None
     if engine == "scipy":
-        least_squares.qdldl = None
+        qdldl_ldl.qdldl = None
     data_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     stages = {}
     before = [0]
@@ -120,7 +121,7 @@ def run_case(mesh: str, level: int, engine: str) -> dict:
         "first_pose_s": float(np.median(first)), "pose_s": float(np.median(later)),
         "batch16_s": batch16, "peak_b": peak, "above_b": peak - data_rss,
         "before_factor_b": before[0] - data_rss,
-        "estimate_b": memory.setup_estimate(len(S), len(F), ldl=least_squares.qdldl is not None),
+        "estimate_b": memory.setup_estimate(len(S), len(F), ldl=qdldl_ldl.qdldl is not None),
         "read_out_estimate_b": memory.factor_bytes(len(S)) if solve == "triangular" else 0,
         "factor_nnz": system._factor.nonzeros(),
         "factorisation": t.solver.factorisation, "solve": solve,

@@ -1,4 +1,4 @@
-"""The engine's factorisations side by side on the same normal matrices (why least_squares chooses
+"""The engine's factorisations side by side on the same normal matrices (why factorisations chooses
 what it chooses): factorisation time, solve time for one pose (3 columns) and for four (12), the
 numeric-only re-factorisation of re-weighted poses, factor non-zeros.
 
@@ -9,12 +9,12 @@ Matrices: the area-weighted normal matrix of the meshes of bench/bench_scale.py 
 subdivided 1-to-4, and tori), built by the engine itself. Rows run interleaved, round by round, in
 one process (BLAS at one thread); times are medians over the rounds.
 - cholmod: CHOLMOD's L L^T in its nested-dissection ordering (METIS), through cholespy
-  (``least_squares._CholmodFactor``), where cholespy is installed; it reports no non-zeros.
+  (``cholmod.CholmodFactor``), where cholespy is installed; it reports no non-zeros.
 - qdldl: LDL^T in qdldl's AMD ordering solved by qdldl itself, one column per call
-  (``least_squares._LDLFactor``: re-weighted systems); re-factorisation is its ``update`` (numeric
+  (``qdldl_ldl.LDLFactor``: re-weighted systems); re-factorisation is its ``update`` (numeric
   only).
 - qdldl, triangular: the same factor read out and solved by SuperLU's triangular solves
-  (``least_squares._fixed_ldl``: what every fixed system uses); "factorise" counts qdldl's
+  (``qdldl_ldl.fixed_ldl``: what every fixed system uses); "factorise" counts qdldl's
   factorisation and the read-out, "+ read-out" the read-out alone.
 - superlu-amd: for reference, SuperLU's own supernodal factor (symmetric mode, no pivoting) of the
   matrix permuted by qdldl's ordering; "factorise" counts qdldl's factorisation and the reading of
@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -39,25 +40,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_scale import SIZES, build
 from machine import describe
 
-from liedt_addon.core import Transfer, least_squares, threads
+from liedt_addon.core import Transfer, factorisations, threads
+from liedt_addon.core.factorisations import cholmod, qdldl_ldl, superlu
 
 
 def normal_matrix(mesh: str, level: int):
     """The engine's normal matrix (CSC, both triangles) of ``mesh`` at this size level."""
     S, T, F, _ = build(mesh, level)
     captured = []
-    real = least_squares._ldl
+    real = qdldl_ldl.ldl
 
     def capture(A):
         captured.append(A.copy())
         return real(A)
-    least_squares._ldl = capture
-    choose, least_squares.choose_factorisation = (least_squares.choose_factorisation,
+    qdldl_ldl.ldl = capture
+    choose, factorisations.choose_factorisation = (factorisations.choose_factorisation,
                                                   lambda n, reweightable, gil: "qdldl")
     try:
         Transfer(S, T, F)
     finally:
-        least_squares._ldl, least_squares.choose_factorisation = real, choose
+        qdldl_ldl.ldl, factorisations.choose_factorisation = real, choose
     return captured[0], len(F)
 
 
@@ -71,32 +73,32 @@ def measure(name: str, A, b3, b12) -> dict:
     """One round of one factorisation: seconds for each step."""
     row = {}
     if name == "qdldl":
-        row["factorise"], f = _timed(lambda: least_squares._ldl(A))
-        upper = least_squares.sp.triu(A, format="csc")
+        row["factorise"], f = _timed(lambda: qdldl_ldl.ldl(A))
+        upper = sp.triu(A, format="csc")
         row["refactorise"], _ = _timed(lambda: f.update(upper))
         row["nonzeros"] = f.nonzeros()
     elif name == "qdldl, triangular":
-        t_ldl, ldl = _timed(lambda: least_squares._ldl(A))
-        real, least_squares._ldl = least_squares._ldl, lambda _: ldl
+        t_ldl, ldl = _timed(lambda: qdldl_ldl.ldl(A))
+        real, qdldl_ldl.ldl = qdldl_ldl.ldl, lambda _: ldl
         try:
-            row["read_out"], (f, order) = _timed(lambda: least_squares._fixed_ldl(A))
+            row["read_out"], (f, order) = _timed(lambda: qdldl_ldl.fixed_ldl(A))
         finally:
-            least_squares._ldl = real
+            qdldl_ldl.ldl = real
         del ldl
         row["factorise"] = t_ldl + row["read_out"]
         row["nonzeros"] = f.nonzeros()
         b3, b12 = b3[order], b12[order]
     elif name == "superlu-amd":
-        t_ldl, ldl = _timed(lambda: least_squares._ldl(A))
+        t_ldl, ldl = _timed(lambda: qdldl_ldl.ldl(A))
         t_order, order = _timed(lambda: np.asarray(ldl._solver.factors()[2], dtype=np.int64))
         del ldl
-        t_lu, f = _timed(lambda: least_squares._SuperLUFactor(
+        t_lu, f = _timed(lambda: superlu.SuperLUFactor(
             A[order][:, order].tocsc(), "NATURAL"))
         row["factorise"], row["read_out"] = t_ldl + t_order + t_lu, t_order + t_lu
         row["nonzeros"] = f.nonzeros()
         b3, b12 = b3[order], b12[order]
     else:
-        row["factorise"], f = _timed(lambda: least_squares.factorise(A, name))
+        row["factorise"], f = _timed(lambda: factorisations.factorise(A, name))
         row["nonzeros"] = f.nonzeros()
     row["solve3"], _ = _timed(lambda: f.solve(b3))
     row["solve12"], _ = _timed(lambda: f.solve(b12))
@@ -121,9 +123,9 @@ def main(argv=None) -> int:
         rng = np.random.default_rng(0)
         b3 = np.asfortranarray(rng.standard_normal((n, 3)))
         b12 = np.asfortranarray(rng.standard_normal((n, 12)))
-        names = (["cholmod"] if least_squares.cholespy is not None else []) + [
+        names = (["cholmod"] if cholmod.cholespy is not None else []) + [
             "qdldl", "qdldl, triangular", "superlu-amd", "superlu-colamd"]
-        if n <= least_squares.MMD_MAX_UNKNOWNS:
+        if n <= factorisations.MMD_MAX_UNKNOWNS:
             names.append("superlu-mmd")
         rounds = {name: [] for name in names}
         with threads.limited():

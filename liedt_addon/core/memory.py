@@ -32,8 +32,8 @@ BUDGET_BYTES: int | None = None
 # 219k, 131M at 876k; bodies 3.2M, 18.3M and 101M), and on the setup peaks: 7.0M triangles (3.5M
 # unknowns) took 9.45 GiB above its data, estimated 11.2 GiB; rounded up, so estimates err high.
 # The setup factorises with qdldl; reading its factor out for the triangular solves of a fixed
-# system (least_squares._fixed_ldl: L and U, twice qdldl's L) checks its own need (``factor_bytes``)
-# when it happens, and without it the system solves with qdldl alone.
+# system (factorisations.qdldl_ldl.fixed_ldl: L and U, twice qdldl's L) checks its own need
+# (``factor_bytes``) when it happens, and without it the system solves with qdldl alone.
 SETUP_BYTES = 32 << 20  # scratch of SciPy/SuperLU beyond the per-triangle arrays, any size
 SETUP_BYTES_PER_TRIANGLE = 1200
 FACTOR_BYTES_PER_NONZERO = 12

@@ -9,7 +9,7 @@ call costs.
 Progress and cancellation: ``progress(stage, fraction)`` (optional) is called as each setup stage
 starts, in this order: ``"assembly"`` (weights, connected components, the sparse normal matrix),
 ``"factorisation"`` (its fill-reducing ordering runs inside the same call, so there is no separate
-ordering stage; ``least_squares.FACTORISATIONS``), ``"placement"``, ``"frames"`` (per-triangle
+ordering stage; ``factorisations.FACTORISATIONS``), ``"placement"``, ``"frames"`` (per-triangle
 canonical frames of the rest shapes; also when a call brings new bases), then ``("done", 1.0)``.
 ``fraction`` is the approximate share of the setup already done, in [0, 1]. Anything the callback
 raises propagates unchanged and abandons the setup between stages: no object is built, nothing is
@@ -23,8 +23,9 @@ from collections import OrderedDict
 
 import numpy as np
 
-from . import creases, least_squares, memory, threads, validation
+from . import creases, memory, threads, validation
 from .errors import LiedtError, ParameterError
+from .factorisations import qdldl_ldl
 from .joint_weights import JointWeights
 from .least_squares import WEIGHTINGS, LeastSquaresSystem, edge_weights
 from .placement import ComponentPlacement, mesh_components
@@ -160,7 +161,7 @@ class TargetSolver:
         self._target_key = digest(target_rest)
         n_tris = len(faces)
         memory.check(memory.setup_estimate(self.n_vertices, n_tris, adaptive,
-                                           ldl=least_squares.qdldl is not None),
+                                           ldl=qdldl_ldl.qdldl is not None),
                      f"a {n_tris}-triangle mesh")
         self._stage("assembly")
         with memory.guard("the solver's setup"), memory.small_pages(), threads.limited():
@@ -198,7 +199,7 @@ class TargetSolver:
 
     @property
     def factorisation(self) -> str | None:
-        """The factorisation of the solve (``least_squares.FACTORISATIONS``, chosen by size and
+        """The factorisation of the solve (``factorisations.FACTORISATIONS``, chosen by size and
         use), None without a solve (the offset method)."""
         return None if self._system is None else self._system.factorisation
 

@@ -35,7 +35,7 @@ class Transfer:
     None: on with ``adaptive``, off without (there the detection would triple a pose's cost).
     ``release_gil``: factorise only with what releases Python's GIL (qdldl, SuperLU), for a setup
     on a worker thread beside an interactive UI; by default large meshes use CHOLMOD, faster,
-    which holds the GIL for its whole factorisation (``least_squares.choose_factorisation``).
+    which holds the GIL for its whole factorisation (``factorisations.choose_factorisation``).
     """
 
     def __init__(self, source_rest, target_rest, faces, method: str = "lie",

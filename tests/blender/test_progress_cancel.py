@@ -203,9 +203,9 @@ def test_the_modal_bakes_setup_thread_factorises_with_what_releases_the_gil(scen
     """CHOLMOD holds Python's GIL for its whole factorisation, which would freeze the UI the setup
     thread is there to keep responsive: the modal bake's setup uses qdldl; a synchronous bake
     (scripts, background) the faster CHOLMOD."""
-    from liedt_addon.core import least_squares
+    from liedt_addon.core import factorisations
 
-    monkeypatch.setattr(least_squares, "CHOLMOD_MIN_UNKNOWNS", 100)  # this small body: CHOLMOD
+    monkeypatch.setattr(factorisations, "CHOLMOD_MIN_UNKNOWNS", 100)  # this small body: CHOLMOD
     monkeypatch.setattr(bake_animation, "STEP_SECONDS", 0.0)
     job = _prepared_job("PC2", tmp_path, batch_size=5, joint_aware=False)
     transfer_cache.clear()

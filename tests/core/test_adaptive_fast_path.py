@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from core_meshes import grid_mesh, random_rotation
 
-from liedt_addon.core import Transfer, least_squares
+from liedt_addon.core import Transfer, factorisations
+from liedt_addon.core.factorisations import qdldl_ldl
 from liedt_addon.core.joint_weights import JointWeights
 from liedt_addon.core.least_squares import LeastSquaresSystem, ReweightedSystem, edge_weights
 from liedt_addon.core.placement import mesh_components
@@ -33,9 +34,9 @@ def _systems(rest, faces, weighting):
 def test_reweighted_solve_equals_a_fresh_system_with_the_reweighted_triangles(
         anny_full, weighting, factorisation, monkeypatch):
     if factorisation != "qdldl":
-        monkeypatch.setattr(least_squares, "qdldl", None)
+        monkeypatch.setattr(qdldl_ldl, "qdldl", None)
     if factorisation == "superlu-colamd":  # what meshes above MMD_MAX_UNKNOWNS get without qdldl
-        monkeypatch.setattr(least_squares, "MMD_MAX_UNKNOWNS", 0)
+        monkeypatch.setattr(factorisations, "MMD_MAX_UNKNOWNS", 0)
     V = anny_full["verts"].astype(np.float64)
     F = anny_full["faces"]
     system, weights, solved = _systems(V[1, 0], F, weighting)
@@ -152,8 +153,8 @@ def test_reweighted_systems_keep_their_own_values_when_interleaved(anny_low, mon
     scale = max(np.abs(e).max() for e in expected)
     first, second = system.reweighted(f1), system.reweighted(f2)
     updates = []
-    real = least_squares._LDLFactor.update
-    monkeypatch.setattr(least_squares._LDLFactor, "update",
+    real = qdldl_ldl.LDLFactor.update
+    monkeypatch.setattr(qdldl_ldl.LDLFactor, "update",
                         lambda self, upper: updates.append(1) or real(self, upper))
     for system_, want in ((first, expected[0]), (first, expected[0]), (second, expected[1])):
         np.testing.assert_allclose(system_.solve(T4), want, atol=1e-10 * scale, rtol=0)

@@ -14,9 +14,9 @@ from liedt_addon.core import (
     OutOfMemoryError,
     TopologyError,
     Transfer,
-    least_squares,
     memory,
 )
+from liedt_addon.core.factorisations import qdldl_ldl, superlu
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -27,10 +27,10 @@ def fail_factorisation(monkeypatch, library, fail):
     def failing(*args, **kwargs):
         return fail()
     if library == "qdldl":
-        monkeypatch.setattr(least_squares.qdldl, "Solver", failing)
+        monkeypatch.setattr(qdldl_ldl.qdldl, "Solver", failing)
     else:
-        monkeypatch.setattr(least_squares, "qdldl", None)
-        monkeypatch.setattr(least_squares, "splu", failing)
+        monkeypatch.setattr(qdldl_ldl, "qdldl", None)
+        monkeypatch.setattr(superlu, "splu", failing)
 
 
 @pytest.fixture
@@ -39,8 +39,8 @@ def no_factorisation(monkeypatch):
     allocations)."""
     def forbidden(*args, **kwargs):
         raise AssertionError("the factorisation was reached")
-    monkeypatch.setattr(least_squares, "splu", forbidden)
-    monkeypatch.setattr(least_squares.qdldl, "Solver", forbidden)
+    monkeypatch.setattr(superlu, "splu", forbidden)
+    monkeypatch.setattr(qdldl_ldl.qdldl, "Solver", forbidden)
 
 
 def test_the_error_is_a_liedt_error_and_a_memory_error():
@@ -181,13 +181,13 @@ def test_setups_run_without_numpy_huge_pages_and_restore_the_callers_setting(ann
         previous, state["on"] = state["on"], enabled
         return previous
     monkeypatch.setattr(memory, "_set_madvise_hugepage", fake)
-    real = least_squares._ldl
+    real = qdldl_ldl.ldl
     seen = []
 
     def ldl(A, *args):
         seen.append(state["on"])
         return real(A, *args)
-    monkeypatch.setattr(least_squares, "_ldl", ldl)
+    monkeypatch.setattr(qdldl_ldl, "ldl", ldl)
     V, F = anny_low["verts"], anny_low["faces"]
     Transfer(V[0, 0], V[1, 0], F)
     assert seen == [False] and state["on"] is True
@@ -199,7 +199,7 @@ def test_setups_run_without_numpy_huge_pages_and_restore_the_callers_setting(ann
     def singular(A, *args):
         assert state["on"] is False
         raise TopologyError("singular")
-    monkeypatch.setattr(least_squares, "_ldl", singular)
+    monkeypatch.setattr(qdldl_ldl, "ldl", singular)
     with pytest.raises(TopologyError):
         Transfer(V[0, 0], V[1, 0], F)
     assert state["on"] is True

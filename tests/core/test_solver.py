@@ -4,7 +4,8 @@ cancellation."""
 import numpy as np
 import pytest
 
-from liedt_addon.core import TargetSolver, Transfer, least_squares, solver, transfer
+from liedt_addon.core import TargetSolver, Transfer, factorisations, least_squares, solver, transfer
+from liedt_addon.core.factorisations import cholmod, qdldl_ldl, superlu
 
 
 class _Counting:
@@ -99,8 +100,8 @@ class _Cancelled(Exception):
 @pytest.mark.parametrize("at", ["assembly", "factorisation", "frames"])
 def test_raising_from_progress_cancels_before_the_next_stage(anny_low, monkeypatch, at):
     factorised = []
-    real = least_squares._ldl  # qdldl's factorisation, of every system here
-    monkeypatch.setattr(least_squares, "_ldl",
+    real = qdldl_ldl.ldl  # qdldl's factorisation, of every system here
+    monkeypatch.setattr(qdldl_ldl, "ldl",
                         lambda A, *args: factorised.append(1) or real(A, *args))
 
     def progress(stage, fraction):
@@ -122,12 +123,12 @@ def test_later_calls_report_no_progress(anny_low):
     assert len(calls) == n
 
 
-@pytest.mark.parametrize("factorisation", least_squares.FACTORISATIONS)
+@pytest.mark.parametrize("factorisation", factorisations.FACTORISATIONS)
 def test_every_factorisation_gives_the_same_result(anny_full, factorisation, monkeypatch):
     V, F = anny_full["verts"], anny_full["faces"]
     default = Transfer(V[0, 0], V[1, 0], F)
     assert default.solver.factorisation == "qdldl"  # 13.7k unknowns, qdldl installed
-    monkeypatch.setattr(least_squares, "choose_factorisation", lambda n, r, g: factorisation)
+    monkeypatch.setattr(factorisations, "choose_factorisation", lambda n, r, g: factorisation)
     other = Transfer(V[0, 0], V[1, 0], F)
     assert other.solver.factorisation == factorisation
     np.testing.assert_allclose(other(V[0, 1:4]), default(V[0, 1:4]), atol=1e-9, rtol=0)
@@ -136,7 +137,7 @@ def test_every_factorisation_gives_the_same_result(anny_full, factorisation, mon
 def test_the_factorisation_is_chosen_by_size_and_use(monkeypatch):
     from liedt_addon.core import memory
 
-    choose = least_squares.choose_factorisation
+    choose = factorisations.choose_factorisation
     assert choose(13_714, False) == choose(54_844, False) == choose(219_364, True) == "qdldl"
     assert choose(219_364, False) == choose(877_444, False) == "cholmod"  # fixed, large
     assert choose(219_364, False, release_gil=True) == "qdldl"  # CHOLMOD holds the GIL
@@ -144,9 +145,9 @@ def test_the_factorisation_is_chosen_by_size_and_use(monkeypatch):
     assert choose(219_364, False) == "qdldl"  # no room for CHOLMOD's margin: never called
     monkeypatch.setattr(memory, "BUDGET_BYTES", None)
     assert choose(40_000_000, False) == "qdldl"  # its 32-bit indices would overflow
-    monkeypatch.setattr(least_squares, "cholespy", None)  # windows-arm64: no cholespy wheel
+    monkeypatch.setattr(cholmod, "cholespy", None)  # windows-arm64: no cholespy wheel
     assert choose(219_364, False) == "qdldl"
-    monkeypatch.setattr(least_squares, "qdldl", None)  # SciPy alone
+    monkeypatch.setattr(qdldl_ldl, "qdldl", None)  # SciPy alone
     assert choose(13_714, False) == choose(13_714, True) == "superlu-mmd"
     assert choose(219_364, False) == "superlu-colamd"
 
@@ -158,8 +159,8 @@ def test_cholmod_solves_like_a_dense_solver():
 
     rng = np.random.default_rng(5)
     for A in (_spd(300, 1), _spd(60, 2, density=0.2), sp.diags(rng.uniform(1, 2, 40)).tocsc()):
-        factor = least_squares.factorise(A, "cholmod")
-        assert isinstance(factor, least_squares._CholmodFactor)
+        factor = factorisations.factorise(A, "cholmod")
+        assert isinstance(factor, cholmod.CholmodFactor)
         expected = np.linalg.solve(A.toarray(), b := rng.standard_normal((A.shape[0], 5)))
         np.testing.assert_allclose(factor.solve(np.asfortranarray(b)), expected, rtol=1e-9,
                                    atol=1e-12)
@@ -172,7 +173,7 @@ def test_cholmod_leaves_the_callers_matrix_as_it_was():
     A = _spd(200, 6)
     A.sort_indices()
     before = [a.copy() for a in (A.data, A.indices, A.indptr)]
-    least_squares.factorise(A, "cholmod")
+    factorisations.factorise(A, "cholmod")
     for a, b in zip((A.data, A.indices, A.indptr), before):
         np.testing.assert_array_equal(a, b)
 
@@ -184,7 +185,7 @@ def test_a_singular_system_with_cholmod_is_a_topology_error():
 
     A = sp.csc_matrix(np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]))
     with pytest.raises(TopologyError, match="singular .*Matrix is not positive definite"):
-        least_squares.factorise(A, "cholmod")
+        factorisations.factorise(A, "cholmod")
 
 
 def test_cholmod_is_refused_clearly_where_it_would_not_fit(monkeypatch):
@@ -192,10 +193,10 @@ def test_cholmod_is_refused_clearly_where_it_would_not_fit(monkeypatch):
 
     monkeypatch.setattr(memory, "BUDGET_BYTES", 1)
     with pytest.raises(OutOfMemoryError, match="CHOLMOD's factorisation of 300 unknowns"):
-        least_squares.factorise(_spd(300, 1), "cholmod")
-    monkeypatch.setattr(least_squares, "cholespy", None)
+        factorisations.factorise(_spd(300, 1), "cholmod")
+    monkeypatch.setattr(cholmod, "cholespy", None)
     with pytest.raises(least_squares.ParameterError, match="needs the cholespy package"):
-        least_squares.factorise(_spd(300, 1), "cholmod")
+        factorisations.factorise(_spd(300, 1), "cholmod")
 
 
 def test_a_large_fixed_system_solves_with_cholmod_as_qdldl_does(anny_low, monkeypatch):
@@ -203,10 +204,10 @@ def test_a_large_fixed_system_solves_with_cholmod_as_qdldl_does(anny_low, monkey
     V, F = anny_low["verts"], anny_low["faces"]
     small = Transfer(V[0, 0], V[1, 0], F)
     assert small.solver.factorisation == "qdldl"
-    monkeypatch.setattr(least_squares, "CHOLMOD_MIN_UNKNOWNS", 100)
+    monkeypatch.setattr(factorisations, "CHOLMOD_MIN_UNKNOWNS", 100)
     large = Transfer(V[0, 0], V[1, 0], F)
     assert large.solver.factorisation == "cholmod"
-    assert isinstance(large.solver._system._factor, least_squares._CholmodFactor)
+    assert isinstance(large.solver._system._factor, cholmod.CholmodFactor)
     assert Transfer(V[0, 0], V[1, 0], F, adaptive=True).solver.factorisation == "qdldl"
     assert Transfer(V[0, 0], V[1, 0], F, release_gil=True).solver.factorisation == "qdldl"
     assert TargetSolver(V[1, 0], F, release_gil=True).factorisation == "qdldl"
@@ -221,10 +222,10 @@ def test_a_fixed_system_solves_on_qdldls_factor_read_out_as_qdldl_itself_does(an
     V, F = anny_low["verts"], anny_low["faces"]
     blocked = Transfer(V[0, 0], V[1, 0], F)
     assert blocked.solver.factorisation == "qdldl"
-    assert isinstance(blocked.solver._system._factor, least_squares._BlockedLDL)
-    monkeypatch.setattr(least_squares, "BLOCKED_SOLVES", False)
+    assert isinstance(blocked.solver._system._factor, qdldl_ldl.BlockedLDL)
+    monkeypatch.setattr(superlu, "BLOCKED_SOLVES", False)
     own = Transfer(V[0, 0], V[1, 0], F)
-    assert isinstance(own.solver._system._factor, least_squares._LDLFactor)
+    assert isinstance(own.solver._system._factor, qdldl_ldl.LDLFactor)
     np.testing.assert_allclose(blocked(V[0, 1:5]), own(V[0, 1:5]), atol=1e-9, rtol=0)
     np.testing.assert_allclose(blocked(V[0, 2]), own(V[0, 2]), atol=1e-9, rtol=0)
 
@@ -244,11 +245,11 @@ def test_the_read_out_factor_solves_like_a_dense_solver(monkeypatch, chunk):
     few entries at a time (chunk 7: many windows) and on a diagonal matrix (L empty)."""
     import scipy.sparse as sp
 
-    monkeypatch.setattr(least_squares, "_SHIFT_CHUNK", chunk)
+    monkeypatch.setattr(qdldl_ldl, "SHIFT_CHUNK", chunk)
     rng = np.random.default_rng(3)
     for A in (_spd(300, 1), _spd(60, 2, density=0.2), sp.diags(rng.uniform(1, 2, 40)).tocsc()):
-        factor, order = least_squares._fixed_ldl(A)
-        assert isinstance(factor, least_squares._BlockedLDL)
+        factor, order = qdldl_ldl.fixed_ldl(A)
+        assert isinstance(factor, qdldl_ldl.BlockedLDL)
         b = rng.standard_normal((A.shape[0], 5))
         x = np.empty_like(b)
         x[order] = factor.solve(np.asfortranarray(b[order]))
@@ -265,14 +266,14 @@ def test_without_memory_to_read_the_factor_out_qdldl_solves_alone(anny_low, monk
     blocked = LeastSquaresSystem(F, V.shape[2], weights, solved)
     monkeypatch.setattr(memory, "BUDGET_BYTES", 1)
     alone = LeastSquaresSystem(F, V.shape[2], weights, solved)
-    assert isinstance(alone._factor, least_squares._LDLFactor)
+    assert isinstance(alone._factor, qdldl_ldl.LDLFactor)
     np.testing.assert_array_equal(alone.solved, solved)  # the assembly's order, not qdldl's
     T4 = np.random.default_rng(0).standard_normal((3, 2, len(F), 2))
     np.testing.assert_allclose(alone.solve(T4), blocked.solve(T4), atol=1e-9, rtol=0)
 
 
 def test_out_of_memory_while_reading_the_factor_out_keeps_qdldls_factor(monkeypatch):
-    real = least_squares._ldl
+    real = qdldl_ldl.ldl
 
     class Failing:
         def factors(self):
@@ -282,41 +283,41 @@ def test_out_of_memory_while_reading_the_factor_out_keeps_qdldls_factor(monkeypa
         factor = real(A, *args)
         factor._solver, factor.real_solver = Failing(), factor._solver
         return factor
-    monkeypatch.setattr(least_squares, "_ldl", ldl)
+    monkeypatch.setattr(qdldl_ldl, "ldl", ldl)
     A = _spd(50, 4)
-    factor, order = least_squares._fixed_ldl(A)
-    assert isinstance(factor, least_squares._LDLFactor) and order is None
+    factor, order = qdldl_ldl.fixed_ldl(A)
+    assert isinstance(factor, qdldl_ldl.LDLFactor) and order is None
     factor._solver = factor.real_solver
     b = np.random.default_rng(1).standard_normal((50, 2))
     np.testing.assert_allclose(factor.solve(b), np.linalg.solve(A.toarray(), b), rtol=1e-9)
 
 
 def test_the_triangular_solves_are_used_only_if_scipy_has_them_as_called(monkeypatch):
-    assert least_squares._gstrs_works()  # the pinned SciPy has them
-    monkeypatch.setattr(least_squares, "_gstrs", None)
-    assert not least_squares._gstrs_works()
+    assert superlu.gstrs_works()  # the pinned SciPy has them
+    monkeypatch.setattr(superlu, "_gstrs", None)
+    assert not superlu.gstrs_works()
 
     def other_signature(*args):
         raise TypeError("gstrs() takes 3 arguments")
-    monkeypatch.setattr(least_squares, "_gstrs", other_signature)
-    assert not least_squares._gstrs_works()
-    monkeypatch.setattr(least_squares, "_gstrs", lambda *a: (np.zeros((2, 1)), 0))
-    assert not least_squares._gstrs_works()  # runs, but not as expected
+    monkeypatch.setattr(superlu, "_gstrs", other_signature)
+    assert not superlu.gstrs_works()
+    monkeypatch.setattr(superlu, "_gstrs", lambda *a: (np.zeros((2, 1)), 0))
+    assert not superlu.gstrs_works()  # runs, but not as expected
 
 
 def test_owned_gives_the_owner_of_a_whole_view_and_a_copy_of_any_other_view():
     owner = np.arange(10.0)
-    assert least_squares._owned(owner) is owner
-    assert least_squares._owned(owner[:]) is owner
-    part = least_squares._owned(owner[2:])
+    assert qdldl_ldl.owned(owner) is owner
+    assert qdldl_ldl.owned(owner[:]) is owner
+    part = qdldl_ldl.owned(owner[2:])
     assert part.base is None and part.flags.owndata and list(part) == list(owner[2:])
-    assert least_squares._owned(owner[::2]).flags.owndata
+    assert qdldl_ldl.owned(owner[::2]).flags.owndata
 
 
 def test_without_qdldl_the_superlu_path_gives_the_same_result(anny_low, monkeypatch):
     V, F = anny_low["verts"], anny_low["faces"]
     expected = Transfer(V[0, 0], V[1, 0], F, adaptive=True)(V[0, 1:3])
-    monkeypatch.setattr(least_squares, "qdldl", None)
+    monkeypatch.setattr(qdldl_ldl, "qdldl", None)
     t = Transfer(V[0, 0], V[1, 0], F, adaptive=True)
     assert t.solver.factorisation == "superlu-mmd"
     np.testing.assert_allclose(t(V[0, 1:3]), expected, atol=1e-9, rtol=0)

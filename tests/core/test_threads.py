@@ -42,15 +42,15 @@ def fake_threadpoolctl(monkeypatch):
 
 
 def test_factorisation_and_solves_run_under_the_limit(anny_low, monkeypatch, fake_threadpoolctl):
-    from liedt_addon.core import least_squares
+    from liedt_addon.core.factorisations import qdldl_ldl
 
     seen = []
-    real_ldl = least_squares._ldl  # qdldl's factorisation, of every system here
+    real_ldl = qdldl_ldl.ldl  # qdldl's factorisation, of every system here
 
     def ldl(A, *args):
         seen.append(list(fake_threadpoolctl.active))
         return real_ldl(A, *args)
-    monkeypatch.setattr(least_squares, "_ldl", ldl)
+    monkeypatch.setattr(qdldl_ldl, "ldl", ldl)
     V, F = anny_low["verts"], anny_low["faces"]
     t = Transfer(V[0, 0], V[1, 0], F)
     assert seen == [[(1, "blas")]]

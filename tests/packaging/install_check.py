@@ -79,20 +79,22 @@ def main(zip_path, data_path):
     core = sys.modules.get(f"{ADDON_MODULE}.core")
     check(core is not None and Path(core.__file__).resolve().is_relative_to(repo_dir.resolve()),
           "the add-on's core was not loaded from the installed extension")
-    least_squares = sys.modules[f"{ADDON_MODULE}.core.least_squares"]
-    check(least_squares.qdldl is qdldl, "the core does not use the bundled qdldl")
+    qdldl_ldl = sys.modules[f"{ADDON_MODULE}.core.factorisations.qdldl_ldl"]
+    cholmod = sys.modules[f"{ADDON_MODULE}.core.factorisations.cholmod"]
+    factorisations = sys.modules[f"{ADDON_MODULE}.core.factorisations"]
+    check(qdldl_ldl.qdldl is qdldl, "the core does not use the bundled qdldl")
     import cholespy
 
     cholespy_file = Path(cholespy.__file__).resolve()
     check(cholespy_file.is_relative_to(site_packages.resolve()),
           f"cholespy was imported from {cholespy_file}, not the bundled wheel")
-    check(least_squares.cholespy is cholespy, "the core does not use the bundled cholespy")
+    check(cholmod.cholespy is cholespy, "the core does not use the bundled cholespy")
     # The bundled CHOLMOD works in Blender's Python (meshes this small use qdldl by default).
     import scipy.sparse as sp
 
     A = sp.diags([-1.0, 2.5, -1.0], [-1, 0, 1], shape=(50, 50), format="csc")
     b = np.arange(100.0).reshape(50, 2)
-    x = least_squares.factorise(A, "cholmod").solve(np.asfortranarray(b))
+    x = factorisations.factorise(A, "cholmod").solve(np.asfortranarray(b))
     error = np.abs(A @ x - b).max()
     check(error < 1e-9, f"the bundled CHOLMOD's solve is off by {error}")
     print(f"scipy {scipy.__version__} from {scipy_file}")
