@@ -42,6 +42,10 @@ POSE_OUTPUT_ITEMS = (
 BAKE_OUTPUT_ITEMS = (
     ("PC2", "PC2 Cache", "PC2 point cache file played back by a Mesh Cache modifier"),
     ("SHAPE_KEYS", "Shape Keys", "One shape key per frame, keyed on and off"),
+    ("ALEMBIC", "Alembic Cache", "Alembic (.abc) cache of the target: its name, world transform, "
+     "the frame range at the scene's frame rate (the target is left as it was)"),
+    ("USD", "USD Cache", "USD (.usd, .usdc, .usda) stage of the target: its name, world transform, "
+     "the frame range at the scene's frame rate (the target is left as it was)"),
 )
 KEY_ANIMATION_ITEMS = (
     ("COPY", "Drivers + Action Copy", ("Recreate each key's drivers on the target (reading the "
@@ -151,8 +155,9 @@ OPTIONS = {
                               "start/end say", False),
     "bake_output": Option("enum", "Bake Output", "Where Bake Animation writes the frames", "PC2",
                           BAKE_OUTPUT_ITEMS, prop="output", remember=True),
-    "filepath": Option("path", "Cache File", "PC2 file to write ('//' = next to the .blend "
-                       "file; {target} = the target's name, so each target gets its own file)",
+    "filepath": Option("path", "Cache File", "PC2, Alembic (.abc) or USD (.usd, .usdc, .usda) file "
+                       "to write ('//' = next to the .blend file; {target} = the target's name, "
+                       "so each target gets its own file)",
                        "//{target}_liedt.pc2", remember=True),
     "object_motion": Option("enum", "Object Motion", "The animated source object's own motion "
                             "(root travel)", "REPORT", OBJECT_MOTION_ITEMS),

@@ -15,7 +15,7 @@ import numpy as np
 
 from ... import core
 from ...core import pc2, validation
-from .. import checks, drivers, mesh_io
+from .. import cache_export, checks, drivers, mesh_io
 from ..checks import InputError
 from ..options import METHODS, operator_options, resolve
 from ..progress import Progress
@@ -59,7 +59,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         col.prop(self, "frame_start")
         col.prop(self, "frame_end")
         layout.prop(self, "output")
-        layout.prop(self, "filepath" if self.output == "PC2" else "shape_key_prefix")
+        layout.prop(self, "shape_key_prefix" if self.output == "SHAPE_KEYS" else "filepath")
         layout.prop(self, "overwrite")
         layout.prop(self, "batch_size")
         layout.prop(self, "space")
@@ -110,7 +110,11 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             self._status(context, run)
             return {"RUNNING_MODAL"}
         self._stop_modal(context)
-        self._write_all(run)
+        try:
+            self._write_all(run)
+        except InputError as err:  # an Alembic / USD export that failed: nothing was written
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
         return {"FINISHED"}
 
     def cancel(self, context):
@@ -133,6 +137,10 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             context.workspace.status_text_set(None)
 
     def _write_all(self, run):
+        try:
+            cache_export.write_caches(run.context, run.cache_exports())
+        finally:
+            run.remove_scratch()
         for job, positions in zip(run.jobs, run.baked):
             self._write(job, positions, run.frame)
         first = run.jobs[0]
@@ -146,6 +154,9 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         cost = checks.joint_aware_cost_warning(job.inputs, n)
         if cost:
             self.report({"WARNING"}, cost)
+        if job.output in cache_export.SUFFIXES:
+            self.report({"INFO"}, f"Baked {n} frames onto '{target.name}' into {job.path}")
+            return
         if job.output == "PC2":
             cache = output.set_up_mesh_cache(target, job.filepath_setting, job.frames[0],
                                              job.existing_modifier)
@@ -212,7 +223,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         for target in targets:
             jobs.append(self._target_job(context, rest, rest_topology, rest_co, animated,
                                          animated_topology, target, first, last))
-        if self.output == "PC2":
+        if self.output != "SHAPE_KEYS":
             checks.cache_paths_distinct([(job.inputs.target.name, job.path) for job in jobs])
         if factorise:
             # Factorised (and any core error raised) before the first frame, its stages shown.
@@ -251,6 +262,9 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         if self.output == "PC2":
             self._check_pc2_output(job)
             bake_limits.check(job)
+        elif self.output in cache_export.SUFFIXES:
+            self._check_cache_output(job, context.view_layer)
+            bake_limits.check(job)
         else:
             checks.mesh_not_shared(target, [(rest, "Source rest"), (animated, "Animated source")])
             bake_limits.check(job)
@@ -281,6 +295,34 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
                 raise InputError(f"'{target.name}' already has the liedt Mesh Cache modifier "
                                  f"'{existing.name}': enable Overwrite to re-bake")
         job.path, job.filepath_setting, job.existing_modifier = path, setting, existing
+
+    def _cache_path(self, target):
+        """The absolute path of ``target``'s cache file, checked writable (nothing is created)."""
+        setting = self.filepath.replace("{target}", bpy.path.clean_name(target.name))
+        if not setting:
+            raise InputError("Cache file path is empty")
+        if setting.startswith("//") and not bpy.data.filepath:
+            raise InputError(f"Cache file '{setting}' is relative to the .blend file, which is not "
+                             "saved yet: save it or give an absolute path")
+        path = os.path.normpath(bpy.path.abspath(setting))
+        try:
+            pc2.check_writable(path)
+        except pc2.PC2Error as exc:
+            raise InputError(f"Cannot write the cache: {exc}") from None
+        return setting, path
+
+    def _check_cache_output(self, job, view_layer):
+        """Alembic / USD: the file name fits the format, the target can be selected for the
+        export, and an existing file is replaced only with Overwrite."""
+        target = job.inputs.target
+        _setting, path = self._cache_path(target)
+        cache_export.check_suffix(path, self.output)
+        if target.name not in view_layer.objects:
+            raise InputError(f"Target '{target.name}' is not in the current view layer, so it "
+                             "cannot be exported")
+        if not self.overwrite and os.path.exists(path):
+            raise InputError(f"Cache file {path} already exists: enable Overwrite to replace it")
+        job.path = path
 
     def _check_shape_key_output(self, target, frames):
         if not self.shape_key_prefix:

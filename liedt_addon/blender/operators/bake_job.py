@@ -35,9 +35,10 @@ class BakeJob:
     inputs: TransferInputs      # source rest, target, method, strength, mask
     animated: object            # Object evaluated at every frame
     frames: list[int]
-    output: str                 # "PC2" or "SHAPE_KEYS"
+    output: str                 # "PC2", "SHAPE_KEYS", "ALEMBIC" or "USD"
     batch_size: int
-    path: str = ""              # PC2: absolute path of the cache file
+    path: str = ""              # PC2, ALEMBIC, USD: absolute path of the cache file
+    scratch: str = ""           # ALEMBIC, USD: the folder of the PC2 that feeds the exporter
     filepath_setting: str = ""  # PC2: the path as the user gave it (may be "//" relative)
     existing_modifier: object = None   # PC2: the liedt Mesh Cache modifier to reuse
     key_names: list[str] = field(default_factory=list)  # SHAPE_KEYS: one per frame

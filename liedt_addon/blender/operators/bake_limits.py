@@ -5,7 +5,7 @@ line instead of running for hours and dying half-way."""
 import os
 
 from ...core import pc2
-from .. import checks
+from .. import cache_export, checks
 from .bake_job import WORKERS
 
 BYTES_PER_POSITION = 12  # float32 x, y, z, in a PC2 sample as in a shape key
@@ -35,6 +35,10 @@ def check(job):
     what = f"Baking {len(job.frames)} frames of {job.n_vertices} vertices"
     if job.output == "PC2":
         checks.fits_on_disk(disk_need(job), os.path.dirname(job.path), what)
+    elif job.output in cache_export.SUFFIXES:
+        checks.fits_on_disk(cache_export.disk_need(len(job.frames), job.n_vertices),
+                            os.path.dirname(job.path),
+                            f"{what} as an {cache_export.FORMAT_NAMES[job.output]} cache")
     else:
         what += " as shape keys"
     checks.fits_in_memory(memory_need(job), what)

@@ -4,11 +4,12 @@ Nothing is created until the last step: a cancel or an error leaves no PC2 file 
 are removed), no shape key and the scene frame as it was.
 """
 
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 
 from ...core import pc2
-from .. import preview
+from .. import cache_export, preview
 from .bake_job import bake_steps, run_to_end
 
 
@@ -45,8 +46,7 @@ class BakeRun:
         self.writers = []
         try:
             for job in jobs:
-                self.writers.append(pc2.PC2Writer(job.path, job.n_vertices, job.frames[0])
-                                    if job.output == "PC2" else None)
+                self.writers.append(_writer(job))
         except BaseException:
             self._abort_writers()
             raise
@@ -128,9 +128,37 @@ class BakeRun:
         for writer in self.writers:
             if writer is not None:
                 writer.abort()  # removes its temporary file; a closed writer's file stays
+        self.remove_scratch()
+
+    def cache_exports(self):
+        """The Alembic / USD exports of the finished bake (cache_export.write_caches)."""
+        return [cache_export.CacheExport(job.inputs.target, _scratch_pc2(job), job.frames[0],
+                                         job.frames[-1], job.path, job.output)
+                for job in self.jobs if job.output in cache_export.SUFFIXES]
+
+    def remove_scratch(self):
+        """Remove the scratch PC2 folders of Alembic / USD jobs (after the export or a cancel)."""
+        for job in self.jobs:
+            cache_export.remove_scratch_folder(job.scratch)
+            job.scratch = ""
 
     def _restore_frame(self):
         if self._paused:  # previews show the restored frame again
             self._paused = False
             preview.resume()
         self.context.scene.frame_set(self.frame, subframe=self.subframe)
+
+
+def _scratch_pc2(job):
+    return os.path.join(job.scratch, "bake.pc2")
+
+
+def _writer(job):
+    """The PC2 writer of a job: its cache file, or for Alembic / USD the scratch PC2 that the
+    exporter plays; None for shape keys."""
+    if job.output == "PC2":
+        return pc2.PC2Writer(job.path, job.n_vertices, job.frames[0])
+    if job.output in cache_export.SUFFIXES:
+        job.scratch = cache_export.new_scratch_folder(job.path)
+        return pc2.PC2Writer(_scratch_pc2(job), job.n_vertices, job.frames[0])
+    return None
