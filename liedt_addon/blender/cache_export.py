@@ -99,7 +99,7 @@ def write_caches(context, exports):
 
 def _temporary_path(path):
     # The exporters pick the format from the suffix (.usda text, .usdc/.usd binary): keep it.
-    stem, suffix = os.path.splitext(path)
+    suffix = os.path.splitext(path)[1]
     folder = os.path.dirname(path)
     for _ in range(100):
         candidate = os.path.join(folder, f".liedt_{secrets.token_hex(8)}{suffix.lower()}")

@@ -42,10 +42,10 @@ POSE_OUTPUT_ITEMS = (
 BAKE_OUTPUT_ITEMS = (
     ("PC2", "PC2 Cache", "PC2 point cache file played back by a Mesh Cache modifier"),
     ("SHAPE_KEYS", "Shape Keys", "One shape key per frame, keyed on and off"),
-    ("ALEMBIC", "Alembic Cache", "Alembic (.abc) cache of the target: its name, world transform, "
-     "the frame range at the scene's frame rate (the target is left as it was)"),
-    ("USD", "USD Cache", "USD (.usd, .usdc, .usda) stage of the target: its name, world transform, "
-     "the frame range at the scene's frame rate (the target is left as it was)"),
+    ("ALEMBIC", "Alembic Cache", ("Alembic (.abc) cache of the target: its name, world "
+                                  "transform, the frame range at the scene's frame rate")),
+    ("USD", "USD Cache", ("USD (.usd, .usdc, .usda) stage of the target: its name, world "
+                          "transform, the frame range at the scene's frame rate")),
 )
 KEY_ANIMATION_ITEMS = (
     ("COPY", "Drivers + Action Copy", ("Recreate each key's drivers on the target (reading the "
