@@ -17,6 +17,7 @@ from .cli_files import (
     check_output,
     check_strength,
     file_suffix,
+    import_bake_files,
     new_objects,
     object_names,
     run_operator,
@@ -33,6 +34,8 @@ CLI_COMMAND_ID = "liedt"
 
 POSE_OUTPUT_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".blend")
 SHAPE_KEY_OUTPUT_SUFFIXES = (".glb", ".gltf", ".blend")  # OBJ and PLY cannot hold shape keys
+# Bake output file suffix -> the Bake Animation output that writes it.
+BAKE_OUTPUTS = {".pc2": "PC2", ".abc": "ALEMBIC", ".usd": "USD", ".usdc": "USD", ".usda": "USD"}
 
 DESCRIPTION = """\
 Transfer deformations between characters that share mesh connectivity (same vertices, same
@@ -121,7 +124,9 @@ def build_parser():
         description="Evaluate the animated source at every frame, transfer each frame onto the "
         "target, and write a PC2 point cache (play it back with a Mesh Cache modifier).")
     bake.add_argument("--source", required=True, metavar="OBJECT",
-                      help="animated source object (armature, shape keys, modifiers)")
+                      help="animated source object (armature, shape keys, modifiers); without "
+                      "--blend an animated file: .fbx (armature clip), .abc or .usd/.usdc/.usda "
+                      "(mesh cache, skeleton), its frame range the default")
     bake.add_argument("--source-rest", default="", metavar="OBJECT",
                       help="object whose undeformed mesh is the source rest (default: the "
                       "animated source's own mesh)")
@@ -133,7 +138,8 @@ def build_parser():
     bake.add_argument("--frame-end", type=int, help="last frame (default: the scene's)")
     bake.add_argument("--save-blend", metavar="FILE",
                       help="also save the .blend with the target's Mesh Cache modifier set up")
-    _add_common(bake, output_help="the .pc2 file to write")
+    _add_common(bake, output_help="the .pc2 point cache, .abc Alembic or .usd/.usdc/.usda USD "
+                "cache to write")
     return parser
 
 
@@ -184,8 +190,10 @@ def run_shape_keys(args):
 def run_bake(args):
     import bpy
 
-    if file_suffix(args.output) != ".pc2":
-        raise UsageError(f"--output '{args.output}': a bake writes a .pc2 point cache")
+    output = BAKE_OUTPUTS.get(file_suffix(args.output))
+    if output is None:
+        raise UsageError(f"--output '{args.output}': a bake writes a .pc2 point cache, an .abc "
+                         "Alembic or a .usd / .usdc / .usda USD cache")
     targets = list(dict.fromkeys(args.target))
     if len(targets) < len(args.target):
         raise UsageError("--target: the same target is given twice")
@@ -195,27 +203,36 @@ def run_bake(args):
     outputs = {name: args.output.replace("{target}", bpy.path.clean_name(name))
                for name in targets}
     for path in outputs.values():
-        check_output(path, (".pc2",), args.overwrite)
+        check_output(path, tuple(BAKE_OUTPUTS), args.overwrite)
     if args.save_blend:
         check_output(args.save_blend, (".blend",), args.overwrite, label="--save-blend")
     check_strength(args.strength)
-    if not args.blend:
-        raise UsageError("bake needs --blend FILE: the animated source lives in a .blend")
-    args.target = targets[0]  # looked up like any object; the others below
-    names = object_names(args, (("source", "--source"), ("source_rest", "--source-rest"),
-                                 ("target", "--target")))
-    for name in targets[1:]:
-        if bpy.data.objects.get(name) is None:
-            raise UsageError(f"--target: '{args.blend}' has no object named '{name}'")
-    scene = bpy.context.scene
-    frame_start = scene.frame_start if args.frame_start is None else args.frame_start
-    frame_end = scene.frame_end if args.frame_end is None else args.frame_end
+    space = {}  # a .blend: the operator's default
+    if args.blend:
+        args.target = targets[0]  # looked up like any object; the others below
+        names = object_names(args, (("source", "--source"), ("source_rest", "--source-rest"),
+                                     ("target", "--target")))
+        for name in targets[1:]:
+            if bpy.data.objects.get(name) is None:
+                raise UsageError(f"--target: '{args.blend}' has no object named '{name}'")
+        scene = bpy.context.scene
+        frame_start = scene.frame_start if args.frame_start is None else args.frame_start
+        frame_end = scene.frame_end if args.frame_end is None else args.frame_end
+    else:  # files: an FBX, Alembic or USD source, mesh / FBX / USD targets
+        names, targets, (frame_start, frame_end) = import_bake_files(args, targets)
+        # Each importer puts its file's axes into Blender's world its own way (OBJ turns the
+        # object, FBX and USD the points): the files agree in world space.
+        space = {"space": "WORLD"}
+        outputs = {name: args.output.replace("{target}", bpy.path.clean_name(name))
+                   for name in targets}  # named after the imported targets
+        for path in outputs.values():
+            check_output(path, tuple(BAKE_OUTPUTS), args.overwrite)
     chosen = ({"targets": ", ".join(targets)} if len(targets) > 1
               else {"target": names["target"]})
     run_operator(bpy.ops.liedt.bake_animation, source_pose=names["source"],
-                  source_rest=names["source_rest"], **chosen,
+                  source_rest=names["source_rest"], **chosen, **space,
                   frame_start=frame_start, frame_end=frame_end, use_scene_range=False,
-                  output="PC2", filepath=os.path.abspath(args.output), overwrite=args.overwrite,
+                  output=output, filepath=os.path.abspath(args.output), overwrite=args.overwrite,
                   **_common_operator_options(args))
     if args.save_blend:
         save_blend(args.save_blend)

@@ -7,9 +7,10 @@ import os
 import sys
 import tempfile
 
+from . import scene_import
 from .core import STRENGTH_RANGE
 
-MESH_IMPORT_SUFFIXES = (".obj", ".ply", ".glb", ".gltf")
+MESH_IMPORT_SUFFIXES = scene_import.TARGET_SUFFIXES
 
 
 class UsageError(Exception):
@@ -98,30 +99,61 @@ def start_empty():
 
 def import_mesh(path, label):
     """Import one mesh file with Blender's importer; return the name of its single mesh object."""
-    import bpy
-
-    from .blender import mesh_io
-
     suffix = file_suffix(path)
     if suffix not in MESH_IMPORT_SUFFIXES:
-        raise UsageError(f"{label} '{path}': unsupported file type; use .obj, .ply, .glb or .gltf, "
-                         "or --blend FILE with object names")
+        raise UsageError(f"{label} '{path}': unsupported file type; use "
+                         f"{', '.join(MESH_IMPORT_SUFFIXES)}, or --blend FILE with object names")
     check_input(path, label)
-    before = set(bpy.data.objects)
-    filepath = os.path.abspath(path)
     try:
         with held_output():
-            mesh_io.import_mesh_file(filepath)
-    except RuntimeError as err:
-        raise UsageError(f"{label} '{path}': cannot be imported: "
-                         f"{operator_message(err)}") from None
-    meshes = [obj for obj in bpy.data.objects if obj not in before and obj.type == "MESH"]
-    if len(meshes) != 1:
-        raise UsageError(f"{label} '{path}' holds {len(meshes)} mesh objects; one is needed")
-    obj = meshes[0]
+            obj = scene_import.import_mesh(path)
+    except scene_import.ImportProblem as err:
+        raise UsageError(f"{label} {err}") from None
+    return _named_after(obj, path)
+
+
+def _named_after(obj, path):
     # Names tell the inputs apart in a saved .blend and in messages.
     obj.name = os.path.splitext(os.path.basename(path))[0]
     return obj.name
+
+
+def import_bake_files(args, targets):
+    """The command line's file inputs of a bake (no --blend): the animated source (FBX, Alembic,
+    USD), an optional rest file and the target files, imported into an empty scene. Returns
+    ({"source", "source_rest", "target"} object names, target object names, (first, last))."""
+    check_input(args.source, "--source")
+    if file_suffix(args.source) not in scene_import.ANIMATED_SUFFIXES:
+        raise UsageError(f"--source '{args.source}': bake needs --blend FILE (object names) or "
+                         "an animated file: "
+                         f"{', '.join(scene_import.ANIMATED_SUFFIXES)}")
+    paths = [args.source, args.source_rest, *targets]
+    paths = [os.path.abspath(p) for p in paths if p]
+    if len(set(paths)) != len(paths):
+        raise UsageError("the same file is given twice; each input needs its own file")
+    start_empty()
+    try:
+        with held_output():
+            source = scene_import.import_animated(args.source)
+    except scene_import.ImportProblem as err:
+        raise UsageError(f"--source {err}") from None
+    names = {"source": _named_after(source.obj, args.source), "source_rest": ""}
+    if args.source_rest:
+        names["source_rest"] = import_mesh(args.source_rest, "--source-rest")
+    elif not source.has_rest:
+        raise UsageError(f"--source '{args.source}' is a point cache and holds no rest shape: "
+                         "give --source-rest (the same character at rest)")
+    target_names = [import_mesh(path, "--target") for path in targets]
+    first = source.frames[0] if args.frame_start is None else args.frame_start
+    last = source.frames[1] if args.frame_end is None else args.frame_end
+    if last < first:
+        raise UsageError(f"--frame-end {last} is before --frame-start {first}")
+    try:
+        source.check_frames(args.source, first, last)
+    except scene_import.ImportProblem as err:
+        raise UsageError(f"--source {err}") from None
+    names["target"] = target_names[0]
+    return names, target_names, (first, last)
 
 
 @contextlib.contextmanager
