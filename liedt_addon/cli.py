@@ -136,6 +136,10 @@ def build_parser():
                       "{target}, e.g. 'caches/{target}.pc2')")
     bake.add_argument("--frame-start", type=int, help="first frame (default: the scene's)")
     bake.add_argument("--frame-end", type=int, help="last frame (default: the scene's)")
+    bake.add_argument("--fps", type=float, metavar="RATE",
+                      help="frames per second of an animated file: Alembic times are read and "
+                      "caches written at it (default: an FBX file's own rate, else 24; USD "
+                      "files keep frames)")
     bake.add_argument("--save-blend", metavar="FILE",
                       help="also save the .blend with the target's Mesh Cache modifier set up")
     _add_common(bake, output_help="the .pc2 point cache, .abc Alembic or .usd/.usdc/.usda USD "
@@ -207,6 +211,11 @@ def run_bake(args):
     if args.save_blend:
         check_output(args.save_blend, (".blend",), args.overwrite, label="--save-blend")
     check_strength(args.strength)
+    if args.fps is not None:
+        if args.blend:
+            raise UsageError("--fps is for animated files; a .blend has its scene's rate")
+        if not 0 < args.fps <= 1000:
+            raise UsageError(f"--fps {args.fps:g} must be in (0, 1000]")
     space = {}  # a .blend: the operator's default
     if args.blend:
         args.target = targets[0]  # looked up like any object; the others below

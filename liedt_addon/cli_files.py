@@ -134,7 +134,7 @@ def import_bake_files(args, targets):
     start_empty()
     try:
         with held_output():
-            source = scene_import.import_animated(args.source)
+            source = scene_import.import_animated(args.source, args.fps)
     except scene_import.ImportProblem as err:
         raise UsageError(f"--source {err}") from None
     names = {"source": _named_after(source.obj, args.source), "source_rest": ""}

@@ -129,13 +129,25 @@ def _animation_of(obj):
     return ("rig", actions) if actions else (None, [])
 
 
-def import_animated(path):
-    """Import an animated source file (FBX, Alembic, USD): its one animated mesh and frames."""
+def set_scene_fps(scene, fps):
+    """Integer frames per second with the fraction in fps_base, as Blender stores 29.97."""
+    scene.render.fps = max(1, round(fps))
+    scene.render.fps_base = scene.render.fps / fps
+
+
+def import_animated(path, fps=None):
+    """Import an animated source file (FBX, Alembic, USD): its one animated mesh and frames.
+
+    ``fps``: the scene's rate set first. Alembic keeps seconds, read as frames at the scene's
+    rate; USD keeps frames and its rate is not read by Blender's importer; the FBX importer sets
+    the file's own rate."""
     import bpy
 
     if suffix(path) not in ANIMATED_SUFFIXES:
         raise ImportProblem(f"'{path}': not an animation file; use "
                             f"{', '.join(ANIMATED_SUFFIXES)}")
+    if fps is not None:
+        set_scene_fps(bpy.context.scene, fps)
     objects = import_file(path)
     meshes = [obj for obj in objects if obj.type == "MESH"]
     if not meshes:

@@ -13,9 +13,13 @@ import tomllib
 from dataclasses import dataclass, field
 
 from ..core import METHODS, STRENGTH_RANGE
+from ..scene_import import ANIMATED_SUFFIXES, TARGET_SUFFIXES
 
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf")
-OUTPUT_SUFFIXES = (".pc2", ".blend")
+# Output suffix -> format: PC2, a .blend of shape keys, Alembic, USD.
+OUTPUT_FORMATS = {".pc2": "pc2", ".blend": "blend", ".abc": "abc", ".usd": "usd", ".usdc": "usd",
+                  ".usda": "usd"}
+OUTPUT_SUFFIXES = tuple(OUTPUT_FORMATS)
 DEFAULT_NAME = "{target}/{clip}.pc2"
 DEFAULT_FOLDER = "liedt_batch_out"
 DEFAULT_KEY_PREFIX = "liedt_f"
@@ -31,7 +35,7 @@ class Clip:
     """One source clip: an animated object over frames, a set of shape keys, or mesh files."""
 
     name: str
-    kind: str  # "animation" | "shape_keys" | "meshes"
+    kind: str  # "animation" | "shape_keys" | "meshes" | "file" (FBX, Alembic, USD)
     blend: str = ""  # absolute paths from here on
     object: str = ""
     rest_object: str = ""  # animation: object whose undeformed mesh is the rest (default: object)
@@ -40,6 +44,8 @@ class Clip:
     keys: tuple[str, ...] = ()  # the matching key names, filled in by the pre-flight
     rest: str = ""  # meshes: rest-shape file
     poses: tuple[str, ...] = ()  # meshes: one file per frame
+    file: str = ""  # file: the animated FBX / Alembic / USD file (rest: optional rest file)
+    fps: float | None = None  # file: the clip's frames per second (None: the importer's)
 
     @property
     def label(self):
@@ -47,6 +53,8 @@ class Clip:
 
     @property
     def files(self):
+        if self.file:
+            return (self.file, self.rest) if self.rest else (self.file,)
         return (self.blend,) if self.blend else (self.rest, *self.poses)
 
 
@@ -77,7 +85,7 @@ class Output:
 
     @property
     def format(self):
-        return "blend" if self.name.lower().endswith(".blend") else "pc2"
+        return OUTPUT_FORMATS[os.path.splitext(self.name)[1].lower()]
 
     def path(self, clip: str, target: str) -> str:
         return os.path.normpath(
@@ -93,7 +101,8 @@ class Job:
     options: dict = field(default_factory=dict)
 
 
-_CLIP_KEYS = {"name", "blend", "object", "rest_object", "frames", "shape_keys", "rest", "poses"}
+_CLIP_KEYS = {"name", "blend", "object", "rest_object", "frames", "shape_keys", "rest", "poses",
+              "file", "fps"}
 _TARGET_KEYS = {"name", "blend", "object", "mesh"}
 _OUTPUT_KEYS = {"folder", "name", "method", "strength", "key_prefix", "joint_aware"}
 
@@ -180,9 +189,47 @@ def _file(value, label, key, base, suffixes):
     return path
 
 
+def _frames(table, label):
+    frames = table.get("frames")
+    if frames is not None:
+        if (not isinstance(frames, list) or len(frames) != 2
+                or not all(isinstance(f, int) and not isinstance(f, bool) for f in frames)):
+            raise JobFileError(f"{label}: 'frames' must be [first, last] (integers)")
+        if frames[1] < frames[0]:
+            raise JobFileError(f"{label}: frames end {frames[1]} is before start {frames[0]}")
+        frames = (frames[0], frames[1])
+    return frames
+
+
+def _file_clip(table, label, base):
+    """An animated file: an FBX clip, an Alembic or USD cache (its rest from 'rest')."""
+    extra = sorted(set(table) & {"blend", "object", "rest_object", "shape_keys", "poses"})
+    if extra:
+        raise JobFileError(f"{label}: 'file' takes 'rest' and 'frames', not '{extra[0]}'")
+    path = _file(_string(table, "file", label, required=True), label, "file", base,
+                 ANIMATED_SUFFIXES)
+    rest = ""
+    if "rest" in table:
+        rest = _file(_string(table, "rest", label, required=True), label, "rest", base,
+                     TARGET_SUFFIXES)
+        if rest == path:
+            raise JobFileError(f"{label}: 'rest' is the animated file itself")
+    fps = table.get("fps")
+    if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float))
+                            or not 0 < fps <= 1000):
+        raise JobFileError(f"{label}: 'fps' must be a number of frames per second in (0, 1000]")
+    return Clip(table["name"], "file", file=path, rest=rest, frames=_frames(table, label),
+                fps=None if fps is None else float(fps))
+
+
 def _clip(table, label, base):
     _unknown(table, _CLIP_KEYS, label)
     name = table["name"]
+    if "file" in table:
+        return _file_clip(table, label, base)
+    if "fps" in table:
+        raise JobFileError(f"{label}: 'fps' needs 'file' (a .blend or mesh files carry the "
+                           "scene's rate)")
     if "blend" in table:
         if "rest" in table or "poses" in table:
             raise JobFileError(f"{label}: give either 'blend' + 'object' or 'rest' + 'poses'")
@@ -193,16 +240,9 @@ def _clip(table, label, base):
                 raise JobFileError(f"{label}: 'shape_keys' takes no 'frames' or 'rest_object'")
             pattern = _string(table, "shape_keys", label, required=True)
             return Clip(name, "shape_keys", blend=blend, object=obj, shape_keys=pattern)
-        frames = table.get("frames")
-        if frames is not None:
-            if (not isinstance(frames, list) or len(frames) != 2
-                    or not all(isinstance(f, int) and not isinstance(f, bool) for f in frames)):
-                raise JobFileError(f"{label}: 'frames' must be [first, last] (integers)")
-            if frames[1] < frames[0]:
-                raise JobFileError(f"{label}: frames end {frames[1]} is before start {frames[0]}")
-            frames = (frames[0], frames[1])
         return Clip(name, "animation", blend=blend, object=obj,
-                    rest_object=_string(table, "rest_object", label), frames=frames)
+                    rest_object=_string(table, "rest_object", label),
+                    frames=_frames(table, label))
     if "rest" in table:
         extra = sorted(set(table) & {"object", "rest_object", "frames", "shape_keys"})
         if extra:
@@ -216,8 +256,8 @@ def _clip(table, label, base):
         if len(set(paths + (rest,))) != len(paths) + 1:
             raise JobFileError(f"{label}: the same mesh file is listed twice")
         return Clip(name, "meshes", rest=rest, poses=paths)
-    raise JobFileError(f"{label}: give 'blend' + 'object' (animation or shape keys) "
-                       "or 'rest' + 'poses' (mesh files)")
+    raise JobFileError(f"{label}: give 'blend' + 'object' (animation or shape keys), "
+                       "'rest' + 'poses' (mesh files) or 'file' (FBX, Alembic, USD)")
 
 
 def _target(table, label, base):
@@ -232,7 +272,7 @@ def _target(table, label, base):
         if "object" in table:
             raise JobFileError(f"{label}: 'object' needs 'blend'")
         return Target(name, mesh=_file(_string(table, "mesh", label), label, "mesh", base,
-                                       MESH_SUFFIXES))
+                                       TARGET_SUFFIXES))
     raise JobFileError(f"{label}: give 'blend' + 'object' or 'mesh'")
 
 
@@ -253,8 +293,8 @@ def _output(table, base):
     if os.path.isabs(name) or ".." in name.replace("\\", "/").split("/"):
         raise JobFileError(f"{label} name '{name}' must stay inside the output folder")
     if os.path.splitext(name)[1].lower() not in OUTPUT_SUFFIXES:
-        raise JobFileError(f"{label} name '{name}' must end in .pc2 (point cache) or .blend "
-                           "(shape keys)")
+        raise JobFileError(f"{label} name '{name}' must end in .pc2 (point cache), .blend "
+                           "(shape keys), .abc (Alembic) or .usd / .usdc / .usda (USD)")
     method = _string(table, "method", label) or "lie"
     if method not in METHODS:
         raise JobFileError(f"{label} method '{method}': use one of {', '.join(METHODS)}")

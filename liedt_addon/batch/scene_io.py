@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import scene_import
 from ..blender.mesh_io import (  # the Blender layer's readers, used read-only
     first_differing_polygon,
-    import_mesh_file,
     mesh_topology,
     read_positions,
     read_shape_key,
@@ -38,6 +38,7 @@ class ClipData:
     labels: tuple[str, ...]  # shape-key names for .blend output: frame numbers, key or file names
     start_frame: int  # PC2 start frame (the first scene frame of an animation, else 0)
     topology: object
+    fps: float = 24.0  # Alembic / USD outputs: frames per second of the clip's scene
 
     @property
     def nbytes(self):
@@ -49,6 +50,7 @@ class TargetData:
     rest: np.ndarray  # (V, 3) float64
     topology: object
     faces: np.ndarray  # triangles from the target's rest geometry
+    matrix: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))  # world transform
 
 
 @contextlib.contextmanager
@@ -94,20 +96,16 @@ def empty_scene():
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
 
 
-def import_mesh(path, label):
-    """Import one mesh file into an empty scene; return its single mesh object."""
-    import bpy
-
-    empty_scene()
+def import_mesh(path, label, empty=True):
+    """Import one mesh file (into an empty scene unless ``empty`` is False); return its single
+    mesh object."""
+    if empty:
+        empty_scene()
     try:
         with quiet():
-            import_mesh_file(path)
-    except RuntimeError as err:
-        raise EntryError(f"{label}: cannot import '{path}': {_first_line(err)}") from None
-    meshes = [obj for obj in bpy.data.objects if obj.type == "MESH"]
-    if len(meshes) != 1:
-        raise EntryError(f"{label}: '{path}' holds {len(meshes)} mesh objects; one is needed")
-    return meshes[0]
+            return scene_import.import_mesh(path)
+    except scene_import.ImportProblem as err:
+        raise EntryError(f"{label}: {err}") from None
 
 
 def _first_line(err):
@@ -140,7 +138,8 @@ def read_target(target: Target) -> TargetData:
     if topology.n_polygons == 0:
         raise EntryError(f"{target.label}: '{obj.name}' has no faces")
     rest = rest_positions(obj).astype(np.float64)
-    return TargetData(rest, topology, triangulate(topology, rest))
+    return TargetData(rest, topology, triangulate(topology, rest),
+                      np.array(obj.matrix_world, np.float64))
 
 
 # -- clips -----------------------------------------------------------------------------------------
@@ -151,6 +150,18 @@ def resolve_clip(clip: Clip) -> tuple[Clip, object]:
     key names filled in, and its topology. Used by the pre-flight, before anything is scheduled."""
     import bpy
 
+    if clip.kind == "file":
+        source, rest_obj = _imported_file_clip(clip)
+        frames = clip.frames or source.frames
+        try:
+            source.check_frames(clip.file, *frames)
+        except scene_import.ImportProblem as err:
+            raise EntryError(f"{clip.label}: {err}") from None
+        bpy.context.scene.frame_set(frames[0])
+        topology = mesh_topology(rest_obj.data)
+        _check_evaluated(clip, source.obj, topology, frames[0])
+        empty_scene()
+        return dataclasses.replace(clip, frames=frames), topology
     if clip.kind == "meshes":
         topology = mesh_topology(import_mesh(clip.rest, clip.label).data)
         for pose in clip.poses:
@@ -181,6 +192,67 @@ def resolve_clip(clip: Clip) -> tuple[Clip, object]:
     return dataclasses.replace(clip, frames=frames), topology
 
 
+def _imported_file_clip(clip):
+    """An FBX / Alembic / USD clip imported into an empty scene: (AnimatedSource, rest object);
+    the rest object is the animated one unless the clip names a rest file."""
+    empty_scene()
+    try:
+        with quiet():
+            source = scene_import.import_animated(clip.file, clip.fps)
+    except scene_import.ImportProblem as err:
+        raise EntryError(f"{clip.label}: {err}") from None
+    if clip.rest:
+        rest_obj = import_mesh(clip.rest, clip.label, empty=False)
+        check_topology(mesh_topology(rest_obj.data), mesh_topology(source.obj.data),
+                       f"{clip.label}: '{os.path.basename(clip.file)}'",
+                       f"rest '{os.path.basename(clip.rest)}'")
+    elif not source.has_rest:
+        raise EntryError(f"{clip.label}: '{clip.file}' is a point cache and holds no rest shape: "
+                         "give 'rest' (the same character at rest)")
+    else:
+        rest_obj = source.obj
+    return source, rest_obj
+
+
+def _check_evaluated(clip, obj, topology, frame):
+    import bpy
+
+    mesh = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+    if len(mesh.vertices) != topology.n_vertices:
+        raise EntryError(f"{clip.label}: at frame {frame} the evaluated '{obj.name}' has "
+                         f"{len(mesh.vertices)} vertices instead of {topology.n_vertices}")
+    return mesh
+
+
+def _linear(obj):
+    return np.array(obj.matrix_world, np.float64)[:3, :3]
+
+
+def _read_file_clip(clip):
+    """Frames of an FBX / Alembic / USD clip, in world orientation: each importer converts axes
+    its own way (an OBJ rest file's object is turned, FBX and caches convert the points), so the
+    rest and the animation agree only there (the source's orientation at the first frame, as the
+    Bake operator's world space)."""
+    import bpy
+
+    source, rest_obj = _imported_file_clip(clip)
+    first, last = clip.frames
+    topology = mesh_topology(rest_obj.data)
+    rest = rest_positions(rest_obj).astype(np.float64) @ _linear(rest_obj).T
+    scene = bpy.context.scene
+    frames = np.empty((last - first + 1, topology.n_vertices, 3), np.float32)
+    linear = None
+    for k, frame in enumerate(range(first, last + 1)):
+        scene.frame_set(frame)
+        mesh = _check_evaluated(clip, source.obj, topology, frame)
+        linear = _linear(source.obj) if linear is None else linear
+        frames[k] = read_positions(mesh) @ linear.T
+    fps = scene.render.fps / scene.render.fps_base
+    empty_scene()
+    labels = tuple(f"{f:04d}" for f in range(first, last + 1))
+    return ClipData(rest, frames, labels, first, topology, fps)
+
+
 def _matching_keys(obj, clip):
     keys = obj.data.shape_keys
     if keys is None:
@@ -197,6 +269,8 @@ def read_clip(clip: Clip) -> ClipData:
     """Evaluate a resolved clip: the source rest and every posed frame."""
     import bpy
 
+    if clip.kind == "file":
+        return _read_file_clip(clip)
     if clip.kind == "meshes":
         rest_obj = import_mesh(clip.rest, clip.label)
         topology = mesh_topology(rest_obj.data)
@@ -233,7 +307,8 @@ def read_clip(clip: Clip) -> ClipData:
     # The file is unchanged on disk, but its current frame moved: reopen it next time.
     _open_blend[0] = None
     labels = tuple(f"{f:04d}" for f in range(first, last + 1))
-    return ClipData(rest, frames, labels, first, topology)
+    return ClipData(rest, frames, labels, first, topology,
+                    scene.render.fps / scene.render.fps_base)
 
 
 def check_topology(reference, other, other_label, reference_label):
@@ -258,16 +333,7 @@ def write_shape_key_blend(path, name, topology, rest, results, labels, prefix):
     import bpy
 
     empty_scene()
-    mesh = bpy.data.meshes.new(name)
-    mesh.vertices.add(topology.n_vertices)
-    mesh.vertices.foreach_set("co", np.ascontiguousarray(rest, np.float32).ravel())
-    mesh.loops.add(len(topology.corner_vert))
-    mesh.loops.foreach_set("vertex_index", topology.corner_vert)
-    mesh.polygons.add(topology.n_polygons)
-    mesh.polygons.foreach_set("loop_start", topology.loop_start)
-    mesh.update()
-    obj = bpy.data.objects.new(name, mesh)
-    bpy.context.scene.collection.objects.link(obj)
+    obj = _mesh_object(name, topology, rest)
     obj.shape_key_add(name="Basis", from_mix=False)
     for label, positions in zip(labels, results):
         key = obj.shape_key_add(name=f"{prefix}{label}", from_mix=False)
@@ -283,3 +349,56 @@ def write_shape_key_blend(path, name, topology, rest, results, labels, prefix):
         if os.path.exists(tmp):
             os.unlink(tmp)
     empty_scene()
+
+
+def _mesh_object(name, topology, rest):
+    """A mesh object ``name`` of the target's polygons and rest shape, in the scene."""
+    import bpy
+
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(topology.n_vertices)
+    mesh.vertices.foreach_set("co", np.ascontiguousarray(rest, np.float32).ravel())
+    mesh.loops.add(len(topology.corner_vert))
+    mesh.loops.foreach_set("vertex_index", topology.corner_vert)
+    mesh.polygons.add(topology.n_polygons)
+    mesh.polygons.foreach_set("loop_start", topology.loop_start)
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+# -- Alembic / USD output --------------------------------------------------------------------------
+
+
+def write_cache(path, name, target, results, start_frame, fps):
+    """An Alembic or USD cache (by the suffix of ``path``) of one mesh object ``name`` with the
+    target's polygons, world transform and ``results`` as frames from ``start_frame`` at ``fps``,
+    written by Blender's exporter to a temporary file and renamed over ``path``; the frames reach
+    the exporter through a scratch PC2 beside it, removed after. Resets the bpy session to an
+    empty scene."""
+    import bpy
+    import mathutils
+
+    from ..blender import cache_export
+    from ..blender.checks import InputError
+    from ..core import pc2
+
+    empty_scene()
+    scene = bpy.context.scene
+    obj = _mesh_object(name, target.topology, target.rest)
+    obj.matrix_world = mathutils.Matrix(target.matrix.tolist())  # rows, as np.array() reads them
+    scene_import.set_scene_fps(scene, float(fps) if fps > 0 else 24.0)
+    scratch = cache_export.new_scratch_folder(path)
+    try:
+        scratch_pc2 = os.path.join(scratch, "bake.pc2")
+        pc2.write_pc2(scratch_pc2, results, start_frame=start_frame)
+        output = cache_export.output_of_path(path)
+        with quiet():
+            cache_export.write_caches(bpy.context, [cache_export.CacheExport(
+                obj, scratch_pc2, start_frame, start_frame + len(results) - 1, path, output)])
+    except InputError as err:
+        raise EntryError(str(err)) from None
+    finally:
+        cache_export.remove_scratch_folder(scratch)
+        empty_scene()

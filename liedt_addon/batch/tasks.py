@@ -15,7 +15,7 @@ import json
 import os
 from dataclasses import dataclass
 
-from .jobfile import Clip, Job, Target
+from .jobfile import OUTPUT_FORMATS, Clip, Job, Target
 
 # Bump when the meaning of an output changes, so re-runs redo everything.
 SCHEMA = "liedt-batch-1"
@@ -37,7 +37,7 @@ class Task:
 
     @property
     def format(self):
-        return "blend" if self.output.lower().endswith(".blend") else "pc2"
+        return OUTPUT_FORMATS[os.path.splitext(self.output)[1].lower()]
 
 
 class FileHasher:

@@ -86,6 +86,9 @@ def _run(task: Task) -> dict:
     os.makedirs(os.path.dirname(task.output), exist_ok=True)
     if task.format == "pc2":
         pc2.write_pc2(task.output, results, start_frame=clip.start_frame)
+    elif task.format in ("abc", "usd"):
+        scene_io.write_cache(task.output, task.target.name, target, results, clip.start_frame,
+                             clip.fps)
     else:
         scene_io.write_shape_key_blend(task.output, task.target.name, target.topology, target.rest,
                                        results, clip.labels, task.key_prefix)

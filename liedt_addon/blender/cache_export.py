@@ -60,7 +60,7 @@ def disk_need(n_frames, n_vertices):
 
 def new_scratch_folder(path):
     """A scratch folder beside ``path`` for the PC2 that feeds the exporter (same disk)."""
-    return tempfile.mkdtemp(prefix=".liedt_scratch_", dir=os.path.dirname(path))
+    return tempfile.mkdtemp(prefix=".liedt_scratch_", suffix=".tmp", dir=os.path.dirname(path))
 
 
 def remove_scratch_folder(folder):
@@ -102,7 +102,7 @@ def _temporary_path(path):
     suffix = os.path.splitext(path)[1]
     folder = os.path.dirname(path)
     for _ in range(100):
-        candidate = os.path.join(folder, f".liedt_{secrets.token_hex(8)}{suffix.lower()}")
+        candidate = os.path.join(folder, f".liedt_{secrets.token_hex(8)}.tmp{suffix.lower()}")
         if not os.path.exists(candidate):
             return candidate
     raise InputError(f"Cannot write the cache: no temporary file name free in {folder}")
