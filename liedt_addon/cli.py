@@ -120,7 +120,7 @@ def build_parser():
     _add_common(keys, output_help="result: .blend, or .glb/.gltf (the target with morph targets)")
 
     bake = commands.add_parser(
-        "bake", help="bake an animation onto the target as a PC2 point cache",
+        "bake", help="bake an animation onto the target as a PC2, Alembic or USD cache",
         description="Evaluate the animated source at every frame, transfer each frame onto the "
         "target, and write a PC2 point cache (play it back with a Mesh Cache modifier).")
     bake.add_argument("--source", required=True, metavar="OBJECT",

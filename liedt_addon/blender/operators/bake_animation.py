@@ -1,6 +1,7 @@
 """Bake Animation: an animated source transferred frame by frame onto one or several targets (the
 source evaluated once per frame for all of them), as a PC2 point cache per target played by a Mesh
-Cache modifier or as one shape key per frame keyed on and off (the last frame held).
+Cache modifier, as an Alembic or USD cache per target (cache_export.py), or as one shape key per
+frame keyed on and off (the last frame held).
 
 Every check that can fail runs before the first frame is evaluated, and nothing is created in
 ``bpy.data`` or on disk until every frame has been transferred, so a cancelled bake leaves the
@@ -32,7 +33,7 @@ from .transfer_inputs import TransferInputs, read_targets, use_world_space
                   "overwrite", "use_modifiers", "batch_size", "object_motion", "bake_modal",
                   use_modifiers=True)
 class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
-    """Bake the source's animation over a frame range onto the target (PC2 cache or shape keys)"""
+    """Bake the source's animation over a frame range onto the target (PC2/Alembic/USD, shape keys)"""
 
     bl_idname = "liedt.bake_animation"
     bl_label = "Bake Animation"
