@@ -33,7 +33,7 @@ from .transfer_inputs import TransferInputs, read_targets, use_world_space
                   "overwrite", "use_modifiers", "batch_size", "object_motion", "bake_modal",
                   use_modifiers=True)
 class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
-    """Bake the source's animation over a frame range onto the target (PC2/Alembic/USD, shape keys)"""
+    """Bake the source's animation over a frame range onto the target (PC2, Alembic, USD, keys)"""
 
     bl_idname = "liedt.bake_animation"
     bl_label = "Bake Animation"
