@@ -44,13 +44,16 @@ def output_of_path(path):
     return None
 
 
+def article(output):
+    return "an" if output == "ALEMBIC" else "a"
+
+
 def check_suffix(path, output):
     """InputError unless ``path`` ends in a suffix of the ``output`` format."""
     suffixes = SUFFIXES[output]
     if os.path.splitext(path)[1].lower() not in suffixes:
-        article = "an" if output == "ALEMBIC" else "a"
-        raise InputError(f"Cache file {path}: {article} {FORMAT_NAMES[output]} cache needs a "
-                         f"{' / '.join(suffixes)} file name")
+        raise InputError(f"Cache file {path}: {article(output)} {FORMAT_NAMES[output]} cache "
+                         f"needs a {' / '.join(suffixes)} file name")
 
 
 def disk_need(n_frames, n_vertices):

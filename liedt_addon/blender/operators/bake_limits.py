@@ -38,7 +38,8 @@ def check(job):
     elif job.output in cache_export.SUFFIXES:
         checks.fits_on_disk(cache_export.disk_need(len(job.frames), job.n_vertices),
                             os.path.dirname(job.path),
-                            f"{what} as an {cache_export.FORMAT_NAMES[job.output]} cache")
+                            f"{what} as {cache_export.article(job.output)} "
+                            f"{cache_export.FORMAT_NAMES[job.output]} cache")
     else:
         what += " as shape keys"
     checks.fits_in_memory(memory_need(job), what)

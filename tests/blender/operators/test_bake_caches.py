@@ -212,3 +212,29 @@ def test_esc_half_way_leaves_no_scratch_and_no_cache(rigged, tmp_path, monkeypat
     assert os.listdir(tmp_path) == []
     assert data_snapshot() == before
     assert bpy.context.scene.frame_current == 6
+
+
+@pytest.mark.parametrize("output, name", [("ALEMBIC", "huge.abc"), ("USD", "huge.usdc")])
+def test_a_cache_too_big_for_the_disk_is_refused_before_the_first_frame(rigged, tmp_path,
+                                                                        monkeypatch, output,
+                                                                        name):
+    """The estimate counts the scratch PC2 and the cache: 10^7 frames of 1229 vertices are about
+    295 GB, more than this machine's disk has free."""
+    stat = os.statvfs(tmp_path)
+    need = cache_export.disk_need(10**7, 1229)
+    assert need > stat.f_bavail * stat.f_frsize
+    evaluated = []
+    real = bake_animation.BakeRun
+    monkeypatch.setattr(bake_animation, "BakeRun", lambda *a, **k: evaluated.append(a) or real(
+        *a, **k))
+    before = data_snapshot()
+    what = {"ALEMBIC": "an Alembic", "USD": "a USD"}[output]
+    with pytest.raises(RuntimeError, match=rf"Baking 10000000 frames of 1229 vertices as {what} "
+                                           r"cache needs about 295\.0 GB on disk but "):
+        bpy.ops.liedt.bake_animation(
+            source_rest="source_rest", source_pose="source_anim", target="target",
+            frame_start=1, frame_end=10**7, output=output, filepath=str(tmp_path / name))
+    assert evaluated == []  # refused in the checks: no frame was evaluated
+    assert os.listdir(tmp_path) == []
+    assert data_snapshot() == before
+    assert bpy.context.scene.frame_current == 6
