@@ -213,8 +213,9 @@ Notes that hold on every release measured:
 - Blender's USD importer names the imported object after the mesh prim (the mesh data's name); the
   Xform prim carries the object's name. A parent is written as an Xform prim above it; Alembic
   caches are written flattened (world transform on the object).
-- FBX times are read as frames at the file's rate from time 0 (`anim_offset=0`; Blender's
-  interactive importer adds one frame by default).
+- FBX clips are read with the importer's default frame offset: time 0 is frame 1, as Blender's own
+  FBX export of an action writes it (an export of the scene timeline with "All Actions" off
+  comes back one frame later).
 
 """
 

@@ -54,8 +54,9 @@ def import_file(path):
         if kind in MESH_SUFFIXES:
             mesh_io.import_mesh_file(filepath)
         elif kind in FBX_SUFFIXES:
-            # Frames are the file's times at its rate (the importer would add 1 by default).
-            bpy.ops.import_scene.fbx(filepath=filepath, use_anim=True, anim_offset=0.0)
+            # The importer's default frame offset: a clip's time 0 is frame 1, as Blender's own
+            # FBX export of an action writes it and as the interactive import shows it.
+            bpy.ops.import_scene.fbx(filepath=filepath, use_anim=True)
         elif kind in ALEMBIC_SUFFIXES:
             bpy.ops.wm.alembic_import(filepath=filepath, set_frame_range=True,
                                       as_background_job=False)

@@ -89,8 +89,7 @@ def pipeline_job(tmp_path_factory):
     _select_only(walker, rig)
     bpy.ops.export_scene.fbx(filepath=str(folder / "walk.fbx"), use_selection=True,
                              bake_anim=True, add_leaf_bones=False,
-                             object_types={"ARMATURE", "MESH"}, bake_anim_use_nla_strips=False,
-                             bake_anim_use_all_actions=False, bake_anim_simplify_factor=0.0)
+                             object_types={"ARMATURE", "MESH"}, bake_anim_simplify_factor=0.0)
     _select_only(walker)
     bpy.ops.wm.alembic_export(filepath=str(folder / "walk.abc"), start=FIRST, end=LAST,
                               selected=True, flatten=True, as_background_job=False)

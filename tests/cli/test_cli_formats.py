@@ -45,9 +45,9 @@ def files(addon, anny_low, tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=str(out["blend"]), copy=True)
     select_only(walker, rig)
     out["fbx"] = folder / "walk.fbx"
+    # Blender's default animation export (each action from its first frame).
     bpy.ops.export_scene.fbx(filepath=str(out["fbx"]), use_selection=True, bake_anim=True,
                              add_leaf_bones=False, object_types={"ARMATURE", "MESH"},
-                             bake_anim_use_nla_strips=False, bake_anim_use_all_actions=False,
                              bake_anim_simplify_factor=0.0)
     select_only(walker)
     out["abc"] = folder / "walk.abc"
