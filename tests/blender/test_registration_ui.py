@@ -315,6 +315,7 @@ def test_every_option_comes_from_the_one_table(addon):
     compare = bpy.ops.liedt.compare_reference.get_rna_type().properties
     assert compare["result"].is_skip_save and compare["reference"].is_skip_save
     bake_output = bpy.ops.liedt.bake_animation.get_rna_type().properties["output"]
-    assert [i.identifier for i in bake_output.enum_items] == ["PC2", "SHAPE_KEYS"]
+    assert [i.identifier for i in bake_output.enum_items] == ["PC2", "SHAPE_KEYS", "ALEMBIC",
+                                                           "USD"]
     pose_output = bpy.ops.liedt.transfer_pose.get_rna_type().properties["output"]
     assert [i.identifier for i in pose_output.enum_items] == ["NEW_OBJECT", "SHAPE_KEY"]
