@@ -10,7 +10,7 @@ Job file (TOML; relative paths are relative to the job file)::
 
     [output]
     folder = "out"                     # default "liedt_batch_out"
-    name = "{target}/{clip}.pc2"       # must hold {clip} and {target}; .pc2 or .blend
+    name = "{target}/{clip}.pc2"       # must hold {clip} and {target}; .pc2, .blend, .abc, .usd*
     method = "lie"                     # lie | sumner | offset
     strength = 1.0                     # [-1, 2]
     joint_aware = true                 # joint-aware weights (best); false: faster
@@ -34,6 +34,13 @@ Job file (TOML; relative paths are relative to the job file)::
     rest = "scan/rest.obj"
     poses = ["scan/p1.obj", "scan/p2.obj"]
 
+    [[clip]]                           # an animated file: FBX clip, Alembic or USD cache
+    name = "run"
+    file = "mocap/run.fbx"             # one animated mesh (armature, shape keys, mesh cache)
+    rest = ""                          # rest shape file; needed for a point cache (.abc, USD)
+    frames = [1, 40]                   # default: the file's range
+    fps = 30                           # Alembic keeps seconds: the rate to read them at
+
     [[target]]
     name = "bob"
     blend = "crowd.blend"
@@ -41,11 +48,12 @@ Job file (TOML; relative paths are relative to the job file)::
 
     [[target]]
     name = "eve"
-    mesh = "eve.ply"
+    mesh = "eve.ply"                   # OBJ, PLY, glTF, FBX or USD
 
 Each (clip, target) pair is one task writing ``folder/name``: a PC2 point cache (frames in clip
-order; an animation's cache starts at its first frame) or a .blend holding the target's mesh with
-one shape key per frame. The journal ``folder/liedt_batch_journal.jsonl`` records every finished
+order; an animation's cache starts at its first frame), a .blend holding the target's mesh with
+one shape key per frame, or an Alembic / USD cache of the target (named as in the job file, with
+its world transform, at the clip's frame rate). The journal ``folder/liedt_batch_journal.jsonl`` records every finished
 task with the hash of its inputs (file contents, object names, options): a re-run skips those
 whose inputs and output are unchanged.
 """
