@@ -53,9 +53,9 @@ Job file (TOML; relative paths are relative to the job file)::
 Each (clip, target) pair is one task writing ``folder/name``: a PC2 point cache (frames in clip
 order; an animation's cache starts at its first frame), a .blend holding the target's mesh with
 one shape key per frame, or an Alembic / USD cache of the target (named as in the job file, with
-its world transform, at the clip's frame rate). The journal ``folder/liedt_batch_journal.jsonl`` records every finished
-task with the hash of its inputs (file contents, object names, options): a re-run skips those
-whose inputs and output are unchanged.
+its world transform, at the clip's frame rate). The journal ``folder/liedt_batch_journal.jsonl``
+records every finished task with the hash of its inputs (file contents, object names, options): a
+re-run skips those whose inputs and output are unchanged.
 """
 
 
