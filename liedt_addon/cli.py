@@ -137,9 +137,9 @@ def build_parser():
     bake.add_argument("--frame-start", type=int, help="first frame (default: the scene's)")
     bake.add_argument("--frame-end", type=int, help="last frame (default: the scene's)")
     bake.add_argument("--fps", type=float, metavar="RATE",
-                      help="frames per second of an animated file: Alembic times are read and "
-                      "caches written at it (default: an FBX file's own rate, else 24; USD "
-                      "files keep frames)")
+                      help="frames per second of an Alembic or USD source: Alembic times are "
+                      "read and caches written at it (default 24; USD keeps frame numbers; an "
+                      "FBX file carries its own rate)")
     bake.add_argument("--save-blend", metavar="FILE",
                       help="also save the .blend with the target's Mesh Cache modifier set up")
     _add_common(bake, output_help="the .pc2 point cache, .abc Alembic or .usd/.usdc/.usda USD "
@@ -216,6 +216,8 @@ def run_bake(args):
             raise UsageError("--fps is for animated files; a .blend has its scene's rate")
         if not 0 < args.fps <= 1000:
             raise UsageError(f"--fps {args.fps:g} must be in (0, 1000]")
+        if file_suffix(args.source) == ".fbx":
+            raise UsageError(f"--fps: '{args.source}' is an FBX file, which carries its own rate")
     space = {}  # a .blend: the operator's default
     if args.blend:
         args.target = targets[0]  # looked up like any object; the others below

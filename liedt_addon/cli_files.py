@@ -122,6 +122,8 @@ def import_bake_files(args, targets):
     """The command line's file inputs of a bake (no --blend): the animated source (FBX, Alembic,
     USD), an optional rest file and the target files, imported into an empty scene. Returns
     ({"source", "source_rest", "target"} object names, target object names, (first, last))."""
+    import bpy
+
     check_input(args.source, "--source")
     if file_suffix(args.source) not in scene_import.ANIMATED_SUFFIXES:
         raise UsageError(f"--source '{args.source}': bake needs --blend FILE (object names) or "
@@ -138,12 +140,16 @@ def import_bake_files(args, targets):
     except scene_import.ImportProblem as err:
         raise UsageError(f"--source {err}") from None
     names = {"source": _named_after(source.obj, args.source), "source_rest": ""}
+    # The source's rate and range: importing an FBX or USD rest or target would set its own.
+    scene = bpy.context.scene
+    timing = (scene.render.fps, scene.render.fps_base, scene.frame_start, scene.frame_end)
     if args.source_rest:
         names["source_rest"] = import_mesh(args.source_rest, "--source-rest")
     elif not source.has_rest:
         raise UsageError(f"--source '{args.source}' is a point cache and holds no rest shape: "
                          "give --source-rest (the same character at rest)")
     target_names = [import_mesh(path, "--target") for path in targets]
+    scene.render.fps, scene.render.fps_base, scene.frame_start, scene.frame_end = timing
     first = source.frames[0] if args.frame_start is None else args.frame_start
     last = source.frames[1] if args.frame_end is None else args.frame_end
     if last < first:

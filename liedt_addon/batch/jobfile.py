@@ -218,6 +218,9 @@ def _file_clip(table, label, base):
     if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float))
                             or not 0 < fps <= 1000):
         raise JobFileError(f"{label}: 'fps' must be a number of frames per second in (0, 1000]")
+    if fps is not None and path.lower().endswith(".fbx"):
+        raise JobFileError(f"{label}: 'fps' is for Alembic and USD files; an FBX file carries "
+                           "its own rate")
     return Clip(table["name"], "file", file=path, rest=rest, frames=_frames(table, label),
                 fps=None if fps is None else float(fps))
 

@@ -242,6 +242,8 @@ def test_job_file_takes_file_clips_pipeline_targets_and_cache_outputs(tmp_path):
     ('file = "walk.fbx"', "{target}/{clip}.abc", 'mesh = "t.usdz"', "mesh 't.usdz' is not a"),
     ('file = "walk.abc"\nfps = 0', "{target}/{clip}.abc", 'mesh = "t.fbx"',
      "'fps' must be a number of frames per second in (0, 1000]"),
+    ('file = "walk.fbx"\nfps = 30', "{target}/{clip}.abc", 'mesh = "t.fbx"',
+     "'fps' is for Alembic and USD files; an FBX file carries its own rate"),
 ])
 def test_job_file_refuses_bad_file_entries_in_one_line(tmp_path, clip, name, target, message):
     with pytest.raises(jobfile.JobFileError) as err:

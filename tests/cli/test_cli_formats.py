@@ -201,3 +201,35 @@ def test_bad_files_exit_2_with_one_line_and_nothing_written(files, tmp_path, cap
     assert err.startswith("liedt bake: ")
     assert message in err
     assert os.listdir(out) == []
+
+
+def test_several_file_targets_get_a_cache_each_at_the_given_rate(files, tmp_path):
+    """--target repeated with files: each cache is named after its imported target; --fps sets
+    the rate a USD source (which keeps frame numbers) is baked and written at."""
+    out = tmp_path / "caches"
+    out.mkdir()
+    assert bake("--source", files["usd"], "--source-rest", files["rest"], "--target",
+                files["target_fbx"], "--target", files["target_usdc"], "--fps", "30",
+                "--output", out / "{target}.usda") == 0
+    # Both files hold an object named "target": Blender names the second "target.001".
+    assert sorted(os.listdir(out)) == ["target.usda", "target_001.usda"]
+    for name in os.listdir(out):
+        text = (out / name).read_text()
+        assert "timeCodesPerSecond = 30" in text
+        assert f"startTimeCode = {FIRST}" in text and f"endTimeCode = {LAST}" in text
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--fps", "0"], "--fps 0 must be in (0, 1000]"),
+    (["--blend", "anim.blend", "--fps", "30"], "--fps is for animated files"),
+    (["--fps", "30"], "walk.fbx' is an FBX file, which carries its own rate"),
+])
+def test_bad_fps_exits_2_with_nothing_written(files, tmp_path, capsys, extra, message):
+    out = tmp_path / "out"
+    out.mkdir()
+    capsys.readouterr()
+    assert bake("--source", files["fbx"], "--target", files["target_obj"], *extra,
+                "--output", out / "bake.abc") == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
+    assert os.listdir(out) == []

@@ -238,3 +238,12 @@ def test_a_cache_too_big_for_the_disk_is_refused_before_the_first_frame(rigged, 
     assert os.listdir(tmp_path) == []
     assert data_snapshot() == before
     assert bpy.context.scene.frame_current == 6
+
+
+def test_a_hidden_target_is_exported_and_stays_hidden(rigged, tmp_path):
+    target = rigged["target"]
+    target.hide_set(True)
+    before = data_snapshot()
+    assert bake(tmp_path / "bob.abc", "ALEMBIC") == {"FINISHED"}
+    assert target.hide_get() and data_snapshot() == before
+    assert reimported(tmp_path / "bob.abc").name == "target"
