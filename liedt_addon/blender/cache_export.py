@@ -27,9 +27,14 @@ USD_SUFFIXES = (".usd", ".usdc", ".usda")
 # Bake output identifier -> the file suffixes it writes.
 SUFFIXES = {"ALEMBIC": ALEMBIC_SUFFIXES, "USD": USD_SUFFIXES}
 FORMAT_NAMES = {"ALEMBIC": "Alembic", "USD": "USD"}
-# Bytes per position and frame in the written cache (float32 points, as PC2), and per file for
-# topology, transforms and headers; the scratch PC2 is as large as the positions again.
+# What the exporters write per frame (measured, docs/formats.md): float32 points, a float32
+# normal per face corner and, with a UV map, a float32 pair per corner; text USD (.usda) about
+# 3.3 times the binary size. Plus headers, topology and transforms per file. The scratch PC2
+# holds the points once more.
 BYTES_PER_POSITION = 12
+BYTES_PER_CORNER_NORMAL = 12
+BYTES_PER_CORNER_UV = 8
+TEXT_USD_FACTOR = 3.5
 FILE_OVERHEAD = 1 << 20
 
 
@@ -56,9 +61,17 @@ def check_suffix(path, output):
                          f"needs a {' / '.join(suffixes)} file name")
 
 
-def disk_need(n_frames, n_vertices):
-    """Bytes on the output's disk: the scratch PC2 and the cache (with its temporary file)."""
-    return 2 * n_frames * n_vertices * BYTES_PER_POSITION + FILE_OVERHEAD
+def disk_need(n_frames, mesh, path):
+    """Bytes on the output's disk for a cache of ``mesh`` at ``path``: the scratch PC2 and the
+    cache (its temporary file, renamed over the old one, is the same size)."""
+    n_vertices, n_corners = len(mesh.vertices), len(mesh.loops)
+    per_frame = n_vertices * BYTES_PER_POSITION + n_corners * BYTES_PER_CORNER_NORMAL
+    if len(mesh.uv_layers):
+        per_frame += n_corners * BYTES_PER_CORNER_UV
+    if os.path.splitext(path)[1].lower() == ".usda":
+        per_frame *= TEXT_USD_FACTOR
+    scratch = n_frames * n_vertices * BYTES_PER_POSITION
+    return int(scratch + n_frames * per_frame) + FILE_OVERHEAD
 
 
 def new_scratch_folder(path):

@@ -36,7 +36,8 @@ def check(job):
     if job.output == "PC2":
         checks.fits_on_disk(disk_need(job), os.path.dirname(job.path), what)
     elif job.output in cache_export.SUFFIXES:
-        checks.fits_on_disk(cache_export.disk_need(len(job.frames), job.n_vertices),
+        checks.fits_on_disk(cache_export.disk_need(len(job.frames), job.inputs.target.data,
+                                                   job.path),
                             os.path.dirname(job.path),
                             f"{what} as {cache_export.article(job.output)} "
                             f"{cache_export.FORMAT_NAMES[job.output]} cache")

@@ -7,6 +7,7 @@ and the scene the bake ran in must be left exactly as it was.
 """
 
 import os
+import re
 from types import SimpleNamespace
 
 import bpy
@@ -214,15 +215,19 @@ def test_esc_half_way_leaves_no_scratch_and_no_cache(rigged, tmp_path, monkeypat
     assert bpy.context.scene.frame_current == 6
 
 
-@pytest.mark.parametrize("output, name", [("ALEMBIC", "huge.abc"), ("USD", "huge.usdc")])
+@pytest.mark.parametrize("output, name", [("ALEMBIC", "huge.abc"), ("USD", "huge.usdc"),
+                                          ("USD", "huge.usda")])
 def test_a_cache_too_big_for_the_disk_is_refused_before_the_first_frame(rigged, tmp_path,
                                                                         monkeypatch, output,
                                                                         name):
-    """The estimate counts the scratch PC2 and the cache: 10^7 frames of 1229 vertices are about
-    295 GB, more than this machine's disk has free."""
-    stat = os.statvfs(tmp_path)
-    need = cache_export.disk_need(10**7, 1229)
-    assert need > stat.f_bavail * stat.f_frsize
+    """The estimate counts the scratch PC2 (12 bytes a vertex) and the cache, whose exporters
+    write a float32 normal per face corner besides the points (the body has no UV map; text USD
+    is 3.5 times as large): 10^7 frames of 1229 vertices and 2454 triangles."""
+    n_corners = 3 * len(rigged["faces"])
+    assert n_corners == 7362
+    per_frame = 1229 * 12 + n_corners * 12
+    need = 10**7 * (1229 * 12 + per_frame * (3.5 if name.endswith(".usda") else 1)) + 2**20
+    assert need > os.statvfs(tmp_path).f_bavail * os.statvfs(tmp_path).f_frsize
     evaluated = []
     real = bake_animation.BakeRun
     monkeypatch.setattr(bake_animation, "BakeRun", lambda *a, **k: evaluated.append(a) or real(
@@ -230,7 +235,8 @@ def test_a_cache_too_big_for_the_disk_is_refused_before_the_first_frame(rigged, 
     before = data_snapshot()
     what = {"ALEMBIC": "an Alembic", "USD": "a USD"}[output]
     with pytest.raises(RuntimeError, match=rf"Baking 10000000 frames of 1229 vertices as {what} "
-                                           r"cache needs about 295\.0 GB on disk but "):
+                                           + re.escape(f"cache needs about {need / 1e9:.1f} GB "
+                                                       "on disk but ")):
         bpy.ops.liedt.bake_animation(
             source_rest="source_rest", source_pose="source_anim", target="target",
             frame_start=1, frame_end=10**7, output=output, filepath=str(tmp_path / name))
