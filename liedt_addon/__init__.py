@@ -11,10 +11,12 @@ def register():
 
     blender.register()
     cli.register_cli()  # `blender -c liedt ...`
+    cli.unregister_at_exit(unregister)
 
 
 def unregister():
     from . import blender, cli
 
+    cli.cancel_unregister_at_exit(unregister)
     cli.unregister_cli()
     blender.unregister()

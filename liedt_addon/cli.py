@@ -8,6 +8,7 @@ Exit codes: 0 done, 2 bad usage or bad input (one line on stderr says why), 1 un
 """
 
 import argparse
+import atexit
 import os
 import sys
 import traceback
@@ -258,14 +259,30 @@ def main(argv):
 
 # -- leaving the process ---------------------------------------------------------------------------
 
-# (major, minor) of the bpy modules that do not survive the interpreter's own exit once an add-on
-# registered a property with a Python callback (a PointerProperty poll, an update function), even
-# after unregistering it: 4.2 crashes (SIGSEGV in bpy_class_free -> PyGILState_Ensure, from
-# SpaceType::~SpaceType in the C exit handlers, after Python is gone); 4.5 can hang
-# (GlobalState::~GlobalState in pthread_cond_destroy while Blender's own threads wait). Blender's,
-# not liedt's: tests/packaging/bpy_exit_repro.py shows it with a five-line PropertyGroup. Blender
-# itself (the application) and the 5.x modules exit normally.
-BPY_EXIT_BROKEN = {(4, 2), (4, 5)}
+# The bpy modules (not Blender, the application) crash at the interpreter's exit while an add-on's
+# Python classes are still registered: 4.2 and 4.5 (SIGSEGV in bpy_class_free -> PyGILState_Ensure,
+# from SpaceType::~SpaceType in the C exit handlers, after Python is gone). So the add-on
+# unregisters itself at exit when it runs in a bpy module (unregister_at_exit), and on 4.2 its
+# pickers register no poll callback (blender/options.py, PICKER_POLL): 4.2 also crashes after a
+# PropertyGroup with a Python poll callback was registered, even once unregistered
+# (tests/packaging/bpy_exit_repro.py shows both without liedt). With both, a script that enables the
+# add-on and ends normally exits with its own code on 4.2, 4.5 and 5.x
+# (tests/packaging/test_interpreter_exit.py). What stays: the 4.5 module can hang in its exit
+# handlers after a long session (GlobalState::~GlobalState in pthread_cond_destroy while Blender's
+# own threads wait), so the project's entry points leave without the teardown there (leave()).
+BPY_EXIT_BROKEN = {(4, 5)}
+
+
+def unregister_at_exit(unregister):
+    """In a bpy module, run ``unregister`` when the interpreter exits (see BPY_EXIT_BROKEN); in
+    Blender itself, nothing (Blender unregisters add-ons itself)."""
+    bpy = sys.modules.get("bpy")
+    if bpy is not None and not bpy.app.binary_path:
+        atexit.register(unregister)
+
+
+def cancel_unregister_at_exit(unregister):
+    atexit.unregister(unregister)
 
 
 def bpy_exit_is_broken():

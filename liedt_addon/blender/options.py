@@ -83,6 +83,13 @@ def poll_mesh_object(_settings, obj):
     return obj.type == "MESH"
 
 
+# The bpy 4.2 module crashes at the interpreter's exit (SIGSEGV, rc 139) once a PropertyGroup
+# property with a Python poll callback was registered (tests/packaging/bpy_exit_repro.py), so a
+# farm script's exit code would not be its own. There the pickers list every object, and
+# checks.py refuses a non-mesh with its one message, as it does for scripts.
+PICKER_POLL = None if tuple(bpy.app.version[:2]) == (4, 2) else poll_mesh_object
+
+
 @dataclass(frozen=True)
 class Option:
     kind: str                   # "object", "string", "enum", "float", "int", "bool", "path"
@@ -201,7 +208,8 @@ def _common(option, default=None):
 def _panel_property(option):
     kwargs = _common(option)
     if option.kind == "object":
-        return PointerProperty(type=bpy.types.Object, poll=poll_mesh_object, **kwargs)
+        poll = {"poll": PICKER_POLL} if PICKER_POLL else {}
+        return PointerProperty(type=bpy.types.Object, **poll, **kwargs)
     if option.limits:
         kwargs["min"], kwargs["max"] = option.limits
     return _PROPERTY[option.kind](**kwargs)

@@ -1,6 +1,7 @@
-"""register()/unregister() leave nothing behind, and a bpy module that loaded the add-on exits by
-itself exactly as it does with Blender's own five-line reproduction (bpy_exit_repro.py): the exit
-crash of the 4.2 module is Blender's (liedt_addon.cli.BPY_EXIT_BROKEN), not the add-on's."""
+"""register()/unregister() leave nothing behind, and a script of the user's that enables the add-on
+in a bpy module and ends normally exits with its own code (0) on every release: the exit crashes
+of the 4.2 and 4.5 modules are Blender's (bpy_exit_repro.py shows them without liedt), and the
+add-on avoids both (liedt_addon.cli.BPY_EXIT_BROKEN says how)."""
 
 import subprocess
 import sys
@@ -41,16 +42,39 @@ def test_unregister_leaves_what_register_found():
     assert leftovers() == before
 
 
-def exit_code(mode):
-    run = subprocess.run([sys.executable, str(REPRO), mode], cwd=REPO_ROOT,
-                         env=clean_env(PYTHONPATH=str(REPO_ROOT)), capture_output=True, text=True,
-                         timeout=120, check=False)
+def exit_code(mode, timeout=120):
+    """The script's exit code; None when it hangs in the exit (killed after ``timeout`` s)."""
+    try:
+        run = subprocess.run([sys.executable, str(REPRO), mode], cwd=REPO_ROOT,
+                             env=clean_env(PYTHONPATH=str(REPO_ROOT)), capture_output=True,
+                             text=True, timeout=timeout, check=False)
+    except subprocess.TimeoutExpired as hung:
+        assert "EXIT_REPRO_DONE" in (hung.stdout or b"").decode(), "hung before the exit"
+        return None
     assert "EXIT_REPRO_DONE" in run.stdout, run.stdout + run.stderr
     return run.returncode
 
 
-@pytest.mark.parametrize("mode", ["plain", "callback", "liedt"])
-def test_exit_after_register_unregister_is_blenders_own(mode):
-    broken = tuple(bpy.app.version[:2]) == (4, 2)
-    expected = SIGSEGV if broken and mode != "plain" else 0
-    assert exit_code(mode) == expected
+# What Blender's bpy modules do by themselves: the crashes liedt has to avoid.
+@pytest.mark.parametrize("mode", ["plain", "callback", "operator"])
+def test_exit_of_the_bpy_module_without_liedt(mode):
+    version = tuple(bpy.app.version[:2])
+    crashes = {"plain": (), "callback": ((4, 2),), "operator": ((4, 2),)}[mode]
+    if mode == "operator" and version == (4, 5):  # crashes or hangs in its exit handlers
+        assert exit_code(mode, timeout=30) in (SIGSEGV, None)
+        return
+    assert exit_code(mode) == (SIGSEGV if version in crashes else 0)
+
+
+@pytest.mark.parametrize("mode", ["liedt", "enable"])
+def test_a_script_that_enables_the_add_on_exits_with_its_own_code(mode):
+    assert exit_code(mode) == 0
+
+
+def test_pickers_poll_for_meshes_except_on_bpy_42():
+    """On 4.2 a poll callback alone makes the module crash at exit: the pickers go without and
+    the operators' mesh check (checks.py) refuses other objects."""
+    from liedt_addon.blender import options
+
+    expected = None if tuple(bpy.app.version[:2]) == (4, 2) else options.poll_mesh_object
+    assert options.PICKER_POLL is expected
