@@ -43,15 +43,24 @@ Objects come either from mesh files (OBJ, PLY, glTF/GLB, read with Blender's imp
 per file) or, with --blend FILE, are object names in that .blend file."""
 
 EPILOG = """\
-examples:
+examples (one per command; --help after a command shows all its options):
   blender -c liedt pose --source-rest a_rest.obj --source-pose a_run.obj --target b_rest.obj \\
       --output b_run.obj
-  blender -c liedt pose --blend chars.blend --source-rest A --source-pose A_run --target B \\
-      --output result.blend --strength 0.5
   blender -c liedt shape-keys --blend face.blend --source FaceA --target FaceB --output out.blend
   blender -c liedt bake --blend anim.blend --source A_rigged --target B --output b.pc2
+  python -m liedt_addon batch liedt_addon/batch/example_job/job.toml
+
+`blender -c liedt` exists once the extension is installed and enabled in that Blender; with the
+bpy module (from the repository or pip install .) the same commands are `python -m liedt_addon`
+or `liedt`. The batch runner comes with the Python package and the repository, not with the
+extension.
 
 exit codes: 0 done, 2 bad usage or input (reason on stderr), 1 unexpected failure"""
+
+BATCH_HELP = "bake every clip of a job file onto every target, on Dask distributed"
+BATCH_MISSING = ("liedt batch: the batch runner comes with the liedt Python package and the "
+                 'repository (pip install ".[batch]", then python -m liedt_addon batch), not '
+                 "with the Blender extension")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -66,9 +75,18 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(status)
 
 
-def _add_common(parser, *, output_help):
-    parser.add_argument("--blend", metavar="FILE",
-                        help="open this .blend file; the object arguments are then object names")
+def _required(parser):
+    """The group of a command's required options, listed apart in --help."""
+    return parser.add_argument_group("required options")
+
+
+def _add_common(parser, *, output_help, required, blend_required=False):
+    blend_help = "open this .blend file; the object arguments are then object names"
+    if blend_required:
+        required.add_argument("--blend", metavar="FILE", required=True,
+                              help="the .blend file holding the animated source and the targets")
+    else:
+        parser.add_argument("--blend", metavar="FILE", help=blend_help)
     parser.add_argument("--method", choices=METHODS, default="lie",
                         help="lie: Lie-body manifold (default); sumner: deformation gradients "
                         "(Sumner & Popovic 2004); offset: copy vertex offsets")
@@ -82,7 +100,7 @@ def _add_common(parser, *, output_help):
                         "reversed")
     parser.add_argument("--mask", metavar="GROUP", default="",
                         help="target vertex group whose weights scale the deformation per vertex")
-    parser.add_argument("--output", "-o", required=True, metavar="PATH", help=output_help)
+    required.add_argument("--output", "-o", required=True, metavar="PATH", help=output_help)
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the output file if it exists")
 
@@ -95,38 +113,54 @@ def build_parser():
     pose = commands.add_parser(
         "pose", help="transfer one pose onto the target",
         description="Transfer the pose (source rest -> source pose) onto the target and write the "
-        "posed target.", formatter_class=argparse.RawDescriptionHelpFormatter)
-    pose.add_argument("--source-rest", required=True, metavar="MESH",
+        "posed target.", formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example:\n  blender -c liedt pose --source-rest a_rest.obj --source-pose a_run.obj "
+        "--target b_rest.obj --output b_run.obj")
+    pose_required = _required(pose)
+    pose_required.add_argument("--source-rest", required=True, metavar="MESH",
                       help="source character in its rest shape (file, or object name with --blend)")
-    pose.add_argument("--source-pose", required=True, metavar="MESH",
+    pose_required.add_argument("--source-pose", required=True, metavar="MESH",
                       help="source character in the pose to transfer; with --blend, an object "
                       "name or else the name of a shape key of the source rest object")
-    pose.add_argument("--target", required=True, metavar="MESH",
-                      help="character that receives the pose, in its rest shape")
-    _add_common(pose, output_help="result: .obj/.ply/.glb/.gltf (the posed target) or .blend "
+    pose_required.add_argument("--target", required=True, metavar="MESH",
+                               help="character that receives the pose, in its rest shape")
+    _add_common(pose, required=pose_required,
+                output_help="result: .obj/.ply/.glb/.gltf (the posed target) or .blend "
                 "(the whole scene with the result added)")
 
     keys = commands.add_parser(
         "shape-keys", help="transfer all shape keys of the source onto the target",
         description="Transfer the shape keys of the source onto the target (names, ranges, "
-        "relative keys kept). Sources with shape keys: .blend objects or glTF morph targets.")
-    keys.add_argument("--source", required=True, metavar="MESH",
-                      help="object whose shape keys are transferred (its basis is the rest shape)")
-    keys.add_argument("--target", required=True, metavar="MESH", help="object receiving the keys")
+        "relative keys kept). Sources with shape keys: .blend objects or glTF morph targets.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example:\n  blender -c liedt shape-keys --blend face.blend --source FaceA "
+        "--target FaceB --output out.blend")
+    keys_required = _required(keys)
+    keys_required.add_argument("--source", required=True, metavar="MESH",
+                               help="object whose shape keys are transferred (its basis is the "
+                               "rest shape)")
+    keys_required.add_argument("--target", required=True, metavar="MESH",
+                               help="object receiving the keys")
     keys.add_argument("--filter", default="*", metavar="PATTERN",
                       help="only keys whose name matches this fnmatch pattern (default: all)")
-    _add_common(keys, output_help="result: .blend, or .glb/.gltf (the target with morph targets)")
+    _add_common(keys, required=keys_required,
+                output_help="result: .blend, or .glb/.gltf (the target with morph targets)")
 
     bake = commands.add_parser(
         "bake", help="bake an animation onto the target as a PC2 point cache",
         description="Evaluate the animated source at every frame, transfer each frame onto the "
-        "target, and write a PC2 point cache (play it back with a Mesh Cache modifier).")
-    bake.add_argument("--source", required=True, metavar="OBJECT",
+        "target, and write a PC2 point cache (play it back with a Mesh Cache modifier).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  blender -c liedt bake --blend anim.blend --source A_rigged "
+        "--target B --output b.pc2\n  blender -c liedt bake --blend crowd.blend --source A_rigged "
+        "--target B --target C --output 'caches/{target}.pc2'")
+    bake_required = _required(bake)
+    bake_required.add_argument("--source", required=True, metavar="OBJECT",
                       help="animated source object (armature, shape keys, modifiers)")
     bake.add_argument("--source-rest", default="", metavar="OBJECT",
                       help="object whose undeformed mesh is the source rest (default: the "
                       "animated source's own mesh)")
-    bake.add_argument("--target", required=True, metavar="OBJECT", action="append",
+    bake_required.add_argument("--target", required=True, metavar="OBJECT", action="append",
                       help="object receiving it; repeat for several targets (the source is "
                       "evaluated once per frame for all of them; --output then names "
                       "{target}, e.g. 'caches/{target}.pc2')")
@@ -134,8 +168,21 @@ def build_parser():
     bake.add_argument("--frame-end", type=int, help="last frame (default: the scene's)")
     bake.add_argument("--save-blend", metavar="FILE",
                       help="also save the .blend with the target's Mesh Cache modifier set up")
-    _add_common(bake, output_help="the .pc2 file to write")
+    _add_common(bake, required=bake_required, blend_required=True,
+                output_help="the .pc2 file to write")
+
+    # Listed for --help only: main() hands `batch ...` to the batch runner's own parser.
+    commands.add_parser(
+        "batch", help=BATCH_HELP, add_help=False,
+        description=f"{BATCH_HELP}; `liedt batch --help` shows its options and an example job "
+        "file")
     return parser
+
+
+def _batch_available():
+    import importlib.util
+
+    return importlib.util.find_spec(f"{__package__}.batch") is not None
 
 
 def _common_operator_options(args):
@@ -200,8 +247,6 @@ def run_bake(args):
     if args.save_blend:
         check_output(args.save_blend, (".blend",), args.overwrite, label="--save-blend")
     check_strength(args.strength)
-    if not args.blend:
-        raise UsageError("bake needs --blend FILE: the animated source lives in a .blend")
     args.target = targets[0]  # looked up like any object; the others below
     names = object_names(args, (("source", "--source"), ("source_rest", "--source-rest"),
                                  ("target", "--target")))
@@ -231,6 +276,9 @@ COMMANDS = {"pose": run_pose, "shape-keys": run_shape_keys, "bake": run_bake}
 def main(argv):
     """Entry point for ``blender -c liedt`` and ``python -m liedt_addon``; returns the exit code."""
     if list(argv)[:1] == ["batch"]:  # Dask batch runner: its own parser (liedt_addon/batch)
+        if not _batch_available():  # the extension zip goes without it
+            print(BATCH_MISSING, file=sys.stderr)
+            return EXIT_USAGE
         from .batch import main as batch_main
 
         return batch_main(list(argv)[1:])
@@ -240,7 +288,8 @@ def main(argv):
         args = parser.parse_args(list(argv))
         command = args.command
         if command is None:
-            raise UsageError("liedt: missing COMMAND (pose, shape-keys or bake); see --help")
+            raise UsageError("liedt: missing COMMAND (pose, shape-keys, bake or batch); "
+                             "see --help")
         COMMANDS[command](args)
     except SystemExit as done:  # --help
         return done.code if isinstance(done.code, int) else EXIT_USAGE
@@ -255,6 +304,25 @@ def main(argv):
         print(f"liedt {command}: internal error (traceback above)", file=sys.stderr)
         return EXIT_FAILURE
     return EXIT_OK
+
+
+def console_main():
+    """The ``liedt`` console script (``pip install .``): ``python -m liedt_addon``. Without a bpy
+    module only ``--help`` runs; the commands say in one line what they need."""
+    import importlib.util
+
+    argv = sys.argv[1:]
+    if importlib.util.find_spec("bpy") is None and argv[:1] != ["batch"]:
+        if not argv or argv[0] in ("-h", "--help"):
+            build_parser().print_help()
+            leave(EXIT_OK if argv else EXIT_USAGE)
+        print("liedt: the commands run Blender's importers and operators: they need the bpy "
+              "module in this Python (pip install bpy, the version of your Blender), or run "
+              "them in Blender as blender -c liedt ...", file=sys.stderr)
+        leave(EXIT_USAGE)
+    from .__main__ import run
+
+    leave(run(argv))
 
 
 # -- leaving the process ---------------------------------------------------------------------------

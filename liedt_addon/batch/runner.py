@@ -23,6 +23,10 @@ INSTALL_HINT = (f"liedt batch needs Dask distributed, which is not installed: "
                 f"pip install -r requirements-batch.txt (or pip install {DISTRIBUTED_PIN})")
 
 
+# Installed with the package (pip install .) and in the repository: bodies and a job file.
+EXAMPLE_JOB = os.path.join(os.path.dirname(os.path.abspath(__file__)), "example_job", "job.toml")
+
+
 class UsageError(Exception):
     pass
 
@@ -41,7 +45,9 @@ def build_parser():
         prog="liedt batch", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Bake every clip of a job file onto every target on Dask distributed "
         "(see the README's Batch section for the job file).",
-        epilog="exit codes: 0 every task done or skipped, 1 some tasks failed (listed), "
+        epilog=f"example job file, which runs as is (the job file format is in its comments "
+        f"and in docs/cli.md):\n  {EXAMPLE_JOB}\n  python -m liedt_addon batch {EXAMPLE_JOB} "
+        "--workers 1\n\nexit codes: 0 every task done or skipped, 1 some tasks failed (listed), "
         "2 bad usage or bad job file (one line on stderr)")
     parser.add_argument("jobs", metavar="JOBS", help="job file (.toml)")
     parser.add_argument("--scheduler", metavar="ADDRESS",

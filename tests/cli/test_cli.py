@@ -305,7 +305,7 @@ BAD_CASES = {
                       "has no shape keys"),
     "bake without blend": (lambda f, o, b: ["bake", "--source", f["a_rest"], "--target",
                                             f["b_rest"], "--output", o.replace(".obj", ".pc2")],
-                           "needs --blend"),
+                           "required: --blend"),
     "bake to obj": (lambda f, o, b: ["bake", "--blend", b, "--source", "A", "--target", "B",
                                      "--output", o], "a bake writes a .pc2"),
 }

@@ -80,17 +80,29 @@ def test_one_zip_per_platform_with_its_scipy_qdldl_cholespy_and_threadpoolctl_wh
         suffix = PLATFORM_WHEEL_SUFFIX[platform]
         q311, q313 = QDLDL_WHEEL_SUFFIX[platform]
         chol = CHOLESPY_WHEEL_SUFFIX.get(platform)
-        cholespy = ([f"wheels/cholespy-2.2.0-cp311-cp311-{chol}",
-                     f"wheels/cholespy-2.2.0-cp312-abi3-{chol}"] if chol else [])
+        # Repacked (+liedt1): every cholespy wheel (METIS programs, library, header) and SciPy's
+        # Windows wheels (an empty top-level file).
+        cholespy = ([f"wheels/cholespy-2.2.0+liedt1-cp311-cp311-{chol}",
+                     f"wheels/cholespy-2.2.0+liedt1-cp312-abi3-{chol}"] if chol else [])
+        scipy = "scipy-1.17.1+liedt1" if platform.startswith("windows") else "scipy-1.17.1"
         assert wheels == cholespy + [f"wheels/qdldl-0.1.9.post1-cp311-cp311-{q311}",
                           f"wheels/qdldl-0.1.9.post1-cp313-cp313-{q313}",
-                          f"wheels/scipy-1.17.1-cp311-cp311-{suffix}",
-                          f"wheels/scipy-1.17.1-cp313-cp313-{suffix}",
+                          f"wheels/{scipy}-cp311-cp311-{suffix}",
+                          f"wheels/{scipy}-cp313-cp313-{suffix}",
                           "wheels/threadpoolctl-3.8.0-py3-none-any.whl"], platform
         assert manifest["platforms"] == [platform]
         assert sorted(manifest["wheels"]) == [f"./{w}" for w in wheels]
         assert "__init__.py" in names and "core/transfer.py" in names and "cli.py" in names
         assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
+        with zipfile.ZipFile(zip_path) as zf:
+            assert zf.read("LICENSE") == (REPO_ROOT / "LICENSE").read_bytes()
+            assert zf.read("THIRD_PARTY_NOTICES.md") == (
+                REPO_ROOT / "THIRD_PARTY_NOTICES.md").read_bytes()
+        licence_texts = sorted(p.name for p in (REPO_ROOT / "licenses").iterdir())
+        assert sorted(n[len("licenses/"):] for n in names
+                      if n.startswith("licenses/")) == licence_texts
+        assert {"LGPL-2.1.txt", "Apache-2.0.txt", "SuiteSparse-CHOLMOD-METIS.txt"} <= set(
+            licence_texts)
 
 
 def test_rebuild_is_byte_identical(all_zips, frozen_addon, tmp_path):
