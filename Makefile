@@ -7,7 +7,7 @@
 #   .venv-bpy53  bpy 5.3.1  (newest 5.x),              Python 3.13, numpy 2.5   all but tests/batch
 # The development venv (ruff, benches, demo, evaluation, extension build) is .venv-bpy45.
 
-.PHONY: test test-bpy42 test-bpy45 test-bpy53 pythons demo evaluate lint bench bench-batch extension clean
+.PHONY: test test-bpy42 test-bpy45 test-bpy53 pythons demo evaluate lint bench bench-batch extension install clean
 
 # --- prerequisites: Python 3.11 and 3.13, found, never assumed -------------------------------------
 # On PATH as python3.11 / python3.13, else through pyenv, else given: make PYTHON313=/path/to/python3.13
@@ -70,14 +70,14 @@ timed = t0=$$(date +%s); $(2); status=$$?; echo "$(1): $$(( $$(date +%s) - t0 ))
 test: pythons
 	@$(MAKE) --no-print-directory test-bpy45 test-bpy53 test-bpy42
 
-test-bpy45: $(VENV45)/.installed
+test-bpy45: $(VENV45)/.installed $(SETUPTOOLS_WHEEL)
 	@$(call timed,bpy 4.5.17 / Python 3.11 / numpy 1.26 (all tests),$(PY45) -m pytest -q -p no:cacheprovider)
 
-test-bpy53: $(VENV53)/.installed
+test-bpy53: $(VENV53)/.installed $(SETUPTOOLS_WHEEL)
 	@$(call timed,bpy 5.3.1 / Python 3.13 / numpy 2.5 (all but the batch runner),$(PY53) -m pytest -q -p no:cacheprovider --ignore=tests/batch)
 
 # The core is the same code on the same Python 3.11 and numpy 1.26 as in the 4.5 run.
-test-bpy42: $(VENV42)/.installed
+test-bpy42: $(VENV42)/.installed $(SETUPTOOLS_WHEEL)
 	@$(call timed,bpy 4.2.23 / Python 3.11 / numpy 1.26 (Blender layer + command line + packaging),$(PY42) -m pytest -q -p no:cacheprovider tests/blender tests/cli tests/packaging)
 
 # --- development (the bpy 4.5 LTS venv) ------------------------------------------------------------
@@ -99,10 +99,22 @@ bench: $(VENV45)/.installed
 bench-batch: $(VENV45)/.installed
 	$(DEV_PY) bench/bench_batch.py
 
-# Extension zips for every platform: dist/liedt-<version>-<platform>.zip (SciPy wheels cached in
-# wheels_cache/).
-extension: $(VENV45)/.installed
-	$(DEV_PY) tools/build_extension.py
+# Extension zips: dist/liedt-<version>-<platform>.zip, every platform or one
+# (make extension PLATFORM=linux-x64). Needs only Python 3.11 and pip: the script downloads that
+# platform's wheels into wheels_cache/ (validated by Blender's own tool when run from a bpy venv).
+extension: pythons
+	"$(PYTHON311)" tools/build_extension.py $(if $(PLATFORM),--platform $(PLATFORM))
+
+# pip install . offline: the pinned build backend in wheels_cache/ (tests/packaging needs it too).
+SETUPTOOLS_WHEEL := $(WHEELS)/setuptools-84.2.1-py3-none-any.whl
+$(SETUPTOOLS_WHEEL):
+	$(call need-python,$(PYTHON311),3.11)
+	"$(PYTHON311)" $(PIP_DOWNLOAD) --no-deps --only-binary=:all: setuptools==84.2.1
+
+# The core and the command line into the current Python environment (numpy, SciPy, qdldl,
+# cholespy, threadpoolctl from PyPI): what a researcher runs; ".[batch]" adds Dask.
+install: $(SETUPTOOLS_WHEEL)
+	python3 -m pip install --find-links $(WHEELS) .
 
 clean:
 	rm -rf $(VENV42) $(VENV45) $(VENV53) .venv-py313 .venv-noscipy-* wheels_cache build dist out .pytest_cache
