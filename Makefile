@@ -102,7 +102,8 @@ bench-batch: $(VENV45)/.installed
 # Extension zips: dist/liedt-<version>-<platform>.zip, every platform or one
 # (make extension PLATFORM=linux-x64). Needs only Python 3.11 and pip: the script downloads that
 # platform's wheels into wheels_cache/ (validated by Blender's own tool when run from a bpy venv).
-extension: pythons
+extension:
+	$(call need-python,$(PYTHON311),3.11)
 	"$(PYTHON311)" tools/build_extension.py $(if $(PLATFORM),--platform $(PLATFORM))
 
 # pip install . offline: the pinned build backend in wheels_cache/ (tests/packaging needs it too).
