@@ -2,7 +2,7 @@
 
     .venv-bpy45/bin/python bench/bench_blender.py [--repeats 7] [--before OTHER_TREE]
 
-Scenario of the issue: 50 shape keys of the 13,718-vertex Anny body transferred with
+Scenario: 50 shape keys of the 13,718-vertex Anny body transferred with
 ``bpy.ops.liedt.transfer_shape_keys`` (target: at most 1 s), plus single-pose transfers. "cold"
 clears the prepared-transfer cache first (triangulation + factorisation included), "warm" reuses
 it; the "mixed" rows make every third key relative to an earlier key, so those are solved on other

@@ -1,5 +1,5 @@
 """What artists see, measured: creases (locally inverted triangles), normals, drift by body region
-and by Laplacian band, for every method and the study variants of issue 13; writes docs/quality.md.
+and by Laplacian band, for every method and the study variants of the quality study; writes docs/quality.md.
 
 Anny protocol (tests/data/README.md): for every ordered pair of distinct subjects (A, B) and every
 pose q other than p00_rest, transfer (A_rest -> A_q) onto B_rest; the exact answer is B_q
@@ -46,7 +46,7 @@ LOW_MODES = 10
 
 # -- Methods: each builds a callable posed (K, V, 3) -> (K, V, 3) for one (source, target) pair ----
 
-# The engine before issue 13 (paper frame, area weighting, one factorisation per target), spelt out
+# The engine before the quality study (paper frame, area weighting, one factorisation per target), spelt out
 # so that a change of the core's defaults does not move these rows.
 TODAY = {"weighting": "area", "frame": "canonical", "adaptive": False}
 
@@ -82,7 +82,7 @@ def adaptive(method, delta0, alpha, smooth, kernel=None):
 
 
 BEFORE = {
-    "lie": ("Lie, paper eq. 9 (frame='canonical', weighting='area'; the default before issue 13)",
+    "lie": ("Lie, paper eq. 9 (frame='canonical', weighting='area'; the default before the quality study)",
             core("lie")),
     "sumner": ("Sumner & Popovic (weighting='area')", core("sumner")),
     "offset": ("Offset", core("offset")),
@@ -645,7 +645,7 @@ def main() -> int:
     hr = {k: results["held", k] for k in names_main}
     best = min(fr[k]["mean"] for k in names_main)
     targets = [
-        "| target (issue 13) | held-out | all 160 | met |", "|---|---:|---:|---|",
+        "| target (the quality study) | held-out | all 160 | met |", "|---|---:|---:|---|",
         ("| mean error of the best configuration <= 0.95 x Sumner before (mm) | "
         f"{1e3 * hr['after/lie']['mean']:.2f} <= {0.95e3 * hr['sumner']['mean']:.2f} | "
         f"{1e3 * fr['after/lie']['mean']:.2f} <= {0.95e3 * fr['sumner']['mean']:.2f} | "

@@ -1,4 +1,4 @@
-"""The options of issue 13 (Lie frame carried by one rest-to-rest rotation, pose-adaptive joint
+"""The quality options (Lie frame carried by one rest-to-rest rotation, pose-adaptive joint
 weights, crease repair) keep every exactness property of the paper's method, on the 4-component
 body mesh."""
 
