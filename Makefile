@@ -1,5 +1,5 @@
 # Two commands do the whole set-up on a fresh machine: `make demo` and `make test`.
-# Each creates the pinned virtual environments it needs on first use (README, "Set-up").
+# Each creates the pinned virtual environments it needs on first use (README, "Two commands"; details in docs/development.md).
 #
 # Test matrix = the Blender releases users run today, one venv per bpy module, each bpy installed once:
 #   .venv-bpy42  bpy 4.2.23 (oldest supported 4.2 LTS), Python 3.11, numpy 1.26  all but the core

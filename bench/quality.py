@@ -1,5 +1,6 @@
 """What artists see, measured: creases (locally inverted triangles), normals, drift by body region
-and by Laplacian band, for every method and the study variants of the quality study; writes docs/quality.md.
+and by Laplacian band, for every method and the variants of the quality study; writes
+docs/quality.md.
 
 Anny protocol (tests/data/README.md): for every ordered pair of distinct subjects (A, B) and every
 pose q other than p00_rest, transfer (A_rest -> A_q) onto B_rest; the exact answer is B_q
@@ -46,8 +47,8 @@ LOW_MODES = 10
 
 # -- Methods: each builds a callable posed (K, V, 3) -> (K, V, 3) for one (source, target) pair ----
 
-# The engine before the quality study (paper frame, area weighting, one factorisation per target), spelt out
-# so that a change of the core's defaults does not move these rows.
+# The engine before the quality study (paper frame, area weighting, one factorisation per
+# target), spelt out so that a change of the core's defaults does not move these rows.
 TODAY = {"weighting": "area", "frame": "canonical", "adaptive": False}
 
 
@@ -82,7 +83,7 @@ def adaptive(method, delta0, alpha, smooth, kernel=None):
 
 
 BEFORE = {
-    "lie": ("Lie, paper eq. 9 (frame='canonical', weighting='area'; the default before the quality study)",
+    "lie": ("Lie, paper eq. 9 (frame='canonical', weighting='area'; the earlier default)",
             core("lie")),
     "sumner": ("Sumner & Popovic (weighting='area')", core("sumner")),
     "offset": ("Offset", core("offset")),

@@ -92,8 +92,8 @@ class WheelRule:
 WHEEL_RULES = {
     "scipy": WheelRule(
         ("scipy", "scipy.libs"), drop=("scipy-*.whl",),
-        why="An empty file named after the wheel, left at the top level by the Windows wheels' "
-            "build (delvewheel); it is not part of SciPy and would land in the shared folder."),
+        why="An empty file named after the wheel, left at the top level of SciPy's win_amd64 "
+            "wheels by their build; it is not part of SciPy and would land in the shared folder."),
     "qdldl": WheelRule(("qdldl.*",)),
     "threadpoolctl": WheelRule(("threadpoolctl.py",)),
     "cholespy": WheelRule(

@@ -44,10 +44,10 @@ def build_parser():
     parser = _Parser(
         prog="liedt batch", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Bake every clip of a job file onto every target on Dask distributed "
-        "(see the README's Batch section for the job file).",
-        epilog=f"example job file, which runs as is (the job file format is in its comments "
-        f"and in docs/cli.md):\n  {EXAMPLE_JOB}\n  python -m liedt_addon batch {EXAMPLE_JOB} "
-        "--workers 1\n\nexit codes: 0 every task done or skipped, 1 some tasks failed (listed), "
+        "(the job file: docs/cli.md, and the example below).",
+        epilog=f"example job file, which runs as is (the format: docs/cli.md):\n  {EXAMPLE_JOB}"
+        f"\n  python -m liedt_addon batch {EXAMPLE_JOB} --workers 1\n\n"
+        "exit codes: 0 every task done or skipped, 1 some tasks failed (listed), "
         "2 bad usage or bad job file (one line on stderr)")
     parser.add_argument("jobs", metavar="JOBS", help="job file (.toml)")
     parser.add_argument("--scheduler", metavar="ADDRESS",

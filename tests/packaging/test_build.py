@@ -81,10 +81,10 @@ def test_one_zip_per_platform_with_its_scipy_qdldl_cholespy_and_threadpoolctl_wh
         q311, q313 = QDLDL_WHEEL_SUFFIX[platform]
         chol = CHOLESPY_WHEEL_SUFFIX.get(platform)
         # Repacked (+liedt1): every cholespy wheel (METIS programs, library, header) and SciPy's
-        # Windows wheels (an empty top-level file).
+        # win_amd64 wheels (an empty top-level file).
         cholespy = ([f"wheels/cholespy-2.2.0+liedt1-cp311-cp311-{chol}",
                      f"wheels/cholespy-2.2.0+liedt1-cp312-abi3-{chol}"] if chol else [])
-        scipy = "scipy-1.17.1+liedt1" if platform.startswith("windows") else "scipy-1.17.1"
+        scipy = "scipy-1.17.1+liedt1" if platform == "windows-x64" else "scipy-1.17.1"
         assert wheels == cholespy + [f"wheels/qdldl-0.1.9.post1-cp311-cp311-{q311}",
                           f"wheels/qdldl-0.1.9.post1-cp313-cp313-{q313}",
                           f"wheels/{scipy}-cp311-cp311-{suffix}",

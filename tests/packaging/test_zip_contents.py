@@ -108,9 +108,9 @@ def test_each_zip_installs_only_allowed_names_and_no_program(every_zip):
 def test_repacked_wheels_are_valid_and_say_what_was_removed(every_zip):
     repacked = {name: data for zip_path in every_zip.values()
                 for name, data in zip_wheels(zip_path).items() if "+liedt1-" in name}
-    # 8 cholespy wheels (4 platforms x 2 Pythons) and SciPy's 4 Windows wheels.
+    # 8 cholespy wheels (4 platforms x 2 Pythons) and SciPy's 2 win_amd64 wheels.
     assert sorted({wheel_project(n) for n in repacked}) == ["cholespy", "scipy"]
-    assert len(repacked) == 12
+    assert len(repacked) == 10
     for name, data in repacked.items():
         project, version = name.split("-")[:2]
         with zipfile.ZipFile(io.BytesIO(data)) as zf:
