@@ -87,6 +87,24 @@ def main(zip_path, data_path):
     check(cholespy_file.is_relative_to(site_packages.resolve()),
           f"cholespy was imported from {cholespy_file}, not the bundled wheel")
     check(least_squares.cholespy is cholespy, "the core does not use the bundled cholespy")
+    # Nothing but the packages and their metadata in the site-packages every extension shares
+    # (the PyPI cholespy wheels would add bin/, lib/ and include/ with METIS programs).
+    installed_tops = sorted(p.name for p in site_packages.iterdir())
+    stray = [name for name in installed_tops
+             if not (name.endswith(".dist-info") or name.split(".")[0] in
+                     ("scipy", "qdldl", "cholespy", "threadpoolctl"))]
+    check(not stray, f"unexpected top-level names in {site_packages}: {stray}")
+    print("site-packages:", installed_tops)
+    # The batch runner is not in the extension: `blender -c liedt batch` says so in one line.
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = cli.main(["batch", "--help"])
+    check(code == 2 and err.getvalue().strip() == cli.BATCH_MISSING,
+          f"`liedt batch` in the extension: exit {code}, stderr {err.getvalue()!r}")
+    check(importlib.util.find_spec(f"{ADDON_MODULE}.batch") is None, "batch/ was installed")
     # The bundled CHOLMOD works in Blender's Python (meshes this small use qdldl by default).
     import scipy.sparse as sp
 
