@@ -23,6 +23,10 @@ INSTALL_HINT = (f"liedt batch needs Dask distributed, which is not installed: "
                 f"pip install -r requirements-batch.txt (or pip install {DISTRIBUTED_PIN})")
 
 
+# Installed with the package (pip install .) and in the repository: bodies and a job file.
+EXAMPLE_JOB = os.path.join(os.path.dirname(os.path.abspath(__file__)), "example_job", "job.toml")
+
+
 class UsageError(Exception):
     pass
 
@@ -40,8 +44,10 @@ def build_parser():
     parser = _Parser(
         prog="liedt batch", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Bake every clip of a job file onto every target on Dask distributed "
-        "(see the README's Batch section for the job file).",
-        epilog="exit codes: 0 every task done or skipped, 1 some tasks failed (listed), "
+        "(the job file: docs/cli.md, and the example below).",
+        epilog=f"example job file, which runs as is (the format: docs/cli.md):\n  {EXAMPLE_JOB}"
+        f"\n  python -m liedt_addon batch {EXAMPLE_JOB} --workers 1\n\n"
+        "exit codes: 0 every task done or skipped, 1 some tasks failed (listed), "
         "2 bad usage or bad job file (one line on stderr)")
     parser.add_argument("jobs", metavar="JOBS", help="job file (.toml)")
     parser.add_argument("--scheduler", metavar="ADDRESS",
