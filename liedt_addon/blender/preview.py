@@ -4,7 +4,11 @@ A preview is a shape key ``PREVIEW_KEY`` (value 1) on the target, rewritten afte
 by a ``frame_change_post`` handler from the source as Blender evaluated it, through the one cached
 prepared transfer (``transfer_cache``). Its settings live in the data, as the ID property
 ``PREVIEW_PROPERTY`` of the target's Key datablock, so undo and redo bring a preview back or take it
-away with the key itself; module state is only a cache of arrays.
+away with the key itself; module state is only a cache of arrays, which notices an edited rest.
+
+The settings hold the objects themselves (ID pointers, which follow a rename) and the target's
+``session_uid``: a Key copied with its mesh (Shift+D) points at the copy but with another object's
+uid, so the copy's frozen preview key is found and removed instead of being kept or saved.
 
 Turning it off removes the key (and the basis and Key datablock, if the preview made them) and
 restores the active shape key: the scene is as it was. Saving never writes a preview:
@@ -21,7 +25,7 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
-from . import checks, mesh_io, transfer_cache
+from . import checks, mesh_io
 
 PREVIEW_KEY = "liedt preview"
 PREVIEW_PROPERTY = "liedt_preview"
@@ -29,7 +33,10 @@ PREVIEW_PROPERTY = "liedt_preview"
 
 @dataclass
 class PreviewSettings:
-    """What a preview transfers, stored on the target's Key datablock (names, not references)."""
+    """What a preview transfers, stored on the target's Key datablock. The objects are identified by
+    their ``session_uid`` (kept through renames, undo and redo; a copy gets a new one); the names
+    are the ones they had when the preview started (for messages). Not ID pointers: those would
+    pull the sources into a render's depsgraph."""
 
     target: str
     source_rest: str
@@ -37,34 +44,75 @@ class PreviewSettings:
     method: str             # core method name
     strength: float
     mask: str               # vertex group of the target, "" for none
+    world: bool = False     # the transfer's space (see transfer_inputs.use_world_space)
     made_key: bool = False  # the target had no shape keys: stop removes the whole Key
     active_index: int = 0   # the target's active shape key before the preview
+    target_uid: int = 0
+    source_rest_uid: int = 0
+    animated_uid: int = 0
+
+    def identify(self, target, source_rest, animated):
+        """Record the objects' names and session uids."""
+        for role, obj in (("target", target), ("source_rest", source_rest),
+                          ("animated", animated)):
+            setattr(self, role, obj.name)
+            setattr(self, f"{role}_uid", obj.session_uid)
 
     def as_property(self):
-        return dict(vars(self))
+        return {name: getattr(self, name) for name in self.__dataclass_fields__}
 
     @classmethod
     def from_property(cls, prop):
-        return cls(**{name: prop[name] for name in cls.__dataclass_fields__})
+        """The settings stored in ``prop``; None if it is not a whole one (then stale)."""
+        try:
+            return cls(**{name: prop[name] for name in cls.__dataclass_fields__})
+        except (KeyError, TypeError):
+            return None
+
+    def object(self, role, objects=None):
+        """The object of ``role`` ("target", "source_rest", "animated") now, by its session uid;
+        None when it is gone. ``objects``: {session_uid: Object}, when already gathered."""
+        uid = getattr(self, f"{role}_uid")
+        if objects is not None:
+            return objects.get(uid)
+        return next((o for o in bpy.data.objects if o.session_uid == uid), None)
+
+    def owns(self, keys, objects=None):
+        """This Key is the preview's own (not a copy made with a duplicated mesh)."""
+        target = self.object("target", objects)
+        return (target is not None and target.type == "MESH"
+                and target.data.shape_keys == keys)
+
+
+def _objects_by_uid():
+    return {o.session_uid: o for o in bpy.data.objects}
 
 
 @dataclass
 class _Prepared:
-    """Arrays of one preview's rest shapes, read once (the factorisation is transfer_cache's)."""
+    """One preview's rest shapes as read (the factorisation is transfer_cache's); ``rest`` keeps
+    the raw local arrays so that an edited rest is noticed (:meth:`current`)."""
 
-    topology: mesh_io.Topology
-    source_rest_co: np.ndarray
-    target_rest_co: np.ndarray
-    weights: object
+    inputs: object  # TransferInputs
+    rest: tuple  # (source rest, target rest) local positions, float32, as read
 
-    def transfer(self, settings, posed):
-        prepared = transfer_cache.prepared_transfer(self.topology, self.target_rest_co,
-                                                    settings.method)
-        return prepared(posed, strength=settings.strength, weights=self.weights,
-                        source_rest=self.source_rest_co, target_rest=self.target_rest_co)
+    def current(self, settings, target):
+        """True while the source and target rests are still the ones read."""
+        source_rest, target_rest = self.rest
+        return (self.inputs.source_rest == settings.object("source_rest")
+                and _same(mesh_io.rest_positions(self.inputs.source_rest), source_rest)
+                and _same(mesh_io.rest_positions(target), target_rest))
+
+    def transfer(self, posed, animated):
+        inputs = self.inputs
+        return inputs.to_target_local(inputs.transfer(inputs.source_space(posed, animated)))
 
 
-_prepared: dict[str, _Prepared] = {}      # by target name
+def _same(a, b):
+    return a.shape == b.shape and np.array_equal(a, b)
+
+
+_prepared: dict[int, _Prepared] = {}      # by target session_uid
 _suspended: list[PreviewSettings] = []     # taken out for a save, put back after it
 _warned_render = [False]
 _paused = [0]  # bakes running: their frame changes are not previewed
@@ -84,24 +132,47 @@ def resume():
 
 
 def settings_of(target):
-    """The preview settings of ``target`` (an Object), None when it has no preview."""
+    """The preview settings of ``target`` (an Object), None when it has no preview of its own."""
     keys = target.data.shape_keys if target is not None and target.type == "MESH" else None
     if keys is None or PREVIEW_PROPERTY not in keys or PREVIEW_KEY not in keys.key_blocks:
         return None
-    return PreviewSettings.from_property(keys[PREVIEW_PROPERTY])
+    settings = PreviewSettings.from_property(keys[PREVIEW_PROPERTY])
+    if settings is None or settings.object("target") != target or not settings.owns(keys):
+        return None
+    return settings
 
 
 def active_previews():
-    """(target object, settings) of every preview in the file."""
+    """(target object, settings) of every preview in the file; a preview Key that is not its
+    target's own (copied with a duplicated mesh, or left in a file) loses its preview first."""
     found = []
-    for keys in bpy.data.shape_keys:
+    objects = None
+    for keys in list(bpy.data.shape_keys):
         if PREVIEW_PROPERTY not in keys:
             continue
+        objects = _objects_by_uid() if objects is None else objects
         settings = PreviewSettings.from_property(keys[PREVIEW_PROPERTY])
-        target = bpy.data.objects.get(settings.target)
-        if target is not None and target.type == "MESH" and target.data.shape_keys == keys:
-            found.append((target, settings))
+        if settings is not None and settings.owns(keys, objects):
+            found.append((settings.object("target", objects), settings))
+        else:
+            _strip_copy(keys, settings)
     return found
+
+
+def _strip_copy(keys, settings):
+    """Take the frozen preview out of a Key that holds it without being previewed."""
+    users = [o for o in bpy.data.objects if o.type == "MESH" and o.data.shape_keys == keys]
+    if not users:
+        del keys[PREVIEW_PROPERTY]
+        return
+    blocks = keys.key_blocks
+    if settings is not None and settings.made_key and len(blocks) == 2 and PREVIEW_KEY in blocks:
+        bpy.data.batch_remove([keys])
+    else:
+        if PREVIEW_KEY in blocks:
+            users[0].shape_key_remove(blocks[PREVIEW_KEY])
+        del keys[PREVIEW_PROPERTY]
+    users[0].data.update()
 
 
 def is_active(target):
@@ -113,13 +184,19 @@ def is_active(target):
 
 def start(context, settings, inputs):
     """Turn the preview on for checked ``inputs`` (a TransferInputs) and show the current frame.
-    The factorisation is done (or found cached) before anything is added."""
+    The factorisation and the first frame's transfer are done before anything is added, so a
+    setting the core refuses leaves the target as it was."""
     target = inputs.target
     inputs.prepared()
-    _prepared[settings.target] = _Prepared(inputs.topology, inputs.source_rest_co,
-                                           inputs.target_rest_co, inputs.weights)
+    settings.world = inputs.world
+    prepared = _Prepared(inputs, (mesh_io.rest_positions(inputs.source_rest),
+                                  mesh_io.rest_positions(target)))
+    first = _transferred(target, settings, prepared, context.evaluated_depsgraph_get())
+    _prepared[target.session_uid] = prepared
     _add_key(target, settings)
-    update(target, settings, context.evaluated_depsgraph_get())
+    if first is not None:
+        mesh_io.write_shape_key(target.data.shape_keys.key_blocks[PREVIEW_KEY], first)
+        target.data.update()  # evaluated again with the key written (a render reads that)
 
 
 def _add_key(target, settings):
@@ -148,7 +225,7 @@ def stop(target):
         del keys[PREVIEW_PROPERTY]
         target.active_shape_key_index = min(settings.active_index, len(keys.key_blocks) - 1)
     target.data.update()
-    _prepared.pop(settings.target, None)
+    _prepared.pop(target.session_uid, None)
     return settings
 
 
@@ -160,18 +237,51 @@ def stop_all():
 # -- per frame ---------------------------------------------------------------------------------
 
 
+def _read_inputs(target, settings):
+    """The preview's TransferInputs read from the data as it is now (after undo, redo, loading a
+    file, or an edited rest)."""
+    from .operators.transfer_inputs import TransferInputs  # the operators import this module
+
+    source_rest = settings.object("source_rest")
+    if source_rest is None or source_rest.type != "MESH":
+        raise checks.InputError(f"its source rest '{settings.source_rest}' is gone")
+    source_co = mesh_io.rest_positions(source_rest)
+    target_co = mesh_io.rest_positions(target)
+    inputs = TransferInputs(
+        source_rest=source_rest, target=target, topology=mesh_io.mesh_topology(target.data),
+        source_rest_co=source_co.astype(np.float64), target_rest_co=target_co.astype(np.float64),
+        method=settings.method, strength=settings.strength,
+        weights=checks.mask_weights(target, settings.mask), joint_aware=False,
+        world=settings.world)
+    inputs.source_rest_co = inputs.source_space(inputs.source_rest_co)
+    inputs.target_rest_co = inputs.target_space(inputs.target_rest_co)
+    return _Prepared(inputs, (source_co, target_co))
+
+
 def _prepared_for(target, settings):
-    prepared = _prepared.get(settings.target)
-    if prepared is None:  # after undo, redo or loading a file: read the rest shapes again
-        source_rest = bpy.data.objects[settings.source_rest]
-        topology = mesh_io.mesh_topology(target.data)
-        weights = checks.mask_weights(target, settings.mask)
-        target_rest = target.data.shape_keys.reference_key
-        prepared = _Prepared(topology,
-                             mesh_io.rest_positions(source_rest).astype(np.float64),
-                             mesh_io.read_shape_key(target_rest).astype(np.float64), weights)
-        _prepared[settings.target] = prepared
+    prepared = _prepared.get(target.session_uid)
+    if prepared is None or not prepared.current(settings, target):
+        prepared = _prepared[target.session_uid] = _read_inputs(target, settings)
     return prepared
+
+
+def _transferred(target, settings, prepared, depsgraph):
+    """The transfer of the animated source as evaluated in ``depsgraph`` (target-local), None when
+    this depsgraph cannot give it (a render's off the main thread)."""
+    animated = settings.object("animated")
+    if animated is None:
+        raise checks.InputError(f"its animated source '{settings.animated}' is gone")
+    evaluated = animated.evaluated_get(depsgraph)
+    if not evaluated.is_evaluated:
+        # Not in this depsgraph: a render's, with the source hidden from renders (as sources
+        # usually are). Its original mesh would be the unposed rest: use the view layer's.
+        if bpy.app.is_job_running("RENDER"):
+            return None  # off the main thread: keep the preview already written for this frame
+        evaluated = animated.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = evaluated.data
+    checks.evaluated_vertex_count(animated, len(mesh.vertices),
+                                  prepared.inputs.topology.n_vertices)
+    return prepared.transfer(mesh_io.read_positions(mesh).astype(np.float64), animated)
 
 
 def update(target, settings, depsgraph):
@@ -179,19 +289,9 @@ def update(target, settings, depsgraph):
     key of ``target``."""
     if target.mode == "EDIT":
         return  # the edit mesh would overwrite the key on leaving Edit Mode
-    animated = bpy.data.objects[settings.animated]
-    prepared = _prepared_for(target, settings)
-    evaluated = animated.evaluated_get(depsgraph)
-    if not evaluated.is_evaluated:
-        # Not in this depsgraph: a render's, with the source hidden from renders (as sources
-        # usually are). Its original mesh would be the unposed rest: use the view layer's.
-        if bpy.app.is_job_running("RENDER"):
-            return  # off the main thread: keep the preview already written for this frame
-        evaluated = animated.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    mesh = evaluated.data
-    checks.evaluated_vertex_count(animated, len(mesh.vertices), prepared.topology.n_vertices)
-    result = prepared.transfer(settings, mesh_io.read_positions(mesh))
-    mesh_io.write_shape_key(target.data.shape_keys.key_blocks[PREVIEW_KEY], result)
+    result = _transferred(target, settings, _prepared_for(target, settings), depsgraph)
+    if result is not None:
+        mesh_io.write_shape_key(target.data.shape_keys.key_blocks[PREVIEW_KEY], result)
 
 
 def update_all(scene, depsgraph):
@@ -212,7 +312,7 @@ def update_all(scene, depsgraph):
             update(target, settings, depsgraph)
         except Exception as err:  # noqa: BLE001 (reported, then the preview stops)
             stop(target)
-            print(f"liedt: live preview of '{settings.target}' stopped: {err}", flush=True)
+            print(f"liedt: live preview of '{target.name}' stopped: {err}", flush=True)
 
 
 # -- handlers ----------------------------------------------------------------------------------
@@ -242,8 +342,8 @@ def _on_save_pre(*_args):
 def _on_save_post(*_args):
     while _suspended:
         settings = _suspended.pop(0)
-        target = bpy.data.objects.get(settings.target)
-        if target is None:
+        target = settings.object("target")
+        if target is None or target.type != "MESH":
             continue
         _add_key(target, settings)
     scene = bpy.context.scene
@@ -258,6 +358,12 @@ def _on_load_pre(*_args):
     _paused[0] = 0
 
 
+@persistent
+def _on_load_post(*_args):
+    # A file never holds a preview; one that does (an autosave, a crash) loses it on loading.
+    active_previews()
+
+
 HANDLERS = (
     (bpy.app.handlers.frame_change_post, _on_frame_change),
     (bpy.app.handlers.undo_post, _on_undo_redo),
@@ -265,6 +371,7 @@ HANDLERS = (
     (bpy.app.handlers.save_pre, _on_save_pre),
     (bpy.app.handlers.save_post, _on_save_post),
     (bpy.app.handlers.load_pre, _on_load_pre),
+    (bpy.app.handlers.load_post, _on_load_post),
 )
 
 

@@ -23,6 +23,7 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
         settings = panel_settings(context)
         target = checks.resolve_object(self.target, getattr(settings, "target", None), "Target",
                                        checks.picker_hint("target"))
+        checks.strength(resolve(self, settings, "strength"))  # before a running one is stopped
         running = preview.is_active(target)
         turn_on = {"ON": True, "OFF": False}.get(self.action, not running)
         if not turn_on:
@@ -54,9 +55,11 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
                                          "mask_vertex_group")
         with Progress(context, 1, "live preview", counted=False) as progress:
             inputs.prepared(progress.stage)
-        preview.start(context, preview.PreviewSettings(
+        preview_settings = preview.PreviewSettings(
             target=target.name, source_rest=rest.name, animated=animated.name,
-            method=inputs.method, strength=inputs.strength, mask=mask or ""), inputs)
+            method=inputs.method, strength=inputs.strength, mask=mask or "")
+        preview_settings.identify(target, rest, animated)
+        preview.start(context, preview_settings, inputs)
         self.report({"INFO"}, f"Live preview of '{target.name}' on: it follows "
                     f"'{animated.name}' ({method.lower()}, strength {strength:g})")
         return {"FINISHED"}
