@@ -123,7 +123,7 @@ def blend_object(name, blend, label):
         raise EntryError(f"{label}: '{blend}' has no object named '{name}'")
     if obj.type != "MESH":
         raise EntryError(f"{label}: object '{name}' in '{blend}' is not a mesh "
-                         f"(it is a {obj.type.lower()})")
+                         f"(it is {'an' if obj.type[0] in 'AEIOU' else 'a'} {obj.type.lower()})")
     return obj
 
 

@@ -8,12 +8,14 @@ inside ``poll`` (the message then shows as the greyed-out button's tooltip) and
 """
 
 import functools
+import math
 import shutil
 
 import bpy
+import numpy as np
 
 from .. import core
-from ..core import memory
+from ..core import memory, validation
 from . import mesh_io
 
 
@@ -50,9 +52,15 @@ def picker_hint(prop):
     return f"pick an object in the Liedt panel or pass {prop}='<name>'"
 
 
+def with_article(word):
+    """``word`` after "a" or "an" ("an empty", "a curve")."""
+    return f"{'an' if word[:1].lower() in 'aeiou' else 'a'} {word}"
+
+
 def is_mesh(obj, label):
     if obj.type != "MESH":
-        raise InputError(f"{label} '{obj.name}' is not a mesh (it is a {obj.type.lower()})")
+        raise InputError(f"{label} '{obj.name}' is not a mesh (it is "
+                         f"{with_article(obj.type.lower())})")
 
 
 def not_in_edit_mode(obj, label):
@@ -138,6 +146,30 @@ def cache_not_played_elsewhere(path, target, abspath):
                     and abspath(modifier.filepath) == path:
                 raise InputError(f"Cache file {path} is played by the Mesh Cache modifier "
                                  f"'{modifier.name}' of '{obj.name}': choose another path")
+
+
+def world_space_invertible(obj, label):
+    """World space applies the object's rotation and scale and undoes them on the result: a zero
+    (or vanishing) scale on an axis cannot be undone."""
+    linear = np.array(obj.matrix_world, np.float64)[:3, :3]
+    size = max(float(np.abs(linear).max()), 1e-300)
+    if abs(float(np.linalg.det(linear))) <= 1e-12 * size ** 3:
+        scale = ", ".join(f"{v:g}" for v in obj.matrix_world.to_scale())
+        raise InputError(f"{label} '{obj.name}' has a zero scale on an axis (scale {scale}): "
+                         "world space cannot be undone on it; fix its scale or use Space: Local")
+
+
+# Blender stores an operator's float in single precision: inf arrives as the largest float32.
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def strength(value):
+    """The strength by the core's rule (``validation.strength``), with an infinite one named so
+    (not as the largest float32 the property holds)."""
+    value = float(value)
+    if abs(value) >= _FLOAT32_MAX:
+        value = math.copysign(math.inf, value)
+    return validation.strength(value)
 
 
 # -- meshes ------------------------------------------------------------------------------------
@@ -248,6 +280,12 @@ def object_motion_warning(animated, distance):
 def key_animation_report(carried, not_carried):
     """INFO text of what Transfer Shape Keys carried, and one WARNING text or None."""
     info = f"carried {carried['drivers']} drivers and {carried['curves']} key-action curves"
+    if carried.get("action"):
+        info += (f" (added to its key action '{carried['action']}', which keeps its "
+                 f"{carried['kept']} curves of earlier keys)")
+    if carried.get("properties"):
+        info += ("; copied the custom properties " + ", ".join(carried["properties"])
+                 + " their drivers read")
     warning = ("Not carried: " + "; ".join(not_carried)) if not_carried else None
     return info, warning
 

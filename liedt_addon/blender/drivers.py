@@ -2,8 +2,11 @@
 
 Driver variables that read the source object, its mesh or its Key are retargeted to the target's;
 bones and other objects are kept. A driver that would read something the target lacks is not
-created (it would only show as an error) but reported. Key-action curves are copied (a new action,
-renamed to the target's key names) or the action itself is assigned.
+created (it would only show as an error) but reported; a custom property of the source that the
+target lacks is copied onto it first (value and UI settings), so the driver reads the target's.
+Key-action curves are copied (a new action, renamed to the target's key names; a target that
+already has a key action of its own gains the curves, keeping those of earlier transfers) or the
+action itself is assigned.
 
 Actions are slotted from Blender 4.4 (F-curves live in a channel bag per slot) and flat before;
 :func:`action_fcurves` hides the difference.
@@ -13,7 +16,10 @@ import re
 
 import bpy
 
+from .checks import InputError
+
 _KEY_PATH = re.compile(r'key_blocks\["((?:[^"\\]|\\.)*)"\]')
+_CUSTOM_PROPERTY = re.compile(r'\["((?:[^"\\]|\\.)*)"\]')
 
 
 def action_fcurves(id_data):
@@ -85,11 +91,39 @@ def _copy_curve(source, dest):
     dest.update()
 
 
+def _copyable_property(source_id, path):
+    """The name of the custom property ``path`` reads on ``source_id`` when it is one that can be
+    copied (a top-level ``["name"]`` holding a number, string or array), else None."""
+    match = _CUSTOM_PROPERTY.fullmatch(path)
+    if match is None:
+        return None
+    name = _unescape(match.group(1))
+    value = source_id.get(name) if source_id is not None else None
+    if isinstance(value, bool | int | float | str):
+        return name
+    if hasattr(value, "to_list") and all(isinstance(v, bool | int | float) for v in value):
+        return name
+    return None
+
+
+def copy_custom_property(source_id, target_id, name):
+    """Custom property ``name`` of ``source_id`` onto ``target_id``: value, range, soft range,
+    step, precision, default, subtype and description (what ``id_properties_ui`` holds)."""
+    value = source_id[name]
+    target_id[name] = value.to_list() if hasattr(value, "to_list") else value
+    try:
+        ui = source_id.id_properties_ui(name).as_dict()
+    except TypeError:  # a string property of older Blender versions has no UI data
+        return
+    target_id.id_properties_ui(name).update(**ui)
+
+
 class _Retarget:
     def __init__(self, source, target, names):
         self.source, self.target, self.names = source, target, names
         self.ids = {source: target, source.data: target.data,
                     source.data.shape_keys: target.data.shape_keys}
+        self.to_copy = []  # (source ID, target ID, property name) the current driver needs
 
     def variable(self, var, new_var, key_name):
         """Copy driver variable ``var`` into ``new_var``; a reason string if it cannot be."""
@@ -115,8 +149,12 @@ class _Retarget:
                 try:
                     new.id.path_resolve(path)
                 except ValueError:
-                    return (f"driver of '{key_name}' reads '{path}', which '{new.id.name}' "
-                            "does not have")
+                    name = (_copyable_property(old.id, path)
+                            if old.id in self.ids and new.id is self.ids[old.id] else None)
+                    if name is None:
+                        return (f"driver of '{key_name}' reads '{path}', which '{new.id.name}' "
+                                "does not have")
+                    self.to_copy.append((old.id, new.id, name))
             if old.bone_target and getattr(new.id, "pose", None) is not None \
                     and old.bone_target not in new.id.pose.bones:
                 return (f"driver of '{key_name}' reads bone '{old.bone_target}', which "
@@ -127,8 +165,10 @@ class _Retarget:
 def carry_key_animation(source, target, names, mode):
     """Drivers and key action of ``source``'s Key onto ``target``'s, for the keys in ``names``
     (source key name -> target key name). ``mode``: "COPY", "SHARE" or "NONE". Returns
-    ({"drivers": n, "curves": n}, [reasons something was not carried])."""
-    carried = {"drivers": 0, "curves": 0}
+    ({"drivers": n, "curves": n, "properties": [custom properties copied], "action": the target's
+    earlier key action the curves were added to or None, "kept": its curves of other keys},
+    [reasons something was not carried])."""
+    carried = {"drivers": 0, "curves": 0, "properties": [], "action": None, "kept": 0}
     not_carried = []
     source_key, target_key = source.data.shape_keys, target.data.shape_keys
     if mode == "NONE" or source_key is None or source_key.animation_data is None:
@@ -148,6 +188,7 @@ def carry_key_animation(source, target, names, mode):
         new_driver.type = driver.type
         new_driver.use_self = driver.use_self
         reason = None
+        retarget.to_copy.clear()
         for var in driver.variables:
             reason = retarget.variable(var, new_driver.variables.new(), key_name)
             if reason:
@@ -156,6 +197,10 @@ def carry_key_animation(source, target, names, mode):
             anim.drivers.remove(new)
             not_carried.append(reason)
             continue
+        for source_id, target_id, name in retarget.to_copy:  # only for a driver that is kept
+            if name not in target_id:
+                copy_custom_property(source_id, target_id, name)
+                carried["properties"].append(f"'{name}' of '{source_id.name}'")
         new_driver.expression = driver.expression
         _copy_curve(curve, new)
         carried["drivers"] += 1
@@ -183,11 +228,15 @@ def _carry_action(source_key, target_key, names, mode, carried, not_carried):
         new_action = action.copy()
         new_action.name = f"{target_key.user.name}_{action.name}"
     target_anim = target_key.animation_data_create()
+    earlier = target_anim.action
+    earlier_slot = getattr(target_anim, "action_slot", None)
     target_anim.action = new_action
     if slot is not None and hasattr(target_anim, "action_slot"):
         target_anim.action_slot = new_action.slots[slot.identifier]
     if mode == "SHARE":
         carried["curves"] += len(wanted) - len(renamed)
+        if earlier is not None and earlier != new_action and earlier.users == 0:
+            bpy.data.actions.remove(earlier)  # curveless (check_share): not left orphaned
         return
     for curve in list(_fcurves_of(new_action, getattr(target_anim, "action_slot", None))):
         path = _rename_keys(curve.data_path, names) if "key_blocks[" in curve.data_path else None
@@ -196,6 +245,61 @@ def _carry_action(source_key, target_key, names, mode, carried, not_carried):
             continue
         curve.data_path = path
         carried["curves"] += 1
+    if earlier is not None and earlier != new_action:
+        _merge_into_earlier(target_anim, new_action, earlier, earlier_slot, carried)
+
+
+def _merge_into_earlier(target_anim, new_action, earlier, earlier_slot, carried):
+    """The target already had a key action (an earlier transfer's): it gains the new curves, keeping
+    its own curves of other keys, and the new copy is removed, so that neither earlier keys'
+    animation nor an orphaned action is left behind. An action the target shares with another ID
+    (the source's, through Same Action) is copied first: it is never edited."""
+    new_slot = getattr(target_anim, "action_slot", None)
+    new_curves = list(_fcurves_of(new_action, new_slot))
+    if earlier.users > 0:  # still used elsewhere once the target's key let it go: keep it as is
+        earlier = earlier.copy()
+        earlier.name = new_action.name
+    target_anim.action = earlier
+    if earlier_slot is not None and hasattr(target_anim, "action_slot"):
+        target_anim.action_slot = earlier.slots[earlier_slot.identifier]
+    slot = getattr(target_anim, "action_slot", None)
+    paths = {(c.data_path, c.array_index) for c in new_curves}
+    for curve in list(_fcurves_of(earlier, slot)):
+        if (curve.data_path, curve.array_index) in paths:
+            _remove_curve(earlier, target_anim, curve)
+    carried["kept"] = len(_fcurves_of(earlier, slot))
+    for curve in new_curves:
+        _copy_curve(curve, _new_curve(earlier, target_anim, curve.data_path, curve.array_index))
+    carried["action"] = earlier.name
+    bpy.data.actions.remove(new_action)
+
+
+def _new_curve(action, anim, data_path, index):
+    slot = getattr(anim, "action_slot", None)
+    if getattr(action, "slots", None) is not None and slot is not None:
+        from bpy_extras import anim_utils
+
+        bag = anim_utils.action_get_channelbag_for_slot(action, slot)
+        if bag is None:
+            bag = action.layers[0].strips[0].channelbag(slot, ensure=True)
+        return bag.fcurves.new(data_path, index=index)
+    return action.fcurves.new(data_path, index=index)
+
+
+def check_share(source, target, mode):
+    """Same Action assigns the source's key action to the target: refused before anything is
+    written when the target's key already has another action animating something (it would be
+    dropped)."""
+    source_key, target_key = source.data.shape_keys, target.data.shape_keys
+    if mode != "SHARE" or target_key is None or target_key.animation_data is None:
+        return
+    earlier = target_key.animation_data.action
+    shared = None if source_key is None or source_key.animation_data is None \
+        else source_key.animation_data.action
+    if earlier is not None and earlier != shared and len(action_fcurves(target_key)):
+        raise InputError(f"Target '{target.name}' already has the key action '{earlier.name}': "
+                         "Same Action would replace it and drop its curves; use Drivers + "
+                         "Action Copy")
 
 
 def _remove_curve(action, anim, curve):

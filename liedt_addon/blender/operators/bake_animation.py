@@ -14,7 +14,7 @@ import bpy
 import numpy as np
 
 from ... import core
-from ...core import pc2, validation
+from ...core import pc2
 from .. import checks, drivers, mesh_io
 from ..checks import InputError
 from ..options import METHODS, operator_options, resolve
@@ -197,7 +197,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             raise InputError("Bake Animation evaluates the animated source with its modifiers; "
                              "use_modifiers=False is not supported here")
         self._fill_unset_options(context)
-        validation.strength(self.strength)  # before any frame is evaluated
+        checks.strength(self.strength)  # before any frame is evaluated
         if self.use_scene_range:
             first, last = scene.frame_start, scene.frame_end
         else:

@@ -69,13 +69,21 @@ def use_world_space(space, source, source_co, target, target_co):
     shapes line up better in world space than in local space (a Y-up import whose object rotation
     undoes its mesh rotation: world; a character merely turned in the scene: local)."""
     if space != "AUTO":
-        return space == "WORLD"
+        return _checked_world(space == "WORLD", source, target)
     if np.allclose(np.array(source.matrix_world)[:3, :3], np.array(target.matrix_world)[:3, :3],
                    atol=1e-6):
         return False
     local = np.abs(_shape(source_co) - _shape(target_co)).mean()
     world = np.abs(_shape(_linear(source, source_co)) - _shape(_linear(target, target_co))).mean()
-    return bool(world < 0.5 * local)
+    return _checked_world(bool(world < 0.5 * local), source, target)
+
+
+def _checked_world(world, source, target):
+    """``world``, once both objects' matrices are known to be invertible there."""
+    if world:
+        checks.world_space_invertible(source, "Source")
+        checks.world_space_invertible(target, "Target")
+    return world
 
 
 def read_targets(op, settings, several=True):
@@ -136,7 +144,7 @@ def read_transfer_inputs(op, context, several_targets=True, joint_aware=None):
         inputs = TransferInputs(
             source_rest=source_rest, target=target, topology=target_topo,
             source_rest_co=source_rest_co, target_rest_co=target_rest_co,
-            method=METHODS[method], strength=float(strength),
+            method=METHODS[method], strength=checks.strength(strength),
             weights=checks.mask_weights(target, mask), joint_aware=bool(joint_aware), world=world)
         inputs.source_rest_co = inputs.source_space(source_rest_co)
         inputs.target_rest_co = inputs.target_space(target_rest_co)

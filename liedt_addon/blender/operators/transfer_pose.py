@@ -193,7 +193,8 @@ def _plan_new_object(plan, explicit_name, overwrite, pose_label):
     if existing in (target, plan.inputs.source_rest, plan.pose_object):
         raise InputError(f"Output name '{explicit_name}' is one of the input objects")
     if existing.type != "MESH":
-        raise InputError(f"Output name '{explicit_name}' belongs to a {existing.type.lower()}"
+        raise InputError(f"Output name '{explicit_name}' belongs to "
+                         f"{checks.with_article(existing.type.lower())}"
                          " object, which Overwrite does not replace")
     checks.editable(existing, "Output object")
     plan.replace = existing

@@ -34,6 +34,7 @@ class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
             source, target = inputs.source_rest, inputs.target
             checks.editable(target, "Target")
             checks.mesh_not_shared(target, [(source, "Source")])
+            drivers.check_share(source, target, key_animation)
             plans.append((inputs, plan_jobs(source, target, pattern or "*", bool(overwrite))))
         self.name_filter = pattern or "*"
 
