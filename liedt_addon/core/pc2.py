@@ -7,6 +7,7 @@ num_samples * num_points * 3 float32 positions, sample after sample.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 import struct
@@ -145,11 +146,15 @@ class PC2Writer:
         return self.path
 
     def abort(self) -> None:
-        """Drop the temporary file; leave ``path`` as it was."""
-        if self._file is not None:
-            self._file.close()
-            self._file = None
-        if os.path.exists(self._tmp_path):
+        """Drop the temporary file; leave ``path`` as it was. Never raises for the file itself:
+        closing a buffered file flushes it, which fails again on the disk that filled up."""
+        file, self._file = self._file, None
+        if file is not None:
+            try:
+                file.close()
+            except OSError:
+                pass  # the data is being dropped anyway
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(self._tmp_path)
 
     def __enter__(self):

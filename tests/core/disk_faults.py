@@ -25,3 +25,43 @@ def fill_disk_after(monkeypatch, room):
     ``room`` bytes."""
     real_fdopen = os.fdopen
     monkeypatch.setattr(os, "fdopen", lambda fd, mode: DiskWithRoom(real_fdopen(fd, mode), room))
+
+
+class _RawDiskWithRoom:
+    """The raw side of a buffered file on a disk that fills up after ``room`` bytes: the buffer
+    keeps what the disk refused, so closing the file fails again (as a real full disk does)."""
+
+    def __init__(self, fd, room):
+        import io
+
+        class Raw(io.RawIOBase):
+            def writable(self):
+                return True
+
+            def seekable(self):
+                return True
+
+            def seek(self, offset, whence=0):
+                return os.lseek(fd, offset, whence)
+
+            def fileno(self):
+                return fd
+
+            def write(self, data):
+                nonlocal room
+                if len(data) > room:
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                room -= len(data)
+                return os.write(fd, data)
+
+            def close(self):
+                if not self.closed:
+                    os.close(fd)
+                super().close()
+
+        self.file = io.BufferedWriter(Raw(), buffer_size=64)
+
+
+def fill_buffered_disk_after(monkeypatch, room):
+    """Files opened by ``os.fdopen`` are buffered and their disk fills after ``room`` bytes."""
+    monkeypatch.setattr(os, "fdopen", lambda fd, mode: _RawDiskWithRoom(fd, room).file)

@@ -6,7 +6,7 @@ import struct
 
 import numpy as np
 import pytest
-from disk_faults import fill_disk_after
+from disk_faults import fill_buffered_disk_after, fill_disk_after
 
 from liedt_addon.core import pc2
 
@@ -159,3 +159,16 @@ def test_full_disk_is_a_pc2_error_and_leaves_no_temporary_file(tmp_path, monkeyp
         writer.write(np.zeros((2, 3, 3)))
     assert path.read_bytes() == b"old content"
     assert sorted(os.listdir(tmp_path)) == ["keep.pc2"]
+
+
+def test_a_full_disk_under_a_buffered_file_is_one_pc2_error(tmp_path, monkeypatch):
+    # The buffer holds what the disk refused: closing the file in abort() fails the same way, and
+    # must not replace the one PC2Error by a second OSError.
+    fill_buffered_disk_after(monkeypatch, 100)
+    writer = pc2.PC2Writer(tmp_path / "b.pc2", 3)
+    with pytest.raises(pc2.PC2Error, match="could not write PC2 file .*No space left on device"):
+        for _ in range(10):
+            writer.write(np.zeros((1, 3, 3)))
+        writer.close()
+    assert os.listdir(tmp_path) == []
+    writer.abort()  # again: nothing left to do, nothing raised
