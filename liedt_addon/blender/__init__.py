@@ -4,6 +4,7 @@ import bpy
 
 from ..core import threads
 from . import operators, panel, preview, properties, transfer_cache
+from .operators import bake_run
 
 # Panel last: it draws properties and operators registered before it.
 CLASSES = properties.CLASSES + operators.CLASSES + panel.CLASSES
@@ -25,6 +26,7 @@ def register():
 
 
 def unregister():
+    bake_run.cancel_all()  # a modal bake would leave its temporary PC2 files otherwise
     preview.unregister()
     properties.unregister_scene_settings()
     while _registered:

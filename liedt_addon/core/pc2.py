@@ -61,6 +61,28 @@ def check_writable(path: str | os.PathLike) -> str:
     return path
 
 
+def missing_folders(path: str | os.PathLike) -> list[str]:
+    """The folders of ``path`` that do not exist yet, outermost first (a cache path may name a
+    folder to create, as Blender's own caches do). PC2Error unless they can be created: the
+    nearest existing one is probed by really creating (and removing) a folder in it."""
+    missing = []
+    folder = os.path.dirname(os.path.abspath(os.fspath(path)))
+    while not os.path.isdir(folder):
+        if os.path.exists(folder):
+            raise PC2Error(f"PC2 output folder is a file: {folder}")
+        missing.append(folder)
+        if os.path.dirname(folder) == folder:
+            break
+        folder = os.path.dirname(folder)
+    if missing:
+        try:
+            os.rmdir(tempfile.mkdtemp(prefix=".liedt_probe_", dir=folder))
+        except OSError as exc:
+            raise PC2Error(f"PC2 output folder {missing[-1]} cannot be created in {folder} "
+                           f"({exc.strerror})") from None
+    return missing[::-1]
+
+
 def _new_temporary(directory: str) -> tuple[int, str]:
     """Create a new temporary file in ``directory`` with mode 0o666 less the umask, the mode every
     other written file gets (``tempfile.mkstemp`` makes 0o600, which the rename would keep)."""

@@ -9,6 +9,7 @@ file exactly as it was (including the scene's current frame).
 
 import os
 import re
+import textwrap
 
 import bpy
 import numpy as np
@@ -42,6 +43,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         # dialog's OK then runs execute, which bakes modally (ESC cancels).
         self._fill_unset_options(context)
         self.interactive = True
+        self._triangles = _target_triangles(self, context)
         return context.window_manager.invoke_props_dialog(self)
 
     def _fill_unset_options(self, context):
@@ -52,7 +54,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             if not self.properties.is_property_set(name):
                 setattr(self, name, getattr(context.scene, name))
 
-    def draw(self, _context):
+    def draw(self, context):
         layout = self.layout
         layout.use_property_split = True
         col = layout.column(align=True)
@@ -64,6 +66,18 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         layout.prop(self, "batch_size")
         layout.prop(self, "space")
         layout.prop(self, "object_motion")
+        layout.prop(self, "joint_aware")
+        # The dialog is the question: a bake that will run for minutes says so before OK.
+        scene = context.scene
+        first, last = ((scene.frame_start, scene.frame_end) if self.use_scene_range
+                       else (self.frame_start, self.frame_end))
+        joint = self.joint_aware and self.method != "OFFSET"
+        warning = bake_limits.time_warning(
+            max(last - first + 1, 0), [(n, joint) for n in getattr(self, "_triangles", ())])
+        if warning:
+            box = layout.box()
+            for k, line in enumerate(textwrap.wrap(warning, 56)):
+                box.label(text=line, icon="ERROR" if k == 0 else "BLANK1")
 
     @checks.cancels_on_input_error
     def execute(self, context):
@@ -214,6 +228,8 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
                                          animated_topology, target, first, last))
         if self.output == "PC2":
             checks.cache_paths_distinct([(job.inputs.target.name, job.path) for job in jobs])
+            bake_limits.check_disk_together(jobs)
+        self._announce_time(jobs)
         if factorise:
             # Factorised (and any core error raised) before the first frame, its stages shown.
             with Progress(context, 1, "bake: prepare", counted=False) as progress:
@@ -223,6 +239,15 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         self.source_rest, self.source_pose = rest.name, animated.name
         self.frame_start, self.frame_end = first, last
         return jobs
+
+    def _announce_time(self, jobs):
+        """A bake estimated to run for minutes says so before its first frame (the panel asked
+        already, in the dialog: see draw)."""
+        warning = bake_limits.time_warning(len(jobs[0].frames), bake_limits.job_time_targets(jobs))
+        if warning and not self.interactive:
+            self.report({"WARNING"}, warning)
+            if bpy.app.background:  # reports print when the operator ends: this is before
+                print(f"liedt: WARNING: {warning}", flush=True)
 
     def _target_job(self, context, rest, rest_topology, rest_co, animated, animated_topology,
                     target, first, last):
@@ -266,7 +291,10 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
                              "saved yet: save it or give an absolute path")
         path = os.path.normpath(bpy.path.abspath(setting))
         try:
-            pc2.check_writable(path)
+            # A missing folder is made by the bake (and removed again if the bake fails).
+            job.new_folders = pc2.missing_folders(path)
+            if not job.new_folders:
+                pc2.check_writable(path)
         except pc2.PC2Error as exc:
             raise InputError(f"Cannot write the cache: {exc}") from None
         target = job.inputs.target
@@ -297,6 +325,16 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             raise InputError(f"Shape key '{keys.reference_key.name}' is the target's basis and "
                              "cannot be baked")
         return names
+
+
+def _target_triangles(op, context):
+    """The triangle counts of the bake's targets for the dialog's time estimate (none when they
+    cannot be read yet: execute then reports what is wrong)."""
+    try:
+        targets = read_targets(op, panel_settings(context))
+    except InputError:
+        return []
+    return [len(t.data.loops) - 2 * len(t.data.polygons) for t in targets]
 
 
 def _remove_previous_bake(target, prefix):

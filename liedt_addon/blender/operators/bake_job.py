@@ -41,6 +41,7 @@ class BakeJob:
     filepath_setting: str = ""  # PC2: the path as the user gave it (may be "//" relative)
     existing_modifier: object = None   # PC2: the liedt Mesh Cache modifier to reuse
     key_names: list[str] = field(default_factory=list)  # SHAPE_KEYS: one per frame
+    new_folders: list[str] = field(default_factory=list)  # PC2: folders of the path to create
     carry_motion: bool = False  # add the source object's motion since the first frame
     motion_distance: float = 0.0  # set by the bake: how far the source object travelled
 

@@ -1,6 +1,7 @@
 """What a bake will need, estimated before its first frame: a clearly impossible request (10^6
 frames of a 13.7k-vertex body want 165 GB of PC2 or about 500 GB of shape keys) is refused in one
-line instead of running for hours and dying half-way."""
+line instead of running for hours and dying half-way; one that fits but will run for minutes is
+announced with its time and the setting that makes it faster."""
 
 import os
 
@@ -30,11 +31,74 @@ def memory_need(job):
     return in_flight + len(job.frames) * per_frame
 
 
+def existing_folder(path):
+    """The nearest folder of ``path`` that exists (the cache's own may still have to be made)."""
+    folder = os.path.dirname(path)
+    while not os.path.isdir(folder) and os.path.dirname(folder) != folder:
+        folder = os.path.dirname(folder)
+    return folder
+
+
 def check(job):
     """InputError (one line) if the bake cannot fit on the output's disk or in memory."""
     what = f"Baking {len(job.frames)} frames of {job.n_vertices} vertices"
     if job.output == "PC2":
-        checks.fits_on_disk(disk_need(job), os.path.dirname(job.path), what)
+        checks.fits_on_disk(disk_need(job), existing_folder(job.path), what)
     else:
         what += " as shape keys"
     checks.fits_in_memory(memory_need(job), what)
+
+
+def check_disk_together(jobs):
+    """InputError if the PC2 caches of several targets do not fit together: their sizes summed per
+    file system (each one may fit alone)."""
+    by_device = {}
+    for job in jobs:
+        if job.output == "PC2":
+            folder = existing_folder(job.path)
+            need = by_device.setdefault(os.stat(folder).st_dev, [folder, 0, 0])
+            need[1] += disk_need(job)
+            need[2] += 1
+    for folder, need, count in by_device.values():
+        if count > 1:
+            checks.fits_on_disk(need, folder, f"Baking {len(jobs[0].frames)} frames onto "
+                                              f"{count} targets")
+
+
+# Seconds per frame and target triangle of a bake (frame evaluation, transfer and writing; the
+# factorisation excluded), Joint-Aware on and off: the 13.7k-vertex body's medians measured by
+# bench/bench_bake_time.py on the 2-core project machine under load (docs/bake-time.md). Joint-Aware
+# re-factorises every frame, and grows faster than linearly: larger bodies take longer than this.
+SECONDS_PER_TRIANGLE = {True: 2.0e-6, False: 0.5e-6}
+# From this estimate on, a bake is announced before its first frame (asked in the panel).
+LONG_BAKE_SECONDS = 60.0
+
+
+def time_need(n_frames, targets):
+    """Estimated seconds of a bake of ``n_frames`` onto ``targets``: (triangles, Joint-Aware
+    re-factorises per frame) per target."""
+    return n_frames * sum(n * SECONDS_PER_TRIANGLE[bool(joint)] for n, joint in targets)
+
+
+def _duration(seconds):
+    return f"{seconds / 60:.0f} min" if seconds >= 90 else f"{seconds:.0f} s"
+
+
+def time_warning(n_frames, targets):
+    """The announcement of a bake estimated to run for minutes (None for a shorter one), naming
+    the faster setting (Joint-Aware off) when it applies."""
+    seconds = time_need(n_frames, targets)
+    if seconds < LONG_BAKE_SECONDS:
+        return None
+    text = f"Baking {n_frames} frames will take about {_duration(seconds)}"
+    if any(joint for _n, joint in targets):
+        faster = time_need(n_frames, [(n, False) for n, _joint in targets])
+        return (f"{text}: with Joint-Aware off (it factorises again for every frame) about "
+                f"{_duration(faster)}")
+    return f"{text}: bake a shorter frame range to make it faster"
+
+
+def job_time_targets(jobs):
+    """(triangles, Joint-Aware per frame) of each job, for :func:`time_warning`."""
+    return [(job.inputs.topology.n_triangles,
+             job.inputs.joint_aware and job.inputs.method != "offset") for job in jobs]

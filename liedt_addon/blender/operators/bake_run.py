@@ -4,7 +4,10 @@ Nothing is created until the last step: a cancel or an error leaves no PC2 file 
 are removed), no shape key and the scene frame as it was.
 """
 
+import contextlib
+import os
 import time
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 
 from ...core import pc2
@@ -14,6 +17,18 @@ from .bake_job import bake_steps, run_to_end
 
 class BakeCancelled(Exception):
     """Raised from the core's progress callback to abandon a setup the user cancelled."""
+
+
+_running = weakref.WeakSet()  # bakes with open PC2 writers, cancelled if the add-on goes away
+
+
+def cancel_all():
+    """Cancel every bake still running (the add-on is being disabled mid-bake): their temporary
+    PC2 files and the folders they made are removed."""
+    for run in list(_running):
+        # Its files go first; restoring the frame may fail on a context already gone.
+        with contextlib.suppress(ReferenceError, RuntimeError):
+            run.cancel()
 
 
 class BakeRun:
@@ -43,13 +58,19 @@ class BakeRun:
             self._setup = self._setup_pool.submit(self._prepare_all)
             self._setup_pool.shutdown(wait=False)
         self.writers = []
+        self._made_folders = []
         try:
             for job in jobs:
+                for folder in job.new_folders if job.output == "PC2" else ():
+                    if not os.path.isdir(folder):
+                        os.mkdir(folder)
+                        self._made_folders.append(folder)
                 self.writers.append(pc2.PC2Writer(job.path, job.n_vertices, job.frames[0])
                                     if job.output == "PC2" else None)
         except BaseException:
             self._abort_writers()
             raise
+        _running.add(self)
         self._steps = bake_steps(context, jobs, self.writers)
         preview.pause()
         self._paused = True
@@ -114,6 +135,7 @@ class BakeRun:
             self.cancel()
             raise
         self.done = self.total
+        _running.discard(self)
         self._restore_frame()
 
     def cancel(self):
@@ -125,9 +147,14 @@ class BakeRun:
         self._restore_frame()
 
     def _abort_writers(self):
+        _running.discard(self)
         for writer in self.writers:
             if writer is not None:
                 writer.abort()  # removes its temporary file; a closed writer's file stays
+        for folder in reversed(self._made_folders):  # made for this bake, empty again
+            with contextlib.suppress(OSError):
+                os.rmdir(folder)
+        self._made_folders = []
 
     def _restore_frame(self):
         if self._paused:  # previews show the restored frame again
