@@ -3,7 +3,9 @@
 exported or saved. Every refusal is a ``UsageError`` whose message is the one line on stderr."""
 
 import contextlib
+import math
 import os
+import re
 import sys
 import tempfile
 
@@ -96,6 +98,33 @@ def start_empty():
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
 
 
+_NON_FINITE = re.compile(rb"nan|inf", re.IGNORECASE)
+
+
+def check_obj_coordinates(path, label):
+    """Refuse an OBJ whose vertex lines hold NaN or infinite coordinates: Blender's importer reads
+    them as 0, which the checks after it cannot tell from a real 0. The file's own text is read
+    (a quick scan for "nan"/"inf" first; the lines only when it finds one)."""
+    with open(path, "rb") as fh:
+        text = fh.read()
+    if _NON_FINITE.search(text) is None:
+        return
+    vertex = 0
+    for number, line in enumerate(text.splitlines(), 1):
+        fields = line.split()
+        if not fields or fields[0] != b"v":
+            continue
+        try:
+            values = [float(f) for f in fields[1:4]]
+        except ValueError:
+            continue  # the importer's own message covers a malformed line
+        bad = next((v for v in values if not math.isfinite(v)), None)
+        if bad is not None:
+            raise UsageError(f"{label} '{path}': vertex {vertex} (line {number}) has the "
+                             f"coordinate {bad}: every coordinate must be a finite number")
+        vertex += 1
+
+
 def import_mesh(path, label):
     """Import one mesh file with Blender's importer; return the name of its single mesh object."""
     import bpy
@@ -107,6 +136,8 @@ def import_mesh(path, label):
         raise UsageError(f"{label} '{path}': unsupported file type; use .obj, .ply, .glb or .gltf, "
                          "or --blend FILE with object names")
     check_input(path, label)
+    if suffix == ".obj":
+        check_obj_coordinates(path, label)
     before = set(bpy.data.objects)
     filepath = os.path.abspath(path)
     try:

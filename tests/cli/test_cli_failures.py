@@ -33,9 +33,10 @@ def inputs(tmp_path_factory):
             "b_rest": write_obj(folder / "b_rest.obj", verts[1, 0], faces)}
 
 
-def pose(inputs, output, *extra, source_rest=None):
+def pose(inputs, output, *extra, source_rest=None, source_pose=None):
     return ["pose", "--source-rest", source_rest or inputs["a_rest"], "--source-pose",
-            inputs["a_pose"], "--target", inputs["b_rest"], "--output", output, *extra]
+            source_pose or inputs["a_pose"], "--target", inputs["b_rest"], "--output", output,
+            *extra]
 
 
 def snapshot(folder):
@@ -102,9 +103,28 @@ def unreadable_input(tmp_path, inputs):
             "cannot be read (Permission denied)")
 
 
+def _obj_with_vertex_line(tmp_path, inputs, name, line):
+    # Blender's OBJ importer reads these coordinates as 0: only the file's own text tells.
+    lines = Path(inputs["a_pose"]).read_text().splitlines(keepends=True)
+    lines[5] = line
+    bad = tmp_path / name
+    bad.write_text("".join(lines))
+    return pose(inputs, tmp_path / "out.obj", source_pose=bad)
+
+
+def nan_coordinates_in_an_obj(tmp_path, inputs):
+    argv = _obj_with_vertex_line(tmp_path, inputs, "nan_pose.obj", "v nan nan nan\n")
+    return argv, "nan_pose.obj", "vertex 5 (line 6) has the coordinate nan"
+
+
+def infinite_coordinates_in_an_obj(tmp_path, inputs):
+    argv = _obj_with_vertex_line(tmp_path, inputs, "inf_pose.obj", "v 0.1 -inf inf\n")
+    return argv, "inf_pose.obj", "vertex 5 (line 6) has the coordinate -inf"
+
+
 CASES = [unwritable_folder, read_only_file_with_overwrite, folder_as_output_with_overwrite,
          folder_with_a_mesh_suffix_as_output, proc_output, invalid_gltf_input, folder_as_input,
-         unreadable_input]
+         unreadable_input, nan_coordinates_in_an_obj, infinite_coordinates_in_an_obj]
 
 
 @pytest.mark.parametrize("case", CASES, ids=[case.__name__ for case in CASES])
