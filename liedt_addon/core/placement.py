@@ -144,3 +144,40 @@ class ComponentPlacement:
             out[:, lv] = target_rest[lv] + (terms["loose_scale"] * vertex_strength[lv])[:, None] * (
                 Pv[..., lv].transpose(1, 2, 0) - source_rest[lv])
         return out
+
+
+def pin_masked(placed: np.ndarray, target_rest: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``placed`` (K, V, 3) or (V, 3) pinned by its mask ``weights`` (V,), as Blender's shape-key
+    vertex groups pin: weight 0 stays exactly at the target rest (an artist's mask protects a
+    region), weight 1 is the transfer, and the result follows the weights as smoothly as they are
+    painted.
+
+    The solve scales each triangle's deformation by the mask, so a masked region comes out
+    undeformed but moved with the rest of the body (up to a metre when the pose travels). First
+    the whole result is moved rigidly so that the masked region, weighted by 1 - weight, best sits
+    at the rest (the body is placed by what is held, not by the pose's travel); then each vertex's
+    remaining displacement is scaled by its weight. Without the first step the band between
+    masked and free vertices would have to absorb the travel."""
+    held = 1.0 - weights
+    if held.sum() <= 0.0:
+        return placed
+    single = placed.ndim == 2
+    batch = placed[None] if single else placed
+    out = np.empty_like(batch)
+    w = weights[:, None]
+    for k, x in enumerate(batch):
+        rotation, shift = _rigid_fit(x, target_rest, held)
+        out[k] = target_rest + w * (x @ rotation.T + shift - target_rest)
+    return out[0] if single else out
+
+
+def _rigid_fit(x: np.ndarray, y: np.ndarray, weights: np.ndarray):
+    """Rotation R and translation t minimising sum weights * |R x + t - y|^2 (weighted Kabsch)."""
+    total = weights.sum()
+    cx = weights @ x / total
+    cy = weights @ y / total
+    h = (x - cx).T @ ((y - cy) * weights[:, None])
+    u, _s, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rotation, cy - cx @ rotation.T

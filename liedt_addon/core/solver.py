@@ -27,7 +27,7 @@ from . import creases, least_squares, memory, threads, validation
 from .errors import LiedtError, ParameterError
 from .joint_weights import JointWeights
 from .least_squares import WEIGHTINGS, LeastSquaresSystem, edge_weights
-from .placement import ComponentPlacement, mesh_components
+from .placement import ComponentPlacement, mesh_components, pin_masked
 from .triangle_transfer import (
     GlobalFrameLieTriangleTransfer,
     LieTriangleTransfer,
@@ -270,7 +270,10 @@ class TargetSolver:
         # Without numpy's huge-page hint (memory.small_pages): a first batch of 16 poses at 440k
         # triangles cost 168 instead of 139 ms per pose with it.
         with memory.small_pages():
-            return self._run(pair, posed, s, w)
+            out = self._run(pair, posed, s, w)
+        if w is None or self.method == "offset":  # offsets are scaled per vertex already
+            return out
+        return pin_masked(out, pair.target_rest, w)
 
     def _run(self, pair: PreparedPair, posed, s, w) -> np.ndarray:
         """:meth:`_transfer`'s work, inside its memory setting."""
