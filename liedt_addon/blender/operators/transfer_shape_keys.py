@@ -6,6 +6,7 @@ import bpy
 import numpy as np
 
 from .. import checks, drivers, mesh_io
+from ..checks import InputError
 from ..options import TRANSFER_OPTIONS, operator_options, resolve
 from ..progress import Progress
 from ..properties import settings as panel_settings
@@ -37,6 +38,9 @@ class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
             drivers.check_share(source, target, key_animation)
             plans.append((inputs, plan_jobs(source, target, pattern or "*", bool(overwrite))))
         self.name_filter = pattern or "*"
+        if len(plans) > 1 and not overwrite:
+            for inputs, jobs in plans:
+                _no_clash(inputs.target, jobs)
 
         n_chunks = sum(-(-len(group) // SHAPE_KEY_BATCH) for _, jobs in plans
                        for group in groups(jobs))
@@ -60,6 +64,19 @@ class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
                 message += " (renamed: " + ", ".join(renamed) + ")"
             self.report({"INFO"}, f"{message}; {carried}")
         return {"FINISHED"}
+
+
+def _no_clash(target, jobs):
+    """Several targets get the same key names, as Bake Animation's do: a key name one of them
+    already has is refused (Overwrite replaces it), not renamed on that target alone. One target
+    takes a clashing key renamed, as Blender names a new key (the report says so)."""
+    keys = target.data.shape_keys
+    clashes = [] if keys is None else [job.source_key.name for job in jobs
+                                       if job.source_key.name in keys.key_blocks]
+    if clashes:
+        raise InputError(f"'{target.name}' already has shape key '{clashes[0]}' "
+                         f"({len(clashes)} clash in total): enable Overwrite to replace them, or "
+                         "transfer onto it alone to add them renamed")
 
 
 def _solve(inputs, jobs, progress, done=0):
