@@ -150,7 +150,7 @@ class _Retarget:
                     new.id.path_resolve(path)
                 except ValueError:
                     name = (_copyable_property(old.id, path)
-                            if old.id in self.ids and new.id is self.ids[old.id] else None)
+                            if old.id in self.ids and new.id == self.ids[old.id] else None)
                     if name is None:
                         return (f"driver of '{key_name}' reads '{path}', which '{new.id.name}' "
                                 "does not have")

@@ -182,16 +182,19 @@ def is_active(target):
 # -- on and off --------------------------------------------------------------------------------
 
 
-def start(context, settings, inputs):
-    """Turn the preview on for checked ``inputs`` (a TransferInputs) and show the current frame.
-    The factorisation and the first frame's transfer are done before anything is added, so a
-    setting the core refuses leaves the target as it was."""
+def start(context, settings, inputs, replace=False):
+    """Turn the preview on for checked ``inputs`` (a TransferInputs) and show the current frame;
+    ``replace``: the target's running preview is turned off first. The factorisation and the first
+    frame's transfer are done before anything is changed, so a setting the core refuses leaves the
+    target as it was (a running preview running)."""
     target = inputs.target
     inputs.prepared()
     settings.world = inputs.world
     prepared = _Prepared(inputs, (mesh_io.rest_positions(inputs.source_rest),
                                   mesh_io.rest_positions(target)))
     first = _transferred(target, settings, prepared, context.evaluated_depsgraph_get())
+    if replace:
+        stop(target)
     _prepared[target.session_uid] = prepared
     _add_key(target, settings)
     if first is not None:

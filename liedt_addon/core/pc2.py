@@ -164,7 +164,7 @@ class PC2Writer:
             os.replace(self._tmp_path, self.path)
         except OSError as exc:
             self.abort()
-            raise PC2Error(f"could not write PC2 file {self.path}: {exc}") from None
+            raise PC2Error(f"could not write PC2 file {self.path}: {exc.strerror or exc}") from None
         return self.path
 
     def abort(self) -> None:

@@ -23,15 +23,17 @@ def test_drivers_and_action_reach_the_target(addon, anny_low, capsys):
     # Bone, other key and object property drivers all read the target side (or the shared rig).
     for name in ("smile", "cheek", "brow", "jaw_open", "pucker"):
         assert got[name] == pytest.approx(source_values[name], abs=1e-6), name
-    # The 'lid' driver reads a property FaceB lacks: not created (its value stays), and said.
+    # The 'lid' driver reads a property FaceB lacked: copied onto FaceB (the target's own from
+    # then on), and the driver reads it there.
+    assert target["lid_close"] == 0.25 and got["lid"] == pytest.approx(0.25)
     source["lid_close"] = 0.9
     source.data.shape_keys.update_tag()
     target.data.shape_keys.update_tag()
     assert key_values(source, FRAME_ON)["lid"] == pytest.approx(0.9)
-    assert key_values(target, FRAME_ON)["lid"] == got["lid"]
+    assert key_values(target, FRAME_ON)["lid"] == pytest.approx(0.25)
     target_key = target.data.shape_keys
     driven = {c.data_path for c in target_key.animation_data.drivers}
-    assert driven == {f'key_blocks["{n}"].value' for n in ("smile", "cheek", "brow")}
+    assert driven == {f'key_blocks["{n}"].value' for n in ("smile", "cheek", "brow", "lid")}
     cheek = target_key.animation_data.drivers.find('key_blocks["cheek"].value').driver
     assert cheek.variables[0].targets[0].id == target_key
     brow = target_key.animation_data.drivers.find('key_blocks["brow"].value').driver
@@ -39,8 +41,9 @@ def test_drivers_and_action_reach_the_target(addon, anny_low, capsys):
     smile = target_key.animation_data.drivers.find('key_blocks["smile"].value').driver
     assert smile.variables[0].targets[0].id == rig
     out = capsys.readouterr().out
-    assert "carried 3 drivers and 2 key-action curves" in out
-    assert "reads '[\"lid_close\"]', which 'FaceB' does not have" in out
+    assert "carried 4 drivers and 2 key-action curves" in out
+    assert "copied the custom properties 'lid_close' of 'FaceA' their drivers read" in out
+    assert "Not carried" not in out
     # Copy (the default): the target has its own action; the source's is unchanged.
     assert target_key.animation_data.action is not source.data.shape_keys.animation_data.action
     assert len(drivers.action_fcurves(source.data.shape_keys)) == 2

@@ -31,7 +31,7 @@ class _RawDiskWithRoom:
     """The raw side of a buffered file on a disk that fills up after ``room`` bytes: the buffer
     keeps what the disk refused, so closing the file fails again (as a real full disk does)."""
 
-    def __init__(self, fd, room):
+    def __init__(self, fd, room, buffer_size):
         import io
 
         class Raw(io.RawIOBase):
@@ -59,9 +59,11 @@ class _RawDiskWithRoom:
                     os.close(fd)
                 super().close()
 
-        self.file = io.BufferedWriter(Raw(), buffer_size=64)
+        self.file = io.BufferedWriter(Raw(), buffer_size=buffer_size)
 
 
-def fill_buffered_disk_after(monkeypatch, room):
-    """Files opened by ``os.fdopen`` are buffered and their disk fills after ``room`` bytes."""
-    monkeypatch.setattr(os, "fdopen", lambda fd, mode: _RawDiskWithRoom(fd, room).file)
+def fill_buffered_disk_after(monkeypatch, room, buffer_size=64):
+    """Files opened by ``os.fdopen`` are buffered (``buffer_size`` bytes) and their disk fills
+    after ``room`` bytes."""
+    monkeypatch.setattr(os, "fdopen",
+                        lambda fd, mode: _RawDiskWithRoom(fd, room, buffer_size).file)

@@ -23,7 +23,6 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
         settings = panel_settings(context)
         target = checks.resolve_object(self.target, getattr(settings, "target", None), "Target",
                                        checks.picker_hint("target"))
-        checks.strength(resolve(self, settings, "strength"))  # before a running one is stopped
         running = preview.is_active(target)
         turn_on = {"ON": True, "OFF": False}.get(self.action, not running)
         if not turn_on:
@@ -32,8 +31,6 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
             self.target = target.name
             self.report({"INFO"}, f"Live preview of '{target.name}' off")
             return {"FINISHED"}
-        if running:
-            preview.stop(target)  # on again: with the settings given now
         inputs = read_transfer_inputs(self, context, several_targets=False, joint_aware=False)[0]
         target = inputs.target
         rest = inputs.source_rest
@@ -59,7 +56,8 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
             target=target.name, source_rest=rest.name, animated=animated.name,
             method=inputs.method, strength=inputs.strength, mask=mask or "")
         preview_settings.identify(target, rest, animated)
-        preview.start(context, preview_settings, inputs)
+        # On again: the running preview is replaced only once the new one is known to work.
+        preview.start(context, preview_settings, inputs, replace=running)
         self.report({"INFO"}, f"Live preview of '{target.name}' on: it follows "
                     f"'{animated.name}' ({method.lower()}, strength {strength:g})")
         return {"FINISHED"}
