@@ -1,20 +1,22 @@
 """Impossible, broken or absurd bakes and transfers: one clear error, nothing left behind.
 
-Each case is a bpy run of the real operator: a 10^6-frame request (refused up front, in under a
-second), a full disk (an injected ENOSPC from the PC2 file, as a full filesystem raises), an empty
-source mesh and a stray vertex far from the rest of the mesh.
+Each case is a bpy run of the real operator: a 10^6-frame request (refused up front: no
+factorisation, no frame, no file), a full disk (an injected ENOSPC from the PC2 file, as a full
+filesystem raises), an empty source mesh and a stray vertex far from the rest of the mesh.
 """
 
 import os
 import re
 import sys
-import time
 from pathlib import Path
 
 import bpy
 import numpy as np
 import pytest
 from bpy_helpers import build_mesh_object, data_snapshot
+
+from liedt_addon.blender import transfer_cache
+from liedt_addon.blender.operators import bake_animation as bake_run  # BakeRun as it imports it
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "core"))
 from disk_faults import fill_disk_after  # tests/core/disk_faults.py
@@ -57,15 +59,20 @@ MILLION_FRAMES = {
 
 
 @pytest.mark.parametrize("output", sorted(MILLION_FRAMES))
-def test_a_million_frame_bake_is_refused_in_under_a_second(body, tmp_path, output):
+def test_a_million_frame_bake_is_refused_before_any_work(body, tmp_path, output, monkeypatch):
     stat = os.statvfs(tmp_path)
     assert 32 + 10**6 * 13718 * 12 > stat.f_bavail * stat.f_frsize
-    started = time.perf_counter()
+    # What the refusal must come before (asserted, not timed): the factorisation, and the bake's
+    # run (its frame loop and PC2 writers).
+    work = []
+    monkeypatch.setattr(transfer_cache, "prepared_transfer",
+                        lambda *a, **k: work.append("factorisation"))
+    monkeypatch.setattr(bake_run, "BakeRun", lambda *a, **k: work.append("bake started"))
     assert_refused(bpy.ops.liedt.bake_animation,
                    MILLION_FRAMES[output].replace("{dir}", re.escape(str(tmp_path))),
                    **BAKE, frame_start=1, frame_end=10**6, output=output,
                    filepath=str(tmp_path / "huge.pc2"))
-    assert time.perf_counter() - started < 1.0
+    assert work == []
     assert os.listdir(tmp_path) == []
     assert bpy.context.scene.frame_current == 1
     assert bpy.data.objects["Target"].data.shape_keys is None
