@@ -363,8 +363,10 @@ def _on_load_pre(*_args):
 
 @persistent
 def _on_load_post(*_args):
-    # A file never holds a preview; one that does (an autosave, a crash) loses it on loading.
-    active_previews()
+    # A file never holds a preview; one that does (an autosave) loses it on loading: its session
+    # uids belong to the session that wrote it.
+    for keys in [k for k in bpy.data.shape_keys if PREVIEW_PROPERTY in k]:
+        _strip_copy(keys, PreviewSettings.from_property(keys[PREVIEW_PROPERTY]))
 
 
 HANDLERS = (

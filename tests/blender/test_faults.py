@@ -189,6 +189,21 @@ def test_a_duplicated_preview_target_carries_no_frozen_key(moving, tmp_path):
     assert all(o.data.shape_keys is None for o in bpy.data.objects if o.name != "Anim")
 
 
+def test_a_file_saved_with_a_preview_loses_it_on_loading(moving, tmp_path):
+    # As an autosave would write it (save_pre not run): loading takes the preview out.
+    assert bpy.ops.liedt.live_preview(**PREVIEW) == {"FINISHED"}
+    bpy.context.scene.frame_set(12)
+    handlers = bpy.app.handlers.save_pre
+    handlers.remove(preview._on_save_pre)
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "autosave.blend"))
+    finally:
+        handlers.append(preview._on_save_pre)
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "autosave.blend"))
+    target = bpy.data.objects["Target"]
+    assert target.data.shape_keys is None and not preview.active_previews()
+
+
 def test_live_preview_notices_an_edited_target_rest(moving):
     verts, faces = moving
     assert bpy.ops.liedt.live_preview(**PREVIEW) == {"FINISHED"}
