@@ -320,7 +320,8 @@ def _make_bad_object(setup, kind):
 
 BAD_INPUTS = {
     "frame_range": ({"frame_start": 10, "frame_end": 4}, "before frame start"),
-    "missing_folder": ({"filepath": "{tmp}/no/such/folder/x.pc2"}, "does not exist"),
+    # A missing folder is made (as Blender's caches do); one under a file cannot be.
+    "folder_under_a_file": ({"filepath": "{tmp}/existing.pc2/folder/x.pc2"}, "is a file"),
     "path_is_folder": ({"filepath": "{tmp}"}, "is a directory"),
     "relative_unsaved": ({"filepath": "//x.pc2"}, "not saved"),
     "existing_file": ({"filepath": "{tmp}/existing.pc2"}, "already exists"),
