@@ -19,7 +19,7 @@ from rig_scene import FRAME_ON, face_scene, key_values
 
 import liedt_addon
 from liedt_addon.blender import checks, preview
-from liedt_addon.blender.operators import bake_limits, bake_run
+from liedt_addon.blender.operators import bake_animation, bake_limits, bake_run
 from liedt_addon.core import transfer
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "core"))
@@ -165,6 +165,22 @@ def test_live_preview_follows_a_renamed_target_and_is_never_saved(moving, tmp_pa
     _saved_and_reopened(tmp_path)
     hero = bpy.data.objects["Hero"]
     assert hero.data.shape_keys is None and len(bpy.data.shape_keys) == 1  # Walker's own
+
+
+def test_live_preview_follows_its_target_through_rename_and_undo(moving):
+    verts, faces = moving
+    expected = _expected(8, verts, faces)
+    bpy.context.scene.frame_set(1)
+    assert bpy.ops.liedt.live_preview(**PREVIEW) == {"FINISHED"}
+    bpy.ops.ed.undo_push(message="preview on")
+    bpy.data.objects["Target"].name = "Hero"
+    bpy.ops.ed.undo_push(message="renamed")
+    bpy.ops.ed.undo()
+    bpy.ops.ed.redo()  # renamed again, through the undo system's reloaded data
+    hero = bpy.data.objects["Hero"]
+    bpy.context.scene.frame_set(8)
+    assert preview.is_active(hero)
+    np.testing.assert_allclose(evaluated(hero), expected, rtol=0, atol=ATOL)
 
 
 def test_a_duplicated_preview_target_carries_no_frozen_key(moving, tmp_path):
@@ -349,6 +365,22 @@ def test_a_bake_that_will_run_for_minutes_says_so_before_its_first_frame(small, 
                                         overwrite=True,
                                         filepath=str(tmp_path / "b.pc2")) == {"FINISHED"}
     assert not [line for line in capfd.readouterr().out.splitlines() if "WARNING" in line]
+
+
+def test_the_bake_dialog_shows_the_estimate_for_its_current_options(small, monkeypatch):
+    monkeypatch.setattr(bake_limits, "SECONDS_PER_TRIANGLE", {True: 1e-3, False: 0.25e-3})
+    op = SimpleNamespace(target="Target", targets="", target_collection="", use_scene_range=False,
+                         frame_start=1, frame_end=30, joint_aware=True, method="LIE",
+                         properties=SimpleNamespace(is_property_set=lambda _name: True))
+    op._triangles = bake_animation._target_triangles(op, bpy.context)
+    assert op._triangles == [2454]
+    scene = bpy.context.scene
+    assert bake_animation.dialog_time_warning(op, scene).startswith(
+        "Baking 30 frames will take about 74 s: with Joint-Aware off")
+    op.joint_aware = False  # switched off in the dialog: 18 s, no warning
+    assert bake_animation.dialog_time_warning(op, scene) is None
+    op.joint_aware, op.frame_end = True, 10  # a shorter range: 25 s
+    assert bake_animation.dialog_time_warning(op, scene) is None
 
 
 def test_the_time_estimate_and_its_advice():

@@ -68,12 +68,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         layout.prop(self, "object_motion")
         layout.prop(self, "joint_aware")
         # The dialog is the question: a bake that will run for minutes says so before OK.
-        scene = context.scene
-        first, last = ((scene.frame_start, scene.frame_end) if self.use_scene_range
-                       else (self.frame_start, self.frame_end))
-        joint = self.joint_aware and self.method != "OFFSET"
-        warning = bake_limits.time_warning(
-            max(last - first + 1, 0), [(n, joint) for n in getattr(self, "_triangles", ())])
+        warning = dialog_time_warning(self, context.scene)
         if warning:
             box = layout.box()
             for k, line in enumerate(textwrap.wrap(warning, 56)):
@@ -325,6 +320,16 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             raise InputError(f"Shape key '{keys.reference_key.name}' is the target's basis and "
                              "cannot be baked")
         return names
+
+
+def dialog_time_warning(op, scene):
+    """The dialog's time estimate for the options as they are now set in it (frames, Joint-Aware),
+    for the targets read when it opened; None for a bake of less than a minute."""
+    first, last = ((scene.frame_start, scene.frame_end) if op.use_scene_range
+                   else (op.frame_start, op.frame_end))
+    joint = op.joint_aware and op.method != "OFFSET"
+    return bake_limits.time_warning(max(last - first + 1, 0),
+                                    [(n, joint) for n in getattr(op, "_triangles", ())])
 
 
 def _target_triangles(op, context):
