@@ -25,10 +25,16 @@ _running = weakref.WeakSet()  # bakes with open PC2 writers, cancelled if the ad
 def cancel_all():
     """Cancel every bake still running (the add-on is being disabled mid-bake): their temporary
     PC2 files and the folders they made are removed."""
-    for run in list(_running):
+    runs = list(_running)
+    for run in runs:
         # Its files go first; restoring the frame may fail on a context already gone.
         with contextlib.suppress(ReferenceError, RuntimeError):
             run.cancel()
+    if runs:  # the modal bake's "liedt: baking ..." status line
+        import bpy
+
+        with contextlib.suppress(AttributeError, ReferenceError, RuntimeError):
+            bpy.context.workspace.status_text_set(None)
 
 
 class BakeRun:
