@@ -152,7 +152,8 @@ def active_previews():
             continue
         objects = _objects_by_uid() if objects is None else objects
         settings = PreviewSettings.from_property(keys[PREVIEW_PROPERTY])
-        if settings is not None and settings.owns(keys, objects):
+        if settings is not None and settings.owns(keys, objects) \
+                and PREVIEW_KEY in keys.key_blocks:  # (a preview key deleted by hand: stale)
             found.append((settings.object("target", objects), settings))
         else:
             _strip_copy(keys, settings)
