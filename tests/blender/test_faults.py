@@ -220,6 +220,17 @@ def test_a_file_saved_with_a_preview_loses_it_on_loading(moving, tmp_path):
     assert target.data.shape_keys is None and not preview.active_previews()
 
 
+def test_a_preview_key_deleted_by_hand_leaves_no_stale_settings(moving, capfd):
+    target = bpy.data.objects["Target"]
+    target.shape_key_add(name="Basis", from_mix=False)
+    assert bpy.ops.liedt.live_preview(**PREVIEW) == {"FINISHED"}
+    target.shape_key_remove(target.data.shape_keys.key_blocks[preview.PREVIEW_KEY])
+    for frame in (5, 6):
+        bpy.context.scene.frame_set(frame)
+    assert preview.PREVIEW_PROPERTY not in target.data.shape_keys
+    assert "stopped" not in capfd.readouterr().out
+
+
 def test_live_preview_notices_an_edited_target_rest(moving):
     verts, faces = moving
     assert bpy.ops.liedt.live_preview(**PREVIEW) == {"FINISHED"}
