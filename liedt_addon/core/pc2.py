@@ -7,6 +7,7 @@ num_samples * num_points * 3 float32 positions, sample after sample.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 import struct
@@ -58,6 +59,28 @@ def check_writable(path: str | os.PathLike) -> str:
     os.close(fd)
     os.unlink(probe)
     return path
+
+
+def missing_folders(path: str | os.PathLike) -> list[str]:
+    """The folders of ``path`` that do not exist yet, outermost first (a cache path may name a
+    folder to create, as Blender's own caches do). PC2Error unless they can be created: the
+    nearest existing one is probed by really creating (and removing) a folder in it."""
+    missing = []
+    folder = os.path.dirname(os.path.abspath(os.fspath(path)))
+    while not os.path.isdir(folder):
+        if os.path.exists(folder):
+            raise PC2Error(f"PC2 output folder is a file: {folder}")
+        missing.append(folder)
+        if os.path.dirname(folder) == folder:
+            break
+        folder = os.path.dirname(folder)
+    if missing:
+        try:
+            os.rmdir(tempfile.mkdtemp(prefix=".liedt_probe_", dir=folder))
+        except OSError as exc:
+            raise PC2Error(f"PC2 output folder {missing[-1]} cannot be created in {folder} "
+                           f"({exc.strerror})") from None
+    return missing[::-1]
 
 
 def _new_temporary(directory: str) -> tuple[int, str]:
@@ -141,15 +164,19 @@ class PC2Writer:
             os.replace(self._tmp_path, self.path)
         except OSError as exc:
             self.abort()
-            raise PC2Error(f"could not write PC2 file {self.path}: {exc}") from None
+            raise PC2Error(f"could not write PC2 file {self.path}: {exc.strerror or exc}") from None
         return self.path
 
     def abort(self) -> None:
-        """Drop the temporary file; leave ``path`` as it was."""
-        if self._file is not None:
-            self._file.close()
-            self._file = None
-        if os.path.exists(self._tmp_path):
+        """Drop the temporary file; leave ``path`` as it was. Never raises for the file itself:
+        closing a buffered file flushes it, which fails again on the disk that filled up."""
+        file, self._file = self._file, None
+        if file is not None:
+            try:
+                file.close()
+            except OSError:
+                pass  # the data is being dropped anyway
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(self._tmp_path)
 
     def __enter__(self):

@@ -4,8 +4,10 @@ Nothing is created until the last step: a cancel or an error leaves no PC2 file 
 are removed), no shape key and the scene frame as it was.
 """
 
+import contextlib
 import os
 import time
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 
 from ...core import pc2
@@ -15,6 +17,24 @@ from .bake_job import bake_steps, run_to_end
 
 class BakeCancelled(Exception):
     """Raised from the core's progress callback to abandon a setup the user cancelled."""
+
+
+_running = weakref.WeakSet()  # bakes with open PC2 writers, cancelled if the add-on goes away
+
+
+def cancel_all():
+    """Cancel every bake still running (the add-on is being disabled mid-bake): their temporary
+    PC2 files and the folders they made are removed."""
+    runs = list(_running)
+    for run in runs:
+        # Its files go first; restoring the frame may fail on a context already gone.
+        with contextlib.suppress(ReferenceError, RuntimeError):
+            run.cancel()
+    if runs:  # the modal bake's "liedt: baking ..." status line
+        import bpy
+
+        with contextlib.suppress(AttributeError, ReferenceError, RuntimeError):
+            bpy.context.workspace.status_text_set(None)
 
 
 class BakeRun:
@@ -44,12 +64,18 @@ class BakeRun:
             self._setup = self._setup_pool.submit(self._prepare_all)
             self._setup_pool.shutdown(wait=False)
         self.writers = []
+        self._made_folders = []
         try:
             for job in jobs:
+                for folder in job.new_folders if job.output == "PC2" else ():
+                    if not os.path.isdir(folder):
+                        os.mkdir(folder)
+                        self._made_folders.append(folder)
                 self.writers.append(_writer(job))
         except BaseException:
             self._abort_writers()
             raise
+        _running.add(self)
         self._steps = bake_steps(context, jobs, self.writers)
         preview.pause()
         self._paused = True
@@ -114,6 +140,7 @@ class BakeRun:
             self.cancel()
             raise
         self.done = self.total
+        _running.discard(self)
         self._restore_frame()
 
     def cancel(self):
@@ -125,9 +152,14 @@ class BakeRun:
         self._restore_frame()
 
     def _abort_writers(self):
+        _running.discard(self)
         for writer in self.writers:
             if writer is not None:
                 writer.abort()  # removes its temporary file; a closed writer's file stays
+        for folder in reversed(self._made_folders):  # made for this bake, empty again
+            with contextlib.suppress(OSError):
+                os.rmdir(folder)
+        self._made_folders = []
         self.remove_scratch()
 
     def cache_exports(self):
