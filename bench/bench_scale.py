@@ -10,14 +10,18 @@ of about the same sizes. Each case runs in a fresh subprocess so that its peak r
 its own; "above data" subtracts what the process held once the meshes were built. Method lie, area
 weighting. Times are medians (setup: 3 repeats up to 110k, 1 above; "first poses": the 5 single
 calls right after the setup; "later poses": 5 single calls after 15 more; batch: 3 calls of 16
-poses, per pose). "solve" says how the factor is solved: "CHOLMOD" is CHOLMOD's own (cholmod:
-nested-dissection ordering, ``cholmod.CholmodFactor``, which reports no non-zeros),
+poses, per pose). "solve" says how the factor is solved: "CHOLMOD" is CHOLMOD's own (supernodal:
+factorised supernodal, solved simplicial, ``supernodal.SupernodalFactor``; cholmod: cholespy's
+simplicial factor in a nested-dissection ordering, ``cholmod.CholmodFactor``; neither reports its
+non-zeros),
 "triangular" qdldl's factor read out and solved by SuperLU's triangular solves
 (``qdldl_ldl.BlockedLDL``), "qdldl" its own per-column solve. "estimate" is the engine's
 up-front memory estimate for the setup (``liedt_addon.core.memory``), which refuses meshes that
 do not fit before allocating, and, where qdldl's factor is read out, the read-out's own estimate
-(checked when it happens; the peak RSS includes it). ``--compare-no-cholmod`` adds the engine
-without cholespy (what the windows-arm64 zip runs), ``--compare-scipy`` SciPy alone.
+(checked when it happens; the peak RSS includes it). ``--compare-cholespy`` adds the engine with
+cholespy's CHOLMOD instead of sksparse-minimal's (what the macos-x64 zip runs; in a venv that has
+cholespy), ``--compare-no-cholmod`` without either (what the windows-arm64 zip runs),
+``--compare-scipy`` SciPy alone. ``--smoke``: the 27k body alone (what the test suite runs).
 """
 
 from __future__ import annotations
@@ -41,8 +45,8 @@ from machine import describe as describe_machine
 
 SIZES = {"27k": 0, "110k": 1, "440k": 2, "1.75M": 3}
 # How each factor class solves (the table's "solve" column).
-SOLVES = {"_BlockedLDL": "triangular", "_LDLFactor": "qdldl", "_SuperLUFactor": "SuperLU",
-          "_CholmodFactor": "CHOLMOD"}
+SOLVES = {"BlockedLDL": "triangular", "LDLFactor": "qdldl", "SuperLUFactor": "SuperLU",
+          "CholmodFactor": "CHOLMOD", "SupernodalFactor": "CHOLMOD"}
 # Torus grids with 2 * a * b triangles close to the body's sizes.
 TORI = {0: (234, 59), 1: (468, 117), 2: (936, 234), 3: (1872, 468)}
 
@@ -70,19 +74,26 @@ def _median_time(fn, n):
     return float(np.median(times))
 
 
-# What each engine of the sweep leaves installed: "default" everything the extension bundles;
-# "no-cholmod" without cholespy (the windows-arm64 zip); "scipy" SciPy alone (SuperLU in SciPy's
-# own orderings: the core without the bundled wheels).
-ENGINES = {"default": "", "no-cholmod": " (no cholespy: windows-arm64)", "scipy": " (SciPy alone)"}
+# What each engine of the sweep leaves installed: "default" everything this venv has (the
+# sksparse-minimal of the linux-x64, windows-x64 and macos-arm64 zips); "cholespy" cholespy's
+# CHOLMOD instead (the macos-x64 zip; needs cholespy installed); "no-cholmod" neither (the
+# windows-arm64 zip); "scipy" SciPy alone (SuperLU in SciPy's own orderings: the core without the
+# bundled wheels).
+ENGINES = {"default": "", "cholespy": " (cholespy: macos-x64)",
+           "no-cholmod": " (no CHOLMOD: windows-arm64)", "scipy": " (SciPy alone)"}
 
 
 def run_case(mesh: str, level: int, engine: str) -> dict:
+    if engine == "cholespy":
+        sys.modules["sksparse_minimal"] = None  # before the engine loads: cholespy's CHOLMOD
     from liedt_addon.core import Transfer, memory, threads
-    from liedt_addon.core.factorisations import cholmod, qdldl_ldl
+    from liedt_addon.core.factorisations import cholmod, qdldl_ldl, supernodal
 
     S, T, F, P = build(mesh, level)
+    if engine == "cholespy" and cholmod.cholespy is None:
+        raise SystemExit("--compare-cholespy needs cholespy installed")
     if engine in ("no-cholmod", "scipy"):
-        cholmod.cholespy = None
+        cholmod.cholespy = supernodal.CholeskySolver = None
     if engine == "scipy":
         qdldl_ldl.qdldl = None
     data_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
@@ -183,8 +194,12 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", default="body,torus", help="body, torus or both")
     ap.add_argument("--compare-scipy", action="store_true",
                     help="also run the engine with SciPy alone (SuperLU in SciPy's orderings)")
+    ap.add_argument("--compare-cholespy", action="store_true",
+                    help="also run the engine with cholespy's CHOLMOD (what macos-x64 runs)")
     ap.add_argument("--compare-no-cholmod", action="store_true",
-                    help="also run the engine without cholespy (what windows-arm64 runs)")
+                    help="also run the engine without either CHOLMOD (what windows-arm64 runs)")
+    ap.add_argument("--smoke", action="store_true",
+                    help="the smallest case only: the 27k body (the test suite's run)")
     ap.add_argument("--write", metavar="MARKDOWN", help="also write the table to this file")
     ap.add_argument("--case", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -192,6 +207,8 @@ def main(argv=None) -> int:
         mesh, level, engine = args.case
         print(json.dumps(run_case(mesh, int(level), engine)))
         return 0
+    if args.smoke:
+        args.sizes, args.meshes = "27k", "body"
     sizes = [s.strip() for s in args.sizes.split(",")]
     unknown = [s for s in sizes if s not in SIZES]
     if unknown:
@@ -200,7 +217,8 @@ def main(argv=None) -> int:
     for mesh in args.meshes.split(","):
         for size in sizes:
             level = SIZES[size]
-            engines = (["default"] + ["no-cholmod"] * args.compare_no_cholmod
+            engines = (["default"] + ["cholespy"] * args.compare_cholespy
+                       + ["no-cholmod"] * args.compare_no_cholmod
                        + ["scipy"] * args.compare_scipy)
             for engine in engines:
                 loads.append(os.getloadavg()[0])

@@ -4,12 +4,19 @@ numeric-only re-factorisation of re-weighted poses, factor non-zeros.
 
     .venv-bpy45/bin/python bench/bench_solvers.py                 # 27k, 110k, 440k triangles
     .venv-bpy45/bin/python bench/bench_solvers.py --sizes 27k,110k,440k,1.75M
+    .venv-bpy45/bin/python bench/bench_solvers.py --cholespy     # cholespy, not sksparse-minimal
+    .venv-bpy45/bin/python bench/bench_solvers.py --smoke        # the 27k body, one round (tests)
 
 Matrices: the area-weighted normal matrix of the meshes of bench/bench_scale.py (the Anny body
 subdivided 1-to-4, and tori), built by the engine itself. Rows run interleaved, round by round, in
 one process (BLAS at one thread); times are medians over the rounds.
-- cholmod: CHOLMOD's L L^T in its nested-dissection ordering (METIS), through cholespy
-  (``cholmod.CholmodFactor``), where cholespy is installed; it reports no non-zeros.
+- supernodal: CHOLMOD's supernodal L L^T through sksparse-minimal, converted to the layout it
+  solves with (``supernodal.SOLVE_LAYOUT``: simplicial L D L^T; "+ read-out" is the conversion);
+  "supernodal, LL^T" converted to simplicial L L^T instead, "supernodal, as factorised" solved
+  supernodal (on its bundled reference BLAS). They report no non-zeros.
+- cholmod: CHOLMOD's simplicial L L^T in its nested-dissection ordering, through cholespy
+  (``cholmod.CholmodFactor``): with ``--cholespy`` only, in a process without sksparse-minimal
+  (the two cannot share one: ``factorisations.supernodal``); it reports no non-zeros.
 - qdldl: LDL^T in qdldl's AMD ordering solved by qdldl itself, one column per call
   (``qdldl_ldl.LDLFactor``: re-weighted systems); re-factorisation is its ``update`` (numeric
   only).
@@ -36,12 +43,14 @@ import scipy.sparse as sp
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+if "--cholespy" in sys.argv:
+    sys.modules["sksparse_minimal"] = None  # before the engine loads: cholespy's CHOLMOD instead
 
 from bench_scale import SIZES, build
 from machine import describe
 
 from liedt_addon.core import Transfer, factorisations, threads
-from liedt_addon.core.factorisations import cholmod, qdldl_ldl, superlu
+from liedt_addon.core.factorisations import cholmod, qdldl_ldl, superlu, supernodal
 
 
 def normal_matrix(mesh: str, level: int):
@@ -50,9 +59,10 @@ def normal_matrix(mesh: str, level: int):
     captured = []
     real = qdldl_ldl.ldl
 
-    def capture(A):
-        captured.append(A.copy())
-        return real(A)
+    def capture(A, upper=False):
+        # A fixed system hands over its upper triangle only: the whole matrix is kept.
+        captured.append((A + sp.triu(A, 1, format="csc").T).tocsc() if upper else A.copy())
+        return real(A, upper)
     qdldl_ldl.ldl = capture
     choose, factorisations.choose_factorisation = (factorisations.choose_factorisation,
                                                   lambda n, reweightable, gil: "qdldl")
@@ -79,7 +89,7 @@ def measure(name: str, A, b3, b12) -> dict:
         row["nonzeros"] = f.nonzeros()
     elif name == "qdldl, triangular":
         t_ldl, ldl = _timed(lambda: qdldl_ldl.ldl(A))
-        real, qdldl_ldl.ldl = qdldl_ldl.ldl, lambda _: ldl
+        real, qdldl_ldl.ldl = qdldl_ldl.ldl, lambda *_: ldl
         try:
             row["read_out"], (f, order) = _timed(lambda: qdldl_ldl.fixed_ldl(A))
         finally:
@@ -88,6 +98,18 @@ def measure(name: str, A, b3, b12) -> dict:
         row["factorise"] = t_ldl + row["read_out"]
         row["nonzeros"] = f.nonzeros()
         b3, b12 = b3[order], b12[order]
+    elif name.startswith("supernodal"):
+        layout = {"supernodal": supernodal.SOLVE_LAYOUT, "supernodal, LL^T": (1, 0)}.get(name)
+        keep, supernodal.SOLVE_LAYOUT = supernodal.SOLVE_LAYOUT, None
+        try:
+            row["factorise"], f = _timed(lambda: factorisations.factorise(A, "supernodal"))
+        finally:
+            supernodal.SOLVE_LAYOUT = keep
+        row["read_out"] = 0.0
+        if layout is not None:
+            row["read_out"], _ = _timed(lambda: f._solver.change_factor(*layout))
+        row["factorise"] += row["read_out"]
+        row["nonzeros"] = None
     elif name == "superlu-amd":
         t_ldl, ldl = _timed(lambda: qdldl_ldl.ldl(A))
         t_order, order = _timed(lambda: np.asarray(ldl._solver.factors()[2], dtype=np.int64))
@@ -111,7 +133,13 @@ def main(argv=None) -> int:
                     help="comma-separated of " + ", ".join(SIZES))
     ap.add_argument("--meshes", default="body", help="body, torus or both")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--cholespy", action="store_true",
+                    help="cholespy's CHOLMOD instead of sksparse-minimal's (read at start-up)")
+    ap.add_argument("--smoke", action="store_true",
+                    help="the smallest case once: the 27k body, one round (the test suite's run)")
     args = ap.parse_args(argv)
+    if args.smoke:
+        args.sizes, args.meshes, args.rounds = "27k", "body", 1
     lines = [("| mesh | triangles | unknowns | factorisation | factorise s | + read-out s | "
               "re-factorise s | solve 1 pose (3 col) ms | solve 4 poses (12 col) ms | "
               "factor non-zeros |"), "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
@@ -123,7 +151,9 @@ def main(argv=None) -> int:
         rng = np.random.default_rng(0)
         b3 = np.asfortranarray(rng.standard_normal((n, 3)))
         b12 = np.asfortranarray(rng.standard_normal((n, 12)))
-        names = (["cholmod"] if cholmod.cholespy is not None else []) + [
+        names = (["supernodal", "supernodal, LL^T", "supernodal, as factorised"]
+                 if supernodal.CholeskySolver is not None else []) + (
+            ["cholmod"] if cholmod.cholespy is not None else []) + [
             "qdldl", "qdldl, triangular", "superlu-amd", "superlu-colamd"]
         if n <= factorisations.MMD_MAX_UNKNOWNS:
             names.append("superlu-mmd")

@@ -48,8 +48,11 @@ PYTHON_TAGS = ("cp311", "cp313")
 NEVER_BUNDLE = {"numpy"}
 # Packages with no wheel for some platforms: their zips go without (the engine runs without them)
 # and must not list one; every other platform needs one per Python, as for any package.
-# cholespy (CHOLMOD): none for windows-arm64 on PyPI.
-WITHOUT_WHEELS = {"cholespy": {"windows-arm64"}}
+# sksparse-minimal (CHOLMOD, supernodal): none for macos-x64 and windows-arm64 on PyPI. cholespy
+# (CHOLMOD, simplicial) only where sksparse-minimal is missing: the two cannot share a process, and
+# windows-arm64 has neither.
+WITHOUT_WHEELS = {"sksparse-minimal": {"macos-x64", "windows-arm64"},
+                  "cholespy": {"linux-x64", "windows-x64", "macos-arm64", "windows-arm64"}}
 # Zip entries carry the file time; a fixed one keeps rebuilds byte-identical (zip times start in
 # 1980).
 DEFAULT_EPOCH = 1704067200  # 2024-01-01T00:00:00Z

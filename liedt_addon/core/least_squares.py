@@ -107,9 +107,9 @@ class LeastSquaresSystem:
         if self.factorisation not in factorisations.FACTORISATIONS:
             raise ParameterError(f"unknown factorisation {self.factorisation!r}; "
                                  f"expected one of {', '.join(factorisations.FACTORISATIONS)}")
-        if reweightable and self.factorisation == "cholmod":
-            raise ParameterError("the cholmod factorisation has no numeric re-factorisation; "
-                                 "re-weighted systems use qdldl or SuperLU")
+        if reweightable and self.factorisation in factorisations.FIXED_ONLY:
+            raise ParameterError(f"the {self.factorisation} factorisation has no numeric "
+                                 "re-factorisation; re-weighted systems use qdldl or SuperLU")
         # Reduced index of every vertex; anchors and unused vertices go to a dummy row/column n
         # that is sliced off (cheaper than filtering the 9N assembly entries).
         itype = np.int32 if max(n_vertices, 2 * n_tris) < 2**31 - 1 else np.int64
@@ -139,7 +139,7 @@ class LeastSquaresSystem:
                  (0, 1): -(m00 + m01), (0, 2): -(m01 + m11), (1, 2): m01}
         # A fixed system factorised by CHOLMOD or qdldl needs its upper triangle only: six entries
         # per triangle instead of nine, and no triangle to cut out of the whole matrix later.
-        upper = not reweightable and self.factorisation in ("cholmod", "qdldl")
+        upper = not reweightable and self.factorisation in ("supernodal", "cholmod", "qdldl")
         n_entries = 6 if upper else 9
         r = np.empty((n_entries, n_tris), dtype=itype)
         c = np.empty((n_entries, n_tris), dtype=itype)

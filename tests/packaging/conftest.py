@@ -26,7 +26,7 @@ def linux_zip(tmp_path_factory):
 
 # Hidden from the no-SciPy view of this venv: what the extension must bring itself, and the
 # Makefile's liedt-checkout.pth (the add-on must come from the installed zip).
-HIDDEN_PREFIXES = ("scipy", "threadpoolctl", "qdldl", "cholespy", "liedt")
+HIDDEN_PREFIXES = ("scipy", "threadpoolctl", "qdldl", "cholespy", "sksparse", "liedt")
 
 
 @pytest.fixture(scope="session")
@@ -46,10 +46,10 @@ def no_scipy_python(tmp_path_factory):
             (view / entry.name).symlink_to(entry)
     probe = ("import importlib.util as u; "
              "print(all(u.find_spec(m) is None for m in "
-             "('scipy', 'threadpoolctl', 'qdldl', 'cholespy')), "
+             "('scipy', 'threadpoolctl', 'qdldl', 'cholespy', 'sksparse_minimal')), "
              "u.find_spec('bpy') is not None)")
     found = subprocess.run([str(python), "-c", probe],
                            check=True, capture_output=True, text=True).stdout.split()
     assert found == ["True", "True"], (
-        f"{venv} must have bpy and no scipy/threadpoolctl/qdldl/cholespy: {found}")
+        f"{venv} must have bpy and no scipy/threadpoolctl/qdldl/cholespy/sksparse_minimal: {found}")
     return python

@@ -35,6 +35,8 @@ def main(zip_path, data_path):
           "the test venv must not have threadpoolctl")
     check(importlib.util.find_spec("qdldl") is None, "the test venv must not have qdldl")
     check(importlib.util.find_spec("cholespy") is None, "the test venv must not have cholespy")
+    check(importlib.util.find_spec("sksparse_minimal") is None,
+          "the test venv must not have sksparse_minimal")
     check(importlib.util.find_spec("liedt_addon") is None,
           "liedt_addon is importable from the checkout: the test would not use the installed zip")
     user_resources = os.environ["BLENDER_USER_RESOURCES"]
@@ -80,23 +82,28 @@ def main(zip_path, data_path):
     check(core is not None and Path(core.__file__).resolve().is_relative_to(repo_dir.resolve()),
           "the add-on's core was not loaded from the installed extension")
     qdldl_ldl = sys.modules[f"{ADDON_MODULE}.core.factorisations.qdldl_ldl"]
+    supernodal = sys.modules[f"{ADDON_MODULE}.core.factorisations.supernodal"]
     cholmod = sys.modules[f"{ADDON_MODULE}.core.factorisations.cholmod"]
     factorisations = sys.modules[f"{ADDON_MODULE}.core.factorisations"]
     check(qdldl_ldl.qdldl is qdldl, "the core does not use the bundled qdldl")
-    import cholespy
+    import sksparse_minimal._cholespy_core as sksparse_core
 
-    cholespy_file = Path(cholespy.__file__).resolve()
-    check(cholespy_file.is_relative_to(site_packages.resolve()),
-          f"cholespy was imported from {cholespy_file}, not the bundled wheel")
-    check(cholmod.cholespy is cholespy, "the core does not use the bundled cholespy")
-    # The bundled CHOLMOD works in Blender's Python (meshes this small use qdldl by default).
+    sksparse_file = Path(sksparse_core.__file__).resolve()
+    check(sksparse_file.is_relative_to(site_packages.resolve()),
+          f"sksparse_minimal was imported from {sksparse_file}, not the bundled wheel")
+    check(supernodal.CholeskySolver is sksparse_core.CholeskySolver,
+          "the core does not use the bundled sksparse_minimal")
+    check(cholmod.cholespy is None and importlib.util.find_spec("cholespy") is None,
+          "cholespy is bundled beside sksparse_minimal (they cannot share a process)")
+    # The bundled supernodal CHOLMOD works in Blender's Python (meshes this small use qdldl by
+    # default).
     import scipy.sparse as sp
 
     A = sp.diags([-1.0, 2.5, -1.0], [-1, 0, 1], shape=(50, 50), format="csc")
     b = np.arange(100.0).reshape(50, 2)
-    x = factorisations.factorise(A, "cholmod").solve(np.asfortranarray(b))
+    x = factorisations.factorise(A, "supernodal").solve(np.asfortranarray(b))
     error = np.abs(A @ x - b).max()
-    check(error < 1e-9, f"the bundled CHOLMOD's solve is off by {error}")
+    check(error < 1e-9, f"the bundled supernodal CHOLMOD's solve is off by {error}")
     print(f"scipy {scipy.__version__} from {scipy_file}")
 
     # Target = source rest: the transferred pose must be the source pose itself.

@@ -27,13 +27,14 @@ QDLDL_WHEEL_SUFFIX = {
     "macos-x64": ("macosx_10_9_x86_64.whl", "macosx_10_13_x86_64.whl"),
 }
 
-# cholespy's (cp311, cp312-abi3 for Python 3.13); windows-arm64 has none on PyPI.
-CHOLESPY_WHEEL_SUFFIX = {
+# sksparse-minimal's (cp311, cp312-abi3 for Python 3.13) where PyPI has it; cholespy's elsewhere
+# but windows-arm64, which has neither (the two cannot share a process: no zip has both).
+SKSPARSE_WHEEL_SUFFIX = {
     "linux-x64": "manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl",
     "windows-x64": "win_amd64.whl",
     "macos-arm64": "macosx_11_0_arm64.whl",
-    "macos-x64": "macosx_10_14_x86_64.whl",
 }
+CHOLESPY_WHEEL_SUFFIX = {"macos-x64": "macosx_10_14_x86_64.whl"}
 
 
 def sha256(path):
@@ -68,7 +69,7 @@ def test_repository_manifest():
     assert not any("numpy" in w for w in manifest["wheels"])
 
 
-def test_one_zip_per_platform_with_its_scipy_qdldl_cholespy_and_threadpoolctl_wheels(all_zips):
+def test_one_zip_per_platform_with_its_scipy_qdldl_cholmod_and_threadpoolctl_wheels(all_zips):
     assert sorted(all_zips) == sorted(PLATFORM_WHEEL_SUFFIX)
     version = tomllib.loads((REPO_ROOT / "blender_manifest.toml").read_text())["version"]
     for platform, zip_path in all_zips.items():
@@ -82,10 +83,14 @@ def test_one_zip_per_platform_with_its_scipy_qdldl_cholespy_and_threadpoolctl_wh
         chol = CHOLESPY_WHEEL_SUFFIX.get(platform)
         cholespy = ([f"wheels/cholespy-2.2.0-cp311-cp311-{chol}",
                      f"wheels/cholespy-2.2.0-cp312-abi3-{chol}"] if chol else [])
+        sks = SKSPARSE_WHEEL_SUFFIX.get(platform)
+        sksparse = ([f"wheels/sksparse_minimal-0.3-cp311-cp311-{sks}",
+                     f"wheels/sksparse_minimal-0.3-cp312-abi3-{sks}"] if sks else [])
         assert wheels == cholespy + [f"wheels/qdldl-0.1.9.post1-cp311-cp311-{q311}",
                           f"wheels/qdldl-0.1.9.post1-cp313-cp313-{q313}",
                           f"wheels/scipy-1.17.1-cp311-cp311-{suffix}",
                           f"wheels/scipy-1.17.1-cp313-cp313-{suffix}",
+                          *sksparse,
                           "wheels/threadpoolctl-3.8.0-py3-none-any.whl"], platform
         assert manifest["platforms"] == [platform]
         assert sorted(manifest["wheels"]) == [f"./{w}" for w in wheels]
@@ -123,11 +128,16 @@ def manifest_variant(tmp_path, old, new):
     ('"./wheels/threadpoolctl-3.8.0-py3-none-any.whl",',
      ('"./wheels/threadpoolctl-3.8.0-py3-none-any.whl", '
       '"./wheels/threadpoolctl-3.7.0-py3-none-any.whl",'), "expected 1 threadpoolctl wheel"),
-    ("./wheels/cholespy-2.2.0-cp312-abi3-win_amd64.whl",
-     "./wheels/cholespy-2.2.0-cp312-abi3-win_arm64.whl",
-     "windows-x64: expected 1 cp313 cholespy wheel in the manifest, found 0"),
-    ("./wheels/cholespy-2.2.0-cp312-abi3-win_amd64.whl",
-     "./wheels/cholespy-2.2.0-cp314-abi3-win_amd64.whl", "or a stable-ABI"),
+    ("./wheels/sksparse_minimal-0.3-cp312-abi3-win_amd64.whl",
+     "./wheels/sksparse_minimal-0.3-cp312-abi3-win_arm64.whl",
+     "windows-x64: expected 1 cp313 sksparse-minimal wheel in the manifest, found 0"),
+    ("./wheels/sksparse_minimal-0.3-cp312-abi3-win_amd64.whl",
+     "./wheels/sksparse_minimal-0.3-cp314-abi3-win_amd64.whl", "or a stable-ABI"),
+    # cholespy where sksparse-minimal is bundled: the two cannot share a process.
+    ('  "./wheels/cholespy-2.2.0-cp311-cp311-macosx_10_14_x86_64.whl",',
+     ('  "./wheels/cholespy-2.2.0-cp311-cp311-macosx_10_14_x86_64.whl",\n'
+      '  "./wheels/cholespy-2.2.0-cp311-cp311-win_amd64.whl",'),
+     "windows-x64: expected 0 cp311 cholespy wheel in the manifest, found 1"),
     ('files = "Export point caches (PC2) and import meshes"',
      'files = "Export point caches (PC2) and import meshes."', "permissions"),
 ])

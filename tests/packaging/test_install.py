@@ -9,13 +9,13 @@ from packaging_helpers import DATA, clean_env
 INSTALL_CHECK = __file__.replace("test_install.py", "install_check.py")
 
 
-def test_zip_bundles_scipy_qdldl_cholespy_for_both_pythons_threadpoolctl_and_no_numpy(linux_zip):
+def test_zip_bundles_scipy_qdldl_sksparse_for_both_pythons_threadpoolctl_and_no_numpy(linux_zip):
     with zipfile.ZipFile(linux_zip) as zf:
         wheels = sorted(n for n in zf.namelist() if n.startswith("wheels/"))
         manifest = zf.read("blender_manifest.toml").decode()
     compiled = []
     for name, tags in (("scipy", ["cp311", "cp313"]), ("qdldl", ["cp311", "cp313"]),
-                       ("cholespy", ["cp311", "cp312"])):  # cp312-abi3: Python 3.12 and later
+                       ("sksparse_minimal", ["cp311", "cp312"])):  # cp312-abi3: 3.12 and later
         found = [w for w in wheels if w.startswith(f"wheels/{name}-")]
         assert [w.split("-")[2] for w in found] == tags, name
         assert all("x86_64" in w for w in found)
@@ -23,7 +23,7 @@ def test_zip_bundles_scipy_qdldl_cholespy_for_both_pythons_threadpoolctl_and_no_
     assert [w for w in wheels if w not in compiled] == [
         "wheels/threadpoolctl-3.8.0-py3-none-any.whl"]
     assert 'platforms = [\n  "linux-x64",\n]' in manifest
-    assert not any("numpy" in w for w in wheels)
+    assert not any("numpy" in w or "cholespy" in w for w in wheels)
 
 
 def test_install_enable_transfer_uninstall(linux_zip, no_scipy_python, tmp_path):

@@ -5,8 +5,12 @@ decides the cost is a symmetric fill-reducing ordering of it:
 - ``"qdldl"`` (:mod:`.qdldl_ldl`): LDL^T in qdldl's approximate-minimum-degree ordering, bundled
   for every platform; the fastest setup up to about 200k triangles and the only numeric
   re-factorisation (re-weighted systems).
-- ``"cholmod"`` (:mod:`.cholmod`): CHOLMOD through cholespy, nested dissection; faster solves, and
-  faster setups for large fixed systems.
+- ``"supernodal"`` (:mod:`.supernodal`): CHOLMOD's supernodal factorisation through
+  sksparse-minimal (linux-x64, windows-x64, macos-arm64), solved as a simplicial factor; the
+  fastest setup for large fixed systems.
+- ``"cholmod"`` (:mod:`.cholmod`): CHOLMOD through cholespy, simplicial, nested dissection; faster
+  solves, and faster setups for large fixed systems, where sksparse-minimal is missing (macos-x64;
+  the two cannot share a process).
 - ``"superlu-mmd"`` / ``"superlu-colamd"`` (:mod:`.superlu`): SciPy alone, without qdldl. COLAMD
   orders A^T A (the two-ring graph), not A: about 30% more fill and 2x the factorisation time of
   AMD.
@@ -19,10 +23,12 @@ from __future__ import annotations
 import scipy.sparse as sp
 
 from ..errors import OutOfMemoryError, ParameterError
-from . import cholmod, qdldl_ldl, superlu
+from . import cholmod, qdldl_ldl, superlu, supernodal
 from .failures import with_singular_message
 
-FACTORISATIONS = ("cholmod", "qdldl", "superlu-mmd", "superlu-colamd")
+FACTORISATIONS = ("supernodal", "cholmod", "qdldl", "superlu-mmd", "superlu-colamd")
+# Factorisations without a numeric re-factorisation: fixed systems only.
+FIXED_ONLY = ("supernodal", "cholmod")
 
 # CHOLMOD (nested dissection) against qdldl (AMD, factor read out for the triangular solves), whole
 # setups and poses in one process, interleaved (AMD EPYC 2-core VM, load 0.5-1.0; setup s / pose
@@ -39,11 +45,18 @@ CHOLMOD_MIN_UNKNOWNS = 100_000
 # they are level at about 55k unknowns.
 MMD_MAX_UNKNOWNS = 60_000
 
+# CHOLMOD's supernodal factorisation (sksparse-minimal) against qdldl: MEASURED.
+SUPERNODAL_MIN_UNKNOWNS = 100_000
+
 
 def choose_factorisation(n_unknowns: int, reweightable: bool, release_gil: bool = False) -> str:
     """The factorisation (``FACTORISATIONS``) measured fastest for this size and use;
     ``release_gil``: only those that release Python's GIL while they factorise (qdldl, SuperLU;
-    CHOLMOD through cholespy holds it throughout), for a setup on a thread beside a UI."""
+    CHOLMOD through cholespy or sksparse-minimal holds it throughout), for a setup on a thread
+    beside a UI."""
+    if (supernodal.CholeskySolver is not None and not reweightable and not release_gil
+            and n_unknowns >= SUPERNODAL_MIN_UNKNOWNS and supernodal.fits(n_unknowns)):
+        return "supernodal"
     if (cholmod.cholespy is not None and not reweightable and not release_gil
             and n_unknowns >= CHOLMOD_MIN_UNKNOWNS and cholmod.fits(n_unknowns)):
         return "cholmod"
@@ -54,7 +67,7 @@ def choose_factorisation(n_unknowns: int, reweightable: bool, release_gil: bool 
 
 def factorise(A: sp.csc_matrix, factorisation: str, upper: bool = False):
     """The factor of the symmetric positive definite ``A`` (both triangles, CSC; with ``upper``
-    its upper triangle only, which CHOLMOD and qdldl take) for one of ``FACTORISATIONS``: an
+    its upper triangle only, which both CHOLMODs and qdldl take) for one of ``FACTORISATIONS``: an
     object with ``solve(b)`` for b (n, k), in the order of A's unknowns (a fixed qdldl system is
     solved in qdldl's order instead: ``qdldl_ldl.fixed_ldl``)."""
     if upper and factorisation.startswith("superlu"):
@@ -63,6 +76,13 @@ def factorise(A: sp.csc_matrix, factorisation: str, upper: bool = False):
         return superlu.SuperLUFactor(A, "MMD_AT_PLUS_A")
     if factorisation == "superlu-colamd":
         return superlu.SuperLUFactor(A, "COLAMD")
+    if factorisation == "supernodal":
+        if supernodal.CholeskySolver is None:
+            raise ParameterError("the supernodal factorisation needs the sksparse-minimal package")
+        if not supernodal.fits(A.shape[0]):
+            raise OutOfMemoryError("not enough memory (or too many unknowns) for CHOLMOD's "
+                                   f"factorisation of {A.shape[0]} unknowns")
+        return with_singular_message(lambda: supernodal.SupernodalFactor(A, upper), A.shape[0])
     if factorisation == "cholmod":
         if cholmod.cholespy is None:
             raise ParameterError("the cholmod factorisation needs the cholespy package")

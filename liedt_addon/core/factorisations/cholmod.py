@@ -1,6 +1,6 @@
 """CHOLMOD through cholespy: simplicial L L^T in a nested-dissection (METIS) ordering, for large
-fixed systems (``choose_factorisation``). Bundled where wheels exist (every platform but
-windows-arm64)."""
+fixed systems (``choose_factorisation``) where sksparse-minimal's supernodal CHOLMOD is missing:
+bundled for macos-x64 only (windows-arm64 has neither)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,18 @@ import threading
 import numpy as np
 import scipy.sparse as sp
 
-try:  # CHOLMOD, bundled where wheels exist (every platform but windows-arm64)
-    import cholespy
-except (ImportError, OSError):  # pragma: no cover - tested by disabling it (tests/core)
-    cholespy = None  # also a compiled library that fails to load: the engine runs on qdldl
-
 from .. import memory
+from . import supernodal
+
+if supernodal.CholeskySolver is None:
+    try:  # CHOLMOD, bundled where sksparse-minimal is missing (macos-x64)
+        import cholespy
+    except (ImportError, OSError):  # pragma: no cover - tested by disabling it (tests/core)
+        cholespy = None  # also a compiled library that fails to load: the engine runs on qdldl
+    if cholespy is not None and not hasattr(cholespy, "CholeskySolverD"):
+        cholespy = None  # loaded after another copy of sksparse-minimal, which took its class
+else:
+    cholespy = None  # cannot load beside sksparse-minimal (factorisations.supernodal)
 
 
 def fits(n_unknowns: int) -> bool:
