@@ -3,8 +3,13 @@
 #
 # Test matrix = the Blender releases users run today, one venv per bpy module, each bpy installed once:
 #   .venv-bpy42  bpy 4.2.23 (oldest supported 4.2 LTS), Python 3.11, numpy 1.26  all but the core
+#                                                                               and the benches
 #   .venv-bpy45  bpy 4.5.17 (newest 4.5 LTS),          Python 3.11, numpy 1.26  everything; dev venv
 #   .venv-bpy53  bpy 5.3.1  (newest 5.x),              Python 3.13, numpy 2.5   all but tests/batch
+# tests/bench runs every bench script on its smallest case (4.5: all of them, with its Dask; 5.3:
+# all but the batch bench). Supernodal CHOLMOD (sksparse-minimal) in the 4.2 and 4.5 venvs, as in
+# the linux-x64, windows-x64 and macos-arm64 zips; cholespy's in the 5.3 venv, as in the macos-x64
+# zip (the two cannot share a process): the tests of each CHOLMOD run where it is installed.
 # The development venv (ruff, benches, demo, evaluation, extension build) is .venv-bpy45.
 
 .PHONY: test test-bpy42 test-bpy45 test-bpy53 pythons demo evaluate lint bench bench-batch extension clean

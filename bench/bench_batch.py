@@ -12,6 +12,7 @@ bpy start-up, pre-flight and cluster start included):
 
 Run with the batch environment:
     .venv-bpy45/bin/python bench/bench_batch.py [--rounds 3] [--bodies low|full]
+    .venv-bpy45/bin/python bench/bench_batch.py --smoke   # 1 clip, 1 target, 2 variants (tests)
 """
 
 from __future__ import annotations
@@ -81,7 +82,8 @@ def batch(folder, *args):
                              str(folder / "job.toml"), "--force", *args],
                             cwd=ROOT, env=env(), check=True, capture_output=True, text=True)
     records = [json.loads(line) for line in
-               (folder / "out" / "liedt_batch_journal.jsonl").read_text().splitlines()][-12:]
+               (folder / "out" / "liedt_batch_journal.jsonl").read_text().splitlines()
+               ][-len(CLIPS) * len(TARGETS):]
     match = re.search(r"tasks ran in ([0-9.]+) s", result.stdout)
     return sum(r["factorised"] for r in records), float(match.group(1))
 
@@ -99,7 +101,16 @@ def main():
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--bodies", choices=sorted(BODIES), default="low",
                         help="low: the 1229-vertex bodies (default); full: 13718 vertices")
+    parser.add_argument("--smoke", action="store_true",
+                        help="one clip onto one target, one round, the shell loop and one worker "
+                             "(the test suite's run)")
     args = parser.parse_args()
+    if args.smoke:
+        global CLIPS, TARGETS, VARIANTS
+        args.rounds = 1
+        CLIPS, TARGETS = {"c1": CLIPS["c1"]}, {"t1": TARGETS["t1"]}
+        VARIANTS = {k: v for k, v in VARIANTS.items() if k in (
+            "shell loop (1 process per bake)", "batch, 1 worker")}
     n_bakes = len(CLIPS) * len(TARGETS)
     times, factorised = collections.defaultdict(list), collections.defaultdict(list)
     task_times = collections.defaultdict(list)

@@ -2,6 +2,7 @@
 
     .venv-bpy45/bin/python bench/bench_core.py            # full table (a few minutes)
     .venv-bpy45/bin/python bench/bench_core.py --quick    # fewer repeats
+    .venv-bpy45/bin/python bench/bench_core.py --smoke    # the body, lie, once (the tests' run)
     .venv-bpy45/bin/python bench/bench_core.py --write docs/speed-core.md  # into the generated doc
     .venv-bpy45/bin/python bench/bench_core.py --adaptive  # lie with and without joint weights
     .venv-bpy45/bin/python bench/bench_core.py --before TREE   # setup and poses of TREE's
@@ -188,6 +189,8 @@ def compare(before_tree: str, repeats: int, adaptive: bool) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer repeats")
+    ap.add_argument("--smoke", action="store_true",
+                    help="the body and the lie method only, one repeat (the test suite's run)")
     ap.add_argument("--write", metavar="MARKDOWN", help="also write the table to this file")
     ap.add_argument("--adaptive", action="store_true",
                     help="only lie and lie+adaptive on the body meshes")
@@ -201,15 +204,15 @@ def main(argv=None) -> int:
         method, name, repeats = args.case
         print(json.dumps(run_case(method, name, int(repeats))))
         return 0
-    repeats = 3 if args.quick else 7
+    repeats = 1 if args.smoke else 3 if args.quick else 7
     if args.before:
         print(compare(args.before, 5 * repeats, args.adaptive), end="")
         return 0
     rows = []
-    meshes = (("body", "body110k") if args.adaptive
+    meshes = (("body",) if args.smoke else ("body", "body110k") if args.adaptive
               else ("body", "torus14k", "torus120k", "body110k"))
-    methods = ("lie", "lie+adaptive") if args.adaptive else ("lie", "sumner", "offset",
-                                                             "lie+adaptive")
+    methods = (("lie",) if args.smoke else ("lie", "lie+adaptive") if args.adaptive
+               else ("lie", "sumner", "offset", "lie+adaptive"))
     for name in meshes:
         for method in methods:
             out = subprocess.run([sys.executable, __file__, "--case", method, name, str(repeats)],

@@ -9,6 +9,7 @@ Writes <out>/results.md and <out>/figures/*.png (rendered headless with bpy's Wo
 
     .venv-bpy45/bin/python bench/evaluate.py            # full protocol -> docs/
     .venv-bpy45/bin/python bench/evaluate.py --quick    # 3 subjects, 3 poses -> out/quick/
+    .venv-bpy45/bin/python bench/evaluate.py --smoke --out DIR   # 2 subjects, no figures (tests)
 """
 
 from __future__ import annotations
@@ -518,11 +519,18 @@ def main(argv=None):
                         help="output folder for results.md and figures/ (default docs/, or "
                         "out/quick/ with --quick)")
     parser.add_argument("--no-figures", action="store_true")
+    parser.add_argument("--smoke", action="store_true",
+                        help="as --quick with 2 subjects and no figures (the test suite's run; "
+                        "output to --out)")
     parser.add_argument("--compare-engines", action="store_true",
                         help="only time one figure row in Workbench, Cycles (CPU) and EEVEE")
     parser.add_argument("--figure-pair", type=int, nargs=2, default=(0, 2), metavar=("A", "B"),
                         help="subject indices shown in the figures (default 0 -> 2)")
     args = parser.parse_args(argv)
+    if args.smoke:
+        if args.out is None:
+            parser.error("--smoke needs --out (it must not overwrite out/quick or docs)")
+        args.quick, args.no_figures, args.figure_pair = True, True, (0, 1)
     out_dir = args.out or os.path.join(ROOT, "out", "quick") if args.quick else \
         args.out or os.path.join(ROOT, "docs")
 
@@ -533,7 +541,8 @@ def main(argv=None):
     verts, faces = data["verts"], data["faces"]
     names, pose_names = [str(s) for s in data["subjects"]], [str(p) for p in data["poses"]]
     if args.quick:
-        subjects, poses = [0, 1, 2], [1, 4, 8]  # 4 and 8 also cover the alternate-pose table
+        # 4 and 8 also cover the alternate-pose table
+        subjects, poses = [0, 1, 2][:2 if args.smoke else 3], [1, 4, 8]
     else:
         subjects, poses = list(range(len(names))), list(range(1, len(pose_names)))
     figure_pair = tuple(args.figure_pair)

@@ -12,7 +12,7 @@ in the report; results are reported on the held-out split and on all 160 transfe
 
     .venv-bpy45/bin/python bench/quality.py                # -> docs/quality.md
     .venv-bpy45/bin/python bench/quality.py --faust DIR    # also DIR/tr_reg_0XX.ply (FAUST)
-    .venv-bpy45/bin/python bench/quality.py --quick        # tuning split only, to stdout
+    .venv-bpy45/bin/python bench/quality.py --smoke --out X.md --cache DIR   # 2 transfers (tests)
 
 FAUST registrations are research-only: the script reads the user's own copy; never commit it.
 """
@@ -590,7 +590,12 @@ def main() -> int:
     ap.add_argument("--part", choices=PARTS, help="run one part into --cache (parts can run in "
                     "parallel; 'report' then writes the page from the cache); default: everything")
     ap.add_argument("--cache", default=str(ROOT / "out" / "quality"))
+    ap.add_argument("--smoke", action="store_true",
+                    help="every part on one tuning and one held-out transfer (the test suite's "
+                    "run; needs --out and --cache elsewhere than the defaults)")
     args = ap.parse_args()
+    if args.smoke and (args.out == ap.get_default("out") or args.cache == ap.get_default("cache")):
+        ap.error("--smoke needs --out and --cache (it must not overwrite docs/quality.md)")
     machine = describe()
     from liedt_addon.core import threads as core_threads
 
@@ -601,6 +606,8 @@ def main() -> int:
 
     V, F = load_anny()
     splits = split(len(V), V.shape[1])
+    if args.smoke:
+        splits = (splits[0][:1], splits[1][:1], splits[0][:1] + splits[1][:1])
     tune, held, _full = splits
     parts = [args.part] if args.part else list(PARTS)
     if any(p != "report" for p in parts):

@@ -204,8 +204,12 @@ def test_the_modal_bakes_setup_thread_factorises_with_what_releases_the_gil(scen
     thread is there to keep responsive: the modal bake's setup uses qdldl; a synchronous bake
     (scripts, background) the faster CHOLMOD."""
     from liedt_addon.core import factorisations
+    from liedt_addon.core.factorisations import supernodal
 
-    monkeypatch.setattr(factorisations, "CHOLMOD_MIN_UNKNOWNS", 100)  # this small body: CHOLMOD
+    # This small body: CHOLMOD (the venv's one: supernodal, or cholespy's where it is missing).
+    large = "supernodal" if supernodal.CholeskySolver is not None else "cholmod"
+    monkeypatch.setattr(factorisations, "SUPERNODAL_MIN_UNKNOWNS", 100)
+    monkeypatch.setattr(factorisations, "CHOLMOD_MIN_UNKNOWNS", 100)
     monkeypatch.setattr(bake_animation, "STEP_SECONDS", 0.0)
     job = _prepared_job("PC2", tmp_path, batch_size=5, joint_aware=False)
     transfer_cache.clear()
@@ -220,7 +224,7 @@ def test_the_modal_bakes_setup_thread_factorises_with_what_releases_the_gil(scen
     assert bpy.ops.liedt.bake_animation(**BAKE, frame_start=1, frame_end=12, batch_size=5,
                                         joint_aware=False, filepath=str(tmp_path / "sync.pc2"),
                                         overwrite=True) == {"FINISHED"}
-    assert job[0].inputs.prepared().solver.factorisation == "cholmod"
+    assert job[0].inputs.prepared().solver.factorisation == large
     import numpy as np
 
     modal, sync = (pc2.read_pc2(tmp_path / name)[0] for name in ("bake.pc2", "sync.pc2"))

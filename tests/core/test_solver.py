@@ -5,7 +5,20 @@ import numpy as np
 import pytest
 
 from liedt_addon.core import TargetSolver, Transfer, factorisations, least_squares, solver, transfer
-from liedt_addon.core.factorisations import cholmod, qdldl_ldl, superlu
+from liedt_addon.core.factorisations import cholmod, qdldl_ldl, superlu, supernodal
+
+# The two CHOLMOD back-ends cannot share a process (factorisations.supernodal): each venv has one
+# (sksparse-minimal: the 4.2 and 4.5 venvs, like the linux-x64, windows-x64 and macos-arm64 zips;
+# cholespy: the 5.3 venv, like the macos-x64 zip), and `make test` runs the tests of both.
+INSTALLED = {"supernodal": supernodal.CholeskySolver is not None,
+             "cholmod": cholmod.cholespy is not None}
+CHOLMODS = [pytest.param(name, marks=pytest.mark.skipif(
+    not INSTALLED[name], reason=f"{name}'s library is not in this venv (the other venv runs it)"))
+    for name in ("supernodal", "cholmod")]
+# The large fixed systems' factorisation in this venv, and its threshold.
+LARGE = "supernodal" if INSTALLED["supernodal"] else "cholmod"
+LARGE_MIN = "SUPERNODAL_MIN_UNKNOWNS" if INSTALLED["supernodal"] else "CHOLMOD_MIN_UNKNOWNS"
+FACTOR_CLASS = {"supernodal": supernodal.SupernodalFactor, "cholmod": cholmod.CholmodFactor}
 
 
 class _Counting:
@@ -123,7 +136,8 @@ def test_later_calls_report_no_progress(anny_low):
     assert len(calls) == n
 
 
-@pytest.mark.parametrize("factorisation", factorisations.FACTORISATIONS)
+@pytest.mark.parametrize("factorisation", [
+    f for f in factorisations.FACTORISATIONS if f not in INSTALLED] + CHOLMODS)
 def test_every_factorisation_gives_the_same_result(anny_full, factorisation, monkeypatch):
     V, F = anny_full["verts"], anny_full["faces"]
     default = Transfer(V[0, 0], V[1, 0], F)
@@ -137,81 +151,112 @@ def test_every_factorisation_gives_the_same_result(anny_full, factorisation, mon
 def test_the_factorisation_is_chosen_by_size_and_use(monkeypatch):
     from liedt_addon.core import memory
 
+    assert not (INSTALLED["supernodal"] and INSTALLED["cholmod"])  # never both in one process
     choose = factorisations.choose_factorisation
-    assert choose(13_714, False) == choose(54_844, False) == choose(219_364, True) == "qdldl"
-    assert choose(219_364, False) == choose(877_444, False) == "cholmod"  # fixed, large
+    assert choose(13_714, False) == choose(219_364, True) == "qdldl"
+    # The supernodal CHOLMOD from 50k unknowns, cholespy's from 100k.
+    assert choose(54_844, False) == ("supernodal" if INSTALLED["supernodal"] else "qdldl")
+    assert choose(219_364, False) == choose(877_444, False) == LARGE  # fixed, large
     assert choose(219_364, False, release_gil=True) == "qdldl"  # CHOLMOD holds the GIL
     monkeypatch.setattr(memory, "BUDGET_BYTES", memory.factor_bytes(219_364) - 1)
     assert choose(219_364, False) == "qdldl"  # no room for CHOLMOD's margin: never called
     monkeypatch.setattr(memory, "BUDGET_BYTES", None)
     assert choose(40_000_000, False) == "qdldl"  # its 32-bit indices would overflow
-    monkeypatch.setattr(cholmod, "cholespy", None)  # windows-arm64: no cholespy wheel
+    monkeypatch.setattr(supernodal, "CholeskySolver", None)  # macos-x64: no sksparse-minimal
+    assert choose(219_364, False) == ("cholmod" if INSTALLED["cholmod"] else "qdldl")
+    monkeypatch.setattr(cholmod, "cholespy", None)  # windows-arm64: neither
     assert choose(219_364, False) == "qdldl"
     monkeypatch.setattr(qdldl_ldl, "qdldl", None)  # SciPy alone
     assert choose(13_714, False) == choose(13_714, True) == "superlu-mmd"
     assert choose(219_364, False) == "superlu-colamd"
 
 
-def test_cholmod_solves_like_a_dense_solver():
-    """CHOLMOD's factor (through cholespy) against numpy's dense solve: several columns, one
-    column, column-major right-hand sides (what the system passes), a diagonal matrix."""
+@pytest.mark.parametrize("name", CHOLMODS)
+def test_cholmod_solves_like_a_dense_solver(name):
+    """CHOLMOD's factor (supernodal through sksparse-minimal, simplicial through cholespy) against
+    numpy's dense solve: several columns, one column, column-major right-hand sides (what the
+    system passes), a diagonal matrix, and the upper triangle alone (what a fixed system gives)."""
     import scipy.sparse as sp
 
     rng = np.random.default_rng(5)
     for A in (_spd(300, 1), _spd(60, 2, density=0.2), sp.diags(rng.uniform(1, 2, 40)).tocsc()):
-        factor = factorisations.factorise(A, "cholmod")
-        assert isinstance(factor, cholmod.CholmodFactor)
-        expected = np.linalg.solve(A.toarray(), b := rng.standard_normal((A.shape[0], 5)))
-        np.testing.assert_allclose(factor.solve(np.asfortranarray(b)), expected, rtol=1e-9,
-                                   atol=1e-12)
-        np.testing.assert_allclose(factor.solve(b[:, :1]), expected[:, :1], rtol=1e-9,
-                                   atol=1e-12)
+        for upper in (False, True):
+            given = sp.triu(A, format="csc") if upper else A
+            factor = factorisations.factorise(given, name, upper=upper)
+            assert isinstance(factor, FACTOR_CLASS[name])
+            expected = np.linalg.solve(A.toarray(), b := rng.standard_normal((A.shape[0], 5)))
+            np.testing.assert_allclose(factor.solve(np.asfortranarray(b)), expected, rtol=1e-9,
+                                       atol=1e-12)
+            np.testing.assert_allclose(factor.solve(b[:, :1]), expected[:, :1], rtol=1e-9,
+                                       atol=1e-12)
 
 
-def test_cholmod_leaves_the_callers_matrix_as_it_was():
-    """cholespy sorts and re-allocates CSC arrays in place; the engine hands it a copy."""
+def test_the_supernodal_factor_solves_in_its_simplicial_layout():
+    """The supernodal factor is converted before it solves (its supernodal solve is slower)."""
+    if not INSTALLED["supernodal"]:
+        pytest.skip("sksparse-minimal is not in this venv")
+    factor = factorisations.factorise(_spd(300, 1), "supernodal")
+    assert (factor._solver.is_ll(), factor._solver.is_super()) == supernodal.SOLVE_LAYOUT
+
+
+@pytest.mark.parametrize("name", CHOLMODS)
+@pytest.mark.parametrize("upper", [False, True])
+def test_cholmod_leaves_the_callers_matrix_as_it_was(name, upper):
+    """Both libraries sort and re-allocate the CSC arrays they get in place; the engine hands them
+    arrays of their own (also when the caller's are views, or unsorted)."""
+    import scipy.sparse as sp
+
     A = _spd(200, 6)
-    A.sort_indices()
+    A = sp.triu(A, format="csc") if upper else A
+    A.indices[A.indptr[0]:A.indptr[1]] = A.indices[A.indptr[0]:A.indptr[1]][::-1].copy()
+    A.data[A.indptr[0]:A.indptr[1]] = A.data[A.indptr[0]:A.indptr[1]][::-1].copy()
+    A.has_sorted_indices = False
     before = [a.copy() for a in (A.data, A.indices, A.indptr)]
-    factorisations.factorise(A, "cholmod")
+    factorisations.factorise(A, name, upper=upper)
     for a, b in zip((A.data, A.indices, A.indptr), before):
         np.testing.assert_array_equal(a, b)
 
 
-def test_a_singular_system_with_cholmod_is_a_topology_error():
+@pytest.mark.parametrize("name", CHOLMODS)
+def test_a_singular_system_with_cholmod_is_a_topology_error(name):
     import scipy.sparse as sp
 
     from liedt_addon.core import TopologyError
 
     A = sp.csc_matrix(np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]))
     with pytest.raises(TopologyError, match="singular .*Matrix is not positive definite"):
-        factorisations.factorise(A, "cholmod")
+        factorisations.factorise(A, name)
 
 
-def test_cholmod_is_refused_clearly_where_it_would_not_fit(monkeypatch):
+@pytest.mark.parametrize(("name", "library", "package"), [
+    ("supernodal", (supernodal, "CholeskySolver"), "sksparse-minimal"),
+    ("cholmod", (cholmod, "cholespy"), "cholespy")])
+def test_cholmod_is_refused_clearly_where_it_would_not_fit(monkeypatch, name, library, package):
     from liedt_addon.core import OutOfMemoryError, memory
 
-    monkeypatch.setattr(memory, "BUDGET_BYTES", 1)
-    with pytest.raises(OutOfMemoryError, match="CHOLMOD's factorisation of 300 unknowns"):
-        factorisations.factorise(_spd(300, 1), "cholmod")
-    monkeypatch.setattr(cholmod, "cholespy", None)
-    with pytest.raises(least_squares.ParameterError, match="needs the cholespy package"):
-        factorisations.factorise(_spd(300, 1), "cholmod")
+    if INSTALLED[name]:
+        monkeypatch.setattr(memory, "BUDGET_BYTES", 1)
+        with pytest.raises(OutOfMemoryError, match="CHOLMOD's factorisation of 300 unknowns"):
+            factorisations.factorise(_spd(300, 1), name)
+    monkeypatch.setattr(*library, None)
+    with pytest.raises(least_squares.ParameterError, match=f"needs the {package} package"):
+        factorisations.factorise(_spd(300, 1), name)
 
 
 def test_a_large_fixed_system_solves_with_cholmod_as_qdldl_does(anny_low, monkeypatch):
-    """Above CHOLMOD_MIN_UNKNOWNS fixed systems factorise with CHOLMOD; the poses are qdldl's."""
+    """Above the threshold fixed systems factorise with this venv's CHOLMOD; the poses are
+    qdldl's."""
     V, F = anny_low["verts"], anny_low["faces"]
     small = Transfer(V[0, 0], V[1, 0], F)
     assert small.solver.factorisation == "qdldl"
-    monkeypatch.setattr(factorisations, "CHOLMOD_MIN_UNKNOWNS", 100)
+    monkeypatch.setattr(factorisations, LARGE_MIN, 100)
     large = Transfer(V[0, 0], V[1, 0], F)
-    assert large.solver.factorisation == "cholmod"
-    assert isinstance(large.solver._system._factor, cholmod.CholmodFactor)
+    assert large.solver.factorisation == LARGE
+    assert isinstance(large.solver._system._factor, FACTOR_CLASS[LARGE])
     assert Transfer(V[0, 0], V[1, 0], F, adaptive=True).solver.factorisation == "qdldl"
     assert Transfer(V[0, 0], V[1, 0], F, release_gil=True).solver.factorisation == "qdldl"
     assert TargetSolver(V[1, 0], F, release_gil=True).factorisation == "qdldl"
-    assert TargetSolver(V[1, 0], F).factorisation == "cholmod"
+    assert TargetSolver(V[1, 0], F).factorisation == LARGE
     np.testing.assert_allclose(large(V[0, 1:5]), small(V[0, 1:5]), atol=1e-9, rtol=0)
 
 

@@ -45,8 +45,16 @@ CHOLMOD_MIN_UNKNOWNS = 100_000
 # they are level at about 55k unknowns.
 MMD_MAX_UNKNOWNS = 60_000
 
-# CHOLMOD's supernodal factorisation (sksparse-minimal) against qdldl: MEASURED.
-SUPERNODAL_MIN_UNKNOWNS = 100_000
+# CHOLMOD's supernodal factorisation (sksparse-minimal, solved as simplicial L D L^T) against
+# qdldl's factor read out for SciPy's triangular solves, on the same normal matrices, interleaved in
+# one process (bench/bench_solvers.py; AMD EPYC 2-core VM under load 6.5-7; factorisation s / one
+# pose's 3-column solve ms / 12-column solve ms): body 13.7k unknowns 0.070 / 4.3 / 12.7 vs
+# 0.125 / 2.6 / 27.8; 55k 0.25 / 18.5 / 46 vs 0.60 / 40.5 / 102; 219k 3.9 / 96 / 378 vs
+# 5.1 / 238 / 913 (cholespy, the macos-x64 CHOLMOD, in its own process: see bench_solvers.py
+# --cholespy). Faster at every size measured, but its solve holds Python's GIL (SciPy's releases
+# it), so the smallest systems, whose setups take a tenth of a second either way and which the
+# bake's worker threads solve side by side, keep qdldl.
+SUPERNODAL_MIN_UNKNOWNS = 50_000
 
 
 def choose_factorisation(n_unknowns: int, reweightable: bool, release_gil: bool = False) -> str:

@@ -23,8 +23,10 @@ except (ImportError, OSError):  # pragma: no cover - tested by disabling it (tes
 from .. import memory
 
 # The factor is converted to simplicial L D L^T before it solves: its supernodal solve runs on the
-# bundled reference BLAS and took 2.0-2.5x the simplicial one's time per pose (bench/bench_solvers.py,
-# the conversion costs 2-3% of the factorisation). (to_ll, to_super) of CHOLMOD's change_factor.
+# bundled reference BLAS and took about 3x the time of the simplicial L D L^T one per pose, the
+# simplicial L L^T 1.1-1.5x (bench/bench_solvers.py, interleaved: 219k unknowns 281 / 140 / 96 ms
+# for 3 columns); the conversion costs 2-3% of the factorisation. (to_ll, to_super) of CHOLMOD's
+# change_factor.
 SOLVE_LAYOUT = (0, 0)
 
 

@@ -1,0 +1,73 @@
+"""Every bench script runs on its smallest case, so that none can silently stop working: each runs
+as its own process (as a user runs it) with its smallest size or its --smoke mode, and must exit 0
+and print (or write) its table. Nothing here is timed: the benches print their times, they are
+not asserted."""
+
+import importlib.util
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+BENCH = ROOT / "bench"
+
+# Script -> (arguments, the table header it must print; "{tmp}" is this test's own folder, a
+# "file:NAME" header is looked for in that file of it instead of the output).
+SMOKE = {
+    "bench_bake.py": (["--runs", "1", "--frames", "4", "--characters", "2",
+                       "--character-frames", "2"], ["| phase ", "| bake "]),
+    "bench_batch.py": (["--smoke"], ["liedt batch throughput:", "variant"]),
+    "bench_blender.py": (["--repeats", "1"], ["| scenario "]),
+    "bench_core.py": (["--smoke"], ["| mesh | vertices | triangles | method | setup | per pose |"]),
+    "bench_preview.py": (["--rounds", "1", "--frames", "3"],
+                         ["| what | ms per frame | frames per second |"]),
+    "bench_scale.py": (["--smoke"], ["| mesh | triangles | factorisation, solve |"]),
+    "bench_solvers.py": (["--smoke"], ["| mesh | triangles | unknowns | factorisation |"]),
+    "bench_threads.py": (["--sizes", "27k", "--rounds", "1"], ["| triangles | factorisation |"]),
+    "evaluate.py": (["--smoke", "--out", "{tmp}"], ["standard protocol, poses",
+                                                   "file:results.md"]),
+    "quality.py": (["--smoke", "--out", "{tmp}/quality.md", "--cache", "{tmp}/cache"],
+                   ["file:quality.md"]),
+    "weighting.py": (["--smoke"], ["| weighting | method | mean error (mm) |"]),
+}
+# What some benches need beyond the core's packages: the batch runner's Dask (the 4.5 venv).
+NEEDS = {"bench_batch.py": "distributed"}
+
+
+def scripts() -> list[str]:
+    """The runnable bench scripts (those with a ``__main__`` block)."""
+    return sorted(p.name for p in BENCH.glob("*.py")
+                  if re.search(r'^if __name__ == "__main__":', p.read_text(), re.MULTILINE))
+
+
+def test_every_bench_script_has_a_smoke_run():
+    """A new bench script gets a smoke run here, or its own tests/bench/test_<name>_smoke.py."""
+    own = {p.name.removeprefix("test_").removesuffix("_smoke.py") + ".py"
+           for p in Path(__file__).parent.glob("test_*_smoke.py") if p.name != Path(__file__).name}
+    assert [s for s in scripts() if s not in SMOKE and s not in own] == []
+    assert sorted(SMOKE) == [s for s in scripts() if s in SMOKE]  # no entry for a gone script
+
+
+@pytest.mark.parametrize("script", sorted(SMOKE))
+def test_bench_script_runs_on_its_smallest_case(script, tmp_path):
+    need = NEEDS.get(script)
+    if need is not None and importlib.util.find_spec(need) is None:
+        pytest.skip(f"{script} needs {need}, which only the development venv has")
+    args, headers = SMOKE[script]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    run = subprocess.run(
+        [sys.executable, str(BENCH / script), *(a.replace("{tmp}", str(tmp_path)) for a in args)],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900, check=False)
+    output = run.stdout + run.stderr
+    assert run.returncode == 0, output[-4000:]
+    assert "Traceback" not in output, output[-4000:]
+    for header in headers:
+        if header.startswith("file:"):
+            written = (tmp_path / header[5:]).read_text()
+            assert re.search(r"^\| .* \|$", written, re.MULTILINE), written[:2000]
+        else:
+            assert header in run.stdout, run.stdout[-4000:]
