@@ -591,8 +591,9 @@ def main() -> int:
                     "parallel; 'report' then writes the page from the cache); default: everything")
     ap.add_argument("--cache", default=str(ROOT / "out" / "quality"))
     ap.add_argument("--smoke", action="store_true",
-                    help="every part on one tuning and one held-out transfer (the test suite's "
-                    "run; needs --out and --cache elsewhere than the defaults)")
+                    help="every part on one tuning and one held-out transfer, the core's own grid "
+                    "settings only (the test suite's run; needs --out and --cache elsewhere than "
+                    "the defaults)")
     args = ap.parse_args()
     if args.smoke and (args.out == ap.get_default("out") or args.cache == ap.get_default("cache")):
         ap.error("--smoke needs --out and --cache (it must not overwrite docs/quality.md)")
@@ -607,7 +608,14 @@ def main() -> int:
     V, F = load_anny()
     splits = split(len(V), V.shape[1])
     if args.smoke:
+        global GRID, CREASE_GRID
+        from liedt_addon.core import creases as core_creases
+        from liedt_addon.core import joint_weights as core_joint_weights
+
         splits = (splits[0][:1], splits[1][:1], splits[0][:1] + splits[1][:1])
+        # Only the core's own settings of the two grids.
+        GRID = [(core_joint_weights.JOINT_DISTORTION, 1.0, core_joint_weights.JOINT_SMOOTHING)]
+        CREASE_GRID = [(core_creases.CREASE_PASSES, core_creases.CREASE_RINGS)]
     tune, held, _full = splits
     parts = [args.part] if args.part else list(PARTS)
     if any(p != "report" for p in parts):
