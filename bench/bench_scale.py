@@ -20,8 +20,9 @@ up-front memory estimate for the setup (``liedt_addon.core.memory``), which refu
 do not fit before allocating, and, where qdldl's factor is read out, the read-out's own estimate
 (checked when it happens; the peak RSS includes it). ``--compare-cholespy`` adds the engine with
 cholespy's CHOLMOD instead of sksparse-minimal's (what the macos-x64 zip runs; in a venv that has
-both, e.g. the 4.5 venv's packages plus cholespy: each case is its own process, which loads one), ``--compare-no-cholmod`` without either (what the windows-arm64 zip runs),
-``--compare-scipy`` SciPy alone. ``--smoke``: the 27k body alone (what the test suite runs).
+both, e.g. the 4.5 venv's packages plus cholespy: each case is its own process, which loads one),
+``--compare-no-cholmod`` without either (what the windows-arm64 zip runs), ``--compare-scipy``
+SciPy alone. ``--smoke``: the 27k body alone (what the test suite runs).
 """
 
 from __future__ import annotations
