@@ -1,6 +1,7 @@
 """Benchmark of the Blender layer inside (headless) Blender, I/O included.
 
     .venv-bpy45/bin/python bench/bench_blender.py [--repeats 7] [--before OTHER_TREE]
+    .venv-bpy45/bin/python bench/bench_blender.py --smoke   # 3 keys, lie, once (the tests' run)
 
 Scenario of the issue: 50 shape keys of the 13,718-vertex Anny body transferred with
 ``bpy.ops.liedt.transfer_shape_keys`` (target: at most 1 s), plus single-pose transfers. "cold"
@@ -95,8 +96,13 @@ def quiet(fn):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--smoke", action="store_true",
+                        help="3 shape keys, the lie method, one repeat (the test suite's run)")
     add_code_argument(parser)
     args = parser.parse_args()
+    if args.smoke:
+        global N_KEYS
+        N_KEYS, args.repeats = 3, 1
     if args.before is not None:
         run_interleaved(Path(__file__), sys.argv[1:], args.before, args.rounds, args.after)
         return
@@ -127,7 +133,7 @@ def main():
         return run
 
     rows = []
-    for method in (m.upper() for m in core.METHODS):
+    for method in ["LIE"] if args.smoke else [m.upper() for m in core.METHODS]:
         bpy.context.scene.liedt.method = method
         rows.append((f"{N_KEYS} shape keys, {method.lower()}, cold",
                      timed(quiet(shape_keys), args.repeats, cold_keys)))

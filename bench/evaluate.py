@@ -520,8 +520,8 @@ def main(argv=None):
                         "out/quick/ with --quick)")
     parser.add_argument("--no-figures", action="store_true")
     parser.add_argument("--smoke", action="store_true",
-                        help="as --quick with 2 subjects and no figures (the test suite's run; "
-                        "output to --out)")
+                        help="as --quick with 2 subjects, no figures and (unless --data) the "
+                        "1,229-vertex bodies (the test suite's run; output to --out)")
     parser.add_argument("--compare-engines", action="store_true",
                         help="only time one figure row in Workbench, Cycles (CPU) and EEVEE")
     parser.add_argument("--figure-pair", type=int, nargs=2, default=(0, 2), metavar=("A", "B"),
@@ -531,6 +531,8 @@ def main(argv=None):
         if args.out is None:
             parser.error("--smoke needs --out (it must not overwrite out/quick or docs)")
         args.quick, args.no_figures, args.figure_pair = True, True, (0, 1)
+        if args.data == parser.get_default("data"):
+            args.data = os.path.join(ROOT, "tests", "data", "anny_lowres_1229v.npz")
     out_dir = args.out or os.path.join(ROOT, "out", "quick") if args.quick else \
         args.out or os.path.join(ROOT, "docs")
 

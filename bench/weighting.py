@@ -2,7 +2,7 @@
 on the shared Anny protocol (full mesh: rest -> every other pose, every ordered pair of subjects).
 
     .venv-bpy45/bin/python bench/weighting.py [--write docs/weighting.md]
-    .venv-bpy45/bin/python bench/weighting.py --smoke    # 2 subjects, 2 poses (the tests' run)
+    .venv-bpy45/bin/python bench/weighting.py --smoke    # 2 low-res subjects, 2 poses (tests)
 
 Prints a Markdown table: mean per-vertex error after rigid alignment (mm), mean normal angle error
 (degrees), flipped triangles per transfer, and the lie/sumner ratio for each weighting.
@@ -29,10 +29,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--write", metavar="MARKDOWN", help="also write the table to this file")
     ap.add_argument("--smoke", action="store_true",
-                    help="two subjects and two poses only (the test suite's run)")
+                    help="two subjects and two poses of the 1,229-vertex bodies only (the test "
+                    "suite's run)")
     args = ap.parse_args(argv)
     out = io.StringIO()
-    d = np.load(ROOT / "tests" / "data" / "anny_full_13718v.npz")
+    d = np.load(ROOT / "tests" / "data" / ("anny_lowres_1229v.npz" if args.smoke
+                                           else "anny_full_13718v.npz"))
     V = d["verts"].astype(np.float64)
     F = d["faces"]
     if args.smoke:

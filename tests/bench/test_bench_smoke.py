@@ -21,7 +21,7 @@ SMOKE = {
     "bench_bake.py": (["--runs", "1", "--frames", "4", "--characters", "2",
                        "--character-frames", "2"], ["| phase ", "| bake "]),
     "bench_batch.py": (["--smoke"], ["liedt batch throughput:", "variant"]),
-    "bench_blender.py": (["--repeats", "1"], ["| scenario "]),
+    "bench_blender.py": (["--smoke"], ["| scenario "]),
     "bench_core.py": (["--smoke"], ["| mesh | vertices | triangles | method | setup | per pose |"]),
     "bench_preview.py": (["--rounds", "1", "--frames", "3"],
                          ["| what | ms per frame | frames per second |"]),

@@ -50,10 +50,15 @@ MMD_MAX_UNKNOWNS = 60_000
 # one process (bench/bench_solvers.py; AMD EPYC 2-core VM under load 6.5-7; factorisation s / one
 # pose's 3-column solve ms / 12-column solve ms): body 13.7k unknowns 0.070 / 4.3 / 12.7 vs
 # 0.125 / 2.6 / 27.8; 55k 0.25 / 18.5 / 46 vs 0.60 / 40.5 / 102; 219k 3.9 / 96 / 378 vs
-# 5.1 / 238 / 913 (cholespy, the macos-x64 CHOLMOD, in its own process: see bench_solvers.py
-# --cholespy). Faster at every size measured, but its solve holds Python's GIL (SciPy's releases
-# it), so the smallest systems, whose setups take a tenth of a second either way and which the
-# bake's worker threads solve side by side, keep qdldl.
+# 5.1 / 238 / 913. Faster at every size measured, but its solve holds Python's GIL (SciPy's
+# releases it), so the smallest systems, whose setups take a tenth of a second either way and which
+# the bake's worker threads solve side by side, keep qdldl. Against cholespy (macos-x64's CHOLMOD;
+# the two cannot share a process), whole Transfers of the body, one engine per process,
+# alternating, CPU seconds (the machine was at load 16-21: wall times meant little): 440k
+# triangles setup 2.09-2.19 vs 2.92-3.03 s, pose 136-137 vs 129-138 ms (factorisation alone
+# 1.12-1.14 vs 2.36-2.97 s, solve 46-49 vs 34-38 ms); 1.75M setup 13.7 vs 17.5 s, pose 660 vs
+# 574 ms: its ordering is AMD's (the wrapper does not expose CHOLMOD's choice), whose factor holds
+# more than cholespy's nested dissection, and the solves read all of it.
 SUPERNODAL_MIN_UNKNOWNS = 50_000
 
 
