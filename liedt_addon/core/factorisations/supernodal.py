@@ -47,9 +47,10 @@ def _own_int32(a: np.ndarray) -> np.ndarray:
 class SupernodalFactor:
     """CHOLMOD's supernodal L L^T of a symmetric positive definite matrix, in CHOLMOD's default
     ordering (AMD; METIS when AMD's fill is poor), then converted to simplicial L D L^T for the
-    solves (``SOLVE_LAYOUT``). The factorisation took 0.4-0.6x cholespy's simplicial one from 55k
-    unknowns on (bench/bench_solvers.py); it takes the right-hand sides row-major and keeps its
-    own copy of the factor only (the library does not report the fill)."""
+    solves (``SOLVE_LAYOUT``). The factorisation took 0.4-0.5x the CPU time of cholespy's simplicial
+    one at 219k unknowns (the comment at ``factorisations.SUPERNODAL_MIN_UNKNOWNS``); it takes the
+    right-hand sides row-major and keeps its own copy of the factor only (the library does not
+    report the fill)."""
 
     def __init__(self, A: sp.csc_matrix, upper: bool = False):
         """``A``: both triangles, or with ``upper`` the upper triangle only (CSC)."""
