@@ -57,8 +57,9 @@ MMD_MAX_UNKNOWNS = 60_000
 # alternating, CPU seconds (the machine was at load 16-21: wall times meant little): 440k
 # triangles setup 2.09-2.19 vs 2.92-3.03 s, pose 136-137 vs 129-138 ms (factorisation alone
 # 1.12-1.14 vs 2.36-2.97 s, solve 46-49 vs 34-38 ms); 1.75M setup 12.6-13.7 vs 17.5-18.9 s,
-# pose 658-660 vs 574-630 ms (4-15% slower): its ordering is AMD's (the wrapper does not expose CHOLMOD's choice), whose factor holds
-# more than cholespy's nested dissection, and the solves read all of it.
+# pose 658-660 vs 574-630 ms (4-15% slower): its ordering is AMD's (the wrapper does not expose
+# CHOLMOD's choice), whose factor holds more than cholespy's nested dissection, and the solves read
+# all of it.
 SUPERNODAL_MIN_UNKNOWNS = 50_000
 
 
