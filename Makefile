@@ -4,7 +4,7 @@
 # Test matrix = the Blender releases users run today, one venv per bpy module, each bpy installed once:
 #   .venv-bpy42  bpy 4.2.23 (oldest supported 4.2 LTS), Python 3.11, numpy 1.26  all but the core
 #   .venv-bpy45  bpy 4.5.17 (newest 4.5 LTS),          Python 3.11, numpy 1.26  everything; dev venv
-#   .venv-bpy53  bpy 5.3.1  (newest 5.x),              Python 3.13, numpy 2.5   all but tests/batch
+#   .venv-bpy53  bpy 5.3.1  (newest 5.x),              Python 3.13, numpy 2.5   all but tests/batch, tests/bench
 # The development venv (ruff, benches, demo, evaluation, extension build) is .venv-bpy45.
 
 .PHONY: test test-bpy42 test-bpy45 test-bpy53 pythons demo evaluate lint bench bench-batch extension install clean
@@ -74,7 +74,7 @@ test-bpy45: $(VENV45)/.installed $(SETUPTOOLS_WHEEL)
 	@$(call timed,bpy 4.5.17 / Python 3.11 / numpy 1.26 (all tests),$(PY45) -m pytest -q -p no:cacheprovider)
 
 test-bpy53: $(VENV53)/.installed $(SETUPTOOLS_WHEEL)
-	@$(call timed,bpy 5.3.1 / Python 3.13 / numpy 2.5 (all but the batch runner),$(PY53) -m pytest -q -p no:cacheprovider --ignore=tests/batch)
+	@$(call timed,bpy 5.3.1 / Python 3.13 / numpy 2.5 (all but the batch runner and the bench smoke runs),$(PY53) -m pytest -q -p no:cacheprovider --ignore=tests/batch --ignore=tests/bench)
 
 # The core is the same code on the same Python 3.11 and numpy 1.26 as in the 4.5 run.
 test-bpy42: $(VENV42)/.installed $(SETUPTOOLS_WHEEL)

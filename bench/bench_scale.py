@@ -17,7 +17,8 @@ nested-dissection ordering, ``cholmod.CholmodFactor``, which reports no non-zero
 up-front memory estimate for the setup (``liedt_addon.core.memory``), which refuses meshes that
 do not fit before allocating, and, where qdldl's factor is read out, the read-out's own estimate
 (checked when it happens; the peak RSS includes it). ``--compare-no-cholmod`` adds the engine
-without cholespy (what the windows-arm64 zip runs), ``--compare-scipy`` SciPy alone.
+without cholespy (what the windows-arm64 zip runs), ``--compare-scipy`` SciPy alone. ``--smoke``:
+the 27k body alone (what the test suite runs).
 """
 
 from __future__ import annotations
@@ -41,8 +42,8 @@ from machine import describe as describe_machine
 
 SIZES = {"27k": 0, "110k": 1, "440k": 2, "1.75M": 3}
 # How each factor class solves (the table's "solve" column).
-SOLVES = {"_BlockedLDL": "triangular", "_LDLFactor": "qdldl", "_SuperLUFactor": "SuperLU",
-          "_CholmodFactor": "CHOLMOD"}
+SOLVES = {"BlockedLDL": "triangular", "LDLFactor": "qdldl", "SuperLUFactor": "SuperLU",
+          "CholmodFactor": "CHOLMOD"}
 # Torus grids with 2 * a * b triangles close to the body's sizes.
 TORI = {0: (234, 59), 1: (468, 117), 2: (936, 234), 3: (1872, 468)}
 
@@ -185,6 +186,8 @@ def main(argv=None) -> int:
                     help="also run the engine with SciPy alone (SuperLU in SciPy's orderings)")
     ap.add_argument("--compare-no-cholmod", action="store_true",
                     help="also run the engine without cholespy (what windows-arm64 runs)")
+    ap.add_argument("--smoke", action="store_true",
+                    help="the smallest case only: the 27k body (the test suite's run)")
     ap.add_argument("--write", metavar="MARKDOWN", help="also write the table to this file")
     ap.add_argument("--case", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -192,6 +195,8 @@ def main(argv=None) -> int:
         mesh, level, engine = args.case
         print(json.dumps(run_case(mesh, int(level), engine)))
         return 0
+    if args.smoke:
+        args.sizes, args.meshes = "27k", "body"
     sizes = [s.strip() for s in args.sizes.split(",")]
     unknown = [s for s in sizes if s not in SIZES]
     if unknown:

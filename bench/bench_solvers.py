@@ -4,6 +4,7 @@ numeric-only re-factorisation of re-weighted poses, factor non-zeros.
 
     .venv-bpy45/bin/python bench/bench_solvers.py                 # 27k, 110k, 440k triangles
     .venv-bpy45/bin/python bench/bench_solvers.py --sizes 27k,110k,440k,1.75M
+    .venv-bpy45/bin/python bench/bench_solvers.py --smoke        # the 27k body, one round (tests)
 
 Matrices: the area-weighted normal matrix of the meshes of bench/bench_scale.py (the Anny body
 subdivided 1-to-4, and tori), built by the engine itself. Rows run interleaved, round by round, in
@@ -50,9 +51,10 @@ def normal_matrix(mesh: str, level: int):
     captured = []
     real = qdldl_ldl.ldl
 
-    def capture(A):
-        captured.append(A.copy())
-        return real(A)
+    def capture(A, upper=False):
+        # A fixed system hands over its upper triangle only: the whole matrix is kept.
+        captured.append((A + sp.triu(A, 1, format="csc").T).tocsc() if upper else A.copy())
+        return real(A, upper)
     qdldl_ldl.ldl = capture
     choose, factorisations.choose_factorisation = (factorisations.choose_factorisation,
                                                   lambda n, reweightable, gil: "qdldl")
@@ -79,7 +81,7 @@ def measure(name: str, A, b3, b12) -> dict:
         row["nonzeros"] = f.nonzeros()
     elif name == "qdldl, triangular":
         t_ldl, ldl = _timed(lambda: qdldl_ldl.ldl(A))
-        real, qdldl_ldl.ldl = qdldl_ldl.ldl, lambda _: ldl
+        real, qdldl_ldl.ldl = qdldl_ldl.ldl, lambda *_: ldl
         try:
             row["read_out"], (f, order) = _timed(lambda: qdldl_ldl.fixed_ldl(A))
         finally:
@@ -111,11 +113,15 @@ def main(argv=None) -> int:
                     help="comma-separated of " + ", ".join(SIZES))
     ap.add_argument("--meshes", default="body", help="body, torus or both")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--smoke", action="store_true",
+                    help="the 27k body, one round (what the test suite runs)")
     args = ap.parse_args(argv)
     lines = [("| mesh | triangles | unknowns | factorisation | factorise s | + read-out s | "
               "re-factorise s | solve 1 pose (3 col) ms | solve 4 poses (12 col) ms | "
               "factor non-zeros |"), "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
     loads = [os.getloadavg()[0]]
+    if args.smoke:
+        args.sizes, args.meshes, args.rounds = "27k", "body", 1
     cases = [(m, s) for m in args.meshes.split(",") for s in args.sizes.split(",")]
     for mesh, size in cases:
         A, n_tris = normal_matrix(mesh, SIZES[size])

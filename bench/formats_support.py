@@ -21,8 +21,8 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-VENVS = {"4.2": "/work/main/.venv-bpy42/bin/python", "4.5": "/work/main/.venv-bpy45/bin/python",
-         "5.3": "/work/main/.venv-bpy53/bin/python"}
+VENVS = {release: str(REPO / f".venv-bpy{release.replace('.', '')}" / "bin" / "python")
+         for release in ("4.2", "4.5", "5.3")}
 N_FRAMES = 24
 ROUNDS = 3
 CACHE_OUTPUTS = ("abc", "usd", "usdc", "usda")

@@ -13,7 +13,7 @@ in the report; results are reported on the held-out split and on all 160 transfe
 
     .venv-bpy45/bin/python bench/quality.py                # -> docs/quality.md
     .venv-bpy45/bin/python bench/quality.py --faust DIR    # also DIR/tr_reg_0XX.ply (FAUST)
-    .venv-bpy45/bin/python bench/quality.py --quick        # tuning split only, to stdout
+    .venv-bpy45/bin/python bench/quality.py --smoke --out X.md --cache DIR   # 2 transfers (tests)
 
 FAUST registrations are research-only: the script reads the user's own copy; never commit it.
 """
@@ -591,7 +591,13 @@ def main() -> int:
     ap.add_argument("--part", choices=PARTS, help="run one part into --cache (parts can run in "
                     "parallel; 'report' then writes the page from the cache); default: everything")
     ap.add_argument("--cache", default=str(ROOT / "out" / "quality"))
+    ap.add_argument("--smoke", action="store_true",
+                    help="every part on one tuning and one held-out transfer, the core's own grid "
+                    "settings only (the test suite's run; needs --out and --cache elsewhere than "
+                    "the defaults)")
     args = ap.parse_args()
+    if args.smoke and (args.out == ap.get_default("out") or args.cache == ap.get_default("cache")):
+        ap.error("--smoke needs --out and --cache (it must not overwrite docs/quality.md)")
     machine = describe()
     from liedt_addon.core import threads as core_threads
 
@@ -602,6 +608,15 @@ def main() -> int:
 
     V, F = load_anny()
     splits = split(len(V), V.shape[1])
+    if args.smoke:
+        global GRID, CREASE_GRID
+        from liedt_addon.core import creases as core_creases
+        from liedt_addon.core import joint_weights as core_joint_weights
+
+        splits = (splits[0][:1], splits[1][:1], splits[0][:1] + splits[1][:1])
+        # Only the core's own settings of the two grids.
+        GRID = [(core_joint_weights.JOINT_DISTORTION, 1.0, core_joint_weights.JOINT_SMOOTHING)]
+        CREASE_GRID = [(core_creases.CREASE_PASSES, core_creases.CREASE_RINGS)]
     tune, held, _full = splits
     parts = [args.part] if args.part else list(PARTS)
     if any(p != "report" for p in parts):
