@@ -117,13 +117,13 @@ def resolve_targets(names, collection_name):
     return found
 
 
-def cache_paths_distinct(paths_by_target):
+def cache_paths_distinct(paths_by_target, what="cache file"):
     """Several targets must not write one cache file (each would play the last one's bake)."""
     seen = {}
     for target, path in paths_by_target:
         if path in seen:
-            raise InputError(f"Targets '{seen[path]}' and '{target}' would share the cache file "
-                             f"{path}: put {{target}} in the cache file path")
+            raise InputError(f"Targets '{seen[path]}' and '{target}' would share the {what} "
+                             f"{path}: put {{target}} in the {what} path")
         seen[path] = target
 
 

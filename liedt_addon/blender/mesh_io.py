@@ -155,6 +155,12 @@ def first_differing_polygon(a, b):
     return None
 
 
+def same_mesh(a, b):
+    """The two topologies have the same vertices and polygons: a transfer between them is direct
+    (otherwise it goes through a correspondence)."""
+    return a.n_vertices == b.n_vertices and first_differing_polygon(a, b) is None
+
+
 def triangulate(topology, reference_positions):
     return core.triangulate_polygons(topology.loop_start, topology.loop_total,
                                      topology.corner_vert, reference_positions)

@@ -71,6 +71,10 @@ SOURCE_POSE_TYPE_ITEMS = (
     ("SHAPE_KEY", "Shape Key", "The source pose is a shape key of the source rest object"),
 )
 
+# Vertex groups whose names start with this, present with the same name on the source rest and on a
+# target of another mesh, pair the two meshes for the correspondence fit (markers.py).
+MARKER_PREFIX = "liedt_marker_"
+
 # Newer Blender warns about "//" in paths not declared blend-relative; older ones lack the flag.
 _BLEND_RELATIVE = (
     {"PATH_SUPPORTS_BLEND_RELATIVE"}
@@ -108,8 +112,8 @@ OPTIONS = {
         "as the rest (Bake Animation: the animated object, evaluated at every frame)"),
     "source_shape_key": Option("string", "Source Shape Key",
                                "Shape key of the source rest object used as the source pose"),
-    "target": Option("object", "Target", "Character that receives the deformation (same "
-                     "connectivity as the source)"),
+    "target": Option("object", "Target", "Character that receives the deformation (any mesh: "
+                     "one that differs from the source's goes through a fitted correspondence)"),
     "targets": Option("string", "Targets", "Several targets at once: object names separated by "
                       "commas (used instead of Target when set)"),
     "target_collection": Option("string", "Target Collection", "Every mesh of this collection "
@@ -173,13 +177,21 @@ OPTIONS = {
     "color_range_mm": Option("float", "Colour Range (mm)", "Error shown as the top colour; 0: the "
                              "maximum error of this comparison", 0.0, remember=True,
                              extra={"min": 0.0, "soft_max": 200.0}),
+    "correspondence_file": Option(
+        "path", "Correspondence File", "Targets of another mesh than the source's: a "
+        "correspondence file (.npz) used when it exists and was fitted for these rest meshes, "
+        "else written after the fit ({target} = the target's name; empty: none, the fit is only "
+        "kept in memory)", ""),
+    "fit_range_mm": Option("float", "Colour Range (mm)", "Fit distance shown as the top colour; "
+                           "0: the largest fit distance", 0.0, remember=True,
+                           extra={"min": 0.0, "soft_max": 200.0}),
     "show_in_viewport": Option("bool", "Show in Viewport", "Switch the 3D views of this screen to "
                                "Solid shading coloured by attribute", True, remember=True),
 }
 
 # What every operator that reads transfer_inputs.read_transfer_inputs takes (besides the sources).
 TRANSFER_OPTIONS = ("target", "targets", "target_collection", "space", "method", "joint_aware",
-                    "strength", "mask_vertex_group")
+                    "strength", "mask_vertex_group", "correspondence_file")
 
 # Options shown in the panel (and kept in the scene).
 PANEL_OPTIONS = ("source_rest", "source_pose_type", "source_pose", "source_shape_key", "target",

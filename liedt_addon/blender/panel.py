@@ -73,7 +73,9 @@ class VIEW3D_PT_liedt(bpy.types.Panel):
                      depress=preview.is_active(settings.target))
 
         layout.separator()
-        layout.operator("liedt.compare_reference", icon="MOD_DATA_TRANSFER")
+        row = layout.row(align=True)
+        row.operator("liedt.compare_reference", icon="MOD_DATA_TRANSFER")
+        row.operator("liedt.show_correspondence", text="Correspondence", icon="MOD_MESHDEFORM")
 
 
 CLASSES = (VIEW3D_PT_liedt,)

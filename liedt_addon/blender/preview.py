@@ -21,7 +21,7 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
-from . import checks, mesh_io, transfer_cache
+from . import checks, markers, mesh_io, transfer_cache
 
 PREVIEW_KEY = "liedt preview"
 PREVIEW_PROPERTY = "liedt_preview"
@@ -56,10 +56,21 @@ class _Prepared:
     source_rest_co: np.ndarray
     target_rest_co: np.ndarray
     weights: object
+    source_topology: object = None  # the source's, when its mesh differs from the target's
+    markers: object = None
+
+    @property
+    def source_vertex_count(self):
+        return (self.source_topology or self.topology).n_vertices
 
     def transfer(self, settings, posed):
-        prepared = transfer_cache.prepared_transfer(self.topology, self.target_rest_co,
-                                                    settings.method)
+        if self.source_topology is not None:  # through the cached correspondence
+            prepared, _fit = transfer_cache.prepared_cross_transfer(
+                self.source_topology, self.source_rest_co, self.topology, self.target_rest_co,
+                settings.method, markers=self.markers)
+        else:
+            prepared = transfer_cache.prepared_transfer(self.topology, self.target_rest_co,
+                                                        settings.method)
         return prepared(posed, strength=settings.strength, weights=self.weights,
                         source_rest=self.source_rest_co, target_rest=self.target_rest_co)
 
@@ -117,7 +128,8 @@ def start(context, settings, inputs):
     target = inputs.target
     inputs.prepared()
     _prepared[settings.target] = _Prepared(inputs.topology, inputs.source_rest_co,
-                                           inputs.target_rest_co, inputs.weights)
+                                           inputs.target_rest_co, inputs.weights,
+                                           inputs.source_topology, inputs.markers)
     _add_key(target, settings)
     update(target, settings, context.evaluated_depsgraph_get())
 
@@ -167,9 +179,13 @@ def _prepared_for(target, settings):
         topology = mesh_io.mesh_topology(target.data)
         weights = checks.mask_weights(target, settings.mask)
         target_rest = target.data.shape_keys.reference_key
+        source_topology = mesh_io.mesh_topology(source_rest.data)
+        cross = not mesh_io.same_mesh(topology, source_topology)
         prepared = _Prepared(topology,
                              mesh_io.rest_positions(source_rest).astype(np.float64),
-                             mesh_io.read_shape_key(target_rest).astype(np.float64), weights)
+                             mesh_io.read_shape_key(target_rest).astype(np.float64), weights,
+                             source_topology if cross else None,
+                             markers.marker_pairs(source_rest, target) if cross else None)
         _prepared[settings.target] = prepared
     return prepared
 
@@ -189,7 +205,7 @@ def update(target, settings, depsgraph):
             return  # off the main thread: keep the preview already written for this frame
         evaluated = animated.evaluated_get(bpy.context.evaluated_depsgraph_get())
     mesh = evaluated.data
-    checks.evaluated_vertex_count(animated, len(mesh.vertices), prepared.topology.n_vertices)
+    checks.evaluated_vertex_count(animated, len(mesh.vertices), prepared.source_vertex_count)
     result = prepared.transfer(settings, mesh_io.read_positions(mesh))
     mesh_io.write_shape_key(target.data.shape_keys.key_blocks[PREVIEW_KEY], result)
 

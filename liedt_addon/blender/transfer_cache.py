@@ -1,9 +1,18 @@
 """The one cache of prepared core transfers, keyed on what the factorisation depends on: the
 topology, the target rest shape and the method. Every call of a cached ``Transfer`` passes its
-bases (``source_rest=``, ``target_rest=``); the core keeps the per-source terms itself."""
+bases (``source_rest=``, ``target_rest=``); the core keeps the per-source terms itself.
+
+A target whose mesh differs from the source's goes through a correspondence between the two rest
+meshes (``core.correspond``), cached here too, per pair of rest meshes by their content (topology
+and positions of both, and the markers), so an edited rest shape fits again; the prepared
+``core.CrossTopologyTransfer`` built on it is cached per method like a direct one. Both count in
+the same memory budget."""
 
 import hashlib
+import os
+import time
 from collections import OrderedDict
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -56,11 +65,158 @@ def prepared_transfer(topology, target_rest, method, adaptive=False, progress=No
     # The source rest given here is only a default: every call passes its own.
     transfer = core.Transfer(target_rest, target_rest, faces, method=method, adaptive=adaptive,
                              progress=progress, release_gil=release_gil)
-    _cache[key] = (transfer, entry_bytes(len(target_rest), len(faces), adaptive))
-    limit = limit_bytes()
-    while len(_cache) > 1 and sum(nbytes for _, nbytes in _cache.values()) > limit:
-        _cache.popitem(last=False)
+    _store(key, transfer, entry_bytes(len(target_rest), len(faces), adaptive))
     return transfer
+
+
+def _store(key, value, nbytes):
+    _cache[key] = (value, nbytes)
+    limit = limit_bytes()
+    while len(_cache) > 1 and sum(size for _, size in _cache.values()) > limit:
+        _cache.popitem(last=False)
+
+
+# -- meshes of different topology -----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Fit:
+    """A correspondence between two rest meshes and where it came from (for the report)."""
+
+    correspondence: object  # core.Correspondence
+    seconds: float          # how long its fit took (0.0: loaded from a file)
+    origin: str             # "fitted", "cached" or "file"
+    path: str = ""          # the correspondence file read or written, "" for none
+
+    @property
+    def mean_mm(self):
+        return float(np.mean(self.correspondence.distance)) * 1e3
+
+    @property
+    def max_mm(self):
+        return float(np.max(self.correspondence.distance)) * 1e3
+
+    def report(self):
+        """The INFO line every operator gives for a transfer through this correspondence."""
+        if self.origin == "file":
+            how = f"loaded from {self.path}"
+        else:
+            how = f"fitted in {self.seconds:.2f} s"
+            if self.origin == "cached":
+                how += " (reused)"
+            elif self.path:
+                how += f", saved to {self.path}"
+        return (f"different mesh: transferred through a correspondence {how}, mean fit distance "
+                f"{self.mean_mm:.2f} mm")
+
+
+def _correspondence_bytes(corr):
+    total = np.asarray(corr.distance).nbytes
+    for matrix in (corr.triangle_map, corr.vertex_map):
+        total += matrix.data.nbytes + matrix.indices.nbytes + matrix.indptr.nbytes
+    return int(total)
+
+
+def _markers_digest(markers):
+    if markers is None or len(markers) == 0:
+        return b""
+    return hashlib.blake2b(np.ascontiguousarray(markers, np.int64).tobytes(),
+                           digest_size=16).digest()
+
+
+def _pair_key(source_topology, source_rest, target_topology, target_rest, markers):
+    return (source_topology.digest(), _positions_digest(source_rest), target_topology.digest(),
+            _positions_digest(target_rest), _markers_digest(markers))
+
+
+def _loaded(path, meshes):
+    """The correspondence in ``path`` if that file exists and was fitted for ``meshes`` (source
+    rest, source triangles, target rest, target triangles), else None. A file that is not a
+    correspondence is refused rather than overwritten."""
+    if not path or not os.path.exists(path):
+        return None
+    try:
+        loaded = core.Correspondence.load(path)
+    except core.CorrespondenceError:
+        raise
+    except (OSError, ValueError, KeyError, EOFError) as err:
+        raise core.CorrespondenceError(f"Correspondence file {path} cannot be read as a "
+                                       f"correspondence ({err}): give another path") from None
+    return loaded if loaded.matches(*meshes) else None
+
+
+def correspondence(source_topology, source_rest, target_topology, target_rest, markers=None,
+                   path="", progress=None):
+    """The :class:`Fit` of the source rest (Vs, 3) onto the target rest (Vt, 3), meshes given by
+    their topologies; ``markers`` (M, 2) source/target vertex pairs or None. Cached per pair of
+    rest meshes; ``path``: a correspondence file used when it exists and fits these meshes,
+    else written after the fit. May raise ``core.CorrespondenceError`` (nothing cached or written).
+    """
+    key = ("correspondence", *_pair_key(source_topology, source_rest, target_topology,
+                                        target_rest, markers))
+    entry = _cache.get(key)
+    if entry is not None and not path:
+        _cache.move_to_end(key)
+        return entry[0]
+    source_rest = validation.vertices("source_rest", source_rest)
+    target_rest = validation.vertices("target_rest", target_rest)
+    meshes = (source_rest, mesh_io.triangulate(source_topology, source_rest), target_rest,
+              mesh_io.triangulate(target_topology, target_rest))
+    loaded = _loaded(path, meshes)
+    if entry is not None:
+        _cache.move_to_end(key)
+        fit = entry[0]
+        if loaded is None:  # the file is missing or was fitted for other meshes
+            _save(fit.correspondence, path)
+        return Fit(fit.correspondence, fit.seconds, "cached", path)
+    if loaded is not None:
+        fit = Fit(loaded, 0.0, "file", path)
+    else:
+        started = time.perf_counter()
+        corr = core.correspond(*meshes, markers=markers, progress=progress)
+        fit = Fit(corr, time.perf_counter() - started, "fitted", path)
+        if path:
+            _save(corr, path)
+    # Later lookups report it as reused.
+    _store(key, Fit(fit.correspondence, fit.seconds,
+                    "cached" if fit.origin == "fitted" else fit.origin, fit.path),
+           _correspondence_bytes(fit.correspondence))
+    return fit
+
+
+def _save(corr, path):
+    try:
+        corr.save(path)
+    except OSError as err:
+        raise core.CorrespondenceError(f"Cannot write the correspondence file {path}: "
+                                       f"{err.strerror or err}") from None
+
+
+def prepared_cross_transfer(source_topology, source_rest, target_topology, target_rest, method,
+                            adaptive=False, markers=None, path="", progress=None,
+                            release_gil=False):
+    """(core ``CrossTopologyTransfer``, :class:`Fit`) for a target whose mesh differs from the
+    source's: the correspondence from :func:`correspondence`, the transfer prepared (factorised)
+    once per pair of rest meshes, method and joint-aware choice. Calls pass their bases like a
+    direct ``Transfer``'s. May raise ``core.LiedtError``."""
+    adaptive = bool(adaptive) and method != "offset"
+    fit = correspondence(source_topology, source_rest, target_topology, target_rest, markers,
+                         path, progress)
+    key = ("cross", *_pair_key(source_topology, source_rest, target_topology, target_rest,
+                               markers), method, adaptive)
+    entry = _cache.get(key)
+    if entry is not None and entry[0].correspondence is fit.correspondence:
+        _cache.move_to_end(key)
+        return entry[0], fit
+    source_rest = validation.vertices("source_rest", source_rest)
+    target_rest = validation.vertices("target_rest", target_rest)
+    target_faces = mesh_io.triangulate(target_topology, target_rest)
+    transfer = core.CrossTopologyTransfer(
+        source_rest, mesh_io.triangulate(source_topology, source_rest), target_rest,
+        target_faces, method=method, adaptive=adaptive, correspondence=fit.correspondence,
+        progress=progress, release_gil=release_gil)
+    _store(key, transfer, entry_bytes(len(target_rest), len(target_faces), adaptive))
+    return transfer, fit
 
 
 def size():

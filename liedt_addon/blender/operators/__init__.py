@@ -4,6 +4,7 @@ from .bake_animation import LIEDT_OT_bake_animation
 from .compare_reference import LIEDT_OT_compare_reference
 from .from_selection import LIEDT_OT_from_selection
 from .live_preview import LIEDT_OT_live_preview
+from .show_correspondence import LIEDT_OT_show_correspondence
 from .swap_sources import LIEDT_OT_swap_sources
 from .transfer_pose import LIEDT_OT_transfer_pose
 from .transfer_shape_keys import LIEDT_OT_transfer_shape_keys
@@ -14,6 +15,7 @@ CLASSES = (
     LIEDT_OT_bake_animation,
     LIEDT_OT_live_preview,
     LIEDT_OT_compare_reference,
+    LIEDT_OT_show_correspondence,
     LIEDT_OT_from_selection,
     LIEDT_OT_swap_sources,
 )

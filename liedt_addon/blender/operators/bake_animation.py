@@ -23,14 +23,20 @@ from ..properties import settings as panel_settings
 from . import bake_limits, output
 from .bake_job import BakeJob
 from .bake_run import BakeRun
-from .transfer_inputs import TransferInputs, read_targets, use_world_space
+from .transfer_inputs import (
+    TransferInputs,
+    correspondence_files_distinct,
+    read_targets,
+    set_source_mesh,
+    use_world_space,
+)
 
 
 @operator_options("source_rest", "source_pose", "target", "targets", "target_collection",
                   "space", "method", "joint_aware", "strength", "mask_vertex_group", "frame_start",
                   "frame_end", "use_scene_range", "bake_output", "filepath", "shape_key_prefix",
                   "overwrite", "use_modifiers", "batch_size", "object_motion", "bake_modal",
-                  use_modifiers=True)
+                  "correspondence_file", use_modifiers=True)
 class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     """Bake the source's animation over a frame range onto the target (PC2 cache or shape keys)"""
 
@@ -146,6 +152,9 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         cost = checks.joint_aware_cost_warning(job.inputs, n)
         if cost:
             self.report({"WARNING"}, cost)
+        cross = job.inputs.cross_report()
+        if cross:
+            self.report({"INFO"}, cross)
         if job.output == "PC2":
             cache = output.set_up_mesh_cache(target, job.filepath_setting, job.frames[0],
                                              job.existing_modifier)
@@ -207,6 +216,9 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         rest, animated, targets = self._objects(context)
         rest_topology = mesh_io.mesh_topology(rest.data)
         animated_topology = mesh_io.mesh_topology(animated.data) if animated is not rest else None
+        if animated_topology is not None:
+            checks.same_topology(rest, rest_topology, "source rest", animated, animated_topology,
+                                 "animated source")
         rest_co = mesh_io.rest_positions(rest).astype(np.float64)
         jobs = []
         for target in targets:
@@ -214,6 +226,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
                                          animated_topology, target, first, last))
         if self.output == "PC2":
             checks.cache_paths_distinct([(job.inputs.target.name, job.path) for job in jobs])
+        correspondence_files_distinct([job.inputs for job in jobs])
         if factorise:
             # Factorised (and any core error raised) before the first frame, its stages shown.
             with Progress(context, 1, "bake: prepare", counted=False) as progress:
@@ -229,12 +242,8 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         """The checked BakeJob of one target (nothing is created)."""
         topology = mesh_io.mesh_topology(target.data)
         checks.has_faces(target, topology)
-        checks.same_topology(target, topology, "target", rest, rest_topology, "source rest")
-        if animated_topology is not None:
-            checks.same_topology(target, topology, "target", animated, animated_topology,
-                                 "animated source")
         evaluated = animated.evaluated_get(context.evaluated_depsgraph_get()).data
-        checks.evaluated_vertex_count(animated, len(evaluated.vertices), topology.n_vertices)
+        checks.evaluated_vertex_count(animated, len(evaluated.vertices), rest_topology.n_vertices)
         target_co = mesh_io.rest_positions(target).astype(np.float64)
         inputs = TransferInputs(
             source_rest=rest, target=target, topology=topology, source_rest_co=rest_co,
@@ -245,6 +254,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             world=use_world_space(self.space, rest, rest_co, target, target_co))
         inputs.source_rest_co = inputs.source_space(rest_co)
         inputs.target_rest_co = inputs.target_space(target_co)
+        set_source_mesh(inputs, rest_topology, self.correspondence_file)
         job = BakeJob(inputs, animated, list(range(first, last + 1)), self.output,
                       self.batch_size, carry_motion=self.object_motion == "CARRY")
         # The size check comes before anything per frame: a huge range is refused at once.

@@ -123,7 +123,9 @@ def bake_steps(context, jobs, writers):
     cancel) stops at the last yield: queued batches are dropped and the worker threads joined."""
     scene = context.scene
     first_job = jobs[0]
-    frames, n_vertices, animated = first_job.frames, first_job.n_vertices, first_job.animated
+    # The source's vertices (a target of another mesh has its own count: job.n_vertices).
+    frames, n_vertices = first_job.frames, first_job.inputs.source_vertex_count
+    animated = first_job.animated
     streams = [_TargetStream(job, writer, len(frames)) for job, writer in zip(jobs, writers)]
     matrices = np.empty((len(frames), 4, 4), np.float64)
     pending = deque()  # (first index, [future per target]) in frame order

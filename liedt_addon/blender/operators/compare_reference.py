@@ -82,12 +82,14 @@ def compare_positions(result, reference, faces):
     }
 
 
-def store_error(mesh, per_vertex_m, max_mm):
-    """Write the error (mm) as a point float attribute and as the displayed colour attribute."""
+def store_error(mesh, per_vertex_m, max_mm, attribute=ERROR_ATTRIBUTE,
+                color_attribute=ERROR_COLOR_ATTRIBUTE):
+    """Write the error (mm) as a point float attribute and as the displayed colour attribute
+    (Show Correspondence writes its fit distance the same way, under its own names)."""
     values_mm = (per_vertex_m * 1e3).astype(np.float32)
-    attr = _fresh_attribute(mesh.attributes, ERROR_ATTRIBUTE, "FLOAT")
+    attr = _fresh_attribute(mesh.attributes, attribute, "FLOAT")
     attr.data.foreach_set("value", values_mm)
-    set_color_attribute(mesh, error_colors(values_mm, 0.0, max_mm), ERROR_COLOR_ATTRIBUTE)
+    set_color_attribute(mesh, error_colors(values_mm, 0.0, max_mm), color_attribute)
     mesh.update()
 
 
@@ -114,7 +116,7 @@ def _world_positions_m(obj, depsgraph, scale_length):
     return world * scale_length, topology
 
 
-def _show_attribute_colors(context):
+def show_attribute_colors(context):
     """Solid shading with attribute colours in every 3D view of the screen (none when headless)."""
     screen = context.screen
     for area in screen.areas if screen is not None else ():
@@ -158,7 +160,7 @@ class LIEDT_OT_compare_reference(checks.SceneOperator, bpy.types.Operator):
         result[SUMMARY_PROPERTY] = {k: v for k, v in summary.items() if k != "per_vertex_m"}
         result[SUMMARY_PROPERTY]["color_range_mm"] = float(max_mm)
         if self.show_in_viewport:
-            _show_attribute_colors(context)
+            show_attribute_colors(context)
         self.report(
             {"INFO"},
             f"'{result.name}' vs '{reference.name}': mean {summary['mean_mm']:.2f} mm, median "

@@ -45,11 +45,11 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
         checks.mesh_not_shared(target, [(rest, "Source rest"), (animated, "Animated source")])
         checks.in_view_layer(animated, "Animated source", context.view_layer)
         if animated is not rest:
-            checks.same_topology(target, inputs.topology, "target", animated,
+            checks.same_topology(rest, mesh_io.mesh_topology(rest.data), "source rest", animated,
                                  mesh_io.mesh_topology(animated.data), "animated source")
         evaluated = animated.evaluated_get(context.evaluated_depsgraph_get()).data
         checks.evaluated_vertex_count(animated, len(evaluated.vertices),
-                                      inputs.topology.n_vertices)
+                                      inputs.source_vertex_count)
         method, strength, mask = resolve(self, settings, "method", "strength",
                                          "mask_vertex_group")
         with Progress(context, 1, "live preview", counted=False) as progress:
@@ -57,6 +57,9 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
         preview.start(context, preview.PreviewSettings(
             target=target.name, source_rest=rest.name, animated=animated.name,
             method=inputs.method, strength=inputs.strength, mask=mask or ""), inputs)
+        cross = inputs.cross_report()
+        if cross:
+            self.report({"INFO"}, cross)
         self.report({"INFO"}, f"Live preview of '{target.name}' on: it follows "
                     f"'{animated.name}' ({method.lower()}, strength {strength:g})")
         return {"FINISHED"}

@@ -3,11 +3,13 @@ method, strength, mask and space, resolved (operator value, else the panel's), c
 arrays. In world space every array here is multiplied by its object's rotation/scale; results are
 brought back with :meth:`TransferInputs.to_target_local`."""
 
+import os
 from dataclasses import dataclass
 
+import bpy
 import numpy as np
 
-from .. import checks, mesh_io, transfer_cache
+from .. import checks, markers, mesh_io, transfer_cache
 from ..options import METHODS, resolve
 from ..properties import settings as panel_settings
 
@@ -24,6 +26,21 @@ class TransferInputs:
     weights: object             # (V,) float64 or None
     joint_aware: bool = True    # the core's adaptive joint weights
     world: bool = False         # arrays in world orientation (objects' rotation/scale applied)
+    # The source rest's topology when its mesh differs from the target's (the transfer then goes
+    # through a correspondence), None when they share a mesh (the direct path).
+    source_topology: object = None
+    markers: object = None      # (M, 2) marker vertex pairs (source, target) or None
+    correspondence_file: str = ""  # absolute path, "" for none
+    fit: object = None          # the transfer_cache.Fit used, once prepared (different meshes)
+
+    @property
+    def cross(self):
+        """The target's mesh differs from the source's."""
+        return self.source_topology is not None
+
+    @property
+    def source_vertex_count(self):
+        return (self.source_topology or self.topology).n_vertices
 
     def source_space(self, positions, obj=None):
         """Positions of ``obj`` (default: the source rest) in the transfer's space."""
@@ -42,8 +59,24 @@ class TransferInputs:
         """The cached core Transfer for this target, method and joint-aware choice (factorised on
         first use, with the core's setup stages reported to ``progress(stage, fraction)``;
         ``release_gil``: see ``transfer_cache.prepared_transfer``)."""
+        if self.cross:
+            transfer, fit = transfer_cache.prepared_cross_transfer(
+                self.source_topology, self.source_rest_co, self.topology, self.target_rest_co,
+                self.method, self.joint_aware, self.markers, self.correspondence_file, progress,
+                release_gil)
+            if self.fit is None:  # the report tells how this operation got it (fit or reuse)
+                self.fit = fit
+            return transfer
         return transfer_cache.prepared_transfer(self.topology, self.target_rest_co, self.method,
                                                 self.joint_aware, progress, release_gil)
+
+    def cross_report(self):
+        """The INFO line of a transfer through a correspondence (None on a shared mesh)."""
+        if not self.cross:
+            return None
+        if self.fit is None:
+            self.prepared()
+        return f"'{self.target.name}': {self.fit.report()}"
 
     def transfer(self, posed, source_rest=None, target_rest=None):
         """Transfer ``posed`` (V, 3) or (P, V, 3) from the source base ``source_rest`` onto the
@@ -129,8 +162,6 @@ def read_transfer_inputs(op, context, several_targets=True, joint_aware=None):
         checks.distinct(source_rest, "Source rest", target, "target")
         target_topo = mesh_io.mesh_topology(target.data)
         checks.has_faces(target, target_topo)
-        checks.same_topology(target, target_topo, "target", source_rest, source_topo,
-                             "source rest")
         target_rest_co = mesh_io.rest_positions(target).astype(np.float64)
         world = use_world_space(space, source_rest, source_rest_co, target, target_rest_co)
         inputs = TransferInputs(
@@ -140,6 +171,43 @@ def read_transfer_inputs(op, context, several_targets=True, joint_aware=None):
             weights=checks.mask_weights(target, mask), joint_aware=bool(joint_aware), world=world)
         inputs.source_rest_co = inputs.source_space(source_rest_co)
         inputs.target_rest_co = inputs.target_space(target_rest_co)
+        set_source_mesh(inputs, source_topo, getattr(op, "correspondence_file", ""))
         all_inputs.append(inputs)
+    correspondence_files_distinct(all_inputs)
     op.source_rest = source_rest.name
     return all_inputs
+
+
+def set_source_mesh(inputs, source_topology, correspondence_file=""):
+    """Record the source rest's mesh on ``inputs``: nothing more when it is the target's (the
+    direct path), else its topology, the marker pairs and the correspondence file (``{target}``
+    filled in, made absolute) for the transfer through a correspondence. The source must have
+    faces; marker groups must pair up."""
+    checks.has_faces(inputs.source_rest, source_topology)
+    if mesh_io.same_mesh(inputs.topology, source_topology):
+        return
+    inputs.source_topology = source_topology
+    inputs.markers = markers.marker_pairs(inputs.source_rest, inputs.target)
+    if correspondence_file:
+        setting = correspondence_file.replace("{target}", bpy.path.clean_name(inputs.target.name))
+        inputs.correspondence_file = correspondence_path(setting)
+
+
+def correspondence_path(setting):
+    """The absolute path of a correspondence file setting ('//' = next to the .blend file)."""
+    if setting.startswith("//") and not bpy.data.filepath:
+        raise checks.InputError(f"Correspondence file '{setting}' is relative to the .blend "
+                                "file, which is not saved yet: save it or give an absolute path")
+    path = os.path.normpath(bpy.path.abspath(setting))
+    if os.path.isdir(path):
+        raise checks.InputError(f"Correspondence file {path} is a folder: give a file name")
+    if not os.path.isdir(os.path.dirname(path)):
+        raise checks.InputError(f"Correspondence file {path}: folder "
+                                f"{os.path.dirname(path)} does not exist")
+    return path
+
+
+def correspondence_files_distinct(all_inputs):
+    """Two targets of other meshes cannot share one correspondence file."""
+    checks.cache_paths_distinct([(i.target.name, i.correspondence_file) for i in all_inputs
+                                 if i.correspondence_file], "correspondence file")

@@ -54,6 +54,10 @@ class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
                     warnings.append(cost)
         for warning in warnings:
             self.report({"WARNING"}, warning)
+        for plan in plans:
+            cross = plan.inputs.cross_report()
+            if cross:
+                self.report({"INFO"}, cross)
         targets = ", ".join(f"'{plan.inputs.target.name}'" for plan in plans)
         self.report({"INFO"}, f"Transferred pose onto {targets}: {', '.join(created)}")
         return {"FINISHED"}
@@ -98,9 +102,8 @@ class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
             else:
                 pose_co = mesh_io.read_positions(pose_obj.data)
                 pose_topo, label = mesh_io.mesh_topology(pose_obj.data), "source pose"
-            first = all_inputs[0]
-            checks.same_topology(first.target, first.topology, "target", pose_obj, pose_topo,
-                                 label)
+            checks.same_topology(source_rest, mesh_io.mesh_topology(source_rest.data),
+                                 "source rest", pose_obj, pose_topo, label)
             pose_label = self.source_pose = pose_obj.name
         warnings = []
         rest_co = mesh_io.rest_positions(source_rest)

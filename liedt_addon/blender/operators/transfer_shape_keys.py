@@ -58,6 +58,9 @@ class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
             if renamed:
                 message += " (renamed: " + ", ".join(renamed) + ")"
             self.report({"INFO"}, f"{message}; {carried}")
+            cross = inputs.cross_report()
+            if cross:
+                self.report({"INFO"}, cross)
         return {"FINISHED"}
 
 

@@ -1,0 +1,298 @@
+"""Targets whose mesh differs from the source's: every operator that takes a target goes through
+the one cached correspondence and gives the engine's result (a direct core call with the same
+correspondence), says so in its report, and leaves nothing behind when the fit fails. The target is
+the low-resolution Anny body of another subject, decimated by Blender's own modifier; a shared mesh
+keeps the direct path."""
+
+import re
+
+import bpy
+import numpy as np
+import pytest
+from bpy_helpers import animate_by_shape_key, build_mesh_object, data_snapshot, key_co, positions_of
+
+from liedt_addon import core
+from liedt_addon.blender import markers, mesh_io, transfer_cache
+from liedt_addon.core import pc2
+
+ATOL = 1e-5  # float32 storage of the results
+CROSS_INFO = re.compile(r"'Target': different mesh: transferred through a correspondence fitted "
+                        r"in \d+\.\d\d s( \(reused\))?, mean fit distance \d+\.\d\d mm")
+
+
+def decimated(name, verts, faces, ratio=0.5):
+    """A mesh object of ``verts``/``faces`` with Blender's Decimate (collapse) applied: the same
+    body on another mesh."""
+    base = build_mesh_object(f"{name}_full", verts, faces)
+    modifier = base.modifiers.new("decimate", "DECIMATE")
+    modifier.ratio = ratio
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    mesh = bpy.data.meshes.new_from_object(base.evaluated_get(depsgraph))
+    bpy.data.objects.remove(base)
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+@pytest.fixture
+def scene(addon, anny_low):
+    """SrcRest/SrcPose (subject 0 at rest and pose 3, shape keys P1, P2), Target (subject 1,
+    decimated), Same (subject 1 on the source's mesh)."""
+    verts, faces = anny_low
+    rest = build_mesh_object("SrcRest", verts[0, 0], faces)
+    build_mesh_object("SrcPose", verts[0, 3], faces)
+    build_mesh_object("Same", verts[1, 0], faces)
+    rest.shape_key_add(name="Basis", from_mix=False)
+    for i, pose in ((1, 1), (2, 5)):
+        key = rest.shape_key_add(name=f"P{i}", from_mix=False)
+        key.points.foreach_set("co", verts[0, pose].astype(np.float32).ravel())
+    target = decimated("Target", verts[1, 0], faces)
+    assert 0 < len(target.data.vertices) < len(verts[1, 0]) - 100
+    transfer_cache.clear()
+    return verts, faces
+
+
+def engine(source, target, poses, **kwargs):
+    """The engine's transfer of ``poses`` through the cached correspondence (the operators' own
+    fit), called directly with the operators' default options."""
+    source_topo, target_topo = (mesh_io.mesh_topology(o.data) for o in (source, target))
+    source_rest = mesh_io.rest_positions(source).astype(np.float64)
+    target_rest = mesh_io.rest_positions(target).astype(np.float64)
+    fit = transfer_cache.correspondence(source_topo, source_rest, target_topo, target_rest,
+                                        kwargs.pop("markers", None))
+    assert fit.origin == "cached"  # the operator fitted it: this call only looks it up
+    transfer = core.CrossTopologyTransfer(
+        source_rest, mesh_io.triangulate(source_topo, source_rest), target_rest,
+        mesh_io.triangulate(target_topo, target_rest), method=kwargs.pop("method", "lie"),
+        adaptive=kwargs.pop("adaptive", True), correspondence=fit.correspondence)
+    return transfer(np.asarray(poses, np.float64), **kwargs)
+
+
+class FitCounter:
+    """Counts the engine's correspondence fits (the real engine runs)."""
+
+    def __init__(self, monkeypatch):
+        self.calls = 0
+        real = core.correspond
+
+        def counted(*args, **kwargs):
+            self.calls += 1
+            return real(*args, **kwargs)
+
+        monkeypatch.setattr(core, "correspond", counted)
+
+
+def test_pose_onto_another_mesh_then_reused(scene, capsys, monkeypatch):
+    verts, _faces = scene
+    fits = FitCounter(monkeypatch)
+    source, target = bpy.data.objects["SrcRest"], bpy.data.objects["Target"]
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Target", output_name="posed") == {"FINISHED"}
+    out = capsys.readouterr().out
+    assert CROSS_INFO.search(out) and "(reused)" not in out
+    assert fits.calls == 1
+    want = engine(source, target, verts[0, 3])
+    np.testing.assert_allclose(positions_of(bpy.data.objects["posed"]), want, atol=ATOL)
+    assert positions_of(bpy.data.objects["posed"]).shape == positions_of(target).shape
+    # A second transfer (another method, as a shape key) reuses the correspondence.
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Target", output="SHAPE_KEY", method="SUMNER",
+                                       joint_aware=False, strength=0.5) == {"FINISHED"}
+    assert "(reused)" in capsys.readouterr().out
+    assert fits.calls == 1
+    want = engine(source, target, verts[0, 3], method="sumner", adaptive=False, strength=0.5)
+    key = target.data.shape_keys.key_blocks["SrcPose"]
+    np.testing.assert_allclose(key_co(key), want, atol=ATOL)
+
+
+def test_edited_rest_fits_again(scene, monkeypatch):
+    verts, _faces = scene
+    fits = FitCounter(monkeypatch)
+    kwargs = {"source_rest": "SrcRest", "source_pose": "SrcPose", "target": "Target"}
+    assert bpy.ops.liedt.transfer_pose(**kwargs) == {"FINISHED"}
+    target = bpy.data.objects["Target"]
+    co = positions_of(target)
+    co[:, 2] *= 1.02  # the target's rest shape edited (taller)
+    target.data.vertices.foreach_set("co", co.astype(np.float32).ravel())
+    target.data.update()
+    assert bpy.ops.liedt.transfer_pose(**kwargs, output_name="again") == {"FINISHED"}
+    assert fits.calls == 2
+    np.testing.assert_allclose(positions_of(bpy.data.objects["again"]),
+                               engine(bpy.data.objects["SrcRest"], target, verts[0, 3]),
+                               atol=ATOL)
+
+
+def test_same_mesh_keeps_the_direct_path(scene, capsys, monkeypatch):
+    verts, faces = scene
+    fits = FitCounter(monkeypatch)
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Same", output_name="direct") == {"FINISHED"}
+    assert "different mesh" not in capsys.readouterr().out
+    assert fits.calls == 0
+    entries = [value for value, _ in transfer_cache._cache.values()]
+    assert len(entries) == 1 and type(entries[0]) is core.Transfer
+    want = core.Transfer(verts[0, 0], verts[1, 0], faces, adaptive=True)(verts[0, 3])
+    np.testing.assert_array_equal(positions_of(bpy.data.objects["direct"]),
+                                  want.astype(np.float32))
+
+
+def test_shape_keys_onto_another_mesh(scene, capsys, monkeypatch):
+    verts, _faces = scene
+    fits = FitCounter(monkeypatch)
+    source, target = bpy.data.objects["SrcRest"], bpy.data.objects["Target"]
+    assert bpy.ops.liedt.transfer_shape_keys(source_rest="SrcRest",
+                                             target="Target") == {"FINISHED"}
+    assert CROSS_INFO.search(capsys.readouterr().out)
+    want = engine(source, target, verts[0, [1, 5]])
+    keys = target.data.shape_keys.key_blocks
+    assert [kb.name for kb in keys] == ["Basis", "P1", "P2"]
+    for k, name in enumerate(("P1", "P2")):
+        np.testing.assert_allclose(key_co(keys[name]), want[k], atol=ATOL)
+    assert fits.calls == 1
+
+
+def test_bake_pc2_and_shape_keys_onto_another_mesh(scene, tmp_path, capsys, monkeypatch):
+    verts, faces = scene
+    fits = FitCounter(monkeypatch)
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (3, 1.0)))
+    source, target = bpy.data.objects["SrcRest"], bpy.data.objects["Target"]
+    path = tmp_path / "target.pc2"
+    assert bpy.ops.liedt.bake_animation(source_rest="SrcRest", source_pose="Anim",
+                                        target="Target", frame_start=1, frame_end=3,
+                                        filepath=str(path)) == {"FINISHED"}
+    assert CROSS_INFO.search(capsys.readouterr().out)
+    frames = []
+    for frame in (1, 2, 3):
+        bpy.context.scene.frame_set(frame)
+        frames.append(mesh_io.read_positions(
+            anim.evaluated_get(bpy.context.evaluated_depsgraph_get()).data))
+    bpy.context.scene.frame_set(1)
+    want = engine(source, target, np.stack(frames))
+    baked, _start = pc2.read_pc2(path)
+    assert baked.shape == (3, len(target.data.vertices), 3)
+    np.testing.assert_allclose(baked, want, atol=ATOL)
+    assert bpy.ops.liedt.bake_animation(source_rest="SrcRest", source_pose="Anim",
+                                        target="Target", frame_start=1, frame_end=3,
+                                        output="SHAPE_KEYS") == {"FINISHED"}
+    keys = target.data.shape_keys.key_blocks
+    for k, frame in enumerate((1, 2, 3)):
+        np.testing.assert_allclose(key_co(keys[f"liedt_f{frame:04d}"]), want[k], atol=ATOL)
+    assert fits.calls == 1
+
+
+def test_several_targets_one_of_another_mesh(scene, capsys):
+    verts, faces = scene
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       targets="Target, Same", output_name="p") == {"FINISHED"}
+    out = capsys.readouterr().out
+    assert CROSS_INFO.search(out) and "'Same': different mesh" not in out
+    np.testing.assert_allclose(
+        positions_of(bpy.data.objects["Target_p"]),
+        engine(bpy.data.objects["SrcRest"], bpy.data.objects["Target"], verts[0, 3]), atol=ATOL)
+    direct = core.Transfer(verts[0, 0], verts[1, 0], faces, adaptive=True)(verts[0, 3])
+    np.testing.assert_allclose(positions_of(bpy.data.objects["Same_p"]), direct, atol=ATOL)
+
+
+def test_live_preview_onto_another_mesh(scene, capsys):
+    verts, faces = scene
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (3, 1.0)))
+    target = bpy.data.objects["Target"]
+    mask = target.vertex_groups.new(name="upper")
+    upper = np.flatnonzero(positions_of(target)[:, 2] > np.median(positions_of(target)[:, 2]))
+    mask.add(upper.tolist(), 0.75, "REPLACE")
+    assert bpy.ops.liedt.live_preview(source_rest="SrcRest", source_pose="Anim",
+                                      target="Target", mask_vertex_group="upper",
+                                      action="ON") == {"FINISHED"}
+    assert CROSS_INFO.search(capsys.readouterr().out)
+    bpy.context.scene.frame_set(2)
+    posed = mesh_io.read_positions(anim.evaluated_get(bpy.context.evaluated_depsgraph_get()).data)
+    weights = np.zeros(len(target.data.vertices))
+    weights[upper] = 0.75
+    want = engine(bpy.data.objects["SrcRest"], target, posed, adaptive=False, weights=weights)
+    np.testing.assert_allclose(key_co(target.data.shape_keys.key_blocks["liedt preview"]), want,
+                               atol=ATOL)
+    assert bpy.ops.liedt.live_preview(target="Target", action="OFF") == {"FINISHED"}
+    assert target.data.shape_keys is None
+
+
+def test_failed_fit_is_one_error_with_nothing_created(scene):
+    cube = [[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)]
+    quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
+    build_mesh_object("Cube", cube, quads)
+    before = data_snapshot()
+    for op, kwargs in ((bpy.ops.liedt.transfer_pose, {"source_pose": "SrcPose"}),
+                       (bpy.ops.liedt.transfer_shape_keys, {}),
+                       (bpy.ops.liedt.show_correspondence, {})):
+        with pytest.raises(RuntimeError) as error:
+            op(source_rest="SrcRest", target="Cube", **kwargs)
+        lines = [line for line in str(error.value).splitlines() if line.strip()]
+        assert len(lines) == 1 and lines[0].startswith("Error: ") and "Traceback" not in lines[0]
+        assert data_snapshot() == before
+    assert transfer_cache.size() == 0
+
+
+def test_markers_pair_vertex_groups(scene, monkeypatch):
+    verts, _faces = scene
+    source, target = bpy.data.objects["SrcRest"], bpy.data.objects["Target"]
+    top_source = int(np.argmax(verts[0, 0][:, 2]))
+    target_co = positions_of(target)
+    top_target = int(np.argmax(target_co[:, 2]))
+    source.vertex_groups.new(name="liedt_marker_head").add([top_source], 1.0, "REPLACE")
+    group = target.vertex_groups.new(name="liedt_marker_head")
+    # Several weighted vertices: the one nearest the weighted centroid stands for the group.
+    near = np.argsort(((target_co - target_co[top_target]) ** 2).sum(1))[:4]
+    group.add(near.tolist(), 0.5, "REPLACE")
+    group.add([top_target], 1.0, "REPLACE")
+    centroid = (target_co[near] * np.where(near == top_target, 1.0, 0.5)[:, None]).sum(0) \
+        / np.where(near == top_target, 1.0, 0.5).sum()
+    expected = int(near[np.argmin(((target_co[near] - centroid) ** 2).sum(1))])
+    pairs = markers.marker_pairs(source, target)
+    np.testing.assert_array_equal(pairs, [[top_source, expected]])
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Target", output_name="m") == {"FINISHED"}
+    np.testing.assert_allclose(positions_of(bpy.data.objects["m"]),
+                               engine(source, target, verts[0, 3], markers=pairs), atol=ATOL)
+    # A marker group on one side only: one clear message, nothing created.
+    source.vertex_groups.new(name="liedt_marker_chin").add([0], 1.0, "REPLACE")
+    before = data_snapshot()
+    message = ("Marker vertex group 'liedt_marker_chin' is on source rest 'SrcRest' but not on "
+               "target 'Target': add it there or rename it (groups named 'liedt_marker_...' pair "
+               "the two meshes)")
+    with pytest.raises(RuntimeError, match=re.escape(message)):
+        bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                    target="Target", output_name="m2")
+    assert data_snapshot() == before
+
+
+def test_show_correspondence_and_file(scene, tmp_path, capsys, monkeypatch):
+    fits = FitCounter(monkeypatch)
+    target = bpy.data.objects["Target"]
+    path = tmp_path / "corr.npz"
+    assert bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="Target",
+                                             correspondence_file=str(path)) == {"FINISHED"}
+    out = capsys.readouterr().out
+    assert re.search(r"Correspondence 'SrcRest' -> 'Target' \(fitted in \d+\.\d\d s, saved to "
+                     r".*corr\.npz\): fit distance mean \d+\.\d\d mm, max \d+\.\d\d mm", out)
+    assert path.exists() and fits.calls == 1
+    fit = transfer_cache.correspondence(
+        mesh_io.mesh_topology(bpy.data.objects["SrcRest"].data),
+        mesh_io.rest_positions(bpy.data.objects["SrcRest"]).astype(np.float64),
+        mesh_io.mesh_topology(target.data), mesh_io.rest_positions(target).astype(np.float64))
+    stored = np.empty(len(target.data.vertices), np.float32)
+    target.data.attributes["liedt_fit_distance_mm"].data.foreach_get("value", stored)
+    np.testing.assert_allclose(stored, fit.correspondence.distance * 1e3, rtol=1e-6)
+    assert target.data.color_attributes.active_color_name == "liedt_fit_distance_color"
+    assert target["liedt_correspondence"]["mean_mm"] == pytest.approx(fit.mean_mm)
+    # A fresh session (cache empty) loads the file instead of fitting.
+    transfer_cache.clear()
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Target", correspondence_file=str(path)) \
+        == {"FINISHED"}
+    assert f"correspondence loaded from {path}" in capsys.readouterr().out
+    assert fits.calls == 1
+    # Same mesh: nothing to show.
+    with pytest.raises(RuntimeError, match="have the same mesh: transfers between them are "
+                       "direct"):
+        bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="Same")
