@@ -35,8 +35,10 @@ POSE_OUTPUT_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".blend")
 SHAPE_KEY_OUTPUT_SUFFIXES = (".glb", ".gltf", ".blend")  # OBJ and PLY cannot hold shape keys
 
 DESCRIPTION = """\
-Transfer deformations between characters that share mesh connectivity (same vertices, same
-polygons, same order), on the Lie-body manifold.
+Transfer deformations between characters on the Lie-body manifold. Characters that share mesh
+connectivity (same vertices, same polygons, same order) transfer directly; a target of another
+mesh goes through a correspondence fitted between the two rest meshes (--correspondence keeps it
+in a file for the next run).
 
 Objects come either from mesh files (OBJ, PLY, glTF/GLB, read with Blender's importers, one mesh
 per file) or, with --blend FILE, are object names in that .blend file."""
@@ -81,6 +83,10 @@ def _add_common(parser, *, output_help):
                         "reversed")
     parser.add_argument("--mask", metavar="GROUP", default="",
                         help="target vertex group whose weights scale the deformation per vertex")
+    parser.add_argument("--correspondence", metavar="PATH", default="",
+                        help="a target of another mesh than the source's: the correspondence "
+                        "file (.npz) to load when it exists and was fitted for these rest meshes, "
+                        "else to write after the fit ({target} = the target's name)")
     parser.add_argument("--output", "-o", required=True, metavar="PATH", help=output_help)
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the output file if it exists")
@@ -138,8 +144,11 @@ def build_parser():
 
 
 def _common_operator_options(args):
-    return {"method": args.method.upper(), "joint_aware": args.joint_aware,
-            "strength": args.strength, "mask_vertex_group": args.mask}
+    options = {"method": args.method.upper(), "joint_aware": args.joint_aware,
+               "strength": args.strength, "mask_vertex_group": args.mask}
+    if args.correspondence:
+        options["correspondence_file"] = os.path.abspath(args.correspondence)
+    return options
 
 
 def run_pose(args):

@@ -94,12 +94,10 @@ def test_different_vertex_counts(scene):
     verts, faces = scene
     extra = np.vstack([verts[2, 0], [[0.0, 0.0, 3.0]]])
     build_mesh_object("Bigger", extra, faces)
+    # A target may have another mesh (tests/blender/test_cross_topology.py); the pose may not.
     assert_cancelled(bpy.ops.liedt.transfer_pose,
-                     "Vertex counts differ: source rest 'SrcRest' has 1229 vertices, target "
-                     "'Bigger' has 1230", **_replace(target="Bigger"))
-    assert_cancelled(bpy.ops.liedt.transfer_pose,
-                     "Vertex counts differ: source pose 'Bigger' has 1230 vertices, target "
-                     "'Target' has 1229", **_replace(source_pose="Bigger"))
+                     "Vertex counts differ: source pose 'Bigger' has 1230 vertices, source rest "
+                     "'SrcRest' has 1229", **_replace(source_pose="Bigger"))
 
 
 def test_same_count_different_polygons_names_the_polygon(scene):
@@ -108,9 +106,9 @@ def test_same_count_different_polygons_names_the_polygon(scene):
     flipped[17] = flipped[17, ::-1]
     build_mesh_object("Flipped", verts[2, 0], flipped)
     assert_cancelled(bpy.ops.liedt.transfer_pose,
-                     "Same vertex count but different polygons: polygon 17 of source rest "
-                     "'SrcRest' differs from polygon 17 of target 'Flipped'",
-                     **_replace(target="Flipped"))
+                     "Same vertex count but different polygons: polygon 17 of source pose "
+                     "'Flipped' differs from polygon 17 of source rest 'SrcRest'",
+                     **_replace(source_pose="Flipped"))
     reordered = faces.copy()
     reordered[[600, 601]] = reordered[[601, 600]]
     build_mesh_object("Reordered", verts[0, 4], reordered)
@@ -119,8 +117,8 @@ def test_same_count_different_polygons_names_the_polygon(scene):
     fewer = build_mesh_object("Fewer", verts[2, 0], faces[:-1])
     assert len(fewer.data.polygons) == len(faces) - 1
     assert_cancelled(bpy.ops.liedt.transfer_pose,
-                     f"polygon {len(faces) - 1} of source rest 'SrcRest'",
-                     **_replace(target="Fewer"))
+                     f"polygon {len(faces) - 1} of source pose 'Fewer'",
+                     **_replace(source_pose="Fewer"))
 
 
 def test_target_without_faces(scene):
@@ -176,16 +174,17 @@ def test_transfer_shape_keys_bad_input(scene, case):
     assert_cancelled(bpy.ops.liedt.transfer_shape_keys, message, **kwargs)
 
 
-def test_shape_keys_vertex_count_and_polygons(scene):
+def test_shape_keys_onto_other_polygons_go_through_a_correspondence(scene, capsys):
+    """A target whose polygons differ from the source's (one turned) is no longer refused: it is
+    another mesh, transferred through a correspondence, and the report says so."""
     verts, faces = scene
     flipped = faces.copy()
     flipped[3] = flipped[3, ::-1]
     build_mesh_object("Flipped", verts[2, 0], flipped)
-    assert_cancelled(bpy.ops.liedt.transfer_shape_keys, "polygon 3 of source rest 'SrcRest'",
-                     source_rest="SrcRest", target="Flipped")
-    build_mesh_object("Smaller", verts[2, 0][:-1], faces[(faces < len(verts[2, 0]) - 1).all(1)])
-    assert_cancelled(bpy.ops.liedt.transfer_shape_keys, "Vertex counts differ",
-                     source_rest="SrcRest", target="Smaller")
+    assert bpy.ops.liedt.transfer_shape_keys(source_rest="SrcRest", target="Flipped") \
+        == {"FINISHED"}
+    assert "'Flipped': different mesh: transferred through a correspondence" \
+        in capsys.readouterr().out
 
 
 def test_relative_key_cycle(scene):

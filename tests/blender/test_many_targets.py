@@ -60,9 +60,9 @@ def test_shape_keys_onto_several_targets(crowd):
 
 
 def test_one_bad_target_changes_nothing(crowd, anny_low):
-    build_mesh_object("Other", anny_low[0][1, 0][:100], [[0, 1, 2]])
+    build_mesh_object("Other", anny_low[0][1, 0][:100], [])  # another mesh, and no surface
     before = data_snapshot()
-    with pytest.raises(RuntimeError, match="Vertex counts differ: .*target 'Other' has 100"):
+    with pytest.raises(RuntimeError, match="'Other' has no faces"):
         bpy.ops.liedt.transfer_pose(source_rest="A", source_pose="A_pose", targets="B, Other")
     with pytest.raises(RuntimeError, match="Target 'B' is given twice"):
         bpy.ops.liedt.transfer_pose(source_rest="A", source_pose="A_pose", targets="B, C, B")

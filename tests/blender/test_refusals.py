@@ -52,24 +52,14 @@ REFUSALS = {
 }
 
 # Refusals whose message depends on the operator's other inputs: operator -> message.
+# A target of another mesh is taken (through a correspondence): only Compare refuses one here;
+# the source pose's topology is checked against the source rest (test_pose_topology_refusal).
 TOPOLOGY_REFUSALS = {
     "vertex count": ("Bigger", {
-        "transfer_pose": "Vertex counts differ: source rest 'SrcRest' has 1229 vertices, target "
-                         "'Bigger' has 1230",
-        "transfer_shape_keys": "Vertex counts differ: source rest 'SrcRest' has 1229 vertices, "
-                               "target 'Bigger' has 1230",
-        "bake_animation": "Vertex counts differ: source rest 'SrcRest' has 1229 vertices, target "
-                          "'Bigger' has 1230",
         "compare_reference": "Vertex counts differ: reference 'Bigger' has 1230 vertices, result "
                              "'Target' has 1229",
     }),
     "polygons differ": ("Flipped", {
-        "transfer_pose": "Same vertex count but different polygons: polygon 17 of source rest "
-                         "'SrcRest' differs from polygon 17 of target 'Flipped'",
-        "transfer_shape_keys": "Same vertex count but different polygons: polygon 17 of source "
-                               "rest 'SrcRest' differs from polygon 17 of target 'Flipped'",
-        "bake_animation": "Same vertex count but different polygons: polygon 17 of source rest "
-                          "'SrcRest' differs from polygon 17 of target 'Flipped'",
         "compare_reference": "Same vertex count but different polygons: polygon 17 of reference "
                              "'Flipped' differs from polygon 17 of result 'Target'",
     }),
@@ -104,6 +94,28 @@ def test_refusal(scene, op_name, refusal):
         obj, messages = TOPOLOGY_REFUSALS[refusal]
         message = messages[op_name]
     assert_cancelled(op_name, message, **{**kwargs, role: obj})
+
+
+# The source pose (Transfer Pose) or animated source (Bake) must have the source rest's mesh.
+POSE_TOPOLOGY_REFUSALS = {
+    ("transfer_pose", "Bigger"): "Vertex counts differ: source pose 'Bigger' has 1230 vertices, "
+                                 "source rest 'SrcRest' has 1229",
+    ("transfer_pose", "Flipped"): "Same vertex count but different polygons: polygon 17 of "
+                                  "source pose 'Flipped' differs from polygon 17 of source rest "
+                                  "'SrcRest'",
+    ("bake_animation", "Bigger"): "Vertex counts differ: animated source 'Bigger' has 1230 "
+                                  "vertices, source rest 'SrcRest' has 1229",
+    ("bake_animation", "Flipped"): "Same vertex count but different polygons: polygon 17 of "
+                                   "animated source 'Flipped' differs from polygon 17 of source "
+                                   "rest 'SrcRest'",
+}
+
+
+@pytest.mark.parametrize("op_name, pose", sorted(POSE_TOPOLOGY_REFUSALS))
+def test_pose_topology_refusal(scene, op_name, pose):
+    kwargs, _role, _label = OPERATORS[op_name]
+    assert_cancelled(op_name, POSE_TOPOLOGY_REFUSALS[op_name, pose],
+                     **{**kwargs, "source_pose": pose})
 
 
 def test_compare_same_object(scene):

@@ -289,7 +289,10 @@ BAD_CASES = {
     "same file twice": (lambda f, o, b: ["pose", "--source-rest", f["a_rest"], "--source-pose",
                                          f["a_rest"], "--target", f["b_rest"], "--output", o],
                         "same file is given twice"),
-    "different meshes": (lambda f, o, b: pose_args(f, "quad", o), "Vertex counts differ"),
+    # The target may have another mesh (test_cli_cross_topology.py); the pose not the rest's.
+    "different meshes": (lambda f, o, b: ["pose", "--source-rest", f["a_rest"], "--source-pose",
+                                          f["quad"], "--target", f["b_rest"], "--output", o],
+                         "Vertex counts differ"),
     "blend missing": (lambda f, o, b: ["pose", "--blend", "nope.blend", "--source-rest", "A",
                                        "--source-pose", "A", "--target", "B", "--output", o],
                       "no such file"),

@@ -324,8 +324,10 @@ BAD_INPUTS = {
     "path_is_folder": ({"filepath": "{tmp}"}, "is a directory"),
     "relative_unsaved": ({"filepath": "//x.pc2"}, "not saved"),
     "existing_file": ({"filepath": "{tmp}/existing.pc2"}, "already exists"),
-    "vertex_count": ({"target": "<vertex_count>"}, "Vertex counts differ.*has 1228"),
-    "topology": ({"target": "<topology>"}, "polygon 17"),
+    # A target may have another mesh (test_cross_topology.py); the animated source may not.
+    "vertex_count": ({"source_pose": "<vertex_count>"},
+                     "Vertex counts differ: animated source 'small' has 1228"),
+    "topology": ({"source_pose": "<topology>"}, "polygon 17 of animated source 'rewired'"),
     "not_a_mesh": ({"target": "rig"}, "not a mesh"),
     "edit_mode": ({"target": "<edit_mode>"}, "Edit Mode"),
     "source_not_a_mesh": ({"source_pose": "rig"}, "not a mesh"),
