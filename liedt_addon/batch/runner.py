@@ -104,17 +104,15 @@ def _usage(message, prefix=True):
 
 def preflight(job):
     """Open every input once (grouped by file) and check it before anything is scheduled:
-    objects exist and are meshes, shape-key filters match, every clip and target has the
-    connectivity of the job's first clip. Returns the tasks."""
-    resolved, topologies = {}, {}
+    objects exist and are meshes, shape-key filters match, each clip's frames share its rest's
+    connectivity, targets have faces. A target of another mesh than a clip's is transferred
+    through a correspondence (fitted on the worker). Returns the tasks."""
+    resolved = {}
     for clip in sorted(job.clips, key=lambda c: c.blend):  # each .blend opened once
-        resolved[clip.name], topologies[clip.label] = scene_io.resolve_clip(clip)
+        resolved[clip.name], _topology = scene_io.resolve_clip(clip)
     for target in sorted(job.targets, key=lambda t: t.blend):
-        topologies[target.label] = scene_io.read_target(target).topology
+        scene_io.read_target(target)
     scene_io.empty_scene()
-    labels = [c.label for c in job.clips] + [t.label for t in job.targets]
-    for label in labels[1:]:  # in job-file order: the first problem named is the first listed
-        scene_io.check_topology(topologies[labels[0]], topologies[label], label, labels[0])
     return expand(job, [resolved[c.name] for c in job.clips], FileHasher())
 
 

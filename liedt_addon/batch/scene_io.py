@@ -22,6 +22,7 @@ from ..blender.mesh_io import (  # the Blender layer's readers, used read-only
     read_positions,
     read_shape_key,
     rest_positions,
+    same_mesh,  # noqa: F401 (the worker's test for the direct path)
     triangulate,
 )
 from .jobfile import Clip, JobFileError, Target

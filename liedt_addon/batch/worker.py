@@ -3,16 +3,21 @@
 One bpy per worker process, one thread per worker (bpy is not thread-safe). The prepared core
 ``Transfer`` (the factorisation, which depends on the target only) is cached by target, and the
 evaluated clip (posed source frames) by clip, so a worker that gets all of a target's tasks
-factorises it once and evaluates each clip once. Outputs are written to a temporary file in
+factorises it once and evaluates each clip once. A target whose mesh differs from the clip's gets a
+``CrossTopologyTransfer`` instead, its correspondence fitted once per (clip rest, target) pair and
+cached likewise. Outputs are written to a temporary file in
 the output folder and renamed into place, so a task run twice (a retry, or a worker presumed
 dead that was still running) writes the same complete file and never a partial one.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import time
 from collections import OrderedDict
+
+import numpy as np
 
 from .. import core
 from ..core import pc2
@@ -32,6 +37,9 @@ MAX_CLIP_BYTES = int(os.environ.get("LIEDT_BATCH_CLIP_CACHE_MB", "512")) << 20
 
 _targets: OrderedDict = OrderedDict()  # target_key -> (TargetData, core.Transfer)
 _clips: OrderedDict = OrderedDict()  # clip_key -> ClipData
+_target_data: OrderedDict = OrderedDict()  # target_key -> TargetData (read, not factorised)
+# (target_key, clip rest digest) -> (core.CrossTopologyTransfer, fit seconds)
+_cross: OrderedDict = OrderedDict()
 
 
 def _cached(cache: OrderedDict, key, build, too_big):
@@ -47,15 +55,42 @@ def _cached(cache: OrderedDict, key, build, too_big):
     return value, True
 
 
-def _prepared_target(task: Task):
+def _read_target(task: Task):
+    """The target's rest and topology (cached by target; no factorisation)."""
     from . import scene_io
 
+    return _cached(_target_data, task.target_key, lambda: scene_io.read_target(task.target),
+                   lambda c: len(c) > MAX_TARGETS)[0]
+
+
+def _prepared_target(task: Task):
     def build():
-        data = scene_io.read_target(task.target)
+        data = _read_target(task)
         return data, core.Transfer(data.rest, data.rest, data.faces, method=task.method,
                                    adaptive=task.joint_aware)
 
     return _cached(_targets, task.target_key, build, lambda c: len(c) > MAX_TARGETS)
+
+
+def _cross_transfer(task: Task, target, clip):
+    """((CrossTopologyTransfer, fit seconds), built) for a clip whose mesh differs from the
+    target's: the correspondence of the clip's rest onto the target's rest, fitted once."""
+    from . import scene_io
+
+    h = hashlib.blake2b(digest_size=16)
+    h.update(clip.topology.digest())
+    h.update(np.ascontiguousarray(clip.source_rest, np.float64).tobytes())
+
+    def build():
+        started = time.perf_counter()
+        source_faces = scene_io.triangulate(clip.topology, clip.source_rest)
+        transfer = core.CrossTopologyTransfer(clip.source_rest, source_faces, target.rest,
+                                              target.faces, method=task.method,
+                                              adaptive=task.joint_aware)
+        return transfer, time.perf_counter() - started
+
+    return _cached(_cross, (task.target_key, h.hexdigest()), build,
+                   lambda c: len(c) > MAX_TARGETS)
 
 
 def _clip_data(task: Task):
@@ -79,10 +114,19 @@ def _run(task: Task) -> dict:
     from . import scene_io
 
     started = time.perf_counter()
-    (target, transfer), factorised = _prepared_target(task)
+    target = _read_target(task)
     clip, evaluated = _clip_data(task)
-    scene_io.check_topology(target.topology, clip.topology, task.clip.label, task.target.label)
-    results = transfer(clip.frames, strength=task.strength, source_rest=clip.source_rest)
+    cross = {}
+    if scene_io.same_mesh(target.topology, clip.topology):
+        (target, transfer), factorised = _prepared_target(task)
+        results = transfer(clip.frames, strength=task.strength, source_rest=clip.source_rest)
+    else:  # another mesh: through the correspondence of the clip's rest onto the target's
+        (transfer, setup_seconds), factorised = _cross_transfer(task, target, clip)
+        results = transfer(clip.frames, strength=task.strength)
+        distance = transfer.correspondence.distance
+        cross = {"correspondence": {"setup_seconds": round(setup_seconds, 4),
+                                    "mean_fit_mm": round(float(np.mean(distance)) * 1e3, 3),
+                                    "fitted": factorised}}
     os.makedirs(os.path.dirname(task.output), exist_ok=True)
     if task.format == "pc2":
         pc2.write_pc2(task.output, results, start_frame=clip.start_frame)
@@ -97,6 +141,7 @@ def _run(task: Task) -> dict:
         "worker": _worker_address(), "pid": os.getpid(),
         "factorised": factorised, "evaluated": evaluated,
         "work_threads": core_threads.work_threads(),
+        **cross,
     }
 
 

@@ -24,9 +24,10 @@ def _edit(job_dir, old, new):
     return job
 
 
-def _make_mismatched_target(job_dir):
-    verts, faces = batch_job.anny()
-    batch_job.write_obj(job_dir / "t3.obj", verts[3, 0], faces[:-10])  # 10 triangles fewer
+def _make_faceless_target(job_dir):
+    # Another mesh is taken (through a correspondence, test_batch_run.py); no surface is not.
+    verts, _faces = batch_job.anny()
+    batch_job.write_obj(job_dir / "t3.obj", verts[3, 0], [])
 
 
 def _make_other_vertex_count(job_dir):
@@ -39,8 +40,7 @@ CASES = {
                      "target 't4': mesh 't5.ply': no such file"),
     "unknown object": (('object = "T2"', 'object = "Bob"'), None,
                        "target 't2': '", "has no object named 'Bob'"),
-    "topology mismatch": (None, _make_mismatched_target,
-                          "target 't3': polygon", "differs from clip 'anim'"),
+    "target without faces": (None, _make_faceless_target, "target 't3': '", "has no faces"),
     "vertex count": (None, _make_other_vertex_count,
                      "clip 'files': pose 'p02.obj' has 1229 vertices, rest 'rest.obj' has 1228"),
     "shape-key filter": (('shape_keys = "p0[5-8]"', 'shape_keys = "smile*"'), None,

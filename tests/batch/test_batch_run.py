@@ -163,3 +163,48 @@ def test_blend_output_holds_one_shape_key_per_frame(job_dir, expected, shared_cl
         key.points.foreach_get("co", got)
         np.testing.assert_allclose(got.reshape(-1, 3), want, atol=1e-5)
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+
+
+def test_target_of_another_mesh(job_dir, expected, shared_cluster):
+    """t3 replaced by Blender's decimation of its body: its tasks go through a correspondence of the
+    clip's rest onto it (the engine's result with that correspondence), the others stay direct."""
+    import bpy
+
+    from liedt_addon.blender import mesh_io
+
+    verts, faces = batch_job.anny()
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    body = batch_job._mesh_object("t3", verts[3, 0], faces)
+    body.modifiers.new("decimate", "DECIMATE").ratio = 0.5
+    mesh = body.evaluated_get(bpy.context.evaluated_depsgraph_get()).to_mesh()
+    polygons = np.array([list(p.vertices) for p in mesh.polygons])
+    assert polygons.shape[1] == 3
+    batch_job.write_obj(job_dir / "t3.obj", mesh_io.read_positions(mesh), polygons)
+    body.to_mesh_clear()
+    # The target as the batch reads it (Blender's OBJ importer).
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    bpy.ops.wm.obj_import(filepath=str(job_dir / "t3.obj"))
+    obj = bpy.data.objects[0]
+    target_rest = mesh_io.read_positions(obj.data).astype(np.float64)
+    target_faces = mesh_io.triangulate(mesh_io.mesh_topology(obj.data), target_rest)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+
+    result = run_batch(job_dir / "job.toml", "--scheduler", shared_cluster.address)
+    assert result.returncode == 0, result.stderr
+    assert "12 done, 0 skipped, 0 failed of 12 tasks" in result.stdout
+    out = job_dir / "out"
+    assert_outputs(out, {k: v for k, v in expected.items() if k[1] != "t3"})
+    records = {r["task"]: r for r in journal_records(out)}
+    assert all("correspondence" not in records[f"{c}@t1"] for c in ("anim", "keys", "files"))
+    corr = core.correspond(verts[0, 0], faces, target_rest, target_faces)
+    transfer = core.CrossTopologyTransfer(verts[0, 0], faces, target_rest, target_faces,
+                                          adaptive=True, correspondence=corr)
+    from liedt_addon.core import pc2
+
+    for clip in ("anim", "keys", "files"):
+        record = records[f"{clip}@t3"]["correspondence"]
+        assert record["mean_fit_mm"] == pytest.approx(np.mean(corr.distance) * 1e3, rel=1e-3)
+        samples, _header = pc2.read_pc2(out / "t3" / f"{clip}.pc2")
+        want = transfer(verts[0, batch_job.source_poses(clip, N_FRAMES)])
+        assert samples.shape == want.shape == (len(want), len(target_rest), 3)
+        np.testing.assert_allclose(samples, want, atol=1e-5, err_msg=clip)

@@ -199,6 +199,8 @@ def correspondence_path(setting):
         raise checks.InputError(f"Correspondence file '{setting}' is relative to the .blend "
                                 "file, which is not saved yet: save it or give an absolute path")
     path = os.path.normpath(bpy.path.abspath(setting))
+    if not path.endswith(".npz"):  # the engine writes .npz files
+        path += ".npz"
     if os.path.isdir(path):
         raise checks.InputError(f"Correspondence file {path} is a folder: give a file name")
     if not os.path.isdir(os.path.dirname(path)):
