@@ -1,5 +1,6 @@
-"""liedt: deformation transfer (poses, shape keys, animation) between characters that share mesh
-connectivity, on the Lie-body manifold (Shabayek et al., ICIP 2018).
+"""liedt: deformation transfer (poses, shape keys, animation) between characters, on the Lie-body
+manifold (Shabayek et al., ICIP 2018): directly between characters that share mesh connectivity,
+through a fitted correspondence between characters that do not.
 
 ``liedt_addon.core`` is pure numpy/scipy. Importing this package does not import bpy, so the core is
 usable (and testable) outside Blender; the Blender layer is imported by register().

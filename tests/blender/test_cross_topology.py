@@ -111,8 +111,7 @@ def test_edited_rest_fits_again(scene, monkeypatch):
     kwargs = {"source_rest": "SrcRest", "source_pose": "SrcPose", "target": "Target"}
     assert bpy.ops.liedt.transfer_pose(**kwargs) == {"FINISHED"}
     target = bpy.data.objects["Target"]
-    co = positions_of(target)
-    co[:, 2] *= 1.02  # the target's rest shape edited (taller)
+    co = positions_of(target) * 1.01  # the target's rest shape edited (scaled up)
     target.data.vertices.foreach_set("co", co.astype(np.float32).ravel())
     target.data.update()
     assert bpy.ops.liedt.transfer_pose(**kwargs, output_name="again") == {"FINISHED"}
@@ -236,20 +235,20 @@ def test_failed_fit_is_one_error_with_nothing_created(scene):
 def test_markers_pair_vertex_groups(scene, monkeypatch):
     verts, _faces = scene
     source, target = bpy.data.objects["SrcRest"], bpy.data.objects["Target"]
-    top_source = int(np.argmax(verts[0, 0][:, 2]))
+    head = int(np.argmax(verts[0, 0][:, 2]))
+    source.vertex_groups.new(name="liedt_marker_head").add([head], 1.0, "REPLACE")
+    # On the target: the decimated vertices around the same point of subject 1's body, weighted;
+    # the one nearest the weighted centroid stands for the group.
     target_co = positions_of(target)
-    top_target = int(np.argmax(target_co[:, 2]))
-    source.vertex_groups.new(name="liedt_marker_head").add([top_source], 1.0, "REPLACE")
+    near = np.argsort(((target_co - verts[1, 0][head]) ** 2).sum(1))[:4]
+    weights = np.array([1.0, 0.5, 0.5, 0.25])
     group = target.vertex_groups.new(name="liedt_marker_head")
-    # Several weighted vertices: the one nearest the weighted centroid stands for the group.
-    near = np.argsort(((target_co - target_co[top_target]) ** 2).sum(1))[:4]
-    group.add(near.tolist(), 0.5, "REPLACE")
-    group.add([top_target], 1.0, "REPLACE")
-    centroid = (target_co[near] * np.where(near == top_target, 1.0, 0.5)[:, None]).sum(0) \
-        / np.where(near == top_target, 1.0, 0.5).sum()
+    for vertex, weight in zip(near, weights):
+        group.add([int(vertex)], float(weight), "REPLACE")
+    centroid = (target_co[near] * weights[:, None]).sum(0) / weights.sum()
     expected = int(near[np.argmin(((target_co[near] - centroid) ** 2).sum(1))])
     pairs = markers.marker_pairs(source, target)
-    np.testing.assert_array_equal(pairs, [[top_source, expected]])
+    np.testing.assert_array_equal(pairs, [[head, expected]])
     assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
                                        target="Target", output_name="m") == {"FINISHED"}
     np.testing.assert_allclose(positions_of(bpy.data.objects["m"]),
