@@ -193,8 +193,9 @@ def test_several_targets_one_of_another_mesh(scene, capsys):
     np.testing.assert_allclose(positions_of(bpy.data.objects["Same_p"]), direct, atol=ATOL)
 
 
-def test_live_preview_onto_another_mesh(scene, capsys):
+def test_live_preview_onto_another_mesh(scene, capsys, monkeypatch):
     verts, faces = scene
+    fits = FitCounter(monkeypatch)
     anim = build_mesh_object("Anim", verts[0, 0], faces)
     animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (3, 1.0)))
     target = bpy.data.objects["Target"]
@@ -212,23 +213,43 @@ def test_live_preview_onto_another_mesh(scene, capsys):
     want = engine(bpy.data.objects["SrcRest"], target, posed, adaptive=False, weights=weights)
     np.testing.assert_allclose(key_co(target.data.shape_keys.key_blocks["liedt preview"]), want,
                                atol=ATOL)
+    bpy.context.scene.frame_set(3)  # every frame through the one fitted correspondence
+    posed = mesh_io.read_positions(anim.evaluated_get(bpy.context.evaluated_depsgraph_get()).data)
+    want = engine(bpy.data.objects["SrcRest"], target, posed, adaptive=False, weights=weights)
+    np.testing.assert_allclose(key_co(target.data.shape_keys.key_blocks["liedt preview"]), want,
+                               atol=ATOL)
+    assert fits.calls == 1
     assert bpy.ops.liedt.live_preview(target="Target", action="OFF") == {"FINISHED"}
     assert target.data.shape_keys is None
 
 
-def test_failed_fit_is_one_error_with_nothing_created(scene):
+def test_failed_fit_is_one_error_with_nothing_created(scene, tmp_path):
+    """A body onto a cube: every entry point gives the engine's one message, and nothing is made
+    (no object, key, attribute, preview, cache file or correspondence file)."""
+    verts, faces = scene
     cube = [[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)]
     quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
     build_mesh_object("Cube", cube, quads)
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (3, 1.0)))
+    corr = {"correspondence_file": str(tmp_path / "corr.npz")}
     before = data_snapshot()
-    for op, kwargs in ((bpy.ops.liedt.transfer_pose, {"source_pose": "SrcPose"}),
-                       (bpy.ops.liedt.transfer_shape_keys, {}),
-                       (bpy.ops.liedt.show_correspondence, {})):
+    messages = set()
+    for op, kwargs in ((bpy.ops.liedt.transfer_pose, {"source_pose": "SrcPose", **corr}),
+                       (bpy.ops.liedt.transfer_shape_keys, corr),
+                       (bpy.ops.liedt.bake_animation,
+                        {"source_pose": "Anim", "frame_start": 1, "frame_end": 3,
+                         "filepath": str(tmp_path / "cube.pc2"), **corr}),
+                       (bpy.ops.liedt.live_preview, {"source_pose": "Anim", "action": "ON"}),
+                       (bpy.ops.liedt.show_correspondence, corr)):
         with pytest.raises(RuntimeError) as error:
             op(source_rest="SrcRest", target="Cube", **kwargs)
         lines = [line for line in str(error.value).splitlines() if line.strip()]
         assert len(lines) == 1 and lines[0].startswith("Error: ") and "Traceback" not in lines[0]
+        messages.add(lines[0])
         assert data_snapshot() == before
+        assert list(tmp_path.iterdir()) == []
+    assert len(messages) == 1  # the engine's own message, whichever operator asked
     assert transfer_cache.size() == 0
 
 
