@@ -2,17 +2,44 @@
 
     from liedt_addon.core import transfer, Transfer
     X = transfer(source_rest, source_posed, target_rest, faces, method="lie")
+
+    # meshes of different topology, through a correspondence:
+    from liedt_addon.core import CrossTopologyTransfer
+    X = CrossTopologyTransfer(source_rest, source_faces, target_rest, target_faces)(source_posed)
 """
 
 from . import metrics
-from .errors import InputError, LiedtError, OutOfMemoryError, ParameterError, TopologyError
+from .correspondence import Correspondence, correspond
+from .cross_topology import CrossTopologyTransfer
+from .errors import (
+    CorrespondenceError,
+    InputError,
+    LiedtError,
+    OutOfMemoryError,
+    ParameterError,
+    TopologyError,
+)
 from .solver import FRAMES, METHODS, TargetSolver
 from .transfer import Transfer, transfer
 from .triangulate import triangulate_polygons
 from .validation import STRENGTH_RANGE
 
 __all__ = [
-    "FRAMES", "METHODS", "STRENGTH_RANGE", "InputError", "LiedtError", "OutOfMemoryError",
-    "ParameterError", "TargetSolver", "TopologyError", "Transfer", "metrics", "transfer",
+    "FRAMES",
+    "METHODS",
+    "STRENGTH_RANGE",
+    "Correspondence",
+    "CorrespondenceError",
+    "CrossTopologyTransfer",
+    "InputError",
+    "LiedtError",
+    "OutOfMemoryError",
+    "ParameterError",
+    "TargetSolver",
+    "TopologyError",
+    "Transfer",
+    "correspond",
+    "metrics",
+    "transfer",
     "triangulate_polygons",
 ]

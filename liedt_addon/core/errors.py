@@ -24,3 +24,9 @@ class ParameterError(LiedtError):
 class OutOfMemoryError(LiedtError, MemoryError):
     """The mesh needs more memory than the process can have (estimated before allocating, or an
     allocation failed); also a ``MemoryError``, so callers catching that still catch it."""
+
+
+class CorrespondenceError(InputError):
+    """Two rest meshes cannot be put in correspondence (an empty or degenerate mesh, markers naming
+    missing vertices, shapes that do not overlap after alignment, a fit above its residual bound),
+    or a saved correspondence does not belong to the meshes it is used with."""

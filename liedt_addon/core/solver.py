@@ -86,9 +86,13 @@ class PreparedPair:
     """What a transfer needs from one (source rest, target rest) pair: kernel and rest terms, and
     the source rest's joint weights when the solver is adaptive."""
 
-    def __init__(self, kernel, terms, source_rest, target_rest, joint=None):
+    def __init__(self, kernel, terms, source_rest, target_rest, joint=None, source_map=None):
         self.kernel, self.terms, self.joint = kernel, terms, joint
         self.source_rest, self.target_rest = source_rest, target_rest
+        # Across topologies (cross_topology): the (target vertices, source vertices) sparse map
+        # that puts the source's posed vertices on the target's; ``source_rest`` is then the
+        # source rest read through it, and the kernel reads the source's own posed vertices.
+        self.source_map = source_map
         self.nbytes = (_nbytes(kernel) if kernel is not None else 0) + source_rest.nbytes * 2
 
 
@@ -278,6 +282,9 @@ class TargetSolver:
         single = posed.ndim == 2
         if single:
             posed = posed[None]
+        source_posed = posed
+        if pair.source_map is not None:
+            posed = np.stack([pair.source_map @ p for p in source_posed])
         vertex_strength = np.full(self.n_vertices, s) if w is None else s * w
         with memory.guard(f"the transfer of {len(posed)} pose(s)"), threads.limited():
             if self.method == "offset":
@@ -292,7 +299,10 @@ class TargetSolver:
                 chunk = POSE_CHUNK if self._system.wide else 1
                 for k in range(0, len(posed), chunk):
                     Pv = np.ascontiguousarray(posed[k:k + chunk].transpose(2, 0, 1))
-                    T4 = pair.kernel.target_edges(Pv, tri_strength)
+                    T4 = pair.kernel.target_edges(Pv if source_posed is posed else
+                                                  np.ascontiguousarray(
+                                                      source_posed[k:k + chunk].transpose(2, 0, 1)),
+                                                  tri_strength)
                     if pair.joint is None:
                         X = creases.solve(self._system, T4, self._creases, tgt, src,
                                           posed[k:k + chunk])

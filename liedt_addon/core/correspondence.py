@@ -1,0 +1,287 @@
+"""Correspondence between two rest meshes of different topology (Sumner & Popovic 2004, sec. 5).
+
+    corr = correspond(source_rest, source_faces, target_rest, target_faces)
+    corr.triangle_map   # (Nt, Ns) CSR: each target triangle's weights of source triangles, sum 1
+    corr.vertex_map     # (Vt, Vs) CSR: each target vertex on the fitted source surface, sum 1
+
+Three stages. The alignment (:mod:`~.alignment`): one similarity, so characters side by side, at
+other sizes or turned correspond. The non-rigid fit (:mod:`~.surface_fit`): the aligned source rest
+moved onto the target rest, smoothly, so that limbs of other lengths and bodies of other girths
+still meet. The maps, read on the fitted source surface:
+
+- ``vertex_map``: each target vertex's closest point on the fitted source surface, as barycentric
+  weights of the source triangle's vertices (normal-compatible where possible);
+- ``triangle_map``: the area-weighted union of forward samples (``FORWARD_SAMPLES`` quadrature
+  points of each target triangle to the closest fitted source triangle) and reverse samples (each
+  fitted source triangle's centroid to the closest target triangle). A coarse target triangle
+  therefore averages the many fine source triangles it covers, and a fine target triangle still
+  gets one source triangle at least: every row has weights.
+
+The fit is checked: shapes that do not overlap after the alignment (``ALIGNMENT_LIMIT``) or whose
+fit stays far from the target (``RESIDUAL_LIMIT``) raise :class:`~.errors.CorrespondenceError`;
+nothing is returned then.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import validation
+from .alignment import align
+from .closest_point import ClosestPoints, triangle_normals, vertex_normals
+from .errors import CorrespondenceError, LiedtError
+from .lie_group import corner_indices
+from .surface_fit import barycentric_rows, fit
+
+# The bounds of a usable correspondence, as shares of the target's bounding-box diagonal: the
+# symmetric mean distance after the alignment, and the mean distance of the target vertices to the
+# fitted source surface. Bodies of different subjects measured 0.01-0.02 after alignment and below
+# 0.001 after the fit; a body against a cube far above both (tests/core/test_correspondence.py).
+ALIGNMENT_LIMIT = 0.06
+RESIDUAL_LIMIT = 0.02
+# Quadrature points per target triangle in the forward samples (barycentric coordinates): the
+# centroid and three points towards the corners.
+FORWARD_SAMPLES = np.array([[1 / 3, 1 / 3, 1 / 3], [2 / 3, 1 / 6, 1 / 6],
+                            [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
+# Weight of the forward samples against the reverse ones (each side sums to its surface area).
+FORWARD_SHARE = 1.0
+# Reverse samples farther than this many times their median distance are left out.
+REVERSE_TRIM = 4.0
+MAP_NORMAL_ANGLE = 90.0
+
+FORMAT_VERSION = 1
+
+
+def mesh_digest(rest, faces) -> str:
+    """Hex SHA-1 of a rest mesh as the engine reads it (float64 positions, int64 faces)."""
+    h = hashlib.sha1()
+    for a in (np.ascontiguousarray(rest, dtype=np.float64), np.ascontiguousarray(faces,
+                                                                                 dtype=np.int64)):
+        h.update(repr(a.shape).encode())
+        h.update(a.data)
+    return h.hexdigest()
+
+
+class Correspondence:
+    """The maps between one source rest mesh and one target rest mesh (see the module docstring).
+
+    ``triangle_map`` (Nt, Ns) and ``vertex_map`` (Vt, Vs) are CSR with rows summing to 1;
+    ``distance`` (Vt,) each target vertex's distance to the fitted source surface; ``residual``
+    the mean of it over the target's bounding-box diagonal; ``alignment_residual`` the symmetric
+    residual after the alignment (same unit); ``similarity`` (scale, R, t) source -> target;
+    ``fitted_source`` (Vs, 3) the source rest after the fit (in the target's space)."""
+
+    def __init__(self, triangle_map, vertex_map, distance, residual, similarity, fitted_source,
+                 alignment_residual, source_digest, target_digest):
+        self.triangle_map = sp.csr_matrix(triangle_map)
+        self.vertex_map = sp.csr_matrix(vertex_map)
+        self.distance = np.asarray(distance, dtype=np.float64)
+        self.residual = float(residual)
+        scale, R, t = similarity
+        self.similarity = (float(scale), np.asarray(R, np.float64), np.asarray(t, np.float64))
+        self.fitted_source = np.asarray(fitted_source, dtype=np.float64)
+        self.alignment_residual = float(alignment_residual)
+        self.source_digest, self.target_digest = source_digest, target_digest
+
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        """(source vertices, source triangles, target vertices, target triangles)."""
+        return (self.vertex_map.shape[1], self.triangle_map.shape[1], self.vertex_map.shape[0],
+                self.triangle_map.shape[0])
+
+    def matches(self, source_rest, source_faces, target_rest, target_faces) -> bool:
+        """Whether this correspondence was built for exactly these rest meshes."""
+        try:
+            src, sf, tgt, tf = _validated(source_rest, source_faces, target_rest, target_faces)
+        except LiedtError:
+            return False
+        return (mesh_digest(src, sf) == self.source_digest
+                and mesh_digest(tgt, tf) == self.target_digest)
+
+    def check(self, source_rest, source_faces, target_rest, target_faces) -> None:
+        """CorrespondenceError unless :meth:`matches`."""
+        if not self.matches(source_rest, source_faces, target_rest, target_faces):
+            vs, ns, vt, nt = self.shape
+            raise CorrespondenceError(
+                "the correspondence was built for other rest meshes (source "
+                f"{vs} vertices / {ns} triangles, target {vt} / {nt}, or the same counts with "
+                "other positions): build a new one for these meshes")
+
+    def save(self, path) -> str:
+        """Write to ``path`` (.npz; written to a temporary file and moved into place, so a failed
+        write leaves no partial file). Returns the path written."""
+        path = os.fspath(path)
+        if not path.endswith(".npz"):
+            path += ".npz"
+        arrays = {"version": np.array(FORMAT_VERSION), "distance": self.distance,
+                  "residual": np.array(self.residual),
+                  "alignment_residual": np.array(self.alignment_residual),
+                  "scale": np.array(self.similarity[0]), "rotation": self.similarity[1],
+                  "translation": self.similarity[2], "fitted_source": self.fitted_source,
+                  "source_digest": np.array(self.source_digest),
+                  "target_digest": np.array(self.target_digest)}
+        for name, M in (("triangle_map", self.triangle_map), ("vertex_map", self.vertex_map)):
+            arrays.update({f"{name}_data": M.data, f"{name}_indices": M.indices,
+                           f"{name}_indptr": M.indptr, f"{name}_shape": np.array(M.shape)})
+        directory = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(suffix=".npz", dir=directory)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path) -> Correspondence:
+        """Read a file written by :meth:`save`; use :meth:`check` before using it with meshes."""
+        try:
+            with np.load(os.fspath(path), allow_pickle=False) as d:
+                if int(d["version"]) != FORMAT_VERSION:
+                    raise CorrespondenceError(
+                        f"{path}: correspondence format {int(d['version'])}, this version reads "
+                        f"{FORMAT_VERSION}")
+                maps = [sp.csr_matrix((d[f"{n}_data"], d[f"{n}_indices"], d[f"{n}_indptr"]),
+                                      shape=tuple(d[f"{n}_shape"]))
+                        for n in ("triangle_map", "vertex_map")]
+                return cls(maps[0], maps[1], d["distance"], float(d["residual"]),
+                           (float(d["scale"]), d["rotation"], d["translation"]),
+                           d["fitted_source"], float(d["alignment_residual"]),
+                           str(d["source_digest"]), str(d["target_digest"]))
+        except CorrespondenceError:
+            raise
+        except (OSError, KeyError, ValueError, TypeError) as exc:
+            raise CorrespondenceError(f"{path}: not a readable correspondence file ({exc})") \
+                from None
+
+
+def _validated(source_rest, source_faces, target_rest, target_faces):
+    out = []
+    for name, rest, faces in (("source", source_rest, source_faces),
+                              ("target", target_rest, target_faces)):
+        if np.size(rest) == 0:
+            raise CorrespondenceError(f"the {name} mesh is empty: it has no vertices")
+        if np.size(faces) == 0:
+            raise CorrespondenceError(f"the {name} mesh has no triangles to correspond")
+        v = validation.vertices(f"{name}_rest", rest)
+        out += [v, validation.faces(faces, len(v))]
+    return out
+
+
+def _checked_markers(markers, n_source: int, n_target: int):
+    if markers is None:
+        return None
+    try:
+        m = np.asarray(markers)
+    except (TypeError, ValueError) as exc:
+        raise CorrespondenceError(f"markers: cannot read as an (M, 2) integer array ({exc})") \
+            from None
+    if m.size == 0:
+        return None
+    if m.ndim != 2 or m.shape[1] != 2 or m.dtype.kind not in "iu":
+        raise CorrespondenceError(
+            f"markers: expected an (M, 2) integer array of (source vertex, target vertex) pairs, "
+            f"got shape {m.shape} and dtype {m.dtype}")
+    m = m.astype(np.int64)
+    for col, name, n in ((0, "source", n_source), (1, "target", n_target)):
+        bad = (m[:, col] < 0) | (m[:, col] >= n)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise CorrespondenceError(
+                f"markers: pair {i} names {name} vertex {int(m[i, col])}, but the {name} mesh has "
+                f"vertices 0..{n - 1}")
+    return m
+
+
+def _check_area(name, rest, faces):
+    _, area = triangle_normals(rest, faces)
+    total = area.sum()
+    diag = np.linalg.norm(rest.max(axis=0) - rest.min(axis=0))
+    if not total > 1e-12 * diag * diag or not diag > 0:
+        raise CorrespondenceError(
+            f"the {name} mesh is degenerate: its triangles have no area to correspond")
+
+
+def correspond(source_rest, source_faces, target_rest, target_faces, markers=None,
+               progress=None) -> Correspondence:
+    """The correspondence from the source rest mesh to the target rest mesh (module docstring).
+
+    ``markers``: optional (M, 2) integer (source vertex, target vertex) pairs, for hard cases:
+    with three or more they give the alignment, and every step of the fit holds them heavily.
+    ``progress(stage, fraction)``: called as "alignment", "fit" (several times), "maps" and
+    ("done", 1.0) start; raising from it cancels (nothing is returned)."""
+    src, sf, tgt, tf = _validated(source_rest, source_faces, target_rest, target_faces)
+    m = _checked_markers(markers, len(src), len(tgt))
+    _check_area("source", src, sf)
+    _check_area("target", tgt, tf)
+
+    def stage(name, fraction):
+        if progress is not None:
+            progress(name, fraction)
+
+    stage("alignment", 0.0)
+    diag = float(np.linalg.norm(tgt.max(axis=0) - tgt.min(axis=0)))
+    alignment = align(src, sf, tgt, tf, m)
+    sim = alignment.similarity
+    rt = float(np.sqrt(((tgt - tgt.mean(axis=0)) ** 2).sum(axis=1).mean()))
+    # The alignment's residual is relative to the target's RMS radius: restate it on the diagonal.
+    align_res = alignment.residual * rt / diag
+    if align_res > ALIGNMENT_LIMIT:
+        raise CorrespondenceError(
+            f"the source and target rest shapes do not overlap after alignment: their mean "
+            f"distance is {100 * align_res:.1f}% of the target's size (limit "
+            f"{100 * ALIGNMENT_LIMIT:.0f}%); they are probably different kinds of shape")
+    target_surface = ClosestPoints(tgt, tf)
+    stage("fit", 0.1)
+    fitted = fit(sim(src), sf, target_surface, tgt, tf, m,
+                 progress=lambda f: stage("fit", 0.1 + 0.7 * f)).fitted
+    stage("maps", 0.8)
+    source_surface = ClosestPoints(fitted, sf)
+    tri, bary, _, distance, _ = source_surface.query(tgt, vertex_normals(tgt, tf),
+                                                     MAP_NORMAL_ANGLE)
+    residual = float(distance.mean()) / diag
+    if residual > RESIDUAL_LIMIT:
+        raise CorrespondenceError(
+            f"the fit of the source onto the target failed: the target is on average "
+            f"{100 * residual:.2f}% of its size away from the fitted source (limit "
+            f"{100 * RESIDUAL_LIMIT:.1f}%); the shapes differ too much (markers may help)")
+    vertex_map = barycentric_rows(tri, bary, sf, len(src))
+    triangle_map = _triangle_map(source_surface, sf, target_surface, tgt, tf)
+    stage("done", 1.0)
+    return Correspondence(triangle_map, vertex_map, distance, residual, sim.as_tuple(), fitted,
+                          align_res, mesh_digest(src, sf), mesh_digest(tgt, tf))
+
+
+def _triangle_map(source_surface: ClosestPoints, sf, target_surface: ClosestPoints, tgt, tf):
+    """(Nt, Ns) CSR, rows summing to 1: forward and reverse samples (module docstring)."""
+    nt, ns = len(tf), len(sf)
+    corners = [tgt[c] for c in corner_indices(tf)]
+    rows, cols, vals = [], [], []
+    t_normals, t_area = target_surface.normals, target_surface.areas
+    q = len(FORWARD_SAMPLES)
+    for b in FORWARD_SAMPLES:
+        points = b[0] * corners[0] + b[1] * corners[1] + b[2] * corners[2]
+        s_tri = source_surface.query(points, t_normals, MAP_NORMAL_ANGLE)[0]
+        rows.append(np.arange(nt))
+        cols.append(s_tri)
+        # Degenerate target triangles (area 0) still get a row: a tiny weight.
+        vals.append(FORWARD_SHARE * np.maximum(t_area, 1e-300) / q)
+    t_tri, _, _, d, ok = target_surface.query(source_surface.centroids, source_surface.normals,
+                                              MAP_NORMAL_ANGLE)
+    keep = ok & (d <= REVERSE_TRIM * np.median(d)) if len(d) else ok
+    rows.append(t_tri[keep])
+    cols.append(np.flatnonzero(keep))
+    vals.append(source_surface.areas[keep])
+    M = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(nt, ns))
+    M.sum_duplicates()
+    total = np.asarray(M.sum(axis=1)).ravel()
+    return (sp.diags(1.0 / total) @ M).tocsr()

@@ -1,0 +1,402 @@
+"""Deformation transfer between meshes of different topology, through a correspondence.
+
+    t = CrossTopologyTransfer(source_rest, source_faces, target_rest, target_faces)
+    X = t(source_posed)        # (Vs, 3) -> (Vt, 3); (K, Vs, 3) -> (K, Vt, 3)
+
+As Sumner & Popovic 2004 (section 5) do for meshes of different connectivity, carried out on the
+Lie-body manifold. Per pose, on the source (``BlendedLieTransfer``): each source triangle's
+deformation rest -> posed as a group element, rotation W (as a unit quaternion), scale S and
+in-plane affine P (their logs). Each target triangle then takes the blend on the manifold of the
+source elements its row of :attr:`~.correspondence.Correspondence.triangle_map` names, in one
+sparse product: the weighted chordal mean of the rotations (quaternions sign-aligned to the row's
+heaviest source, then normalised: the rotation stays a rotation), and the weighted mean of the logs
+of scale and in-plane affine, exponentiated (determinants stay positive). A row with one source is
+just that source's element. The blended element acts on the target triangle's own rest edges, and
+the target's own least-squares solve (:class:`~.solver.TargetSolver`, factorised once per target),
+crease repair and component placement finish the pose; where those read per-vertex source positions
+(placement, joint weights, crease detection) they read the source's posed vertices carried to the
+target's vertices by :attr:`~.correspondence.Correspondence.vertex_map`.
+
+The in-plane log in the "global" frame (the default) is the source triangle's log of P S written in
+world coordinates of the source rest, L = log S I + f x y^T + h y y^T (x, y its canonical axes),
+which is what conjugating the group's log by the triangle's frame gives; blended L are read in the
+plane of the target triangle carried into the source's orientation by the alignment's rotation
+(as :class:`~.triangle_transfer.GlobalFrameLieTriangleTransfer` does with its Kabsch rotation),
+and the 2x2 matrix exponential (closed form) gives the in-plane deformation. "canonical" blends
+the paper's (log S, f, h) as numbers and applies them in each target triangle's own first-edge
+frame (eq. 9). Sumner's method blends deformation gradients Q linearly (it has no group), its
+rotation part carried like the Lie method's.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import creases, memory, threads, validation
+from .correspondence import Correspondence, correspond
+from .errors import CorrespondenceError
+from .lie_group import (
+    canonical_axes,
+    corner_indices,
+    cross,
+    dot,
+    gp_exp,
+    gp_log,
+    inplane_deformation,
+)
+from .solver import PreparedPair, TargetSolver, checked_options, digest
+from .triangle_transfer import _fourth_edge, first_edges
+
+__all__ = ["CrossTopologyTransfer"]
+
+# Bases (source rest, target rest) prepared besides the constructor's, as TargetSolver keeps them.
+BASES_CACHE_SIZE = 8
+
+
+# -- unit quaternions, component-first (4, n): w, x, y, z --------------------------------------
+
+def quaternions(x, y, z) -> np.ndarray:
+    """Unit quaternions (4, n) of the rotations whose matrix has rows x, y, z (3, n each)
+    (Shepperd's method: the largest of the four candidates, so never a division by ~0)."""
+    r00, r01, r02 = x
+    r10, r11, r12 = y
+    r20, r21, r22 = z
+    tr = r00 + r11 + r22
+    choice = np.argmax(np.stack([tr, r00, r11, r22]), axis=0)
+    q = np.empty((4,) + tr.shape)
+    for case, (big, a, b, c) in enumerate((
+            (1 + tr, r21 - r12, r02 - r20, r10 - r01),
+            (1 + r00 - r11 - r22, r21 - r12, r01 + r10, r02 + r20),
+            (1 - r00 + r11 - r22, r02 - r20, r01 + r10, r12 + r21),
+            (1 - r00 - r11 + r22, r10 - r01, r02 + r20, r12 + r21))):
+        m = choice == case
+        if not m.any():
+            continue
+        s = 0.5 * np.sqrt(np.maximum(big[m], 0.0))
+        f = 0.25 / s
+        others = (a[m] * f, b[m] * f, c[m] * f)
+        slots = {0: (0, 1, 2, 3), 1: (1, 0, 2, 3), 2: (2, 0, 1, 3), 3: (3, 0, 1, 2)}[case]
+        q[slots[0], m] = s
+        for slot, value in zip(slots[1:], others):
+            q[slot, m] = value
+    return q
+
+
+def quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products a b of quaternions (4, n)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw])
+
+
+def conjugate(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])[:, None]
+
+
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors v (3, n) rotated by unit quaternions q (4, n)."""
+    u = q[1:]
+    t = 2.0 * cross(u, v)
+    return v + q[0] * t + cross(u, t)
+
+
+def quaternion_power(q: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """q^t (geodesic from the identity) of unit quaternions (4, n), t (n,)."""
+    q = np.where(q[0] < 0, -q, q)
+    s = np.sqrt(dot(q[1:], q[1:]))
+    phi = np.arctan2(s, q[0])
+    # sin(t phi) / sin(phi), exact limit t at phi = 0.
+    ratio = t * np.sinc(t * phi / np.pi) / np.sinc(phi / np.pi)
+    return np.concatenate([np.cos(t * phi)[None], ratio * q[1:]])
+
+
+def exp2(a, b, c, d):
+    """exp of 2x2 matrices [[a, b], [c, d]] (arrays), closed form: e^m (C I + Sh B) with
+    m = (a + d) / 2, B = A - m I, C and Sh cosh/sinh-over (or cos/sin-over) of sqrt(-det B)."""
+    m = 0.5 * (a + d)
+    p = 0.5 * (a - d)
+    delta2 = p * p + b * c
+    r = np.sqrt(np.abs(delta2))
+    hyper = delta2 >= 0
+    C = np.where(hyper, np.cosh(r), np.cos(r))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sh = np.where(r > 0, np.sinh(r) / np.where(r > 0, r, 1.0), 1.0)
+    Sh = np.where(hyper, sh, np.sinc(r / np.pi))
+    e = np.exp(m)
+    return e * (C + Sh * p), e * Sh * b, e * Sh * c, e * (C - Sh * p)
+
+
+# -- the per-pose kernel ----------------------------------------------------------------------
+
+class BlendedTransfer:
+    """Target edges of every target triangle for posed sources (the solver's kernel interface:
+    ``target_edges(Pv (3, K, Vs), t (Nt,) or None) -> T4 (3, 2, Nt, K)``)."""
+
+    def __init__(self, source_rest, source_faces, target_rest, target_faces, triangle_map,
+                 vertex_map, rotation, method: str = "lie", frame: str = "global"):
+        """``vertex_map`` (Vt, Vs) puts source positions on the target's vertices (for rows with
+        no valid source); ``rotation`` the alignment's, source -> target."""
+        self.method, self.frame = method, frame
+        # The source rest on the target's vertices, component-first (3, Vt).
+        self.mapped_rest = np.ascontiguousarray((vertex_map @ source_rest).T)
+        self._corners = corner_indices(source_faces)
+        self.src_f1, self.src_f2 = first_edges(source_rest, self._corners)
+        self.tgt_f1, self.tgt_f2 = first_edges(target_rest, corner_indices(target_faces))
+        x0, y0, z0, self.a1, self.a2, self.b2, self.source_valid = canonical_axes(self.src_f1,
+                                                                                  self.src_f2)
+        xt, yt, _, self.p1, self.p2, self.q2, self.target_valid = canonical_axes(self.tgt_f1,
+                                                                                 self.tgt_f2)
+        self.xt, self.yt = xt, yt
+        M = sp.csr_matrix(triangle_map)
+        self.M = M
+        self.vertex_map = vertex_map
+        self.target_faces = target_faces
+        self._rows = np.repeat(np.arange(M.shape[0]), np.diff(M.indptr))
+        # The heaviest source of each row: the hemisphere its quaternions are aligned to.
+        self._dominant = np.asarray(M.argmax(axis=1)).ravel()
+        self._dominant_nnz = self._dominant[self._rows]
+        self.G = np.asarray(rotation, dtype=np.float64)
+        self._turned = not np.allclose(self.G, np.eye(3), rtol=0.0, atol=1e-12)
+        if method == "lie":
+            self.q00 = quaternions(x0, y0, z0)
+            if frame == "global":
+                # Target axes carried into the source's orientation.
+                self.Xt, self.Yt = self.G.T @ xt, self.G.T @ yt
+                self._x0, self._y0 = x0, y0
+        else:  # sumner
+            V = np.stack([self.src_f1, self.src_f2, _fourth_edge(self.src_f1, self.src_f2)])
+            Vm = np.moveaxis(V, -1, 0).transpose(0, 2, 1)  # (Ns, 3 comps, 3 columns)
+            singular = ~self.source_valid | (np.linalg.det(Vm) == 0.0)
+            Vm[singular] = np.eye(3)
+            self.source_valid = self.source_valid & ~singular
+            self.V_inv = np.linalg.inv(Vm)
+
+    def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+        n_t = len(self.p1)
+        T4 = np.empty((3, 2, n_t, Pv.shape[1]))
+        for k in range(Pv.shape[1]):
+            P = Pv[:, k]
+            pe1 = np.take(P, self._corners[1], axis=1) - np.take(P, self._corners[0], axis=1)
+            pe2 = np.take(P, self._corners[2], axis=1) - np.take(P, self._corners[0], axis=1)
+            if self.method == "lie":
+                e1, e2, bad = self._lie(pe1, pe2, t)
+            else:
+                e1, e2, bad = self._sumner(pe1, pe2, t)
+            if bad is not None:
+                # Rows whose every source is degenerate (in the rest or the pose): the target
+                # triangle copies the offsets of its vertices' images, as degenerate triangles do on
+                # a shared mesh.
+                e1[:, bad], e2[:, bad] = self._copied_offsets(P, t, bad)
+            T4[:, 0, :, k], T4[:, 1, :, k] = e1, e2
+        return T4
+
+    def _weights(self, valid: np.ndarray):
+        """(M, rows with no valid source or None): M with the invalid sources' columns left out
+        and its rows renormalised."""
+        if valid.all():
+            return self.M, None
+        data = self.M.data * valid[self.M.indices]
+        total = np.bincount(self._rows, weights=data, minlength=self.M.shape[0])
+        bad = total <= 0
+        scale = np.divide(1.0, total, out=np.zeros_like(total), where=~bad)
+        M = sp.csr_matrix((data * scale[self._rows], self.M.indices, self.M.indptr),
+                          shape=self.M.shape)
+        return M, (np.flatnonzero(bad) if bad.any() else None)
+
+    def _copied_offsets(self, P, t, rows):
+        posed = (self.vertex_map @ P.T).T
+        f = self.target_faces[rows]
+        tt = 1.0 if t is None else np.asarray(t)[rows]
+        out = []
+        for j, te in enumerate((self.tgt_f1, self.tgt_f2)):
+            pe = posed[:, f[:, j + 1]] - posed[:, f[:, 0]]
+            se = self.mapped_rest[:, f[:, j + 1]] - self.mapped_rest[:, f[:, 0]]
+            out.append(te[:, rows] + tt * (pe - se))
+        return out
+
+    def _lie(self, pe1, pe2, t):
+        x1, y1, z1, c1, c2, d2, ok = canonical_axes(pe1, pe2)
+        valid = ok & self.source_valid
+        qW = quaternion_product(conjugate(quaternions(x1, y1, z1)), self.q00)
+        S, F, H = inplane_deformation(self.a1, self.a2, self.b2, c1, c2, d2)
+        lam = np.log(S)
+        f, h = gp_log(F, H)
+        M, bad = self._weights(valid)
+        # Rotations: sign-aligned to the row's heaviest source, weighted, normalised.
+        sign = np.sign(np.einsum("ij,ij->j", qW[:, M.indices], qW[:, self._dominant_nnz]))
+        sign[sign == 0] = 1.0
+        Ms = sp.csr_matrix((M.data * sign, M.indices, M.indptr), shape=M.shape)
+        q = np.ascontiguousarray((Ms @ qW.T).T)
+        norm = np.sqrt(dot(q, q))
+        q /= np.where(norm > 0, norm, 1.0)
+        q[0][norm == 0] = 1.0
+        if self.frame == "global":
+            x0, y0 = self._x0, self._y0
+            # L = f x y^T + h y y^T in world coordinates, blended, then read in the carried target
+            # plane: n_ab = A . L B for A, B in (Xt, Yt).
+            logs = np.empty((10, len(lam)))
+            logs[0] = lam
+            for i in range(3):
+                for j in range(3):
+                    logs[1 + 3 * i + j] = (f * x0[i] + h * y0[i]) * y0[j]
+            B = (M @ logs.T).T
+            lam_t = B[0]
+            L = B[1:].reshape(3, 3, -1)
+            Xt, Yt = self.Xt, self.Yt
+            LX = np.einsum("ijn,jn->in", L, Xt)
+            LY = np.einsum("ijn,jn->in", L, Yt)
+            n00, n01, n10, n11 = dot(Xt, LX), dot(Xt, LY), dot(Yt, LX), dot(Yt, LY)
+            if t is not None:
+                q = quaternion_power(q, t)
+                lam_t, n00, n01, n10, n11 = (v * t for v in (lam_t, n00, n01, n10, n11))
+            E00, E01, E10, E11 = exp2(n00, n01, n10, n11)
+            s = np.exp(lam_t)
+            u1 = (s * E00 * self.p1, s * E10 * self.p1)
+            u2 = (s * (E00 * self.p2 + E01 * self.q2), s * (E10 * self.p2 + E11 * self.q2))
+        else:
+            B = (M @ np.stack([lam, f, h], axis=1)).T
+            lam_t, f_t, h_t = B
+            if t is not None:
+                q = quaternion_power(q, t)
+                lam_t, f_t, h_t = lam_t * t, f_t * t, h_t * t
+            Ft, Ht = gp_exp(f_t, h_t)
+            s = np.exp(lam_t)
+            u1 = (s * self.p1, np.zeros_like(s))
+            u2 = (s * (self.p2 + Ft * self.q2), s * Ht * self.q2)
+        e1 = rotate(q, u1[0] * self.xt + u1[1] * self.yt)
+        e2 = rotate(q, u2[0] * self.xt + u2[1] * self.yt)
+        return e1, e2, bad
+
+    def _sumner(self, pe1, pe2, t):
+        Vp = np.stack([pe1, pe2, _fourth_edge(pe1, pe2)])          # (3 columns, 3 comps, Ns)
+        Q = np.einsum("jin,njk->nik", Vp, self.V_inv)              # (Ns, 3, 3) = V' V^-1
+        n = np.sqrt(dot(cross(pe1, pe2), cross(pe1, pe2)))
+        M, bad = self._weights(self.source_valid & (n > 0))
+        Qt = (M @ Q.reshape(len(Q), 9)).reshape(-1, 3, 3)
+        if self._turned:
+            # The rotation part in the world, the rest carried by the alignment's rotation.
+            U, _, Vt = np.linalg.svd(Qt)
+            d = np.sign(np.linalg.det(U @ Vt))
+            U[..., :, 2] *= np.where(d == 0, 1.0, d)[:, None]
+            R = U @ Vt
+            Qt = R @ self.G @ np.swapaxes(R, -1, -2) @ Qt @ self.G.T
+        if t is not None:
+            Qt = np.eye(3) + np.asarray(t)[:, None, None] * (Qt - np.eye(3))
+        e1 = np.einsum("nij,jn->in", Qt, self.tgt_f1)
+        e2 = np.einsum("nij,jn->in", Qt, self.tgt_f2)
+        return e1, e2, bad
+
+
+# -- the public object --------------------------------------------------------------------------
+
+class CrossTopologyTransfer:
+    """Deformation transfer from a source mesh onto a target mesh of another topology.
+
+    >>> t = CrossTopologyTransfer(source_rest, source_faces, target_rest, target_faces)
+    >>> X = t(source_posed)        # doctest: +SKIP
+
+    ``correspondence``: a :class:`~.correspondence.Correspondence` of these two rest meshes (made
+    with :func:`~.correspondence.correspond` and ``markers`` when None; one built for other meshes
+    is refused). ``method`` "lie" (default) or "sumner"; ``weighting``, ``frame``, ``adaptive``,
+    ``repair_creases``, ``release_gil`` as in :class:`~.transfer.Transfer`, on the target.
+    ``progress(stage, fraction)``: the correspondence's stages, then the solver's; raising from it
+    cancels (nothing is built).
+    """
+
+    METHODS = ("lie", "sumner", "offset")
+
+    def __init__(self, source_rest, source_faces, target_rest, target_faces,
+                 method: str = "lie", weighting: str | None = None, frame: str = "global",
+                 adaptive: bool = False, repair_creases: bool | None = None,
+                 correspondence: Correspondence | None = None, markers=None, progress=None,
+                 release_gil: bool = False):
+        self.method, self.weighting, self.frame, self.adaptive = checked_options(
+            method, weighting, frame, adaptive)
+        self.repair_creases = creases.checked(repair_creases, self.adaptive)
+        self.source_rest = validation.vertices("source_rest", source_rest)
+        self.source_faces = validation.faces(source_faces, len(self.source_rest))
+        self.target_rest = validation.vertices("target_rest", target_rest)
+        self.target_faces = validation.faces(target_faces, len(self.target_rest))
+        if correspondence is None:
+            correspondence = correspond(self.source_rest, self.source_faces, self.target_rest,
+                                        self.target_faces, markers=markers, progress=progress)
+        elif not isinstance(correspondence, Correspondence):
+            raise CorrespondenceError(
+                f"correspondence must be a Correspondence, got {type(correspondence).__name__}")
+        else:
+            correspondence.check(self.source_rest, self.source_faces, self.target_rest,
+                                 self.target_faces)
+        self.correspondence = correspondence
+        self.n_source_vertices = len(self.source_rest)
+        self.n_vertices = len(self.target_rest)
+        self.solver = TargetSolver._validated(self.target_rest, self.target_faces, self.method,
+                                              self.weighting, progress, self.frame,
+                                              self.adaptive, self.repair_creases, release_gil)
+        self._bases: OrderedDict = OrderedDict()
+        self._pair = self._prepare(self.source_rest, self.target_rest)
+        if progress is not None:
+            progress("done", 1.0)
+        self.solver._progress = None
+
+    @property
+    def n_components(self) -> int:
+        """Connected components of the target's solve (0 for the offset method)."""
+        return self.solver.n_components
+
+    def _prepare(self, source_rest, target_rest) -> PreparedPair:
+        """The prepared pair for these (validated) bases; the correspondence stays the rest
+        meshes' own."""
+        corr = self.correspondence
+        mapped = corr.vertex_map @ source_rest
+        solver = self.solver
+        with memory.guard("preparing the rest shapes"), threads.limited():
+            if self.method == "offset":
+                return PreparedPair(None, None, mapped, target_rest, source_map=corr.vertex_map)
+            kernel = BlendedTransfer(source_rest, self.source_faces, target_rest,
+                                     self.target_faces, corr.triangle_map, corr.vertex_map,
+                                     corr.similarity[1], self.method, self.frame)
+            joint = None
+            if self.adaptive:
+                from .joint_weights import JointWeights
+                joint = JointWeights(mapped, self.target_faces, solver._weighted)
+            return PreparedPair(kernel, solver._placement.rest_terms(mapped, target_rest),
+                                mapped, target_rest, joint, source_map=corr.vertex_map)
+
+    def _pair_for(self, source_rest, target_rest) -> PreparedPair:
+        if source_rest is None and target_rest is None:
+            return self._pair
+        key = (digest(source_rest), digest(target_rest))
+        pair = self._bases.get(key) if None not in key else None
+        if pair is not None:
+            self._bases.move_to_end(key)
+            return pair
+        src = self.source_rest if source_rest is None else validation.vertices(
+            "source_rest", source_rest, self.n_source_vertices, reference="the source rest")
+        tgt = self.target_rest if target_rest is None else validation.vertices(
+            "target_rest", target_rest, self.n_vertices, reference="the target rest")
+        pair = self._prepare(src, tgt)
+        if None not in key:
+            self._bases[key] = pair
+            while len(self._bases) > BASES_CACHE_SIZE:
+                self._bases.popitem(last=False)
+        return pair
+
+    def __call__(self, source_posed, strength: float = 1.0, weights=None, source_rest=None,
+                 target_rest=None) -> np.ndarray:
+        """Target posed for ``source_posed`` (Vs, 3) or (K, Vs, 3): (Vt, 3) or (K, Vt, 3) float64.
+
+        ``strength`` in [-1, 2] along the geodesic (0: the target rest); ``weights`` (Vt,) in
+        [0, 1] per target vertex; ``source_rest``/``target_rest``: other bases (relative shape
+        keys) reusing the factorisation and the correspondence of the rest meshes."""
+        posed = validation.vertices("source_posed", source_posed, self.n_source_vertices,
+                                    batched=True, reference="the source rest", copy=False)
+        s = validation.strength(strength)
+        w = None if weights is None else validation.weights(weights, self.n_vertices)
+        pair = self._pair_for(source_rest, target_rest)
+        return self.solver._transfer(pair, posed, s, w)
