@@ -196,7 +196,12 @@ def test_target_of_another_mesh(job_dir, expected, shared_cluster):
     assert_outputs(out, {k: v for k, v in expected.items() if k[1] != "t3"})
     records = {r["task"]: r for r in journal_records(out)}
     assert all("correspondence" not in records[f"{c}@t1"] for c in ("anim", "keys", "files"))
-    corr = core.correspond(verts[0, 0], faces, target_rest, target_faces)
+    # Fitted as on the workers, whose BLAS runs one thread (process_env): with two, rounding of
+    # the order of 1e-13 m can move a triangle's match and the result by millimetres.
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        corr = core.correspond(verts[0, 0], faces, target_rest, target_faces)
     transfer = core.CrossTopologyTransfer(verts[0, 0], faces, target_rest, target_faces,
                                           adaptive=True, correspondence=corr)
     from liedt_addon.core import pc2
