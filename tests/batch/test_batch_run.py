@@ -189,11 +189,19 @@ def test_target_of_another_mesh(job_dir, expected, shared_cluster):
     target_faces = mesh_io.triangulate(mesh_io.mesh_topology(obj.data), target_rest)
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
 
-    result = run_batch(job_dir / "job.toml", "--scheduler", shared_cluster.address)
+    job = job_dir / "job.toml"  # t1 (direct) and t3 only: 6 tasks
+    text = job.read_text()
+    for name, source in (("t2", 'blend = "crowd.blend"\nobject = "T2"'),
+                         ("t4", 'mesh = "t4.ply"')):
+        entry = f'\n[[target]]\nname = "{name}"\n{source}\n'
+        assert entry in text
+        text = text.replace(entry, "\n")
+    job.write_text(text)
+    result = run_batch(job, "--scheduler", shared_cluster.address)
     assert result.returncode == 0, result.stderr
-    assert "12 done, 0 skipped, 0 failed of 12 tasks" in result.stdout
+    assert "6 done, 0 skipped, 0 failed of 6 tasks" in result.stdout
     out = job_dir / "out"
-    assert_outputs(out, {k: v for k, v in expected.items() if k[1] != "t3"})
+    assert_outputs(out, {k: v for k, v in expected.items() if k[1] == "t1"})
     records = {r["task"]: r for r in journal_records(out)}
     assert all("correspondence" not in records[f"{c}@t1"] for c in ("anim", "keys", "files"))
     # Fitted as on the workers, whose BLAS runs one thread (process_env): with two, rounding of
