@@ -143,12 +143,14 @@ def cache_not_played_elsewhere(path, target, abspath):
 # -- meshes ------------------------------------------------------------------------------------
 
 
-def has_faces(obj, topology):
+def has_faces(obj, topology, label=""):
+    """``label`` ("Source rest"...) names the object's role in the message."""
+    name = f"{label} '{obj.name}'" if label else f"'{obj.name}'"
     if topology.n_vertices == 0:
-        raise InputError(f"'{obj.name}' is an empty mesh (no vertices): deformation transfer "
+        raise InputError(f"{name} is an empty mesh (no vertices): deformation transfer "
                          "needs a surface")
     if topology.n_polygons == 0:
-        raise InputError(f"'{obj.name}' has no faces: deformation transfer needs a surface")
+        raise InputError(f"{name} has no faces: deformation transfer needs a surface")
 
 
 def same_topology(reference, reference_topo, reference_label, other, other_topo, other_label):

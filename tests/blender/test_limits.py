@@ -96,7 +96,7 @@ def test_an_empty_source_pose_is_named(small, use_modifiers):
     label = "Evaluated source pose" if use_modifiers else "Source pose"
     assert_refused(bpy.ops.liedt.transfer_pose,
                    f"^Error: {label} 'Empty' is an empty mesh \\(no vertices\\): it needs the "
-                   "vertices and polygons of target 'Target'\n$",
+                   "vertices and polygons of source rest 'Rest'\n$",
                    source_rest="Rest", source_pose="Empty", target="Target",
                    use_modifiers=use_modifiers)
 

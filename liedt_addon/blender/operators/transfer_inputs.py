@@ -183,7 +183,7 @@ def set_source_mesh(inputs, source_topology, correspondence_file=""):
     direct path), else its topology, the marker pairs and the correspondence file (``{target}``
     filled in, made absolute) for the transfer through a correspondence. The source must have
     faces; marker groups must pair up."""
-    checks.has_faces(inputs.source_rest, source_topology)
+    checks.has_faces(inputs.source_rest, source_topology, "Source rest")
     if mesh_io.same_mesh(inputs.topology, source_topology):
         return
     inputs.source_topology = source_topology
