@@ -12,7 +12,7 @@ import pytest
 from bpy_helpers import animate_by_shape_key, build_mesh_object, data_snapshot, key_co, positions_of
 
 from liedt_addon import core
-from liedt_addon.blender import markers, mesh_io, transfer_cache
+from liedt_addon.blender import drivers, markers, mesh_io, transfer_cache
 from liedt_addon.core import pc2
 
 ATOL = 1e-5  # float32 storage of the results
@@ -136,17 +136,28 @@ def test_same_mesh_keeps_the_direct_path(scene, capsys, monkeypatch):
 
 
 def test_shape_keys_onto_another_mesh(scene, capsys, monkeypatch):
+    """Keys, a relative key (P2 on P1: its bases passed per call) and the key action, carried as
+    on a shared mesh."""
     verts, _faces = scene
     fits = FitCounter(monkeypatch)
     source, target = bpy.data.objects["SrcRest"], bpy.data.objects["Target"]
+    source_keys = source.data.shape_keys.key_blocks
+    source_keys["P2"].relative_key = source_keys["P1"]
+    source_keys["P1"].keyframe_insert("value", frame=1)
     assert bpy.ops.liedt.transfer_shape_keys(source_rest="SrcRest",
                                              target="Target") == {"FINISHED"}
-    assert CROSS_INFO.search(capsys.readouterr().out)
-    want = engine(source, target, verts[0, [1, 5]])
+    out = capsys.readouterr().out
+    assert CROSS_INFO.search(out) and "carried 0 drivers and 1 key-action curves" in out
     keys = target.data.shape_keys.key_blocks
     assert [kb.name for kb in keys] == ["Basis", "P1", "P2"]
-    for k, name in enumerate(("P1", "P2")):
-        np.testing.assert_allclose(key_co(keys[name]), want[k], atol=ATOL)
+    assert keys["P2"].relative_key == keys["P1"]
+    p1 = engine(source, target, verts[0, 1])
+    np.testing.assert_allclose(key_co(keys["P1"]), p1, atol=ATOL)
+    p2 = engine(source, target, verts[0, 5], source_rest=verts[0, 1].astype(np.float64),
+                target_rest=key_co(keys["P1"]))
+    np.testing.assert_allclose(key_co(keys["P2"]), p2, atol=ATOL)
+    assert [c.data_path for c in drivers.action_fcurves(target.data.shape_keys)] == [
+        'key_blocks["P1"].value']
     assert fits.calls == 1
 
 
