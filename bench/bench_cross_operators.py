@@ -3,6 +3,10 @@ operator onto a target that shares the source's mesh (the direct path).
 
 Run:  .venv-bpy45/bin/python bench/bench_cross_operators.py [--runs 5]
 
+Measured (bpy 4.5, 2-core EPYC under load, 1-minute load average 14, 3 runs): direct 0.118 s first /
+0.030 s cached; decimated 615-vertex target 1.48 / 0.036 s; full 13,718-vertex target 5.58 /
+0.182 s.
+
 Source: the 1,229-vertex Anny body of subject 0 (rest and pose 3). Targets, subject 1: the same
 low-res mesh (direct path), that body decimated to half its vertices by Blender's Decimate modifier,
 and the 13,718-vertex full body. "first" is the operator's first call on an empty cache
@@ -24,6 +28,10 @@ import bpy
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from before_after import use_code  # bench/before_after.py
+
+use_code(sys.argv)  # this checkout's liedt_addon first on sys.path
+
 from machine import describe as describe_machine  # bench/machine.py
 
 import liedt_addon
