@@ -85,8 +85,9 @@ class Fit:
 
     correspondence: object  # core.Correspondence
     seconds: float          # how long its fit took (0.0: loaded from a file)
-    origin: str             # "fitted", "cached" or "file"
+    origin: str             # "fitted" now, "cached" (reused) or "file" (loaded from ``path``)
     path: str = ""          # the correspondence file read or written, "" for none
+    saved: bool = False     # written to ``path`` now
 
     @property
     def mean_mm(self):
@@ -96,18 +97,22 @@ class Fit:
     def max_mm(self):
         return float(np.max(self.correspondence.distance)) * 1e3
 
-    def report(self):
-        """The INFO line every operator gives for a transfer through this correspondence."""
+    def how(self):
+        """Where it came from: "fitted in 1.20 s", "fitted in 1.20 s (reused)", "loaded from
+        PATH", with ", saved to PATH" when written now."""
         if self.origin == "file":
             how = f"loaded from {self.path}"
+        elif self.origin == "cached":
+            how = (f"fitted in {self.seconds:.2f} s (reused)" if self.seconds
+                   else "loaded from a file earlier (reused)")
         else:
             how = f"fitted in {self.seconds:.2f} s"
-            if self.origin == "cached":
-                how += " (reused)"
-            elif self.path:
-                how += f", saved to {self.path}"
-        return (f"different mesh: transferred through a correspondence {how}, mean fit distance "
-                f"{self.mean_mm:.2f} mm")
+        return how + (f", saved to {self.path}" if self.saved else "")
+
+    def report(self):
+        """The INFO line every operator gives for a transfer through this correspondence."""
+        return (f"different mesh: transferred through a correspondence {self.how()}, mean fit "
+                f"distance {self.mean_mm:.2f} mm")
 
 
 def _correspondence_bytes(corr):
@@ -155,9 +160,11 @@ def correspondence(source_topology, source_rest, target_topology, target_rest, m
     key = ("correspondence", *_pair_key(source_topology, source_rest, target_topology,
                                         target_rest, markers))
     entry = _cache.get(key)
-    if entry is not None and not path:
-        _cache.move_to_end(key)
-        return entry[0]
+    stamp = _stamp(path) if path else None
+    if entry is not None and (not path or (stamp is not None
+                                           and _synced.get((key, path)) == stamp)):
+        _cache.move_to_end(key)  # (the file, if any, unchanged since it was read or written)
+        return Fit(entry[0].correspondence, entry[0].seconds, "cached", path)
     source_rest = validation.vertices("source_rest", source_rest)
     target_rest = validation.vertices("target_rest", target_rest)
     meshes = (source_rest, mesh_io.triangulate(source_topology, source_rest), target_rest,
@@ -168,20 +175,33 @@ def correspondence(source_topology, source_rest, target_topology, target_rest, m
         fit = entry[0]
         if loaded is None:  # the file is missing or was fitted for other meshes
             _save(fit.correspondence, path)
-        return Fit(fit.correspondence, fit.seconds, "cached", path)
+        _synced[key, path] = _stamp(path)
+        return Fit(fit.correspondence, fit.seconds, "cached", path, saved=loaded is None)
     if loaded is not None:
         fit = Fit(loaded, 0.0, "file", path)
     else:
         started = time.perf_counter()
         corr = core.correspond(*meshes, markers=markers, progress=progress)
-        fit = Fit(corr, time.perf_counter() - started, "fitted", path)
+        fit = Fit(corr, time.perf_counter() - started, "fitted", path, saved=bool(path))
         if path:
             _save(corr, path)
-    # Later lookups report it as reused.
-    _store(key, Fit(fit.correspondence, fit.seconds,
-                    "cached" if fit.origin == "fitted" else fit.origin, fit.path),
-           _correspondence_bytes(fit.correspondence))
+    if path:
+        _synced[key, path] = _stamp(path)
+    _store(key, fit, _correspondence_bytes(fit.correspondence))
     return fit
+
+
+# (correspondence key, path) -> the file's (mtime, size) when it was last read or written for that
+# correspondence: a later lookup with the same unchanged file need not read it again.
+_synced = {}
+
+
+def _stamp(path):
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_mtime_ns, st.st_size
 
 
 def _save(corr, path):
@@ -225,3 +245,4 @@ def size():
 
 def clear():
     _cache.clear()
+    _synced.clear()

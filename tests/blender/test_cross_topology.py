@@ -16,8 +16,9 @@ from liedt_addon.blender import drivers, markers, mesh_io, transfer_cache
 from liedt_addon.core import pc2
 
 ATOL = 1e-5  # float32 storage of the results
-CROSS_INFO = re.compile(r"'Target': different mesh: transferred through a correspondence fitted "
-                        r"in \d+\.\d\d s( \(reused\))?, mean fit distance \d+\.\d\d mm")
+CROSS_INFO = re.compile(r"'Target': different mesh: transferred through a correspondence "
+                        r"fitted in \d+\.\d\d s( \(reused\))?, "
+                        r"mean fit distance \d+\.\d\d mm")
 
 
 def decimated(name, verts, faces, ratio=0.5):
@@ -89,7 +90,7 @@ def test_pose_onto_another_mesh_then_reused(scene, capsys, monkeypatch):
     assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
                                        target="Target", output_name="posed") == {"FINISHED"}
     out = capsys.readouterr().out
-    assert CROSS_INFO.search(out) and "(reused)" not in out
+    assert CROSS_INFO.search(out) and "reused" not in out
     assert fits.calls == 1
     want = engine(source, target, verts[0, 3])
     np.testing.assert_allclose(positions_of(bpy.data.objects["posed"]), want, atol=ATOL)
@@ -98,7 +99,8 @@ def test_pose_onto_another_mesh_then_reused(scene, capsys, monkeypatch):
     assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
                                        target="Target", output="SHAPE_KEY", method="SUMNER",
                                        joint_aware=False, strength=0.5) == {"FINISHED"}
-    assert "(reused)" in capsys.readouterr().out
+    assert re.search(r"'Target': different mesh: transferred through a correspondence fitted in "
+                     r"\d+\.\d\d s \(reused\)", capsys.readouterr().out)
     assert fits.calls == 1
     want = engine(source, target, verts[0, 3], method="sumner", adaptive=False, strength=0.5)
     key = target.data.shape_keys.key_blocks["SrcPose"]

@@ -75,11 +75,8 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
         if self.show_in_viewport:
             compare_reference.show_attribute_colors(context)
         self.source_rest, self.target = source.name, target.name
-        how = {"fitted": f"fitted in {fit.seconds:.2f} s", "cached": "reused",
-               "file": f"loaded from {fit.path}"}[fit.origin]
-        saved = f", saved to {fit.path}" if fit.path and fit.origin != "file" else ""
         self.report({"INFO"}, (
-            f"Correspondence '{source.name}' -> '{target.name}' ({how}{saved}): fit distance "
+            f"Correspondence '{source.name}' -> '{target.name}' ({fit.how()}): fit distance "
             f"mean {fit.mean_mm:.2f} mm, max {fit.max_mm:.2f} mm, residual "
             f"{fit.correspondence.residual:.3g}, {n_markers} markers (colour: "
             f"0..{top_mm:.1f} mm)"))
