@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .closest_point import triangle_normals
+from .closest_point import ClosestPoints, triangle_normals
 from .lie_group import corner_indices
 
 # Surface samples per mesh in the ICP (strided over vertices and triangle centroids).
@@ -25,6 +25,8 @@ ICP_SAMPLES = 2000
 # Steps of every start, then more steps for the starts within ``SURVIVOR_FACTOR`` of the best.
 FIRST_STEPS, ICP_STEPS = 4, 12
 SURVIVOR_FACTOR = 1.5
+# Point-to-surface steps that finish the chosen start.
+SURFACE_STEPS = 10
 # Pairs farther than this many times the median pair distance are left out of a step (trimming).
 ICP_TRIM = 3.0
 # Residuals within this factor of the best count as a tie, which the start nearest the identity
@@ -147,7 +149,24 @@ def align(source_rest, source_faces, target_rest, target_faces, markers=None) ->
     best = min(r for r, _ in results)
     tied = [(rotation_angle(s.R), r, s) for r, s in results if r <= IDENTITY_TIE * best]
     _, residual, sim = min(tied, key=lambda x: x[0])
+    # Point-to-surface steps from the chosen start: samples of different densities bias the
+    # point-to-point pairs (a mesh and its subdivision converge 0.25% too small), exact closest
+    # points do not (identical surfaces are a fixed point).
+    source_surface = ClosestPoints(source_rest, source_faces)
+    target_surface = ClosestPoints(target_rest, target_faces)
+    s_vert, t_vert = (v[_strided_index(len(v), ICP_SAMPLES)] for v in (source_rest, target_rest))
+    for _ in range(SURFACE_STEPS):
+        forward = target_surface.query(sim(s_vert))[2]
+        back = (t_vert - sim.t) @ sim.R / sim.scale
+        reverse = source_surface.query(back)[2]
+        sim = weighted_similarity(np.concatenate([s_vert, reverse]),
+                                  np.concatenate([forward, t_vert]),
+                                  np.ones(len(s_vert) + len(t_vert)))
     return Alignment(sim, residual, results)
+
+
+def _strided_index(n: int, most: int) -> np.ndarray:
+    return np.arange(0, n, max(1, -(-n // most)))
 
 
 def _icp_step(sim: Similarity, sp_, sw, tp, tw, tree_t, markers):

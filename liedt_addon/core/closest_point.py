@@ -95,9 +95,12 @@ class ClosestPoints:
         self.candidates = min(candidates, len(faces))
 
     def query(self, points: np.ndarray, normals: np.ndarray | None = None,
-              max_angle: float = 90.0):
+              max_angle: float = 90.0, penalty: float = np.inf):
         """(triangle (n,), barycentric (n, 3), closest point (n, 3), distance (n,), compatible
-        (n,)) for query points (n, 3); see the module docstring for ``normals``/``max_angle``."""
+        (n,)) for query points (n, 3); see the module docstring for ``normals``/``max_angle``.
+        ``penalty``: a length added to the distance of incompatible candidates when they are
+        ranked (inf: passed over while a compatible one exists), so a point lying on the surface
+        keeps its own triangle at a sharp fold."""
         k = self.candidates
         n = len(points)
         _, cand = self.tree.query(points, k=k)
@@ -114,9 +117,12 @@ class ClosestPoints:
             ok = (np.einsum("ij,ij->i", self.normals[cand], np.repeat(normals, k, axis=0))
                   >= np.cos(np.radians(max_angle))).reshape(n, k)
             compatible = ok.any(axis=1)
-            score = np.where(ok | ~compatible[:, None], d2, np.inf)
+            worse = np.inf if np.isinf(penalty) else (np.sqrt(d2) + penalty) ** 2
+            score = np.where(ok | ~compatible[:, None], d2, worse)
         best = np.argmin(score, axis=1)
         flat = np.arange(n) * k + best
-        bary = np.stack([u[flat], v[flat], w[flat]], axis=1)
+        # Round-off can leave a coordinate at -1e-17: the weights of a map stay non-negative.
+        bary = np.maximum(np.stack([u[flat], v[flat], w[flat]], axis=1), 0.0)
+        bary /= bary.sum(axis=1, keepdims=True)
         return (cand[flat], bary, np.ascontiguousarray(closest[:, flat].T),
                 np.sqrt(d2.ravel()[flat]), compatible)

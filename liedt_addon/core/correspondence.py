@@ -53,6 +53,9 @@ FORWARD_SHARE = 1.0
 # Reverse samples farther than this many times their median distance are left out.
 REVERSE_TRIM = 4.0
 MAP_NORMAL_ANGLE = 90.0
+# In the maps an incompatible normal counts as this share of the target's diagonal of extra
+# distance: a point on the fitted surface keeps its own triangle at a fold (lips, eyelids).
+MAP_NORMAL_PENALTY = 0.002
 
 FORMAT_VERSION = 1
 
@@ -245,8 +248,9 @@ def correspond(source_rest, source_faces, target_rest, target_faces, markers=Non
                  progress=lambda f: stage("fit", 0.1 + 0.7 * f)).fitted
     stage("maps", 0.8)
     source_surface = ClosestPoints(fitted, sf)
+    penalty = MAP_NORMAL_PENALTY * diag
     tri, bary, _, distance, _ = source_surface.query(tgt, vertex_normals(tgt, tf),
-                                                     MAP_NORMAL_ANGLE)
+                                                     MAP_NORMAL_ANGLE, penalty)
     residual = float(distance.mean()) / diag
     if residual > RESIDUAL_LIMIT:
         raise CorrespondenceError(
@@ -254,13 +258,14 @@ def correspond(source_rest, source_faces, target_rest, target_faces, markers=Non
             f"{100 * residual:.2f}% of its size away from the fitted source (limit "
             f"{100 * RESIDUAL_LIMIT:.1f}%); the shapes differ too much (markers may help)")
     vertex_map = barycentric_rows(tri, bary, sf, len(src))
-    triangle_map = _triangle_map(source_surface, sf, target_surface, tgt, tf)
+    triangle_map = _triangle_map(source_surface, sf, target_surface, tgt, tf, penalty)
     stage("done", 1.0)
     return Correspondence(triangle_map, vertex_map, distance, residual, sim.as_tuple(), fitted,
                           align_res, mesh_digest(src, sf), mesh_digest(tgt, tf))
 
 
-def _triangle_map(source_surface: ClosestPoints, sf, target_surface: ClosestPoints, tgt, tf):
+def _triangle_map(source_surface: ClosestPoints, sf, target_surface: ClosestPoints, tgt, tf,
+                  penalty: float):
     """(Nt, Ns) CSR, rows summing to 1: forward and reverse samples (module docstring)."""
     nt, ns = len(tf), len(sf)
     corners = [tgt[c] for c in corner_indices(tf)]
@@ -269,13 +274,13 @@ def _triangle_map(source_surface: ClosestPoints, sf, target_surface: ClosestPoin
     q = len(FORWARD_SAMPLES)
     for b in FORWARD_SAMPLES:
         points = b[0] * corners[0] + b[1] * corners[1] + b[2] * corners[2]
-        s_tri = source_surface.query(points, t_normals, MAP_NORMAL_ANGLE)[0]
+        s_tri = source_surface.query(points, t_normals, MAP_NORMAL_ANGLE, penalty)[0]
         rows.append(np.arange(nt))
         cols.append(s_tri)
         # Degenerate target triangles (area 0) still get a row: a tiny weight.
         vals.append(FORWARD_SHARE * np.maximum(t_area, 1e-300) / q)
     t_tri, _, _, d, ok = target_surface.query(source_surface.centroids, source_surface.normals,
-                                              MAP_NORMAL_ANGLE)
+                                              MAP_NORMAL_ANGLE, penalty)
     keep = ok & (d <= REVERSE_TRIM * np.median(d)) if len(d) else ok
     rows.append(t_tri[keep])
     cols.append(np.flatnonzero(keep))

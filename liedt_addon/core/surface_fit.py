@@ -33,7 +33,7 @@ from .lie_group import corner_indices
 
 # Stiffness schedule (dimensionless: membrane energy against mean squared distance), from stiff to
 # soft, one closest-point step each. Chosen on the tuning split (bench/cross_topology_core.py).
-STIFFNESS = (30.0, 10.0, 3.0, 1.0, 0.3, 0.1)
+STIFFNESS = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5)
 MAX_NORMAL_ANGLE = 60.0
 TRIM = 4.0
 COT_MAX = 1e3
@@ -41,6 +41,10 @@ COT_MAX = 1e3
 MARKER_WEIGHT = 1.0
 TETHER = 1e-6
 DEBUG = False
+SMOOTHNESS = "bilaplacian"
+STEPS_PER_LEVEL = 3
+FIT_SAMPLES = 3000
+AFFINE_STEPS = 0
 
 
 def cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
@@ -84,6 +88,19 @@ def barycentric_rows(triangles: np.ndarray, bary: np.ndarray, faces: np.ndarray,
                          shape=(n, n_cols))
 
 
+def _strided(n: int, most: int) -> np.ndarray:
+    return np.arange(0, n, max(1, -(-n // most)))
+
+
+def _affine_fit(A: np.ndarray, B: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(4, 3): rows 0-2 the linear part M (as M^T... applied as x @ M^T), row 3 the shift,
+    minimising sum w |M a + t - b|^2."""
+    H = np.concatenate([A, np.ones((len(A), 1))], axis=1)
+    Hw = H * w[:, None]
+    sol = np.linalg.lstsq(Hw.T @ H, Hw.T @ B, rcond=None)[0]   # (4, 3): [M^T; t]
+    return np.concatenate([sol[:3].T, sol[3:]])
+
+
 class FitResult:
     def __init__(self, fitted: np.ndarray, steps: int):
         self.fitted, self.steps = fitted, steps
@@ -97,6 +114,11 @@ def fit(start: np.ndarray, source_faces: np.ndarray, target: ClosestPoints,
     stiffness = STIFFNESS if stiffness is None else stiffness
     n = len(start)
     L = cotangent_laplacian(start, source_faces)
+    if SMOOTHNESS == "bilaplacian":
+        mass0 = vertex_areas(start, source_faces)
+        area0 = mass0.sum()
+        inv = 1.0 / np.maximum(mass0, 1e-12 * area0 / n)
+        L = (area0 * (L @ sp.diags(inv) @ L)).tocsr()
     target_mass = vertex_areas(target_vertices, target_faces)
     target_mass /= max(target_mass.sum(), np.finfo(float).tiny)
     target_normals = vertex_normals(target_vertices, target_faces)
@@ -107,30 +129,47 @@ def fit(start: np.ndarray, source_faces: np.ndarray, target: ClosestPoints,
         marker_rows = (sp.csr_matrix((np.full(m, MARKER_WEIGHT / m), (markers[:, 0],
                                       markers[:, 0])), shape=(n, n)),
                        target_vertices[markers[:, 1]], markers[:, 0])
-    for step, alpha in enumerate(stiffness):
+    # Queries on strided subsets: the smoothness carries the fit to the other vertices.
+    fwd = _strided(n, FIT_SAMPLES)
+    rev = _strided(len(target_vertices), FIT_SAMPLES)
+    z, z_normals = target_vertices[rev], target_normals[rev]
+    z_mass = target_mass[rev] / max(target_mass[rev].sum(), np.finfo(float).tiny)
+    reference = start
+    levels = [None] * AFFINE_STEPS + [a for a in stiffness for _ in range(STEPS_PER_LEVEL)]
+    for step, alpha in enumerate(levels):
         if progress is not None:
-            progress(step / len(stiffness))
-        mass = vertex_areas(Y, source_faces)
+            progress(step / len(levels))
+        mass = vertex_areas(Y, source_faces)[fwd]
         mass /= max(mass.sum(), np.finfo(float).tiny)
-        normals = vertex_normals(Y, source_faces)
+        normals = vertex_normals(Y, source_faces)[fwd]
         # Forward: source vertices to the target surface.
-        _, _, c, d_f, ok_f = target.query(Y, normals, MAX_NORMAL_ANGLE)
+        _, _, c, d_f, ok_f = target.query(Y[fwd], normals, MAX_NORMAL_ANGLE)
         keep_f = ok_f & (d_f <= TRIM * np.median(d_f[ok_f]) if ok_f.any() else ok_f)
         wf = np.where(keep_f, mass, 0.0)
         # Reverse: target vertices to the fitted source surface.
         fitted = ClosestPoints(Y, source_faces)
-        tri, bary, _, d_r, ok_r = fitted.query(target_vertices, target_normals, MAX_NORMAL_ANGLE)
+        tri, bary, _, d_r, ok_r = fitted.query(z, z_normals, MAX_NORMAL_ANGLE)
         keep_r = ok_r & (d_r <= TRIM * np.median(d_r[ok_r]) if ok_r.any() else ok_r)
-        wr = np.where(keep_r, target_mass, 0.0)
+        wr = np.where(keep_r, z_mass, 0.0)
         if DEBUG:
             print(f"step {step} alpha {alpha}: fwd {1000 * mass @ d_f:.2f} mm kept "
-                  f"{keep_f.mean():.3f} rev {1000 * target_mass @ d_r:.2f} mm kept "
+                  f"{keep_f.mean():.3f} rev {1000 * z_mass @ d_r:.2f} mm kept "
                   f"{keep_r.mean():.3f}")
         R = barycentric_rows(tri, bary, source_faces, n)
+        if alpha is None:
+            # An affine step: the whole source by the best affine map of the pairs both ways.
+            src_pts = np.concatenate([Y[fwd], R @ Y])
+            dst_pts = np.concatenate([c, z])
+            w = np.concatenate([wf, wr])
+            Aff = _affine_fit(src_pts, dst_pts, w)
+            Y = Y @ Aff[:3].T + Aff[3]
+            reference = Y.copy()
+            continue
+        F = sp.csr_matrix((wf, (np.arange(len(fwd)), fwd)), shape=(len(fwd), n))
         RtW = (R.T @ sp.diags(wr)).tocsr()
         tether = TETHER / n
-        A = alpha * L + sp.diags(wf + tether) + RtW @ R
-        b = alpha * (L @ start) + wf[:, None] * c + RtW @ target_vertices + tether * Y
+        A = alpha * L + sp.diags(tether + np.bincount(fwd, weights=wf, minlength=n)) + RtW @ R
+        b = alpha * (L @ reference) + F.T @ c + RtW @ z + tether * Y
         if marker_rows is not None:
             M, goal, idx = marker_rows
             A = A + M

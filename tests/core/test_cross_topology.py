@@ -1,0 +1,227 @@
+"""Deformation transfer between meshes of different topology (core/cross_topology.py)."""
+
+import numpy as np
+import pytest
+from core_meshes import centred, random_rotation
+from test_correspondence import subdivided
+
+from liedt_addon.core import (
+    CorrespondenceError,
+    CrossTopologyTransfer,
+    ParameterError,
+    TopologyError,
+    Transfer,
+    correspond,
+    metrics,
+)
+from liedt_addon.core.cross_topology import exp2, quaternion_power, quaternions, rotate
+
+
+@pytest.fixture(scope="module")
+def body(anny_low):
+    """Low-res subject 0: rest, poses, faces."""
+    v = anny_low["verts"][0].astype(np.float64)
+    return v[0], v[1:], anny_low["faces"].astype(np.int64)
+
+
+@pytest.fixture(scope="module")
+def target(anny_low):
+    """Another subject (1) on another topology (the low-res mesh subdivided), with its rest and
+    its exact posed shapes read through the same subdivision (midpoints)."""
+    v = anny_low["verts"][1].astype(np.float64)
+    faces = anny_low["faces"].astype(np.int64)
+    rest, tf = subdivided(v[0], faces)
+    posed = np.stack([subdivided(p, faces)[0] for p in v[1:]])
+    return rest, tf, posed
+
+
+@pytest.fixture(scope="module")
+def corr(body, target):
+    return correspond(body[0], body[2], target[0], target[1])
+
+
+@pytest.fixture(scope="module")
+def transfers(body, target, corr):
+    made = {}
+
+    def get(**options):
+        key = tuple(sorted(options.items()))
+        if key not in made:
+            made[key] = CrossTopologyTransfer(body[0], body[2], target[0], target[1],
+                                              correspondence=corr, **options)
+        return made[key]
+    return get
+
+
+OPTIONS = [{"method": "lie"}, {"method": "lie", "frame": "canonical"}, {"method": "sumner"},
+           {"method": "lie", "adaptive": True}]
+
+
+def _rel(a, b):
+    return np.abs(a - b).max() / np.abs(b).max()
+
+
+def test_quaternions_and_exponential_helpers():
+    rng = np.random.default_rng(2)
+    Rs = np.stack([random_rotation(rng) for _ in range(50)])
+    q = quaternions(*(Rs[:, i, :].T for i in range(3)))
+    v = rng.standard_normal((3, 50))
+    assert np.allclose(rotate(q, v), np.einsum("nij,jn->in", Rs, v))
+    half = quaternion_power(q, np.full(50, 0.5))
+    assert np.allclose(rotate(half, rotate(half, v)), rotate(q, v))
+    # exp2 against the series on random 2x2 matrices (both branches of sqrt(-det)).
+    A = 0.7 * rng.standard_normal((50, 2, 2))
+    E = np.stack(exp2(A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1]), axis=-1).reshape(50, 2, 2)
+    series, term = np.eye(2)[None].repeat(50, 0), np.eye(2)[None].repeat(50, 0)
+    for k in range(1, 30):
+        term = term @ A / k
+        series = series + term
+    assert np.allclose(E, series, atol=1e-12)
+
+
+@pytest.mark.parametrize("options", OPTIONS, ids=lambda o: "-".join(map(str, o.values())))
+def test_identity_pose_gives_the_target_rest(transfers, body, target, options):
+    t = transfers(**options)
+    assert _rel(t(body[0]), target[0]) < 1e-9
+
+
+@pytest.mark.parametrize("options", OPTIONS, ids=lambda o: "-".join(map(str, o.values())))
+def test_rigid_motion_of_the_source_moves_the_target_rest_rigidly(transfers, body, target,
+                                                                  options):
+    rng = np.random.default_rng(5)
+    R = random_rotation(rng)
+    X = transfers(**options)(body[0] @ R.T + np.array([0.4, -2.0, 1.0]))
+    assert _rel(centred(X), centred(target[0] @ R.T)) < 1e-9
+
+
+def test_uniform_scale_of_the_pose_scales_the_target(transfers, body, target):
+    X = transfers(method="lie")(2.5 * body[0])
+    assert _rel(centred(X), 2.5 * centred(target[0])) < 1e-9
+    # As on a shared mesh.
+    same = Transfer(body[0], body[0] * 1.0, body[2])(2.5 * body[0])
+    assert _rel(centred(same), 2.5 * centred(body[0])) < 1e-9
+
+
+def test_strength_is_geodesic(transfers, body, target):
+    t = transfers(method="lie")
+    assert _rel(t(body[1][2], strength=0.0), target[0]) < 1e-9
+    angle = 1.1
+    c, s = np.cos(angle), np.sin(angle)
+    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    c2, s2 = np.cos(angle / 2), np.sin(angle / 2)
+    half = np.array([[c2, -s2, 0], [s2, c2, 0], [0, 0, 1]])
+    X = t(body[0] @ Rz.T, strength=0.5)
+    assert _rel(centred(X), centred(target[0] @ half.T)) < 1e-9
+
+
+def test_per_vertex_weights_scale_the_transfer(transfers, body, target):
+    t = transfers(method="lie")
+    posed = body[1][3]
+    n = len(target[0])
+    assert _rel(t(posed, weights=np.zeros(n)), target[0]) < 1e-9
+    assert _rel(t(posed, weights=np.ones(n)), t(posed)) < 1e-9
+    half = t(posed, weights=np.where(target[0][:, 2] > 0.0, 1.0, 0.0))
+    full = t(posed)
+    # The masked half differs from both the full transfer and the rest.
+    assert not np.allclose(half, full) and not np.allclose(half, target[0])
+
+
+def test_batch_equals_single_poses(transfers, body):
+    t = transfers(method="lie")
+    batch = t(body[1][:5])
+    assert batch.shape == (5, len(t.target_rest), 3)
+    for k in range(5):
+        assert np.allclose(batch[k], t(body[1][k]), rtol=0, atol=1e-12)
+
+
+def test_other_bases_reuse_the_correspondence(transfers, body, target):
+    t = transfers(method="lie")
+    # A target base replaced for the call: the identity pose gives that base.
+    base = target[0] * 1.01 + 0.002
+    assert _rel(t(body[0], target_rest=base), base) < 1e-9
+    # A source base: the pose relative to it (posed against itself is the identity).
+    assert _rel(t(body[1][0], source_rest=body[1][0]), target[0]) < 1e-9
+
+
+def test_accuracy_against_the_exact_answer(transfers, target, body):
+    """Subject 0 posed onto subject 1 of another topology (the exact answer read through the
+    subdivision): close to the shared-mesh transfer's error and far below doing nothing."""
+    t = transfers(method="lie")
+    n = len(body[0])  # the subdivision keeps the coarse vertices first
+    shared = Transfer(body[0], target[0][:n], body[2])
+    errors, same, rest = [], [], []
+    for k in (1, 3, 5):
+        errors.append(metrics.rigid_error(t(body[1][k]), target[2][k]))
+        rest.append(metrics.rigid_error(target[0], target[2][k]))
+        same.append(metrics.rigid_error(shared(body[1][k]), target[2][k][:n]))
+    assert np.mean(errors) < 0.3 * np.mean(rest)
+    assert np.mean(errors) < 1.3 * np.mean(same)
+
+
+def test_held_out_low_to_full_pair(anny_low, anny_full):
+    """Low-res subject 3 posed (p02, a held-out pose) onto the full-resolution rest of subject 4:
+    within 1.3x the same-topology full -> full transfer of the same pair, and far below the
+    error of the unposed rest (both from the exact answer)."""
+    low, full = anny_low["verts"].astype(np.float64), anny_full["verts"].astype(np.float64)
+    t = CrossTopologyTransfer(low[3, 0], anny_low["faces"], full[4, 0], anny_full["faces"])
+    assert t.n_components == 4
+    X = t(low[3, 2])
+    truth = full[4, 2]
+    same = Transfer(full[3, 0], full[4, 0], anny_full["faces"])(full[3, 2])
+    error = metrics.rigid_error(X, truth)
+    assert error < 1.3 * metrics.rigid_error(same, truth)
+    assert error < 0.3 * metrics.rigid_error(full[4, 0], truth)
+
+
+def test_multi_component_target_and_source(body):
+    rest, poses, faces = body
+    # A patch of the top of the head, copied 2 mm outwards as a separate piece (a cap).
+    top = np.argmax(rest[:, 2])
+    near = np.linalg.norm(rest - rest[top], axis=1) < 0.1
+    extra = faces[near[faces].all(axis=1)]
+    assert len(extra) >= 10
+    used = np.unique(extra)
+    renum = np.full(len(rest), -1)
+    renum[used] = np.arange(len(used))
+    piece = rest[used] + np.array([0.0, 0.0, 0.002])
+    two_rest = np.concatenate([rest, piece])
+    two_faces = np.concatenate([faces, renum[extra] + len(rest)])
+    t = CrossTopologyTransfer(rest, faces, two_rest, two_faces)
+    assert t.n_components == 2
+    assert _rel(t(rest), two_rest) < 1e-9
+    R = random_rotation(np.random.default_rng(9))
+    assert _rel(centred(t(rest @ R.T)), centred(two_rest @ R.T)) < 1e-9
+    back = CrossTopologyTransfer(two_rest, two_faces, rest, faces)
+    assert _rel(back(two_rest), rest) < 1e-9
+    X = back(np.concatenate([poses[2], poses[2][used]]))
+    assert metrics.rigid_error(X, poses[2]) < 2e-3
+
+
+def test_same_topology_still_works(body):
+    rest, poses, faces = body
+    t = CrossTopologyTransfer(rest, faces, rest, faces)
+    assert _rel(t(rest), rest) < 1e-9
+    # Onto its own rest the transfer reproduces the pose (up to the blend's smoothing).
+    assert metrics.rigid_error(t(poses[3]), poses[3]) < 1e-3
+
+
+def test_bad_calls_have_one_message(transfers, body, target, corr):
+    t = transfers(method="lie")
+    with pytest.raises(TopologyError, match="source_posed has 5 vertices but the source rest"):
+        t(np.zeros((5, 3)))
+    with pytest.raises(ParameterError, match="weights: expected"):
+        t(body[0], weights=np.ones(3))
+    with pytest.raises(ParameterError, match="strength"):
+        t(body[0], strength=5.0)
+    with pytest.raises(CorrespondenceError, match="built for other rest meshes"):
+        CrossTopologyTransfer(target[0], target[1], body[0], body[2], correspondence=corr)
+    with pytest.raises(CorrespondenceError, match="must be a Correspondence"):
+        CrossTopologyTransfer(body[0], body[2], target[0], target[1], correspondence="x")
+
+
+def test_inputs_are_not_modified(body, target, corr):
+    copies = [a.copy() for a in (body[0], body[2], target[0], target[1], body[1][4])]
+    t = CrossTopologyTransfer(copies[0], copies[1], copies[2], copies[3], correspondence=corr)
+    t(copies[4], strength=0.7, weights=np.full(len(copies[2]), 0.5))
+    for a, b in zip(copies, (body[0], body[2], target[0], target[1], body[1][4])):
+        assert np.array_equal(a, b)
