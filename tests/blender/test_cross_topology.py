@@ -329,3 +329,47 @@ def test_show_correspondence_and_file(scene, tmp_path, capsys, monkeypatch):
     with pytest.raises(RuntimeError, match="have the same mesh: transfers between them are "
                        "direct"):
         bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="Same")
+
+
+def test_modal_bake_fits_on_its_setup_thread(scene, tmp_path, monkeypatch):
+    """The UI bake prepares on a worker thread: for a target of another mesh that is the fit too,
+    reported by stage, and the frames are the engine's through it."""
+    import time
+
+    from liedt_addon.blender.operators import bake_animation
+
+    verts, faces = scene
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (3, 1.0)))
+    captured = {}
+
+    def capture(run, context, jobs, setup_thread=False):
+        captured["jobs"] = jobs
+        raise LookupError("jobs captured")  # the checked jobs of execute, before any frame
+
+    monkeypatch.setattr(bake_animation.BakeRun, "__init__", capture)
+    path = tmp_path / "target.pc2"
+    with pytest.raises(RuntimeError, match="LookupError: jobs captured"):
+        bpy.ops.liedt.bake_animation(source_rest="SrcRest", source_pose="Anim", target="Target",
+                                     frame_start=1, frame_end=3, filepath=str(path))
+    monkeypatch.undo()
+    jobs = captured["jobs"]
+    jobs[0].inputs.fit = None
+    transfer_cache.clear()  # as the modal bake finds it: nothing fitted or factorised
+    fits = FitCounter(monkeypatch)
+    run = bake_animation.BakeRun(bpy.context, jobs, setup_thread=True)
+    stages = set()
+    deadline = time.monotonic() + 300
+    while not run.step():
+        stages.add(run.stage)
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+    assert fits.calls == 1 and len(stages - {""}) >= 2  # the fit's and factorisation's stages
+    assert "fitted in" in jobs[0].inputs.cross_report()
+    frames = []
+    for frame in (1, 2, 3):
+        bpy.context.scene.frame_set(frame)
+        frames.append(mesh_io.read_positions(
+            anim.evaluated_get(bpy.context.evaluated_depsgraph_get()).data))
+    want = engine(bpy.data.objects["SrcRest"], bpy.data.objects["Target"], np.stack(frames))
+    np.testing.assert_allclose(pc2.read_pc2(path)[0], want, atol=ATOL)
