@@ -258,11 +258,13 @@ def test_failed_fit_is_one_error_with_nothing_created(scene, tmp_path):
         with pytest.raises(RuntimeError) as error:
             op(source_rest="SrcRest", target="Cube", **kwargs)
         lines = [line for line in str(error.value).splitlines() if line.strip()]
-        assert len(lines) == 1 and lines[0].startswith("Error: ") and "Traceback" not in lines[0]
+        assert len(lines) == 1 and "Traceback" not in lines[0]
+        assert lines[0].startswith("Error: No correspondence from source rest 'SrcRest' onto "
+                                   "target 'Cube' (another mesh): ")
         messages.add(lines[0])
         assert data_snapshot() == before
         assert list(tmp_path.iterdir()) == []
-    assert len(messages) == 1  # the engine's own message, whichever operator asked
+    assert len(messages) == 1  # the engine's own reason, whichever operator asked
     assert transfer_cache.size() == 0
 
 

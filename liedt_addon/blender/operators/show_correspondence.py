@@ -17,6 +17,7 @@ from ..properties import settings as panel_settings
 from . import compare_reference
 from .transfer_inputs import (
     TransferInputs,
+    naming_the_pair,
     set_source_mesh,
     usable_object,
     use_world_space,
@@ -60,9 +61,10 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
             raise InputError(f"Source rest '{source.name}' and target '{target.name}' have the "
                              "same mesh: transfers between them are direct, with no "
                              "correspondence to show")
-        fit = transfer_cache.correspondence(
-            inputs.source_topology, inputs.source_rest_co, topology, inputs.target_rest_co,
-            inputs.markers, inputs.correspondence_file)
+        with naming_the_pair(inputs):
+            fit = transfer_cache.correspondence(
+                inputs.source_topology, inputs.source_rest_co, topology, inputs.target_rest_co,
+                inputs.markers, inputs.correspondence_file)
         distance_m = np.asarray(fit.correspondence.distance, np.float64)
         top_mm = self.fit_range_mm if self.fit_range_mm > 0 else fit.max_mm
         compare_reference.store_error(target.data, distance_m, max(top_mm, 1e-6),

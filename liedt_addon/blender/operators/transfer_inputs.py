@@ -3,12 +3,14 @@ method, strength, mask and space, resolved (operator value, else the panel's), c
 arrays. In world space every array here is multiplied by its object's rotation/scale; results are
 brought back with :meth:`TransferInputs.to_target_local`."""
 
+import contextlib
 import os
 from dataclasses import dataclass
 
 import bpy
 import numpy as np
 
+from ... import core
 from .. import checks, markers, mesh_io, transfer_cache
 from ..options import METHODS, resolve
 from ..properties import settings as panel_settings
@@ -60,10 +62,11 @@ class TransferInputs:
         first use, with the core's setup stages reported to ``progress(stage, fraction)``;
         ``release_gil``: see ``transfer_cache.prepared_transfer``)."""
         if self.cross:
-            transfer, fit = transfer_cache.prepared_cross_transfer(
-                self.source_topology, self.source_rest_co, self.topology, self.target_rest_co,
-                self.method, self.joint_aware, self.markers, self.correspondence_file, progress,
-                release_gil)
+            with naming_the_pair(self):
+                transfer, fit = transfer_cache.prepared_cross_transfer(
+                    self.source_topology, self.source_rest_co, self.topology,
+                    self.target_rest_co, self.method, self.joint_aware, self.markers,
+                    self.correspondence_file, progress, release_gil)
             if self.fit is None:  # the report tells how this operation got it (fit or reuse)
                 self.fit = fit
             return transfer
@@ -176,6 +179,18 @@ def read_transfer_inputs(op, context, several_targets=True, joint_aware=None):
     correspondence_files_distinct(all_inputs)
     op.source_rest = source_rest.name
     return all_inputs
+
+
+@contextlib.contextmanager
+def naming_the_pair(inputs):
+    """A correspondence the engine cannot fit is reported with the objects it was asked for (with
+    several targets the engine's own message would not say which)."""
+    try:
+        yield
+    except core.CorrespondenceError as err:
+        raise checks.InputError(f"No correspondence from source rest '{inputs.source_rest.name}' "
+                                f"onto target '{inputs.target.name}' (another mesh): "
+                                f"{err}") from None
 
 
 def set_source_mesh(inputs, source_topology, correspondence_file=""):
