@@ -180,8 +180,16 @@ def correspondence(source_topology, source_rest, target_topology, target_rest, m
     if loaded is not None:
         fit = Fit(loaded, 0.0, "file", path)
     else:
+        if key in _failed:  # these very meshes did not fit before: the same answer, at once
+            raise core.CorrespondenceError(_failed[key])
         started = time.perf_counter()
-        corr = core.correspond(*meshes, markers=markers, progress=progress)
+        try:
+            corr = core.correspond(*meshes, markers=markers, progress=progress)
+        except core.CorrespondenceError as err:
+            _failed[key] = str(err)
+            while len(_failed) > MAX_FAILED:
+                del _failed[next(iter(_failed))]
+            raise
         fit = Fit(corr, time.perf_counter() - started, "fitted", path, saved=bool(path))
         if path:
             _save(corr, path)
@@ -190,6 +198,11 @@ def correspondence(source_topology, source_rest, target_topology, target_rest, m
     _store(key, fit, _correspondence_bytes(fit.correspondence))
     return fit
 
+
+# Correspondence key -> the engine's message, for pairs whose fit failed (a few dozen bytes each):
+# another operator, key or click on the same meshes is refused without fitting again.
+_failed = {}
+MAX_FAILED = 64
 
 # (correspondence key, path) -> the file's (mtime, size) when it was last read or written for that
 # correspondence: a later lookup with the same unchanged file need not read it again.
@@ -246,3 +259,4 @@ def size():
 def clear():
     _cache.clear()
     _synced.clear()
+    _failed.clear()

@@ -236,9 +236,11 @@ def test_live_preview_onto_another_mesh(scene, capsys, monkeypatch):
     assert target.data.shape_keys is None
 
 
-def test_failed_fit_is_one_error_with_nothing_created(scene, tmp_path):
+def test_failed_fit_is_one_error_with_nothing_created(scene, tmp_path, monkeypatch):
     """A body onto a cube: every entry point gives the engine's one message, and nothing is made
-    (no object, key, attribute, preview, cache file or correspondence file)."""
+    (no object, key, attribute, preview, cache file or correspondence file). The failure is
+    remembered for these meshes: the later operators do not fit again."""
+    fits = FitCounter(monkeypatch)
     verts, faces = scene
     cube = [[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)]
     quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
@@ -266,6 +268,12 @@ def test_failed_fit_is_one_error_with_nothing_created(scene, tmp_path):
         assert list(tmp_path.iterdir()) == []
     assert len(messages) == 1  # the engine's own reason, whichever operator asked
     assert transfer_cache.size() == 0
+    assert fits.calls == 1
+    cube = bpy.data.objects["Cube"]
+    cube.data.vertices[0].co.x -= 0.1  # an edited mesh is fitted (and refused) again
+    with pytest.raises(RuntimeError, match="No correspondence"):
+        bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="Cube")
+    assert fits.calls == 2
 
 
 def test_markers_pair_vertex_groups(scene, monkeypatch):
