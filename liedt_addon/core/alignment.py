@@ -59,9 +59,8 @@ def surface_samples(vertices: np.ndarray, faces: np.ndarray):
     the triangle centroids with the other two thirds; both resolution-independent integrals."""
     corners = corner_indices(faces)
     _, area = triangle_normals(vertices, faces)
-    vertex_area = np.zeros(len(vertices))
-    for c in corners:
-        np.add.at(vertex_area, c, area / 9.0)
+    vertex_area = np.bincount(faces.ravel(), weights=np.repeat(area / 9.0, 3),
+                              minlength=len(vertices))
     centroids = sum(vertices[c] for c in corners) / 3.0
     return (np.concatenate([vertices, centroids]),
             np.concatenate([vertex_area, area * (2.0 / 3.0)]))

@@ -36,10 +36,10 @@ def triangle_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Area-weighted unit vertex normals (V, 3); a vertex in no triangle with area gets zero."""
     fn, area = triangle_normals(vertices, faces)
-    n = np.zeros_like(vertices)
     weighted = fn * area[:, None]
-    for i in range(3):
-        np.add.at(n, faces[:, i], weighted)
+    flat = faces.ravel()
+    n = np.stack([np.bincount(flat, weights=np.repeat(weighted[:, j], 3),
+                              minlength=len(vertices)) for j in range(3)], axis=1)
     length = np.linalg.norm(n, axis=1)
     return np.divide(n, length[:, None], out=np.zeros_like(n), where=length[:, None] > 0)
 

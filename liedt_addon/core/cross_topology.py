@@ -47,10 +47,17 @@ from .lie_group import (
     gp_log,
     inplane_deformation,
 )
-from .solver import PreparedPair, TargetSolver, checked_options, digest
+from .solver import _TRIANGLE_TRANSFERS, PreparedPair, TargetSolver, checked_options, digest
 from .triangle_transfer import _fourth_edge, first_edges
 
 __all__ = ["CrossTopologyTransfer"]
+
+# Where each target triangle's deformation comes from: "vertices" (the default), the source
+# re-sampled at the target's vertices by vertex_map, then the same-topology kernel; "triangles", the
+# blend on the manifold of the source triangles its triangle_map row names. Chosen on the tuning
+# split (docs/cross-topology.md): vertices 1.20x / 1.16x the same-topology error (low -> full /
+# full -> low) against 1.27x / 1.25x, and 0.1-0.8 mm against 1-2 mm on the same subject.
+SAMPLINGS = ("triangles", "vertices")
 
 # Bases (source rest, target rest) prepared besides the constructor's, as TargetSolver keeps them.
 BASES_CACHE_SIZE = 8
@@ -293,6 +300,23 @@ class BlendedTransfer:
         return e1, e2, bad
 
 
+class ResampledTransfer:
+    """``sampling="vertices"`` with a fallback: the same-topology kernel ``inner`` on the source
+    re-sampled at the target's vertices, and the triangles ``rows`` from ``fallback`` (a
+    :class:`BlendedTransfer` of those rows). Takes the source's own posed vertices."""
+
+    def __init__(self, inner, vertex_map, rows, fallback):
+        self.inner, self.vertex_map, self.rows, self.fallback = inner, vertex_map, rows, fallback
+
+    def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+        c, k, n = Pv.shape
+        mapped = (self.vertex_map @ Pv.reshape(c * k, n).T).T.reshape(c, k, -1)
+        T4 = self.inner.target_edges(np.ascontiguousarray(mapped), t)
+        T4[:, :, self.rows] = self.fallback.target_edges(
+            Pv, None if t is None else np.asarray(t)[self.rows])
+        return T4
+
+
 # -- the public object --------------------------------------------------------------------------
 
 class CrossTopologyTransfer:
@@ -315,9 +339,10 @@ class CrossTopologyTransfer:
                  method: str = "lie", weighting: str | None = None, frame: str = "global",
                  adaptive: bool = False, repair_creases: bool | None = None,
                  correspondence: Correspondence | None = None, markers=None, progress=None,
-                 release_gil: bool = False):
+                 release_gil: bool = False, sampling: str = "vertices"):
         self.method, self.weighting, self.frame, self.adaptive = checked_options(
             method, weighting, frame, adaptive)
+        self.sampling = validation.choice("sampling", sampling, SAMPLINGS)
         self.repair_creases = creases.checked(repair_creases, self.adaptive)
         self.source_rest = validation.vertices("source_rest", source_rest)
         self.source_faces = validation.faces(source_faces, len(self.source_rest))
@@ -358,15 +383,34 @@ class CrossTopologyTransfer:
         with memory.guard("preparing the rest shapes"), threads.limited():
             if self.method == "offset":
                 return PreparedPair(None, None, mapped, target_rest, source_map=corr.vertex_map)
-            kernel = BlendedTransfer(source_rest, self.source_faces, target_rest,
-                                     self.target_faces, corr.triangle_map, corr.vertex_map,
-                                     corr.similarity[1], self.method, self.frame)
+            if self.sampling == "triangles":
+                kernel = BlendedTransfer(source_rest, self.source_faces, target_rest,
+                                         self.target_faces, corr.triangle_map, corr.vertex_map,
+                                         corr.similarity[1], self.method, self.frame)
+            else:
+                kernel = _TRIANGLE_TRANSFERS[self.method, self.frame](
+                    mapped, target_rest, self.target_faces,
+                    solver._target_valid if target_rest is self.target_rest else None)
+                # Target triangles whose vertices land on a degenerate triangle of the source
+                # (two on one point, or in a line) have no deformation to read there: they take
+                # the blend of the source triangles their triangle_map row names instead, which
+                # keeps rigid motions and scalings exact.
+                rows = np.flatnonzero(kernel.target_valid & ~kernel.rest_valid)
+                if len(rows):
+                    kernel = ResampledTransfer(kernel, corr.vertex_map, rows, BlendedTransfer(
+                        source_rest, self.source_faces, target_rest, self.target_faces[rows],
+                        corr.triangle_map[rows], corr.vertex_map, corr.similarity[1],
+                        self.method, self.frame))
             joint = None
             if self.adaptive:
                 from .joint_weights import JointWeights
                 joint = JointWeights(mapped, self.target_faces, solver._weighted)
-            return PreparedPair(kernel, solver._placement.rest_terms(mapped, target_rest),
+            pair = PreparedPair(kernel, solver._placement.rest_terms(mapped, target_rest),
                                 mapped, target_rest, joint, source_map=corr.vertex_map)
+            # Else the solver hands the kernel the posed vertices it has already put on the
+            # target's: one sparse product per pose.
+            pair.kernel_on_target = not isinstance(kernel, (BlendedTransfer, ResampledTransfer))
+            return pair
 
     def _pair_for(self, source_rest, target_rest) -> PreparedPair:
         if source_rest is None and target_rest is None:

@@ -93,6 +93,8 @@ class PreparedPair:
         # that puts the source's posed vertices on the target's; ``source_rest`` is then the
         # source rest read through it, and the kernel reads the source's own posed vertices.
         self.source_map = source_map
+        # Whether the kernel of such a pair reads the posed vertices already on the target's.
+        self.kernel_on_target = False
         self.nbytes = (_nbytes(kernel) if kernel is not None else 0) + source_rest.nbytes * 2
 
 
@@ -299,10 +301,10 @@ class TargetSolver:
                 chunk = POSE_CHUNK if self._system.wide else 1
                 for k in range(0, len(posed), chunk):
                     Pv = np.ascontiguousarray(posed[k:k + chunk].transpose(2, 0, 1))
-                    T4 = pair.kernel.target_edges(Pv if source_posed is posed else
-                                                  np.ascontiguousarray(
-                                                      source_posed[k:k + chunk].transpose(2, 0, 1)),
-                                                  tri_strength)
+                    T4 = pair.kernel.target_edges(
+                        Pv if source_posed is posed or pair.kernel_on_target else
+                        np.ascontiguousarray(source_posed[k:k + chunk].transpose(2, 0, 1)),
+                        tri_strength)
                     if pair.joint is None:
                         X = creases.solve(self._system, T4, self._creases, tgt, src,
                                           posed[k:k + chunk])

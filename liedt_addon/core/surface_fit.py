@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial import cKDTree
 
 from . import least_squares
 from .closest_point import ClosestPoints, vertex_normals
@@ -33,18 +34,20 @@ from .lie_group import corner_indices
 
 # Stiffness schedule (dimensionless: membrane energy against mean squared distance), from stiff to
 # soft, one closest-point step each. Chosen on the tuning split (bench/cross_topology_core.py).
-STIFFNESS = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5)
+STIFFNESS = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6, 1e-6)
 MAX_NORMAL_ANGLE = 60.0
 TRIM = 4.0
 COT_MAX = 1e3
 # Weight of a marker pair against the whole forward term (which weighs 1 in all).
 MARKER_WEIGHT = 1.0
 TETHER = 1e-6
-DEBUG = False
-SMOOTHNESS = "bilaplacian"
 STEPS_PER_LEVEL = 3
+# Closest-point queries per direction and step (strided samples of each mesh).
 FIT_SAMPLES = 3000
-AFFINE_STEPS = 0
+# Sources with more vertices than this are fitted through a displacement field on about this many
+# nodes (``node_interpolation``): the system stays small whatever the source's resolution.
+FIT_NODES = 2000
+NODE_NEIGHBOURS = 4
 
 
 def cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
@@ -73,10 +76,7 @@ def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     corners = corner_indices(faces)
     a, b, c = (vertices[i] for i in corners)
     area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    out = np.zeros(len(vertices))
-    for ci in corners:
-        np.add.at(out, ci, area / 3.0)
-    return out
+    return np.bincount(faces.ravel(), weights=np.repeat(area / 3.0, 3), minlength=len(vertices))
 
 
 def barycentric_rows(triangles: np.ndarray, bary: np.ndarray, faces: np.ndarray, n_cols: int,
@@ -92,13 +92,37 @@ def _strided(n: int, most: int) -> np.ndarray:
     return np.arange(0, n, max(1, -(-n // most)))
 
 
-def _affine_fit(A: np.ndarray, B: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """(4, 3): rows 0-2 the linear part M (as M^T... applied as x @ M^T), row 3 the shift,
-    minimising sum w |M a + t - b|^2."""
-    H = np.concatenate([A, np.ones((len(A), 1))], axis=1)
-    Hw = H * w[:, None]
-    sol = np.linalg.lstsq(Hw.T @ H, Hw.T @ B, rcond=None)[0]   # (4, 3): [M^T; t]
-    return np.concatenate([sol[:3].T, sol[3:]])
+def bilaplacian(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
+    """A0 L M^-1 L: the bending energy of a displacement field (L cotangent, M lumped vertex
+    areas, A0 the total area, which makes it scale-free), zero for constant fields and small for
+    locally affine ones: a limb may turn and stretch, not crumple."""
+    L = cotangent_laplacian(vertices, faces)
+    mass = vertex_areas(vertices, faces)
+    area = mass.sum()
+    inv = 1.0 / np.maximum(mass, 1e-12 * area / len(vertices))
+    return (area * (L @ sp.diags(inv) @ L)).tocsr()
+
+
+def node_interpolation(vertices: np.ndarray, faces: np.ndarray, most: int):
+    """(V, m) CSR rows summing to 1 that interpolate a displacement field from m <= about ``most``
+    nodes (one vertex per cell of a grid sized for that many over the surface), each vertex from
+    its ``NODE_NEIGHBOURS`` nearest nodes with weights (1 - d / d_next)^2 as in embedded
+    deformation (Sumner et al. 2007); None when the mesh has no more vertices than that (every
+    vertex is a node)."""
+    n = len(vertices)
+    if n <= most:
+        return None
+    area = vertex_areas(vertices, faces).sum()
+    cell = np.sqrt(area / most)
+    _, first = np.unique(np.floor(vertices / cell).astype(np.int64), axis=0, return_index=True)
+    nodes = np.sort(first)
+    k = min(NODE_NEIGHBOURS, len(nodes) - 1)
+    d, j = cKDTree(vertices[nodes]).query(vertices, k=k + 1)
+    w = (1.0 - d[:, :k] / np.maximum(d[:, k:], np.finfo(float).tiny)) ** 2
+    w[w.sum(axis=1) == 0, 0] = 1.0
+    w /= w.sum(axis=1, keepdims=True)
+    return sp.csr_matrix((w.ravel(), (np.repeat(np.arange(n), k), j[:, :k].ravel())),
+                         shape=(n, len(nodes)))
 
 
 class FitResult:
@@ -113,29 +137,34 @@ def fit(start: np.ndarray, source_faces: np.ndarray, target: ClosestPoints,
     ``target`` (see the module docstring). ``markers``: (source vertex, target vertex) pairs."""
     stiffness = STIFFNESS if stiffness is None else stiffness
     n = len(start)
-    L = cotangent_laplacian(start, source_faces)
-    if SMOOTHNESS == "bilaplacian":
-        mass0 = vertex_areas(start, source_faces)
-        area0 = mass0.sum()
-        inv = 1.0 / np.maximum(mass0, 1e-12 * area0 / n)
-        L = (area0 * (L @ sp.diags(inv) @ L)).tocsr()
+    smooth = bilaplacian(start, source_faces)
+    W = node_interpolation(start, source_faces, FIT_NODES)
+    if W is not None:
+        smooth = (W.T @ smooth @ W).tocsr()
+    m = smooth.shape[0]
+
+    def on_nodes(rows):  # rows of vertex weights (k, n) -> (k, m)
+        return rows if W is None else rows @ W
+
     target_mass = vertex_areas(target_vertices, target_faces)
     target_mass /= max(target_mass.sum(), np.finfo(float).tiny)
     target_normals = vertex_normals(target_vertices, target_faces)
-    Y = start.copy()
-    marker_rows = None
-    if markers is not None and len(markers):
-        m = len(markers)
-        marker_rows = (sp.csr_matrix((np.full(m, MARKER_WEIGHT / m), (markers[:, 0],
-                                      markers[:, 0])), shape=(n, n)),
-                       target_vertices[markers[:, 1]], markers[:, 0])
     # Queries on strided subsets: the smoothness carries the fit to the other vertices.
     fwd = _strided(n, FIT_SAMPLES)
     rev = _strided(len(target_vertices), FIT_SAMPLES)
     z, z_normals = target_vertices[rev], target_normals[rev]
     z_mass = target_mass[rev] / max(target_mass[rev].sum(), np.finfo(float).tiny)
-    reference = start
-    levels = [None] * AFFINE_STEPS + [a for a in stiffness for _ in range(STEPS_PER_LEVEL)]
+    Fw = on_nodes(sp.csr_matrix((np.ones(len(fwd)), (np.arange(len(fwd)), fwd)),
+                                shape=(len(fwd), n)))
+    marker_rows = None
+    if markers is not None and len(markers):
+        rows = sp.csr_matrix((np.ones(len(markers)), (np.arange(len(markers)), markers[:, 0])),
+                             shape=(len(markers), n))
+        marker_rows = (on_nodes(rows), np.full(len(markers), MARKER_WEIGHT / len(markers)),
+                       target_vertices[markers[:, 1]] - start[markers[:, 0]])
+    x = np.zeros((m, 3))
+    Y = start.copy()
+    levels = [a for a in stiffness for _ in range(STEPS_PER_LEVEL)]
     for step, alpha in enumerate(levels):
         if progress is not None:
             progress(step / len(levels))
@@ -147,34 +176,23 @@ def fit(start: np.ndarray, source_faces: np.ndarray, target: ClosestPoints,
         keep_f = ok_f & (d_f <= TRIM * np.median(d_f[ok_f]) if ok_f.any() else ok_f)
         wf = np.where(keep_f, mass, 0.0)
         # Reverse: target vertices to the fitted source surface.
-        fitted = ClosestPoints(Y, source_faces)
-        tri, bary, _, d_r, ok_r = fitted.query(z, z_normals, MAX_NORMAL_ANGLE)
+        tri, bary, _, d_r, ok_r = ClosestPoints(Y, source_faces).query(z, z_normals,
+                                                                       MAX_NORMAL_ANGLE)
         keep_r = ok_r & (d_r <= TRIM * np.median(d_r[ok_r]) if ok_r.any() else ok_r)
         wr = np.where(keep_r, z_mass, 0.0)
-        if DEBUG:
-            print(f"step {step} alpha {alpha}: fwd {1000 * mass @ d_f:.2f} mm kept "
-                  f"{keep_f.mean():.3f} rev {1000 * z_mass @ d_r:.2f} mm kept "
-                  f"{keep_r.mean():.3f}")
         R = barycentric_rows(tri, bary, source_faces, n)
-        if alpha is None:
-            # An affine step: the whole source by the best affine map of the pairs both ways.
-            src_pts = np.concatenate([Y[fwd], R @ Y])
-            dst_pts = np.concatenate([c, z])
-            w = np.concatenate([wf, wr])
-            Aff = _affine_fit(src_pts, dst_pts, w)
-            Y = Y @ Aff[:3].T + Aff[3]
-            reference = Y.copy()
-            continue
-        F = sp.csr_matrix((wf, (np.arange(len(fwd)), fwd)), shape=(len(fwd), n))
-        RtW = (R.T @ sp.diags(wr)).tocsr()
-        tether = TETHER / n
-        A = alpha * L + sp.diags(tether + np.bincount(fwd, weights=wf, minlength=n)) + RtW @ R
-        b = alpha * (L @ reference) + F.T @ c + RtW @ z + tether * Y
+        Rw = on_nodes(R)
+        blocks = [(Fw, wf, c - start[fwd]), (Rw, wr, z - R @ start)]
         if marker_rows is not None:
-            M, goal, idx = marker_rows
-            A = A + M
-            np.add.at(b, idx, (MARKER_WEIGHT / len(idx)) * goal)
-        A = sp.csc_matrix(A)
-        factor = least_squares.factorise(A, least_squares.choose_factorisation(n, False))
-        Y = np.asarray(factor.solve(np.asfortranarray(b)))
-    return FitResult(Y, len(stiffness))
+            blocks.append(marker_rows)
+        A = alpha * smooth + TETHER / m * sp.identity(m)
+        b = TETHER / m * x
+        for rows, w, goal in blocks:
+            Rt = (rows.T @ sp.diags(w)).tocsr()
+            A = A + Rt @ rows
+            b = b + Rt @ goal
+        factor = least_squares.factorise(sp.csc_matrix(A),
+                                         least_squares.choose_factorisation(m, False))
+        x = np.asarray(factor.solve(np.asfortranarray(b)))
+        Y = start + (x if W is None else W @ x)
+    return FitResult(Y, len(levels))

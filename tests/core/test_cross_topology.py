@@ -54,7 +54,9 @@ def transfers(body, target, corr):
 
 
 OPTIONS = [{"method": "lie"}, {"method": "lie", "frame": "canonical"}, {"method": "sumner"},
-           {"method": "lie", "adaptive": True}]
+           {"method": "lie", "adaptive": True}, {"method": "lie", "sampling": "triangles"},
+           {"method": "sumner", "sampling": "triangles"},
+           {"method": "lie", "frame": "canonical", "sampling": "triangles"}]
 
 
 def _rel(a, b):

@@ -1,0 +1,189 @@
+"""Cross-topology transfer in the core, measured on the Anny bodies; writes docs/cross-topology.md.
+
+Protocol (tests/data/README.md, "Across topologies"): source subject A at one resolution, rest
+(p00_rest) -> pose q, onto subject B's rest at the other resolution; the exact answer is B at pose
+q at B's resolution. Every ordered pair of different subjects (20), and the same subject across
+resolutions (5 each way). Rows against the same-topology transfer of the same pairs and poses at
+the target's resolution (full -> full, low -> low). Error: mean per-vertex distance after rigid
+(Kabsch, no scale) alignment (``metrics.rigid_error``), no markers anywhere.
+
+Tuning split: poses p01, p03, p05, p07 (every free parameter of the correspondence was chosen on
+these); held-out split: p02, p04, p06, p08, the poses reported.
+
+    .venv-bpy45/bin/python bench/cross_topology_core.py              # held-out table to stdout
+    .venv-bpy45/bin/python bench/cross_topology_core.py --split tune
+    .venv-bpy45/bin/python bench/cross_topology_core.py --write      # -> docs/cross-topology.md
+    .venv-bpy45/bin/python bench/cross_topology_core.py --pairs 4    # the first 4 pairs only
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from machine import describe
+
+from liedt_addon.core import CrossTopologyTransfer, Transfer, correspond, metrics
+
+DATA = ROOT / "tests" / "data"
+SPLITS = {"tune": (1, 3, 5, 7), "held": (2, 4, 6, 8)}
+
+
+def load():
+    def read(name):
+        d = np.load(DATA / name)
+        return d["verts"].astype(np.float64), d["faces"].astype(np.int64)
+    return {"full": read("anny_full_13718v.npz"), "low": read("anny_lowres_1229v.npz")}
+
+
+def mean_error(X, truth, poses):
+    return float(np.mean([metrics.rigid_error(X[i], truth[p]) for i, p in enumerate(poses)]))
+
+
+def run(meshes, poses, n_pairs=None, log=print):
+    """Per (direction, pair): cross error, same-topology error, correspondence seconds, setup
+    seconds, residual, triangles per target row."""
+    pairs = list(itertools.permutations(range(5), 2))[:n_pairs]
+    rows = []
+    for (src_res, tgt_res) in (("low", "full"), ("full", "low")):
+        sv, sf = meshes[src_res]
+        tv, tf = meshes[tgt_res]
+        for a, b in pairs + [(s, s) for s in range(5)]:
+            t0 = time.perf_counter()
+            corr = correspond(sv[a, 0], sf, tv[b, 0], tf)
+            t1 = time.perf_counter()
+            t = CrossTopologyTransfer(sv[a, 0], sf, tv[b, 0], tf, correspondence=corr)
+            t2 = time.perf_counter()
+            cross = mean_error(t(sv[a, list(poses)]), tv[b], poses)
+            blend = mean_error(CrossTopologyTransfer(
+                sv[a, 0], sf, tv[b, 0], tf, correspondence=corr, sampling="triangles")(
+                    sv[a, list(poses)]), tv[b], poses)
+            same = None
+            if a != b:
+                shared = Transfer(tv[a, 0], tv[b, 0], tf)
+                same = mean_error(shared(tv[a, list(poses)]), tv[b], poses)
+            rows.append({"direction": f"{src_res} -> {tgt_res}", "a": a, "b": b,
+                         "cross": cross, "blend": blend, "same": same, "corr_s": t1 - t0,
+                         "setup_s": t2 - t1,
+                         "residual": corr.residual,
+                         "rows": corr.triangle_map.nnz / corr.triangle_map.shape[0],
+                         "covered": bool((np.diff(corr.triangle_map.indptr) > 0).all())})
+            r = rows[-1]
+            log(f"  {r['direction']} s{a} -> s{b}: cross {1000 * cross:.2f} mm (triangles "
+                f"{1000 * blend:.2f})"
+                + (f", same topology {1000 * same:.2f} mm" if same is not None else "")
+                + f", correspondence {r['corr_s']:.2f} s (load {os.getloadavg()[0]:.1f})")
+    return rows
+
+
+def pose_times(meshes, repeats=7):
+    """Median ms per pose: cross low -> full (both samplings) against same-topology full -> full
+    (the same target), interleaved in one process."""
+    lv, lf = meshes["low"]
+    fv, ff = meshes["full"]
+    corr = correspond(lv[0, 0], lf, fv[1, 0], ff)
+    calls = {"vertices": CrossTopologyTransfer(lv[0, 0], lf, fv[1, 0], ff, correspondence=corr),
+             "triangles": CrossTopologyTransfer(lv[0, 0], lf, fv[1, 0], ff, correspondence=corr,
+                                                sampling="triangles"),
+             "same": Transfer(fv[0, 0], fv[1, 0], ff)}
+    runs = {name: [] for name in calls}
+    for k in range(repeats):
+        p = 1 + k % 8
+        for name, call in calls.items():
+            pose = fv[0, p] if name == "same" else lv[0, p]
+            t0 = time.perf_counter()
+            call(pose)
+            runs[name].append(1000 * (time.perf_counter() - t0))
+    return {k: float(np.median(v)) for k, v in runs.items()}
+
+
+def summary(rows):
+    out = []
+    for direction in ("low -> full", "full -> low"):
+        for label, group in (("different subjects", lambda r: r["a"] != r["b"]),
+                             ("same subject", lambda r: r["a"] == r["b"])):
+            sel = [r for r in rows if r["direction"] == direction and group(r)]
+            if not sel:
+                continue
+            cross = np.mean([r["cross"] for r in sel])
+            blend = np.mean([r["blend"] for r in sel])
+            same = np.mean([r["same"] for r in sel]) if sel[0]["same"] is not None else None
+            out.append((f"{direction}, {label} ({len(sel)})", 1000 * cross, 1000 * blend,
+                        None if same is None else 1000 * same,
+                        None if same is None else cross / same,
+                        None if same is None else blend / same,
+                        np.median([r["corr_s"] for r in sel]), max(r["residual"] for r in sel),
+                        all(r["covered"] for r in sel)))
+    return out
+
+
+def table(summary_rows) -> str:
+    lines = [("| transfer | cross, vertices (default) (mm) | cross, triangles (mm) | "
+              "same topology, same pairs (mm) | ratio vertices | ratio triangles | "
+              "correspondence (s, median) | worst residual | every triangle covered |"),
+             "|---|---:|---:|---:|---:|---:|---:|---:|:---:|"]
+
+    def f(v, fmt):
+        return "" if v is None else format(v, fmt)
+    for name, cross, blend, same, ratio, ratio_b, corr_s, res, covered in summary_rows:
+        lines.append(f"| {name} | {cross:.2f} | {blend:.2f} | {f(same, '.2f')} | "
+                     f"{f(ratio, '.2f')} | {f(ratio_b, '.2f')} | {corr_s:.2f} | {res:.4f} | "
+                     f"{'yes' if covered else 'NO'} |")
+    return "\n".join(lines)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--split", choices=sorted(SPLITS), default="held")
+    parser.add_argument("--pairs", type=int, default=None)
+    parser.add_argument("--write", action="store_true", help="write docs/cross-topology.md")
+    args = parser.parse_args()
+    meshes = load()
+    poses = SPLITS[args.split]
+    machine = describe()
+    print(machine)
+    rows = run(meshes, poses, args.pairs)
+    text = table(summary(rows))
+    times = pose_times(meshes)
+    timing = (f"Per pose (13,718-vertex target, median of 7, interleaved): cross-topology "
+              f"{times['vertices']:.1f} ms (vertices), {times['triangles']:.1f} ms (triangles), "
+              f"same-topology {times['same']:.1f} ms ({times['vertices'] / times['same']:.2f}x, "
+              f"{times['triangles'] / times['same']:.2f}x). 1-minute load average after: "
+              f"{os.getloadavg()[0]:.1f}; BLAS held to one thread by the engine.")
+    print(text)
+    print(timing)
+    if args.write:
+        write(text, timing, machine, args.split, rows)
+
+
+def write(text, timing, machine, split, rows):
+    per_pair = [("| direction | pair | cross (mm) | same topology (mm) | correspondence (s) | "
+                "residual |"), "|---|---|---:|---:|---:|---:|"]
+    for r in rows:
+        same = "" if r["same"] is None else f"{1000 * r['same']:.2f}"
+        per_pair.append(f"| {r['direction']} | s{r['a']} -> s{r['b']} | "
+                        f"{1000 * r['cross']:.2f} | {same} | {r['corr_s']:.2f} | "
+                        f"{r['residual']:.5f} |")
+    doc = ROOT / "docs" / "cross-topology.md"
+    head = doc.read_text().split("<!-- bench -->")[0] if doc.exists() else ""
+    body = (f"<!-- bench -->\n## Measured (generated by bench/cross_topology_core.py)\n\n"
+            f"Poses: the {split} split ({', '.join(f'p0{p}' for p in SPLITS[split])}); "
+            f"no markers. Machine: {machine}. The machine was shared with other jobs "
+            f"(under load): times are inflated and noisy.\n\n{text}\n\n{timing}\n\n"
+            "### Every pair\n\n" + "\n".join(per_pair) + "\n")
+    doc.write_text(head + body)
+    print(f"wrote {doc}")
+
+
+if __name__ == "__main__":
+    main()
