@@ -3,9 +3,9 @@ operator onto a target that shares the source's mesh (the direct path).
 
 Run:  .venv-bpy45/bin/python bench/bench_cross_operators.py [--runs 5]
 
-Measured (bpy 4.5, 2-core EPYC under load, 1-minute load average 14, 3 runs): direct 0.118 s first /
-0.030 s cached; decimated 615-vertex target 1.48 / 0.036 s; full 13,718-vertex target 5.58 /
-0.182 s.
+Measured (bpy 4.5, 2-core EPYC under load, 1-minute load average 13-14, 3 runs, engine of
+cross-core 2d684bb): direct 0.120 s first / 0.031 s cached; decimated 615-vertex target 2.66 /
+0.029 s; full 13,718-vertex target 5.96 / 0.147 s.
 
 Source: the 1,229-vertex Anny body of subject 0 (rest and pose 3). Targets, subject 1: the same
 low-res mesh (direct path), that body decimated to half its vertices by Blender's Decimate modifier,
