@@ -5,9 +5,9 @@ One bpy per worker process, one thread per worker (bpy is not thread-safe). The 
 evaluated clip (posed source frames) by clip, so a worker that gets all of a target's tasks
 factorises it once and evaluates each clip once. A target whose mesh differs from the clip's gets a
 ``CrossTopologyTransfer`` instead, its correspondence fitted once per (clip rest, target) pair and
-cached likewise. Outputs are written to a temporary file in
-the output folder and renamed into place, so a task run twice (a retry, or a worker presumed
-dead that was still running) writes the same complete file and never a partial one.
+cached likewise. Outputs are written to a temporary file in the output folder and renamed into
+place, so a task run twice (a retry, or a worker presumed dead that was still running) writes the
+same complete file and never a partial one.
 """
 
 from __future__ import annotations
