@@ -42,6 +42,10 @@ POSE_OUTPUT_ITEMS = (
 BAKE_OUTPUT_ITEMS = (
     ("PC2", "PC2 Cache", "PC2 point cache file played back by a Mesh Cache modifier"),
     ("SHAPE_KEYS", "Shape Keys", "One shape key per frame, keyed on and off"),
+    ("ALEMBIC", "Alembic Cache", ("Alembic (.abc) cache of the target: its name, world "
+                                  "transform, the frame range at the scene's frame rate")),
+    ("USD", "USD Cache", ("USD (.usd, .usdc, .usda) stage of the target: its name, world "
+                          "transform, the frame range at the scene's frame rate")),
 )
 KEY_ANIMATION_ITEMS = (
     ("COPY", "Drivers + Action Copy", ("Recreate each key's drivers on the target (reading the "
@@ -85,6 +89,13 @@ _BLEND_RELATIVE = (
 
 def poll_mesh_object(_settings, obj):
     return obj.type == "MESH"
+
+
+# The bpy 4.2 module crashes at the interpreter's exit (SIGSEGV, rc 139) once a PropertyGroup
+# property with a Python poll callback was registered (tests/packaging/bpy_exit_repro.py), so a
+# farm script's exit code would not be its own. There the pickers list every object, and
+# checks.py refuses a non-mesh with its one message, as it does for scripts.
+PICKER_POLL = None if tuple(bpy.app.version[:2]) == (4, 2) else poll_mesh_object
 
 
 @dataclass(frozen=True)
@@ -155,8 +166,9 @@ OPTIONS = {
                               "start/end say", False),
     "bake_output": Option("enum", "Bake Output", "Where Bake Animation writes the frames", "PC2",
                           BAKE_OUTPUT_ITEMS, prop="output", remember=True),
-    "filepath": Option("path", "Cache File", "PC2 file to write ('//' = next to the .blend "
-                       "file; {target} = the target's name, so each target gets its own file)",
+    "filepath": Option("path", "Cache File", "PC2, Alembic (.abc) or USD (.usd, .usdc, .usda) file "
+                       "to write ('//' = next to the .blend file; {target} = the target's name, "
+                       "so each target gets its own file)",
                        "//{target}_liedt.pc2", remember=True),
     "object_motion": Option("enum", "Object Motion", "The animated source object's own motion "
                             "(root travel)", "REPORT", OBJECT_MOTION_ITEMS),
@@ -213,7 +225,8 @@ def _common(option, default=None):
 def _panel_property(option):
     kwargs = _common(option)
     if option.kind == "object":
-        return PointerProperty(type=bpy.types.Object, poll=poll_mesh_object, **kwargs)
+        poll = {"poll": PICKER_POLL} if PICKER_POLL else {}
+        return PointerProperty(type=bpy.types.Object, **poll, **kwargs)
     if option.limits:
         kwargs["min"], kwargs["max"] = option.limits
     return _PROPERTY[option.kind](**kwargs)

@@ -79,20 +79,40 @@ def main(zip_path, data_path):
     core = sys.modules.get(f"{ADDON_MODULE}.core")
     check(core is not None and Path(core.__file__).resolve().is_relative_to(repo_dir.resolve()),
           "the add-on's core was not loaded from the installed extension")
-    least_squares = sys.modules[f"{ADDON_MODULE}.core.least_squares"]
-    check(least_squares.qdldl is qdldl, "the core does not use the bundled qdldl")
+    qdldl_ldl = sys.modules[f"{ADDON_MODULE}.core.factorisations.qdldl_ldl"]
+    cholmod = sys.modules[f"{ADDON_MODULE}.core.factorisations.cholmod"]
+    factorisations = sys.modules[f"{ADDON_MODULE}.core.factorisations"]
+    check(qdldl_ldl.qdldl is qdldl, "the core does not use the bundled qdldl")
     import cholespy
 
     cholespy_file = Path(cholespy.__file__).resolve()
     check(cholespy_file.is_relative_to(site_packages.resolve()),
           f"cholespy was imported from {cholespy_file}, not the bundled wheel")
-    check(least_squares.cholespy is cholespy, "the core does not use the bundled cholespy")
+    check(cholmod.cholespy is cholespy, "the core does not use the bundled cholespy")
+    # Nothing but the packages and their metadata in the site-packages every extension shares
+    # (the PyPI cholespy wheels would add bin/, lib/ and include/ with METIS programs).
+    installed_tops = sorted(p.name for p in site_packages.iterdir())
+    stray = [name for name in installed_tops
+             if not (name.endswith(".dist-info") or name.split(".")[0] in
+                     ("scipy", "qdldl", "cholespy", "threadpoolctl"))]
+    check(not stray, f"unexpected top-level names in {site_packages}: {stray}")
+    print("site-packages:", installed_tops)
+    # The batch runner is not in the extension: `blender -c liedt batch` says so in one line.
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = cli.main(["batch", "--help"])
+    check(code == 2 and err.getvalue().strip() == cli.BATCH_MISSING,
+          f"`liedt batch` in the extension: exit {code}, stderr {err.getvalue()!r}")
+    check(importlib.util.find_spec(f"{ADDON_MODULE}.batch") is None, "batch/ was installed")
     # The bundled CHOLMOD works in Blender's Python (meshes this small use qdldl by default).
     import scipy.sparse as sp
 
     A = sp.diags([-1.0, 2.5, -1.0], [-1, 0, 1], shape=(50, 50), format="csc")
     b = np.arange(100.0).reshape(50, 2)
-    x = least_squares.factorise(A, "cholmod").solve(np.asfortranarray(b))
+    x = factorisations.factorise(A, "cholmod").solve(np.asfortranarray(b))
     error = np.abs(A @ x - b).max()
     check(error < 1e-9, f"the bundled CHOLMOD's solve is off by {error}")
     print(f"scipy {scipy.__version__} from {scipy_file}")

@@ -1,6 +1,7 @@
 """Bake Animation: an animated source transferred frame by frame onto one or several targets (the
 source evaluated once per frame for all of them), as a PC2 point cache per target played by a Mesh
-Cache modifier or as one shape key per frame keyed on and off (the last frame held).
+Cache modifier, as an Alembic or USD cache per target (cache_export.py), or as one shape key per
+frame keyed on and off (the last frame held).
 
 Every check that can fail runs before the first frame is evaluated, and nothing is created in
 ``bpy.data`` or on disk until every frame has been transferred, so a cancelled bake leaves the
@@ -9,13 +10,14 @@ file exactly as it was (including the scene's current frame).
 
 import os
 import re
+import textwrap
 
 import bpy
 import numpy as np
 
 from ... import core
-from ...core import pc2, validation
-from .. import checks, drivers, mesh_io
+from ...core import pc2
+from .. import cache_export, checks, drivers, mesh_io
 from ..checks import InputError
 from ..options import METHODS, operator_options, resolve
 from ..progress import Progress
@@ -38,7 +40,7 @@ from .transfer_inputs import (
                   "overwrite", "use_modifiers", "batch_size", "object_motion", "bake_modal",
                   "correspondence_file", use_modifiers=True)
 class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
-    """Bake the source's animation over a frame range onto the target (PC2 cache or shape keys)"""
+    """Bake the source's animation over a frame range onto the target (PC2, Alembic, USD, keys)"""
 
     bl_idname = "liedt.bake_animation"
     bl_label = "Bake Animation"
@@ -48,6 +50,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         # dialog's OK then runs execute, which bakes modally (ESC cancels).
         self._fill_unset_options(context)
         self.interactive = True
+        self._triangles = _target_triangles(self, context)
         return context.window_manager.invoke_props_dialog(self)
 
     def _fill_unset_options(self, context):
@@ -58,18 +61,25 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             if not self.properties.is_property_set(name):
                 setattr(self, name, getattr(context.scene, name))
 
-    def draw(self, _context):
+    def draw(self, context):
         layout = self.layout
         layout.use_property_split = True
         col = layout.column(align=True)
         col.prop(self, "frame_start")
         col.prop(self, "frame_end")
         layout.prop(self, "output")
-        layout.prop(self, "filepath" if self.output == "PC2" else "shape_key_prefix")
+        layout.prop(self, "shape_key_prefix" if self.output == "SHAPE_KEYS" else "filepath")
         layout.prop(self, "overwrite")
         layout.prop(self, "batch_size")
         layout.prop(self, "space")
         layout.prop(self, "object_motion")
+        layout.prop(self, "joint_aware")
+        # The dialog is the question: a bake that will run for minutes says so before OK.
+        warning = dialog_time_warning(self, context.scene)
+        if warning:
+            box = layout.box()
+            for k, line in enumerate(textwrap.wrap(warning, 56)):
+                box.label(text=line, icon="ERROR" if k == 0 else "BLANK1")
 
     @checks.cancels_on_input_error
     def execute(self, context):
@@ -116,7 +126,11 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             self._status(context, run)
             return {"RUNNING_MODAL"}
         self._stop_modal(context)
-        self._write_all(run)
+        try:
+            self._write_all(run)
+        except InputError as err:  # an Alembic / USD export that failed: nothing was written
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
         return {"FINISHED"}
 
     def cancel(self, context):
@@ -139,6 +153,10 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             context.workspace.status_text_set(None)
 
     def _write_all(self, run):
+        try:
+            cache_export.write_caches(run.context, run.cache_exports())
+        finally:
+            run.remove_scratch()
         for job, positions in zip(run.jobs, run.baked):
             self._write(job, positions, run.frame)
         first = run.jobs[0]
@@ -155,6 +173,9 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         cross = job.inputs.cross_report()
         if cross:
             self.report({"INFO"}, cross)
+        if job.output in cache_export.SUFFIXES:
+            self.report({"INFO"}, f"Baked {n} frames onto '{target.name}' into {job.path}")
+            return
         if job.output == "PC2":
             cache = output.set_up_mesh_cache(target, job.filepath_setting, job.frames[0],
                                              job.existing_modifier)
@@ -206,7 +227,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             raise InputError("Bake Animation evaluates the animated source with its modifiers; "
                              "use_modifiers=False is not supported here")
         self._fill_unset_options(context)
-        validation.strength(self.strength)  # before any frame is evaluated
+        checks.strength(self.strength)  # before any frame is evaluated
         if self.use_scene_range:
             first, last = scene.frame_start, scene.frame_end
         else:
@@ -224,9 +245,11 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         for target in targets:
             jobs.append(self._target_job(context, rest, rest_topology, rest_co, animated,
                                          animated_topology, target, first, last))
-        if self.output == "PC2":
+        if self.output != "SHAPE_KEYS":
             checks.cache_paths_distinct([(job.inputs.target.name, job.path) for job in jobs])
+            bake_limits.check_disk_together(jobs)
         correspondence_files_distinct([job.inputs for job in jobs])
+        self._announce_time(jobs)
         if factorise:
             # Factorised (and any core error raised) before the first frame, its stages shown.
             with Progress(context, 1, "bake: prepare", counted=False) as progress:
@@ -236,6 +259,15 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         self.source_rest, self.source_pose = rest.name, animated.name
         self.frame_start, self.frame_end = first, last
         return jobs
+
+    def _announce_time(self, jobs):
+        """A bake estimated to run for minutes says so before its first frame (the panel asked
+        already, in the dialog: see draw)."""
+        warning = bake_limits.time_warning(len(jobs[0].frames), bake_limits.job_time_targets(jobs))
+        if warning and not self.interactive:
+            self.report({"WARNING"}, warning)
+            if bpy.app.background:  # reports print when the operator ends: this is before
+                print(f"liedt: WARNING: {warning}", flush=True)
 
     def _target_job(self, context, rest, rest_topology, rest_co, animated, animated_topology,
                     target, first, last):
@@ -261,6 +293,9 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         if self.output == "PC2":
             self._check_pc2_output(job)
             bake_limits.check(job)
+        elif self.output in cache_export.SUFFIXES:
+            self._check_cache_output(job, context.view_layer)
+            bake_limits.check(job)
         else:
             checks.mesh_not_shared(target, [(rest, "Source rest"), (animated, "Animated source")])
             bake_limits.check(job)
@@ -276,7 +311,10 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
                              "saved yet: save it or give an absolute path")
         path = os.path.normpath(bpy.path.abspath(setting))
         try:
-            pc2.check_writable(path)
+            # A missing folder is made by the bake (and removed again if the bake fails).
+            job.new_folders = pc2.missing_folders(path)
+            if not job.new_folders:
+                pc2.check_writable(path)
         except pc2.PC2Error as exc:
             raise InputError(f"Cannot write the cache: {exc}") from None
         target = job.inputs.target
@@ -291,6 +329,34 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
                 raise InputError(f"'{target.name}' already has the liedt Mesh Cache modifier "
                                  f"'{existing.name}': enable Overwrite to re-bake")
         job.path, job.filepath_setting, job.existing_modifier = path, setting, existing
+
+    def _cache_path(self, target):
+        """The absolute path of ``target``'s cache file, checked writable (nothing is created)."""
+        setting = self.filepath.replace("{target}", bpy.path.clean_name(target.name))
+        if not setting:
+            raise InputError("Cache file path is empty")
+        if setting.startswith("//") and not bpy.data.filepath:
+            raise InputError(f"Cache file '{setting}' is relative to the .blend file, which is not "
+                             "saved yet: save it or give an absolute path")
+        path = os.path.normpath(bpy.path.abspath(setting))
+        try:
+            pc2.check_writable(path)
+        except pc2.PC2Error as exc:
+            raise InputError(f"Cannot write the cache: {exc}") from None
+        return setting, path
+
+    def _check_cache_output(self, job, view_layer):
+        """Alembic / USD: the file name fits the format, the target can be selected for the
+        export, and an existing file is replaced only with Overwrite."""
+        target = job.inputs.target
+        _setting, path = self._cache_path(target)
+        cache_export.check_suffix(path, self.output)
+        if target.name not in view_layer.objects:
+            raise InputError(f"Target '{target.name}' is not in the current view layer, so it "
+                             "cannot be exported")
+        if not self.overwrite and os.path.exists(path):
+            raise InputError(f"Cache file {path} already exists: enable Overwrite to replace it")
+        job.path = path
 
     def _check_shape_key_output(self, target, frames):
         if not self.shape_key_prefix:
@@ -307,6 +373,26 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             raise InputError(f"Shape key '{keys.reference_key.name}' is the target's basis and "
                              "cannot be baked")
         return names
+
+
+def dialog_time_warning(op, scene):
+    """The dialog's time estimate for the options as they are now set in it (frames, Joint-Aware),
+    for the targets read when it opened; None for a bake of less than a minute."""
+    first, last = ((scene.frame_start, scene.frame_end) if op.use_scene_range
+                   else (op.frame_start, op.frame_end))
+    joint = op.joint_aware and op.method != "OFFSET"
+    return bake_limits.time_warning(max(last - first + 1, 0),
+                                    [(n, joint) for n in getattr(op, "_triangles", ())])
+
+
+def _target_triangles(op, context):
+    """The triangle counts of the bake's targets for the dialog's time estimate (none when they
+    cannot be read yet: execute then reports what is wrong)."""
+    try:
+        targets = read_targets(op, panel_settings(context))
+    except InputError:
+        return []
+    return [len(t.data.loops) - 2 * len(t.data.polygons) for t in targets]
 
 
 def _remove_previous_bake(target, prefix):

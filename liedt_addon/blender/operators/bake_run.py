@@ -4,16 +4,37 @@ Nothing is created until the last step: a cancel or an error leaves no PC2 file 
 are removed), no shape key and the scene frame as it was.
 """
 
+import contextlib
+import os
 import time
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 
 from ...core import pc2
-from .. import preview
+from .. import cache_export, preview
 from .bake_job import bake_steps, run_to_end
 
 
 class BakeCancelled(Exception):
     """Raised from the core's progress callback to abandon a setup the user cancelled."""
+
+
+_running = weakref.WeakSet()  # bakes with open PC2 writers, cancelled if the add-on goes away
+
+
+def cancel_all():
+    """Cancel every bake still running (the add-on is being disabled mid-bake): their temporary
+    PC2 files and the folders they made are removed."""
+    runs = list(_running)
+    for run in runs:
+        # Its files go first; restoring the frame may fail on a context already gone.
+        with contextlib.suppress(ReferenceError, RuntimeError):
+            run.cancel()
+    if runs:  # the modal bake's "liedt: baking ..." status line
+        import bpy
+
+        with contextlib.suppress(AttributeError, ReferenceError, RuntimeError):
+            bpy.context.workspace.status_text_set(None)
 
 
 class BakeRun:
@@ -43,13 +64,18 @@ class BakeRun:
             self._setup = self._setup_pool.submit(self._prepare_all)
             self._setup_pool.shutdown(wait=False)
         self.writers = []
+        self._made_folders = []
         try:
             for job in jobs:
-                self.writers.append(pc2.PC2Writer(job.path, job.n_vertices, job.frames[0])
-                                    if job.output == "PC2" else None)
+                for folder in job.new_folders if job.output == "PC2" else ():
+                    if not os.path.isdir(folder):
+                        os.mkdir(folder)
+                        self._made_folders.append(folder)
+                self.writers.append(_writer(job))
         except BaseException:
             self._abort_writers()
             raise
+        _running.add(self)
         self._steps = bake_steps(context, jobs, self.writers)
         preview.pause()
         self._paused = True
@@ -114,6 +140,7 @@ class BakeRun:
             self.cancel()
             raise
         self.done = self.total
+        _running.discard(self)
         self._restore_frame()
 
     def cancel(self):
@@ -125,12 +152,45 @@ class BakeRun:
         self._restore_frame()
 
     def _abort_writers(self):
+        _running.discard(self)
         for writer in self.writers:
             if writer is not None:
                 writer.abort()  # removes its temporary file; a closed writer's file stays
+        for folder in reversed(self._made_folders):  # made for this bake, empty again
+            with contextlib.suppress(OSError):
+                os.rmdir(folder)
+        self._made_folders = []
+        self.remove_scratch()
+
+    def cache_exports(self):
+        """The Alembic / USD exports of the finished bake (cache_export.write_caches)."""
+        return [cache_export.CacheExport(job.inputs.target, _scratch_pc2(job), job.frames[0],
+                                         job.frames[-1], job.path, job.output)
+                for job in self.jobs if job.output in cache_export.SUFFIXES]
+
+    def remove_scratch(self):
+        """Remove the scratch PC2 folders of Alembic / USD jobs (after the export or a cancel)."""
+        for job in self.jobs:
+            cache_export.remove_scratch_folder(job.scratch)
+            job.scratch = ""
 
     def _restore_frame(self):
         if self._paused:  # previews show the restored frame again
             self._paused = False
             preview.resume()
         self.context.scene.frame_set(self.frame, subframe=self.subframe)
+
+
+def _scratch_pc2(job):
+    return os.path.join(job.scratch, "bake.pc2")
+
+
+def _writer(job):
+    """The PC2 writer of a job: its cache file, or for Alembic / USD the scratch PC2 that the
+    exporter plays; None for shape keys."""
+    if job.output == "PC2":
+        return pc2.PC2Writer(job.path, job.n_vertices, job.frames[0])
+    if job.output in cache_export.SUFFIXES:
+        job.scratch = cache_export.new_scratch_folder(job.path)
+        return pc2.PC2Writer(_scratch_pc2(job), job.n_vertices, job.frames[0])
+    return None

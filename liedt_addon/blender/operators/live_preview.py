@@ -31,8 +31,6 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
             self.target = target.name
             self.report({"INFO"}, f"Live preview of '{target.name}' off")
             return {"FINISHED"}
-        if running:
-            preview.stop(target)  # on again: with the settings given now
         inputs = read_transfer_inputs(self, context, several_targets=False, joint_aware=False)[0]
         target = inputs.target
         rest = inputs.source_rest
@@ -54,9 +52,12 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
                                          "mask_vertex_group")
         with Progress(context, 1, "live preview", counted=False) as progress:
             inputs.prepared(progress.stage)
-        preview.start(context, preview.PreviewSettings(
+        preview_settings = preview.PreviewSettings(
             target=target.name, source_rest=rest.name, animated=animated.name,
-            method=inputs.method, strength=inputs.strength, mask=mask or ""), inputs)
+            method=inputs.method, strength=inputs.strength, mask=mask or "")
+        preview_settings.identify(target, rest, animated)
+        # On again: the running preview is replaced only once the new one is known to work.
+        preview.start(context, preview_settings, inputs, replace=running)
         cross = inputs.cross_report()
         if cross:
             self.report({"INFO"}, cross)
