@@ -15,6 +15,8 @@ keeps its nearest (``compatible`` False reports it).
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -90,21 +92,34 @@ class ClosestPoints:
         self._corners = corner_indices(faces)
         self.normals, self.areas = triangle_normals(vertices, faces)
         self.centroids = sum(vertices[c] for c in self._corners) / 3.0
-        self.tree = cKDTree(self.centroids)
         self._P = np.ascontiguousarray(vertices.T)
         self.candidates = min(candidates, len(faces))
 
+    @cached_property
+    def tree(self) -> cKDTree:
+        """KD-tree of the triangle centroids, built on first use (unbalanced: a quarter of the
+        build time of a balanced one, queries as fast)."""
+        return cKDTree(self.centroids, balanced_tree=False, compact_nodes=False)
+
+    def nearest_triangles(self, points: np.ndarray, eps: float = 0.0) -> np.ndarray:
+        """Candidate triangles (n, candidates) of each point: nearest centroids (``eps`` > 0:
+        approximately, each within 1 + eps of the true k-th distance; half the time)."""
+        _, cand = self.tree.query(points, k=self.candidates, eps=eps)
+        return cand.reshape(len(points), self.candidates)
+
     def query(self, points: np.ndarray, normals: np.ndarray | None = None,
-              max_angle: float = 90.0, penalty: float = np.inf):
+              max_angle: float = 90.0, penalty: float = np.inf, candidates=None):
         """(triangle (n,), barycentric (n, 3), closest point (n, 3), distance (n,), compatible
         (n,)) for query points (n, 3); see the module docstring for ``normals``/``max_angle``.
         ``penalty``: a length added to the distance of incompatible candidates when they are
         ranked (inf: passed over while a compatible one exists), so a point lying on the surface
-        keeps its own triangle at a sharp fold."""
-        k = self.candidates
-        n = len(points)
-        _, cand = self.tree.query(points, k=k)
-        cand = cand.reshape(n, k).ravel()
+        keeps its own triangle at a sharp fold. ``candidates``: (n, k) triangles to project on
+        (from :meth:`nearest_triangles`, possibly of an earlier position of this mesh's
+        vertices); by default this mesh's nearest ones."""
+        if candidates is None:
+            candidates = self.nearest_triangles(points)
+        n, k = candidates.shape
+        cand = candidates.ravel()
         a, b, c = (np.take(self._P, np.take(ci, cand), axis=1) for ci in self._corners)
         p = np.repeat(np.ascontiguousarray(points.T), k, axis=1)
         u, v, w = project_on_triangles(p, a, b, c)

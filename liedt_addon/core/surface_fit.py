@@ -48,6 +48,8 @@ FIT_SAMPLES = 3000
 # nodes (``node_interpolation``): the system stays small whatever the source's resolution.
 FIT_NODES = 2000
 NODE_NEIGHBOURS = 4
+# Approximate nearest neighbours for the fit's candidates (each within 1.5x the k-th distance).
+CANDIDATE_EPS = 0.5
 
 
 def cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
@@ -165,19 +167,25 @@ def fit(start: np.ndarray, source_faces: np.ndarray, target: ClosestPoints,
     x = np.zeros((m, 3))
     Y = start.copy()
     levels = [a for a in stiffness for _ in range(STEPS_PER_LEVEL)]
+    cand_f = cand_r = None
     for step, alpha in enumerate(levels):
         if progress is not None:
             progress(step / len(levels))
         mass = vertex_areas(Y, source_faces)[fwd]
         mass /= max(mass.sum(), np.finfo(float).tiny)
         normals = vertex_normals(Y, source_faces)[fwd]
+        fitted = ClosestPoints(Y, source_faces)
+        if step % STEPS_PER_LEVEL == 0:
+            # Candidate triangles once per level (approximate nearest centroids); the level's
+            # other steps, which move the surface less, project onto the same candidates.
+            cand_f = target.nearest_triangles(Y[fwd], CANDIDATE_EPS)
+            cand_r = fitted.nearest_triangles(z, CANDIDATE_EPS)
         # Forward: source vertices to the target surface.
-        _, _, c, d_f, ok_f = target.query(Y[fwd], normals, MAX_NORMAL_ANGLE)
+        _, _, c, d_f, ok_f = target.query(Y[fwd], normals, MAX_NORMAL_ANGLE, candidates=cand_f)
         keep_f = ok_f & (d_f <= TRIM * np.median(d_f[ok_f]) if ok_f.any() else ok_f)
         wf = np.where(keep_f, mass, 0.0)
         # Reverse: target vertices to the fitted source surface.
-        tri, bary, _, d_r, ok_r = ClosestPoints(Y, source_faces).query(z, z_normals,
-                                                                       MAX_NORMAL_ANGLE)
+        tri, bary, _, d_r, ok_r = fitted.query(z, z_normals, MAX_NORMAL_ANGLE, candidates=cand_r)
         keep_r = ok_r & (d_r <= TRIM * np.median(d_r[ok_r]) if ok_r.any() else ok_r)
         wr = np.where(keep_r, z_mass, 0.0)
         R = barycentric_rows(tri, bary, source_faces, n)
