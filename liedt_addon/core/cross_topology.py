@@ -397,10 +397,14 @@ class CrossTopologyTransfer:
                 # keeps rigid motions and scalings exact.
                 rows = np.flatnonzero(kernel.target_valid & ~kernel.rest_valid)
                 if len(rows):
+                    # Only the source triangles those rows name (a pose then costs next to
+                    # nothing more).
+                    M = corr.triangle_map[rows]
+                    cols = np.unique(M.indices)
                     kernel = ResampledTransfer(kernel, corr.vertex_map, rows, BlendedTransfer(
-                        source_rest, self.source_faces, target_rest, self.target_faces[rows],
-                        corr.triangle_map[rows], corr.vertex_map, corr.similarity[1],
-                        self.method, self.frame))
+                        source_rest, self.source_faces[cols], target_rest,
+                        self.target_faces[rows], M[:, cols], corr.vertex_map,
+                        corr.similarity[1], self.method, self.frame))
             joint = None
             if self.adaptive:
                 from .joint_weights import JointWeights
