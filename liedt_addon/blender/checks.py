@@ -125,13 +125,13 @@ def resolve_targets(names, collection_name):
     return found
 
 
-def cache_paths_distinct(paths_by_target):
+def cache_paths_distinct(paths_by_target, what="cache file"):
     """Several targets must not write one cache file (each would play the last one's bake)."""
     seen = {}
     for target, path in paths_by_target:
         if path in seen:
-            raise InputError(f"Targets '{seen[path]}' and '{target}' would share the cache file "
-                             f"{path}: put {{target}} in the cache file path")
+            raise InputError(f"Targets '{seen[path]}' and '{target}' would share the {what} "
+                             f"{path}: put {{target}} in the {what} path")
         seen[path] = target
 
 
@@ -175,12 +175,14 @@ def strength(value):
 # -- meshes ------------------------------------------------------------------------------------
 
 
-def has_faces(obj, topology):
+def has_faces(obj, topology, label=""):
+    """``label`` ("Source rest"...) names the object's role in the message."""
+    name = f"{label} '{obj.name}'" if label else f"'{obj.name}'"
     if topology.n_vertices == 0:
-        raise InputError(f"'{obj.name}' is an empty mesh (no vertices): deformation transfer "
+        raise InputError(f"{name} is an empty mesh (no vertices): deformation transfer "
                          "needs a surface")
     if topology.n_polygons == 0:
-        raise InputError(f"'{obj.name}' has no faces: deformation transfer needs a surface")
+        raise InputError(f"{name} has no faces: deformation transfer needs a surface")
 
 
 def same_topology(reference, reference_topo, reference_label, other, other_topo, other_label):

@@ -244,7 +244,10 @@ def stop_all():
 def _read_inputs(target, settings):
     """The preview's TransferInputs read from the data as it is now (after undo, redo, loading a
     file, or an edited rest)."""
-    from .operators.transfer_inputs import TransferInputs  # the operators import this module
+    from .operators.transfer_inputs import (  # the operators import this module
+        TransferInputs,
+        set_source_mesh,
+    )
 
     source_rest = settings.object("source_rest")
     if source_rest is None or source_rest.type != "MESH":
@@ -259,6 +262,7 @@ def _read_inputs(target, settings):
         world=settings.world)
     inputs.source_rest_co = inputs.source_space(inputs.source_rest_co)
     inputs.target_rest_co = inputs.target_space(inputs.target_rest_co)
+    set_source_mesh(inputs, mesh_io.mesh_topology(source_rest.data))  # another mesh: markers too
     return _Prepared(inputs, (source_co, target_co))
 
 
@@ -284,7 +288,7 @@ def _transferred(target, settings, prepared, depsgraph):
         evaluated = animated.evaluated_get(bpy.context.evaluated_depsgraph_get())
     mesh = evaluated.data
     checks.evaluated_vertex_count(animated, len(mesh.vertices),
-                                  prepared.inputs.topology.n_vertices)
+                                  prepared.inputs.source_vertex_count)
     return prepared.transfer(mesh_io.read_positions(mesh).astype(np.float64), animated)
 
 

@@ -43,11 +43,11 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
         checks.mesh_not_shared(target, [(rest, "Source rest"), (animated, "Animated source")])
         checks.in_view_layer(animated, "Animated source", context.view_layer)
         if animated is not rest:
-            checks.same_topology(target, inputs.topology, "target", animated,
+            checks.same_topology(rest, mesh_io.mesh_topology(rest.data), "source rest", animated,
                                  mesh_io.mesh_topology(animated.data), "animated source")
         evaluated = animated.evaluated_get(context.evaluated_depsgraph_get()).data
         checks.evaluated_vertex_count(animated, len(evaluated.vertices),
-                                      inputs.topology.n_vertices)
+                                      inputs.source_vertex_count)
         method, strength, mask = resolve(self, settings, "method", "strength",
                                          "mask_vertex_group")
         with Progress(context, 1, "live preview", counted=False) as progress:
@@ -58,6 +58,9 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
         preview_settings.identify(target, rest, animated)
         # On again: the running preview is replaced only once the new one is known to work.
         preview.start(context, preview_settings, inputs, replace=running)
+        cross = inputs.cross_report()
+        if cross:
+            self.report({"INFO"}, cross)
         self.report({"INFO"}, f"Live preview of '{target.name}' on: it follows "
                     f"'{animated.name}' ({method.lower()}, strength {strength:g})")
         return {"FINISHED"}
