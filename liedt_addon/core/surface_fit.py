@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from . import least_squares
+from . import factorisations
 from .closest_point import ClosestPoints, vertex_normals
 from .lie_group import corner_indices
 
@@ -199,8 +199,8 @@ def fit(start: np.ndarray, source_faces: np.ndarray, target: ClosestPoints,
             Rt = (rows.T @ sp.diags(w)).tocsr()
             A = A + Rt @ rows
             b = b + Rt @ goal
-        factor = least_squares.factorise(sp.csc_matrix(A),
-                                         least_squares.choose_factorisation(m, False))
+        factor = factorisations.factorise(sp.csc_matrix(A),
+                                          factorisations.choose_factorisation(m, False))
         x = np.asarray(factor.solve(np.asfortranarray(b)))
         Y = start + (x if W is None else W @ x)
     return FitResult(Y, len(levels))
