@@ -40,8 +40,9 @@ from .surface_fit import barycentric_rows, fit
 
 # The bounds of a usable correspondence, as shares of the target's bounding-box diagonal: the
 # symmetric mean distance after the alignment, and the mean distance of the target vertices to the
-# fitted source surface. Bodies of different subjects measured 0.01-0.02 after alignment and below
-# 0.001 after the fit; a body against a cube far above both (tests/core/test_correspondence.py).
+# fitted source surface. Bodies of different subjects (the Anny pairs, both resolutions) measured
+# about 0.01 after alignment and at most 0.0076 after the fit; a body against a cube 0.08-0.14
+# after alignment (tests/core/test_correspondence.py).
 ALIGNMENT_LIMIT = 0.06
 RESIDUAL_LIMIT = 0.02
 # Quadrature points per target triangle in the forward samples (barycentric coordinates): the

@@ -1,25 +1,29 @@
 """Non-rigid fit of one surface onto another of any topology: the source vertices move onto the
 target surface, smoothly.
 
-Energy over the fitted source vertex positions Y (V, 3), given their aligned start Y0, as in
+Energy over the displacement D (V, 3) of the source vertices from their aligned start Y0, as in
 non-rigid ICP (Amberg et al. 2007) and Sumner & Popovic 2004 section 5 (closest points and a
 smoothness term, iterated while the smoothness is relaxed):
 
-    alpha (Y - Y0)^T L (Y - Y0)                         membrane energy of the displacement
-  + sum_i m_i |y_i - c_i|^2                             forward: each source vertex to its closest
-                                                        target point c_i
-  + sum_j n_j |sum_b beta_jb y_b - z_j|^2               reverse: each target vertex z_j to its
-                                                        closest point on the fitted source surface
+    alpha D^T B D                                    bending energy of the displacement
+  + sum_i m_i |y_i - c_i|^2                          forward: source vertices to their closest
+                                                     target points c_i
+  + sum_j n_j |sum_b beta_jb y_b - z_j|^2            reverse: target vertices z_j to their closest
+                                                     points on the fitted source surface
   + markers, heavy, and a tiny tether to the last iterate (keeps loose vertices determined)
 
-L is the cotangent Laplacian of the source rest (cotangents clamped to [0, COT_MAX]: a proper
-M-matrix, robust to slivers), m and n the vertex areas of the two surfaces as shares of
-their totals: every term is an integral over a surface, so the weights mean the same at any
-resolution. Pairs whose normals disagree by more than ``MAX_NORMAL_ANGLE`` or whose distance exceeds
-``TRIM`` times the median are left out of a step (a thigh does not pull onto the other thigh, a
-piece the other mesh lacks does not pull at all). Both closest-point terms are point-to-point and
-the unknowns' three coordinates decouple: one sparse factorisation per step, three right-hand
-sides.
+B = A0 L M^-1 L (``bilaplacian``: cotangent L with cotangents clamped to [0, COT_MAX], lumped
+mass M, total area A0) is zero for constant and small for locally affine displacements, so a limb
+may turn and stretch but not crumple; m and n are the vertex areas of the two surfaces as shares
+of their totals. Every term is an integral over a surface, so the weights mean the same at any
+resolution, and alpha is scale-free. Pairs whose normals disagree by more than
+``MAX_NORMAL_ANGLE`` or whose distance exceeds ``TRIM`` times the median are left out of a step
+(a thigh does not pull onto the other thigh, a piece the other mesh lacks does not pull at all).
+The closest-point terms are point-to-point, so the three coordinates decouple: one sparse
+factorisation per step, three right-hand sides. Sources above ``FIT_NODES`` vertices are fitted
+through a displacement field on about that many nodes (``node_interpolation``), so the system
+stays small at any resolution. Measured on the tuning split (docs/cross-topology.md): a membrane
+(Dirichlet) smoothness, an affine pre-fit and one step per stiffness level were each worse.
 """
 
 from __future__ import annotations
