@@ -46,7 +46,10 @@ from .surface_fit import barycentric_rows, fit
 ALIGNMENT_LIMIT = 0.06
 RESIDUAL_LIMIT = 0.02
 # Quadrature points per target triangle in the forward samples (barycentric coordinates): the
-# centroid and three points towards the corners.
+# centroid and three points towards the corners for a target with fewer triangles than the source
+# (each spans several source triangles), the centroid alone for a finer one (measured on three
+# tuning pairs: the same errors low -> full, 0.6 s less per correspondence; full -> low with the
+# centroid alone the blend lost 0.4 mm on two of three pairs).
 FORWARD_SAMPLES = np.array([[1 / 3, 1 / 3, 1 / 3], [2 / 3, 1 / 6, 1 / 6],
                             [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
 # Weight of the forward samples against the reverse ones (each side sums to its surface area).
@@ -272,8 +275,9 @@ def _triangle_map(source_surface: ClosestPoints, sf, target_surface: ClosestPoin
     corners = [tgt[c] for c in corner_indices(tf)]
     rows, cols, vals = [], [], []
     t_normals, t_area = target_surface.normals, target_surface.areas
-    q = len(FORWARD_SAMPLES)
-    for b in FORWARD_SAMPLES:
+    samples = FORWARD_SAMPLES if nt <= ns else FORWARD_SAMPLES[:1]
+    q = len(samples)
+    for b in samples:
         points = b[0] * corners[0] + b[1] * corners[1] + b[2] * corners[2]
         s_tri = source_surface.query(points, t_normals, MAP_NORMAL_ANGLE, penalty)[0]
         rows.append(np.arange(nt))
