@@ -4,18 +4,25 @@
     X = t(source_posed)        # (Vs, 3) -> (Vt, 3); (K, Vs, 3) -> (K, Vt, 3)
 
 As Sumner & Popovic 2004 (section 5) do for meshes of different connectivity, carried out on the
-Lie-body manifold. Per pose, on the source (``BlendedLieTransfer``): each source triangle's
-deformation rest -> posed as a group element, rotation W (as a unit quaternion), scale S and
-in-plane affine P (their logs). Each target triangle then takes the blend on the manifold of the
-source elements its row of :attr:`~.correspondence.Correspondence.triangle_map` names, in one
-sparse product: the weighted chordal mean of the rotations (quaternions sign-aligned to the row's
-heaviest source, then normalised: the rotation stays a rotation), and the weighted mean of the logs
-of scale and in-plane affine, exponentiated (determinants stay positive). A row with one source is
-just that source's element. The blended element acts on the target triangle's own rest edges, and
-the target's own least-squares solve (:class:`~.solver.TargetSolver`, factorised once per target),
-crease repair and component placement finish the pose; where those read per-vertex source positions
-(placement, joint weights, crease detection) they read the source's posed vertices carried to the
-target's vertices by :attr:`~.correspondence.Correspondence.vertex_map`.
+Lie-body manifold; the target's own least-squares solve (:class:`~.solver.TargetSolver`,
+factorised once per target), crease repair and component placement finish every pose, and where
+those read per-vertex source positions (placement, joint weights, crease detection) they read the
+source's posed vertices carried to the target's vertices by
+:attr:`~.correspondence.Correspondence.vertex_map`. Where each target triangle's deformation comes
+from (``SAMPLINGS``):
+
+- "vertices" (the default): the source re-sampled at the target's vertices by ``vertex_map``,
+  then the same-topology kernel from the re-sampled source rest; target triangles that land on a
+  degenerate re-sampled triangle take the blend below (:class:`ResampledTransfer`).
+- "triangles" (:class:`BlendedTransfer`): per pose, on the source, each source triangle's
+  deformation rest -> posed as a group element, rotation W (as a unit quaternion), scale S and
+  in-plane affine P (their logs). Each target triangle takes the blend on the manifold of the
+  source elements its row of :attr:`~.correspondence.Correspondence.triangle_map` names, in
+  sparse products: the weighted chordal mean of the rotations (quaternions sign-aligned to the
+  row's heaviest source, then normalised: the rotation stays a rotation), and the weighted mean of
+  the logs of scale and in-plane affine, exponentiated (determinants stay positive). A row with one
+  source is just that source's element. The blended element acts on the target triangle's own rest
+  edges.
 
 The in-plane log in the "global" frame (the default) is the source triangle's log of P S written in
 world coordinates of the source rest, L = log S I + f x y^T + h y y^T (x, y its canonical axes),
