@@ -356,8 +356,11 @@ class CrossTopologyTransfer:
         self.target_rest = validation.vertices("target_rest", target_rest)
         self.target_faces = validation.faces(target_faces, len(self.target_rest))
         if correspondence is None:
+            # The correspondence's stages, without its "done": the solver's setup follows.
+            stages = None if progress is None else (
+                lambda stage, fraction: None if stage == "done" else progress(stage, fraction))
             correspondence = correspond(self.source_rest, self.source_faces, self.target_rest,
-                                        self.target_faces, markers=markers, progress=progress)
+                                        self.target_faces, markers=markers, progress=stages)
         elif not isinstance(correspondence, Correspondence):
             raise CorrespondenceError(
                 f"correspondence must be a Correspondence, got {type(correspondence).__name__}")

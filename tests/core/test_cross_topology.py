@@ -227,3 +227,13 @@ def test_inputs_are_not_modified(body, target, corr):
     t(copies[4], strength=0.7, weights=np.full(len(copies[2]), 0.5))
     for a, b in zip(copies, (body[0], body[2], target[0], target[1], body[1][4])):
         assert np.array_equal(a, b)
+
+
+def test_progress_names_the_correspondence_then_the_solver_stages(body, target):
+    stages = []
+    CrossTopologyTransfer(body[0], body[2], target[0], target[1],
+                          progress=lambda s, f: stages.append(s))
+    names = list(dict.fromkeys(stages))
+    assert names[:3] == ["alignment", "fit", "maps"]
+    assert names.index("factorisation") > names.index("maps")
+    assert stages.count("done") == 1 and stages[-1] == "done"
