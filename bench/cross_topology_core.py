@@ -97,6 +97,9 @@ def pose_times(meshes, repeats=7):
                                                 sampling="triangles"),
              "same": Transfer(fv[0, 0], fv[1, 0], ff)}
     runs = {name: [] for name in calls}
+    t0 = time.perf_counter()
+    correspond(fv[0, 0], ff, fv[1, 0], ff)
+    full_to_full = time.perf_counter() - t0
     for k in range(repeats):
         p = 1 + k % 8
         for name, call in calls.items():
@@ -104,7 +107,7 @@ def pose_times(meshes, repeats=7):
             t0 = time.perf_counter()
             call(pose)
             runs[name].append(1000 * (time.perf_counter() - t0))
-    return {k: float(np.median(v)) for k, v in runs.items()}
+    return {**{k: float(np.median(v)) for k, v in runs.items()}, "full_to_full": full_to_full}
 
 
 def summary(rows):
@@ -158,7 +161,9 @@ def main():
     timing = (f"Per pose (13,718-vertex target, median of 7, interleaved): cross-topology "
               f"{times['vertices']:.1f} ms (vertices), {times['triangles']:.1f} ms (triangles), "
               f"same-topology {times['same']:.1f} ms ({times['vertices'] / times['same']:.2f}x, "
-              f"{times['triangles'] / times['same']:.2f}x). 1-minute load average after: "
+              f"{times['triangles'] / times['same']:.2f}x). Correspondence full -> full "
+              f"(27k triangles each, s0 -> s1): {times['full_to_full']:.2f} s. "
+              f"1-minute load average after: "
               f"{os.getloadavg()[0]:.1f}; BLAS held to one thread by the engine.")
     print(text)
     print(timing)
