@@ -407,6 +407,10 @@ class CrossTopologyTransfer:
                 # keeps rigid motions and scalings exact.
                 rows = np.flatnonzero(kernel.target_valid & ~kernel.rest_valid)
                 if len(rows):
+                    # The kernel's own fallback for them (copied offsets, a second pass over the
+                    # block) would be overwritten: skip it (its placeholder frames stay finite).
+                    kernel.rest_valid = kernel.rest_valid.copy()
+                    kernel.rest_valid[rows] = True
                     # Only the source triangles those rows name (a pose then costs next to
                     # nothing more).
                     M = corr.triangle_map[rows]
