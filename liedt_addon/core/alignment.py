@@ -20,8 +20,9 @@ from scipy.spatial import cKDTree
 from .closest_point import ClosestPoints, triangle_normals
 from .lie_group import corner_indices
 
-# Surface samples per mesh in the ICP (strided over vertices and triangle centroids).
-ICP_SAMPLES = 2000
+# Surface samples per mesh in the ICP (strided over vertices and triangle centroids): 1000 chose
+# the same starts and the same transfer errors on the tuning split as 2000, in half the time.
+ICP_SAMPLES = 1000
 # Steps of every start, then more steps for the starts within ``SURVIVOR_FACTOR`` of the best.
 FIRST_STEPS, ICP_STEPS = 4, 12
 SURVIVOR_FACTOR = 1.5
