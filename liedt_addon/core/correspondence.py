@@ -31,7 +31,7 @@ import tempfile
 import numpy as np
 import scipy.sparse as sp
 
-from . import validation
+from . import threads, validation
 from .alignment import align
 from .closest_point import ClosestPoints, triangle_normals, vertex_normals
 from .errors import CorrespondenceError, LiedtError
@@ -225,6 +225,14 @@ def correspond(source_rest, source_faces, target_rest, target_faces, markers=Non
     with three or more they give the alignment, and every step of the fit holds them heavily.
     ``progress(stage, fraction)``: called as "alignment", "fit" (several times), "maps" and
     ("done", 1.0) start; raising from it cancels (nothing is returned)."""
+    # BLAS at one thread, as around every engine call: with two, the fit's round-off moved which
+    # triangle some points project onto (a map entry by up to 0.75, a result by up to 4.5 mm).
+    with threads.limited():
+        return _correspond(source_rest, source_faces, target_rest, target_faces, markers,
+                           progress)
+
+
+def _correspond(source_rest, source_faces, target_rest, target_faces, markers, progress):
     src, sf, tgt, tf = _validated(source_rest, source_faces, target_rest, target_faces)
     m = _checked_markers(markers, len(src), len(tgt))
     _check_area("source", src, sf)
