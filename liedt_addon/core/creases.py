@@ -268,7 +268,9 @@ class CreaseRepair:
             cols = [k for k, _ in fixes]
             for k, mask in fixes:
                 self._replace(replaced[..., k], self._grow(mask), out[:, :, k], rest)
-            out[:, :, cols] = system.solve(np.ascontiguousarray(replaced[..., cols]))
+            # Started from the result being repaired (a re-weighted system iterates from it).
+            out[:, :, cols] = system.solve(np.ascontiguousarray(replaced[..., cols]), cols,
+                                           out[:, :, cols])
             todo = cols
         return out
 

@@ -19,6 +19,9 @@ from .lie_group import canonical_coordinates, canonical_frames, corner_indices, 
 # measured on held-out subject pairs and poses in docs/quality.md (bench/quality.py).
 JOINT_DISTORTION = 0.05
 JOINT_SMOOTHING = 3
+# Conjugate-gradient steps of a re-weighted solve on the target's one factor
+# (``least_squares.IteratedSystem``), chosen on the tuning split (docs/quality.md).
+JOINT_ITERATIONS = 3
 
 
 class JointWeights:
@@ -78,7 +81,17 @@ class JointWeights:
         m00, m01, m11 = c1 / a1, (c2 - c1 * a2 / a1) / b2, d2 / b2
         m01sq = m01 * m01
         d = 2.0 * np.arctanh(np.sqrt(((m00 - m11) ** 2 + m01sq) / ((m00 + m11) ** 2 + m01sq)))
-        f = np.where(self.source_ok[:, None], 1.0 / (1.0 + (d / self.distortion) ** 2), 1.0)
+        return self._smoothed(np.where(self.source_ok[:, None], d, 0.0))
+
+    def from_distortion(self, d: np.ndarray) -> np.ndarray:
+        """Factors (K, N) from distortions d (N, K) measured elsewhere (the kernel's pass,
+        ``triangle_transfer.target_edges(..., distortion=)``; 0 for source-degenerate
+        triangles): the per-pose work of :meth:`__call__` without its gathers."""
+        return self._smoothed(d).T
+
+    def _smoothed(self, d: np.ndarray) -> np.ndarray:
+        """Factors (N, k) of distortions (N, k), averaged ``smoothing`` times."""
+        f = 1.0 / (1.0 + (d / self.distortion) ** 2)
         if self.smoothing:
             # Averages of 1 - f (rows of ``average`` sum to 1): all-ones stays exactly ones.
             g = 1.0 - f
@@ -86,6 +99,13 @@ class JointWeights:
                 g = np.where(self.mask[:, None], self.average @ g, g)
             f = 1.0 - g
         return f
+
+
+def log_ratio(F: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """d = log(s1 / s2) of the singular values of the in-plane map S [[1, F], [0, H]] (H > 0),
+    written 2 artanh(sqrt(ratio)) without cancellation, as in :class:`JointWeights`."""
+    Fsq = F * F
+    return 2.0 * np.arctanh(np.sqrt(((1.0 - H) ** 2 + Fsq) / ((1.0 + H) ** 2 + Fsq)))
 
 
 def joint_weights(source_rest, posed, faces, distortion: float = JOINT_DISTORTION,

@@ -96,7 +96,7 @@ class LeastSquaresSystem:
 
     def __init__(self, faces: np.ndarray, n_vertices: int, weights, solved: np.ndarray,
                  progress=None, reweightable: bool = False, factorisation: str | None = None,
-                 release_gil: bool = False):
+                 release_gil: bool = False, iterative: bool = False):
         m00, m01, m11 = weights
         n_tris = len(faces)
         self.n_vertices = n_vertices
@@ -169,6 +169,10 @@ class LeastSquaresSystem:
         self._work = None
         self._work_values = None  # the token of the ReweightedSystem whose values it holds
         self._work_lock = threading.Lock()
+        # ``iterative``: the whole matrix (both triangles), for the products of the iteration.
+        full = None
+        if iterative and n:
+            full = (A + A.T - sp.diags(A.diagonal())).tocsr() if upper else A.tocsr()
         if n:
             if progress is not None:
                 progress("factorisation", 0.0)
@@ -178,6 +182,8 @@ class LeastSquaresSystem:
                     # The ordering folded into the operator's rows and the solved vertices:
                     # right-hand sides come out in the factor's order and no pose permutes.
                     rhs, solved = rhs[order], solved[order]
+                    if full is not None:
+                        full = full[order][:, order].tocsr()
             else:
                 factor = factorisations.factorise(A, self.factorisation, upper=upper)
             del A
@@ -187,6 +193,15 @@ class LeastSquaresSystem:
         # Right-hand side operator (solved vertices x 2N) and the solved vertices, both in the
         # order of the factor's unknowns; the factor (None: nothing to solve).
         self.B, self.solved, self._factor = rhs, solved, factor
+        # ``iterative`` (``IteratedSystem``): A in the factor's order, B^T (rows: the edges, to
+        # take those of some triangles), and the corners of every triangle as positions among the
+        # solved unknowns (n: an anchor or unused vertex, a zero row), what ``G x`` gathers.
+        self._gather = self._A = self._Bt = None
+        if iterative and factor is not None:
+            where = np.full(n_vertices, n, dtype=itype)
+            where[solved] = np.arange(n, dtype=itype)
+            self._gather = [np.take(where, faces[:, i]) for i in range(3)]
+            self._A, self._Bt = full, rhs.T.tocsr()
 
     def reweighted(self, factors: np.ndarray):
         """This system with every triangle's weight times ``factors`` (N,) > 0 (same solved
@@ -199,6 +214,25 @@ class LeastSquaresSystem:
         if (factors == 1.0).all():
             return self
         return ReweightedSystem(self, factors)
+
+    def iterated(self, factors: np.ndarray, iterations: int):
+        """The re-weighted energy of ``factors`` (N, K) > 0 (one column per pose) solved by
+        ``iterations`` conjugate-gradient steps preconditioned by this system's own factor
+        (:class:`IteratedSystem`): no factorisation. Itself when every factor is exactly 1 or
+        there is nothing to solve. Needs ``iterative``."""
+        factors = np.asarray(factors, dtype=np.float64)
+        if self._factor is None or (factors == 1.0).all():
+            return self
+        if self._gather is None:
+            raise ValueError("internal error: the system was not built iterative")
+        return IteratedSystem(self, factors, iterations)
+
+    def _solve_factor(self, b: np.ndarray) -> np.ndarray:
+        """A^-1 b in place for b (n, k) column-major, ``SOLVE_COLUMNS`` (or 3) columns per call."""
+        step = SOLVE_COLUMNS if self.wide else 3
+        for c in range(0, b.shape[1], step):
+            b[:, c:c + step] = self._factor.solve(b[:, c:c + step])
+        return b
 
     def _right_hand_sides(self, T4: np.ndarray, edge_factors=None) -> np.ndarray:
         """B applied to target edges T4 (3, 2, N, K), optionally f-scaled: (n, 3 K), F order."""
@@ -220,18 +254,15 @@ class LeastSquaresSystem:
         X[self.solved] = x
         return X.reshape(self.n_vertices, 3, K)
 
-    def solve(self, T4: np.ndarray) -> np.ndarray:
+    def solve(self, T4: np.ndarray, poses=None, start=None) -> np.ndarray:
         """Vertices (V, 3, K) best matching target edges T4 (3, 2, N, K) (coordinate, edge,
         triangle, pose). Each component comes out with its anchor at the origin; unused vertices
-        are zero."""
+        are zero. ``poses`` and ``start`` are for systems whose energy depends on the pose
+        (:meth:`IteratedSystem.solve`); this one's does not."""
         K = T4.shape[3]
         if self._factor is None:
             return np.zeros((self.n_vertices, 3, K))
-        b = self._right_hand_sides(T4)
-        step = SOLVE_COLUMNS if self.wide else 3
-        for c in range(0, b.shape[1], step):
-            b[:, c:c + step] = self._factor.solve(b[:, c:c + step])
-        return self._vertices(b, K)
+        return self._vertices(self._solve_factor(self._right_hand_sides(T4)), K)
 
 
 class _Scatter:
@@ -295,7 +326,7 @@ class ReweightedSystem:
             with_singular_message(lambda: base._work.update(self._matrix), n)
         base._work_values = self._token
 
-    def solve(self, T4: np.ndarray) -> np.ndarray:
+    def solve(self, T4: np.ndarray, poses=None, start=None) -> np.ndarray:
         """As :meth:`LeastSquaresSystem.solve`, for the re-weighted energy."""
         base, K = self.base, T4.shape[3]
         b = base._right_hand_sides(T4, self._edge_factors)
@@ -308,6 +339,89 @@ class ReweightedSystem:
             if base._work_values is not self._token:
                 self._factorise_work()  # another system's values are in the factor now
             return base._vertices(base._work.solve(b), K)
+
+
+class IteratedSystem:
+    """The re-weighted energy sum_k f_k tr((E_k(x) - T_k) M_k (E_k(x) - T_k)^T) of K poses (one
+    column of factors (N, K) each), solved without a factorisation of its own: conjugate gradients
+    on its normal equations A_F x = B F T, preconditioned by the base system's factor of the
+    unweighted A, started from the unweighted solution A^-1 B T. A^-1 A_F has its eigenvalues in
+    [min f, 1], clustered at 1 away from the joints, so a few steps fix most of what the joints
+    change. A_F = A - B_J (1 - F_J) G_J differs from A only on the triangles J whose factor is
+    below 1 (the joints): each step costs one back-substitution, one product with A and the
+    gathers and products of J's edges. ``iterations`` steps, a fixed number: the result of a pose
+    does not depend on the other poses of its call (every column has its own step lengths), and
+    with as many steps as unknowns it is the re-weighted solution (in exact arithmetic). Poses
+    whose factors are all exactly 1 keep the unweighted solution untouched."""
+
+    def __init__(self, base: LeastSquaresSystem, factors: np.ndarray, iterations: int):
+        self.base, self.n_vertices, self.solved = base, base.n_vertices, base.solved
+        self.factorisation = base.factorisation
+        self.factors, self.iterations = factors, int(iterations)
+        self.wide = base.wide
+        N = factors.shape[0]
+        # Per pose: the rows of J's edges (e1 rows k, e2 rows N + k) and their weight 1 - f.
+        self._joints = []
+        for k in range(factors.shape[1]):
+            J = np.flatnonzero(factors[:, k] < 1.0)
+            g = 1.0 - factors[J, k]
+            self._joints.append((J, np.concatenate([J, J + N]), np.concatenate([g, g])[:, None],
+                                 base._Bt[np.concatenate([J, J + N])].T.tocsr()))
+
+    def solve(self, T4: np.ndarray, poses=None, start=None) -> np.ndarray:
+        """As :meth:`LeastSquaresSystem.solve`, for the re-weighted energy of the poses ``poses``
+        (indices into the factors' columns; None: all, in order). ``start``: vertices (V, 3, K)
+        to start from instead of the unweighted solution (a crease repair's second solve, whose
+        target edges differ from the first's only where something folded)."""
+        base, K, N = self.base, T4.shape[3], T4.shape[2]
+        poses = list(range(self.factors.shape[1])) if poses is None else list(poses)
+        if len(poses) != K:
+            raise ValueError("internal error: one column of factors per pose")
+        T = T4.reshape(3, 2 * N, K)
+        b = base._right_hand_sides(T4)
+        if start is None:
+            x = base._solve_factor(b.copy(order="F"))
+            r = b - base._A @ x  # round-off: x solves A x = b
+        else:
+            x = np.asfortranarray(start.reshape(self.n_vertices, 3 * K)[self.solved])
+            r = b - base._A @ x
+        r = np.asfortranarray(r)
+        for j, k in enumerate(poses):
+            r[:, j::K] += self._joint_term(x, j, K, k, T)
+        # Columns of poses that are not re-weighted stay as they are.
+        moving = np.tile([len(self._joints[k][0]) > 0 for k in poses], 3)
+        p = rz = None
+        for step in range(self.iterations):
+            z = base._solve_factor(r.copy(order="F"))
+            rz_new = np.einsum("ij,ij->j", r, z)
+            if p is None:
+                p = z
+            else:
+                p = z + np.divide(rz_new, rz, out=np.zeros_like(rz), where=rz > 0) * p
+            rz = rz_new
+            q = base._A @ p
+            for j, k in enumerate(poses):
+                q[:, j::K] -= self._joint_term(p, j, K, k)
+            pq = np.einsum("ij,ij->j", p, q)
+            alpha = np.divide(rz, pq, out=np.zeros_like(pq), where=(pq > 0) & moving)
+            x += alpha * p
+            if step < self.iterations - 1:
+                r -= alpha * q
+        return base._vertices(x, K)
+
+    def _joint_term(self, x: np.ndarray, j: int, K: int, k: int, T=None) -> np.ndarray:
+        """B_J ((1 - f) (G_J x - T_J)) (n, 3) with the joints J and factors f of pose k, for
+        column j of the K poses of x (n, 3 K) and of the target edges T (3, 2N, K) (None: 0)."""
+        J, rows, g2, BJ = self._joints[k]
+        n = x.shape[0]
+        padded = np.zeros((n + 1, 3))
+        padded[:n] = x[:, j::K]
+        i0, i1, i2 = (np.take(c, J) for c in self.base._gather)
+        p0 = np.take(padded, i0, axis=0)
+        E = np.concatenate([np.take(padded, i1, axis=0) - p0, np.take(padded, i2, axis=0) - p0])
+        if T is not None:
+            E -= T[:, rows, j].T
+        return BJ @ (g2 * E)
 
 
 def _leading(M, n: int):

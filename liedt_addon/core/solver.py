@@ -26,7 +26,7 @@ import numpy as np
 from . import creases, memory, threads, validation
 from .errors import LiedtError, ParameterError
 from .factorisations import qdldl_ldl
-from .joint_weights import JointWeights
+from .joint_weights import JOINT_ITERATIONS, JointWeights
 from .least_squares import WEIGHTINGS, LeastSquaresSystem, edge_weights
 from .placement import ComponentPlacement, mesh_components
 from .triangle_transfer import (
@@ -172,21 +172,27 @@ class TargetSolver:
             anchors = np.array([c[0] for c in components], dtype=np.int64)
             free = used.copy()
             free[anchors] = False
+            # Adaptive solves iterate on this one factor per pose (``iterated``); the joint weights
+            # average over the triangles that have a weight.
             self._system = LeastSquaresSystem(faces, self.n_vertices, weights[:3],
                                               np.flatnonzero(free), self._stage,
-                                              reweightable=adaptive, release_gil=release_gil)
-            # Adaptive solves re-weight the system per pose; the joint weights average over the
-            # triangles that have a weight.
+                                              release_gil=release_gil, iterative=adaptive)
             self._weighted = weights[-1] if adaptive else None
             del weights
             self._stage("placement")
             self._placement = ComponentPlacement(components, used, target_rest)
 
     def _reweighted(self, factors: np.ndarray):
-        """The system of this target with each triangle's weight times ``factors`` (N,) > 0: same
-        solved vertices and components, so the placement stays valid; the target's own system
-        when every factor is 1 (rigidly moved or uniformly scaled poses)."""
-        return self._system.reweighted(factors)
+        """The system of this target with each triangle's weight times ``factors`` (K, N) > 0 (one
+        row per pose), solved on the target's one factor (``LeastSquaresSystem.iterated``, with
+        ``joint_weights.JOINT_ITERATIONS`` steps): same solved vertices and components, so the
+        placement stays valid; the target's own system when every factor is 1 (rigidly moved or
+        uniformly scaled poses)."""
+        factors = np.atleast_2d(factors).T
+        # Factors of triangles the pose does not measurably distort count as exactly 1: the
+        # iteration's work is confined to the rest (the joints; the crease repair's candidates).
+        return self._system.iterated(np.where(factors < creases.JOINT_CANDIDATE, factors, 1.0),
+                                     JOINT_ITERATIONS)
 
     def _stage(self, stage: str, fraction: float | None = None) -> None:
         if self._progress is not None:
@@ -293,24 +299,31 @@ class TargetSolver:
                 chunk = POSE_CHUNK if self._system.wide else 1
                 for k in range(0, len(posed), chunk):
                     Pv = np.ascontiguousarray(posed[k:k + chunk].transpose(2, 0, 1))
-                    T4 = pair.kernel.target_edges(Pv, tri_strength)
                     if pair.joint is None:
+                        T4 = pair.kernel.target_edges(Pv, tri_strength)
                         X = creases.solve(self._system, T4, self._creases, tgt, src,
                                           posed[k:k + chunk])
                     else:
-                        # One system per pose: the chunk's joint weights in one pass, then each
-                        # pose's factorisation and solve.
-                        factors = pair.joint(posed[k:k + chunk])
-                        X = np.concatenate([creases.solve(self._reweighted(f), T4[..., j:j + 1],
-                                                          self._creases, tgt, src,
-                                                          posed[k + j:k + j + 1], f[None])
-                                            for j, f in enumerate(factors)], axis=2)
+                        T4, factors = self._joint_edges(pair, Pv, tri_strength, posed[k:k + chunk])
+                        X = creases.solve(self._reweighted(factors), T4, self._creases, tgt, src,
+                                          posed[k:k + chunk], factors)
                     out[k:k + chunk] = self._placement.place(
                         X, src, Pv, tgt, vertex_strength, pair.terms)
         if not np.isfinite(out).all():
             # Every path is built to stay finite; reaching this is a bug, never a silent NaN.
             raise LiedtError("internal error: the transfer produced non-finite coordinates")
         return out[0] if single else out
+
+
+    def _joint_edges(self, pair: PreparedPair, Pv, tri_strength, posed):
+        """(T4, factors (K, N)) of the chunk: the target edges and the joint factors, from the
+        kernel's one pass where it measures the distortion (the Lie kernels), else a pass of
+        their own (Sumner)."""
+        if not pair.kernel.MEASURES_DISTORTION:
+            return pair.kernel.target_edges(Pv, tri_strength), pair.joint(posed)
+        d = np.empty((len(self.faces), Pv.shape[1]))
+        T4 = pair.kernel.target_edges(Pv, tri_strength, d)
+        return T4, pair.joint.from_distortion(d)
 
 
 def checked_options(method, weighting, frame, adaptive):

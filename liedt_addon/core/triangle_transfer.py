@@ -23,6 +23,7 @@ import numpy as np
 
 from . import threads
 from .fits import kabsch_rotation
+from .joint_weights import log_ratio
 from .lie_group import (
     DEGENERATE_SINE,
     canonical_axes,
@@ -137,10 +138,16 @@ class _TriangleTransfer:
         """Canonical rotations (N, 3, 3) of the target rest triangles, built on first use."""
         return _frame_matrices(canonical_axes(self.tgt_f1, self.tgt_f2))
 
-    def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+    # Whether ``target_edges`` can also give each triangle's in-plane distortion (``distortion``).
+    MEASURES_DISTORTION = False
+
+    def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None,
+                     distortion: np.ndarray | None = None) -> np.ndarray:
         """Target edges T4 (3, 2, N, K) for posed sources Pv (3, K, V); ``t`` None or (N,)
         strengths. T4[c] reshaped to (2N, K) is the right-hand side layout of the solve, with no
-        copy."""
+        copy. ``distortion`` (N, K), where ``MEASURES_DISTORTION``: filled with each source
+        triangle's in-plane distortion rest -> posed at full strength
+        (:func:`.joint_weights.log_ratio`), from the same pass."""
         n_tris = len(self._corners[0])
         T4 = np.empty((3, 2, n_tris, Pv.shape[1]))
         n_blocks = -(-n_tris // TRIANGLE_BLOCK)
@@ -150,13 +157,15 @@ class _TriangleTransfer:
         for k in range(Pv.shape[1]):
             P = Pv[:, k] if self._vertex_order is None else np.take(Pv[:, k], self._vertex_order,
                                                                     axis=1)
-            threads.in_parts(partial(self._blocks, P, t, T4[..., k]), n_blocks,
+            d = None if distortion is None else distortion[:, k]
+            threads.in_parts(partial(self._blocks, P, t, T4[..., k], d), n_blocks,
                              n_blocks // THREAD_MIN_BLOCKS)
         return T4
 
-    def _blocks(self, P: np.ndarray, t, out4: np.ndarray, first: int, stop: int) -> None:
+    def _blocks(self, P: np.ndarray, t, out4: np.ndarray, dist, first: int, stop: int) -> None:
         """Target edges of one pose's triangle blocks first..stop-1 into out4 (3, 2, N), from its
-        posed vertices P (3, V) in the corners' order."""
+        posed vertices P (3, V) in the corners' order (and distortions into ``dist`` (N,), or
+        None)."""
         f0, f1, f2 = self._corners
         for start in range(first * TRIANGLE_BLOCK, stop * TRIANGLE_BLOCK, TRIANGLE_BLOCK):
             sl = slice(start, start + TRIANGLE_BLOCK)
@@ -164,7 +173,9 @@ class _TriangleTransfer:
             pe1, pe2 = np.take(P, f1[sl], axis=1) - p0, np.take(P, f2[sl], axis=1) - p0
             out = out4[:, :, sl]
             tk = None if t is None else np.asarray(t)[sl]
-            bad = ~(self._transfer(pe1, pe2, tk, out, sl) & self.rest_valid[sl])
+            ok = (self._transfer(pe1, pe2, tk, out, sl) if dist is None
+                  else self._transfer(pe1, pe2, tk, out, sl, dist[sl]))
+            bad = ~(ok & self.rest_valid[sl])
             if bad.any():
                 tt = 1.0 if tk is None else tk
                 for j, (pe, se, te) in enumerate(((pe1, self.src_f1, self.tgt_f1),
@@ -175,8 +186,10 @@ class _TriangleTransfer:
 class LieTriangleTransfer(_TriangleTransfer):
     """The paper's transfer on SO(3) x G_P x G_S (6 DoF per triangle, determinant > 0)."""
 
+    MEASURES_DISTORTION = True
+
     def _prepare(self, src_axes, tgt_axes):
-        x0, y0, z0, self.a1, self.a2, self.b2, _ = src_axes
+        x0, y0, z0, self.a1, self.a2, self.b2, self.source_ok = src_axes
         x1, y1, _, self.p1, self.p2, self.q2, _ = tgt_axes
         # Target canonical axes seen from the source rest frame: R00 x10 and R00 y10. With them the
         # full transfer W R10^T P S R10 T10 = R01^T (R00 R10^T P S C10) needs no 3x3 products per
@@ -215,11 +228,23 @@ class LieTriangleTransfer(_TriangleTransfer):
         S, F, H = inplane_deformation(self.a1[sl], self.a2[sl], self.b2[sl], c1, c2, d2)
         return n, c2, inv_c1, 1.0 / d2, S, F, H, ok
 
-    def _transfer(self, pe1, pe2, t, T4, sl):
+    def _distortion(self, F, H, ok, sl, out) -> None:
+        """The joint distortion of the triangles ``sl`` into ``out`` from their in-plane shear
+        and stretch (F, H) (posed-degenerate ones: from the canonical coordinates' placeholders
+        (1, 0, 1), as :class:`.joint_weights.JointWeights` measures them)."""
+        if not ok.all():
+            # Placeholder posed coordinates (1, 0, 1): S = 1/a1, F = -a2/b2, H = a1/b2.
+            a1, a2, b2 = self.a1[sl], self.a2[sl], self.b2[sl]
+            F, H = np.where(ok, F, -a2 / b2), np.where(ok, H, a1 / b2)
+        out[:] = np.where(self.source_ok[sl], log_ratio(F, H), 0.0)
+
+    def _transfer(self, pe1, pe2, t, T4, sl, dist=None):
         p1, p2, q2 = self.p1[sl], self.p2[sl], self.q2[sl]
         if t is not None:
             # Strength: scale the group element's log, then apply it (3x3 products, per pose).
             W, S, F, H, ok = self.group_elements(pe1.T, pe2.T, sl)
+            if dist is not None:
+                self._distortion(F, H, ok, sl, dist)
             W, S, F, H = deformation_power(W, S, F, H, t)
             tx, ty = self.R10[sl, 0, :], self.R10[sl, 1, :]
             u1 = (S * p1)[..., None] * tx
@@ -231,6 +256,8 @@ class LieTriangleTransfer(_TriangleTransfer):
         # its canonical axes are x = e1/c1, y = (e2 - (c2/c1) e1)/d2, z = n/(c1 d2), so every
         # R01^T v needs only per-triangle scalars, no normalised vectors.
         n, c2, inv_c1, inv_d2, S, F, H, ok = self._posed_terms(pe1, pe2, sl)
+        if dist is not None:
+            self._distortion(F, H, ok, sl, dist)
         k1, k2, k3 = S * p1, S * (p2 + F * q2), S * H * q2
         al, be = self.alpha[:, sl], self.beta[:, sl]
         # R01^T alpha = ae e1 + af e2 + an n, likewise beta.
@@ -328,7 +355,7 @@ class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
         super().__init__(source_rest, target_rest, faces, target_valid)
 
     def _prepare(self, src_axes, tgt_axes):
-        x0, y0, z0, self.a1, self.a2, self.b2, _ = src_axes
+        x0, y0, z0, self.a1, self.a2, self.b2, self.source_ok = src_axes
         # Carried frame Rc = R00 G^T, whose rows are G x0, G y0, G z0; the target edges in it, and
         # the basis R00 G R00^T (entry a, b: axis_a . G axis_b) whose columns turn carried
         # coordinates into source-rest canonical ones. All component-first, no 3x3 products.
@@ -350,9 +377,11 @@ class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
     def stretch_frame(self) -> np.ndarray:
         return self.Rc
 
-    def _transfer(self, pe1, pe2, t, T4, sl):
+    def _transfer(self, pe1, pe2, t, T4, sl, dist=None):
         if t is not None:
             W, S, F, H, ok = self.group_elements(pe1.T, pe2.T, sl)
+            if dist is not None:
+                self._distortion(F, H, ok, sl, dist)
             W, S, F, H = deformation_power(W, S, F, H, t)
             Rc = self.Rc[sl]
             for j, c in enumerate((self.c1, self.c2)):
@@ -364,6 +393,8 @@ class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
         # v = R00 G R00^T P3 c (carried coordinates c of the target edge) a vector in the source's
         # canonical frame, v = S (u + F w + H h) with P3 = S [[1, F, 0], [0, H, 0], [0, 0, 1]].
         n, c2, inv_c1, inv_d2, S, F, H, ok = self._posed_terms(pe1, pe2, sl)
+        if dist is not None:
+            self._distortion(F, H, ok, sl, dist)
         q = S * inv_c1
         m = q * c2 * inv_d2
         r = S * inv_d2
