@@ -1,6 +1,8 @@
-"""The fast re-weighting path of adaptive solves (one ordering per target, values re-assembled by a
-scatter matrix, factorised in natural order) gives what a fresh system with the re-weighted
-triangles gives; exactly ones skip the re-factorisation; batches equal single calls."""
+"""The exact re-weighting of a system (``LeastSquaresSystem.reweighted``: one ordering per target,
+values re-assembled by a scatter matrix, factorised in natural order; the reference the
+Joint-Aware iteration converges to, tests/core/test_joint_aware_iteration.py) gives what a fresh
+system with the re-weighted triangles gives; exactly ones skip the iteration; batches equal single
+calls."""
 
 import numpy as np
 import pytest
@@ -65,27 +67,7 @@ def test_reweighted_solve_equals_a_fresh_system_with_the_reweighted_triangles(
         assert fast.L.nnz + fast.U.nnz == fresh_lu.L.nnz + fresh_lu.U.nnz
 
 
-def test_adaptive_transfer_equals_the_straightforward_reweighted_solve(anny_full):
-    """The whole adaptive transfer against kernel -> fresh re-weighted system -> placement."""
-    V = anny_full["verts"].astype(np.float64)
-    F = anny_full["faces"]
-    S00, T10 = V[0, 0], V[2, 0]
-    t = Transfer(S00, T10, F, **ADAPTIVE)
-    _, weights, solved = _systems(T10, F, "gradient")
-    joint = JointWeights(S00, F, weights[-1])
-    pair, solver = t._pair, t.solver
-    for q in (3, 6):
-        posed = V[0, q]
-        f = joint(posed)
-        assert f.min() < 0.5  # the pose bends joints: a real re-weighting
-        Pv = np.ascontiguousarray(posed[None].transpose(2, 0, 1))
-        fresh = LeastSquaresSystem(F, len(S00), [m * f for m in weights[:3]], solved)
-        X = fresh.solve(pair.kernel.target_edges(Pv))
-        expected = solver._placement.place(X, S00, Pv, T10, np.ones(len(S00)), pair.terms)[0]
-        np.testing.assert_allclose(t(posed), expected, atol=1e-10, rtol=0)
-
-
-def test_rigid_and_scaled_poses_give_exactly_one_and_skip_the_refactorisation(anny_full):
+def test_rigid_and_scaled_poses_give_exactly_one_and_skip_the_iteration(anny_full):
     V = anny_full["verts"].astype(np.float64)
     F = anny_full["faces"]
     S00, T10 = V[0, 0], V[1, 0]
@@ -99,7 +81,7 @@ def test_rigid_and_scaled_poses_give_exactly_one_and_skip_the_refactorisation(an
         # The target's own system, so the non-adaptive result with the same weighting (the same
         # factor; the non-adaptive system solves it by SuperLU's triangular solves: round-off).
         np.testing.assert_allclose(adaptive(posed), plain(posed), atol=1e-12, rtol=0)
-    # A bent pose does re-factorise.
+    # A bent pose is re-weighted.
     assert adaptive.solver._reweighted(joint(V[0, 4])) is not adaptive.solver._system
 
 
