@@ -14,9 +14,11 @@ target-rest edges turned by that R, which cannot be folded against R; then it so
 same factorisation: one more back-substitution for a pose that folds, none for one that does not,
 whose result is returned untouched (bit-identical, so every exactness property of the transfer
 holds wherever nothing folds). The test runs on every triangle of every pose (with adaptive joint
-weights: on those the pose distorts, ``JOINT_CANDIDATE``) without a 3x3 SVD per triangle: R is the
-polar factor of the neighbourhood's cross-covariance, found by scaled Newton iterations that stop
-per triangle as soon as the sign of the test is certain.
+weights: on those the pose distorts most, ``FOLD_CANDIDATE``) without a 3x3 SVD per triangle: R is
+the polar factor of the neighbourhood's cross-covariance, found by scaled Newton iterations that
+stop per triangle as soon as the sign of the test is certain. With adaptive joint weights the
+second solve corrects the result on the target's one factor
+(``least_squares.IteratedSystem.repair_solve``).
 """
 
 from __future__ import annotations
@@ -37,8 +39,13 @@ CREASE_RINGS = 0
 # is below this: those the pose measurably distorts (in-plane distortion above about 0.0016) or
 # that lie within the weights' smoothing rings of one; rigidly moved ones, transferred exactly at
 # full weight, are skipped (a third to a tenth of the triangles are looked at on the Anny poses).
-# Not tuned: every folded triangle measured had a factor below 0.16 (docs/quality.md).
+# The Joint-Aware solve also counts the factors from this one up as exactly 1
+# (``solver.TargetSolver._reweighted``).
 JOINT_CANDIDATE = 0.999
+# Folds are looked for among the triangles whose joint factor is below this (about 60% of the
+# joint candidates above on the Anny poses): every folded triangle measured had a factor below 0.16
+# (docs/quality.md; 0.158 at most over the 48 tuning-split poses with the iterated solve).
+FOLD_CANDIDATE = 0.5
 
 # Newton iterations of the polar factor: the scaled iteration converges quadratically (a few steps
 # for the conditioning of a surface patch); rows still undecided after this many use an SVD.
@@ -244,9 +251,9 @@ class CreaseRepair:
         ``source_rest``, with the triangles that fold in X but not in their source pose (the
         source's own creases are meant to transfer) repaired; X itself when none does.
         ``rest``: the target rest of the transfer. ``joint``: the poses' joint factors (K, N) of an
-        adaptive solve, or None; with them only the triangles below ``JOINT_CANDIDATE`` are
+        adaptive solve, or None; with them only the triangles below ``FOLD_CANDIDATE`` are
         looked at."""
-        among = None if joint is None else np.asarray(joint) < JOINT_CANDIDATE
+        among = None if joint is None else np.asarray(joint) < FOLD_CANDIDATE
         todo = list(range(X.shape[2]))
         out = X
         replaced = None
@@ -266,11 +273,12 @@ class CreaseRepair:
             if replaced is None:
                 replaced, out = T4.copy(), X.copy()
             cols = [k for k, _ in fixes]
+            regions = []
             for k, mask in fixes:
-                self._replace(replaced[..., k], self._grow(mask), out[:, :, k], rest)
-            # Started from the result being repaired (a re-weighted system iterates from it).
-            out[:, :, cols] = system.solve(np.ascontiguousarray(replaced[..., cols]), cols,
-                                           out[:, :, cols])
+                regions.append(self._grow(mask))
+                self._replace(replaced[..., k], regions[-1], out[:, :, k], rest)
+            out[:, :, cols] = system.repair_solve(np.ascontiguousarray(replaced[..., cols]),
+                                                  out[:, :, cols], regions, cols)
             todo = cols
         return out
 

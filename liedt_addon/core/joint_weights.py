@@ -21,7 +21,7 @@ JOINT_DISTORTION = 0.05
 JOINT_SMOOTHING = 3
 # Conjugate-gradient steps of a re-weighted solve on the target's one factor
 # (``least_squares.IteratedSystem``), chosen on the tuning split (docs/quality.md).
-JOINT_ITERATIONS = 3
+JOINT_ITERATIONS = 1
 
 
 class JointWeights:

@@ -215,6 +215,12 @@ class LeastSquaresSystem:
             return self
         return ReweightedSystem(self, factors)
 
+    def repair_solve(self, T4: np.ndarray, X: np.ndarray, regions, poses) -> np.ndarray:
+        """The crease repair's second solve: the least-squares solution of the target edges T4
+        (in which the repaired triangles' edges are replaced; X, ``regions``, ``poses``: for
+        systems whose energy depends on the pose, :meth:`IteratedSystem.repair_solve`)."""
+        return self.solve(T4)
+
     def iterated(self, factors: np.ndarray, iterations: int):
         """The re-weighted energy of ``factors`` (N, K) > 0 (one column per pose) solved by
         ``iterations`` conjugate-gradient steps preconditioned by this system's own factor
@@ -254,11 +260,10 @@ class LeastSquaresSystem:
         X[self.solved] = x
         return X.reshape(self.n_vertices, 3, K)
 
-    def solve(self, T4: np.ndarray, poses=None, start=None) -> np.ndarray:
+    def solve(self, T4: np.ndarray) -> np.ndarray:
         """Vertices (V, 3, K) best matching target edges T4 (3, 2, N, K) (coordinate, edge,
         triangle, pose). Each component comes out with its anchor at the origin; unused vertices
-        are zero. ``poses`` and ``start`` are for systems whose energy depends on the pose
-        (:meth:`IteratedSystem.solve`); this one's does not."""
+        are zero."""
         K = T4.shape[3]
         if self._factor is None:
             return np.zeros((self.n_vertices, 3, K))
@@ -326,7 +331,11 @@ class ReweightedSystem:
             with_singular_message(lambda: base._work.update(self._matrix), n)
         base._work_values = self._token
 
-    def solve(self, T4: np.ndarray, poses=None, start=None) -> np.ndarray:
+    def repair_solve(self, T4: np.ndarray, X: np.ndarray, regions, poses) -> np.ndarray:
+        """As :meth:`LeastSquaresSystem.repair_solve`: the re-weighted solve of T4."""
+        return self.solve(T4)
+
+    def solve(self, T4: np.ndarray) -> np.ndarray:
         """As :meth:`LeastSquaresSystem.solve`, for the re-weighted energy."""
         base, K = self.base, T4.shape[3]
         b = base._right_hand_sides(T4, self._edge_factors)
@@ -365,31 +374,25 @@ class IteratedSystem:
         for k in range(factors.shape[1]):
             J = np.flatnonzero(factors[:, k] < 1.0)
             g = 1.0 - factors[J, k]
-            self._joints.append((J, np.concatenate([J, J + N]), np.concatenate([g, g])[:, None],
-                                 base._Bt[np.concatenate([J, J + N])].T.tocsr()))
+            rows = np.concatenate([J, J + N])
+            # B's columns of J's edges, as the transpose of B^T's rows (a product, no copy).
+            self._joints.append((J, rows, np.concatenate([g, g])[:, None], base._Bt[rows].T))
 
-    def solve(self, T4: np.ndarray, poses=None, start=None) -> np.ndarray:
-        """As :meth:`LeastSquaresSystem.solve`, for the re-weighted energy of the poses ``poses``
-        (indices into the factors' columns; None: all, in order). ``start``: vertices (V, 3, K)
-        to start from instead of the unweighted solution (a crease repair's second solve, whose
-        target edges differ from the first's only where something folded)."""
+    def solve(self, T4: np.ndarray) -> np.ndarray:
+        """As :meth:`LeastSquaresSystem.solve`, for the re-weighted energy of each pose (T4's
+        last axis: the factors' columns)."""
         base, K, N = self.base, T4.shape[3], T4.shape[2]
-        poses = list(range(self.factors.shape[1])) if poses is None else list(poses)
-        if len(poses) != K:
+        if K != self.factors.shape[1]:
             raise ValueError("internal error: one column of factors per pose")
         T = T4.reshape(3, 2 * N, K)
         b = base._right_hand_sides(T4)
-        if start is None:
-            x = base._solve_factor(b.copy(order="F"))
-            r = b - base._A @ x  # round-off: x solves A x = b
-        else:
-            x = np.asfortranarray(start.reshape(self.n_vertices, 3 * K)[self.solved])
-            r = b - base._A @ x
-        r = np.asfortranarray(r)
-        for j, k in enumerate(poses):
-            r[:, j::K] += self._joint_term(x, j, K, k, T)
+        x = base._solve_factor(b.copy(order="F"))
+        # b - A x is round-off (x solves A x = b), kept: the steps then minimise exactly.
+        r = np.asfortranarray(b - base._A @ x)
+        for k in range(K):
+            r[:, k::K] += self._joint_term(x, k, K, k, T)
         # Columns of poses that are not re-weighted stay as they are.
-        moving = np.tile([len(self._joints[k][0]) > 0 for k in poses], 3)
+        moving = np.tile([len(self._joints[k][0]) > 0 for k in range(K)], 3)
         p = rz = None
         for step in range(self.iterations):
             z = base._solve_factor(r.copy(order="F"))
@@ -400,8 +403,8 @@ class IteratedSystem:
                 p = z + np.divide(rz_new, rz, out=np.zeros_like(rz), where=rz > 0) * p
             rz = rz_new
             q = base._A @ p
-            for j, k in enumerate(poses):
-                q[:, j::K] -= self._joint_term(p, j, K, k)
+            for k in range(K):
+                q[:, k::K] -= self._joint_term(p, k, K, k)
             pq = np.einsum("ij,ij->j", p, q)
             alpha = np.divide(rz, pq, out=np.zeros_like(pq), where=(pq > 0) & moving)
             x += alpha * p
@@ -409,10 +412,30 @@ class IteratedSystem:
                 r -= alpha * q
         return base._vertices(x, K)
 
+    def repair_solve(self, T4: np.ndarray, X: np.ndarray, regions, poses) -> np.ndarray:
+        """The crease repair's second solve (:meth:`.creases.CreaseRepair.repair`): X (V, 3, K)
+        corrected so that the triangles ``regions`` (one mask (N,) per pose) match their new
+        target edges T4 at full weight while every other edge keeps what it has in X:
+        X + A^-1 B_R (T_R - G_R X), one back-substitution. (Re-iterating the re-weighted energy
+        would give the repaired triangles their small joint factors and barely move them.)"""
+        base, K = self.base, T4.shape[3]
+        T = T4.reshape(3, 2 * T4.shape[2], K)
+        x = np.asfortranarray(X.reshape(self.n_vertices, 3 * K)[self.solved])
+        d = np.zeros_like(x)
+        N = T4.shape[2]
+        for j, region in enumerate(regions):
+            R = np.flatnonzero(region)
+            rows = np.concatenate([R, R + N])
+            d[:, j::K] = -self._edge_term(x, j, K, R, rows, 1.0, base._Bt[rows].T, T)
+        return base._vertices(x + base._solve_factor(d), K)
+
     def _joint_term(self, x: np.ndarray, j: int, K: int, k: int, T=None) -> np.ndarray:
         """B_J ((1 - f) (G_J x - T_J)) (n, 3) with the joints J and factors f of pose k, for
         column j of the K poses of x (n, 3 K) and of the target edges T (3, 2N, K) (None: 0)."""
-        J, rows, g2, BJ = self._joints[k]
+        return self._edge_term(x, j, K, *self._joints[k], T)
+
+    def _edge_term(self, x, j, K, J, rows, g2, BJ, T=None) -> np.ndarray:
+        """BJ (g2 (G_J x - T_J)) for the triangles J (edge rows ``rows``) and column j of x."""
         n = x.shape[0]
         padded = np.zeros((n + 1, 3))
         padded[:n] = x[:, j::K]

@@ -49,8 +49,10 @@ _TRIANGLE_TRANSFERS = {("lie", "global"): GlobalFrameLieTriangleTransfer,
 
 def default_weighting(adaptive: bool) -> str:
     """The reconstruction weighting measured best with and without adaptive joint weights
-    (docs/quality.md and docs/weighting.md): cotangent-gradient with them, area without."""
-    return "gradient" if adaptive else "area"
+    (docs/quality.md and docs/weighting.md): area for both (with them: chosen on the tuning split
+    for the iterated solve, docs/joint-aware.md), so plain and Joint-Aware solves of a target
+    share one matrix."""
+    return "area"
 
 # Poses are processed a few at a time: per-triangle temporaries of one pose (about 0.7 MB each for a
 # 27k-triangle body) stay in cache, while a few poses give the solve several columns at once. Large

@@ -155,10 +155,10 @@ def test_repair_creases_must_be_a_flag(elbow):
 
 
 def test_folds_are_looked_for_where_the_joint_factors_say(anny_full):
-    """With adaptive weights only triangles below JOINT_CANDIDATE are tested: on the strongest
+    """With adaptive weights only triangles below FOLD_CANDIDATE are tested: on the strongest
     Anny bends every fold of the unrepaired result (counted by the metric) is among them, and the
     restricted test finds exactly those folds."""
-    from liedt_addon.core.creases import JOINT_CANDIDATE
+    from liedt_addon.core.creases import FOLD_CANDIDATE
     from liedt_addon.core.joint_weights import JointWeights
 
     V, F = anny_full["verts"].astype(np.float64), anny_full["faces"]
@@ -169,7 +169,7 @@ def test_folds_are_looked_for_where_the_joint_factors_say(anny_full):
         joint = JointWeights(V[a, 0], F)
         for q in (4, 8):
             X = t(V[a, q])
-            among = joint(V[a, q]) < JOINT_CANDIDATE
+            among = joint(V[a, q]) < FOLD_CANDIDATE
             expected = metrics.locally_inverted_mask(X, V[b, 0], F)
             assert expected.any() and not (expected & ~among).any()
             np.testing.assert_array_equal(cr.folded(V[b, 0], X, among), expected)
