@@ -39,13 +39,16 @@ class PreviewSettings:
     mask: str               # vertex group of the target, "" for none
     made_key: bool = False  # the target had no shape keys: stop removes the whole Key
     active_index: int = 0   # the target's active shape key before the preview
+    joint_aware: bool = True  # the core's adaptive joint weights, as Transfer Pose and Bake
 
     def as_property(self):
         return dict(vars(self))
 
     @classmethod
     def from_property(cls, prop):
-        return cls(**{name: prop[name] for name in cls.__dataclass_fields__})
+        # A preview saved before a field existed takes its default (the property is the data's).
+        fields = cls.__dataclass_fields__
+        return cls(**{name: prop[name] for name in fields if name in prop})
 
 
 @dataclass
@@ -59,7 +62,7 @@ class _Prepared:
 
     def transfer(self, settings, posed):
         prepared = transfer_cache.prepared_transfer(self.topology, self.target_rest_co,
-                                                    settings.method)
+                                                    settings.method, bool(settings.joint_aware))
         return prepared(posed, strength=settings.strength, weights=self.weights,
                         source_rest=self.source_rest_co, target_rest=self.target_rest_co)
 

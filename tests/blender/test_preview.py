@@ -24,10 +24,13 @@ def evaluated(obj):
     return np.array([v.co[:] for v in mesh.vertices], dtype=np.float64)
 
 
-def expected_at(frame, verts, faces):
+def expected_at(frame, verts, faces, joint_aware=True):
+    """The core's transfer at ``frame`` with the panel's default options (Joint-Aware on, as the
+    preview, Transfer Pose and Bake use it)."""
     scene = bpy.context.scene
     scene.frame_set(frame)
-    return transfer(verts[0, 0], evaluated(bpy.data.objects["Anim"]), verts[1, 0], faces)
+    return transfer(verts[0, 0], evaluated(bpy.data.objects["Anim"]), verts[1, 0], faces,
+                    adaptive=joint_aware)
 
 
 def test_target_follows_the_source_frame_by_frame_and_off_restores_it(scene):
@@ -48,6 +51,25 @@ def test_target_follows_the_source_frame_by_frame_and_off_restores_it(scene):
     bpy.context.scene.frame_set(1)
     assert data_snapshot() == before
     assert target.data.shape_keys is None
+
+
+@pytest.mark.parametrize("joint_aware", [True, False])
+def test_the_preview_key_is_what_transfer_pose_writes_with_the_same_settings(scene, joint_aware):
+    """Same options (Joint-Aware on or off, strength): the preview's key and Transfer Pose's
+    result at the same frame agree to 1e-6 m."""
+    options = {"joint_aware": joint_aware, "strength": 0.8}
+    bpy.context.scene.frame_set(13)
+    assert bpy.ops.liedt.transfer_pose(source_rest="Rest", source_pose="Anim", target="Target",
+                                       output_name="Posed", use_modifiers=True,
+                                       **options) == {"FINISHED"}
+    posed = np.array([v.co[:] for v in bpy.data.objects["Posed"].data.vertices])
+    assert bpy.ops.liedt.live_preview(**PREVIEW, **options) == {"FINISHED"}
+    bpy.context.scene.frame_set(1)
+    bpy.context.scene.frame_set(13)
+    key = key_co(bpy.data.objects["Target"].data.shape_keys.key_blocks[preview.PREVIEW_KEY])
+    np.testing.assert_allclose(key, posed, rtol=0, atol=1e-6)
+    assert preview.settings_of(bpy.data.objects["Target"]).joint_aware == joint_aware
+    assert np.abs(posed - scene[0][1, 0]).max() > 0.03  # a real pose, not the rest
 
 
 def test_off_keeps_the_targets_own_keys_and_active_key(scene):

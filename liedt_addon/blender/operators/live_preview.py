@@ -9,8 +9,8 @@ from ..properties import settings as panel_settings
 from .transfer_inputs import read_transfer_inputs, usable_object
 
 
-@operator_options("source_rest", "source_pose", "target", "space", "method", "strength",
-                  "mask_vertex_group", "preview_action")
+@operator_options("source_rest", "source_pose", "target", "space", "method", "joint_aware",
+                  "strength", "mask_vertex_group", "preview_action")
 class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
     """Make the target follow the animated source while scrubbing or playing, without baking
     (a preview shape key rewritten on every frame change; off leaves the target as it was)"""
@@ -33,7 +33,7 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
             return {"FINISHED"}
         if running:
             preview.stop(target)  # on again: with the settings given now
-        inputs = read_transfer_inputs(self, context, several_targets=False, joint_aware=False)[0]
+        inputs = read_transfer_inputs(self, context, several_targets=False)[0]
         target = inputs.target
         rest = inputs.source_rest
         animated = (usable_object(self, settings, "source_pose", "Animated source")
@@ -56,7 +56,8 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
             inputs.prepared(progress.stage)
         preview.start(context, preview.PreviewSettings(
             target=target.name, source_rest=rest.name, animated=animated.name,
-            method=inputs.method, strength=inputs.strength, mask=mask or ""), inputs)
+            method=inputs.method, strength=inputs.strength, mask=mask or "",
+            joint_aware=inputs.joint_aware), inputs)
         self.report({"INFO"}, f"Live preview of '{target.name}' on: it follows "
                     f"'{animated.name}' ({method.lower()}, strength {strength:g})")
         return {"FINISHED"}

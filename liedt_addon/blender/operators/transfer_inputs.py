@@ -113,8 +113,8 @@ def usable_object(op, settings, prop, label):
 def read_transfer_inputs(op, context, several_targets=True, joint_aware=None):
     """Resolve and check source rest, every target and the shared options: one TransferInputs per
     target (the source is read once), each in its own space. Echoes the values back to ``op``.
-    ``joint_aware`` None: the operator's option (else the panel's); the live preview passes False
-    (one factorisation per target keeps scrubbing interactive)."""
+    ``joint_aware`` None: the operator's option (else the panel's), the live preview's too (it
+    shows what Transfer Pose and Bake write)."""
     settings = panel_settings(context)
     source_rest = usable_object(op, settings, "source_rest", "Source rest")
     targets = read_targets(op, settings, several_targets)
