@@ -91,10 +91,11 @@ def main(argv=None) -> int:
               for a, b, q in tune + held}
     both = tune + held
     settings = {"plain": ("plain (core default)", lambda s, t, F: Transfer(s, t, F))}
-    weightings = ("area",) if args.quick else ("area", "gradient")
-    for w in weightings:
-        for steps in (1, 2, 3, 5, EXACT):
-            for repair in ((True, False) if steps in (1, EXACT) or not args.quick else (True,)):
+    grid = {"area": (1, 2, 3, 5, EXACT)} if args.quick else {"area": (1, 2, 3, 5, EXACT),
+                                                              "gradient": (1, 3, EXACT)}
+    for w, all_steps in grid.items():
+        for steps in all_steps:
+            for repair in ((True, False) if steps in (1, EXACT) and w == "area" else (True,)):
                 label = (f"Joint-Aware, {w}, {'exact' if steps == EXACT else steps} step(s), "
                          f"repair {'on' if repair else 'off'}")
                 settings[(w, steps, repair)] = (label, joint_aware(steps, w, repair))

@@ -4,8 +4,10 @@ Where the error of a per-triangle transfer comes from (docs/quality.md): on two 
 same skinning, triangles that the pose moves rigidly (bones) are transferred exactly; the few that
 it bends (joints) carry almost all of the per-triangle error, and the least-squares solve adds
 their wrong deformations up along the limbs (the drift of hands and feet). Giving those triangles
-less say, per pose, removes most of it. The weights change with the pose, so each pose costs one
-factorisation (``TargetSolver(adaptive=True)``) instead of one per target.
+less say, per pose, removes most of it. The weights change with the pose; the re-weighted energy
+is solved on the target's one factorisation (``least_squares.IteratedSystem``,
+``JOINT_ITERATIONS`` steps), and the distortion d comes from the kernel's own pass
+(``triangle_transfer``, ``JointWeights.from_distortion``).
 """
 
 from __future__ import annotations

@@ -369,14 +369,17 @@ class IteratedSystem:
         self.factors, self.iterations = factors, int(iterations)
         self.wide = base.wide
         N = factors.shape[0]
-        # Per pose: the rows of J's edges (e1 rows k, e2 rows N + k) and their weight 1 - f.
+        # Per pose: J's corners, the rows of its edges (e1 rows k, e2 rows N + k), their weight
+        # 1 - f and B's columns of them (the transpose of B^T's rows: a product, no copy).
         self._joints = []
         for k in range(factors.shape[1]):
             J = np.flatnonzero(factors[:, k] < 1.0)
-            g = 1.0 - factors[J, k]
-            rows = np.concatenate([J, J + N])
-            # B's columns of J's edges, as the transpose of B^T's rows (a product, no copy).
-            self._joints.append((J, rows, np.concatenate([g, g])[:, None], base._Bt[rows].T))
+            self._joints.append(self._terms(J, np.concatenate([1.0 - factors[J, k]] * 2), N))
+
+    def _terms(self, J: np.ndarray, g2: np.ndarray, N: int):
+        rows = np.concatenate([J, J + N])
+        return ([np.take(c, J) for c in self.base._gather], rows, g2[:, None],
+                self.base._Bt[rows].T)
 
     def solve(self, T4: np.ndarray) -> np.ndarray:
         """As :meth:`LeastSquaresSystem.solve`, for the re-weighted energy of each pose (T4's
@@ -392,7 +395,7 @@ class IteratedSystem:
         for k in range(K):
             r[:, k::K] += self._joint_term(x, k, K, k, T)
         # Columns of poses that are not re-weighted stay as they are.
-        moving = np.tile([len(self._joints[k][0]) > 0 for k in range(K)], 3)
+        moving = np.tile([len(self._joints[k][1]) > 0 for k in range(K)], 3)
         p = rz = None
         for step in range(self.iterations):
             z = base._solve_factor(r.copy(order="F"))
@@ -425,8 +428,7 @@ class IteratedSystem:
         N = T4.shape[2]
         for j, region in enumerate(regions):
             R = np.flatnonzero(region)
-            rows = np.concatenate([R, R + N])
-            d[:, j::K] = -self._edge_term(x, j, K, R, rows, 1.0, base._Bt[rows].T, T)
+            d[:, j::K] = -self._edge_term(x, j, K, *self._terms(R, np.ones(2 * len(R)), N), T)
         return base._vertices(x + base._solve_factor(d), K)
 
     def _joint_term(self, x: np.ndarray, j: int, K: int, k: int, T=None) -> np.ndarray:
@@ -434,12 +436,13 @@ class IteratedSystem:
         column j of the K poses of x (n, 3 K) and of the target edges T (3, 2N, K) (None: 0)."""
         return self._edge_term(x, j, K, *self._joints[k], T)
 
-    def _edge_term(self, x, j, K, J, rows, g2, BJ, T=None) -> np.ndarray:
-        """BJ (g2 (G_J x - T_J)) for the triangles J (edge rows ``rows``) and column j of x."""
+    def _edge_term(self, x, j, K, corners, rows, g2, BJ, T=None) -> np.ndarray:
+        """BJ (g2 (G_J x - T_J)) for the triangles of ``corners`` (edge rows ``rows``) and column
+        j of x."""
         n = x.shape[0]
         padded = np.zeros((n + 1, 3))
         padded[:n] = x[:, j::K]
-        i0, i1, i2 = (np.take(c, J) for c in self.base._gather)
+        i0, i1, i2 = corners
         p0 = np.take(padded, i0, axis=0)
         E = np.concatenate([np.take(padded, i1, axis=0) - p0, np.take(padded, i2, axis=0) - p0])
         if T is not None:

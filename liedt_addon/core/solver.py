@@ -105,8 +105,9 @@ class TargetSolver:
     the estimated need exceeds ``memory.budget()``.
 
     ``frame`` (Lie method, see ``FRAMES``). ``adaptive``: per pose, triangles the pose bends get
-    less weight (:mod:`~.joint_weights`): the lowest error measured (docs/quality.md), at one
-    factorisation per pose instead of one per target. ``weighting`` None: ``default_weighting``.
+    less weight (:mod:`~.joint_weights`), solved on the target's one factorisation by
+    ``joint_weights.JOINT_ITERATIONS`` preconditioned steps (docs/joint-aware.md). ``weighting``
+    None: ``default_weighting``.
     ``repair_creases``: triangles that fold in the result are solved again as turned rest
     triangles (:mod:`~.creases`; poses that do not fold come out unchanged); None: with
     ``adaptive`` only (``creases.checked``). ``release_gil``: as in :class:`~.transfer.Transfer`.

@@ -28,8 +28,8 @@ class Transfer:
 
     ``frame``: the Lie method's frame, "global" (default: the source's frame carried to the target
     by one rest-to-rest rotation) or "canonical" (the paper's eq. 9). ``adaptive``: pose-adaptive
-    joint weights, the lowest error measured, at one factorisation per pose (docs/quality.md).
-    ``weighting`` None: "area", or "gradient" with ``adaptive`` (each measured best).
+    joint weights on the target's one factorisation (docs/joint-aware.md).
+    ``weighting`` None: "area" (measured best with and without ``adaptive``).
     ``repair_creases``: triangles that fold in the result are solved again as turned rest
     triangles (:mod:`~.creases`, measured in docs/quality.md); poses that do not fold are unchanged.
     None: on with ``adaptive``, off without (there the detection would triple a pose's cost).
