@@ -113,9 +113,11 @@ def main(argv=None) -> int:
         if before is not None:
             engines["before: plain"] = partial(before.Transfer, S00, T10, F)
             engines["before: Joint-Aware"] = partial(before.Transfer, S00, T10, F, adaptive=True)
-        # The 440k-triangle Joint-Aware of earlier trees takes seconds per pose: fewer repeats.
-        repeats = args.repeats if SIZES[name] < 2 else max(3, args.repeats // 3)
-        rows = measure(name, engines, repeats, args.batches, poses)
+        # The 440k-triangle Joint-Aware of earlier trees takes seconds per pose: fewer repeats,
+        # and no 100-pose batches (minutes each).
+        large = SIZES[name] >= 2
+        repeats = max(3, args.repeats // 3) if large else args.repeats
+        rows = measure(name, engines, repeats, 0 if large else args.batches, poses)
         plain = rows[0][2]
         for label, setup, pose, hundred, l0, l1 in rows:
             lines.append(f"| {name} | {len(F)} | {label} | {1e3 * setup:.0f} | {pose:.1f} | "

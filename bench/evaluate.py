@@ -31,30 +31,39 @@ from liedt_addon.core import METHODS, Transfer, metrics, transfer
 
 # Timings depend on what else runs: the 1-minute load average at start goes into the report.
 _START_LOAD = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-CORE_METHODS = METHODS
+# Core rows: (method, adaptive), each method with and without Joint-Aware (like with like).
+CORE_ROWS = {"lie": ("lie", False), "lie_ja": ("lie", True), "sumner": ("sumner", False),
+             "sumner_ja": ("sumner", True), "offset": ("offset", False)}
+CORE_METHODS = tuple(CORE_ROWS)
+assert {m for m, _ in CORE_ROWS.values()} == set(METHODS)
 BUILTIN_MODES = ("OFFSET", "RELATIVE_FACE", "RELATIVE_EDGE")
 LABELS = {
-    "lie": "liedt Lie (paper)",
+    "lie": "liedt Lie (core default)",
+    "lie_ja": "liedt Lie, Joint-Aware (the add-on's default)",
     "sumner": "liedt Sumner & Popovic",
+    "sumner_ja": "liedt Sumner & Popovic, Joint-Aware",
     "offset": "liedt Offset",
     "blender_OFFSET": "Blender Transfer Shape Key: Offset",
     "blender_RELATIVE_FACE": "Blender Transfer Shape Key: Relative Face",
     "blender_RELATIVE_EDGE": "Blender Transfer Shape Key: Relative Edge",
 }
 ROW_LABELS = {
-    "lie": "liedt Lie (paper)", "sumner": "liedt Sumner", "offset": "liedt Offset",
+    "lie": "liedt Lie", "lie_ja": "liedt Lie\nJoint-Aware", "sumner": "liedt Sumner",
+    "sumner_ja": "liedt Sumner\nJoint-Aware", "offset": "liedt Offset",
     "blender_OFFSET": "Blender built-in:\nOffset",
     "blender_RELATIVE_FACE": "Blender built-in:\nRelative Face",
     "blender_RELATIVE_EDGE": "Blender built-in:\nRelative Edge",
 }
 SHORT_LABELS = {
-    "lie": "Lie", "sumner": "Sumner", "offset": "liedt Offset",
+    "lie": "Lie", "lie_ja": "Lie JA", "sumner": "Sumner", "sumner_ja": "Sumner JA",
+    "offset": "liedt Offset",
     "blender_OFFSET": "Blender Offset", "blender_RELATIVE_FACE": "Blender Rel. Face",
     "blender_RELATIVE_EDGE": "Blender Rel. Edge",
 }
 # sRGB bar colours per method in the per-pose chart.
 METHOD_COLORS = {
-    "lie": (0.12, 0.47, 0.71), "sumner": (1.0, 0.5, 0.05), "offset": (0.6, 0.6, 0.6),
+    "lie": (0.12, 0.47, 0.71), "lie_ja": (0.35, 0.65, 0.85), "sumner": (1.0, 0.5, 0.05),
+    "sumner_ja": (1.0, 0.73, 0.47), "offset": (0.6, 0.6, 0.6),
     "blender_OFFSET": (0.84, 0.15, 0.16), "blender_RELATIVE_FACE": (0.58, 0.4, 0.74),
     "blender_RELATIVE_EDGE": (0.55, 0.34, 0.29),
 }
@@ -155,15 +164,16 @@ def run_protocol(verts, faces, subjects, poses, figure_pair, log):
     # Core methods: one-shot transfer() per (pair, pose) is what is timed and scored; a prepared
     # Transfer (factorised once per pair) is timed too and must agree with it.
     for method in CORE_METHODS:
+        options = {"method": CORE_ROWS[method][0], "adaptive": CORE_ROWS[method][1]}
         for a, b in pairs:
             src_rest, tgt_rest = verts[a, 0].astype(np.float64), verts[b, 0].astype(np.float64)
             start = time.perf_counter()
-            prepared = Transfer(src_rest, tgt_rest, faces64, method=method)
+            prepared = Transfer(src_rest, tgt_rest, faces64, **options)
             factor_times[method].append(time.perf_counter() - start)
             for q in poses:
                 src_pose = verts[a, q].astype(np.float64)
                 start = time.perf_counter()
-                X = transfer(src_rest, src_pose, tgt_rest, faces64, method=method)
+                X = transfer(src_rest, src_pose, tgt_rest, faces64, **options)
                 seconds = time.perf_counter() - start
                 start = time.perf_counter()
                 X_prepared = prepared(src_pose)
@@ -235,6 +245,24 @@ def machine_description():
     return f"{describe_machine()}; load average {_START_LOAD:.1f} at start"
 
 
+def lie_against_sumner(records, poses):
+    """One line each with and without Joint-Aware: the median per-transfer ratio of Lie's mean
+    error to Sumner's (same pair, same pose), named a tie within 1%."""
+    lines = []
+    for lie, sumner, label in (("lie", "sumner", "without"), ("lie_ja", "sumner_ja", "with")):
+        theirs = {(r["src"], r["tgt"], r["pose"]): r["mean"] for r in records[sumner]}
+        ratio = [r["mean"] / theirs[r["src"], r["tgt"], r["pose"]] for r in records[lie]
+                 if r["pose"] in poses]
+        median = float(np.median(ratio))
+        verdict = ("they tie" if abs(median - 1.0) <= 0.01
+                   else "Lie is lower" if median < 1.0 else "Sumner is lower")
+        lines.append(f"- {label.capitalize()} Joint-Aware, Lie against Sumner: median per-transfer "
+                     f"ratio of the mean errors {median:.3f} (Lie lower in "
+                     f"{100 * np.mean(np.array(ratio) < 1.0):.0f}% of the {len(ratio)} "
+                     f"transfers): {verdict}.")
+    return lines
+
+
 def write_report(path, records, timing, names, pose_names, subjects, poses, n_vertices,
                  n_faces, figures, args, render_info, driver_check):
     standard = standard_poses(poses)
@@ -302,6 +330,7 @@ def write_report(path, records, timing, names, pose_names, subjects, poses, n_ve
          f"{summaries['lie']['mean'] / summaries['sumner']['mean']:.2f}x "
         f"Sumner's and {summaries['lie']['mean'] / off['mean']:.2f}x that of Blender's Offset "
         "mode."),
+        *lie_against_sumner(records, standard),
         (f"- Blender's Relative Face mode has a "
          f"{'lower' if rf['median'] < off['median'] else 'higher'} median than Offset "
          f"({rf['median']:.1f} vs "

@@ -138,14 +138,31 @@ def run(out_dir: str | os.PathLike | None = None) -> int:
 
     print(f"liedt demo: {subjects[0]} -> {subjects[1]}, {len(F)} triangles, "
           f"{len(pose_names) - 1} poses")
-    print("mean per-vertex error after rigid alignment (mm), measured against the exact answer:")
-    print(f"  {'pose':24s} {'lie (add-on)':>12s} {'sumner':>8s} {'offset':>8s}")
+    print("mean per-vertex error after rigid alignment (mm), measured against the exact answer;")
+    print("each method with and without Joint-Aware (the add-on's result is Lie, Joint-Aware on,")
+    print("the panel's default):")
+    columns = [("lie", True), ("lie", False), ("sumner", True), ("sumner", False),
+               ("offset", False)]
+    print(f"  {'pose':24s} " + " ".join(f"{m + (' JA' if ja else ''):>10s}" for m, ja in columns))
+    ratios = {True: [], False: []}
     for k, name in enumerate(pose_names[1:], start=1):
-        row = [1e3 * core.metrics.rigid_error(results[name], V[1, k])]
-        for method in ("sumner", "offset"):
-            X = core.transfer(V[0, 0], V[0, k], V[1, 0], F, method=method)
+        row = []
+        for method, joint_aware in columns:
+            if (method, joint_aware) == ("lie", True):
+                X = results[name]
+            else:
+                X = core.transfer(V[0, 0], V[0, k], V[1, 0], F, method=method,
+                                  adaptive=joint_aware)
             row.append(1e3 * core.metrics.rigid_error(X, V[1, k]))
-        print(f"  {name:24s} {row[0]:12.2f} {row[1]:8.2f} {row[2]:8.2f}")
+        ratios[True].append(row[0] / row[2])
+        ratios[False].append(row[1] / row[3])
+        print(f"  {name:24s} " + " ".join(f"{e:10.2f}" for e in row))
+    for joint_aware, r in ratios.items():
+        median = float(np.median(r))
+        verdict = ("a tie (within 1%)" if abs(median - 1.0) <= 0.01
+                   else "Lie lower" if median < 1.0 else "Sumner lower")
+        print(f"Lie / Sumner, Joint-Aware {'on' if joint_aware else 'off'}: median per-pose "
+              f"ratio {median:.3f}, {verdict}")
     print(f"transfer_pose operator: {1e3 * np.median(timings):.0f} ms median per pose "
           "(I/O included)")
     print(f"wrote {blend}")
