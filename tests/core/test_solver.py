@@ -204,11 +204,16 @@ def test_a_large_fixed_system_solves_with_cholmod_as_qdldl_does(anny_low, monkey
     V, F = anny_low["verts"], anny_low["faces"]
     small = Transfer(V[0, 0], V[1, 0], F)
     assert small.solver.factorisation == "qdldl"
+    adaptive_small = Transfer(V[0, 0], V[1, 0], F, adaptive=True)
     monkeypatch.setattr(factorisations, "CHOLMOD_MIN_UNKNOWNS", 100)
     large = Transfer(V[0, 0], V[1, 0], F)
     assert large.solver.factorisation == "cholmod"
     assert isinstance(large.solver._system._factor, cholmod.CholmodFactor)
-    assert Transfer(V[0, 0], V[1, 0], F, adaptive=True).solver.factorisation == "qdldl"
+    # Joint-Aware iterates on the target's one fixed factor: CHOLMOD's too, with the same result.
+    adaptive_large = Transfer(V[0, 0], V[1, 0], F, adaptive=True)
+    assert adaptive_large.solver.factorisation == "cholmod"
+    np.testing.assert_allclose(adaptive_large(V[0, 1:5]), adaptive_small(V[0, 1:5]), atol=1e-9,
+                               rtol=0)
     assert Transfer(V[0, 0], V[1, 0], F, release_gil=True).solver.factorisation == "qdldl"
     assert TargetSolver(V[1, 0], F, release_gil=True).factorisation == "qdldl"
     assert TargetSolver(V[1, 0], F).factorisation == "cholmod"
