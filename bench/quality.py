@@ -365,7 +365,8 @@ def table(results, names, labels, regions=True):
 
 PARTS = ("grid", "main0", "main1", "study", "extra", "creases", "report")
 NAMES_MAIN = ["lie", "sumner", "offset", "lie/gradient", "sumner/gradient", "after/lie-global",
-              "after/lie-global-repair", "after/sumner", "after/lie-norepair", "after/lie"]
+              "after/lie-global-repair", "after/sumner", "after/lie-norepair",
+              "after/lie-gradient", "after/lie"]
 
 # Crease repair (liedt_addon.core.creases): passes x rings of the core's repair, and the variants
 # that replace the folded triangles' targets or weights otherwise (bench/quality_variants.py).
@@ -435,10 +436,13 @@ def after_methods():
                                 "repair (the best before the repair)"),
                                core_opts(method="lie", weighting="gradient", frame="global",
                                          adaptive=True, repair_creases=False)),
-        "after/lie": (("**Lie, global frame, gradient, adaptive joint weights, crease repair "
-                       "(best; Blender's default)**"),
-                      core_opts(method="lie", weighting="gradient", frame="global", adaptive=True,
-                                repair_creases=True)),
+        "after/lie-gradient": (("Lie, global frame, gradient, adaptive joint weights, crease "
+                                "repair (the weighting chosen for the exact re-weighting)"),
+                               core_opts(method="lie", weighting="gradient", frame="global",
+                                         adaptive=True, repair_creases=True)),
+        "after/lie": (("**Lie, global frame, adaptive joint weights on the one factor, crease "
+                       "repair (Blender's default: docs/joint-aware.md)**"),
+                      core_opts(method="lie", frame="global", adaptive=True)),
         "after/lie-global": ("**Lie, global frame (core default, fast)**",
                              core_opts(method="lie", weighting="area", frame="global",
                                        adaptive=False, repair_creases=False)),
