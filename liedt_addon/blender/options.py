@@ -120,8 +120,8 @@ OPTIONS = {
                      METHOD_ITEMS),
     "joint_aware": Option("bool", "Joint-Aware", "Give the triangles the pose bends (joints) "
                           "less say in the reconstruction: less drift of hands and feet "
-                          "(docs/joint-aware.md), on the same factorisation, about twice a "
-                          "plain pose's time (Lie and Sumner methods)", True),
+                          "(docs/joint-aware.md), on the same factorisation, at 3-4x a plain "
+                          "pose's time (Lie and Sumner methods)", True),
     "strength": Option("float", "Strength", "Geodesic fraction of the deformation: 0 rest, "
                        "1 full, above 1 exaggerated", 1.0, limits=core.STRENGTH_RANGE),
     "mask_vertex_group": Option("string", "Mask", "Optional target vertex group whose weights "
