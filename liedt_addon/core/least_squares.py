@@ -393,7 +393,7 @@ class IteratedSystem:
         # b - A x is round-off (x solves A x = b), kept: the steps then minimise exactly.
         r = np.asfortranarray(b - base._A @ x)
         for k in range(K):
-            r[:, k::K] += self._joint_term(x, k, K, k, T)
+            r[:, k::K] += self._joint_term(x, k, K, T)
         # Columns of poses that are not re-weighted stay as they are.
         moving = np.tile([len(self._joints[k][1]) > 0 for k in range(K)], 3)
         p = rz = None
@@ -407,7 +407,7 @@ class IteratedSystem:
             rz = rz_new
             q = base._A @ p
             for k in range(K):
-                q[:, k::K] -= self._joint_term(p, k, K, k)
+                q[:, k::K] -= self._joint_term(p, k, K)
             pq = np.einsum("ij,ij->j", p, q)
             alpha = np.divide(rz, pq, out=np.zeros_like(pq), where=(pq > 0) & moving)
             x += alpha * p
@@ -431,10 +431,10 @@ class IteratedSystem:
             d[:, j::K] = -self._edge_term(x, j, K, *self._terms(R, np.ones(2 * len(R)), N), T)
         return base._vertices(x + base._solve_factor(d), K)
 
-    def _joint_term(self, x: np.ndarray, j: int, K: int, k: int, T=None) -> np.ndarray:
-        """B_J ((1 - f) (G_J x - T_J)) (n, 3) with the joints J and factors f of pose k, for
-        column j of the K poses of x (n, 3 K) and of the target edges T (3, 2N, K) (None: 0)."""
-        return self._edge_term(x, j, K, *self._joints[k], T)
+    def _joint_term(self, x: np.ndarray, k: int, K: int, T=None) -> np.ndarray:
+        """B_J ((1 - f) (G_J x - T_J)) (n, 3) with the joints J and factors f of pose k, for its
+        columns of x (n, 3 K) and of the target edges T (3, 2N, K) (None: 0)."""
+        return self._edge_term(x, k, K, *self._joints[k], T)
 
     def _edge_term(self, x, j, K, corners, rows, g2, BJ, T=None) -> np.ndarray:
         """BJ (g2 (G_J x - T_J)) for the triangles of ``corners`` (edge rows ``rows``) and column
