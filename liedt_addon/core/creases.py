@@ -218,24 +218,31 @@ class CreaseRepair:
         """(N,) mask of the triangles of X (V, 3) locally inverted against ``rest``, looking only
         at the triangles ``among`` (a mask; None: all)."""
         sa, n_rest, ok_rest, _, _ = self._terms(rest)
-        n_x, ok_x = _normals(np.ascontiguousarray(X.T), self._corners)
-        cand = ok_rest & ok_x & (self.count > 0)
-        if among is not None:
-            cand &= among
+        P = np.ascontiguousarray(X.T)
+        mask = np.zeros(len(self.faces), dtype=bool)
+        idx = None
+        if among is None:
+            n_x, ok_x = _normals(P, self._corners)
+            cand = ok_rest & ok_x & (self.count > 0)
+            if not cand.all():
+                idx = np.flatnonzero(cand)
+                n_x = n_x[:, idx]
+        else:
+            # The result's normals of the candidates only (a tenth to a third of the mesh).
+            idx = np.flatnonzero(ok_rest & (self.count > 0) & among)
+            n_x, ok_x = _normals(P, [np.take(c, idx) for c in self._corners])
+            idx, n_x = idx[ok_x], n_x[:, ok_x]
+        if idx is not None and not len(idx):
+            return mask
         # Neighbourhood sums of X and of the products rest_i X_j in one pass.
         prod = np.empty((len(X), 12))
         prod[:, :9] = (rest[:, :, None] * X[:, None, :]).reshape(len(X), 9)
         prod[:, 9:] = X
-        mask = np.zeros(len(self.faces), dtype=bool)
-        idx = None
-        if cand.all():
+        if idx is None:
             sums, inv_count = np.ascontiguousarray((self.neighbourhoods @ prod).T), self.inv_count
         else:
-            idx = np.flatnonzero(cand)
-            if not len(idx):
-                return mask
             sums = np.ascontiguousarray((self.neighbourhoods[idx] @ prod).T)
-            sa, n_rest, n_x, inv_count = (v[..., idx] for v in (sa, n_rest, n_x, self.inv_count))
+            sa, n_rest, inv_count = (v[..., idx] for v in (sa, n_rest, self.inv_count))
         # M = H^T, H = sum a b^T - (sum a)(sum b)^T / n: M_ij = H_ji.
         sbc = sums[9:] * inv_count
         z = [sums[3 * j + i] - sa[j] * sbc[i] for i in range(3) for j in range(3)]
