@@ -1,6 +1,7 @@
 """Benchmark: Live Preview throughput on the 13.7k-vertex body, in frames per second.
 
 Run:  .venv-bpy45/bin/python bench/bench_preview.py [--rounds 5] [--frames 60] [--method LIE]
+                                              [--no-joint-aware]
 
 Builds (untimed) the Anny full body: subject 0 driven by a bone chain keyed over the range (as in
 bench_bake.py) and subject 1 as the target, turns the live preview on, then plays the range with
@@ -94,13 +95,15 @@ def main():
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--frames", type=int, default=60)
     parser.add_argument("--method", default="LIE", choices=("LIE", "SUMNER", "OFFSET"))
+    parser.add_argument("--joint-aware", action=argparse.BooleanOptionalAction, default=True,
+                        help="the preview's Joint-Aware option (default: on, the panel's)")
     args = parser.parse_args()
 
     build_scene(args.frames)
     frames = list(range(1, args.frames + 1))
     timer = HandlerTimer()
     kwargs = {"source_rest": "Rest", "source_pose": "Anim", "target": "Target",
-              "method": args.method}
+              "method": args.method, "joint_aware": args.joint_aware}
     tic = time.perf_counter()
     assert bpy.ops.liedt.live_preview(**kwargs, action="ON") == {"FINISHED"}
     turn_on = time.perf_counter() - tic
@@ -118,7 +121,8 @@ def main():
     def fps(seconds):
         return args.frames / statistics.median(seconds)
 
-    print(f"Live preview, {args.method}, Anny body 13,718 vertices / 27,420 triangles, "
+    print(f"Live preview, {args.method}, Joint-Aware {'on' if args.joint_aware else 'off'}, "
+          "Anny body 13,718 vertices / 27,420 triangles, "
           f"{args.frames} frames x {args.rounds} rounds (medians)")
     print(f"Machine: {describe_machine()}; BLAS threads: {blas_threads()}; "
           f"load during rounds {min(loads):.1f}-{max(loads):.1f}")
