@@ -93,8 +93,9 @@ def _add_common(parser, *, output_help, required):
                         "(Sumner & Popovic 2004); offset: copy vertex offsets")
     parser.add_argument("--joint-aware", action=argparse.BooleanOptionalAction, default=True,
                         help="give the triangles the pose bends less say in the reconstruction: "
-                        "the lowest error measured, one factorisation per pose (default: on; "
-                        "--no-joint-aware for one factorisation per target)")
+                        "fewer folded triangles and never much worse than plain, 2-3x a plain "
+                        "pose on the same factorisation (default: on; --no-joint-aware for the "
+                        "fastest poses)")
     parser.add_argument("--strength", type=float, default=1.0,
                         help="geodesic fraction of the deformation: 0 rest, 1 full (default), "
                         f"up to {STRENGTH_RANGE[1]:g} exaggerated, down to {STRENGTH_RANGE[0]:g} "

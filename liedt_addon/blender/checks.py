@@ -254,9 +254,10 @@ def nothing_to_transfer_warning(pose_label, rest_label, use_modifiers, pose_has_
             f"transfer, the result is the target's rest shape{hint}")
 
 
-# From this many triangles Joint-Aware's factorisation per pose is most of a pose's time. Measured
-# (core, one pose, project machine): 41-70 against 9-13 ms without it at 27k triangles, 168-327
-# against 41-51 ms at 110k, 1.3-2.6 s against 0.16-0.18 s at 440k.
+# From this many triangles a Joint-Aware pose (its preconditioned step and the crease detection and
+# repair, on the target's one factorisation) costs seconds over a bake. Measured (core, one pose,
+# project machine under load, bench/bench_joint_aware.py): 833 against 420 ms without it at 440k
+# triangles, 160 against 54 ms at 110k.
 JOINT_AWARE_SLOW_TRIANGLES = 200_000
 
 
@@ -268,10 +269,10 @@ def joint_aware_cost_warning(inputs, n_poses):
             or n_triangles < JOINT_AWARE_SLOW_TRIANGLES):
         return None
     each = "the pose" if n_poses == 1 else f"each of the {n_poses} poses"
-    return (f"Joint-Aware factorised the {n_triangles:,}-triangle system of "
-            f"'{inputs.target.name}' again for {each}, which is most of the time at this size: "
-            "without Joint-Aware one factorisation serves every pose, several times faster "
-            "(slightly less accurate at the joints)")
+    return (f"Joint-Aware corrected the {n_triangles:,}-triangle result of "
+            f"'{inputs.target.name}' for {each} (one more solve and a crease check per pose, "
+            "about twice a plain pose at this size): without Joint-Aware poses run about twice "
+            "as fast (slightly less accurate at the joints)")
 
 
 def object_motion_warning(animated, distance):

@@ -47,6 +47,7 @@ class PreviewSettings:
     world: bool = False     # the transfer's space (see transfer_inputs.use_world_space)
     made_key: bool = False  # the target had no shape keys: stop removes the whole Key
     active_index: int = 0   # the target's active shape key before the preview
+    joint_aware: bool = True  # the core's adaptive joint weights, as Transfer Pose and Bake
     target_uid: int = 0
     source_rest_uid: int = 0
     animated_uid: int = 0
@@ -63,9 +64,10 @@ class PreviewSettings:
 
     @classmethod
     def from_property(cls, prop):
-        """The settings stored in ``prop``; None if it is not a whole one (then stale)."""
+        """The settings stored in ``prop``; None if it is not a whole one (then stale). A field
+        added since the preview was saved takes its default."""
         try:
-            return cls(**{name: prop[name] for name in cls.__dataclass_fields__})
+            return cls(**{name: prop[name] for name in cls.__dataclass_fields__ if name in prop})
         except (KeyError, TypeError):
             return None
 
@@ -258,7 +260,7 @@ def _read_inputs(target, settings):
         source_rest=source_rest, target=target, topology=mesh_io.mesh_topology(target.data),
         source_rest_co=source_co.astype(np.float64), target_rest_co=target_co.astype(np.float64),
         method=settings.method, strength=settings.strength,
-        weights=checks.mask_weights(target, settings.mask), joint_aware=False,
+        weights=checks.mask_weights(target, settings.mask), joint_aware=bool(settings.joint_aware),
         world=settings.world)
     inputs.source_rest_co = inputs.source_space(inputs.source_rest_co)
     inputs.target_rest_co = inputs.target_space(inputs.target_rest_co)

@@ -14,9 +14,11 @@ target-rest edges turned by that R, which cannot be folded against R; then it so
 same factorisation: one more back-substitution for a pose that folds, none for one that does not,
 whose result is returned untouched (bit-identical, so every exactness property of the transfer
 holds wherever nothing folds). The test runs on every triangle of every pose (with adaptive joint
-weights: on those the pose distorts, ``JOINT_CANDIDATE``) without a 3x3 SVD per triangle: R is the
-polar factor of the neighbourhood's cross-covariance, found by scaled Newton iterations that stop
-per triangle as soon as the sign of the test is certain.
+weights: on those the pose distorts most, ``FOLD_CANDIDATE``) without a 3x3 SVD per triangle: R is
+the polar factor of the neighbourhood's cross-covariance, found by scaled Newton iterations that
+stop per triangle as soon as the sign of the test is certain. With adaptive joint weights the
+second solve corrects the result on the target's one factor
+(``least_squares.IteratedSystem.repair_solve``).
 """
 
 from __future__ import annotations
@@ -37,8 +39,13 @@ CREASE_RINGS = 0
 # is below this: those the pose measurably distorts (in-plane distortion above about 0.0016) or
 # that lie within the weights' smoothing rings of one; rigidly moved ones, transferred exactly at
 # full weight, are skipped (a third to a tenth of the triangles are looked at on the Anny poses).
-# Not tuned: every folded triangle measured had a factor below 0.16 (docs/quality.md).
+# The Joint-Aware solve also counts the factors from this one up as exactly 1
+# (``solver.TargetSolver._reweighted``).
 JOINT_CANDIDATE = 0.999
+# Folds are looked for among the triangles whose joint factor is below this (about 60% of the
+# joint candidates above on the Anny poses): every folded triangle measured had a factor below 0.16
+# (docs/quality.md; 0.158 at most over the 48 tuning-split poses with the iterated solve).
+FOLD_CANDIDATE = 0.5
 
 # Newton iterations of the polar factor: the scaled iteration converges quadratically (a few steps
 # for the conditioning of a surface patch); rows still undecided after this many use an SVD.
@@ -211,24 +218,31 @@ class CreaseRepair:
         """(N,) mask of the triangles of X (V, 3) locally inverted against ``rest``, looking only
         at the triangles ``among`` (a mask; None: all)."""
         sa, n_rest, ok_rest, _, _ = self._terms(rest)
-        n_x, ok_x = _normals(np.ascontiguousarray(X.T), self._corners)
-        cand = ok_rest & ok_x & (self.count > 0)
-        if among is not None:
-            cand &= among
+        P = np.ascontiguousarray(X.T)
+        mask = np.zeros(len(self.faces), dtype=bool)
+        idx = None
+        if among is None:
+            n_x, ok_x = _normals(P, self._corners)
+            cand = ok_rest & ok_x & (self.count > 0)
+            if not cand.all():
+                idx = np.flatnonzero(cand)
+                n_x = n_x[:, idx]
+        else:
+            # The result's normals of the candidates only (a tenth to a third of the mesh).
+            idx = np.flatnonzero(ok_rest & (self.count > 0) & among)
+            n_x, ok_x = _normals(P, [np.take(c, idx) for c in self._corners])
+            idx, n_x = idx[ok_x], n_x[:, ok_x]
+        if idx is not None and not len(idx):
+            return mask
         # Neighbourhood sums of X and of the products rest_i X_j in one pass.
         prod = np.empty((len(X), 12))
         prod[:, :9] = (rest[:, :, None] * X[:, None, :]).reshape(len(X), 9)
         prod[:, 9:] = X
-        mask = np.zeros(len(self.faces), dtype=bool)
-        idx = None
-        if cand.all():
+        if idx is None:
             sums, inv_count = np.ascontiguousarray((self.neighbourhoods @ prod).T), self.inv_count
         else:
-            idx = np.flatnonzero(cand)
-            if not len(idx):
-                return mask
             sums = np.ascontiguousarray((self.neighbourhoods[idx] @ prod).T)
-            sa, n_rest, n_x, inv_count = (v[..., idx] for v in (sa, n_rest, n_x, self.inv_count))
+            sa, n_rest, inv_count = (v[..., idx] for v in (sa, n_rest, self.inv_count))
         # M = H^T, H = sum a b^T - (sum a)(sum b)^T / n: M_ij = H_ji.
         sbc = sums[9:] * inv_count
         z = [sums[3 * j + i] - sa[j] * sbc[i] for i in range(3) for j in range(3)]
@@ -244,9 +258,9 @@ class CreaseRepair:
         ``source_rest``, with the triangles that fold in X but not in their source pose (the
         source's own creases are meant to transfer) repaired; X itself when none does.
         ``rest``: the target rest of the transfer. ``joint``: the poses' joint factors (K, N) of an
-        adaptive solve, or None; with them only the triangles below ``JOINT_CANDIDATE`` are
+        adaptive solve, or None; with them only the triangles below ``FOLD_CANDIDATE`` are
         looked at."""
-        among = None if joint is None else np.asarray(joint) < JOINT_CANDIDATE
+        among = None if joint is None else np.asarray(joint) < FOLD_CANDIDATE
         todo = list(range(X.shape[2]))
         out = X
         replaced = None
@@ -266,9 +280,12 @@ class CreaseRepair:
             if replaced is None:
                 replaced, out = T4.copy(), X.copy()
             cols = [k for k, _ in fixes]
+            regions = []
             for k, mask in fixes:
-                self._replace(replaced[..., k], self._grow(mask), out[:, :, k], rest)
-            out[:, :, cols] = system.solve(np.ascontiguousarray(replaced[..., cols]))
+                regions.append(self._grow(mask))
+                self._replace(replaced[..., k], regions[-1], out[:, :, k], rest)
+            out[:, :, cols] = system.repair_solve(np.ascontiguousarray(replaced[..., cols]),
+                                                  out[:, :, cols], regions, cols)
             todo = cols
         return out
 

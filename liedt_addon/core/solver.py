@@ -26,7 +26,7 @@ import numpy as np
 from . import creases, memory, threads, validation
 from .errors import LiedtError, ParameterError
 from .factorisations import qdldl_ldl
-from .joint_weights import JointWeights
+from .joint_weights import JOINT_ITERATIONS, JointWeights
 from .least_squares import WEIGHTINGS, LeastSquaresSystem, edge_weights
 from .placement import ComponentPlacement, mesh_components, pin_masked
 from .triangle_transfer import (
@@ -49,8 +49,10 @@ _TRIANGLE_TRANSFERS = {("lie", "global"): GlobalFrameLieTriangleTransfer,
 
 def default_weighting(adaptive: bool) -> str:
     """The reconstruction weighting measured best with and without adaptive joint weights
-    (docs/quality.md and docs/weighting.md): cotangent-gradient with them, area without."""
-    return "gradient" if adaptive else "area"
+    (docs/quality.md and docs/weighting.md): area for both (with them: chosen on the tuning split
+    for the iterated solve, docs/joint-aware.md), so plain and Joint-Aware solves of a target
+    share one matrix."""
+    return "area"
 
 # Poses are processed a few at a time: per-triangle temporaries of one pose (about 0.7 MB each for a
 # 27k-triangle body) stay in cache, while a few poses give the solve several columns at once. Large
@@ -109,8 +111,9 @@ class TargetSolver:
     the estimated need exceeds ``memory.budget()``.
 
     ``frame`` (Lie method, see ``FRAMES``). ``adaptive``: per pose, triangles the pose bends get
-    less weight (:mod:`~.joint_weights`): the lowest error measured (docs/quality.md), at one
-    factorisation per pose instead of one per target. ``weighting`` None: ``default_weighting``.
+    less weight (:mod:`~.joint_weights`), solved on the target's one factorisation by
+    ``joint_weights.JOINT_ITERATIONS`` preconditioned steps (docs/joint-aware.md). ``weighting``
+    None: ``default_weighting``.
     ``repair_creases``: triangles that fold in the result are solved again as turned rest
     triangles (:mod:`~.creases`; poses that do not fold come out unchanged); None: with
     ``adaptive`` only (``creases.checked``). ``release_gil``: as in :class:`~.transfer.Transfer`.
@@ -178,21 +181,27 @@ class TargetSolver:
             anchors = np.array([c[0] for c in components], dtype=np.int64)
             free = used.copy()
             free[anchors] = False
+            # Adaptive solves iterate on this one factor per pose (``iterated``); the joint weights
+            # average over the triangles that have a weight.
             self._system = LeastSquaresSystem(faces, self.n_vertices, weights[:3],
                                               np.flatnonzero(free), self._stage,
-                                              reweightable=adaptive, release_gil=release_gil)
-            # Adaptive solves re-weight the system per pose; the joint weights average over the
-            # triangles that have a weight.
+                                              release_gil=release_gil, iterative=adaptive)
             self._weighted = weights[-1] if adaptive else None
             del weights
             self._stage("placement")
             self._placement = ComponentPlacement(components, used, target_rest)
 
     def _reweighted(self, factors: np.ndarray):
-        """The system of this target with each triangle's weight times ``factors`` (N,) > 0: same
-        solved vertices and components, so the placement stays valid; the target's own system
-        when every factor is 1 (rigidly moved or uniformly scaled poses)."""
-        return self._system.reweighted(factors)
+        """The system of this target with each triangle's weight times ``factors`` (K, N) > 0 (one
+        row per pose), solved on the target's one factor (``LeastSquaresSystem.iterated``, with
+        ``joint_weights.JOINT_ITERATIONS`` steps): same solved vertices and components, so the
+        placement stays valid; the target's own system when every factor is 1 (rigidly moved or
+        uniformly scaled poses)."""
+        factors = np.atleast_2d(factors).T
+        # Factors of triangles the pose does not measurably distort count as exactly 1: the
+        # iteration's work is confined to the rest (the joints; the crease repair's candidates).
+        return self._system.iterated(np.where(factors < creases.JOINT_CANDIDATE, factors, 1.0),
+                                     JOINT_ITERATIONS)
 
     def _stage(self, stage: str, fraction: float | None = None) -> None:
         if self._progress is not None:
@@ -305,27 +314,36 @@ class TargetSolver:
                 chunk = POSE_CHUNK if self._system.wide else 1
                 for k in range(0, len(posed), chunk):
                     Pv = np.ascontiguousarray(posed[k:k + chunk].transpose(2, 0, 1))
-                    T4 = pair.kernel.target_edges(
-                        Pv if source_posed is posed or pair.kernel_on_target else
-                        np.ascontiguousarray(source_posed[k:k + chunk].transpose(2, 0, 1)),
-                        tri_strength)
+                    # The kernel reads the source's own posed vertices (another mesh) or the
+                    # target's (a shared mesh, or a source re-sampled onto the target's vertices).
+                    Kv = (Pv if source_posed is posed or pair.kernel_on_target else
+                          np.ascontiguousarray(source_posed[k:k + chunk].transpose(2, 0, 1)))
                     if pair.joint is None:
+                        T4 = pair.kernel.target_edges(Kv, tri_strength)
                         X = creases.solve(self._system, T4, self._creases, tgt, src,
                                           posed[k:k + chunk])
                     else:
-                        # One system per pose: the chunk's joint weights in one pass, then each
-                        # pose's factorisation and solve.
-                        factors = pair.joint(posed[k:k + chunk])
-                        X = np.concatenate([creases.solve(self._reweighted(f), T4[..., j:j + 1],
-                                                          self._creases, tgt, src,
-                                                          posed[k + j:k + j + 1], f[None])
-                                            for j, f in enumerate(factors)], axis=2)
+                        T4, factors = self._joint_edges(pair, Kv, tri_strength, posed[k:k + chunk])
+                        X = creases.solve(self._reweighted(factors), T4, self._creases, tgt, src,
+                                          posed[k:k + chunk], factors)
                     out[k:k + chunk] = self._placement.place(
                         X, src, Pv, tgt, vertex_strength, pair.terms)
         if not np.isfinite(out).all():
             # Every path is built to stay finite; reaching this is a bug, never a silent NaN.
             raise LiedtError("internal error: the transfer produced non-finite coordinates")
         return out[0] if single else out
+
+
+    def _joint_edges(self, pair: PreparedPair, Pv, tri_strength, posed):
+        """(T4, factors (K, N)) of the chunk: the target edges and the joint factors, from the
+        kernel's one pass where it measures the distortion (the Lie kernels on the target's
+        triangles), else a pass of their own on the target's posed vertices ``posed`` (Sumner,
+        and kernels that read another mesh's source)."""
+        if not getattr(pair.kernel, "MEASURES_DISTORTION", False):
+            return pair.kernel.target_edges(Pv, tri_strength), pair.joint(posed)
+        d = np.empty((len(self.faces), Pv.shape[1]))
+        T4 = pair.kernel.target_edges(Pv, tri_strength, d)
+        return T4, pair.joint.from_distortion(d)
 
 
 def checked_options(method, weighting, frame, adaptive):

@@ -463,7 +463,7 @@ def test_joint_aware_bake_of_a_large_target_says_what_it_costs(scene_setup, monk
     assert bpy.ops.liedt.bake_animation(
         source_rest="source_rest", source_pose="source_anim", target="target",
         frame_start=FIRST, frame_end=LAST, output="SHAPE_KEYS") == {"FINISHED"}
-    assert (f"Joint-Aware factorised the {n_triangles:,}-triangle system of 'target' again for "
+    assert (f"Joint-Aware corrected the {n_triangles:,}-triangle result of 'target' for "
             f"each of the {LAST - FIRST + 1} poses") in capfd.readouterr().out
 
 

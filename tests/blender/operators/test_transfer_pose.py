@@ -354,10 +354,10 @@ def test_joint_aware_on_a_large_target_says_what_it_costs(bodies, monkeypatch, c
                                            target="Target", output_name=name,
                                            joint_aware=joint_aware) == {"FINISHED"}
         out = capfd.readouterr().out
-        warned = (f"Joint-Aware factorised the {n_triangles:,}-triangle system of 'Target' "
-                  "again for the pose") in out
+        warned = (f"Joint-Aware corrected the {n_triangles:,}-triangle result of 'Target' "
+                  "for the pose") in out
         assert warned == joint_aware, out
     monkeypatch.setattr(checks, "JOINT_AWARE_SLOW_TRIANGLES", n_triangles + 1)
     assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
                                        target="Target", output_name="small") == {"FINISHED"}
-    assert "Joint-Aware factorised" not in capfd.readouterr().out
+    assert "Joint-Aware corrected" not in capfd.readouterr().out

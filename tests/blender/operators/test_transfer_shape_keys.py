@@ -304,5 +304,5 @@ def test_joint_aware_on_a_large_target_says_what_it_costs(keyed, monkeypatch, ca
     capfd.readouterr()
     assert bpy.ops.liedt.transfer_shape_keys(source_rest="Source", target="Target",
                                              name_filter="P*") == {"FINISHED"}
-    assert (f"Joint-Aware factorised the {n_triangles:,}-triangle system of 'Target' again for "
+    assert (f"Joint-Aware corrected the {n_triangles:,}-triangle result of 'Target' for "
             "each of the 3 poses") in capfd.readouterr().out
