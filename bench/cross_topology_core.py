@@ -50,7 +50,7 @@ def mean_error(X, truth, poses):
     return float(np.mean([metrics.rigid_error(X[i], truth[p]) for i, p in enumerate(poses)]))
 
 
-def run(meshes, poses, n_pairs=None, log=print):
+def run(meshes, poses, n_pairs=None, log=print, same_subjects=5):
     """Per (direction, pair): cross error, same-topology error, correspondence seconds, setup
     seconds, residual, triangles per target row."""
     pairs = list(itertools.permutations(range(5), 2))[:n_pairs]
@@ -58,7 +58,7 @@ def run(meshes, poses, n_pairs=None, log=print):
     for (src_res, tgt_res) in (("low", "full"), ("full", "low")):
         sv, sf = meshes[src_res]
         tv, tf = meshes[tgt_res]
-        for a, b in pairs + [(s, s) for s in range(5)]:
+        for a, b in pairs + [(s, s) for s in range(same_subjects)]:
             t0 = time.perf_counter()
             corr = correspond(sv[a, 0], sf, tv[b, 0], tf)
             t1 = time.perf_counter()
@@ -150,13 +150,18 @@ def main():
     parser.add_argument("--split", choices=sorted(SPLITS), default="held")
     parser.add_argument("--pairs", type=int, default=None)
     parser.add_argument("--write", action="store_true", help="write docs/cross-topology.md")
+    parser.add_argument("--smoke", action="store_true",
+                        help="one pair, one same-subject pair, one pose (the test suite's run)")
     args = parser.parse_args()
     meshes = load()
-    poses = SPLITS[args.split]
+    poses = SPLITS[args.split][:1] if args.smoke else SPLITS[args.split]
     machine = describe()
     print(machine)
-    rows = run(meshes, poses, args.pairs)
+    rows = run(meshes, poses, 1 if args.smoke else args.pairs, same_subjects=1 if args.smoke else 5)
     text = table(summary(rows))
+    print(text)
+    if args.smoke:
+        return
     times = pose_times(meshes)
     timing = (f"Per pose (13,718-vertex target, median of 7, interleaved): cross-topology "
               f"{times['vertices']:.1f} ms (vertices), {times['triangles']:.1f} ms (triangles), "
@@ -165,7 +170,6 @@ def main():
               f"(27k triangles each, s0 -> s1): {times['full_to_full']:.2f} s. "
               f"1-minute load average after: "
               f"{os.getloadavg()[0]:.1f}; BLAS held to one thread by the engine.")
-    print(text)
     print(timing)
     if args.write:
         write(text, timing, machine, args.split, rows)

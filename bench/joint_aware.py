@@ -81,18 +81,22 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--before", metavar="TREE", help="also TREE's Joint-Aware")
     ap.add_argument("--quick", action="store_true", help="area weighting only, to stdout")
+    ap.add_argument("--smoke", action="store_true",
+                    help="one transfer per split, one setting, to stdout (the test suite's run)")
     ap.add_argument("--write", default=str(ROOT / "docs" / "joint-aware.md"))
     args = ap.parse_args(argv)
     V, F = load_anny()
     tune, held, _ = split(V.shape[0], V.shape[1])
+    if args.smoke:
+        tune, held = tune[:1], held[:1]
     keys = {"tune": tune, "held": held}
     nb = metrics.triangle_neighbourhoods(F, V.shape[2])
     gt_inv = {(a, b, q): metrics.locally_inverted_triangles(V[b, q], V[b, 0], F, nb)
               for a, b, q in tune + held}
     both = tune + held
     settings = {"plain": ("plain (core default)", lambda s, t, F: Transfer(s, t, F))}
-    grid = {"area": (1, 2, 3, 5, EXACT)} if args.quick else {"area": (1, 2, 3, 5, EXACT),
-                                                              "gradient": (1, 3, EXACT)}
+    grid = ({"area": (1,)} if args.smoke else {"area": (1, 2, 3, 5, EXACT)} if args.quick
+            else {"area": (1, 2, 3, 5, EXACT), "gradient": (1, 3, EXACT)})
     for w, all_steps in grid.items():
         for steps in all_steps:
             for repair in ((True, False) if steps in (1, EXACT) and w == "area" else (True,)):
@@ -113,8 +117,12 @@ def main(argv=None) -> int:
     # The rule, on the tuning split only, among this tree's area-weighted settings with repair.
     ok = {k: r for k, r in table["tune"].items()
           if isinstance(k, tuple) and k[2] and r["worse"] <= 2.0}
-    best = min(r["mean"] for r in ok.values())
-    chosen = min((k for k, r in ok.items() if r["mean"] <= 1.01 * best), key=lambda k: k[1])
+    if not ok:  # a split too small for the rule (--smoke): report the first setting
+        ok = {next(k for k in settings if isinstance(k, tuple)): None}
+        chosen = next(iter(ok))
+    else:
+        best = min(r["mean"] for r in ok.values())
+        chosen = min((k for k, r in ok.items() if r["mean"] <= 1.01 * best), key=lambda k: k[1])
     core_choice = (core_solver.default_weighting(True), core_solver.JOINT_ITERATIONS, True)
     warning = ([f"WARNING: the core's setting is {core_choice}, not the tuned choice {chosen}.",
                 ""] if core_choice != chosen else [])
@@ -138,7 +146,7 @@ def main(argv=None) -> int:
                          f"{r['worse']:.1f}% | {r['worst']:.2f} | {r['median']:.3f} |")
         lines.append("")
     text = "\n".join(lines)
-    if args.quick:
+    if args.quick or args.smoke:
         print(text)
     else:
         Path(args.write).write_text(text)
