@@ -413,7 +413,7 @@ def run_crease_variant(tr: Transfer, posed, passes=2, rings=1, target="rest", we
             if weight is not None:
                 f = f.copy()
                 f[idx] = np.maximum(f[idx], weight)
-                system = solver._system.reweighted(f)
+                system = solver._reweighted(f)
             X = system.solve(T4)
         out[k] = solver._placement.place(X, src, Pv, tgt, vs, pair.terms)[0]
     return out

@@ -223,12 +223,14 @@ def test_live_preview_onto_another_mesh(scene, capsys, monkeypatch):
     posed = mesh_io.read_positions(anim.evaluated_get(bpy.context.evaluated_depsgraph_get()).data)
     weights = np.zeros(len(target.data.vertices))
     weights[upper] = 0.75
-    want = engine(bpy.data.objects["SrcRest"], target, posed, adaptive=False, weights=weights)
+    # The preview transfers with Joint-Aware, the panel's default, as Transfer Pose does.
+    want = engine(bpy.data.objects["SrcRest"], target, posed, adaptive=True, weights=weights)
     np.testing.assert_allclose(key_co(target.data.shape_keys.key_blocks["liedt preview"]), want,
                                atol=ATOL)
     bpy.context.scene.frame_set(3)  # every frame through the one fitted correspondence
     posed = mesh_io.read_positions(anim.evaluated_get(bpy.context.evaluated_depsgraph_get()).data)
-    want = engine(bpy.data.objects["SrcRest"], target, posed, adaptive=False, weights=weights)
+    # The preview transfers with Joint-Aware, the panel's default, as Transfer Pose does.
+    want = engine(bpy.data.objects["SrcRest"], target, posed, adaptive=True, weights=weights)
     np.testing.assert_allclose(key_co(target.data.shape_keys.key_blocks["liedt preview"]), want,
                                atol=ATOL)
     assert fits.calls == 1

@@ -142,7 +142,8 @@ def moving(addon, anny_low):
 def _expected(frame, verts, faces, target_rest=None):
     bpy.context.scene.frame_set(frame)
     rest = verts[1, 0] if target_rest is None else target_rest
-    return transfer(verts[0, 0], evaluated(bpy.data.objects["Anim"]), rest, faces)
+    # The preview transfers with Joint-Aware, the panel's default, as Transfer Pose does.
+    return transfer(verts[0, 0], evaluated(bpy.data.objects["Anim"]), rest, faces, adaptive=True)
 
 
 def _saved_and_reopened(tmp_path):

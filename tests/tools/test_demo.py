@@ -19,6 +19,7 @@ def test_demo_writes_blend_and_png_and_reports_errors(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 50_000
     rows = [line.split() for line in proc.stdout.splitlines() if line.startswith("  p0")]
     assert len(rows) == 3
-    for _, lie, sumner, offset in rows:
+    for _, lie_ja, lie, sumner_ja, sumner, offset in rows:  # each method with and without JA
         # Per-triangle transfers beat copying offsets by far on every pose; Lie stays near Sumner.
-        assert float(lie) < 0.5 * float(offset) and float(lie) < 1.3 * float(sumner)
+        for lie_e, sumner_e in ((lie_ja, sumner_ja), (lie, sumner)):
+            assert float(lie_e) < 0.5 * float(offset) and float(lie_e) < 1.3 * float(sumner_e)
