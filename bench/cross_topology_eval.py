@@ -48,6 +48,7 @@ VARIANTS = (("lie", False), ("lie", True), ("sumner", False), ("sumner", True))
 VARIANT_LABELS = {("lie", False): "Lie", ("lie", True): "Lie, Joint-Aware",
                   ("sumner", False): "Sumner", ("sumner", True): "Sumner, Joint-Aware"}
 N_MARKERS = 32
+MARKER_CASES = ("low_to_full", "full_to_low")  # where the marker-based peer runs
 VOXEL_SIZE = 0.012  # metres: 17k-25k vertices on the five Anny bodies
 FULL_FILE = os.path.join(ROOT, "tests", "data", "anny_full_13718v.npz")
 LOW_FILE = os.path.join(ROOT, "tests", "data", "anny_lowres_1229v.npz")
@@ -291,6 +292,9 @@ class Evaluation:
         self.peer_info = None
 
     # meshes by kind
+    def mesh(self, kind):
+        return self.full if kind == "full" else self.low
+
     def rest(self, kind, s):
         if kind == "remesh":
             return self.remesh[s].rest
@@ -372,7 +376,7 @@ class Evaluation:
             if case.reference_kind and "reference" in args.rows:
                 self.run_reference(case)
         if args.peer and "peer" in args.rows:
-            self.run_peer([c for c in cases if c.key in ("low_to_full", "full_to_low")])
+            self.run_peer([c for c in cases if c.key in MARKER_CASES])
         return cases
 
     def run_liedt(self, case):
@@ -408,6 +412,29 @@ class Evaluation:
             log(f"  liedt {self.name(a)}->{self.name(b)}: correspondence {corr_seconds:.2f} s; "
                 + ", ".join(f"{VARIANT_LABELS[v]} {row.mean(self.keys(a, b)) * 1e3:.2f} mm"
                             for v, row in rows.items()))
+            if case.key in MARKER_CASES and not self.args.quick:
+                self.run_liedt_markers(case, a, b, correspond, CrossTopologyTransfer)
+
+    def run_liedt_markers(self, case, a, b, correspond, CrossTopologyTransfer):
+        """liedt with the peer's 32 markers, default options: like with like beside the peer."""
+        row = case.rows.setdefault("liedt_markers", Row(
+            f"liedt Lie, the peer's {N_MARKERS} markers", "liedt", reference="reference_lie_0"))
+        src, tgt = self.mesh(case.source), self.mesh(case.target)
+        src_rest, tgt_rest = src.verts[a, 0], tgt.verts[b, 0]
+        start = time.perf_counter()
+        corr = correspond(src_rest, src.faces, tgt_rest, tgt.faces,
+                          markers=peer_markers(src, tgt, a))
+        row.correspondence.append(time.perf_counter() - start)
+        row.notes.append((getattr(corr, "residual", float("nan")), uncovered_triangles(corr)))
+        start = time.perf_counter()
+        solver = CrossTopologyTransfer(src_rest, src.faces, tgt_rest, tgt.faces,
+                                       correspondence=corr)
+        row.setup.append(time.perf_counter() - start)
+        for q in self.poses:
+            start = time.perf_counter()
+            X = solver(src.verts[a, q])
+            row.per_pose.append(time.perf_counter() - start)
+            row.add((a, b, q), X, self.truth(case.target, b, q))
 
     def run_surface_deform(self, case):
         row = case.rows.setdefault("surface_deform", Row("Blender Surface Deform", "blender"))
@@ -448,8 +475,7 @@ class Evaluation:
         (bench/cross_topology_peer.py)."""
         jobs, where = {}, []
         for case in cases:
-            src, tgt = (self.full if case.source == "full" else self.low), \
-                (self.full if case.target == "full" else self.low)
+            src, tgt = self.mesh(case.source), self.mesh(case.target)
             for a, b in case.pairs:
                 i = len(where)
                 jobs.update({f"{i}_source_rest": src.verts[a, 0], f"{i}_source_faces": src.faces,
@@ -581,6 +607,10 @@ def targets(ev, cases):
             k = c.rows["surface_deform"].mean() / c.rows["liedt_lie_0"].mean()
             out.append(("low-res -> full: at least 4x better than Surface Deform",
                         f"{k:.1f}x better", k >= 4.0))
+        if "liedt_markers" in c.rows:
+            mk, lie = c.rows["liedt_markers"].mean(), c.rows["liedt_lie_0"].mean()
+            out.append(("low-res -> full: with markers better still",
+                        f"{mk * 1e3:.2f} vs {lie * 1e3:.2f} mm without", mk < lie))
         if "peer_published" in c.rows:
             p = c.rows["peer_published"].mean()
             lie = c.rows["liedt_lie_0"].mean()

@@ -574,6 +574,10 @@ def main(argv=None):
             f"{s['paper']:8.4g} {s['normal']:7.2f} {s['flipped_total']:5d} "
             f"{s['seconds'] * 1e3:6.0f}")
     log(f"wrote {os.path.join(out_dir, 'results.md')}")
+    # Across topologies: its own script and page (the peer's rows need LIEDT_PEER_CHECKOUT/_PYTHON).
+    import cross_topology_eval  # bench/cross_topology_eval.py
+
+    cross_topology_eval.main(["--quick"] if args.quick else ["--write", "--out", out_dir])
     return 0
 
 
