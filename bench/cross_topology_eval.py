@@ -83,9 +83,9 @@ class Meshes:
 
 class Embedding:
     """Each vertex of another mesh placed on the full-resolution rest body: nearest surface point
-    (triangle, barycentric coordinates) plus the signed distance along that triangle's normal, so
-    that reading it on the rest body gives the vertex back exactly and on a posed body the ground
-    truth (the offset follows the posed triangle's normal)."""
+    (triangle, barycentric coordinates) plus the vertex's offset from it in that triangle's
+    orthonormal frame (edge, in-plane normal, normal). Read on the rest body it gives the vertices
+    back exactly; read on a posed body, the ground truth (the offset turns with its triangle)."""
 
     def __init__(self, points, rest, faces):
         from mathutils.bvhtree import BVHTree
@@ -99,19 +99,24 @@ class Embedding:
         self.tri, self.faces = tri, faces
         corners = rest[faces[tri]]
         self.bary = _barycentric(near, corners)
-        normal = _unit_normals(corners)
-        self.offset = np.einsum("ij,ij->i", points - near, normal)
-        self.n_points = len(points)
+        # Offsets through the barycentric point (not BVHTree's float32 location).
+        base = np.einsum("ij,ijk->ik", self.bary, corners)
+        self.offset = np.einsum("ijk,ik->ij", _frames(corners), points - base)
+        self.distance = np.linalg.norm(points - base, axis=1)
 
     def read(self, body):
         corners = body[self.faces[self.tri]]
         return np.einsum("ij,ijk->ik", self.bary, corners) + \
-            self.offset[:, None] * _unit_normals(corners)
+            np.einsum("ijk,ij->ik", _frames(corners), self.offset)
 
 
-def _unit_normals(corners):
-    n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    return n / np.linalg.norm(n, axis=1, keepdims=True)
+def _frames(corners):
+    """(N, 3, 3) rows: unit first edge, unit in-plane normal to it, unit triangle normal."""
+    e1 = corners[:, 1] - corners[:, 0]
+    n = np.cross(e1, corners[:, 2] - corners[:, 0])
+    e1 = e1 / np.linalg.norm(e1, axis=1, keepdims=True)
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    return np.stack([e1, np.cross(n, e1), n], axis=1)
 
 
 def _barycentric(p, corners):
@@ -178,7 +183,7 @@ class RemeshTarget:
             if full.component is not None else np.zeros(len(self.rest), np.int64)
         self.on_mouth = int((labels == pieces[1]).sum()) if len(pieces) > 1 else 0
         self.on_eyes = int(np.isin(labels, pieces[2:]).sum())
-        self.max_offset = float(np.abs(self.embedding.offset).max())
+        self.max_offset = float(self.embedding.distance.max())
         back = self.embedding.read(full.verts[b, 0])
         self.rest_gap = float(np.abs(back - self.rest).max())
 
@@ -710,19 +715,20 @@ def write_report(ev, cases, path, command, start_load, end_load, figure_note, se
             (f"Voxel remesh: Blender's Remesh modifier (voxel mode, voxel size "
              f"{ev.args.voxel_size * 1e3:g} mm) then Triangulate, on each subject's full rest "
              f"body: {min(counts)}-{max(counts)} vertices, {min(tris)}-{max(tris)} triangles. "
-             "The remesh fills the voxels inside the closed surfaces, so the four pieces become "
-             f"one surface: the mouth piece (inside the head) is dropped ({max(mouth)} remeshed "
-             "vertices lie on its triangles), the eyes are fused into the head where they "
-             f"show ({min(eyes)}-{max(eyes)} remeshed vertices lie on eye triangles)"
+             "The remesh fills the voxels inside the closed surfaces, so the four pieces do not "
+             "survive as pieces: the eyes and the mouth piece are dropped, the remeshed surface "
+             f"passing over them ({min(eyes)}-{max(eyes)} remeshed vertices lie nearest to an "
+             f"eye triangle, {min(mouth)}-{max(mouth)} to a mouth-piece triangle)"
              + (f"; {len(islands)} islands of {min(islands)}-{max(islands)} vertices split off "
                 "the fingertips, which are thinner than the voxels (the targets are therefore "
                 "not one piece)" if islands else "") + ". "
              "Ground truth: each remeshed vertex is embedded in B's full rest body (nearest "
              "surface point: triangle and barycentric coordinates, found with mathutils' "
-             "BVHTree, plus the signed distance along that triangle's normal, at most "
+             "BVHTree, plus the vertex's offset from that point in the triangle's orthonormal "
+             "frame, which turns with the triangle; offsets at most "
              f"{max(ev.remesh[b].max_offset for b in ev.subjects) * 1e3:.1f} mm) and read on B's "
              "posed full body; read on the rest body it gives the remeshed vertices back to "
-             f"{max(ev.remesh[b].rest_gap for b in ev.subjects) * 1e3:.1g} mm. The "
+             f"{max(ev.remesh[b].rest_gap for b in ev.subjects):.0e} m. The "
              "reference row reads the same-topology full A -> full B result through the same "
              "embedding."),
             "",
