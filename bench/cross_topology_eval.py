@@ -494,6 +494,13 @@ class Evaluation:
             digest.update(k.encode())
             digest.update(np.ascontiguousarray(jobs[k]).tobytes())
         cache = os.path.join(ROOT, "out", "cross_topology", f"peer-{digest.hexdigest()[:16]}.npz")
+        if self.args.peer_reuse and not os.path.exists(cache) and self.args.peer_wait > 0:
+            log(f"\npeer: waiting up to {self.args.peer_wait:.0f} s for {cache} (a peer run of "
+                "the same jobs in progress)")
+            deadline = time.monotonic() + self.args.peer_wait
+            while not os.path.exists(cache) and time.monotonic() < deadline:
+                time.sleep(10)
+            time.sleep(2)  # the runner writes the file once, at its end
         if not (self.args.peer_reuse and os.path.exists(cache)):
             os.makedirs(os.path.dirname(cache), exist_ok=True)
             with tempfile.TemporaryDirectory(prefix="liedt_peer_") as scratch:
@@ -849,6 +856,9 @@ def parse_args(argv):
                         help="the peer venv's python (numpy < 1.24: the peer uses np.int)")
     parser.add_argument("--peer-reuse", action="store_true",
                         help="reuse the peer's results of the same jobs from out/cross_topology/")
+    parser.add_argument("--peer-wait", type=float, default=0.0,
+                        help="with --peer-reuse: seconds to wait for the cached results of a "
+                        "peer run of the same jobs still in progress")
     parser.add_argument("--voxel-size", type=float, default=VOXEL_SIZE)
     parser.add_argument("--cases", type=lambda s: s.split(","), default=None,
                         help="only these cases (comma-separated keys, e.g. low_to_full)")
