@@ -274,8 +274,8 @@ class Row:
 
 
 class Case:
-    def __init__(self, key, title, source, target, pairs, reference_kind):
-        self.key, self.title = key, title
+    def __init__(self, key, title, source, target, pairs, reference_kind, variants):
+        self.key, self.title, self.variants = key, title, variants
         self.source, self.target = source, target  # "full", "low", "remesh"
         self.pairs, self.reference_kind = pairs, reference_kind
         self.rows = {}
@@ -295,6 +295,7 @@ class Evaluation:
         self.reference_setup = {}
         self.figure = {}
         self.peer_info = None
+        self.started = time.perf_counter()
 
     # meshes by kind
     def mesh(self, kind):
@@ -322,19 +323,24 @@ class Evaluation:
         across = [(a, b) for a in self.subjects for b in self.subjects if a != b]
         if self.args.quick:
             return [Case("low_to_full", "Low-res A -> full B (different subjects)", "low", "full",
-                         across[:1], "full")]
+                         across[:1], "full", self.variants)]
         same = [(a, a) for a in self.subjects]
+        # Every option across subjects; the same-subject and remeshed cases with the defaults
+        # (what the issue's targets name), which keeps a full run within the hour under load.
+        default = VARIANTS[:1]
         cases = [
             Case("low_to_full", "Low-res A -> full B (different subjects)", "low", "full",
-                 across, "full"),
+                 across, "full", self.variants),
             Case("full_to_low", "Full A -> low-res B (different subjects)", "full", "low",
-                 across, "low"),
-            Case("same_low_to_full", "Same subject, low-res -> full", "low", "full", same, None),
-            Case("same_full_to_low", "Same subject, full -> low-res", "full", "low", same, None),
+                 across, "low", self.variants),
+            Case("same_low_to_full", "Same subject, low-res -> full", "low", "full", same, None,
+                 default),
+            Case("same_full_to_low", "Same subject, full -> low-res", "full", "low", same, None,
+                 default),
             Case("low_to_remesh", "Low-res A -> voxel-remeshed B", "low", "remesh", across,
-                 "remesh"),
+                 "remesh", default),
             Case("full_to_remesh", "Full A -> voxel-remeshed B", "full", "remesh", across,
-                 "remesh"),
+                 "remesh", default),
         ]
         return [c for c in cases if not self.args.cases or c.key in self.args.cases]
 
@@ -359,7 +365,8 @@ class Evaluation:
             self.references[key] = (X, seconds)
         return self.references[key]
 
-    def run(self):
+    def run(self, after_case=None):
+        """All cases; ``after_case(done, pending)`` is called as each case ends."""
         args = self.args
         if any(c.target == "remesh" for c in self.cases()):
             for b in self.subjects:
@@ -372,7 +379,7 @@ class Evaluation:
                     f"max offset {r.max_offset * 1e3:.2f} mm, "
                     f"{time.perf_counter() - start:.1f} s")
         cases = self.cases()
-        for case in cases:
+        for i, case in enumerate(cases):
             log(f"\n{case.title}: {len(case.pairs)} pairs x {len(self.poses)} poses")
             if "liedt" in args.rows:
                 self.run_liedt(case)
@@ -380,6 +387,8 @@ class Evaluation:
                 self.run_surface_deform(case)
             if case.reference_kind and "reference" in args.rows:
                 self.run_reference(case)
+            if after_case is not None:
+                after_case(cases[:i + 1], cases[i + 1:])
         if args.peer and "peer" in args.rows:
             self.run_peer([c for c in cases if c.key in MARKER_CASES])
         return cases
@@ -392,7 +401,7 @@ class Evaluation:
                              "run with --rows surface_deform,reference,peer to leave liedt out")
         rows = {v: case.rows.setdefault(f"liedt_{v[0]}_{int(v[1])}", Row(
             f"liedt {VARIANT_LABELS[v]}", "liedt", reference=f"reference_{v[0]}_{int(v[1])}"))
-            for v in self.variants}
+            for v in case.variants}
         for a, b in case.pairs:
             src_rest, src_faces = self.rest(case.source, a), self.faces(case.source, a)
             tgt_rest, tgt_faces = self.rest(case.target, b), self.faces(case.target, b)
@@ -464,7 +473,7 @@ class Evaluation:
         kind = case.reference_kind
         where = {"full": "full -> full", "low": "low-res -> low-res",
                  "remesh": "full -> full, read through the embedding"}[kind]
-        for v in self.variants:
+        for v in case.variants:
             row = case.rows.setdefault(f"reference_{v[0]}_{int(v[1])}", Row(
                 f"same topology ({where}), liedt {VARIANT_LABELS[v]}", "reference"))
             for a, b in case.pairs:
@@ -497,8 +506,8 @@ class Evaluation:
         if self.args.peer_reuse and not os.path.exists(cache) and self.args.peer_wait > 0:
             log(f"\npeer: waiting up to {self.args.peer_wait:.0f} s for {cache} (a peer run of "
                 "the same jobs in progress)")
-            deadline = time.monotonic() + self.args.peer_wait
-            while not os.path.exists(cache) and time.monotonic() < deadline:
+            deadline = self.started + self.args.peer_wait
+            while not os.path.exists(cache) and time.perf_counter() < deadline:
                 time.sleep(10)
             time.sleep(2)  # the runner writes the file once, at its end
         if not (self.args.peer_reuse and os.path.exists(cache)):
@@ -666,7 +675,8 @@ def print_tables(ev, cases):
         log(f"target {name}: {measured} -> {'met' if met else 'NOT met'}")
 
 
-def write_report(ev, cases, path, command, start_load, end_load, figure_note, seconds):
+def write_report(ev, cases, path, command, start_load, end_load, figure_note, seconds,
+                 pending=()):
     names = ev.full.subjects
     n_pairs = len(ev.subjects) * (len(ev.subjects) - 1)
     blas = (f"{threads.BLAS_THREADS} (threadpoolctl)" if threads.CONTROLLED
@@ -681,6 +691,9 @@ def write_report(ev, cases, path, command, start_load, end_load, figure_note, se
          f"{end_load:.1f} at the end (a shared machine: times are under load); run took "
          f"{seconds / 60:.0f} min."),
         "",
+        *([f"**Partial run**: written after {len(cases)} of {len(cases) + len(pending)} cases; "
+           "still running then: " + ", ".join(c.title for c in pending) + ".", ""]
+          if pending else []),
         "## Protocol",
         "",
         (f"Anny bodies (CC0, `tests/data/`): {ev.full.verts.shape[2]} vertices / "
@@ -857,8 +870,8 @@ def parse_args(argv):
     parser.add_argument("--peer-reuse", action="store_true",
                         help="reuse the peer's results of the same jobs from out/cross_topology/")
     parser.add_argument("--peer-wait", type=float, default=0.0,
-                        help="with --peer-reuse: seconds to wait for the cached results of a "
-                        "peer run of the same jobs still in progress")
+                        help="with --peer-reuse: wait until this many seconds after the start "
+                        "for the cached results of a peer run of the same jobs in progress")
     parser.add_argument("--voxel-size", type=float, default=VOXEL_SIZE)
     parser.add_argument("--cases", type=lambda s: s.split(","), default=None,
                         help="only these cases (comma-separated keys, e.g. low_to_full)")
@@ -891,23 +904,28 @@ def main(argv=None):
     log(f"{describe_machine()}; BLAS threads {threads.BLAS_THREADS}, work threads "
         f"{threads.work_threads()}")
     ev = Evaluation(args)
-    cases = ev.run()
-    figure_note = ""
-    if args.write and not args.no_figure and "liedt" in args.rows \
-            and "surface_deform" in args.rows and any(c.key == "low_to_full" for c in cases):
-        figure_note = make_figure(ev, os.path.join(args.out, "figures", FIGURE_NAME),
-                                  tuple(args.figure_pair), [4, 8])
+    paths = {args.peer: "PEER_CHECKOUT", args.peer_python: "PEER_PYTHON"}
+    command = (".venv-bpy45/bin/python bench/cross_topology_eval.py "
+               + " ".join(paths.get(a, a) for a in argv)).strip()
+    path = os.path.join(args.out, DOC_NAME)
+    figure = {"note": ""}
+
+    def report(done, pending):
+        """The page after every case, so that a long run stopped early leaves what it measured."""
+        if not args.write:
+            return
+        if not figure["note"] and not args.no_figure and "liedt" in args.rows \
+                and "surface_deform" in args.rows and any(c.key == "low_to_full" for c in done):
+            figure["note"] = make_figure(ev, os.path.join(args.out, "figures", FIGURE_NAME),
+                                         tuple(args.figure_pair), [4, 8])
+        write_report(ev, done, path, command, start_load, load_average(), figure["note"],
+                     time.perf_counter() - started, pending)
+        log(f"wrote {path}" + (f" ({len(pending)} cases to go)" if pending else ""))
+
+    cases = ev.run(after_case=report)
     print_tables(ev, cases)
-    end_load = load_average()
-    log(f"load average {start_load:.1f} at start, {end_load:.1f} at the end")
-    if args.write:
-        paths = {args.peer: "PEER_CHECKOUT", args.peer_python: "PEER_PYTHON"}
-        shown = " ".join(paths.get(a, a) for a in argv)
-        command = ".venv-bpy45/bin/python bench/cross_topology_eval.py " + shown
-        path = os.path.join(args.out, DOC_NAME)
-        write_report(ev, cases, path, command.strip(), start_load, end_load, figure_note,
-                     time.perf_counter() - started)
-        log(f"wrote {path}")
+    log(f"load average {start_load:.1f} at start, {load_average():.1f} at the end")
+    report(cases, [])
     return 0
 
 
