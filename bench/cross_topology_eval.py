@@ -510,6 +510,9 @@ class Evaluation:
             while not os.path.exists(cache) and time.perf_counter() < deadline:
                 time.sleep(10)
             time.sleep(2)  # the runner writes the file once, at its end
+            if not os.path.exists(cache):
+                log("peer: its results did not arrive in time; its rows are left out")
+                return
         if not (self.args.peer_reuse and os.path.exists(cache)):
             os.makedirs(os.path.dirname(cache), exist_ok=True)
             with tempfile.TemporaryDirectory(prefix="liedt_peer_") as scratch:
