@@ -773,7 +773,8 @@ def write_report(ev, cases, path, command, start_load, end_load, figure_note, se
              "would index past its arrays with them). Each correspondence runs in a fresh "
              "working directory, so the peer's disk cache never serves a later pair. Its "
              "per-pose solve factorises again for every pose (as published). "
-             f"Load average when the peer ran: {ev.peer_info['load']:.1f}"
+             "1-minute load average at the start of the peer's run (it is not sampled later; "
+             f"a long run under load sees more): {ev.peer_info['load']:.1f}"
              + ("; its results were reused from an earlier run of the same jobs "
                 f"(`{ev.peer_info['cache']}`)." if ev.peer_info["reused"] else ".")),
             "",
