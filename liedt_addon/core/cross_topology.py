@@ -4,18 +4,25 @@
     X = t(source_posed)        # (Vs, 3) -> (Vt, 3); (K, Vs, 3) -> (K, Vt, 3)
 
 As Sumner & Popovic 2004 (section 5) do for meshes of different connectivity, carried out on the
-Lie-body manifold. Per pose, on the source (``BlendedLieTransfer``): each source triangle's
-deformation rest -> posed as a group element, rotation W (as a unit quaternion), scale S and
-in-plane affine P (their logs). Each target triangle then takes the blend on the manifold of the
-source elements its row of :attr:`~.correspondence.Correspondence.triangle_map` names, in one
-sparse product: the weighted chordal mean of the rotations (quaternions sign-aligned to the row's
-heaviest source, then normalised: the rotation stays a rotation), and the weighted mean of the logs
-of scale and in-plane affine, exponentiated (determinants stay positive). A row with one source is
-just that source's element. The blended element acts on the target triangle's own rest edges, and
-the target's own least-squares solve (:class:`~.solver.TargetSolver`, factorised once per target),
-crease repair and component placement finish the pose; where those read per-vertex source positions
-(placement, joint weights, crease detection) they read the source's posed vertices carried to the
-target's vertices by :attr:`~.correspondence.Correspondence.vertex_map`.
+Lie-body manifold; the target's own least-squares solve (:class:`~.solver.TargetSolver`,
+factorised once per target), crease repair and component placement finish every pose, and where
+those read per-vertex source positions (placement, joint weights, crease detection) they read the
+source's posed vertices carried to the target's vertices by
+:attr:`~.correspondence.Correspondence.vertex_map`. Where each target triangle's deformation comes
+from (``SAMPLINGS``):
+
+- "vertices" (the default): the source re-sampled at the target's vertices by ``vertex_map``,
+  then the same-topology kernel from the re-sampled source rest; target triangles that land on a
+  degenerate re-sampled triangle take the blend below (:class:`ResampledTransfer`).
+- "triangles" (:class:`BlendedTransfer`): per pose, on the source, each source triangle's
+  deformation rest -> posed as a group element, rotation W (as a unit quaternion), scale S and
+  in-plane affine P (their logs). Each target triangle takes the blend on the manifold of the
+  source elements its row of :attr:`~.correspondence.Correspondence.triangle_map` names, in
+  sparse products: the weighted chordal mean of the rotations (quaternions sign-aligned to the
+  row's heaviest source, then normalised: the rotation stays a rotation), and the weighted mean of
+  the logs of scale and in-plane affine, exponentiated (determinants stay positive). A row with one
+  source is just that source's element. The blended element acts on the target triangle's own rest
+  edges.
 
 The in-plane log in the "global" frame (the default) is the source triangle's log of P S written in
 world coordinates of the source rest, L = log S I + f x y^T + h y y^T (x, y its canonical axes),
@@ -349,8 +356,11 @@ class CrossTopologyTransfer:
         self.target_rest = validation.vertices("target_rest", target_rest)
         self.target_faces = validation.faces(target_faces, len(self.target_rest))
         if correspondence is None:
+            # The correspondence's stages, without its "done": the solver's setup follows.
+            stages = None if progress is None else (
+                lambda stage, fraction: None if stage == "done" else progress(stage, fraction))
             correspondence = correspond(self.source_rest, self.source_faces, self.target_rest,
-                                        self.target_faces, markers=markers, progress=progress)
+                                        self.target_faces, markers=markers, progress=stages)
         elif not isinstance(correspondence, Correspondence):
             raise CorrespondenceError(
                 f"correspondence must be a Correspondence, got {type(correspondence).__name__}")
@@ -397,10 +407,18 @@ class CrossTopologyTransfer:
                 # keeps rigid motions and scalings exact.
                 rows = np.flatnonzero(kernel.target_valid & ~kernel.rest_valid)
                 if len(rows):
+                    # The kernel's own fallback for them (copied offsets, a second pass over the
+                    # block) would be overwritten: skip it (its placeholder frames stay finite).
+                    kernel.rest_valid = kernel.rest_valid.copy()
+                    kernel.rest_valid[rows] = True
+                    # Only the source triangles those rows name (a pose then costs next to
+                    # nothing more).
+                    M = corr.triangle_map[rows]
+                    cols = np.unique(M.indices)
                     kernel = ResampledTransfer(kernel, corr.vertex_map, rows, BlendedTransfer(
-                        source_rest, self.source_faces, target_rest, self.target_faces[rows],
-                        corr.triangle_map[rows], corr.vertex_map, corr.similarity[1],
-                        self.method, self.frame))
+                        source_rest, self.source_faces[cols], target_rest,
+                        self.target_faces[rows], M[:, cols], corr.vertex_map,
+                        corr.similarity[1], self.method, self.frame))
             joint = None
             if self.adaptive:
                 from .joint_weights import JointWeights

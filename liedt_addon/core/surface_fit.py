@@ -1,25 +1,29 @@
 """Non-rigid fit of one surface onto another of any topology: the source vertices move onto the
 target surface, smoothly.
 
-Energy over the fitted source vertex positions Y (V, 3), given their aligned start Y0, as in
+Energy over the displacement D (V, 3) of the source vertices from their aligned start Y0, as in
 non-rigid ICP (Amberg et al. 2007) and Sumner & Popovic 2004 section 5 (closest points and a
 smoothness term, iterated while the smoothness is relaxed):
 
-    alpha (Y - Y0)^T L (Y - Y0)                         membrane energy of the displacement
-  + sum_i m_i |y_i - c_i|^2                             forward: each source vertex to its closest
-                                                        target point c_i
-  + sum_j n_j |sum_b beta_jb y_b - z_j|^2               reverse: each target vertex z_j to its
-                                                        closest point on the fitted source surface
+    alpha D^T B D                                    bending energy of the displacement
+  + sum_i m_i |y_i - c_i|^2                          forward: source vertices to their closest
+                                                     target points c_i
+  + sum_j n_j |sum_b beta_jb y_b - z_j|^2            reverse: target vertices z_j to their closest
+                                                     points on the fitted source surface
   + markers, heavy, and a tiny tether to the last iterate (keeps loose vertices determined)
 
-L is the cotangent Laplacian of the source rest (cotangents clamped to [0, COT_MAX]: a proper
-M-matrix, robust to slivers), m and n the vertex areas of the two surfaces as shares of
-their totals: every term is an integral over a surface, so the weights mean the same at any
-resolution. Pairs whose normals disagree by more than ``MAX_NORMAL_ANGLE`` or whose distance exceeds
-``TRIM`` times the median are left out of a step (a thigh does not pull onto the other thigh, a
-piece the other mesh lacks does not pull at all). Both closest-point terms are point-to-point and
-the unknowns' three coordinates decouple: one sparse factorisation per step, three right-hand
-sides.
+B = A0 L M^-1 L (``bilaplacian``: cotangent L with cotangents clamped to [0, COT_MAX], lumped
+mass M, total area A0) is zero for constant and small for locally affine displacements, so a limb
+may turn and stretch but not crumple; m and n are the vertex areas of the two surfaces as shares
+of their totals. Every term is an integral over a surface, so the weights mean the same at any
+resolution, and alpha is scale-free. Pairs whose normals disagree by more than
+``MAX_NORMAL_ANGLE`` or whose distance exceeds ``TRIM`` times the median are left out of a step
+(a thigh does not pull onto the other thigh, a piece the other mesh lacks does not pull at all).
+The closest-point terms are point-to-point, so the three coordinates decouple: one sparse
+factorisation per step, three right-hand sides. Sources above ``FIT_NODES`` vertices are fitted
+through a displacement field on about that many nodes (``node_interpolation``), so the system
+stays small at any resolution. Measured on the tuning split (docs/cross-topology.md): a membrane
+(Dirichlet) smoothness, an affine pre-fit and one step per stiffness level were each worse.
 """
 
 from __future__ import annotations
@@ -48,6 +52,8 @@ FIT_SAMPLES = 3000
 # nodes (``node_interpolation``): the system stays small whatever the source's resolution.
 FIT_NODES = 2000
 NODE_NEIGHBOURS = 4
+# Approximate nearest neighbours for the fit's candidates (each within 1.5x the k-th distance).
+CANDIDATE_EPS = 0.5
 
 
 def cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
@@ -165,19 +171,25 @@ def fit(start: np.ndarray, source_faces: np.ndarray, target: ClosestPoints,
     x = np.zeros((m, 3))
     Y = start.copy()
     levels = [a for a in stiffness for _ in range(STEPS_PER_LEVEL)]
+    cand_f = cand_r = None
     for step, alpha in enumerate(levels):
         if progress is not None:
             progress(step / len(levels))
         mass = vertex_areas(Y, source_faces)[fwd]
         mass /= max(mass.sum(), np.finfo(float).tiny)
         normals = vertex_normals(Y, source_faces)[fwd]
+        fitted = ClosestPoints(Y, source_faces)
+        if step % STEPS_PER_LEVEL == 0:
+            # Candidate triangles once per level (approximate nearest centroids); the level's
+            # other steps, which move the surface less, project onto the same candidates.
+            cand_f = target.nearest_triangles(Y[fwd], CANDIDATE_EPS)
+            cand_r = fitted.nearest_triangles(z, CANDIDATE_EPS)
         # Forward: source vertices to the target surface.
-        _, _, c, d_f, ok_f = target.query(Y[fwd], normals, MAX_NORMAL_ANGLE)
+        _, _, c, d_f, ok_f = target.query(Y[fwd], normals, MAX_NORMAL_ANGLE, candidates=cand_f)
         keep_f = ok_f & (d_f <= TRIM * np.median(d_f[ok_f]) if ok_f.any() else ok_f)
         wf = np.where(keep_f, mass, 0.0)
         # Reverse: target vertices to the fitted source surface.
-        tri, bary, _, d_r, ok_r = ClosestPoints(Y, source_faces).query(z, z_normals,
-                                                                       MAX_NORMAL_ANGLE)
+        tri, bary, _, d_r, ok_r = fitted.query(z, z_normals, MAX_NORMAL_ANGLE, candidates=cand_r)
         keep_r = ok_r & (d_r <= TRIM * np.median(d_r[ok_r]) if ok_r.any() else ok_r)
         wr = np.where(keep_r, z_mass, 0.0)
         R = barycentric_rows(tri, bary, source_faces, n)
