@@ -45,6 +45,10 @@ SMOKE = {
 }
 # What some benches need beyond the core's packages: the batch runner's Dask (the 4.5 venv).
 NEEDS = {"bench_batch.py": "distributed"}
+# Scripts that are not benches of their own but workers another bench starts, with what only that
+# bench can give them.
+WORKERS = {"cross_topology_peer.py": "cross_topology_eval.py runs it in the public peer's own venv "
+           "on the peer's checkout, which is not part of the repository"}
 
 
 def scripts() -> list[str]:
@@ -57,7 +61,7 @@ def test_every_bench_script_has_a_smoke_run():
     """A new bench script gets a smoke run here, or its own tests/bench/test_<name>_smoke.py."""
     own = {p.name.removeprefix("test_").removesuffix("_smoke.py") + ".py"
            for p in Path(__file__).parent.glob("test_*_smoke.py") if p.name != Path(__file__).name}
-    assert [s for s in scripts() if s not in SMOKE and s not in own] == []
+    assert [s for s in scripts() if s not in SMOKE and s not in own and s not in WORKERS] == []
     assert sorted(SMOKE) == [s for s in scripts() if s in SMOKE]  # no entry for a gone script
 
 
