@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Run a bench script against two checkouts of the add-on, interleaved, and print medians side by
 side: ``before`` is another tree (e.g. ``git -C /work/main archive HEAD | tar -x -C /tmp/main``),
 ``after`` this one. Each run is a fresh interpreter that imports ``liedt_addon`` from its tree and

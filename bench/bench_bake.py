@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Benchmark: Bake Animation of an armature-driven 13.7k-vertex body over 250 frames, I/O included.
 
 Run:  .venv-bpy45/bin/python bench/bench_bake.py [--runs 3] [--frames 250] [--method LIE]

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Benchmark: a bake's cost per frame and target triangle, the coefficient behind the time estimate
 a bake gives before its first frame (``blender/operators/bake_limits.SECONDS_PER_TRIANGLE``).
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Throughput of `liedt batch` (bakes per minute) against today's shell loop of `liedt bake`.
 
 The job: 3 clips (frame ranges of the animated low-res Anny body 'Src') x 4 targets (T1..T4), all

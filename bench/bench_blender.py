@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Benchmark of the Blender layer inside (headless) Blender, I/O included.
 
     .venv-bpy45/bin/python bench/bench_blender.py [--repeats 7] [--before OTHER_TREE]

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Speed of the core engine: setup, one pose, a batch of 100 poses, peak memory.
 
     .venv-bpy45/bin/python bench/bench_core.py            # full table (a few minutes)

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Benchmark: Transfer Pose in the Blender layer onto a target of another mesh, against the same
 operator onto a target that shares the source's mesh (the direct path).
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Joint-Aware speed: plain against Joint-Aware, this tree's and (``--before TREE``) another tree's,
 per pose and per 100 poses at 27k, 110k and 440k triangles, interleaved in one process.
 

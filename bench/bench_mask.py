@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Measure what a mask does: how far weight-0 vertices move and how much the feathered band
 stretches, with the pin (``core.placement.pin_masked``) and with the solve's per-triangle weighting
 alone (what a mask did before the pin).

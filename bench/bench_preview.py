@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Benchmark: Live Preview throughput on the 13.7k-vertex body, in frames per second.
 
 Run:  .venv-bpy45/bin/python bench/bench_preview.py [--rounds 5] [--frames 60] [--method LIE]

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Core engine size sweep: setup, one pose, a batch of 16, peak memory, growth, factorisation.
 
     .venv-bpy45/bin/python bench/bench_scale.py                # bodies, tori: 27k-1.75M (~6 min)

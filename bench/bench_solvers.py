@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The engine's factorisations side by side on the same normal matrices (why factorisations chooses
 what it chooses): factorisation time, solve time for one pose (3 columns) and for four (12), the
 numeric-only re-factorisation of re-weighted poses, factor non-zeros.

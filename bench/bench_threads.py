@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The engine's work threads (``liedt_addon.core.threads``): one pose on 1 thread and on 2, in one
 process, interleaved, on the same prepared transfer.
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Cross-topology transfer in the core, measured on the Anny bodies; writes docs/cross-topology.md.
 
 Protocol (tests/data/README.md, "Across topologies"): source subject A at one resolution, rest

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Across topologies: liedt's correspondence transfer against Blender's Surface Deform and the
 public peer, in one run, on the same pairs, with the same error measure.
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Runner for the public peer, mickare/Deformation-Transfer-for-Triangle-Meshes (Sumner's method,
 marker-based), in its own virtual environment; called by bench/cross_topology_eval.py.
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Accuracy report and figures: liedt's methods against Blender's built-in Transfer Shape Key.
 
 Protocol (tests/data/README.md): for every ordered pair of distinct subjects (A, B) and every pose

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Which bpy release writes and reads which pipeline format, measured: docs/formats.md.
 
 ``python bench/formats_support.py --write-docs`` runs ``--probe`` in each venv (bpy 4.2, 4.5,

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Joint-Aware settings on the Anny protocol's tuning split, the chosen one reported on the held-out
 split; writes docs/joint-aware.md.
 

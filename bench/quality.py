@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """What artists see, measured: creases (locally inverted triangles), normals, drift by body region
 and by Laplacian band, for every method and the variants of the quality study; writes
 docs/quality.md.

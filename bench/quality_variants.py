@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Study variants of the transfer for bench/quality.py, built on the core's own pieces (the core's
 files are not modified here): a ``Transfer``'s target solver (``tr.solver``: its
 ``LeastSquaresSystem`` ``_system`` and ``ComponentPlacement`` ``_placement``) and prepared pair

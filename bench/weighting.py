@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Which least-squares weighting should be the default? Accuracy of every (method, weighting) pair
 on the shared Anny protocol (full mesh: rest -> every other pose, every ordered pair of subjects).
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """liedt: deformation transfer (poses, shape keys, animation) between characters, on the Lie-body
 manifold (Shabayek et al., ICIP 2018): directly between characters that share mesh connectivity,
 through a fitted correspondence between characters that do not.

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Command line: ``blender -c liedt <command> ...`` (and ``python -m liedt_addon <command> ...``).
 
 The commands load meshes with Blender's own importers (OBJ, PLY, glTF) or open a .blend, run the

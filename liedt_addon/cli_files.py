@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """What the command line reads and writes: paths checked before any work, meshes imported or a
 .blend opened, operators run with their refusals turned into one-line usage errors, results
 exported or saved. Every refusal is a ``UsageError`` whose message is the one line on stderr."""

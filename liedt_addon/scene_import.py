@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Characters read from files with Blender's own importers: the one place the command line and the
 batch runner import meshes (OBJ, PLY, glTF, FBX, USD) and animated sources (FBX clips driven by an
 armature, Alembic and USD caches played by a Mesh Sequence Cache modifier, USD skeletons).

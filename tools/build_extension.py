@@ -1,4 +1,6 @@
 #!/usr/bin/env python3
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Build the Liedt Blender extension: one zip per platform, each bundling SciPy and the wheels the
 engine uses.
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The demo: transfer poses between the bundled CC0 sample bodies, save a .blend, render a PNG.
 
     python tools/demo.py [OUTPUT_DIR]        # with the bpy module (`make demo`)

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Headless rendering helpers: meshes side by side, labels, colour bar, camera, lights.
 
 Used by bench/evaluate.py for the figures in docs/ and by tools/demo.py; not part of the add-on.

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """``liedt batch JOBS``: every clip of a job file baked onto every target, on Dask distributed.
 
 Run it with the bpy module: ``python -m liedt_addon batch jobs.toml [--scheduler tcp://host:8786]

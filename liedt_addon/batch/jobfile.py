@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Job file: TOML parsed into plain dataclasses (no bpy, no Dask); see the package docstring.
 
 Everything that can be checked without opening a .blend is checked here: keys, types, names, file

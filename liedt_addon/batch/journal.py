@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The job journal: one JSON record per finished or failed task, in the output folder.
 
 Records are appended one line at a time (flushed and fsynced), so a crash loses at most the line

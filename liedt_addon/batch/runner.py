@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """``liedt batch JOBS``: pre-flight, journal, Dask submission, progress and summary."""
 
 from __future__ import annotations

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Reading clips and targets with the bpy module (client pre-flight and workers).
 
 The only module of the batch package that touches Blender data. Every use of the Blender layer's

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Expanding a job into (clip x target) tasks, their input hashes, and their placement on workers.
 
 Placement is what makes a batch faster than a loop of bakes: the solve's factorisation depends on

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The function a Dask worker runs for one (clip, target) task, with its worker-local caches.
 
 One bpy per worker process, one thread per worker (bpy is not thread-safe). The prepared core

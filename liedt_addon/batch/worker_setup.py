@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Dask preload of the embedded cluster's workers: the Python path without Blender's script folders.
 
 Worker processes are spawned by this process, which has the bpy module loaded, and inherit its

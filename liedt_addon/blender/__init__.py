@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Blender layer of liedt: options, checks, operators, panel and mesh I/O (imports bpy)."""
 
 import bpy

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Alembic and USD caches of a bake, written with Blender's own exporters.
 
 The baked frames reach the exporter as a PC2 file in a scratch folder, played on the target by a

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Input checks shared by every operator: one object resolver, small checks with one message each,
 one input-error class, and one path from an input error to a report and CANCELLED.
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Shape-key drivers and key actions carried from a source Key to a target Key.
 
 Driver variables that read the source object, its mesh or its Key are retargeted to the target's;

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Correspondence markers: vertex groups of the same name on the source rest and on a target of
 another mesh, each pairing one source vertex with one target vertex for the fit. A group is a
 marker when its name starts with ``options.MARKER_PREFIX``; its vertex is the group's single

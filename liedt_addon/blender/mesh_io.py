@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Blender meshes <-> numpy arrays and polygon topology.
 
 Only float32 buffers are passed to foreach_get/foreach_set: that is the memcpy fast path (float64

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Every option of the add-on, declared once. The panel's settings (``LIEDT_PG_settings``) and each
 operator's properties are generated from this table:
 

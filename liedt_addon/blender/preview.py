@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Live preview: the target follows the animated source while the user scrubs or plays, unbaked.
 
 A preview is a shape key ``PREVIEW_KEY`` (value 1) on the target, rewritten after every frame change

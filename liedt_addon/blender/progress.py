@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Progress of a long operator: the window manager's progress in the UI, numbered lines on stdout
 in background mode. A context manager, so the UI progress ends on every path out.
 

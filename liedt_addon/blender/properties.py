@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Scene settings behind the Liedt panel, generated from the option table (``options.py``)."""
 
 import bpy

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The one cache of prepared core transfers, keyed on what the factorisation depends on: the
 topology, the target rest shape and the method. Every call of a cached ``Transfer`` passes its
 bases (``source_rest=``, ``target_rest=``); the core keeps the per-source terms itself.

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """liedt engine: deformation transfer on the Lie-body manifold (pure NumPy/SciPy, no bpy).
 
     from liedt_addon.core import transfer, Transfer

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Initial alignment of two rest shapes of any topology: one similarity (scale, rotation, shift).
 
 Characters placed side by side, at different sizes or turned must correspond, so the alignment

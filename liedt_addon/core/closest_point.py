@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Closest points on a triangle mesh: KD-tree candidates, then an exact point-triangle projection.
 
 Blender's BVH is not available to the bpy-free core, and SciPy has no point-to-mesh query, so a

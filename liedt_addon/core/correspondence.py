@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Correspondence between two rest meshes of different topology (Sumner & Popovic 2004, sec. 5).
 
     corr = correspond(source_rest, source_faces, target_rest, target_faces)

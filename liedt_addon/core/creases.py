@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Crease repair: triangles that fold in the solved result are re-solved as turned rest triangles.
 
 Where the folds come from (measured in docs/quality.md): the least-squares result folds at a few

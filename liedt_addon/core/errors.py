@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Typed errors of the liedt engine.
 
 Every error is a ``ValueError`` subclass, so callers that only know the standard library still catch

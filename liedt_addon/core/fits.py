@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Best rigid and similarity motions between point sets (Umeyama), batched; and size ratios."""
 
 from __future__ import annotations

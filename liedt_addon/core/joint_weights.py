@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Pose-adaptive joint weights: triangles that a pose bends count less in the reconstruction.
 
 Where the error of a per-triangle transfer comes from (docs/quality.md): on two bodies posed by the

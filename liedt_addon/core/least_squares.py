@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Vertices from per-triangle target edges: one sparse factorisation, many back-substitutions.
 
 The energy is sum_k tr((E_k(x) - T_k) M_k (E_k(x) - T_k)^T) over triangles k, where E_k(x) is the

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The triangle deformation group G_T = SO(3) x G_P x G_S of Lie Bodies, vectorised.
 
 A triangle with edges e1 = v1 - v0, e2 = v2 - v0 has a canonical rotation R (rows x, y, z) with

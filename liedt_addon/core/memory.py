@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Memory the engine is about to need, checked against what the process may use, before allocating.
 
 The budget is ``BUDGET_BYTES`` if set (or the environment variable ``LIEDT_MEMORY_BUDGET``, in

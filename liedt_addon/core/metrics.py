@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Accuracy measures for comparing a transfer result X with a ground truth Y of the same topology.
 
 All functions take (V, 3) arrays and compare in the units of the input (metres for the Anny data).

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """PC2 point-cache files (the format Blender's Mesh Cache modifier reads), pure numpy.
 
 Layout (little-endian): 12-byte signature b"POINTCACHE2\\0", int32 version (1), int32 number of

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Connected components of the solve and their placement: each is solved up to a translation.
 
 The normal matrix of the least-squares solve is a graph Laplacian, singular once per connected

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The object whose life matches the factorisation: one target rest, one topology, one method.
 
 ``TargetSolver`` factorises in ``__init__`` (the shape of cgtools' ``DefGradSolver``) and transfers

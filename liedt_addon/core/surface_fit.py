@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Non-rigid fit of one surface onto another of any topology: the source vertices move onto the
 target surface, smoothly.
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Threads: BLAS threads around the engine's calls, and the engine's own work threads.
 
 The solve is memory-bound: more BLAS threads than one do not make it faster, and on a machine busy

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Public engine: ``Transfer`` (prepare once per topology and target), ``transfer`` (one call)."""
 
 from __future__ import annotations

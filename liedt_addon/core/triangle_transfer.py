@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Per-triangle deformation transfer: target edges for every triangle, before reconstruction.
 
 ``LieTriangleTransfer`` is the paper's eq. 9, T11 = (A R01)^T P S R10 T10 with A = R10 R00^T, read

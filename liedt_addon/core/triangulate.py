@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Triangulation of polygon meshes from topology plus ONE reference shape.
 
 Blender's ``loop_triangles`` depend on geometry: two meshes with the same topology can be split

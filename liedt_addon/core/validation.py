@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Input checks with specific messages. Each returns a fresh float64/int64 array (inputs are never
 written to) or raises a :class:`~liedt_addon.core.errors.LiedtError` subclass."""
 

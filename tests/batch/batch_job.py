@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Builds the batch test job from the bundled low-res Anny bodies (1229 vertices): .blend files,
 OBJ/PLY files and a job file, in a folder. Needs the bpy module (used by the tests and by
 bench/bench_batch.py).

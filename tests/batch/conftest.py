@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Fixtures of the batch tests: the job built from the low-res bodies, real Dask processes on
 127.0.0.1 (a scheduler and worker processes started and stopped here), and the expected outputs
 computed by direct core transfers.

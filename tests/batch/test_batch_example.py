@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The example job that `liedt batch --help` points to runs as it is (copied, so that its outputs
 land in a temporary folder), and bakes what the core computes for its poses."""
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """``liedt batch`` with pipeline files: an FBX clip and an Alembic cache as clips, an FBX target,
 USD and Alembic outputs, end to end on a local Dask cluster.
 

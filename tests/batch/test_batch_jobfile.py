@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Bad job files: one line naming the entry, exit 2, nothing scheduled or written."""
 
 from __future__ import annotations

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """`liedt batch` on real Dask processes (127.0.0.1): 3 clips x 4 targets of the low-res bodies."""
 
 from __future__ import annotations

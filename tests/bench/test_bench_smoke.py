@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Every bench script runs on its smallest case, so that none can silently stop working: each runs
 as its own process (as a user runs it) with its smallest size or its --smoke mode, and must exit 0
 and print (or write) its table. Nothing here is timed: the benches print their times, they are

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """bench/cross_topology_eval.py --quick runs end to end: one pair, one pose, low-res -> full, the
 liedt and Surface Deform rows and the same-topology reference; its table and report come out
 consistent. Times are printed by the script, never asserted."""

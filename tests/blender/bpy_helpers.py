@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Helpers for the Blender-layer tests: mesh builders and a snapshot of bpy.data, read with plain
 per-item access (independent of the add-on's float32 fast paths)."""
 

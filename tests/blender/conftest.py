@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Headless-bpy fixtures for the Blender layer: a fresh factory scene with the add-on registered and
 the shared Anny meshes."""
 

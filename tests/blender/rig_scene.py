@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """A rigger's scene for the Blender-layer tests: a face with shape keys driven by a bone, by another
 key and by object properties, a key action, and an armature that animates them."""
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Every bad input: a specific error report, CANCELLED, and bpy.data exactly as before."""
 
 import re

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Targets whose mesh differs from the source's: every operator that takes a target goes through
 the one cached correspondence and gives the engine's result (a direct core call with the same
 correspondence), says so in its report, and leaves nothing behind when the fit fails. The target is

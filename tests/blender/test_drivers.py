@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Transfer Shape Keys carries each key's drivers (retargeted from the source object, mesh and key
 to the target's; bones kept) and the key action (copied or shared), and reports what it could not
 carry. Before this, 0 of 4 drivers and 0 of 2 action curves reached the target."""

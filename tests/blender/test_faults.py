@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The last fault paths, each a correct result or one clear refusal that leaves nothing behind:
 repeated key transfers keep every key's animation, Live Preview follows its target by identity and
 notices an edited rest, bakes estimate their time and disk together and clean up after

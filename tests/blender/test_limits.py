@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Impossible, broken or absurd bakes and transfers: one clear error, nothing left behind.
 
 Each case is a bpy run of the real operator: a 10^6-frame request (refused up front: no

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Several targets in one call: every transfer operator takes target names or a collection, reads
 and evaluates the source once (per frame), gives each target its own cache file, and writes
 nothing unless every target passes its checks. Before this: one target per call, From Selection

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """mesh_io: float32 fast paths, topology comparison, and one triangulation for quad meshes whose
 geometry would make Blender's loop_triangles split them differently."""
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Live preview: the target follows the animated source on every frame change; off, undo, save and
 reload, and rendering leave the scene as it should be."""
 

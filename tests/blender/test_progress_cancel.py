@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Progress inside long stages and a bake cancelled half-way.
 
 The UI bake runs modally (one frame or batch per timer tick, ESC cancels); headless Blender cannot

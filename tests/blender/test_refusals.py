@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """One table of refusals run against every operator that reads objects: each check of
 ``liedt_addon.blender.checks`` gives the same exact message from every operator, CANCELLED, and
 ``bpy.data`` (sources included) exactly as before."""

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Registration, the panel, the picker helpers, and a `blender --background`-style script run."""
 
 import os

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The one cache of prepared transfers: keyed on topology, target rest, method and the joint-aware
 choice; any source rest is passed per call."""
 

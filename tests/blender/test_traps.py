@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The traps a rigger used to fall into, each now held, refused or warned about: a shape-key bake
 snapping to rest after its last frame, Overwrite leaving an earlier, longer bake's keys animated, a
 cache file another object plays, a new object deformed twice by the target's Armature modifier, a

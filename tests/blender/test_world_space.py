@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """World space and object motion. A Y-up target (mesh rotated, object rotated back: identical in
 the world) used to come out 351-954 mm off in world space, silently; the armature object's own
 travel was never carried. Space "AUTO" now transfers in the space where the rest shapes line up,

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The command run as a user runs it (a module of its own: several test folders have a conftest)."""
 
 import os

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Fixtures for the command-line tests (liedt_addon/cli.py, __main__.py): a fresh factory scene
 with the add-on registered and the 1229-vertex Anny bodies."""
 

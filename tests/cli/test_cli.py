@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The ``liedt`` command (``blender -c liedt``), called directly as ``cli.main(argv)``.
 
 Expected results come from properties of deformation transfer that hold for any correct method

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The command line with a target of another mesh: two OBJ files of different topology, the
 correspondence fitted and saved by the first run (``--correspondence``), loaded by the next, and
 the result the engine's through that correspondence."""

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Every command-line failure is exit 2 with one line on stderr, found before any transfer work, and
 leaves no file: the real command (``python -m liedt_addon``) in a subprocess, as a user runs it."""
 

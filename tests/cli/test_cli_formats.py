@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """``liedt bake`` with pipeline files: an FBX clip, Alembic and USD caches as the animated source,
 FBX and USD targets, and Alembic / USD caches as the output.
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The command line's help: every command listed with an example, required options shown as
 required, the batch runner's example job file valid as it is, and one line (no traceback) when
 the batch runner is not there (the extension zip goes without it)."""

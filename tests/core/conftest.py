@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Fixtures of the core tests: the CC0 Anny bodies (copied into tests/data) and small meshes."""
 
 from pathlib import Path

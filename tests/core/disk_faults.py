@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """A disk that fills up, for the PC2 tests of the core and the bake tests of the Blender layer."""
 
 import errno

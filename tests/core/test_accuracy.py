@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Accuracy on the shared Anny protocol (full mesh): p = rest, every ordered pair of distinct
 subjects, every other pose; mean per-vertex error after rigid alignment against the exact answer."""
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The exact re-weighting of a system (``LeastSquaresSystem.reweighted``: one ordering per target,
 values re-assembled by a scatter matrix, factorised in natural order; the reference the
 Joint-Aware iteration converges to, tests/core/test_joint_aware_iteration.py) gives what a fresh

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Batched solves, reuse of a prepared Transfer, and per-call bases for relative shape keys."""
 
 import numpy as np

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The correspondence between rest meshes of different topology (core/correspondence.py and the
 modules it uses: alignment, surface_fit, closest_point)."""
 

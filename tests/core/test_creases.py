@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Crease repair (core.creases): the result's folds that the source pose does not have are solved
 away, the source's own creases are carried over, and a pose that does not fold comes out
 bit-identical. Fold counts come from ``metrics.locally_inverted_triangles`` (one SVD per triangle),

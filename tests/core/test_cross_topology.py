@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Deformation transfer between meshes of different topology (core/cross_topology.py)."""
 
 import numpy as np

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Properties that the maths makes exact, checked to round-off on the real body meshes.
 
 The full Anny mesh has four components (body, mouth piece, two eyes), so these also check that every

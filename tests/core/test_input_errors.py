@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Bad input raises a typed, specific error (naming counts and the first offending index)."""
 
 import numpy as np

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Joint-Aware on the target's one factor: the re-weighted normal equations solved by conjugate
 gradients preconditioned by the unweighted factor (``least_squares.IteratedSystem``). What it
 claims: it converges to the re-weighted solution, each step lowers the re-weighted energy, the

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The group SO(3) x G_P x G_S: canonical frames, in-plane deformations, exp/log."""
 
 import numpy as np

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """A mask pins: weight 0 keeps the target rest exactly (as Blender's shape-key vertex groups do),
 the transition follows the painted weights, and weight 1 is the transfer. Measured on the
 1,229-vertex body with a head mask feathered over a few edge rings (as an artist protects a

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Out of memory is one clear OutOfMemoryError: refused up front from the estimate, or converted
 from a failed allocation; never a topology message or a bare MemoryError."""
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """PC2 point-cache reader/writer: exact byte layout, round trip, atomic writes, bad input."""
 
 import os

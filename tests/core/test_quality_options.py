@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The quality options (Lie frame carried by one rest-to-rest rotation, pose-adaptive joint
 weights, crease repair) keep every exactness property of the paper's method, on the 4-component
 body mesh."""

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Real-mesh trouble: several components, loose and duplicate vertices, zero-area triangles."""
 
 import numpy as np

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """TargetSolver: the factorisation's object, the cache of per-source work, progress and
 cancellation."""
 

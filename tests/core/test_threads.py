@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Threads: the engine limits BLAS threads around its factorisation and solves (and restores them),
 and splits a large pose between its own work threads without changing a bit of the result."""
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """triangle_transfer: the per-pose gathers in the order the triangles first use the vertices."""
 
 import numpy as np

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Triangulation from topology plus one reference shape, reused for every mesh of that topology."""
 
 import numpy as np

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Blender's bpy module exit bug without liedt (see tests/conftest.py):
 
     python bpy_exit_repro.py callback   # a property with a Python poll callback, registered then

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Fixtures for the packaging tests: the built Linux extension zip and a bpy venv without SciPy."""
 
 import subprocess

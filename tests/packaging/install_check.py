@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Runs inside a venv that has bpy but no SciPy (see test_install.py), with BLENDER_USER_RESOURCES
 pointing to an empty temporary folder:
 

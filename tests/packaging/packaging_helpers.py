@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Paths and helpers shared by the packaging tests (a module of its own: ``conftest`` is a name
 that several test folders use, so importing from it picks whichever was loaded first)."""
 

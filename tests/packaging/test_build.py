@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """tools/build_extension.py: every platform zip passes Blender's validator, bundles exactly its
 SciPy wheels (Python 3.11 and 3.13, nothing Blender ships), and rebuilding gives the same bytes."""
 

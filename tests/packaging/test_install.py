@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The built Linux zip installs into a Blender without SciPy, works with its bundled SciPy, and
 uninstalls cleanly (the checks themselves run in install_check.py, in the no-SciPy venv)."""
 

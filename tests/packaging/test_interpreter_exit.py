@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """register()/unregister() leave nothing behind, and a script of the user's that enables the add-on
 in a bpy module and ends normally exits with its own code (0) on every release: the exit crashes
 of the 4.2 and 4.5 modules are Blender's (bpy_exit_repro.py shows them without liedt), and the

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """`pip install .` (offline, from wheels_cache/): the core, the `liedt` console script and the
 example job from an installed wheel, run in a fresh venv outside the checkout; its metadata pins
 the versions the venvs and the zips bundle."""

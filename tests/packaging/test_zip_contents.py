@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """What each extension zip would put into Blender's shared site-packages: only the top-level names
 the engine imports (an allow-list per bundled project), no program; no batch runner and nothing
 that rewrites sys.path; repacked wheels that are valid wheels (RECORD right, licence kept, a note

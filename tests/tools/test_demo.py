@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The demo runs end to end through the operators and writes a .blend and a PNG."""
 
 import subprocess

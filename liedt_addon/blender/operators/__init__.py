@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The add-on's operators, one per module; ``CLASSES`` is their registration order."""
 
 from .bake_animation import LIEDT_OT_bake_animation

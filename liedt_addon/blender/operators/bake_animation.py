@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Bake Animation: an animated source transferred frame by frame onto one or several targets (the
 source evaluated once per frame for all of them), as a PC2 point cache per target played by a Mesh
 Cache modifier, as an Alembic or USD cache per target (cache_export.py), or as one shape key per

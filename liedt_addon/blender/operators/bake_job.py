@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """A checked bake (``BakeJob``, one per target) and the frame loop shared by every target: Blender
 evaluates each frame once on the main thread while batches are transferred onto every target on
 worker threads (numpy, qdldl and SuperLU release the GIL; the cached Transfers are only read, but

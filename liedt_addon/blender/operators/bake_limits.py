@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """What a bake will need, estimated before its first frame: a clearly impossible request (10^6
 frames of a 13.7k-vertex body want 165 GB of PC2 or about 500 GB of shape keys) is refused in one
 line instead of running for hours and dying half-way; one that fits but will run for minutes is

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """A checked bake being run, step by step or to the end: the modal bake (Esc) and scripts share it.
 
 Nothing is created until the last step: a cancel or an error leaves no PC2 file (the temporary ones

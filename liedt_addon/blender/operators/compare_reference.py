@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Compare with Reference: the per-vertex error of a result against a ground-truth mesh of the same
 topology, after rigid alignment.
 

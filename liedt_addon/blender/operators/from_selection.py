@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """From Selection: fill the panel's pickers from the selected meshes."""
 
 import bpy

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Live Preview: turn the target's live preview of the animated source on or off."""
 
 import bpy

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """What the operators write: shape keys (basis, new key at 0), a posed copy of the target linked
 like it, and the Mesh Cache modifier that plays a PC2 bake."""
 

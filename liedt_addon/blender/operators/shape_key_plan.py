@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Which source shape keys to transfer and on which base: relative keys are transferred onto the
 target's transfer of their base (or an existing target key of the same name), bases first."""
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Show Correspondence: how the source rest fits a target of another mesh, to look at before (or
 after) transferring through it. The per-vertex fit distance of the target (mm) is written as a
 float attribute and as the displayed colour attribute, with Compare with Reference's colour map;

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Swap Sources: exchange the source rest and source pose pickers."""
 
 import bpy

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The inputs every transfer operator reads the same way: source rest, targets (one or several),
 method, strength, mask and space, resolved (operator value, else the panel's), checked and read as
 arrays. In world space every array here is multiplied by its object's rotation/scale; results are

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Transfer Pose: the source's pose (an object or a shape key) onto one or several targets, as new
 objects or new shape keys. Everything is checked and computed before anything is created."""
 

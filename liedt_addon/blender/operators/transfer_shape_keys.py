@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Transfer Shape Keys: the source's shape keys onto one or several targets, keeping names, slider
 ranges and relative keys (see ``shape_key_plan``), with their drivers and key action
 (see ``drivers``)."""

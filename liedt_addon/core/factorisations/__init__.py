@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """The factorisations of the least-squares normal matrix, one module per library, and the choice
 between them (``FACTORISATIONS``, ``choose_factorisation``; bench/bench_scale.py and
 bench/bench_solvers.py measure them). The normal matrix is symmetric positive definite, and what

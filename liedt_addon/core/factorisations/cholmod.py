@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """CHOLMOD through cholespy: simplicial L L^T in a nested-dissection (METIS) ordering, for large
 fixed systems (``choose_factorisation``). Bundled where wheels exist (every platform but
 windows-arm64)."""

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """What a failed factorisation means for the user: out of memory, or a singular mesh."""
 
 from __future__ import annotations

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """qdldl's LDL^T in its AMD ordering: the fastest factorisation of small and medium systems, and the
 only one that re-factorises new values of the same pattern without redoing the ordering
 (``LDLFactor.update``, what re-weighted systems use). A fixed system reads qdldl's factor out once

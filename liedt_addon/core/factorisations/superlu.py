@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """SciPy's SuperLU: the factorisation without qdldl, and its triangular solves on factors given as
 arrays (a private SciPy function, behind :func:`triangular_solve` and checked by
 :func:`gstrs_works` before it is ever used)."""

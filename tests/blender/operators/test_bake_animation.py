@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Bake Animation operator: an armature-driven source baked onto another body.
 
 The expected result of every frame is computed here from the source evaluated by Blender and the

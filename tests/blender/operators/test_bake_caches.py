@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """Bake Animation into Alembic and USD caches, written with Blender's exporters.
 
 Every cache is imported again in a fresh scene with Blender's importers and compared, frame by

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """liedt.compare_reference (per-vertex error stored as attributes, figures reported), the headless
 render helpers, and the bench's driver of Blender's built-in Transfer Shape Key."""
 

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """liedt.transfer_pose on the Anny bodies: results equal the core's, outputs keep what they must."""
 
 import bpy

@@ -1,3 +1,5 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
 """liedt.transfer_shape_keys: names, ranges, value, mute, vertex groups and relative keys kept;
 coordinates equal the core's, keys relative to other keys use those keys as bases."""
 
