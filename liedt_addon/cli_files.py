@@ -13,6 +13,7 @@ import tempfile
 
 from . import scene_import
 from .core import STRENGTH_RANGE
+from .scene_import import operator_message
 
 MESH_IMPORT_SUFFIXES = scene_import.TARGET_SUFFIXES
 
@@ -262,18 +263,6 @@ def object_names(args, pairs, pose_may_be_key=False):
 
 
 # -- running operators and writing ----------------------------------------------------------------
-
-
-def operator_message(err):
-    """The first report line of an operator error, without Blender's 'Error: ' prefix; for an
-    exception inside a Python operator (an importer), the exception's own last line."""
-    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
-    if not lines:
-        return "unknown error"
-    if "Python: Traceback" in lines[0]:
-        # Blender 5.x appends "Location: <caller>" after the exception's own line.
-        return [line for line in lines if not line.startswith("Location:")][-1]
-    return lines[0].removeprefix("Error: ")
 
 
 class OperatorCrash(RuntimeError):

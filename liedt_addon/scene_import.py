@@ -33,12 +33,14 @@ def suffix(path):
     return os.path.splitext(path)[1].lower()
 
 
-def _first_line(err):
-    """An importer's report without Blender's prefixes; a Python importer's own last line."""
+def operator_message(err):
+    """The first report line of an operator error, without Blender's 'Error: ' prefix; for an
+    exception inside a Python operator (an importer), the exception's own last line."""
     lines = [line.strip() for line in str(err).splitlines() if line.strip()]
     if not lines:
         return "unknown error"
     if "Python: Traceback" in lines[0]:
+        # Blender 5.x appends "Location: <caller>" after the exception's own line.
         return [line for line in lines if not line.startswith("Location:")][-1]
     return lines[0].removeprefix("Error: ")
 
@@ -67,7 +69,7 @@ def import_file(path):
         else:
             raise ImportProblem(f"'{path}': unsupported file type")
     except RuntimeError as err:
-        raise ImportProblem(f"'{path}' cannot be imported: {_first_line(err)}") from None
+        raise ImportProblem(f"'{path}' cannot be imported: {operator_message(err)}") from None
     created = [obj for obj in bpy.data.objects if obj not in before]
     if not created:
         # Alembic and USD importers report a file they cannot read only on the console.

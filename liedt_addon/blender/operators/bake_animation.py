@@ -305,13 +305,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         return job
 
     def _check_pc2_output(self, job):
-        setting = self.filepath.replace("{target}", bpy.path.clean_name(job.inputs.target.name))
-        if not setting:
-            raise InputError("Cache file path is empty")
-        if setting.startswith("//") and not bpy.data.filepath:
-            raise InputError(f"Cache file '{setting}' is relative to the .blend file, which is not "
-                             "saved yet: save it or give an absolute path")
-        path = os.path.normpath(bpy.path.abspath(setting))
+        setting, path = self._cache_setting(job.inputs.target)
         try:
             # A missing folder is made by the bake (and removed again if the bake fails).
             job.new_folders = pc2.missing_folders(path)
@@ -332,15 +326,20 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
                                  f"'{existing.name}': enable Overwrite to re-bake")
         job.path, job.filepath_setting, job.existing_modifier = path, setting, existing
 
-    def _cache_path(self, target):
-        """The absolute path of ``target``'s cache file, checked writable (nothing is created)."""
+    def _cache_setting(self, target):
+        """(setting, absolute path) of ``target``'s cache file: the path setting with its
+        ``{target}`` filled in, refused when empty or relative to an unsaved .blend."""
         setting = self.filepath.replace("{target}", bpy.path.clean_name(target.name))
         if not setting:
             raise InputError("Cache file path is empty")
         if setting.startswith("//") and not bpy.data.filepath:
             raise InputError(f"Cache file '{setting}' is relative to the .blend file, which is not "
                              "saved yet: save it or give an absolute path")
-        path = os.path.normpath(bpy.path.abspath(setting))
+        return setting, os.path.normpath(bpy.path.abspath(setting))
+
+    def _cache_path(self, target):
+        """The absolute path of ``target``'s cache file, checked writable (nothing is created)."""
+        setting, path = self._cache_setting(target)
         try:
             pc2.check_writable(path)
         except pc2.PC2Error as exc:
