@@ -41,6 +41,9 @@ PY53   := $(VENV53)/bin/python
 DEV_PY := $(PY45)
 PIP_INSTALL = -m pip install --quiet --disable-pip-version-check --no-index --find-links $(WHEELS)
 PIP_DOWNLOAD = -m pip download --quiet --disable-pip-version-check --dest $(WHEELS)
+# pip install . offline: the pinned build backend in wheels_cache/ (tests/packaging needs it too).
+# Defined before the test rules, whose prerequisites make expands as it reads them.
+SETUPTOOLS_WHEEL := $(WHEELS)/setuptools-84.2.1-py3-none-any.whl
 # The checkout on the venv's path (what an editable install does), so that
 # `<venv>/bin/python -m liedt_addon ...` runs from any folder.
 ON_PATH = -c 'import os, sysconfig; open(os.path.join(sysconfig.get_paths()["purelib"], "liedt-checkout.pth"), "w").write(os.getcwd() + "\n")'
@@ -106,8 +109,6 @@ extension:
 	$(call need-python,$(PYTHON311),3.11)
 	"$(PYTHON311)" tools/build_extension.py $(if $(PLATFORM),--platform $(PLATFORM))
 
-# pip install . offline: the pinned build backend in wheels_cache/ (tests/packaging needs it too).
-SETUPTOOLS_WHEEL := $(WHEELS)/setuptools-84.2.1-py3-none-any.whl
 $(SETUPTOOLS_WHEEL):
 	$(call need-python,$(PYTHON311),3.11)
 	"$(PYTHON311)" $(PIP_DOWNLOAD) --no-deps --only-binary=:all: setuptools==84.2.1

@@ -25,6 +25,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path[:0] = [ROOT, os.path.join(ROOT, "tools")]
 
 import bpy
+import cross_topology_eval  # bench/cross_topology_eval.py
 import numpy as np
 import render  # tools/render.py
 from machine import describe as describe_machine  # bench/machine.py
@@ -617,8 +618,6 @@ def main(argv=None):
             f"{s['seconds'] * 1e3:6.0f}")
     log(f"wrote {os.path.join(out_dir, 'results.md')}")
     # Across topologies: its own script and page (the peer's rows need LIEDT_PEER_CHECKOUT/_PYTHON).
-    import cross_topology_eval  # bench/cross_topology_eval.py
-
     cross_topology_eval.main(["--quick"] if args.quick else ["--write", "--out", out_dir])
     return 0
 
