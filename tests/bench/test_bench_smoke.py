@@ -36,6 +36,7 @@ SMOKE = {
     "bench_scale.py": (["--smoke"], ["| mesh | triangles | factorisation, solve |"]),
     "bench_solvers.py": (["--smoke"], ["| mesh | triangles | unknowns | factorisation |"]),
     "bench_threads.py": (["--sizes", "27k", "--rounds", "1"], ["| triangles | factorisation |"]),
+    "correspondence_quality.py": (["--smoke"], ["| direction | pairs | semantic (mm) |"]),
     "cross_topology_core.py": (["--smoke"], ["| transfer | cross, vertices (default) (mm) |"]),
     "evaluate.py": (["--smoke", "--out", "{tmp}"], ["standard protocol, poses",
                                                    "file:results.md"]),

@@ -1,0 +1,160 @@
+"""Semantic error of the correspondence on the Anny bodies: where the fit puts each source vertex
+against where it truly belongs (the fast inner loop of the correspondence's tuning).
+
+At one resolution every Anny subject shares a topology, so the true correspondence of subject A's
+low-res source onto subject B's full-res target is known: A's low-res vertex i belongs at B's
+low-res vertex i (which lies on B's full surface to well under 1 mm); full -> low, A's full vertex
+j belongs at B's full vertex j (on B's low surface to about 1-2 mm: the same-subject rows give that
+floor). The semantic error is the mean distance of ``corr.fitted_source`` (in the target's frame)
+to that truth; "torso" is the part of it on the vertices of the trunk (A's rest, between 50% and
+80% of the height and within 0.14 of the height of the body's axis: the A-pose arms are outside).
+
+    .venv-bpy45/bin/python bench/correspondence_quality.py --split tune            # 20 pairs
+    .venv-bpy45/bin/python bench/correspondence_quality.py --split tune --pairs 6 --transfer
+    .venv-bpy45/bin/python bench/correspondence_quality.py --set correspondence.GUIDE_WEIGHT=0
+    .venv-bpy45/bin/python bench/correspondence_quality.py --smoke    # the test suite's run
+
+``--transfer`` adds the transfer error of the same pairs (default sampling, the split's poses)
+and its ratio to the same-topology transfer, and the correlation of the two over the pairs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import importlib
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from cross_topology_core import SPLITS, load, mean_error
+from machine import describe
+
+from liedt_addon.core import CrossTopologyTransfer, Transfer, correspond
+
+# Pairs in an order that mixes subjects, so --pairs 6 is not all from subject 0.
+PAIRS = [(3, 4), (1, 2), (2, 0), (0, 1), (2, 3), (3, 2), (4, 0), (1, 3), (0, 4), (4, 2),
+         (2, 1), (3, 0), (0, 2), (1, 4), (4, 3), (3, 1), (2, 4), (0, 3), (4, 1), (1, 0)]
+
+
+def torso_mask(rest: np.ndarray) -> np.ndarray:
+    z = rest[:, 2]
+    lo, hi = z.min(), z.max()
+    h = hi - lo
+    centre = rest[(z > lo + 0.5 * h) & (z < lo + 0.8 * h)].mean(axis=0)
+    radial = np.linalg.norm(rest[:, :2] - centre[:2], axis=1)
+    return (z > lo + 0.5 * h) & (z < lo + 0.8 * h) & (radial < 0.14 * h)
+
+
+def semantic(corr, truth, source_rest) -> dict:
+    d = np.linalg.norm(corr.fitted_source - truth, axis=1)
+    torso = torso_mask(source_rest)
+    return {"mean": float(d.mean()), "torso": float(d[torso].mean()),
+            "p90": float(np.percentile(d, 90))}
+
+
+def run(meshes, poses, pairs, transfer=False, same_subjects=2, log=print, markers=None):
+    rows = []
+    for src_res, tgt_res in (("low", "full"), ("full", "low")):
+        sv, sf = meshes[src_res]
+        tv, tf = meshes[tgt_res]
+        for a, b in list(pairs) + [(s, s) for s in range(same_subjects)]:
+            t0 = time.perf_counter()
+            m = None if markers is None else markers(src_res, a, b)
+            corr = correspond(sv[a, 0], sf, tv[b, 0], tf, markers=m)
+            seconds = time.perf_counter() - t0
+            # The truth: B's vertex of the source's own index, at the source's resolution.
+            row = {"direction": f"{src_res} -> {tgt_res}", "a": a, "b": b, "corr_s": seconds,
+                   "residual": corr.residual,
+                   "covered": bool((np.diff(corr.triangle_map.indptr) > 0).all()),
+                   **semantic(corr, sv[b, 0], sv[a, 0])}
+            if transfer:
+                t = CrossTopologyTransfer(sv[a, 0], sf, tv[b, 0], tf, correspondence=corr)
+                row["cross"] = mean_error(t(sv[a, list(poses)]), tv[b], poses)
+                if a != b:
+                    same = Transfer(tv[a, 0], tv[b, 0], tf)
+                    row["same"] = mean_error(same(tv[a, list(poses)]), tv[b], poses)
+                    row["ratio"] = row["cross"] / row["same"]
+            rows.append(row)
+            log(f"  {row['direction']} s{a} -> s{b}: semantic {1000 * row['mean']:.2f} mm "
+                f"(torso {1000 * row['torso']:.2f}, p90 {1000 * row['p90']:.2f})"
+                + (f", cross {1000 * row['cross']:.2f} mm" if "cross" in row else "")
+                + (f" ratio {row['ratio']:.3f}" if "ratio" in row else "")
+                + f", {seconds:.2f} s (load {os.getloadavg()[0]:.1f})")
+    return rows
+
+
+def summary(rows) -> str:
+    lines = [("| direction | pairs | semantic (mm) | torso (mm) | p90 (mm) | transfer (mm) | "
+             "same topology (mm) | ratio | correspondence (s, median) | worst residual | "
+             "covered |"), "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|:---:|"]
+    for direction in ("low -> full", "full -> low"):
+        for label, pick in (("different subjects", lambda r: r["a"] != r["b"]),
+                            ("same subject", lambda r: r["a"] == r["b"])):
+            sel = [r for r in rows if r["direction"] == direction and pick(r)]
+            if not sel:
+                continue
+
+            def mm(key, sel=sel):
+                return f"{1000 * np.mean([r[key] for r in sel]):.2f}" if key in sel[0] else ""
+            ratio = ""
+            if "same" in sel[0]:
+                cross, same = (np.mean([r[k] for r in sel]) for k in ("cross", "same"))
+                ratio = f"{cross / same:.3f}"
+            lines.append(f"| {direction} | {label} ({len(sel)}) | {mm('mean')} | {mm('torso')} | "
+                         f"{mm('p90')} | {mm('cross')} | {mm('same')} | {ratio} | "
+                         f"{np.median([r['corr_s'] for r in sel]):.2f} | "
+                         f"{max(r['residual'] for r in sel):.4f} | "
+                         f"{'yes' if all(r['covered'] for r in sel) else 'NO'} |")
+    return "\n".join(lines)
+
+
+def correlation(rows) -> str:
+    sel = [r for r in rows if "ratio" in r]
+    if len(sel) < 3:
+        return ""
+    s = np.array([r["mean"] for r in sel])
+    q = np.array([r["ratio"] for r in sel])
+    e = np.array([r["cross"] - r["same"] for r in sel])
+    return (f"Correlation over {len(sel)} pairs (both directions): semantic error against the "
+            f"transfer's ratio r = {np.corrcoef(s, q)[0, 1]:.2f}, against its excess over the "
+            f"same-topology error r = {np.corrcoef(s, e)[0, 1]:.2f}.")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--split", choices=sorted(SPLITS), default="held")
+    parser.add_argument("--pairs", type=int, default=None)
+    parser.add_argument("--transfer", action="store_true")
+    parser.add_argument("--same", type=int, default=2, help="same-subject pairs (floor)")
+    parser.add_argument("--set", action="append", default=[], metavar="MODULE.NAME=VALUE",
+                        help="a variant: set a constant of liedt_addon.core.MODULE (repeatable), "
+                             "e.g. correspondence.GUIDE_WEIGHT=0")
+    parser.add_argument("--smoke", action="store_true",
+                        help="one pair and one same-subject pair (the test suite's run)")
+    args = parser.parse_args()
+    if args.smoke:
+        args.pairs, args.same = 1, 1
+    for setting in args.set:
+        name, value = setting.split("=", 1)
+        module, constant = name.rsplit(".", 1)
+        target = importlib.import_module(f"liedt_addon.core.{module}")
+        getattr(target, constant)  # a misspelt name fails here, not silently
+        setattr(target, constant, type(getattr(target, constant))(ast.literal_eval(value)))
+        print(f"variant: {name} = {getattr(target, constant)!r}")
+    print(describe())
+    rows = run(load(), SPLITS[args.split], PAIRS[:args.pairs], args.transfer, args.same)
+    print(summary(rows))
+    print(correlation(rows))
+    print(f"1-minute load average after: {os.getloadavg()[0]:.1f}")
+
+
+if __name__ == "__main__":
+    main()
