@@ -29,12 +29,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from cross_topology_core import SPLITS, load, mean_error
+from cross_topology_core import SPLITS, load, mean_error, semantic
 from machine import describe
 
 from liedt_addon.core import CrossTopologyTransfer, Transfer, correspond
@@ -44,20 +45,27 @@ PAIRS = [(3, 4), (1, 2), (2, 0), (0, 1), (2, 3), (3, 2), (4, 0), (1, 3), (0, 4),
          (2, 1), (3, 0), (0, 2), (1, 4), (4, 3), (3, 1), (2, 4), (0, 3), (4, 1), (1, 0)]
 
 
-def torso_mask(rest: np.ndarray) -> np.ndarray:
-    z = rest[:, 2]
-    lo, hi = z.min(), z.max()
-    h = hi - lo
-    centre = rest[(z > lo + 0.5 * h) & (z < lo + 0.8 * h)].mean(axis=0)
-    radial = np.linalg.norm(rest[:, :2] - centre[:2], axis=1)
-    return (z > lo + 0.5 * h) & (z < lo + 0.8 * h) & (radial < 0.14 * h)
+def peer_markers(meshes, n=32):
+    """markers(src_res, a, b) as bench/cross_topology_eval.py gives the public peer: n
+    farthest-point vertices of subject a's body (no eyes or mouth piece) at the source's
+    resolution, each paired with the nearest vertex of subject a at the target's resolution (the
+    indices name the same places on every subject)."""
+    body = {"low": np.arange(meshes["low"][0].shape[2]),
+            "full": np.load(ROOT / "tests" / "data" / "anny_full_13718v.npz")["body_vertex_ids"]}
 
-
-def semantic(corr, truth, source_rest) -> dict:
-    d = np.linalg.norm(corr.fitted_source - truth, axis=1)
-    torso = torso_mask(source_rest)
-    return {"mean": float(d.mean()), "torso": float(d[torso].mean()),
-            "p90": float(np.percentile(d, 90))}
+    def markers(src_res, a, b):
+        tgt_res = "full" if src_res == "low" else "low"
+        src = meshes[src_res][0][a, 0]
+        points = src[body[src_res]]
+        chosen = [int(np.argmax(points[:, 2]))]
+        dist = np.linalg.norm(points - points[chosen[0]], axis=1)
+        for _ in range(n - 1):
+            chosen.append(int(np.argmax(dist)))
+            dist = np.minimum(dist, np.linalg.norm(points - points[chosen[-1]], axis=1))
+        picked = body[src_res][chosen]
+        _, nearest = cKDTree(meshes[tgt_res][0][a, 0]).query(src[picked])
+        return np.stack([picked, nearest], axis=1).astype(np.int64)
+    return markers
 
 
 def run(meshes, poses, pairs, transfer=False, same_subjects=2, log=print, markers=None):
@@ -137,6 +145,8 @@ def main():
     parser.add_argument("--set", action="append", default=[], metavar="MODULE.NAME=VALUE",
                         help="a variant: set a constant of liedt_addon.core.MODULE (repeatable), "
                              "e.g. correspondence.GUIDE_WEIGHT=0")
+    parser.add_argument("--markers", action="store_true",
+                        help="with the 32 markers the public peer gets (cross_topology_eval.py)")
     parser.add_argument("--smoke", action="store_true",
                         help="one pair and one same-subject pair (the test suite's run)")
     args = parser.parse_args()
@@ -150,7 +160,9 @@ def main():
         setattr(target, constant, type(getattr(target, constant))(ast.literal_eval(value)))
         print(f"variant: {name} = {getattr(target, constant)!r}")
     print(describe())
-    rows = run(load(), SPLITS[args.split], PAIRS[:args.pairs], args.transfer, args.same)
+    meshes = load()
+    rows = run(meshes, SPLITS[args.split], PAIRS[:args.pairs], args.transfer, args.same,
+               markers=peer_markers(meshes) if args.markers else None)
     print(summary(rows))
     print(correlation(rows))
     print(f"1-minute load average after: {os.getloadavg()[0]:.1f}")

@@ -48,6 +48,26 @@ def load():
     return {"full": read("anny_full_13718v.npz"), "low": read("anny_lowres_1229v.npz")}
 
 
+def torso_mask(rest: np.ndarray) -> np.ndarray:
+    """The trunk of an A-pose body (Z up): between 50% and 80% of the height, within 0.14 of the
+    height of its axis (the arms are outside)."""
+    z = rest[:, 2]
+    lo, hi = z.min(), z.max()
+    h = hi - lo
+    centre = rest[(z > lo + 0.5 * h) & (z < lo + 0.8 * h)].mean(axis=0)
+    radial = np.linalg.norm(rest[:, :2] - centre[:2], axis=1)
+    return (z > lo + 0.5 * h) & (z < lo + 0.8 * h) & (radial < 0.14 * h)
+
+
+def semantic(corr, truth, source_rest) -> dict:
+    """The semantic error of a correspondence (bench/correspondence_quality.py): distances of
+    the fitted source to the truth, the source's vertices of the target subject."""
+    d = np.linalg.norm(corr.fitted_source - truth, axis=1)
+    torso = torso_mask(source_rest)
+    return {"mean": float(d.mean()), "torso": float(d[torso].mean()),
+            "p90": float(np.percentile(d, 90))}
+
+
 def mean_error(X, truth, poses):
     return float(np.mean([metrics.rigid_error(X[i], truth[p]) for i, p in enumerate(poses)]))
 
@@ -74,7 +94,10 @@ def run(meshes, poses, n_pairs=None, log=print, same_subjects=5):
             if a != b:
                 shared = Transfer(tv[a, 0], tv[b, 0], tf)
                 same = mean_error(shared(tv[a, list(poses)]), tv[b], poses)
+            # The fit against the template truth (bench/correspondence_quality.py).
+            sem = semantic(corr, sv[b, 0], sv[a, 0])
             rows.append({"direction": f"{src_res} -> {tgt_res}", "a": a, "b": b,
+                         "semantic": sem["mean"], "torso": sem["torso"],
                          "cross": cross, "blend": blend, "same": same, "corr_s": t1 - t0,
                          "setup_s": t2 - t1,
                          "residual": corr.residual,
@@ -84,6 +107,7 @@ def run(meshes, poses, n_pairs=None, log=print, same_subjects=5):
             log(f"  {r['direction']} s{a} -> s{b}: cross {1000 * cross:.2f} mm (triangles "
                 f"{1000 * blend:.2f})"
                 + (f", same topology {1000 * same:.2f} mm" if same is not None else "")
+                + f", semantic {1000 * r['semantic']:.1f} mm (torso {1000 * r['torso']:.1f})"
                 + f", correspondence {r['corr_s']:.2f} s (load {os.getloadavg()[0]:.1f})")
     return rows
 
@@ -128,22 +152,26 @@ def summary(rows):
                         None if same is None else cross / same,
                         None if same is None else blend / same,
                         np.median([r["corr_s"] for r in sel]), max(r["residual"] for r in sel),
-                        all(r["covered"] for r in sel)))
+                        all(r["covered"] for r in sel),
+                        1000 * np.mean([r["semantic"] for r in sel]),
+                        1000 * np.mean([r["torso"] for r in sel])))
     return out
 
 
 def table(summary_rows) -> str:
     lines = [("| transfer | cross, vertices (default) (mm) | cross, triangles (mm) | "
               "same topology, same pairs (mm) | ratio vertices | ratio triangles | "
-              "correspondence (s, median) | worst residual | every triangle covered |"),
-             "|---|---:|---:|---:|---:|---:|---:|---:|:---:|"]
+              "correspondence (s, median) | worst residual | every triangle covered | "
+              "semantic error (mm) | on the torso (mm) |"),
+             "|---|---:|---:|---:|---:|---:|---:|---:|:---:|---:|---:|"]
 
     def f(v, fmt):
         return "" if v is None else format(v, fmt)
-    for name, cross, blend, same, ratio, ratio_b, corr_s, res, covered in summary_rows:
+    for (name, cross, blend, same, ratio, ratio_b, corr_s, res, covered, semantic,
+         torso) in summary_rows:
         lines.append(f"| {name} | {cross:.2f} | {blend:.2f} | {f(same, '.2f')} | "
                      f"{f(ratio, '.2f')} | {f(ratio_b, '.2f')} | {corr_s:.2f} | {res:.4f} | "
-                     f"{'yes' if covered else 'NO'} |")
+                     f"{'yes' if covered else 'NO'} | {semantic:.1f} | {torso:.1f} |")
     return "\n".join(lines)
 
 
@@ -179,12 +207,14 @@ def main():
 
 def write(text, timing, machine, split, rows):
     per_pair = [("| direction | pair | vertices (mm) | triangles (mm) | same topology (mm) | "
-                 "correspondence (s) | residual |"), "|---|---|---:|---:|---:|---:|---:|"]
+                 "correspondence (s) | residual | semantic (mm) |"),
+                "|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         same = "" if r["same"] is None else f"{1000 * r['same']:.2f}"
         per_pair.append(f"| {r['direction']} | s{r['a']} -> s{r['b']} | "
                         f"{1000 * r['cross']:.2f} | {1000 * r['blend']:.2f} | {same} | "
-                        f"{r['corr_s']:.2f} | {r['residual']:.5f} |")
+                        f"{r['corr_s']:.2f} | {r['residual']:.5f} | "
+                        f"{1000 * r['semantic']:.1f} |")
     doc = ROOT / "docs" / "cross-topology.md"
     head = doc.read_text().split("<!-- bench -->")[0] if doc.exists() else ""
     body = (f"<!-- bench -->\n## Measured (generated by bench/cross_topology_core.py)\n\n"

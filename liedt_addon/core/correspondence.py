@@ -9,7 +9,11 @@
 Three stages. The alignment (:mod:`~.alignment`): one similarity, so characters side by side, at
 other sizes or turned correspond. The non-rigid fit (:mod:`~.surface_fit`): the aligned source rest
 moved onto the target rest, smoothly, so that limbs of other lengths and bodies of other girths
-still meet. The maps, read on the fitted source surface:
+still meet. Closest points alone let the fit slide along smooth parts (a torso), so it is guided
+(``_guides``, :mod:`~.landmarks`): the geodesic extremities of both meshes (ends of the limbs, the
+head) are paired after the alignment, and source samples are held lightly at the target vertex
+nearest in aligned position and geodesic distances to those extremities together. The maps, read
+on the fitted source surface:
 
 - ``vertex_map``: each target vertex's closest point on the fitted source surface, as barycentric
   weights of the source triangle's vertices (normal-compatible where possible);
@@ -33,7 +37,7 @@ import tempfile
 import numpy as np
 import scipy.sparse as sp
 
-from . import threads, validation
+from . import landmarks, threads, validation
 from .alignment import align
 from .closest_point import ClosestPoints, triangle_normals, vertex_normals
 from .errors import CorrespondenceError, LiedtError
@@ -64,6 +68,13 @@ MAP_NORMAL_ANGLE = 90.0
 MAP_NORMAL_PENALTY = 0.002
 
 FORMAT_VERSION = 1
+# Automatic guides of the fit (``_guides``): their total weight against the forward term (which
+# weighs 1; user markers weigh 1 too, so they win), source samples, and the length (share of the
+# diagonal) one unit of geodesic descriptor counts as when pairs are matched. Chosen on the tuning
+# split (bench/correspondence_quality.py, docs/cross-topology.md); 0 turns the guides off.
+GUIDE_WEIGHT = 0.3
+GUIDE_SAMPLES = 1000
+GUIDE_LENGTH = 0.1
 
 
 def mesh_digest(rest, faces) -> str:
@@ -257,9 +268,11 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
             f"distance is {100 * align_res:.1f}% of the target's size (limit "
             f"{100 * ALIGNMENT_LIMIT:.0f}%); they are probably different kinds of shape")
     target_surface = ClosestPoints(tgt, tf)
+    start = sim(src)
+    guides = _guides(start, sf, tgt, tf, diag) if GUIDE_WEIGHT > 0 else None
     stage("fit", 0.1)
-    fitted = fit(sim(src), sf, target_surface, tgt, tf, m,
-                 progress=lambda f: stage("fit", 0.1 + 0.7 * f)).fitted
+    fitted = fit(start, sf, target_surface, tgt, tf, m,
+                 progress=lambda f: stage("fit", 0.1 + 0.7 * f), guides=guides).fitted
     stage("maps", 0.8)
     source_surface = ClosestPoints(fitted, sf)
     penalty = MAP_NORMAL_PENALTY * diag
@@ -276,6 +289,22 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
     stage("done", 1.0)
     return Correspondence(triangle_map, vertex_map, distance, residual, sim.as_tuple(), fitted,
                           align_res, mesh_digest(src, sf), mesh_digest(tgt, tf))
+
+
+def _guides(start, sf, tgt, tf, diag):
+    """Automatic pairs for the fit (``landmarks``): source samples to the target vertices nearest
+    in aligned position and geodesic descriptor; None without two paired extremities."""
+    src_geo, tgt_geo = landmarks.Geodesics(start, sf), landmarks.Geodesics(tgt, tf)
+    tips = landmarks.paired_tips(src_geo, tgt_geo, start, diag)
+    if len(tips) < 2:
+        return None
+    s_desc = landmarks.descriptors(src_geo, tips[:, 0])
+    t_desc = landmarks.descriptors(tgt_geo, tips[:, 1])
+    samples = np.arange(0, len(start), max(1, -(-len(start) // GUIDE_SAMPLES)))
+    s_idx, t_idx = landmarks.guide_pairs(start, s_desc, tgt, t_desc, GUIDE_LENGTH * diag, samples)
+    if not len(s_idx):
+        return None
+    return s_idx, tgt[t_idx], np.full(len(s_idx), GUIDE_WEIGHT / len(s_idx))
 
 
 def _triangle_map(source_surface: ClosestPoints, sf, target_surface: ClosestPoints, tgt, tf,

@@ -12,7 +12,8 @@ smoothness term, iterated while the smoothness is relaxed):
                                                      target points c_i
   + sum_j n_j |sum_b beta_jb y_b - z_j|^2            reverse: target vertices z_j to their closest
                                                      points on the fitted source surface
-  + markers, heavy, and a tiny tether to the last iterate (keeps loose vertices determined)
+  + markers, heavy; guides, light (automatic pairs: ``correspondence``, ``landmarks``); and a
+    tiny tether to the last iterate (keeps loose vertices determined)
 
 B = A0 L M^-1 L (``bilaplacian``: cotangent L with cotangents clamped to [0, COT_MAX], lumped
 mass M, total area A0) is zero for constant and small for locally affine displacements, so a limb
@@ -140,9 +141,11 @@ class FitResult:
 
 def fit(start: np.ndarray, source_faces: np.ndarray, target: ClosestPoints,
         target_vertices: np.ndarray, target_faces: np.ndarray, markers=None,
-        stiffness=None, progress=None) -> FitResult:
+        stiffness=None, progress=None, guides=None) -> FitResult:
     """Fitted source vertices (V, 3), from their aligned positions ``start`` onto the surface
-    ``target`` (see the module docstring). ``markers``: (source vertex, target vertex) pairs."""
+    ``target`` (see the module docstring). ``markers``: (source vertex, target vertex) pairs.
+    ``guides``: (source vertices (k,), their goals (k, 3), weights (k,)), soft pairs held at
+    every step (the automatic landmarks of the correspondence)."""
     stiffness = STIFFNESS if stiffness is None else stiffness
     n = len(start)
     smooth = bilaplacian(start, source_faces)
@@ -170,6 +173,12 @@ def fit(start: np.ndarray, source_faces: np.ndarray, target: ClosestPoints,
                              shape=(len(markers), n))
         marker_rows = (on_nodes(rows), np.full(len(markers), MARKER_WEIGHT / len(markers)),
                        target_vertices[markers[:, 1]] - start[markers[:, 0]])
+    guide_rows = None
+    if guides is not None and len(guides[0]):
+        g_src, g_goal, g_weight = guides
+        rows = sp.csr_matrix((np.ones(len(g_src)), (np.arange(len(g_src)), g_src)),
+                             shape=(len(g_src), n))
+        guide_rows = (on_nodes(rows), g_weight, g_goal - start[g_src])
     x = np.zeros((m, 3))
     Y = start.copy()
     levels = [a for a in stiffness for _ in range(STEPS_PER_LEVEL)]
@@ -199,6 +208,8 @@ def fit(start: np.ndarray, source_faces: np.ndarray, target: ClosestPoints,
         blocks = [(Fw, wf, c - start[fwd]), (Rw, wr, z - R @ start)]
         if marker_rows is not None:
             blocks.append(marker_rows)
+        if guide_rows is not None:
+            blocks.append(guide_rows)
         A = alpha * smooth + TETHER / m * sp.identity(m)
         b = TETHER / m * x
         for rows, w, goal in blocks:
