@@ -293,7 +293,7 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
 
 def _guides(start, sf, tgt, tf, diag):
     """Automatic pairs for the fit (``landmarks``): source samples to the target vertices nearest
-    in aligned position and geodesic descriptor; None without two paired extremities."""
+    in aligned position and geodesic descriptor (``landmarks.guide_pairs``); None without two paired extremities."""
     src_geo, tgt_geo = landmarks.Geodesics(start, sf), landmarks.Geodesics(tgt, tf)
     tips = landmarks.paired_tips(src_geo, tgt_geo, start, diag)
     if len(tips) < 2:
@@ -301,10 +301,10 @@ def _guides(start, sf, tgt, tf, diag):
     s_desc = landmarks.descriptors(src_geo, tips[:, 0])
     t_desc = landmarks.descriptors(tgt_geo, tips[:, 1])
     samples = np.arange(0, len(start), max(1, -(-len(start) // GUIDE_SAMPLES)))
-    s_idx, t_idx = landmarks.guide_pairs(start, s_desc, tgt, t_desc, GUIDE_LENGTH * diag, samples)
+    s_idx, goals = landmarks.guide_pairs(start, s_desc, tgt, t_desc, GUIDE_LENGTH * diag, samples)
     if not len(s_idx):
         return None
-    return s_idx, tgt[t_idx], np.full(len(s_idx), GUIDE_WEIGHT / len(s_idx))
+    return s_idx, goals, np.full(len(s_idx), GUIDE_WEIGHT / len(s_idx))
 
 
 def _triangle_map(source_surface: ClosestPoints, sf, target_surface: ClosestPoints, tgt, tf,

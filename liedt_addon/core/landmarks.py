@@ -28,6 +28,9 @@ TIP_RADIUS = 0.2
 # Extremities of the two meshes pair when mutually nearest in the aligned frame and closer than
 # this share of the target's bounding-box diagonal.
 PAIR_LIMIT = 0.12
+# Target vertices averaged into one guide's goal (``guide_pairs``): 4 tied with 1 on the tuning
+# split (transfer ratio 1.163 against 1.155 low -> full, 1.132 against 1.142 full -> low, 8 pairs).
+GUIDE_NEIGHBOURS = 1
 # Meshes above this many vertices are measured on a graph of about this many nodes.
 GEODESIC_NODES = 2500
 
@@ -207,13 +210,17 @@ def descriptors(geo: Geodesics, tips: np.ndarray) -> np.ndarray:
 
 def guide_pairs(source_points: np.ndarray, source_desc: np.ndarray, target_points: np.ndarray,
                 target_desc: np.ndarray, weight: float, samples: np.ndarray) -> tuple:
-    """(source vertices, target vertices): for each source sample, the target vertex nearest in
+    """(source vertices, goals (n, 3)): for each source sample, the target vertices nearest in
     position and descriptor together, |x - z|^2 + weight^2 |g_x - g_z|^2 (positions in the
-    target's frame, ``weight`` a length). Samples and vertices without a descriptor take no
-    part."""
+    target's frame, ``weight`` a length), the ``GUIDE_NEIGHBOURS`` nearest averaged with inverse
+    squared distances (a goal between a coarse target's vertices, not on one). Samples and
+    vertices without a descriptor take no part."""
     t_ok = np.flatnonzero(np.isfinite(target_desc).all(axis=1))
     s_ok = samples[np.isfinite(source_desc[samples]).all(axis=1)]
     tree = cKDTree(np.hstack([target_points[t_ok], weight * target_desc[t_ok]]))
-    _, j = tree.query(np.hstack([source_points[s_ok], weight * source_desc[s_ok]]))
-    return s_ok, t_ok[j]
-
+    k = min(GUIDE_NEIGHBOURS, len(t_ok))
+    d, j = tree.query(np.hstack([source_points[s_ok], weight * source_desc[s_ok]]), k=k)
+    d, j = d.reshape(len(s_ok), k), j.reshape(len(s_ok), k)
+    w = 1.0 / np.maximum(d, 1e-9 * (float(d.max(initial=0.0)) + weight)) ** 2
+    w /= w.sum(axis=1, keepdims=True)
+    return s_ok, np.einsum("nk,nkc->nc", w, target_points[t_ok][j])

@@ -58,8 +58,8 @@ def test_tips_pair_across_a_turn_and_descriptors_do_not_depend_on_size(body):
     d, d_m = landmarks.descriptors(geo, pairs[:, 0]), landmarks.descriptors(geo_m, pairs[:, 1])
     assert np.allclose(d, d_m, atol=1e-9)
     # A vertex's own descriptor is nearest: guide pairs of a mesh with itself are the identity.
-    s, t = landmarks.guide_pairs(v, d, v, d, 0.5, np.arange(0, len(v), 7))
-    assert (s == t).all()
+    s, goals = landmarks.guide_pairs(v, d, v, d, 0.5, np.arange(0, len(v), 7))
+    assert np.array_equal(s, np.arange(0, len(v), 7)) and np.allclose(goals, v[s], atol=1e-9)
 
 
 def test_far_tips_do_not_pair(body):
