@@ -75,6 +75,10 @@ FORMAT_VERSION = 1
 GUIDE_WEIGHT = 0.3
 GUIDE_SAMPLES = 1000
 GUIDE_LENGTH = 0.1
+# Guides only where the main pieces hold at least this share of each surface's area, and only
+# with goals within this share of the diagonal of the aligned source point.
+GUIDE_MAIN_SHARE = 0.5
+GUIDE_REACH = 0.1
 
 
 def mesh_digest(rest, faces) -> str:
@@ -293,8 +297,13 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
 
 def _guides(start, sf, tgt, tf, diag):
     """Automatic pairs for the fit (``landmarks``): source samples to the target vertices nearest
-    in aligned position and geodesic descriptor (``landmarks.guide_pairs``); None without two paired extremities."""
+    in aligned position and geodesic descriptor (``landmarks.guide_pairs``); None without two
+    paired extremities."""
     src_geo, tgt_geo = landmarks.Geodesics(start, sf), landmarks.Geodesics(tgt, tf)
+    # A mesh of several similar pieces (an unwelded box) has no main piece to measure along:
+    # the two meshes could pick different ones.
+    if min(src_geo.piece_share, tgt_geo.piece_share) < GUIDE_MAIN_SHARE:
+        return None
     tips = landmarks.paired_tips(src_geo, tgt_geo, start, diag)
     if len(tips) < 2:
         return None
@@ -302,6 +311,9 @@ def _guides(start, sf, tgt, tf, diag):
     t_desc = landmarks.descriptors(tgt_geo, tips[:, 1])
     samples = np.arange(0, len(start), max(1, -(-len(start) // GUIDE_SAMPLES)))
     s_idx, goals = landmarks.guide_pairs(start, s_desc, tgt, t_desc, GUIDE_LENGTH * diag, samples)
+    # A guide corrects a slide along the surface, it does not carry a point across the body.
+    near = np.linalg.norm(goals - start[s_idx], axis=1) <= GUIDE_REACH * diag
+    s_idx, goals = s_idx[near], goals[near]
     if not len(s_idx):
         return None
     return s_idx, goals, np.full(len(s_idx), GUIDE_WEIGHT / len(s_idx))

@@ -67,28 +67,30 @@ def edge_graph(vertices: np.ndarray, faces: np.ndarray, diagonals: bool = False)
     return G
 
 
-def main_piece(vertices: np.ndarray, faces: np.ndarray, graph: sp.csr_matrix) -> np.ndarray:
-    """Boolean (V,): the vertices of the connected piece with the largest surface area."""
+def main_piece(vertices: np.ndarray, faces: np.ndarray, graph: sp.csr_matrix):
+    """(Boolean (V,) of the vertices of the connected piece with the largest surface area, its
+    share of the whole surface area)."""
     _, labels = csgraph.connected_components(graph, directed=False)
     _, area = triangle_normals(vertices, faces)
     piece_area = np.bincount(labels[faces[:, 0]], weights=area, minlength=labels.max() + 1)
-    return labels == int(np.argmax(piece_area))
+    best = int(np.argmax(piece_area))
+    return labels == best, float(piece_area[best] / max(piece_area.sum(), 1e-300))
 
 
 class Geodesics:
-    """Geodesic quantities of one rest mesh: its main piece, its geodesic centre and its
-    extremities (vertex indices). Meshes above ``GEODESIC_NODES`` vertices are measured on a
-    graph of about that many nodes (geodesic Voronoi cells of grid-spread node vertices, joined
-    where the mesh's edges cross between cells), a vertex at its node's distance plus its own
-    to the node: the same cost at any resolution, and two resolutions of one shape see similar
-    graphs."""
+    """Geodesic quantities of one rest mesh: its main piece (``piece``, and ``piece_share`` of
+    the surface area), its geodesic centre and its extremities (vertex indices). Meshes above
+    ``GEODESIC_NODES`` vertices are measured on a graph of about that many nodes (geodesic
+    Voronoi cells of grid-spread node vertices, joined where the mesh's edges cross between
+    cells), a vertex at its node's distance plus its own to the node: the same cost at any
+    resolution, and two resolutions of one shape see similar graphs."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
         self.vertices = vertices
         n = len(vertices)
         # Diagonals where the mesh is the graph (a node graph's lengths are straight already).
         graph = edge_graph(vertices, faces, diagonals=n <= GEODESIC_NODES)
-        self.piece = main_piece(vertices, faces, graph)
+        self.piece, self.piece_share = main_piece(vertices, faces, graph)
         if n > GEODESIC_NODES:
             area = float(triangle_normals(vertices, faces)[1].sum())
             cell = np.sqrt(area / GEODESIC_NODES)

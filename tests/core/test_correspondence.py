@@ -226,3 +226,11 @@ def test_progress_raising_cancels(low_body, fine_body):
 
     with pytest.raises(Stop):
         correspond(*low_body, *fine_body, progress=stop)
+
+
+def test_a_mesh_of_equal_separate_pieces_onto_itself_scaled_stays_exact():
+    """The cube's six unwelded sides have no main piece for the automatic landmarks to measure
+    along (each mesh could pick another side): the fit of the same surface stays exact."""
+    cube, faces = cube_surface()
+    corr = correspond(cube, faces, 1.1 * cube, faces)
+    assert np.abs(corr.fitted_source - 1.1 * cube).max() < 1e-9
