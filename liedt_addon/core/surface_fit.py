@@ -49,6 +49,10 @@ COT_MAX = 1e3
 MARKER_WEIGHT = 1.0
 TETHER = 1e-6
 STEPS_PER_LEVEL = 3
+# The last steps go without the guides: the closest points alone settle the surface the guides
+# held (with the guides to the end, the target's vertices re-sampled on the fitted source made
+# 179 folded triangles instead of 37 on the test pair, and rigid motions lost exactness).
+GUIDE_FREE_STEPS = 3
 # Closest-point queries per direction and step (strided samples of each mesh).
 FIT_SAMPLES = 3000
 # Sources with more vertices than this are fitted through a displacement field on about this many
@@ -208,7 +212,7 @@ def fit(start: np.ndarray, source_faces: np.ndarray, target: ClosestPoints,
         blocks = [(Fw, wf, c - start[fwd]), (Rw, wr, z - R @ start)]
         if marker_rows is not None:
             blocks.append(marker_rows)
-        if guide_rows is not None:
+        if guide_rows is not None and step < len(levels) - GUIDE_FREE_STEPS:
             blocks.append(guide_rows)
         A = alpha * smooth + TETHER / m * sp.identity(m)
         b = TETHER / m * x
