@@ -12,6 +12,7 @@ to that truth; "torso" is the part of it on the vertices of the trunk (A's rest,
     .venv-bpy45/bin/python bench/correspondence_quality.py --split tune            # 20 pairs
     .venv-bpy45/bin/python bench/correspondence_quality.py --split tune --pairs 6 --transfer
     .venv-bpy45/bin/python bench/correspondence_quality.py --set correspondence.GUIDE_WEIGHT=0
+    .venv-bpy45/bin/python bench/correspondence_quality.py --times    # correspondence seconds
     .venv-bpy45/bin/python bench/correspondence_quality.py --smoke    # the test suite's run
 
 ``--transfer`` adds the transfer error of the same pairs (default sampling, the split's poses)
@@ -136,6 +137,68 @@ def correlation(rows) -> str:
             f"same-topology error r = {np.corrcoef(s, e)[0, 1]:.2f}.")
 
 
+def times(meshes, variants, rounds=3) -> str:
+    """Median seconds of correspond() per case and variant ({name: {module.CONSTANT: value}}),
+    interleaved in one process (the machine's load moves every variant alike)."""
+    lv, lf = meshes["low"]
+    fv, ff = meshes["full"]
+    cases = {"low -> full (2.5k -> 27k triangles)": (lv[0, 0], lf, fv[1, 0], ff),
+             "full -> low (27k -> 2.5k)": (fv[0, 0], ff, lv[1, 0], lf),
+             "full -> full (27k -> 27k)": (fv[0, 0], ff, fv[1, 0], ff)}
+    seconds = {(v, c): [] for v in variants for c in cases}
+    for _ in range(rounds):
+        for name, settings in variants.items():
+            with constants(settings):
+                for case, args in cases.items():
+                    t0 = time.perf_counter()
+                    correspond(*args)
+                    seconds[(name, case)].append(time.perf_counter() - t0)
+    lines = ["| variant | " + " | ".join(cases) + " |", "|---|" + "---:|" * len(cases)]
+    for name in variants:
+        lines.append(f"| {name} | " + " | ".join(f"{np.median(seconds[(name, c)]):.2f}"
+                                                 for c in cases) + " |")
+    return "\n".join(lines) + (f"\n\nMedian of {rounds}, interleaved; 1-minute load average "
+                               f"after {os.getloadavg()[0]:.1f}; BLAS held to one thread.")
+
+
+class constants:
+    """Context: liedt_addon.core constants set to other values ({"module.NAME": value}), then
+    restored."""
+
+    def __init__(self, settings):
+        self.settings, self.saved = settings, []
+
+    def __enter__(self):
+        for name, value in self.settings.items():
+            module, constant = name.rsplit(".", 1)
+            target = importlib.import_module(f"liedt_addon.core.{module}")
+            old = getattr(target, constant)  # a misspelt name fails here, not silently
+            self.saved.append((target, constant, old))
+            setattr(target, constant, type(old)(value))
+        return self
+
+    def __exit__(self, *exc):
+        for target, constant, old in reversed(self.saved):
+            setattr(target, constant, old)
+
+
+def write_section(label: str, text: str) -> None:
+    """Put ``text`` into docs/cross-topology.md between <!-- quality:label --> and its end mark
+    (replacing an earlier run's), before the generated part of bench/cross_topology_core.py."""
+    doc = ROOT / "docs" / "cross-topology.md"
+    content = doc.read_text()
+    start, end = f"<!-- quality:{label} -->", f"<!-- /quality:{label} -->"
+    block = f"{start}\n{text}\n{end}"
+    if start in content:
+        head, rest = content.split(start, 1)
+        content = head + block + rest.split(end, 1)[1]
+    else:
+        head, sep, tail = content.partition("<!-- bench -->")
+        content = head + block + "\n\n" + sep + tail
+    doc.write_text(content)
+    print(f"wrote {doc} ({start})")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--split", choices=sorted(SPLITS), default="held")
@@ -147,25 +210,40 @@ def main():
                              "e.g. correspondence.GUIDE_WEIGHT=0")
     parser.add_argument("--markers", action="store_true",
                         help="with the 32 markers the public peer gets (cross_topology_eval.py)")
+    parser.add_argument("--write", metavar="LABEL",
+                        help="also write the table into docs/cross-topology.md, section LABEL")
+    parser.add_argument("--times", action="store_true",
+                        help="only the correspondence times, guided and not, interleaved")
     parser.add_argument("--smoke", action="store_true",
                         help="one pair and one same-subject pair (the test suite's run)")
     args = parser.parse_args()
     if args.smoke:
         args.pairs, args.same = 1, 1
+    settings = {}
     for setting in args.set:
         name, value = setting.split("=", 1)
-        module, constant = name.rsplit(".", 1)
-        target = importlib.import_module(f"liedt_addon.core.{module}")
-        getattr(target, constant)  # a misspelt name fails here, not silently
-        setattr(target, constant, type(getattr(target, constant))(ast.literal_eval(value)))
-        print(f"variant: {name} = {getattr(target, constant)!r}")
+        settings[name] = ast.literal_eval(value)
+    constants(settings).__enter__()
+    for name, value in settings.items():
+        print(f"variant: {name} = {value!r}")
     print(describe())
     meshes = load()
+    what = (f"{describe()}. Command: `bench/correspondence_quality.py "
+            f"{' '.join(sys.argv[1:])}`.")
+    if args.times:
+        text = times(meshes, {"guided (default)": {},
+                              "no guides": {"correspondence.GUIDE_WEIGHT": 0.0}})
+        print(text)
+        if args.write:
+            write_section(args.write, f"{what}\n\n{text}")
+        return
     rows = run(meshes, SPLITS[args.split], PAIRS[:args.pairs], args.transfer, args.same,
                markers=peer_markers(meshes) if args.markers else None)
-    print(summary(rows))
-    print(correlation(rows))
-    print(f"1-minute load average after: {os.getloadavg()[0]:.1f}")
+    text = (f"{summary(rows)}\n\n{correlation(rows)} Poses: the {args.split} split; "
+            f"1-minute load average after: {os.getloadavg()[0]:.1f}.")
+    print(text)
+    if args.write:
+        write_section(args.write, f"{what}\n\n{text}")
 
 
 if __name__ == "__main__":
