@@ -202,17 +202,21 @@ class CreaseRepair:
         self.inv_count = np.divide(1.0, self.count, out=np.zeros_like(self.count),
                                    where=self.count > 0)
         self._adjacency = None  # triangles sharing a vertex, built when rings are repaired
-        self._rest_terms = (None, None)  # (rest, its terms): one tuple, so threads see a pair
+        # ((rest, its terms), ...), newest first: the target rest and the source rest a repair
+        # tests the source's own creases against. One tuple, so threads see whole entries.
+        self._rest_terms = ()
 
     def _terms(self, rest: np.ndarray):
-        """What :meth:`folded` needs of the rest shape (kept for the last rest seen): its
+        """What :meth:`folded` needs of the rest shape (kept for the last two rests seen): its
         neighbourhood sums and unit normals component-first, and its edges."""
-        seen, terms = self._rest_terms
-        if seen is not rest:
-            n_rest, ok = _normals(np.ascontiguousarray(rest.T), self._corners)
-            terms = (np.ascontiguousarray((self.neighbourhoods @ rest).T), n_rest, ok,
-                     *edges(rest, self.faces, self._corners))
-            self._rest_terms = (rest, terms)
+        cached = self._rest_terms
+        for seen, terms in cached:
+            if seen is rest:
+                return terms
+        n_rest, ok = _normals(np.ascontiguousarray(rest.T), self._corners)
+        terms = (np.ascontiguousarray((self.neighbourhoods @ rest).T), n_rest, ok,
+                 *edges(rest, self.faces, self._corners))
+        self._rest_terms = ((rest, terms),) + cached[:1]
         return terms
 
     def folded(self, rest: np.ndarray, X: np.ndarray, among: np.ndarray | None = None
@@ -236,15 +240,28 @@ class CreaseRepair:
             idx, n_x = idx[ok_x], n_x[:, ok_x]
         if idx is not None and not len(idx):
             return mask
-        # Neighbourhood sums of X and of the products rest_i X_j in one pass.
-        prod = np.empty((len(X), 12))
-        prod[:, :9] = (rest[:, :, None] * X[:, None, :]).reshape(len(X), 9)
-        prod[:, 9:] = X
+        # Neighbourhood sums of X and of the products rest_i X_j in one pass, over the vertices
+        # the tested neighbourhoods touch only (a few for a pose that barely folds).
         if idx is None:
-            sums, inv_count = np.ascontiguousarray((self.neighbourhoods @ prod).T), self.inv_count
+            N, inv_count, a, b = self.neighbourhoods, self.inv_count, rest, X
         else:
-            sums = np.ascontiguousarray((self.neighbourhoods[idx] @ prod).T)
+            N = self.neighbourhoods[idx]
             sa, n_rest, inv_count = (v[..., idx] for v in (sa, n_rest, self.inv_count))
+            touched = np.zeros(len(X), dtype=bool)
+            touched[N.indices] = True
+            if not touched.all():
+                # Columns renumbered in order: the sums add the same terms in the same order.
+                cols = np.flatnonzero(touched)
+                position = np.cumsum(touched) - 1
+                N = sp.csr_matrix((N.data, position[N.indices], N.indptr),
+                                  shape=(N.shape[0], len(cols)))
+                a, b = rest[cols], X[cols]
+            else:
+                a, b = rest, X
+        prod = np.empty((len(b), 12))
+        prod[:, :9] = (a[:, :, None] * b[:, None, :]).reshape(len(b), 9)
+        prod[:, 9:] = b
+        sums = np.ascontiguousarray((N @ prod).T)
         # M = H^T, H = sum a b^T - (sum a)(sum b)^T / n: M_ij = H_ji.
         sbc = sums[9:] * inv_count
         z = [sums[3 * j + i] - sa[j] * sbc[i] for i in range(3) for j in range(3)]
@@ -271,10 +288,9 @@ class CreaseRepair:
             for k in todo:
                 mask = self.folded(rest, out[:, :, k], None if among is None else among[k])
                 if mask.any():
-                    idx = np.flatnonzero(mask)
-                    # The source's own creases are meant to transfer: keep them.
-                    mask[idx[metrics.locally_inverted_mask(
-                        posed[k], source_rest, self.faces, self.neighbourhoods, idx)]] = False
+                    # The source's own creases are meant to transfer: keep them (the same test on
+                    # the source pose, among the folds found).
+                    mask &= ~self.folded(source_rest, posed[k], mask)
                 if mask.any():
                     fixes.append((k, mask))
             if not fixes:
