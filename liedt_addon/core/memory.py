@@ -41,9 +41,10 @@ SETUP_BYTES_PER_TRIANGLE = 1200
 FACTOR_BYTES_PER_NONZERO = 12
 FILL_BASE, FILL_EXPONENT = 42.0, 0.093
 COLAMD_FILL = 1.4  # 23.6M vs 18.3M at 219k unknowns, 135M vs 101M at 877k (bodies)
-# The re-weighting scatter matrix (least_squares._Scatter): about 7 stored entries per triangle
-# (the upper triangle of A, one per triangle and entry) at 8 bytes of value and 4 of index, its
-# pattern, and the second qdldl factor re-factorised per pose (that one is counted in the fill).
+# What Joint-Aware keeps beside the factor (least_squares.IteratedSystem): the whole of A (both
+# triangles, about 3.5 entries per triangle), B^T (6 per triangle) at 8 bytes of value and 4 of
+# index, and the corners' positions among the unknowns (3 per triangle): about 140 bytes per
+# triangle, as the scatter matrix of the exact re-weighted reference (least_squares._Scatter).
 REWEIGHT_BYTES_PER_TRIANGLE = 140
 # The crease repair's neighbourhood operator (creases.CreaseRepair), checked when it is built.
 CREASE_BYTES_PER_TRIANGLE = 170
@@ -122,7 +123,7 @@ def factor_nonzeros(n_unknowns: int) -> float:
 def setup_estimate(n_vertices: int, n_triangles: int, reweightable: bool = False,
                    ldl: bool = True) -> int:
     """Peak bytes a Transfer's setup is expected to need above its inputs (``reweightable``: with
-    the scatter matrix of per-pose re-weighting, ``adaptive=True``; ``ldl``: factorised by qdldl,
+    what Joint-Aware keeps beside the factor, ``adaptive=True``; ``ldl``: factorised by qdldl,
     else by SuperLU alone in SciPy's orderings)."""
     share = 0.5 if ldl else COLAMD_FILL
     return int(SETUP_BYTES + SETUP_BYTES_PER_TRIANGLE * n_triangles

@@ -150,7 +150,7 @@ class TargetSolver:
         if repair_creases and self._system is not None:
             n_tris = len(self.faces)
             memory.check(memory.CREASE_BYTES_PER_TRIANGLE * n_tris,
-                         f"the crease repair of a {n_tris}-triangle mesh")
+                         f"the crease repair of a mesh of {n_tris:,} triangles")
             with memory.guard("the crease repair's setup"), memory.small_pages():
                 self._creases = creases.CreaseRepair(self.faces, self.n_vertices,
                                                      self._placement.loose)
@@ -173,7 +173,7 @@ class TargetSolver:
         n_tris = len(faces)
         memory.check(memory.setup_estimate(self.n_vertices, n_tris, adaptive,
                                            ldl=qdldl_ldl.qdldl is not None),
-                     f"a {n_tris}-triangle mesh")
+                     f"a mesh of {n_tris:,} triangles")
         self._stage("assembly")
         with memory.guard("the solver's setup"), memory.small_pages(), threads.limited():
             # Also what the kernels of this target rest need of its canonical frames.

@@ -369,8 +369,8 @@ def test_a_bake_that_will_run_for_minutes_says_so_before_its_first_frame(small, 
                                         frame_start=1, frame_end=30,
                                         filepath=str(tmp_path / "b.pc2")) == {"FINISHED"}
     lines = capfd.readouterr().out.splitlines()
-    warning = ("liedt: WARNING: Baking 30 frames will take about 74 s: with Joint-Aware off (it "
-               "factorises again for every frame) about 18 s")
+    warning = ("liedt: WARNING: Baking 30 frames will take about 74 s: with Joint-Aware off "
+               "(faster, with more creased joints) about 18 s")
     assert warning in lines
     assert lines.index(warning) < lines.index("liedt: bake: 0/30")
     # Without Joint-Aware the same estimate is under a minute: no warning.
@@ -403,8 +403,8 @@ def test_the_time_estimate_and_its_advice():
         100 * (1000 * rate[True] + 2000 * rate[False]))
     # 10^4 frames of the 13.7k body (27,420 triangles), Joint-Aware: minutes, and the advice.
     text = bake_limits.time_warning(10_000, [(27_420, True)])
-    assert re.fullmatch(r"Baking 10000 frames will take about \d+ min: with Joint-Aware off \(it "
-                        r"factorises again for every frame\) about \d+ min", text)
+    assert re.fullmatch(r"Baking 10000 frames will take about \d+ min: with Joint-Aware off "
+                        r"\(faster, with more creased joints\) about \d+ min", text)
     assert bake_limits.time_warning(100, [(27_420, True)]) is None
     assert bake_limits.time_warning(10**6, [(27_420, False)]).endswith(
         "bake a shorter frame range to make it faster")

@@ -53,7 +53,7 @@ def test_a_budget_below_the_estimate_refuses_up_front(anny_low, monkeypatch, no_
     V, F = anny_low["verts"], anny_low["faces"]
     need = memory.setup_estimate(V.shape[2], len(F))
     monkeypatch.setattr(memory, "BUDGET_BYTES", need // 2)
-    with pytest.raises(OutOfMemoryError, match=r"not enough memory for a 2454-triangle mesh: "
+    with pytest.raises(OutOfMemoryError, match=r"not enough memory for a mesh of 2,454 triangles: "
                                                r"it needs about \d+ MB, \d+ MB available"):
         Transfer(V[0, 0], V[1, 0], F)
 
@@ -73,9 +73,9 @@ def test_the_estimate_grows_with_the_mesh_and_a_huge_one_is_refused(monkeypatch,
     large = memory.setup_estimate(3_500_000, 7_000_000)
     assert 0 < small < large and large > 4 << 30
     monkeypatch.setattr(memory, "BUDGET_BYTES", 4 << 30)
-    with pytest.raises(OutOfMemoryError, match=r"7000000-triangle mesh: it needs about [\d.]+ GB, "
+    with pytest.raises(OutOfMemoryError, match=r"7,000,000 triangles: it needs about [\d.]+ GB, "
                                                r"4\.00 GB available"):
-        memory.check(large, "a 7000000-triangle mesh")
+        memory.check(large, "a mesh of 7,000,000 triangles")
 
 
 @pytest.mark.parametrize("library", ["qdldl", "superlu"])

@@ -2,10 +2,10 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """A checked bake (``BakeJob``, one per target) and the frame loop shared by every target: Blender
 evaluates each frame once on the main thread while batches are transferred onto every target on
-worker threads (numpy, qdldl and SuperLU release the GIL; the cached Transfers are only read, but
-for Joint-Aware's per-pose re-factorisation, which the core serialises per target). Results are
-written in frame order. The loop is a generator (``bake_steps``) so that a modal bake can run it a
-step per timer tick and cancel it between steps."""
+worker threads (numpy, qdldl and SuperLU release the GIL; the cached Transfers are only read:
+Joint-Aware iterates on each target's one factor). Results are written in frame order. The loop is
+a generator (``bake_steps``) so that a modal bake can run it a step per timer tick and cancel it
+between steps."""
 
 from __future__ import annotations
 

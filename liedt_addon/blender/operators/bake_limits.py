@@ -80,16 +80,16 @@ def check_disk_together(jobs):
 
 # Seconds per frame and target triangle of a bake (frame evaluation, transfer and writing; the
 # factorisation excluded), Joint-Aware on and off: the 13.7k-vertex body's medians measured by
-# bench/bench_bake_time.py on the 2-core project machine under load (docs/bake-time.md). Joint-Aware
-# re-factorises every frame, and grows faster than linearly: larger bodies take longer than this.
+# bench/bench_bake_time.py on the 2-core project machine (docs/bake-time.md). Joint-Aware adds a
+# second back-substitution and the crease repair to every frame, on the same factor.
 SECONDS_PER_TRIANGLE = {True: 2.0e-6, False: 0.5e-6}
 # From this estimate on, a bake is announced before its first frame (asked in the panel).
 LONG_BAKE_SECONDS = 60.0
 
 
 def time_need(n_frames, targets):
-    """Estimated seconds of a bake of ``n_frames`` onto ``targets``: (triangles, Joint-Aware
-    re-factorises per frame) per target."""
+    """Estimated seconds of a bake of ``n_frames`` onto ``targets``: (triangles, Joint-Aware on)
+    per target."""
     return n_frames * sum(n * SECONDS_PER_TRIANGLE[bool(joint)] for n, joint in targets)
 
 
@@ -106,7 +106,7 @@ def time_warning(n_frames, targets):
     text = f"Baking {n_frames} frames will take about {_duration(seconds)}"
     if any(joint for _n, joint in targets):
         faster = time_need(n_frames, [(n, False) for n, _joint in targets])
-        return (f"{text}: with Joint-Aware off (it factorises again for every frame) about "
+        return (f"{text}: with Joint-Aware off (faster, with more creased joints) about "
                 f"{_duration(faster)}")
     return f"{text}: bake a shorter frame range to make it faster"
 
