@@ -288,6 +288,13 @@ def _new_curve(action, anim, data_path, index):
     return action.fcurves.new(data_path, index=index)
 
 
+def new_action_curve(id_data, data_path, index=0):
+    """A new F-curve for ``data_path`` in the action ``id_data`` animates through (its slot's
+    channel bag from Blender 4.4); the action must be assigned."""
+    anim = id_data.animation_data
+    return _new_curve(anim.action, anim, data_path, index)
+
+
 def check_share(source, target, mode):
     """Same Action assigns the source's key action to the target: refused before anything is
     written when the target's key already has another action animating something (it would be

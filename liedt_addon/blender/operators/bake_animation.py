@@ -412,21 +412,66 @@ def _remove_previous_bake(target, prefix):
 
 def _write_frame_shape_keys(target, frames, names, baked, current_frame):
     output.ensure_basis(target)
-    key_blocks = target.data.shape_keys.key_blocks
+    shape_keys = target.data.shape_keys
+    key_blocks = shape_keys.key_blocks
+    # One pass over the names: key_blocks.get is a linear search (quadratic over 10^4 keys).
+    existing = {kb.name for kb in key_blocks}
     first, last = frames[0], frames[-1]
+    template = None  # the keyframe style keyframe_insert chose for the first new key
     for frame, name, positions in zip(frames, names, baked):
-        key = key_blocks.get(name) or output.add_shape_key(target, name)
+        new = name not in existing
+        key = output.add_shape_key(target, name) if new else key_blocks[name]
         mesh_io.write_shape_key(key, positions)
         # The first frame holds before the range and the last after it, as a PC2 cache does.
         offs = [at for at in (frame - 1, frame + 1)
                 if not (frame == first and at < first) and not (frame == last and at > last)]
-        for at, value in [*((at, 0.0) for at in offs), (frame, 1.0)]:
-            key.value = value
-            key.keyframe_insert("value", frame=at)
+        points = sorted([*((at, 0.0) for at in offs), (frame, 1.0)])
+        if template is None or not new or not _add_curve_like(shape_keys, key, points, template):
+            # keyframe_insert makes the key action (and its slot) as Blender does, with the
+            # user's interpolation and handle preferences; the other keys' curves are made
+            # directly (keyframe_insert looks its curve up among all of the action's, three times
+            # per key: minutes over 10^4 keys).
+            for at, value in points:
+                key.value = value
+                key.keyframe_insert("value", frame=at)
+            if new and template is None:
+                template = _curve_style(shape_keys, key)
         # What the keys evaluate to now (the next frame change would set it anyway).
         held = (frame == first and current_frame < first) or (frame == last
                                                               and current_frame > last)
         key.value = 1.0 if frame == current_frame or held else 0.0
+
+
+def _value_path(key):
+    return f'key_blocks["{bpy.utils.escape_identifier(key.name)}"].value'
+
+
+def _curve_style(shape_keys, key):
+    """(interpolation, left and right handle types) of the first keyframe of the key's value
+    curve, what keyframe_insert chose from the user's preferences (None without that curve)."""
+    path = _value_path(key)
+    for curve in drivers.action_fcurves(shape_keys):
+        if curve.data_path == path and len(curve.keyframe_points):
+            point = curve.keyframe_points[0]
+            return point.interpolation, point.handle_left_type, point.handle_right_type
+    return None
+
+
+def _add_curve_like(shape_keys, key, points, style):
+    """The key's new value curve through ``points`` (frame, value), each keyframe in ``style``;
+    False (nothing made) when the action has a curve of that path already."""
+    try:
+        curve = drivers.new_action_curve(shape_keys, _value_path(key))
+    except RuntimeError:  # a curve left by a key of the same name
+        return False
+    curve.keyframe_points.add(len(points))
+    curve.keyframe_points.foreach_set("co", [c for point in points for c in point])
+    interpolation, left, right = style
+    for point in curve.keyframe_points:
+        point.interpolation = interpolation
+        point.handle_left_type, point.handle_right_type = left, right
+    curve.update()
+    return True
 
 
 # The modal bake works about STEP_SECONDS per timer tick, every TICK_SECONDS: the interface redraws

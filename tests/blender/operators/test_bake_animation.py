@@ -276,6 +276,54 @@ def test_shape_key_bake_keys_each_frame_on_and_off(scene_setup):
                                    rtol=0, atol=ATOL)
 
 
+def _value_curves(obj):
+    """{key name: its value F-curve} of the object's key action (either action layout)."""
+    from liedt_addon.blender.drivers import action_fcurves
+
+    out = {}
+    for curve in action_fcurves(obj.data.shape_keys):
+        out[curve.data_path.split('"')[1]] = curve
+    return out
+
+
+def test_baked_key_curves_are_the_ones_keyframe_insert_makes(scene_setup):
+    """The bake makes most key curves directly (keyframe_insert is quadratic over many keys): each
+    must be the curve Blender's own keyframe_insert makes for the same keyframes, handles and
+    in-between values included, also beside a key action the target had already."""
+    target = scene_setup["target"]
+    target.shape_key_add(name="Basis", from_mix=False)
+    own = target.shape_key_add(name="smile", from_mix=False)
+    own.keyframe_insert("value", frame=1)  # the target's key action, kept by the bake
+    assert bpy.ops.liedt.bake_animation(
+        source_rest="source_rest", source_pose="source_anim", target="target",
+        frame_start=FIRST, frame_end=FIRST + 4, output="SHAPE_KEYS") == {"FINISHED"}
+    curves = _value_curves(target)
+    assert sorted(curves) == sorted(["smile"] + [f"liedt_f{f:04d}" for f in range(FIRST,
+                                                                                 FIRST + 5)])
+    # The reference: keyframe_insert on a key of a fresh object, the same keyframes.
+    reference = build_mesh_object("reference", scene_setup["verts"][1], scene_setup["faces"])
+    reference.shape_key_add(name="Basis", from_mix=False)
+    for frame in range(FIRST, FIRST + 5):
+        key = reference.shape_key_add(name=f"liedt_f{frame:04d}", from_mix=False)
+        points = [(at, 1.0 if at == frame else 0.0) for at in (frame - 1, frame, frame + 1)
+                  if FIRST <= at <= FIRST + 4 or at == frame]
+        for at, value in points:
+            key.value = value
+            key.keyframe_insert("value", frame=at)
+    expected = _value_curves(reference)
+    for name, curve in expected.items():
+        got = curves[name]
+        assert len(got.keyframe_points) == len(curve.keyframe_points), name
+        for a, b in zip(got.keyframe_points, curve.keyframe_points):
+            assert (a.interpolation, a.handle_left_type, a.handle_right_type) == (
+                b.interpolation, b.handle_left_type, b.handle_right_type), name
+            for attribute in ("co", "handle_left", "handle_right"):
+                np.testing.assert_allclose(getattr(a, attribute), getattr(b, attribute),
+                                           rtol=0, atol=1e-6, err_msg=f"{name} {attribute}")
+        for t in np.arange(FIRST - 2, FIRST + 7, 0.25):
+            assert got.evaluate(t) == pytest.approx(curve.evaluate(t), abs=1e-6), (name, t)
+
+
 def test_shape_key_names_clash_needs_overwrite(scene_setup):
     kwargs = {"source_rest": "source_rest", "source_pose": "source_anim", "target": "target",
               "frame_start": FIRST, "frame_end": FIRST + 1, "output": "SHAPE_KEYS"}
