@@ -1,0 +1,92 @@
+"""Relative orientation of two aligned meshes: which pieces to turn over so their normals agree.
+
+The correspondence compares normals (a closest point whose surface faces the other way is passed
+over, so that the front of a thin part is not matched to its back). That test presumes both meshes
+wind their triangles the same way round; an imported mesh often does not (a whole character with
+inverted normals, or one inverted piece such as an eye). Measured on the Anny bodies, a target
+whose faces were all reversed raised the low-res -> low-res error of a pose from 16.2 to 28.1 mm.
+So before fitting, each connected piece of either mesh is turned over when the surface it meets
+mostly faces the other way: an area-weighted vote of the normal agreement of each triangle's
+centroid with its closest triangle of the other mesh, among the pairs nearer than ``VOTE_TRIM``
+times the median distance. A piece whose vote is undecided (less than ``VOTE_MARGIN`` either way:
+pieces inside others, as eyes under the eyelids, meet surfaces facing both ways) follows its mesh's
+largest decided piece.
+
+Only the winding used for the correspondence changes: the maps name vertices and triangles, not
+corners, so they serve the meshes as given.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .closest_point import ClosestPoints
+
+VOTE_TRIM = 4.0
+VOTE_MARGIN = 0.2
+
+
+def pieces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """(N,) connected-piece label of every triangle (pieces joined by shared vertices)."""
+    n = len(faces)
+    rows = np.repeat(np.arange(n), 3)
+    # Triangles and vertices as one graph: a triangle is linked to its three corners.
+    graph = coo_matrix((np.ones(3 * n), (rows, n + faces.ravel())), shape=(n + n_vertices,) * 2)
+    _, labels = connected_components(graph, directed=False)
+    _, labels = np.unique(labels[:n], return_inverse=True)
+    return labels
+
+
+def _votes(surface: ClosestPoints, labels: np.ndarray, other: ClosestPoints) -> np.ndarray:
+    """Per piece of ``surface``: the area-weighted mean agreement (cosine) of its triangles'
+    normals with the closest triangles' of ``other``, over the near pairs (0 without any)."""
+    tri, _, _, distance, _ = other.query(surface.centroids)
+    cosine = np.einsum("ij,ij->i", surface.normals, other.normals[tri])
+    near = distance <= VOTE_TRIM * max(float(np.median(distance)), 1e-30)
+    weight = surface.areas * near
+    n_pieces = int(labels.max()) + 1 if len(labels) else 0
+    total = np.bincount(labels, weights=weight, minlength=n_pieces)
+    agreement = np.bincount(labels, weights=weight * cosine, minlength=n_pieces)
+    return np.divide(agreement, total, out=np.zeros(n_pieces), where=total > 0)
+
+
+def _flips(surface: ClosestPoints, labels: np.ndarray, other: ClosestPoints) -> np.ndarray:
+    """Per piece: turn it over. Decided by its vote; an undecided piece (pieces inside others,
+    such as eyes under the eyelids, meet surfaces facing both ways) follows the largest decided
+    piece of its mesh, since a mesh exported inside out is inside out throughout."""
+    votes = _votes(surface, labels, other)
+    flip = votes < -VOTE_MARGIN
+    decided = np.abs(votes) >= VOTE_MARGIN
+    if decided.any() and not decided.all():
+        area = np.bincount(labels, weights=surface.areas, minlength=len(votes))
+        largest = np.flatnonzero(decided)[np.argmax(area[decided])]
+        flip[~decided] = flip[largest]
+    return flip
+
+
+def _turned(faces: np.ndarray, labels: np.ndarray, flip: np.ndarray) -> np.ndarray:
+    out = faces.copy()
+    rows = flip[labels]
+    out[rows] = out[rows][:, [0, 2, 1]]
+    return out
+
+
+def agreeing_faces(source_vertices, source_faces, target_vertices, target_faces):
+    """(source faces, target faces, source pieces turned, target pieces turned): both meshes'
+    faces with every piece that faces the other way turned over (copies; the inputs when nothing
+    turns). The target first, against the source as given; then the source against that target,
+    so that only the relative orientation matters. The vertices must already be aligned."""
+    source = ClosestPoints(source_vertices, source_faces)
+    target = ClosestPoints(target_vertices, target_faces)
+    target_labels = pieces(target_faces, len(target_vertices))
+    flip_target = _flips(target, target_labels, source)
+    if flip_target.any():
+        target_faces = _turned(target_faces, target_labels, flip_target)
+        target = ClosestPoints(target_vertices, target_faces)
+    source_labels = pieces(source_faces, len(source_vertices))
+    flip_source = _flips(source, source_labels, target)
+    if flip_source.any():
+        source_faces = _turned(source_faces, source_labels, flip_source)
+    return source_faces, target_faces, int(flip_source.sum()), int(flip_target.sum())
