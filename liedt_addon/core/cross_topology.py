@@ -66,7 +66,7 @@ __all__ = ["CrossTopologyTransfer"]
 # blend on the manifold of the source triangles its triangle_map row names. Chosen on the tuning
 # split (docs/cross-topology.md): vertices 1.20x / 1.16x the same-topology error (low -> full /
 # full -> low) against 1.27x / 1.25x, and 0.1-0.8 mm against 1-2 mm on the same subject.
-SAMPLINGS = ("triangles", "vertices")
+SAMPLINGS = ("triangles", "vertices", "binding", "smooth-binding")
 
 # Bases (source rest, target rest) prepared besides the constructor's, as TargetSolver keeps them.
 BASES_CACHE_SIZE = 8
@@ -309,17 +309,135 @@ class BlendedTransfer:
         return e1, e2, bad
 
 
+class SurfaceBinding:
+    """The source's posed vertices put on the target's for ``sampling="binding"`` and
+    ``"smooth-binding"`` (``binding @ P``: (Vs, 3) -> (Vt, 3); :meth:`many` for (K, Vs, 3)).
+
+    Each target vertex is bound as Blender's Surface Deform binds: its barycentric point on the
+    source plus its signed offset along the source's smooth normal there. The offsets are measured
+    once, from the fitted source surface to the target rest along the fitted surface's smooth
+    normal (the correspondence's frame, divided by its scale into the source's), so the re-sampled
+    rest lies on the target's own surface, not on the source's flat triangles (1-3 mm off where a
+    coarse source curves). In a pose the offset follows the posed smooth normal and grows with the
+    square root of the local area change from the bound rest (:meth:`bound`).
+
+    ``affine`` ("smooth-binding"): the bound point moves with a smooth field instead of the
+    piecewise-linear one: sum_b w_b (P_b + Q_b (x - S_b)) over the source vertices b of its
+    barycentric row, x the bound rest point, Q_b the area-weighted mean of the deformation
+    gradients (Sumner's, with the fourth vertex) of the valid source triangles around b (around
+    the nearest valid triangle where none is). The gradient then varies inside each source
+    triangle instead of jumping at its edges. Both keep the identity pose, rigid motions and
+    uniform scalings of the source exact (Q_b is then I, R or cI)."""
+
+    def __init__(self, correspondence: Correspondence, source_faces, target_rest,
+                 affine: bool = False):
+        self.vertex_map = correspondence.vertex_map
+        self.affine = affine
+        self.source_faces = source_faces
+        self._corners = corner_indices(source_faces)
+        n_source = correspondence.vertex_map.shape[1]
+        rows = np.concatenate(self._corners)
+        self._incidence = sp.csr_matrix((np.ones(len(rows)), (rows, np.tile(
+            np.arange(len(source_faces)), 3))), shape=(n_source, len(source_faces)))
+        # Vertex normals as the sum of the adjacent triangles' area vectors, read at the target's
+        # vertices: one sparse product from the triangles' area vectors.
+        self._normal_map = sp.csr_matrix(self.vertex_map @ self._incidence)
+        fitted = correspondence.fitted_source
+        normal, _ = self._normals(fitted)
+        offset = np.einsum("ij,ij->i", target_rest - self.vertex_map @ fitted, normal)
+        self.offsets = offset / correspondence.similarity[0]
+        self._rest_length = None
+
+    def bound(self, source_rest) -> SurfaceBinding:
+        """This binding with ``source_rest`` as the rest its poses are read against."""
+        other = object.__new__(type(self))
+        other.__dict__.update(self.__dict__)
+        _, other._rest_length = self._normals(source_rest)
+        other._rest = source_rest
+        other._points = self.vertex_map @ source_rest + self._offset(source_rest)
+        if self.affine:
+            other._prepare_affine(source_rest)
+        return other
+
+    def _prepare_affine(self, rest):
+        e1, e2 = first_edges(rest, self._corners)
+        V = np.stack([e1, e2, _fourth_edge(e1, e2)])           # (3 columns, 3 comps, Ns)
+        Vm = np.moveaxis(V, -1, 0).transpose(0, 2, 1)           # (Ns, comps, columns)
+        area = np.sqrt(dot(cross(e1, e2), cross(e1, e2)))
+        det = np.linalg.det(Vm)
+        valid = (area > 0) & np.isfinite(det) & (np.abs(det) > 0)
+        if not valid.any():
+            raise CorrespondenceError("the source rest has no triangle with an area")
+        Vm[~valid] = np.eye(3)
+        self._v_inv = np.linalg.inv(Vm)
+        weights = self._incidence @ sp.diags(np.where(valid, area, 0.0))
+        total = np.asarray(weights.sum(axis=1)).ravel()
+        lonely = np.flatnonzero(total <= 0)
+        if len(lonely):
+            # Vertices with no valid triangle around them take the nearest valid one's gradient.
+            from scipy.spatial import cKDTree
+            centroids = (rest[self.source_faces].mean(axis=1))[valid]
+            nearest = np.flatnonzero(valid)[cKDTree(centroids).query(rest[lonely])[1]]
+            weights = weights.tolil()
+            weights[lonely, nearest] = 1.0
+            weights = weights.tocsr()
+            total = np.asarray(weights.sum(axis=1)).ravel()
+        self._average = sp.csr_matrix(sp.diags(1.0 / total) @ weights)
+
+    def _normals(self, P):
+        """(unit smooth normals (Vt, 3), their lengths (Vt,)) of the source at ``P`` (Vs, 3) read
+        at the target's vertices; zero where the area vectors cancel (the offset is dropped)."""
+        a = P[self._corners[1]] - P[self._corners[0]]
+        b = P[self._corners[2]] - P[self._corners[0]]
+        N = self._normal_map @ np.cross(a, b)
+        length = np.sqrt(np.einsum("ij,ij->i", N, N))
+        return N / np.where(length > 0, length, 1.0)[:, None], length
+
+    def _offset(self, P):
+        """The offsets (Vt, 3) on the source at ``P``, scaled by the local length change."""
+        normal, length = self._normals(P)
+        offset = self.offsets
+        if self._rest_length is not None:
+            rest = self._rest_length
+            offset = offset * np.sqrt(np.divide(length, rest, out=np.zeros_like(rest),
+                                                where=rest > 0))
+        return offset[:, None] * normal
+
+    def __matmul__(self, P):
+        return self.many(np.asarray(P)[None])[0]
+
+    def many(self, P: np.ndarray) -> np.ndarray:
+        """``binding @ P`` for a batch (K, Vs, 3)."""
+        out = np.empty((len(P), self.vertex_map.shape[0], 3))
+        for k, p in enumerate(P):
+            if self.affine and self._rest_length is not None:
+                e1, e2 = first_edges(p, self._corners)
+                V = np.stack([e1, e2, _fourth_edge(e1, e2)])
+                Q = np.einsum("jin,njk->nik", V, self._v_inv)     # (Ns, 3, 3) = V' V^-1
+                Qv = (self._average @ Q.reshape(len(Q), 9)).reshape(-1, 3, 3)
+                c = p - np.einsum("nij,nj->ni", Qv, self._rest)
+                WQ = (self.vertex_map @ Qv.reshape(len(Qv), 9)).reshape(-1, 3, 3)
+                out[k] = self.vertex_map @ c + np.einsum("nij,nj->ni", WQ, self._points)
+            else:
+                out[k] = self.vertex_map @ p + self._offset(p)
+        return out
+
+
 class ResampledTransfer:
     """``sampling="vertices"`` with a fallback: the same-topology kernel ``inner`` on the source
     re-sampled at the target's vertices, and the triangles ``rows`` from ``fallback`` (a
     :class:`BlendedTransfer` of those rows). Takes the source's own posed vertices."""
 
     def __init__(self, inner, vertex_map, rows, fallback):
+        """``vertex_map``: the sparse (Vt, Vs) map or a :class:`SurfaceBinding`."""
         self.inner, self.vertex_map, self.rows, self.fallback = inner, vertex_map, rows, fallback
 
     def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
         c, k, n = Pv.shape
-        mapped = (self.vertex_map @ Pv.reshape(c * k, n).T).T.reshape(c, k, -1)
+        if isinstance(self.vertex_map, SurfaceBinding):
+            mapped = self.vertex_map.many(Pv.transpose(1, 2, 0)).transpose(2, 0, 1)
+        else:
+            mapped = (self.vertex_map @ Pv.reshape(c * k, n).T).T.reshape(c, k, -1)
         T4 = self.inner.target_edges(np.ascontiguousarray(mapped), t)
         T4[:, :, self.rows] = self.fallback.target_edges(
             Pv, None if t is None else np.asarray(t)[self.rows])
@@ -376,6 +494,7 @@ class CrossTopologyTransfer:
                                               self.weighting, progress, self.frame,
                                               self.adaptive, self.repair_creases, release_gil)
         self._bases: OrderedDict = OrderedDict()
+        self._binding: SurfaceBinding | None = None
         self._pair = self._prepare(self.source_rest, self.target_rest)
         if progress is not None:
             progress("done", 1.0)
@@ -390,7 +509,13 @@ class CrossTopologyTransfer:
         """The prepared pair for these (validated) bases; the correspondence stays the rest
         meshes' own."""
         corr = self.correspondence
-        mapped = corr.vertex_map @ source_rest
+        source_map = corr.vertex_map
+        if self.sampling in ("binding", "smooth-binding"):
+            if self._binding is None:
+                self._binding = SurfaceBinding(corr, self.source_faces, self.target_rest,
+                                               affine=self.sampling == "smooth-binding")
+            source_map = self._binding.bound(source_rest)
+        mapped = source_map @ source_rest
         solver = self.solver
         with memory.guard("preparing the rest shapes"), threads.limited():
             if self.method == "offset":
@@ -417,7 +542,7 @@ class CrossTopologyTransfer:
                     # nothing more).
                     M = corr.triangle_map[rows]
                     cols = np.unique(M.indices)
-                    kernel = ResampledTransfer(kernel, corr.vertex_map, rows, BlendedTransfer(
+                    kernel = ResampledTransfer(kernel, source_map, rows, BlendedTransfer(
                         source_rest, self.source_faces[cols], target_rest,
                         self.target_faces[rows], M[:, cols], corr.vertex_map,
                         corr.similarity[1], self.method, self.frame))
@@ -426,7 +551,7 @@ class CrossTopologyTransfer:
                 from .joint_weights import JointWeights
                 joint = JointWeights(mapped, self.target_faces, solver._weighted)
             pair = PreparedPair(kernel, solver._placement.rest_terms(mapped, target_rest),
-                                mapped, target_rest, joint, source_map=corr.vertex_map)
+                                mapped, target_rest, joint, source_map=source_map)
             # Else the solver hands the kernel the posed vertices it has already put on the
             # target's: one sparse product per pose.
             pair.kernel_on_target = not isinstance(kernel, (BlendedTransfer, ResampledTransfer))
