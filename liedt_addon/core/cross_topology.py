@@ -66,7 +66,7 @@ __all__ = ["CrossTopologyTransfer"]
 # blend on the manifold of the source triangles its triangle_map row names. Chosen on the tuning
 # split (docs/cross-topology.md): vertices 1.20x / 1.16x the same-topology error (low -> full /
 # full -> low) against 1.27x / 1.25x, and 0.1-0.8 mm against 1-2 mm on the same subject.
-SAMPLINGS = ("triangles", "vertices", "binding", "smooth-binding")
+SAMPLINGS = ("triangles", "vertices", "binding")
 
 # Bases (source rest, target rest) prepared besides the constructor's, as TargetSolver keeps them.
 BASES_CACHE_SIZE = 8
@@ -309,44 +309,83 @@ class BlendedTransfer:
         return e1, e2, bad
 
 
+def _mean_edge_lengths(rest, faces, n_vertices) -> np.ndarray:
+    """(V,) mean length of the triangle edges at each vertex (0 for a vertex no triangle uses)."""
+    length = np.linalg.norm(rest[np.roll(faces, -1, axis=1)] - rest[faces], axis=2)
+    # Corner i of a triangle touches its edges i (to i + 1) and i - 1.
+    total = np.bincount(faces.ravel(), weights=(length + np.roll(length, 1, axis=1)).ravel(),
+                        minlength=n_vertices)
+    count = 2.0 * np.bincount(faces.ravel(), minlength=n_vertices)
+    return np.divide(total, count, out=np.zeros(n_vertices), where=count > 0)
+
+
 class SurfaceBinding:
-    """The source's posed vertices put on the target's for ``sampling="binding"`` and
-    ``"smooth-binding"`` (``binding @ P``: (Vs, 3) -> (Vt, 3); :meth:`many` for (K, Vs, 3)).
+    """The source's posed vertices put on the target's for ``sampling="binding"`` (``binding @
+    P``: (Vs, 3) -> (Vt, 3); :meth:`many` for (K, Vs, 3)), where the source is the coarser mesh.
 
-    Each target vertex is bound as Blender's Surface Deform binds: its barycentric point on the
-    source plus its signed offset along the source's smooth normal there. The offsets are measured
-    once, from the fitted source surface to the target rest along the fitted surface's smooth
-    normal (the correspondence's frame, divided by its scale into the source's), so the re-sampled
-    rest lies on the target's own surface, not on the source's flat triangles (1-3 mm off where a
-    coarse source curves). In a pose the offset follows the posed smooth normal and grows with the
-    square root of the local area change from the bound rest (:meth:`bound`).
+    A coarse source's flat triangles cut under a curved body by 1-3 mm, and its deformation jumps
+    at their edges; a finer target samples both. So each target vertex is bound as Blender's
+    Surface Deform binds: its barycentric point x on the source plus its signed offset d along the
+    source's smooth normal there, measured once from the fitted source surface to the target rest
+    (the correspondence's frame, divided by its scale into the source's): the re-sampled rest lies
+    on the target's own surface. And the bound point moves with a smooth field, sum_b w_b (P_b +
+    Q_b (x + d n - S_b)) over the source vertices b of its barycentric row, Q_b the area-weighted
+    mean of the deformation gradients (Sumner's, with the fourth vertex) of the valid source
+    triangles around b (around the nearest valid triangle where none is): the gradient varies
+    inside each source triangle instead of jumping at its edges.
 
-    ``affine`` ("smooth-binding"): the bound point moves with a smooth field instead of the
-    piecewise-linear one: sum_b w_b (P_b + Q_b (x - S_b)) over the source vertices b of its
-    barycentric row, x the bound rest point, Q_b the area-weighted mean of the deformation
-    gradients (Sumner's, with the fourth vertex) of the valid source triangles around b (around
-    the nearest valid triangle where none is). The gradient then varies inside each source
-    triangle instead of jumping at its edges. Both keep the identity pose, rigid motions and
-    uniform scalings of the source exact (Q_b is then I, R or cI)."""
+    Two limits, both chosen on the tuning split (docs/cross-topology-sampling.md):
 
-    def __init__(self, correspondence: Correspondence, source_faces, target_rest,
-                 affine: bool = False):
-        self.vertex_map = correspondence.vertex_map
-        self.affine = affine
+    - an offset below the source surface is kept only down to the source's own chord gap there
+      (Phong's estimate from the smooth normals): deeper, the target is thinner than the source,
+      not under its chords, and inward offsets fold where the source bends (heavy sources onto
+      slim targets lost 20-40% with them);
+    - both act in proportion to how much coarser the source is at each target vertex, clip(h_s /
+      h_t - 1, 0, 1) of the mean edge lengths (source in the target's units): a source as fine
+      as the target or finer is read as "vertices" reads it (there the fit's gap is the fit's own
+      error, and the smooth field measured worse).
+
+    Exact for the identity pose, rigid motions and uniform scalings of the source (Q_b is then I,
+    R or cI, the offsets constants)."""
+
+    def __init__(self, correspondence: Correspondence, source_rest, source_faces, target_rest,
+                 target_faces):
+        W = self.vertex_map = correspondence.vertex_map
         self.source_faces = source_faces
         self._corners = corner_indices(source_faces)
-        n_source = correspondence.vertex_map.shape[1]
+        n_target, n_source = W.shape
+        scale = correspondence.similarity[0]
+        h_target = _mean_edge_lengths(target_rest, target_faces, n_target)
+        coarser = np.divide(scale * (W @ _mean_edge_lengths(source_rest, source_faces, n_source)),
+                            h_target, out=np.zeros(n_target), where=h_target > 0)
+        self.weight = np.clip(coarser - 1.0, 0.0, 1.0)
+        self.active = bool(self.weight.any())
+        if not self.active:
+            return
         rows = np.concatenate(self._corners)
         self._incidence = sp.csr_matrix((np.ones(len(rows)), (rows, np.tile(
             np.arange(len(source_faces)), 3))), shape=(n_source, len(source_faces)))
-        # Vertex normals as the sum of the adjacent triangles' area vectors, read at the target's
-        # vertices: one sparse product from the triangles' area vectors.
-        self._normal_map = sp.csr_matrix(self.vertex_map @ self._incidence)
+        # Smooth normals at the target's vertices straight from the triangles' area vectors.
+        self._normal_map = sp.csr_matrix(W @ self._incidence)
         fitted = correspondence.fitted_source
         normal, _ = self._normals(fitted)
-        offset = np.einsum("ij,ij->i", target_rest - self.vertex_map @ fitted, normal)
-        self.offsets = offset / correspondence.similarity[0]
+        offset = np.einsum("ij,ij->i", target_rest - W @ fitted, normal) / scale
+        self.offsets = self.weight * np.maximum(offset, -self._chord_gap(source_rest))
         self._rest_length = None
+
+    def _chord_gap(self, rest) -> np.ndarray:
+        """(Vt,) Phong's estimate of how far the source's smooth surface lies from its flat
+        triangle at each target vertex's point: |sum_b w_b ((x - S_b) . n_b) n_b|."""
+        W = sp.coo_matrix(self.vertex_map)
+        a = rest[self._corners[1]] - rest[self._corners[0]]
+        b = rest[self._corners[2]] - rest[self._corners[0]]
+        N = self._incidence @ np.cross(a, b)
+        N /= np.maximum(np.linalg.norm(N, axis=1), np.finfo(float).tiny)[:, None]
+        x = self.vertex_map @ rest
+        height = np.einsum("ij,ij->i", x[W.row] - rest[W.col], N[W.col])
+        gap = np.zeros_like(x)
+        np.add.at(gap, W.row, (W.data * height)[:, None] * N[W.col])
+        return np.linalg.norm(gap, axis=1)
 
     def bound(self, source_rest) -> SurfaceBinding:
         """This binding with ``source_rest`` as the rest its poses are read against."""
@@ -355,11 +394,10 @@ class SurfaceBinding:
         _, other._rest_length = self._normals(source_rest)
         other._rest = source_rest
         other._points = self.vertex_map @ source_rest + self._offset(source_rest)
-        if self.affine:
-            other._prepare_affine(source_rest)
+        other._prepare_field(source_rest)
         return other
 
-    def _prepare_affine(self, rest):
+    def _prepare_field(self, rest):
         e1, e2 = first_edges(rest, self._corners)
         V = np.stack([e1, e2, _fourth_edge(e1, e2)])           # (3 columns, 3 comps, Ns)
         Vm = np.moveaxis(V, -1, 0).transpose(0, 2, 1)           # (Ns, comps, columns)
@@ -376,11 +414,10 @@ class SurfaceBinding:
         if len(lonely):
             # Vertices with no valid triangle around them take the nearest valid one's gradient.
             from scipy.spatial import cKDTree
-            centroids = (rest[self.source_faces].mean(axis=1))[valid]
+            centroids = rest[self.source_faces].mean(axis=1)[valid]
             nearest = np.flatnonzero(valid)[cKDTree(centroids).query(rest[lonely])[1]]
-            weights = weights.tolil()
-            weights[lonely, nearest] = 1.0
-            weights = weights.tocsr()
+            weights = (weights + sp.csr_matrix((np.ones(len(lonely)), (lonely, nearest)),
+                                               shape=weights.shape)).tocsr()
             total = np.asarray(weights.sum(axis=1)).ravel()
         self._average = sp.csr_matrix(sp.diags(1.0 / total) @ weights)
 
@@ -407,19 +444,20 @@ class SurfaceBinding:
         return self.many(np.asarray(P)[None])[0]
 
     def many(self, P: np.ndarray) -> np.ndarray:
-        """``binding @ P`` for a batch (K, Vs, 3)."""
-        out = np.empty((len(P), self.vertex_map.shape[0], 3))
+        """``binding @ P`` for a batch (K, Vs, 3) (of a :meth:`bound` binding)."""
+        W = self.vertex_map
+        out = np.empty((len(P), W.shape[0], 3))
+        gamma = self.weight[:, None]
         for k, p in enumerate(P):
-            if self.affine and self._rest_length is not None:
-                e1, e2 = first_edges(p, self._corners)
-                V = np.stack([e1, e2, _fourth_edge(e1, e2)])
-                Q = np.einsum("jin,njk->nik", V, self._v_inv)     # (Ns, 3, 3) = V' V^-1
-                Qv = (self._average @ Q.reshape(len(Q), 9)).reshape(-1, 3, 3)
-                c = p - np.einsum("nij,nj->ni", Qv, self._rest)
-                WQ = (self.vertex_map @ Qv.reshape(len(Qv), 9)).reshape(-1, 3, 3)
-                out[k] = self.vertex_map @ c + np.einsum("nij,nj->ni", WQ, self._points)
-            else:
-                out[k] = self.vertex_map @ p + self._offset(p)
+            e1, e2 = first_edges(p, self._corners)
+            V = np.stack([e1, e2, _fourth_edge(e1, e2)])
+            Q = np.einsum("jin,njk->nik", V, self._v_inv)         # (Ns, 3, 3) = V' V^-1
+            Qv = (self._average @ Q.reshape(len(Q), 9)).reshape(-1, 3, 3)
+            c = p - np.einsum("nij,nj->ni", Qv, self._rest)
+            WQ = (W @ Qv.reshape(len(Qv), 9)).reshape(-1, 3, 3)
+            smooth = W @ c + np.einsum("nij,nj->ni", WQ, self._points)
+            # Where the source is not coarser, the plain re-sampling (weight 0: no offset).
+            out[k] = gamma * smooth + (1.0 - gamma) * (W @ p)
         return out
 
 
@@ -510,11 +548,12 @@ class CrossTopologyTransfer:
         meshes' own."""
         corr = self.correspondence
         source_map = corr.vertex_map
-        if self.sampling in ("binding", "smooth-binding"):
+        if self.sampling == "binding":
             if self._binding is None:
-                self._binding = SurfaceBinding(corr, self.source_faces, self.target_rest,
-                                               affine=self.sampling == "smooth-binding")
-            source_map = self._binding.bound(source_rest)
+                self._binding = SurfaceBinding(corr, self.source_rest, self.source_faces,
+                                               self.target_rest, self.target_faces)
+            if self._binding.active:
+                source_map = self._binding.bound(source_rest)
         mapped = source_map @ source_rest
         solver = self.solver
         with memory.guard("preparing the rest shapes"), threads.limited():
