@@ -340,10 +340,11 @@ class SurfaceBinding:
       (Phong's estimate from the smooth normals): deeper, the target is thinner than the source,
       not under its chords, and inward offsets fold where the source bends (heavy sources onto
       slim targets lost 20-40% with them);
-    - both act in proportion to how much coarser the source is at each target vertex, clip(h_s /
-      h_t - 1, 0, 1) of the mean edge lengths (source in the target's units): a source as fine
-      as the target or finer is read as "vertices" reads it (there the fit's gap is the fit's own
-      error, and the smooth field measured worse).
+    - both act in proportion to how much coarser the source is, clip(median(h_s / h_t) - 1, 0,
+      1) over the target's vertices of the mean edge lengths there (source in the target's units;
+      one number, as a per-vertex ratio is noisy on irregular meshes): a source as fine as the
+      target or finer is read as "vertices" reads it (there the fit's gap is the fit's own error,
+      and the smooth field measured worse).
 
     Exact for the identity pose, rigid motions and uniform scalings of the source (Q_b is then I,
     R or cI, the offsets constants)."""
@@ -356,10 +357,10 @@ class SurfaceBinding:
         n_target, n_source = W.shape
         scale = correspondence.similarity[0]
         h_target = _mean_edge_lengths(target_rest, target_faces, n_target)
-        coarser = np.divide(scale * (W @ _mean_edge_lengths(source_rest, source_faces, n_source)),
-                            h_target, out=np.zeros(n_target), where=h_target > 0)
-        self.weight = np.clip(coarser - 1.0, 0.0, 1.0)
-        self.active = bool(self.weight.any())
+        used = h_target > 0
+        coarser = scale * (W @ _mean_edge_lengths(source_rest, source_faces, n_source))[used]
+        self.weight = float(np.clip(np.median(coarser / h_target[used]) - 1.0, 0.0, 1.0))
+        self.active = self.weight > 0
         if not self.active:
             return
         rows = np.concatenate(self._corners)
@@ -447,7 +448,7 @@ class SurfaceBinding:
         """``binding @ P`` for a batch (K, Vs, 3) (of a :meth:`bound` binding)."""
         W = self.vertex_map
         out = np.empty((len(P), W.shape[0], 3))
-        gamma = self.weight[:, None]
+        gamma = self.weight
         for k, p in enumerate(P):
             e1, e2 = first_edges(p, self._corners)
             V = np.stack([e1, e2, _fourth_edge(e1, e2)])

@@ -58,7 +58,9 @@ def transfers(body, target, corr):
 OPTIONS = [{"method": "lie"}, {"method": "lie", "frame": "canonical"}, {"method": "sumner"},
            {"method": "lie", "adaptive": True}, {"method": "lie", "sampling": "triangles"},
            {"method": "sumner", "sampling": "triangles"},
-           {"method": "lie", "frame": "canonical", "sampling": "triangles"}]
+           {"method": "lie", "frame": "canonical", "sampling": "triangles"},
+           {"method": "lie", "sampling": "binding"}, {"method": "sumner", "sampling": "binding"},
+           {"method": "lie", "sampling": "binding", "adaptive": True}]
 
 
 def _rel(a, b):
@@ -98,16 +100,18 @@ def test_rigid_motion_of_the_source_moves_the_target_rest_rigidly(transfers, bod
     assert _rel(centred(X), centred(target[0] @ R.T)) < 1e-9
 
 
-def test_uniform_scale_of_the_pose_scales_the_target(transfers, body, target):
-    X = transfers(method="lie")(2.5 * body[0])
+@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+def test_uniform_scale_of_the_pose_scales_the_target(transfers, body, target, sampling):
+    X = transfers(method="lie", sampling=sampling)(2.5 * body[0])
     assert _rel(centred(X), 2.5 * centred(target[0])) < 1e-9
     # As on a shared mesh.
     same = Transfer(body[0], body[0] * 1.0, body[2])(2.5 * body[0])
     assert _rel(centred(same), 2.5 * centred(body[0])) < 1e-9
 
 
-def test_strength_is_geodesic(transfers, body, target):
-    t = transfers(method="lie")
+@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+def test_strength_is_geodesic(transfers, body, target, sampling):
+    t = transfers(method="lie", sampling=sampling)
     assert _rel(t(body[1][2], strength=0.0), target[0]) < 1e-9
     angle = 1.1
     c, s = np.cos(angle), np.sin(angle)
@@ -118,8 +122,9 @@ def test_strength_is_geodesic(transfers, body, target):
     assert _rel(centred(X), centred(target[0] @ half.T)) < 1e-9
 
 
-def test_per_vertex_weights_scale_the_transfer(transfers, body, target):
-    t = transfers(method="lie")
+@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+def test_per_vertex_weights_scale_the_transfer(transfers, body, target, sampling):
+    t = transfers(method="lie", sampling=sampling)
     posed = body[1][3]
     n = len(target[0])
     assert _rel(t(posed, weights=np.zeros(n)), target[0]) < 1e-9
@@ -130,16 +135,18 @@ def test_per_vertex_weights_scale_the_transfer(transfers, body, target):
     assert not np.allclose(half, full) and not np.allclose(half, target[0])
 
 
-def test_batch_equals_single_poses(transfers, body):
-    t = transfers(method="lie")
+@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+def test_batch_equals_single_poses(transfers, body, sampling):
+    t = transfers(method="lie", sampling=sampling)
     batch = t(body[1][:5])
     assert batch.shape == (5, len(t.target_rest), 3)
     for k in range(5):
         assert np.allclose(batch[k], t(body[1][k]), rtol=0, atol=1e-12)
 
 
-def test_other_bases_reuse_the_correspondence(transfers, body, target):
-    t = transfers(method="lie")
+@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+def test_other_bases_reuse_the_correspondence(transfers, body, target, sampling):
+    t = transfers(method="lie", sampling=sampling)
     # A target base replaced for the call: the identity pose gives that base.
     base = target[0] * 1.01 + 0.002
     assert _rel(t(body[0], target_rest=base), base) < 1e-9
@@ -175,6 +182,56 @@ def test_held_out_low_to_full_pair(anny_low, anny_full):
     error = metrics.rigid_error(X, truth)
     assert error < 1.3 * metrics.rigid_error(same, truth)
     assert error < 0.3 * metrics.rigid_error(full[4, 0], truth)
+
+
+def test_binding_same_subject_low_to_full(anny_low, anny_full):
+    """The same body from 1,229 onto 13,718 vertices (four components: body, mouth piece, eyes),
+    a held-out pose: the binding puts the re-sampled rest on the fine surface, so the transfer
+    lands well inside the coarse mesh's own distance from the fine surface, and the rest, rigid
+    motions and the other components stay exact."""
+    low, full = anny_low["verts"].astype(np.float64), anny_full["verts"].astype(np.float64)
+    lf, ff = anny_low["faces"], anny_full["faces"]
+    t = CrossTopologyTransfer(low[0, 0], lf, full[0, 0], ff, sampling="binding")
+    assert t.n_components == 4
+    assert _rel(t(low[0, 0]), full[0, 0]) < 1e-9
+    R = random_rotation(np.random.default_rng(3))
+    assert _rel(centred(t(low[0, 0] @ R.T + 1.0)), centred(full[0, 0] @ R.T)) < 1e-9
+    # The coarse rest itself is about 1 mm from the fine one (its flat triangles under the curved
+    # body): the bound transfer of a pose stays below half of that.
+    corr = t.correspondence
+    scale, rotation, shift = corr.similarity
+    chord = metrics.rigid_error(scale * (corr.vertex_map @ low[0, 0]) @ rotation.T + shift,
+                                full[0, 0])
+    assert chord > 7e-4
+    error = metrics.rigid_error(t(low[0, 2]), full[0, 2])
+    assert error < 0.5 * chord
+    plain = CrossTopologyTransfer(low[0, 0], lf, full[0, 0], ff, correspondence=corr)
+    assert error < 0.5 * metrics.rigid_error(plain(low[0, 2]), full[0, 2])
+
+
+def test_binding_reads_a_finer_source_as_the_vertices_do(body, target):
+    """Onto a coarser target the binding has nothing to correct: the same result as "vertices"."""
+    corr = correspond(target[0], target[1], body[0], body[2])
+    pose = target[2][4]
+    bound = CrossTopologyTransfer(target[0], target[1], body[0], body[2], correspondence=corr,
+                                  sampling="binding")
+    plain = CrossTopologyTransfer(target[0], target[1], body[0], body[2], correspondence=corr)
+    assert np.array_equal(bound(pose), plain(pose))
+
+
+def test_binding_with_a_degenerate_source_triangle(body, target):
+    """A source vertex whose only triangle has no area (a duplicate point) takes the gradient of
+    the nearest valid triangle: the identity and rigid motions stay exact, nothing is NaN."""
+    rest, poses, faces = body
+    extra = len(rest)
+    two_rest = np.concatenate([rest, rest[:1]])
+    two_faces = np.concatenate([faces, [[extra, 0, faces[0][1]]]])
+    t = CrossTopologyTransfer(two_rest, two_faces, target[0], target[1], sampling="binding")
+    assert _rel(t(two_rest), target[0]) < 1e-9
+    R = random_rotation(np.random.default_rng(4))
+    assert _rel(centred(t(two_rest @ R.T)), centred(target[0] @ R.T)) < 1e-9
+    X = t(np.concatenate([poses[2], poses[2][:1]]))
+    assert np.isfinite(X).all()
 
 
 def test_multi_component_target_and_source(body):
