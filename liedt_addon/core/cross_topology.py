@@ -56,7 +56,14 @@ from .lie_group import (
     gp_log,
     inplane_deformation,
 )
-from .solver import _TRIANGLE_TRANSFERS, PreparedPair, TargetSolver, checked_options, digest
+from .solver import (
+    _TRIANGLE_TRANSFERS,
+    POSE_CHUNK,
+    PreparedPair,
+    TargetSolver,
+    checked_options,
+    digest,
+)
 from .triangle_transfer import _fourth_edge, first_edges
 
 __all__ = ["CrossTopologyTransfer"]
@@ -372,7 +379,6 @@ class SurfaceBinding:
         normal, _ = self._normals(fitted)
         offset = np.einsum("ij,ij->i", target_rest - W @ fitted, normal) / scale
         self.offsets = self.weight * np.maximum(offset, -self._chord_gap(source_rest))
-        self._rest_length = None
 
     def _chord_gap(self, rest) -> np.ndarray:
         """(Vt,) Phong's estimate of how far the source's smooth surface lies from its flat
@@ -392,9 +398,9 @@ class SurfaceBinding:
         """This binding with ``source_rest`` as the rest its poses are read against."""
         other = object.__new__(type(self))
         other.__dict__.update(self.__dict__)
-        _, other._rest_length = self._normals(source_rest)
         other._rest = source_rest
-        other._points = self.vertex_map @ source_rest + self._offset(source_rest)
+        normal, _ = self._normals(source_rest)
+        other._points = self.vertex_map @ source_rest + self.offsets[:, None] * normal
         other._prepare_field(source_rest)
         return other
 
@@ -431,16 +437,6 @@ class SurfaceBinding:
         length = np.sqrt(np.einsum("ij,ij->i", N, N))
         return N / np.where(length > 0, length, 1.0)[:, None], length
 
-    def _offset(self, P):
-        """The offsets (Vt, 3) on the source at ``P``, scaled by the local length change."""
-        normal, length = self._normals(P)
-        offset = self.offsets
-        if self._rest_length is not None:
-            rest = self._rest_length
-            offset = offset * np.sqrt(np.divide(length, rest, out=np.zeros_like(rest),
-                                                where=rest > 0))
-        return offset[:, None] * normal
-
     def __matmul__(self, P):
         return self.many(np.asarray(P)[None])[0]
 
@@ -454,12 +450,40 @@ class SurfaceBinding:
             V = np.stack([e1, e2, _fourth_edge(e1, e2)])
             Q = np.einsum("jin,njk->nik", V, self._v_inv)         # (Ns, 3, 3) = V' V^-1
             Qv = (self._average @ Q.reshape(len(Q), 9)).reshape(-1, 3, 3)
-            c = p - np.einsum("nij,nj->ni", Qv, self._rest)
-            WQ = (W @ Qv.reshape(len(Qv), 9)).reshape(-1, 3, 3)
-            smooth = W @ c + np.einsum("nij,nj->ni", WQ, self._points)
-            # Where the source is not coarser, the plain re-sampling (weight 0: no offset).
-            out[k] = gamma * smooth + (1.0 - gamma) * (W @ p)
+            columns = [p - np.einsum("nij,nj->ni", Qv, self._rest), Qv.reshape(len(Qv), 9)]
+            if gamma < 1.0:
+                columns.append(p)
+            # One sparse product for every column the target's vertices read.
+            read = W @ np.concatenate(columns, axis=1)
+            smooth = read[:, :3] + np.einsum("nij,nj->ni", read[:, 3:12].reshape(-1, 3, 3),
+                                             self._points)
+            # A source barely coarser than the target: partly the plain re-sampling.
+            out[k] = smooth if gamma == 1.0 else gamma * smooth + (1.0 - gamma) * read[:, 12:]
         return out
+
+
+class RememberedMap:
+    """A map of the source's posed vertices onto the target's (``vertex_map`` or a
+    :class:`SurfaceBinding`) that keeps its last few results: the solver maps every pose once
+    (placement, joint weights, creases read them) and :class:`ResampledTransfer`, which reads the
+    source's own vertices for its fallback rows, finds the mapped ones instead of mapping again."""
+
+    def __init__(self, mapping, size: int):
+        self.mapping, self.size = mapping, size
+        self._kept: tuple = ()
+
+    def __matmul__(self, p):
+        for source, mapped in self._kept:
+            if np.array_equal(source, p):
+                return mapped
+        mapped = self.mapping @ p
+        # Replaced whole, never edited: a call on another thread sees an old or a new tuple.
+        self._kept = ((np.array(p), mapped),) + self._kept[:self.size - 1]
+        return mapped
+
+    def many(self, P: np.ndarray) -> np.ndarray:
+        """The map of a batch (K, Vs, 3)."""
+        return np.stack([self @ p for p in P])
 
 
 class ResampledTransfer:
@@ -467,16 +491,11 @@ class ResampledTransfer:
     re-sampled at the target's vertices, and the triangles ``rows`` from ``fallback`` (a
     :class:`BlendedTransfer` of those rows). Takes the source's own posed vertices."""
 
-    def __init__(self, inner, vertex_map, rows, fallback):
-        """``vertex_map``: the sparse (Vt, Vs) map or a :class:`SurfaceBinding`."""
+    def __init__(self, inner, vertex_map: RememberedMap, rows, fallback):
         self.inner, self.vertex_map, self.rows, self.fallback = inner, vertex_map, rows, fallback
 
     def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
-        c, k, n = Pv.shape
-        if isinstance(self.vertex_map, SurfaceBinding):
-            mapped = self.vertex_map.many(Pv.transpose(1, 2, 0)).transpose(2, 0, 1)
-        else:
-            mapped = (self.vertex_map @ Pv.reshape(c * k, n).T).T.reshape(c, k, -1)
+        mapped = self.vertex_map.many(Pv.transpose(1, 2, 0)).transpose(2, 0, 1)
         T4 = self.inner.target_edges(np.ascontiguousarray(mapped), t)
         T4[:, :, self.rows] = self.fallback.target_edges(
             Pv, None if t is None else np.asarray(t)[self.rows])
@@ -582,6 +601,7 @@ class CrossTopologyTransfer:
                     # nothing more).
                     M = corr.triangle_map[rows]
                     cols = np.unique(M.indices)
+                    source_map = RememberedMap(source_map, POSE_CHUNK)
                     kernel = ResampledTransfer(kernel, source_map, rows, BlendedTransfer(
                         source_rest, self.source_faces[cols], target_rest,
                         self.target_faces[rows], M[:, cols], corr.vertex_map,
