@@ -36,7 +36,7 @@ from liedt_addon.core import CrossTopologyTransfer, Transfer, correspond
 from liedt_addon.core.cross_topology import SAMPLINGS
 
 DOC = ROOT / "docs" / "cross-topology-sampling.md"
-SAMPLING_ORDER = ("vertices", "binding", "triangles")
+SAMPLING_ORDER = ("binding", "vertices", "triangles")
 
 
 def load_line() -> str:

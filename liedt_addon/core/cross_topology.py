@@ -13,7 +13,12 @@ source's posed vertices carried to the target's vertices by
 :attr:`~.correspondence.Correspondence.vertex_map`. Where each target triangle's deformation comes
 from (``SAMPLINGS``):
 
-- "vertices" (the default): the source re-sampled at the target's vertices by ``vertex_map``,
+- "binding" (the default, :class:`SurfaceBinding`): where the source is the coarser mesh, each
+  target vertex bound to the source as Blender's Surface Deform binds (barycentric point plus a
+  normal offset, so the re-sampled rest lies on the target's surface instead of the source's flat
+  triangles) and carried by a smooth field of per-vertex gradients; then as "vertices". A source
+  as fine as the target or finer is read exactly as "vertices" reads it.
+- "vertices": the source re-sampled at the target's vertices by ``vertex_map``,
   then the same-topology kernel from the re-sampled source rest; target triangles that land on a
   degenerate re-sampled triangle take the blend below (:class:`ResampledTransfer`).
 - "triangles" (:class:`BlendedTransfer`): per pose, on the source, each source triangle's
@@ -68,12 +73,14 @@ from .triangle_transfer import _fourth_edge, first_edges
 
 __all__ = ["CrossTopologyTransfer"]
 
-# Where each target triangle's deformation comes from: "vertices" (the default), the source
-# re-sampled at the target's vertices by vertex_map, then the same-topology kernel; "triangles", the
-# blend on the manifold of the source triangles its triangle_map row names. Chosen on the tuning
-# split (docs/cross-topology.md): vertices 1.20x / 1.16x the same-topology error (low -> full /
-# full -> low) against 1.27x / 1.25x, and 0.1-0.8 mm against 1-2 mm on the same subject.
-SAMPLINGS = ("triangles", "vertices", "binding")
+# Where each target triangle's deformation comes from: "binding" (the default), the source bound
+# at the target's vertices with normal offsets and carried by a smooth field where it is the
+# coarser mesh, else as "vertices"; "vertices", the source re-sampled at the target's vertices by
+# vertex_map, then the same-topology kernel; "triangles", the blend on the manifold of the source
+# triangles its triangle_map row names (worse, docs/cross-topology.md). Chosen on the tuning split
+# (docs/cross-topology-sampling.md): binding 1.10x the same-topology error low -> full against
+# 1.12x for vertices, the same subject 0.43 mm against 0.76 mm; full -> low one path (1.14x).
+SAMPLINGS = ("binding", "vertices", "triangles")
 
 # Bases (source rest, target rest) prepared besides the constructor's, as TargetSolver keeps them.
 BASES_CACHE_SIZE = 8
@@ -514,6 +521,7 @@ class CrossTopologyTransfer:
     with :func:`~.correspondence.correspond` and ``markers`` when None; one built for other meshes
     is refused). ``method`` "lie" (default) or "sumner"; ``weighting``, ``frame``, ``adaptive``,
     ``repair_creases``, ``release_gil`` as in :class:`~.transfer.Transfer`, on the target.
+    ``sampling``: one of ``SAMPLINGS`` ("binding", the default; "vertices"; "triangles").
     ``progress(stage, fraction)``: the correspondence's stages, then the solver's; raising from it
     cancels (nothing is built).
     """
@@ -524,7 +532,7 @@ class CrossTopologyTransfer:
                  method: str = "lie", weighting: str | None = None, frame: str = "global",
                  adaptive: bool = False, repair_creases: bool | None = None,
                  correspondence: Correspondence | None = None, markers=None, progress=None,
-                 release_gil: bool = False, sampling: str = "vertices"):
+                 release_gil: bool = False, sampling: str = "binding"):
         self.method, self.weighting, self.frame, self.adaptive = checked_options(
             method, weighting, frame, adaptive)
         self.sampling = validation.choice("sampling", sampling, SAMPLINGS)

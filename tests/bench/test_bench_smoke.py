@@ -37,6 +37,8 @@ SMOKE = {
     "bench_solvers.py": (["--smoke"], ["| mesh | triangles | unknowns | factorisation |"]),
     "bench_threads.py": (["--sizes", "27k", "--rounds", "1"], ["| triangles | factorisation |"]),
     "cross_topology_core.py": (["--smoke"], ["| transfer | cross, vertices (default) (mm) |"]),
+    "cross_topology_sampling.py": (["--smoke"], ["| transfer | binding (mm) | vertices (mm) |",
+                                                 "| transfer | sampling | plain (mm) |"]),
     "evaluate.py": (["--smoke", "--out", "{tmp}"], ["standard protocol, poses",
                                                    "file:results.md"]),
     "formats_support.py": (["--probe"], ["JSON"]),  # this venv's row of docs/formats.md

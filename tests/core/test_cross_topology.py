@@ -59,8 +59,8 @@ OPTIONS = [{"method": "lie"}, {"method": "lie", "frame": "canonical"}, {"method"
            {"method": "lie", "adaptive": True}, {"method": "lie", "sampling": "triangles"},
            {"method": "sumner", "sampling": "triangles"},
            {"method": "lie", "frame": "canonical", "sampling": "triangles"},
-           {"method": "lie", "sampling": "binding"}, {"method": "sumner", "sampling": "binding"},
-           {"method": "lie", "sampling": "binding", "adaptive": True}]
+           {"method": "lie", "sampling": "vertices"}, {"method": "sumner", "sampling": "vertices"},
+           {"method": "lie", "sampling": "vertices", "adaptive": True}]
 
 
 def _rel(a, b):
@@ -191,7 +191,7 @@ def test_binding_same_subject_low_to_full(anny_low, anny_full):
     motions and the other components stay exact."""
     low, full = anny_low["verts"].astype(np.float64), anny_full["verts"].astype(np.float64)
     lf, ff = anny_low["faces"], anny_full["faces"]
-    t = CrossTopologyTransfer(low[0, 0], lf, full[0, 0], ff, sampling="binding")
+    t = CrossTopologyTransfer(low[0, 0], lf, full[0, 0], ff)  # the default: binding
     assert t.n_components == 4
     assert _rel(t(low[0, 0]), full[0, 0]) < 1e-9
     R = random_rotation(np.random.default_rng(3))
@@ -205,7 +205,8 @@ def test_binding_same_subject_low_to_full(anny_low, anny_full):
     assert chord > 7e-4
     error = metrics.rigid_error(t(low[0, 2]), full[0, 2])
     assert error < 0.5 * chord
-    plain = CrossTopologyTransfer(low[0, 0], lf, full[0, 0], ff, correspondence=corr)
+    plain = CrossTopologyTransfer(low[0, 0], lf, full[0, 0], ff, correspondence=corr,
+                                  sampling="vertices")
     assert error < 0.5 * metrics.rigid_error(plain(low[0, 2]), full[0, 2])
 
 
@@ -215,7 +216,8 @@ def test_binding_reads_a_finer_source_as_the_vertices_do(body, target):
     pose = target[2][4]
     bound = CrossTopologyTransfer(target[0], target[1], body[0], body[2], correspondence=corr,
                                   sampling="binding")
-    plain = CrossTopologyTransfer(target[0], target[1], body[0], body[2], correspondence=corr)
+    plain = CrossTopologyTransfer(target[0], target[1], body[0], body[2], correspondence=corr,
+                                  sampling="vertices")
     assert np.array_equal(bound(pose), plain(pose))
 
 
