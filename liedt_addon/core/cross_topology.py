@@ -408,6 +408,7 @@ class SurfaceBinding:
         other._rest = source_rest
         normal, _ = self._normals(source_rest)
         other._points = self.vertex_map @ source_rest + self.offsets[:, None] * normal
+        other._points_t = np.ascontiguousarray(other._points.T)
         other._prepare_field(source_rest)
         return other
 
@@ -421,7 +422,8 @@ class SurfaceBinding:
         if not valid.any():
             raise CorrespondenceError("the source rest has no triangle with an area")
         Vm[~valid] = np.eye(3)
-        self._v_inv = np.linalg.inv(Vm)
+        # Rows j, columns k, triangles last.
+        self._v_inv_t = np.ascontiguousarray(np.linalg.inv(Vm).transpose(1, 2, 0))
         weights = self._incidence @ sp.diags(np.where(valid, area, 0.0))
         total = np.asarray(weights.sum(axis=1)).ravel()
         lonely = np.flatnonzero(total <= 0)
@@ -454,18 +456,22 @@ class SurfaceBinding:
         gamma = self.weight
         for k, p in enumerate(P):
             e1, e2 = first_edges(p, self._corners)
+            # Q = V' V^-1 component-first (3, 3, Ns) (batched 3x3 products measured 5-10x
+            # slower), averaged at the source's vertices.
             V = np.stack([e1, e2, _fourth_edge(e1, e2)])
-            Q = np.einsum("jin,njk->nik", V, self._v_inv)         # (Ns, 3, 3) = V' V^-1
-            Qv = (self._average @ Q.reshape(len(Q), 9)).reshape(-1, 3, 3)
-            columns = [p - np.einsum("nij,nj->ni", Qv, self._rest), Qv.reshape(len(Qv), 9)]
+            Q = (V[:, :, None, :] * self._v_inv_t[:, None, :, :]).sum(axis=0)
+            Qv = (self._average @ Q.reshape(9, -1).T).reshape(-1, 3, 3)
+            columns = [p - (Qv * self._rest[:, None, :]).sum(axis=2), Qv.reshape(len(Qv), 9)]
             if gamma < 1.0:
                 columns.append(p)
-            # One sparse product for every column the target's vertices read.
-            read = W @ np.concatenate(columns, axis=1)
-            smooth = read[:, :3] + np.einsum("nij,nj->ni", read[:, 3:12].reshape(-1, 3, 3),
-                                             self._points)
+            # One sparse product for every column the target's vertices read, then component-
+            # first rows: c + (sum_b w_b Q_b) x as nine products of contiguous rows.
+            read = np.ascontiguousarray((W @ np.concatenate(columns, axis=1)).T)
+            x = self._points_t
+            smooth = np.stack([read[i] + read[3 + 3 * i] * x[0] + read[4 + 3 * i] * x[1]
+                               + read[5 + 3 * i] * x[2] for i in range(3)], axis=1)
             # A source barely coarser than the target: partly the plain re-sampling.
-            out[k] = smooth if gamma == 1.0 else gamma * smooth + (1.0 - gamma) * read[:, 12:]
+            out[k] = smooth if gamma == 1.0 else gamma * smooth + (1.0 - gamma) * read[12:].T
         return out
 
 
