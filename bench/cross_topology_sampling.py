@@ -32,7 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from cross_topology_core import SPLITS, load, mean_error
 from machine import describe
 
-from liedt_addon.core import CrossTopologyTransfer, Transfer, correspond
+from liedt_addon.core import Correspondence, CrossTopologyTransfer, Transfer, correspond
+from liedt_addon.core.correspondence import mesh_digest
 from liedt_addon.core.cross_topology import SAMPLINGS
 
 DOC = ROOT / "docs" / "cross-topology-sampling.md"
@@ -125,6 +126,42 @@ def joint_table(rows, split, samplings) -> str:
     return "\n".join(lines)
 
 
+def joint_aware_stand_in(meshes, poses, n_pairs=None, log=print):
+    """Joint-Aware against plain low -> full (default sampling) with the fitted correspondence and
+    with a stand-in for an exact one: the low-res vertices are the same template on every subject,
+    so subject B's own low -> full correspondence maps subject A's low-res vertices onto B's
+    13,718 vertices semantically right. Same-topology full -> full alongside."""
+    lv, lf = meshes["low"]
+    fv, ff = meshes["full"]
+    own = {b: correspond(lv[b, 0], lf, fv[b, 0], ff) for b in range(5)}
+    rows = []
+    for a, b in list(itertools.permutations(range(5), 2))[:n_pairs]:
+        o = own[b]
+        stand_in = Correspondence(o.triangle_map, o.vertex_map, o.distance, o.residual,
+                                  o.similarity, o.fitted_source, o.alignment_residual,
+                                  mesh_digest(lv[a, 0], lf), o.target_digest)
+        row = []
+        for corr in (correspond(lv[a, 0], lf, fv[b, 0], ff), stand_in):
+            for adaptive in (False, True):
+                t = CrossTopologyTransfer(lv[a, 0], lf, fv[b, 0], ff, correspondence=corr,
+                                          adaptive=adaptive)
+                row.append(mean_error(t(lv[a, list(poses)]), fv[b], poses))
+        for adaptive in (False, True):
+            shared = Transfer(fv[a, 0], fv[b, 0], ff, adaptive=adaptive)
+            row.append(mean_error(shared(fv[a, list(poses)]), fv[b], poses))
+        rows.append(row)
+        log(f"  stand-in s{a} -> s{b}: " + " ".join(f"{1000 * v:.2f}" for v in row)
+            + f" mm ({load_line()})", flush=True)
+    r = np.mean(rows, axis=0)
+    return ("| low -> full, different subjects | plain (mm) | Joint-Aware (mm) | "
+            "Joint-Aware / plain |\n|---|---:|---:|---:|\n"
+            + "\n".join(f"| {name} ({len(rows)} pairs) | {1000 * r[i]:.2f} | "
+                        f"{1000 * r[i + 1]:.2f} | {r[i + 1] / r[i]:.3f} |"
+                        for name, i in (("fitted correspondence", 0),
+                                        ("stand-in for an exact correspondence", 2),
+                                        ("same topology, full -> full", 4))))
+
+
 def pose_times(meshes, samplings, repeats=9):
     """Median ms per pose at the 13,718-vertex target: cross low -> full per sampling against the
     same-topology full -> full, plain and Joint-Aware, interleaved in one process."""
@@ -189,6 +226,10 @@ def main():
                     f"{sampling_table(rows, split, samplings)}\n\n"
                     f"### {split} split ({poses}): Joint-Aware against plain\n\n"
                     f"{joint_table(rows, split, samplings)}\n\n({load_line()} after the run)")
+    if not args.smoke:
+        split = "tune" if "tune" in names else names[0]
+        text.append(f"### Joint-Aware and the correspondence ({split} split)\n\n"
+                    + joint_aware_stand_in(meshes, splits[split], args.pairs))
     if not (args.smoke or args.no_times):
         times, loads = pose_times(meshes, samplings)
         text.append("### Per pose at the 13,718-vertex target (median of 9, interleaved)\n\n"
