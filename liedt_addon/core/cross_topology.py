@@ -352,8 +352,8 @@ class SurfaceBinding:
 
     - an offset below the source surface is kept only down to the source's own chord gap there
       (Phong's estimate from the smooth normals): deeper, the target is thinner than the source,
-      not under its chords, and inward offsets fold where the source bends (heavy sources onto
-      slim targets lost 20-40% with them);
+      not under its chords, and inward offsets fold where the source bends (the heavy subject
+      onto slimmer ones lost 35-55% with them);
     - both act in proportion to how much coarser the source is, clip(median(h_s / h_t) - 1, 0,
       1) over the target's vertices of the mean edge lengths there (source in the target's units;
       one number, as a per-vertex ratio is noisy on irregular meshes): a source as fine as the
@@ -592,7 +592,7 @@ class CrossTopologyTransfer:
         solver = self.solver
         with memory.guard("preparing the rest shapes"), threads.limited():
             if self.method == "offset":
-                return PreparedPair(None, None, mapped, target_rest, source_map=corr.vertex_map)
+                return PreparedPair(None, None, mapped, target_rest, source_map=source_map)
             if self.sampling == "triangles":
                 kernel = BlendedTransfer(source_rest, self.source_faces, target_rest,
                                          self.target_faces, corr.triangle_map, corr.vertex_map,

@@ -221,6 +221,17 @@ def test_binding_reads_a_finer_source_as_the_vertices_do(body, target):
     assert np.array_equal(bound(pose), plain(pose))
 
 
+@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+def test_offset_method_moves_the_target_by_the_resampled_offsets(body, target, corr, sampling):
+    """The offset method reads the same re-sampled points for the rest and the pose: the identity
+    gives the target rest, a translation moves it by the translation."""
+    t = CrossTopologyTransfer(body[0], body[2], target[0], target[1], correspondence=corr,
+                              method="offset", sampling=sampling)
+    assert _rel(t(body[0]), target[0]) < 1e-12
+    shift = np.array([0.1, -0.2, 0.3])
+    assert _rel(t(body[0] + shift), target[0] + shift) < 1e-12
+
+
 def test_binding_with_a_degenerate_source_triangle(body, target):
     """A source vertex whose only triangle has no area (a duplicate point) takes the gradient of
     the nearest valid triangle: the identity and rigid motions stay exact, nothing is NaN."""
