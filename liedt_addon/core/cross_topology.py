@@ -380,8 +380,6 @@ class SurfaceBinding:
         rows = np.concatenate(self._corners)
         self._incidence = sp.csr_matrix((np.ones(len(rows)), (rows, np.tile(
             np.arange(len(source_faces)), 3))), shape=(n_source, len(source_faces)))
-        # Smooth normals at the target's vertices straight from the triangles' area vectors.
-        self._normal_map = sp.csr_matrix(W @ self._incidence)
         fitted = correspondence.fitted_source
         normal, _ = self._normals(fitted)
         offset = np.einsum("ij,ij->i", target_rest - W @ fitted, normal) / scale
@@ -442,7 +440,8 @@ class SurfaceBinding:
         at the target's vertices; zero where the area vectors cancel (the offset is dropped)."""
         a = P[self._corners[1]] - P[self._corners[0]]
         b = P[self._corners[2]] - P[self._corners[0]]
-        N = self._normal_map @ np.cross(a, b)
+        # Vertex normals as the sums of their triangles' area vectors, read at the target's.
+        N = self.vertex_map @ (self._incidence @ np.cross(a, b))
         length = np.sqrt(np.einsum("ij,ij->i", N, N))
         return N / np.where(length > 0, length, 1.0)[:, None], length
 
