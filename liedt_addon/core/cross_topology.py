@@ -82,6 +82,10 @@ __all__ = ["CrossTopologyTransfer"]
 # 1.12x for vertices, the same subject 0.43 mm against 0.76 mm; full -> low one path (1.14x).
 SAMPLINGS = ("binding", "vertices", "triangles")
 
+# A re-sampled triangle whose shape quality (_shape_quality) is below this share of its target
+# triangle's is read from the fallback, as a degenerate one is.
+NEAR_DEGENERATE = 1e-4
+
 # Bases (source rest, target rest) prepared besides the constructor's, as TargetSolver keeps them.
 BASES_CACHE_SIZE = 8
 
@@ -323,6 +327,16 @@ class BlendedTransfer:
         return e1, e2, bad
 
 
+def _shape_quality(positions, faces) -> np.ndarray:
+    """(N,) 4 sqrt(3) area / sum of squared edge lengths: 1 for an equilateral triangle, 0 for a
+    degenerate one (0 for a point)."""
+    a, b, c = (positions[faces[:, i]] for i in range(3))
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    squares = ((b - a) ** 2 + (c - a) ** 2 + (c - b) ** 2).sum(axis=1)
+    return np.divide(4.0 * np.sqrt(3.0) * area, squares, out=np.zeros(len(faces)),
+                     where=squares > 0)
+
+
 def _mean_edge_lengths(rest, faces, n_vertices) -> np.ndarray:
     """(V,) mean length of the triangle edges at each vertex (0 for a vertex no triangle uses)."""
     length = np.linalg.norm(rest[np.roll(faces, -1, axis=1)] - rest[faces], axis=2)
@@ -445,6 +459,15 @@ class SurfaceBinding:
         length = np.sqrt(np.einsum("ij,ij->i", N, N))
         return N / np.where(length > 0, length, 1.0)[:, None], length
 
+    def vertex_gradients(self, p) -> np.ndarray:
+        """(Vs, 3, 3) Q_b of the source posed at ``p`` (Vs, 3) (of a :meth:`bound` binding)."""
+        e1, e2 = first_edges(p, self._corners)
+        # Q = V' V^-1 component-first (3, 3, Ns) (batched 3x3 products measured 5-10x slower),
+        # averaged at the source's vertices.
+        V = np.stack([e1, e2, _fourth_edge(e1, e2)])
+        Q = (V[:, :, None, :] * self._v_inv_t[:, None, :, :]).sum(axis=0)
+        return (self._average @ Q.reshape(9, -1).T).reshape(-1, 3, 3)
+
     def __matmul__(self, P):
         return self.many(np.asarray(P)[None])[0]
 
@@ -454,12 +477,7 @@ class SurfaceBinding:
         out = np.empty((len(P), W.shape[0], 3))
         gamma = self.weight
         for k, p in enumerate(P):
-            e1, e2 = first_edges(p, self._corners)
-            # Q = V' V^-1 component-first (3, 3, Ns) (batched 3x3 products measured 5-10x
-            # slower), averaged at the source's vertices.
-            V = np.stack([e1, e2, _fourth_edge(e1, e2)])
-            Q = (V[:, :, None, :] * self._v_inv_t[:, None, :, :]).sum(axis=0)
-            Qv = (self._average @ Q.reshape(9, -1).T).reshape(-1, 3, 3)
+            Qv = self.vertex_gradients(p)
             columns = [p - (Qv * self._rest[:, None, :]).sum(axis=2), Qv.reshape(len(Qv), 9)]
             if gamma < 1.0:
                 columns.append(p)
@@ -496,6 +514,51 @@ class RememberedMap:
     def many(self, P: np.ndarray) -> np.ndarray:
         """The map of a batch (K, Vs, 3)."""
         return np.stack([self @ p for p in P])
+
+
+class FieldFallback:
+    """The binding's kernel for target triangles on degenerate re-sampled ones (the
+    :class:`ResampledTransfer` fallback): the smooth field's own gradient there, sum_b w_b Q_b
+    averaged over the triangle's corners, acting on the target triangle's rest edges (strength:
+    along the geodesic of its polar parts, R^t (U)^t). A pose costs one small sparse product,
+    where the blend measured about 1 ms of Python overhead for any number of rows. Exact for the
+    identity, rigid motions and uniform scalings, as the field is."""
+
+    def __init__(self, binding: SurfaceBinding, target_rest, faces):
+        used, corners = np.unique(faces, return_inverse=True)
+        self.binding = binding
+        self._map = sp.csr_matrix(binding.vertex_map[used])
+        self._corners = corners.reshape(faces.shape)
+        self.edges = first_edges(target_rest, corner_indices(faces))
+
+    def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+        n = len(self._corners)
+        T4 = np.empty((3, 2, n, Pv.shape[1]))
+        for k in range(Pv.shape[1]):
+            Qv = self.binding.vertex_gradients(np.ascontiguousarray(Pv[:, k].T))
+            at_vertices = (self._map @ Qv.reshape(len(Qv), 9)).reshape(-1, 3, 3)
+            Q = at_vertices[self._corners].mean(axis=1)               # (n, 3, 3)
+            if t is not None:
+                Q = _geodesic_power(Q, np.broadcast_to(np.asarray(t, float), (n,)))
+            for j, e in enumerate(self.edges):
+                T4[:, j, :, k] = np.einsum("nij,jn->in", Q, e)
+        return T4
+
+
+def _geodesic_power(Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) (R U)^t = R^t U^t of the polar parts of Q (n, 3, 3), t (n,); a rank-deficient
+    Q keeps a zero stretch along its null direction (t > 0) or the identity there (t <= 0)."""
+    U, s, Vt = np.linalg.svd(Q)
+    flip = np.linalg.det(U @ Vt) < 0
+    U[flip, :, 2] *= -1.0
+    s[flip, 2] *= -1.0
+    R = U @ Vt
+    q = quaternion_power(quaternions(*(R[:, i, :].T for i in range(3))), t)
+    Rt = np.stack([rotate(q, np.eye(3)[:, [j]].repeat(len(t), axis=1)) for j in range(3)],
+                  axis=2).transpose(1, 0, 2)                          # (n, 3, 3), columns R^t e_j
+    st = np.where(s > 0, np.abs(s) ** t[:, None], np.where(t[:, None] <= 0, 1.0, 0.0))
+    stretch = np.einsum("nki,nk,nkj->nij", Vt, st, Vt)
+    return Rt @ stretch
 
 
 class ResampledTransfer:
@@ -604,7 +667,11 @@ class CrossTopologyTransfer:
                 # (two on one point, or in a line) have no deformation to read there: they take
                 # the blend of the source triangles their triangle_map row names instead, which
                 # keeps rigid motions and scalings exact.
-                rows = np.flatnonzero(kernel.target_valid & ~kernel.rest_valid)
+                # Nearly degenerate ones too: their frames are valid but ill-conditioned (a
+                # rigid motion of the source moved a 13.7k target by up to 0.2-0.5% of its size).
+                thin = (_shape_quality(mapped, self.target_faces) < NEAR_DEGENERATE
+                        * _shape_quality(target_rest, self.target_faces))
+                rows = np.flatnonzero(kernel.target_valid & (~kernel.rest_valid | thin))
                 if len(rows):
                     # The kernel's own fallback for them (copied offsets, a second pass over the
                     # block) would be overwritten: skip it (its placeholder frames stay finite).
@@ -614,11 +681,16 @@ class CrossTopologyTransfer:
                     # nothing more).
                     M = corr.triangle_map[rows]
                     cols = np.unique(M.indices)
+                    if isinstance(source_map, SurfaceBinding):
+                        # The binding's field has a gradient everywhere: its own, cheaper.
+                        fallback = FieldFallback(source_map, target_rest, self.target_faces[rows])
+                    else:
+                        fallback = BlendedTransfer(
+                            source_rest, self.source_faces[cols], target_rest,
+                            self.target_faces[rows], M[:, cols], corr.vertex_map,
+                            corr.similarity[1], self.method, self.frame)
                     source_map = RememberedMap(source_map, POSE_CHUNK)
-                    kernel = ResampledTransfer(kernel, source_map, rows, BlendedTransfer(
-                        source_rest, self.source_faces[cols], target_rest,
-                        self.target_faces[rows], M[:, cols], corr.vertex_map,
-                        corr.similarity[1], self.method, self.frame))
+                    kernel = ResampledTransfer(kernel, source_map, rows, fallback)
             joint = None
             if self.adaptive:
                 from .joint_weights import JointWeights

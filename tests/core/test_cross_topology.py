@@ -210,6 +210,32 @@ def test_binding_same_subject_low_to_full(anny_low, anny_full):
     assert error < 0.5 * metrics.rigid_error(plain(low[0, 2]), full[0, 2])
 
 
+def test_degenerate_and_nearly_degenerate_resampled_triangles_stay_exact(anny_low, anny_full):
+    """Low-res subject 3 onto the full subject 0: hundreds of target triangles (eyes, mouth piece)
+    land on degenerate or nearly degenerate re-sampled ones. They take the fallback (the binding's
+    field gradient; the blend for "vertices"), so the rest, rigid motions, uniform scalings and
+    geodesic strength stay exact (nearly degenerate ones read by the kernel moved the target by
+    up to 0.5% of its size under a rigid motion)."""
+    low, full = anny_low["verts"].astype(np.float64), anny_full["verts"].astype(np.float64)
+    lf, ff = anny_low["faces"], anny_full["faces"]
+    corr = correspond(low[3, 0], lf, full[0, 0], ff)
+    R = random_rotation(np.random.default_rng(1))
+    c, s = np.cos(1.1), np.sin(1.1)
+    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    c2, s2 = np.cos(0.55), np.sin(0.55)
+    half = np.array([[c2, -s2, 0], [s2, c2, 0], [0, 0, 1]])
+    for sampling in ("binding", "vertices"):
+        t = CrossTopologyTransfer(low[3, 0], lf, full[0, 0], ff, correspondence=corr,
+                                  sampling=sampling)
+        assert len(t._pair.kernel.rows) > 100
+        assert _rel(t(low[3, 0]), full[0, 0]) < 1e-9
+        assert _rel(centred(t(low[3, 0] @ R.T + 1.0)), centred(full[0, 0] @ R.T)) < 1e-9
+        assert _rel(centred(t(2.5 * low[3, 0])), 2.5 * centred(full[0, 0])) < 1e-9
+        assert _rel(centred(t(low[3, 0] @ Rz.T, strength=0.5)), centred(full[0, 0] @ half.T)) < 1e-9
+        assert _rel(t(low[3, 5], strength=0.0), full[0, 0]) < 1e-9
+        assert np.isfinite(t(low[3, 5], strength=-1.0)).all()
+
+
 def test_binding_reads_a_finer_source_as_the_vertices_do(body, target):
     """Onto a coarser target the binding has nothing to correct: the same result as "vertices"."""
     corr = correspond(target[0], target[1], body[0], body[2])
