@@ -20,7 +20,8 @@ from (``SAMPLINGS``):
   as fine as the target or finer is read exactly as "vertices" reads it.
 - "vertices": the source re-sampled at the target's vertices by ``vertex_map``,
   then the same-topology kernel from the re-sampled source rest; target triangles that land on a
-  degenerate re-sampled triangle take the blend below (:class:`ResampledTransfer`).
+  degenerate or nearly degenerate re-sampled triangle take the blend below
+  (:class:`ResampledTransfer`; the binding takes its own field's gradient, :class:`FieldFallback`).
 - "triangles" (:class:`BlendedTransfer`): per pose, on the source, each source triangle's
   deformation rest -> posed as a group element, rotation W (as a unit quaternion), scale S and
   in-plane affine P (their logs). Each target triangle takes the blend on the manifold of the
