@@ -396,7 +396,7 @@ class SurfaceBinding:
         self._incidence = sp.csr_matrix((np.ones(len(rows)), (rows, np.tile(
             np.arange(len(source_faces)), 3))), shape=(n_source, len(source_faces)))
         fitted = correspondence.fitted_source
-        normal, _ = self._normals(fitted)
+        normal = self._normals(fitted)
         offset = np.einsum("ij,ij->i", target_rest - W @ fitted, normal) / scale
         self.offsets = self.weight * np.maximum(offset, -self._chord_gap(source_rest))
 
@@ -419,7 +419,7 @@ class SurfaceBinding:
         other = object.__new__(type(self))
         other.__dict__.update(self.__dict__)
         other._rest = source_rest
-        normal, _ = self._normals(source_rest)
+        normal = self._normals(source_rest)
         other._points = self.vertex_map @ source_rest + self.offsets[:, None] * normal
         other._points_t = np.ascontiguousarray(other._points.T)
         other._prepare_field(source_rest)
@@ -450,15 +450,15 @@ class SurfaceBinding:
             total = np.asarray(weights.sum(axis=1)).ravel()
         self._average = sp.csr_matrix(sp.diags(1.0 / total) @ weights)
 
-    def _normals(self, P):
-        """(unit smooth normals (Vt, 3), their lengths (Vt,)) of the source at ``P`` (Vs, 3) read
-        at the target's vertices; zero where the area vectors cancel (the offset is dropped)."""
+    def _normals(self, P) -> np.ndarray:
+        """(Vt, 3) unit smooth normals of the source at ``P`` (Vs, 3) read at the target's
+        vertices; zero where the area vectors cancel (the offset is then dropped)."""
         a = P[self._corners[1]] - P[self._corners[0]]
         b = P[self._corners[2]] - P[self._corners[0]]
         # Vertex normals as the sums of their triangles' area vectors, read at the target's.
         N = self.vertex_map @ (self._incidence @ np.cross(a, b))
         length = np.sqrt(np.einsum("ij,ij->i", N, N))
-        return N / np.where(length > 0, length, 1.0)[:, None], length
+        return N / np.where(length > 0, length, 1.0)[:, None]
 
     def vertex_gradients(self, p) -> np.ndarray:
         """(Vs, 3, 3) Q_b of the source posed at ``p`` (Vs, 3) (of a :meth:`bound` binding)."""
