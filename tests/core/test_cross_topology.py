@@ -169,16 +169,25 @@ def test_accuracy_against_the_exact_answer(transfers, target, body):
     assert np.mean(errors) < 1.3 * np.mean(same)
 
 
-def test_held_out_low_to_full_pair(anny_low, anny_full):
+@pytest.fixture(scope="module")
+def low_to_full(anny_low, anny_full):
+    """Low-res subject 3 and full-resolution subject 4: (low verts, low faces, full verts, full
+    faces, their correspondence)."""
+    low, full = anny_low["verts"].astype(np.float64), anny_full["verts"].astype(np.float64)
+    lf, ff = anny_low["faces"], anny_full["faces"]
+    return low, lf, full, ff, correspond(low[3, 0], lf, full[4, 0], ff)
+
+
+def test_held_out_low_to_full_pair(low_to_full):
     """Low-res subject 3 posed (p02, a held-out pose) onto the full-resolution rest of subject 4:
     within 1.3x the same-topology full -> full transfer of the same pair, and far below the
     error of the unposed rest (both from the exact answer)."""
-    low, full = anny_low["verts"].astype(np.float64), anny_full["verts"].astype(np.float64)
-    t = CrossTopologyTransfer(low[3, 0], anny_low["faces"], full[4, 0], anny_full["faces"])
+    low, lf, full, ff, corr = low_to_full
+    t = CrossTopologyTransfer(low[3, 0], lf, full[4, 0], ff, correspondence=corr)
     assert t.n_components == 4
     X = t(low[3, 2])
     truth = full[4, 2]
-    same = Transfer(full[3, 0], full[4, 0], anny_full["faces"])(full[3, 2])
+    same = Transfer(full[3, 0], full[4, 0], ff)(full[3, 2])
     error = metrics.rigid_error(X, truth)
     assert error < 1.3 * metrics.rigid_error(same, truth)
     assert error < 0.3 * metrics.rigid_error(full[4, 0], truth)
@@ -210,29 +219,27 @@ def test_binding_same_subject_low_to_full(anny_low, anny_full):
     assert error < 0.5 * metrics.rigid_error(plain(low[0, 2]), full[0, 2])
 
 
-def test_degenerate_and_nearly_degenerate_resampled_triangles_stay_exact(anny_low, anny_full):
-    """Low-res subject 3 onto the full subject 0: hundreds of target triangles (eyes, mouth piece)
+def test_degenerate_and_nearly_degenerate_resampled_triangles_stay_exact(low_to_full):
+    """Low-res subject 3 onto the full subject 4: hundreds of target triangles (eyes, mouth piece)
     land on degenerate or nearly degenerate re-sampled ones. They take the fallback (the binding's
     field gradient; the blend for "vertices"), so the rest, rigid motions, uniform scalings and
     geodesic strength stay exact (nearly degenerate ones read by the kernel moved the target by
     up to 0.5% of its size under a rigid motion)."""
-    low, full = anny_low["verts"].astype(np.float64), anny_full["verts"].astype(np.float64)
-    lf, ff = anny_low["faces"], anny_full["faces"]
-    corr = correspond(low[3, 0], lf, full[0, 0], ff)
+    low, lf, full, ff, corr = low_to_full
     R = random_rotation(np.random.default_rng(1))
     c, s = np.cos(1.1), np.sin(1.1)
     Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
     c2, s2 = np.cos(0.55), np.sin(0.55)
     half = np.array([[c2, -s2, 0], [s2, c2, 0], [0, 0, 1]])
     for sampling in ("binding", "vertices"):
-        t = CrossTopologyTransfer(low[3, 0], lf, full[0, 0], ff, correspondence=corr,
+        t = CrossTopologyTransfer(low[3, 0], lf, full[4, 0], ff, correspondence=corr,
                                   sampling=sampling)
         assert len(t._pair.kernel.rows) > 100
-        assert _rel(t(low[3, 0]), full[0, 0]) < 1e-9
-        assert _rel(centred(t(low[3, 0] @ R.T + 1.0)), centred(full[0, 0] @ R.T)) < 1e-9
-        assert _rel(centred(t(2.5 * low[3, 0])), 2.5 * centred(full[0, 0])) < 1e-9
-        assert _rel(centred(t(low[3, 0] @ Rz.T, strength=0.5)), centred(full[0, 0] @ half.T)) < 1e-9
-        assert _rel(t(low[3, 5], strength=0.0), full[0, 0]) < 1e-9
+        assert _rel(t(low[3, 0]), full[4, 0]) < 1e-9
+        assert _rel(centred(t(low[3, 0] @ R.T + 1.0)), centred(full[4, 0] @ R.T)) < 1e-9
+        assert _rel(centred(t(2.5 * low[3, 0])), 2.5 * centred(full[4, 0])) < 1e-9
+        assert _rel(centred(t(low[3, 0] @ Rz.T, strength=0.5)), centred(full[4, 0] @ half.T)) < 1e-9
+        assert _rel(t(low[3, 5], strength=0.0), full[4, 0]) < 1e-9
         assert np.isfinite(t(low[3, 5], strength=-1.0)).all()
 
 
