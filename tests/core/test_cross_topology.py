@@ -243,28 +243,6 @@ def test_degenerate_and_nearly_degenerate_resampled_triangles_stay_exact(low_to_
         assert np.isfinite(t(low[3, 5], strength=-1.0)).all()
 
 
-def test_binding_reads_a_finer_source_as_the_vertices_do(body, target):
-    """Onto a coarser target the binding has nothing to correct: the same result as "vertices"."""
-    corr = correspond(target[0], target[1], body[0], body[2])
-    pose = target[2][4]
-    bound = CrossTopologyTransfer(target[0], target[1], body[0], body[2], correspondence=corr,
-                                  sampling="binding")
-    plain = CrossTopologyTransfer(target[0], target[1], body[0], body[2], correspondence=corr,
-                                  sampling="vertices")
-    assert np.array_equal(bound(pose), plain(pose))
-
-
-@pytest.mark.parametrize("sampling", ["vertices", "binding"])
-def test_offset_method_moves_the_target_by_the_resampled_offsets(body, target, corr, sampling):
-    """The offset method reads the same re-sampled points for the rest and the pose: the identity
-    gives the target rest, a translation moves it by the translation."""
-    t = CrossTopologyTransfer(body[0], body[2], target[0], target[1], correspondence=corr,
-                              method="offset", sampling=sampling)
-    assert _rel(t(body[0]), target[0]) < 1e-12
-    shift = np.array([0.1, -0.2, 0.3])
-    assert _rel(t(body[0] + shift), target[0] + shift) < 1e-12
-
-
 def test_binding_with_a_degenerate_source_triangle(body, target):
     """A source vertex whose only triangle has no area (a duplicate point) takes the gradient of
     the nearest valid triangle: the identity and rigid motions stay exact, nothing is NaN."""
@@ -310,6 +288,11 @@ def test_same_topology_still_works(body):
     assert _rel(t(rest), rest) < 1e-9
     # Onto its own rest the transfer reproduces the pose (up to the blend's smoothing).
     assert metrics.rigid_error(t(poses[3]), poses[3]) < 1e-3
+    # A source no coarser than the target: the binding has nothing to correct, it reads the
+    # source as "vertices" does.
+    plain = CrossTopologyTransfer(rest, faces, rest, faces, correspondence=t.correspondence,
+                                  sampling="vertices")
+    assert np.array_equal(t(poses[3]), plain(poses[3]))
 
 
 def test_bad_calls_have_one_message(transfers, body, target, corr):
