@@ -79,8 +79,8 @@ __all__ = ["CrossTopologyTransfer"]
 # coarser mesh, else as "vertices"; "vertices", the source re-sampled at the target's vertices by
 # vertex_map, then the same-topology kernel; "triangles", the blend on the manifold of the source
 # triangles its triangle_map row names (worse, docs/cross-topology.md). Chosen on the tuning split
-# (docs/cross-topology-sampling.md): binding 1.10x the same-topology error low -> full against
-# 1.12x for vertices, the same subject 0.43 mm against 0.76 mm; full -> low one path (1.14x).
+# (docs/cross-topology-sampling.md): binding 1.11x the same-topology error low -> full against
+# 1.12x for vertices, the same subject 0.42 mm against 0.76 mm; full -> low one path (1.14x).
 SAMPLINGS = ("binding", "vertices", "triangles")
 
 # A re-sampled triangle whose shape quality (_shape_quality) is below this share of its target
