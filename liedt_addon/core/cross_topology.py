@@ -13,9 +13,15 @@ source's posed vertices carried to the target's vertices by
 :attr:`~.correspondence.Correspondence.vertex_map`. Where each target triangle's deformation comes
 from (``SAMPLINGS``):
 
-- "vertices" (the default): the source re-sampled at the target's vertices by ``vertex_map``,
+- "binding" (the default, :class:`SurfaceBinding`): where the source is the coarser mesh, each
+  target vertex bound to the source as Blender's Surface Deform binds (barycentric point plus a
+  normal offset, so the re-sampled rest lies on the target's surface instead of the source's flat
+  triangles) and carried by a smooth field of per-vertex gradients; then as "vertices". A source
+  as fine as the target or finer is read exactly as "vertices" reads it.
+- "vertices": the source re-sampled at the target's vertices by ``vertex_map``,
   then the same-topology kernel from the re-sampled source rest; target triangles that land on a
-  degenerate re-sampled triangle take the blend below (:class:`ResampledTransfer`).
+  degenerate or nearly degenerate re-sampled triangle take the blend below
+  (:class:`ResampledTransfer`; the binding takes its own field's gradient, :class:`FieldFallback`).
 - "triangles" (:class:`BlendedTransfer`): per pose, on the source, each source triangle's
   deformation rest -> posed as a group element, rotation W (as a unit quaternion), scale S and
   in-plane affine P (their logs). Each target triangle takes the blend on the manifold of the
@@ -56,17 +62,30 @@ from .lie_group import (
     gp_log,
     inplane_deformation,
 )
-from .solver import _TRIANGLE_TRANSFERS, PreparedPair, TargetSolver, checked_options, digest
+from .solver import (
+    _TRIANGLE_TRANSFERS,
+    POSE_CHUNK,
+    PreparedPair,
+    TargetSolver,
+    checked_options,
+    digest,
+)
 from .triangle_transfer import _fourth_edge, first_edges
 
 __all__ = ["CrossTopologyTransfer"]
 
-# Where each target triangle's deformation comes from: "vertices" (the default), the source
-# re-sampled at the target's vertices by vertex_map, then the same-topology kernel; "triangles", the
-# blend on the manifold of the source triangles its triangle_map row names. Chosen on the tuning
-# split (docs/cross-topology.md): vertices 1.20x / 1.16x the same-topology error (low -> full /
-# full -> low) against 1.27x / 1.25x, and 0.1-0.8 mm against 1-2 mm on the same subject.
-SAMPLINGS = ("triangles", "vertices")
+# Where each target triangle's deformation comes from: "binding" (the default), the source bound
+# at the target's vertices with normal offsets and carried by a smooth field where it is the
+# coarser mesh, else as "vertices"; "vertices", the source re-sampled at the target's vertices by
+# vertex_map, then the same-topology kernel; "triangles", the blend on the manifold of the source
+# triangles its triangle_map row names (worse, docs/cross-topology.md). Chosen on the tuning split
+# (docs/cross-topology-sampling.md): binding 1.11x the same-topology error low -> full against
+# 1.12x for vertices, the same subject 0.42 mm against 0.76 mm; full -> low one path (1.14x).
+SAMPLINGS = ("binding", "vertices", "triangles")
+
+# A re-sampled triangle whose shape quality (_shape_quality) is below this share of its target
+# triangle's is read from the fallback, as a degenerate one is.
+NEAR_DEGENERATE = 1e-4
 
 # Bases (source rest, target rest) prepared besides the constructor's, as TargetSolver keeps them.
 BASES_CACHE_SIZE = 8
@@ -309,17 +328,250 @@ class BlendedTransfer:
         return e1, e2, bad
 
 
+def _shape_quality(positions, faces) -> np.ndarray:
+    """(N,) 4 sqrt(3) area / sum of squared edge lengths: 1 for an equilateral triangle, 0 for a
+    degenerate one (0 for a point)."""
+    a, b, c = (positions[faces[:, i]] for i in range(3))
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    squares = ((b - a) ** 2 + (c - a) ** 2 + (c - b) ** 2).sum(axis=1)
+    return np.divide(4.0 * np.sqrt(3.0) * area, squares, out=np.zeros(len(faces)),
+                     where=squares > 0)
+
+
+def _mean_edge_lengths(rest, faces, n_vertices) -> np.ndarray:
+    """(V,) mean length of the triangle edges at each vertex (0 for a vertex no triangle uses)."""
+    length = np.linalg.norm(rest[np.roll(faces, -1, axis=1)] - rest[faces], axis=2)
+    # Corner i of a triangle touches its edges i (to i + 1) and i - 1.
+    total = np.bincount(faces.ravel(), weights=(length + np.roll(length, 1, axis=1)).ravel(),
+                        minlength=n_vertices)
+    count = 2.0 * np.bincount(faces.ravel(), minlength=n_vertices)
+    return np.divide(total, count, out=np.zeros(n_vertices), where=count > 0)
+
+
+class SurfaceBinding:
+    """The source's posed vertices put on the target's for ``sampling="binding"`` (``binding @
+    P``: (Vs, 3) -> (Vt, 3); :meth:`many` for (K, Vs, 3)), where the source is the coarser mesh.
+
+    A coarse source's flat triangles cut under a curved body by 1-3 mm, and its deformation jumps
+    at their edges; a finer target samples both. So each target vertex is bound as Blender's
+    Surface Deform binds: its barycentric point x on the source plus its signed offset d along the
+    source's smooth normal there, measured once from the fitted source surface to the target rest
+    (the correspondence's frame, divided by its scale into the source's): the re-sampled rest lies
+    on the target's own surface. And the bound point moves with a smooth field, sum_b w_b (P_b +
+    Q_b (x + d n - S_b)) over the source vertices b of its barycentric row, Q_b the area-weighted
+    mean of the deformation gradients (Sumner's, with the fourth vertex) of the valid source
+    triangles around b (around the nearest valid triangle where none is): the gradient varies
+    inside each source triangle instead of jumping at its edges.
+
+    Two limits, both chosen on the tuning split (docs/cross-topology-sampling.md):
+
+    - an offset below the source surface is kept only down to the source's own chord gap there
+      (Phong's estimate from the smooth normals): deeper, the target is thinner than the source,
+      not under its chords, and inward offsets fold where the source bends (the heavy subject
+      onto slimmer ones lost 35-55% with them);
+    - both act in proportion to how much coarser the source is, clip(median(h_s / h_t) - 1, 0,
+      1) over the target's vertices of the mean edge lengths there (source in the target's units;
+      one number, as a per-vertex ratio is noisy on irregular meshes): a source as fine as the
+      target or finer is read as "vertices" reads it (there the fit's gap is the fit's own error,
+      and the smooth field measured worse).
+
+    Exact for the identity pose, rigid motions and uniform scalings of the source (Q_b is then I,
+    R or cI, the offsets constants)."""
+
+    def __init__(self, correspondence: Correspondence, source_rest, source_faces, target_rest,
+                 target_faces):
+        W = self.vertex_map = correspondence.vertex_map
+        self.source_faces = source_faces
+        self._corners = corner_indices(source_faces)
+        n_target, n_source = W.shape
+        scale = correspondence.similarity[0]
+        h_target = _mean_edge_lengths(target_rest, target_faces, n_target)
+        used = h_target > 0
+        coarser = scale * (W @ _mean_edge_lengths(source_rest, source_faces, n_source))[used]
+        self.weight = float(np.clip(np.median(coarser / h_target[used]) - 1.0, 0.0, 1.0))
+        self.active = self.weight > 0
+        if not self.active:
+            return
+        rows = np.concatenate(self._corners)
+        self._incidence = sp.csr_matrix((np.ones(len(rows)), (rows, np.tile(
+            np.arange(len(source_faces)), 3))), shape=(n_source, len(source_faces)))
+        fitted = correspondence.fitted_source
+        normal = self._normals(fitted)
+        offset = np.einsum("ij,ij->i", target_rest - W @ fitted, normal) / scale
+        self.offsets = self.weight * np.maximum(offset, -self._chord_gap(source_rest))
+
+    def _chord_gap(self, rest) -> np.ndarray:
+        """(Vt,) Phong's estimate of how far the source's smooth surface lies from its flat
+        triangle at each target vertex's point: |sum_b w_b ((x - S_b) . n_b) n_b|."""
+        W = sp.coo_matrix(self.vertex_map)
+        a = rest[self._corners[1]] - rest[self._corners[0]]
+        b = rest[self._corners[2]] - rest[self._corners[0]]
+        N = self._incidence @ np.cross(a, b)
+        N /= np.maximum(np.linalg.norm(N, axis=1), np.finfo(float).tiny)[:, None]
+        x = self.vertex_map @ rest
+        height = np.einsum("ij,ij->i", x[W.row] - rest[W.col], N[W.col])
+        gap = np.zeros_like(x)
+        np.add.at(gap, W.row, (W.data * height)[:, None] * N[W.col])
+        return np.linalg.norm(gap, axis=1)
+
+    def bound(self, source_rest) -> SurfaceBinding:
+        """This binding with ``source_rest`` as the rest its poses are read against."""
+        other = object.__new__(type(self))
+        other.__dict__.update(self.__dict__)
+        other._rest = source_rest
+        normal = self._normals(source_rest)
+        other._points = self.vertex_map @ source_rest + self.offsets[:, None] * normal
+        other._points_t = np.ascontiguousarray(other._points.T)
+        other._prepare_field(source_rest)
+        return other
+
+    def _prepare_field(self, rest):
+        e1, e2 = first_edges(rest, self._corners)
+        V = np.stack([e1, e2, _fourth_edge(e1, e2)])           # (3 columns, 3 comps, Ns)
+        Vm = np.moveaxis(V, -1, 0).transpose(0, 2, 1)           # (Ns, comps, columns)
+        area = np.sqrt(dot(cross(e1, e2), cross(e1, e2)))
+        det = np.linalg.det(Vm)
+        valid = (area > 0) & np.isfinite(det) & (np.abs(det) > 0)
+        if not valid.any():
+            raise CorrespondenceError("the source rest has no triangle with an area")
+        Vm[~valid] = np.eye(3)
+        # Rows j, columns k, triangles last.
+        self._v_inv_t = np.ascontiguousarray(np.linalg.inv(Vm).transpose(1, 2, 0))
+        weights = self._incidence @ sp.diags(np.where(valid, area, 0.0))
+        total = np.asarray(weights.sum(axis=1)).ravel()
+        lonely = np.flatnonzero(total <= 0)
+        if len(lonely):
+            # Vertices with no valid triangle around them take the nearest valid one's gradient.
+            from scipy.spatial import cKDTree
+            centroids = rest[self.source_faces].mean(axis=1)[valid]
+            nearest = np.flatnonzero(valid)[cKDTree(centroids).query(rest[lonely])[1]]
+            weights = (weights + sp.csr_matrix((np.ones(len(lonely)), (lonely, nearest)),
+                                               shape=weights.shape)).tocsr()
+            total = np.asarray(weights.sum(axis=1)).ravel()
+        self._average = sp.csr_matrix(sp.diags(1.0 / total) @ weights)
+
+    def _normals(self, P) -> np.ndarray:
+        """(Vt, 3) unit smooth normals of the source at ``P`` (Vs, 3) read at the target's
+        vertices; zero where the area vectors cancel (the offset is then dropped)."""
+        a = P[self._corners[1]] - P[self._corners[0]]
+        b = P[self._corners[2]] - P[self._corners[0]]
+        # Vertex normals as the sums of their triangles' area vectors, read at the target's.
+        N = self.vertex_map @ (self._incidence @ np.cross(a, b))
+        length = np.sqrt(np.einsum("ij,ij->i", N, N))
+        return N / np.where(length > 0, length, 1.0)[:, None]
+
+    def vertex_gradients(self, p) -> np.ndarray:
+        """(Vs, 3, 3) Q_b of the source posed at ``p`` (Vs, 3) (of a :meth:`bound` binding)."""
+        e1, e2 = first_edges(p, self._corners)
+        # Q = V' V^-1 component-first (3, 3, Ns) (batched 3x3 products measured 5-10x slower),
+        # averaged at the source's vertices.
+        V = np.stack([e1, e2, _fourth_edge(e1, e2)])
+        Q = (V[:, :, None, :] * self._v_inv_t[:, None, :, :]).sum(axis=0)
+        return (self._average @ Q.reshape(9, -1).T).reshape(-1, 3, 3)
+
+    def __matmul__(self, P):
+        return self.many(np.asarray(P)[None])[0]
+
+    def many(self, P: np.ndarray) -> np.ndarray:
+        """``binding @ P`` for a batch (K, Vs, 3) (of a :meth:`bound` binding)."""
+        W = self.vertex_map
+        out = np.empty((len(P), W.shape[0], 3))
+        gamma = self.weight
+        for k, p in enumerate(P):
+            Qv = self.vertex_gradients(p)
+            columns = [p - (Qv * self._rest[:, None, :]).sum(axis=2), Qv.reshape(len(Qv), 9)]
+            if gamma < 1.0:
+                columns.append(p)
+            # One sparse product for every column the target's vertices read, then component-
+            # first rows: c + (sum_b w_b Q_b) x as nine products of contiguous rows.
+            read = np.ascontiguousarray((W @ np.concatenate(columns, axis=1)).T)
+            x = self._points_t
+            smooth = np.stack([read[i] + read[3 + 3 * i] * x[0] + read[4 + 3 * i] * x[1]
+                               + read[5 + 3 * i] * x[2] for i in range(3)], axis=1)
+            # A source barely coarser than the target: partly the plain re-sampling.
+            out[k] = smooth if gamma == 1.0 else gamma * smooth + (1.0 - gamma) * read[12:].T
+        return out
+
+
+class RememberedMap:
+    """A map of the source's posed vertices onto the target's (``vertex_map`` or a
+    :class:`SurfaceBinding`) that keeps its last few results: the solver maps every pose once
+    (placement, joint weights, creases read them) and :class:`ResampledTransfer`, which reads the
+    source's own vertices for its fallback rows, finds the mapped ones instead of mapping again."""
+
+    def __init__(self, mapping, size: int):
+        self.mapping, self.size = mapping, size
+        self._kept: tuple = ()
+
+    def __matmul__(self, p):
+        for source, mapped in self._kept:
+            if np.array_equal(source, p):
+                return mapped
+        mapped = self.mapping @ p
+        # Replaced whole, never edited: a call on another thread sees an old or a new tuple.
+        self._kept = ((np.array(p), mapped),) + self._kept[:self.size - 1]
+        return mapped
+
+    def many(self, P: np.ndarray) -> np.ndarray:
+        """The map of a batch (K, Vs, 3)."""
+        return np.stack([self @ p for p in P])
+
+
+class FieldFallback:
+    """The binding's kernel for target triangles on degenerate re-sampled ones (the
+    :class:`ResampledTransfer` fallback): the smooth field's own gradient there, sum_b w_b Q_b
+    averaged over the triangle's corners, acting on the target triangle's rest edges (strength:
+    along the geodesic of its polar parts, R^t (U)^t). A pose costs one small sparse product,
+    where the blend measured about 1 ms of Python overhead for any number of rows. Exact for the
+    identity, rigid motions and uniform scalings, as the field is."""
+
+    def __init__(self, binding: SurfaceBinding, target_rest, faces):
+        used, corners = np.unique(faces, return_inverse=True)
+        self.binding = binding
+        self._map = sp.csr_matrix(binding.vertex_map[used])
+        self._corners = corners.reshape(faces.shape)
+        self.edges = first_edges(target_rest, corner_indices(faces))
+
+    def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+        n = len(self._corners)
+        T4 = np.empty((3, 2, n, Pv.shape[1]))
+        for k in range(Pv.shape[1]):
+            Qv = self.binding.vertex_gradients(np.ascontiguousarray(Pv[:, k].T))
+            at_vertices = (self._map @ Qv.reshape(len(Qv), 9)).reshape(-1, 3, 3)
+            Q = at_vertices[self._corners].mean(axis=1)               # (n, 3, 3)
+            if t is not None:
+                Q = _geodesic_power(Q, np.broadcast_to(np.asarray(t, float), (n,)))
+            for j, e in enumerate(self.edges):
+                T4[:, j, :, k] = np.einsum("nij,jn->in", Q, e)
+        return T4
+
+
+def _geodesic_power(Q: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) (R U)^t = R^t U^t of the polar parts of Q (n, 3, 3), t (n,); a rank-deficient
+    Q keeps a zero stretch along its null direction (t > 0) or the identity there (t <= 0)."""
+    U, s, Vt = np.linalg.svd(Q)
+    flip = np.linalg.det(U @ Vt) < 0
+    U[flip, :, 2] *= -1.0
+    s[flip, 2] *= -1.0
+    R = U @ Vt
+    q = quaternion_power(quaternions(*(R[:, i, :].T for i in range(3))), t)
+    Rt = np.stack([rotate(q, np.eye(3)[:, [j]].repeat(len(t), axis=1)) for j in range(3)],
+                  axis=2).transpose(1, 0, 2)                          # (n, 3, 3), columns R^t e_j
+    st = np.where(s > 0, np.abs(s) ** t[:, None], np.where(t[:, None] <= 0, 1.0, 0.0))
+    stretch = np.einsum("nki,nk,nkj->nij", Vt, st, Vt)
+    return Rt @ stretch
+
+
 class ResampledTransfer:
     """``sampling="vertices"`` with a fallback: the same-topology kernel ``inner`` on the source
     re-sampled at the target's vertices, and the triangles ``rows`` from ``fallback`` (a
     :class:`BlendedTransfer` of those rows). Takes the source's own posed vertices."""
 
-    def __init__(self, inner, vertex_map, rows, fallback):
+    def __init__(self, inner, vertex_map: RememberedMap, rows, fallback):
         self.inner, self.vertex_map, self.rows, self.fallback = inner, vertex_map, rows, fallback
 
     def target_edges(self, Pv: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
-        c, k, n = Pv.shape
-        mapped = (self.vertex_map @ Pv.reshape(c * k, n).T).T.reshape(c, k, -1)
+        mapped = self.vertex_map.many(Pv.transpose(1, 2, 0)).transpose(2, 0, 1)
         T4 = self.inner.target_edges(np.ascontiguousarray(mapped), t)
         T4[:, :, self.rows] = self.fallback.target_edges(
             Pv, None if t is None else np.asarray(t)[self.rows])
@@ -338,6 +590,7 @@ class CrossTopologyTransfer:
     with :func:`~.correspondence.correspond` and ``markers`` when None; one built for other meshes
     is refused). ``method`` "lie" (default) or "sumner"; ``weighting``, ``frame``, ``adaptive``,
     ``repair_creases``, ``release_gil`` as in :class:`~.transfer.Transfer`, on the target.
+    ``sampling``: one of ``SAMPLINGS`` ("binding", the default; "vertices"; "triangles").
     ``progress(stage, fraction)``: the correspondence's stages, then the solver's; raising from it
     cancels (nothing is built).
     """
@@ -348,7 +601,7 @@ class CrossTopologyTransfer:
                  method: str = "lie", weighting: str | None = None, frame: str = "global",
                  adaptive: bool = False, repair_creases: bool | None = None,
                  correspondence: Correspondence | None = None, markers=None, progress=None,
-                 release_gil: bool = False, sampling: str = "vertices"):
+                 release_gil: bool = False, sampling: str = "binding"):
         self.method, self.weighting, self.frame, self.adaptive = checked_options(
             method, weighting, frame, adaptive)
         self.sampling = validation.choice("sampling", sampling, SAMPLINGS)
@@ -376,6 +629,7 @@ class CrossTopologyTransfer:
                                               self.weighting, progress, self.frame,
                                               self.adaptive, self.repair_creases, release_gil)
         self._bases: OrderedDict = OrderedDict()
+        self._binding: SurfaceBinding | None = None
         self._pair = self._prepare(self.source_rest, self.target_rest)
         if progress is not None:
             progress("done", 1.0)
@@ -390,11 +644,18 @@ class CrossTopologyTransfer:
         """The prepared pair for these (validated) bases; the correspondence stays the rest
         meshes' own."""
         corr = self.correspondence
-        mapped = corr.vertex_map @ source_rest
+        source_map = corr.vertex_map
+        if self.sampling == "binding":
+            if self._binding is None:
+                self._binding = SurfaceBinding(corr, self.source_rest, self.source_faces,
+                                               self.target_rest, self.target_faces)
+            if self._binding.active:
+                source_map = self._binding.bound(source_rest)
+        mapped = source_map @ source_rest
         solver = self.solver
         with memory.guard("preparing the rest shapes"), threads.limited():
             if self.method == "offset":
-                return PreparedPair(None, None, mapped, target_rest, source_map=corr.vertex_map)
+                return PreparedPair(None, None, mapped, target_rest, source_map=source_map)
             if self.sampling == "triangles":
                 kernel = BlendedTransfer(source_rest, self.source_faces, target_rest,
                                          self.target_faces, corr.triangle_map, corr.vertex_map,
@@ -407,7 +668,11 @@ class CrossTopologyTransfer:
                 # (two on one point, or in a line) have no deformation to read there: they take
                 # the blend of the source triangles their triangle_map row names instead, which
                 # keeps rigid motions and scalings exact.
-                rows = np.flatnonzero(kernel.target_valid & ~kernel.rest_valid)
+                # Nearly degenerate ones too: their frames are valid but ill-conditioned (a
+                # rigid motion of the source moved a 13.7k target by up to 0.2-0.5% of its size).
+                thin = (_shape_quality(mapped, self.target_faces) < NEAR_DEGENERATE
+                        * _shape_quality(target_rest, self.target_faces))
+                rows = np.flatnonzero(kernel.target_valid & (~kernel.rest_valid | thin))
                 if len(rows):
                     # The kernel's own fallback for them (copied offsets, a second pass over the
                     # block) would be overwritten: skip it (its placeholder frames stay finite).
@@ -417,16 +682,22 @@ class CrossTopologyTransfer:
                     # nothing more).
                     M = corr.triangle_map[rows]
                     cols = np.unique(M.indices)
-                    kernel = ResampledTransfer(kernel, corr.vertex_map, rows, BlendedTransfer(
-                        source_rest, self.source_faces[cols], target_rest,
-                        self.target_faces[rows], M[:, cols], corr.vertex_map,
-                        corr.similarity[1], self.method, self.frame))
+                    if isinstance(source_map, SurfaceBinding):
+                        # The binding's field has a gradient everywhere: its own, cheaper.
+                        fallback = FieldFallback(source_map, target_rest, self.target_faces[rows])
+                    else:
+                        fallback = BlendedTransfer(
+                            source_rest, self.source_faces[cols], target_rest,
+                            self.target_faces[rows], M[:, cols], corr.vertex_map,
+                            corr.similarity[1], self.method, self.frame)
+                    source_map = RememberedMap(source_map, POSE_CHUNK)
+                    kernel = ResampledTransfer(kernel, source_map, rows, fallback)
             joint = None
             if self.adaptive:
                 from .joint_weights import JointWeights
                 joint = JointWeights(mapped, self.target_faces, solver._weighted)
             pair = PreparedPair(kernel, solver._placement.rest_terms(mapped, target_rest),
-                                mapped, target_rest, joint, source_map=corr.vertex_map)
+                                mapped, target_rest, joint, source_map=source_map)
             # Else the solver hands the kernel the posed vertices it has already put on the
             # target's: one sparse product per pose.
             pair.kernel_on_target = not isinstance(kernel, (BlendedTransfer, ResampledTransfer))

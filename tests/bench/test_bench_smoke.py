@@ -38,6 +38,8 @@ SMOKE = {
     "bench_threads.py": (["--sizes", "27k", "--rounds", "1"], ["| triangles | factorisation |"]),
     "correspondence_quality.py": (["--smoke"], ["| direction | pairs | semantic (mm) |"]),
     "cross_topology_core.py": (["--smoke"], ["| transfer | cross, vertices (default) (mm) |"]),
+    "cross_topology_sampling.py": (["--smoke"], ["| transfer | binding (mm) | vertices (mm) |",
+                                                 "| transfer | sampling | plain (mm) |"]),
     "evaluate.py": (["--smoke", "--out", "{tmp}"], ["standard protocol, poses",
                                                    "file:results.md"]),
     "formats_support.py": (["--probe"], ["JSON"]),  # this venv's row of docs/formats.md

@@ -58,7 +58,9 @@ def transfers(body, target, corr):
 OPTIONS = [{"method": "lie"}, {"method": "lie", "frame": "canonical"}, {"method": "sumner"},
            {"method": "lie", "adaptive": True}, {"method": "lie", "sampling": "triangles"},
            {"method": "sumner", "sampling": "triangles"},
-           {"method": "lie", "frame": "canonical", "sampling": "triangles"}]
+           {"method": "lie", "frame": "canonical", "sampling": "triangles"},
+           {"method": "lie", "sampling": "vertices"}, {"method": "sumner", "sampling": "vertices"},
+           {"method": "lie", "sampling": "vertices", "adaptive": True}]
 
 
 def _rel(a, b):
@@ -98,16 +100,18 @@ def test_rigid_motion_of_the_source_moves_the_target_rest_rigidly(transfers, bod
     assert _rel(centred(X), centred(target[0] @ R.T)) < 1e-9
 
 
-def test_uniform_scale_of_the_pose_scales_the_target(transfers, body, target):
-    X = transfers(method="lie")(2.5 * body[0])
+@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+def test_uniform_scale_of_the_pose_scales_the_target(transfers, body, target, sampling):
+    X = transfers(method="lie", sampling=sampling)(2.5 * body[0])
     assert _rel(centred(X), 2.5 * centred(target[0])) < 1e-9
     # As on a shared mesh.
     same = Transfer(body[0], body[0] * 1.0, body[2])(2.5 * body[0])
     assert _rel(centred(same), 2.5 * centred(body[0])) < 1e-9
 
 
-def test_strength_is_geodesic(transfers, body, target):
-    t = transfers(method="lie")
+@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+def test_strength_is_geodesic(transfers, body, target, sampling):
+    t = transfers(method="lie", sampling=sampling)
     assert _rel(t(body[1][2], strength=0.0), target[0]) < 1e-9
     angle = 1.1
     c, s = np.cos(angle), np.sin(angle)
@@ -118,8 +122,9 @@ def test_strength_is_geodesic(transfers, body, target):
     assert _rel(centred(X), centred(target[0] @ half.T)) < 1e-9
 
 
-def test_per_vertex_weights_scale_the_transfer(transfers, body, target):
-    t = transfers(method="lie")
+@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+def test_per_vertex_weights_scale_the_transfer(transfers, body, target, sampling):
+    t = transfers(method="lie", sampling=sampling)
     posed = body[1][3]
     n = len(target[0])
     assert _rel(t(posed, weights=np.zeros(n)), target[0]) < 1e-9
@@ -130,16 +135,18 @@ def test_per_vertex_weights_scale_the_transfer(transfers, body, target):
     assert not np.allclose(half, full) and not np.allclose(half, target[0])
 
 
-def test_batch_equals_single_poses(transfers, body):
-    t = transfers(method="lie")
+@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+def test_batch_equals_single_poses(transfers, body, sampling):
+    t = transfers(method="lie", sampling=sampling)
     batch = t(body[1][:5])
     assert batch.shape == (5, len(t.target_rest), 3)
     for k in range(5):
         assert np.allclose(batch[k], t(body[1][k]), rtol=0, atol=1e-12)
 
 
-def test_other_bases_reuse_the_correspondence(transfers, body, target):
-    t = transfers(method="lie")
+@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+def test_other_bases_reuse_the_correspondence(transfers, body, target, sampling):
+    t = transfers(method="lie", sampling=sampling)
     # A target base replaced for the call: the identity pose gives that base.
     base = target[0] * 1.01 + 0.002
     assert _rel(t(body[0], target_rest=base), base) < 1e-9
@@ -162,19 +169,93 @@ def test_accuracy_against_the_exact_answer(transfers, target, body):
     assert np.mean(errors) < 1.3 * np.mean(same)
 
 
-def test_held_out_low_to_full_pair(anny_low, anny_full):
+@pytest.fixture(scope="module")
+def low_to_full(anny_low, anny_full):
+    """Low-res subject 3 and full-resolution subject 4: (low verts, low faces, full verts, full
+    faces, their correspondence)."""
+    low, full = anny_low["verts"].astype(np.float64), anny_full["verts"].astype(np.float64)
+    lf, ff = anny_low["faces"], anny_full["faces"]
+    return low, lf, full, ff, correspond(low[3, 0], lf, full[4, 0], ff)
+
+
+def test_held_out_low_to_full_pair(low_to_full):
     """Low-res subject 3 posed (p02, a held-out pose) onto the full-resolution rest of subject 4:
     within 1.3x the same-topology full -> full transfer of the same pair, and far below the
     error of the unposed rest (both from the exact answer)."""
-    low, full = anny_low["verts"].astype(np.float64), anny_full["verts"].astype(np.float64)
-    t = CrossTopologyTransfer(low[3, 0], anny_low["faces"], full[4, 0], anny_full["faces"])
+    low, lf, full, ff, corr = low_to_full
+    t = CrossTopologyTransfer(low[3, 0], lf, full[4, 0], ff, correspondence=corr)
     assert t.n_components == 4
     X = t(low[3, 2])
     truth = full[4, 2]
-    same = Transfer(full[3, 0], full[4, 0], anny_full["faces"])(full[3, 2])
+    same = Transfer(full[3, 0], full[4, 0], ff)(full[3, 2])
     error = metrics.rigid_error(X, truth)
     assert error < 1.3 * metrics.rigid_error(same, truth)
     assert error < 0.3 * metrics.rigid_error(full[4, 0], truth)
+
+
+def test_binding_same_subject_low_to_full(anny_low, anny_full):
+    """The same body from 1,229 onto 13,718 vertices (four components: body, mouth piece, eyes),
+    a held-out pose: the binding puts the re-sampled rest on the fine surface, so the transfer
+    lands well inside the coarse mesh's own distance from the fine surface, and the rest, rigid
+    motions and the other components stay exact."""
+    low, full = anny_low["verts"].astype(np.float64), anny_full["verts"].astype(np.float64)
+    lf, ff = anny_low["faces"], anny_full["faces"]
+    t = CrossTopologyTransfer(low[0, 0], lf, full[0, 0], ff)  # the default: binding
+    assert t.n_components == 4
+    assert _rel(t(low[0, 0]), full[0, 0]) < 1e-9
+    R = random_rotation(np.random.default_rng(3))
+    assert _rel(centred(t(low[0, 0] @ R.T + 1.0)), centred(full[0, 0] @ R.T)) < 1e-9
+    # The coarse rest itself is about 1 mm from the fine one (its flat triangles under the curved
+    # body): the bound transfer of a pose stays below half of that.
+    corr = t.correspondence
+    scale, rotation, shift = corr.similarity
+    chord = metrics.rigid_error(scale * (corr.vertex_map @ low[0, 0]) @ rotation.T + shift,
+                                full[0, 0])
+    assert chord > 7e-4
+    error = metrics.rigid_error(t(low[0, 2]), full[0, 2])
+    assert error < 0.5 * chord
+    plain = CrossTopologyTransfer(low[0, 0], lf, full[0, 0], ff, correspondence=corr,
+                                  sampling="vertices")
+    assert error < 0.5 * metrics.rigid_error(plain(low[0, 2]), full[0, 2])
+
+
+def test_degenerate_and_nearly_degenerate_resampled_triangles_stay_exact(low_to_full):
+    """Low-res subject 3 onto the full subject 4: hundreds of target triangles (eyes, mouth piece)
+    land on degenerate or nearly degenerate re-sampled ones. They take the fallback (the binding's
+    field gradient; the blend for "vertices"), so the rest, rigid motions, uniform scalings and
+    geodesic strength stay exact (nearly degenerate ones read by the kernel moved the target by
+    up to 0.5% of its size under a rigid motion)."""
+    low, lf, full, ff, corr = low_to_full
+    R = random_rotation(np.random.default_rng(1))
+    c, s = np.cos(1.1), np.sin(1.1)
+    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    c2, s2 = np.cos(0.55), np.sin(0.55)
+    half = np.array([[c2, -s2, 0], [s2, c2, 0], [0, 0, 1]])
+    for sampling in ("binding", "vertices"):
+        t = CrossTopologyTransfer(low[3, 0], lf, full[4, 0], ff, correspondence=corr,
+                                  sampling=sampling)
+        assert len(t._pair.kernel.rows) > 100
+        assert _rel(t(low[3, 0]), full[4, 0]) < 1e-9
+        assert _rel(centred(t(low[3, 0] @ R.T + 1.0)), centred(full[4, 0] @ R.T)) < 1e-9
+        assert _rel(centred(t(2.5 * low[3, 0])), 2.5 * centred(full[4, 0])) < 1e-9
+        assert _rel(centred(t(low[3, 0] @ Rz.T, strength=0.5)), centred(full[4, 0] @ half.T)) < 1e-9
+        assert _rel(t(low[3, 5], strength=0.0), full[4, 0]) < 1e-9
+        assert np.isfinite(t(low[3, 5], strength=-1.0)).all()
+
+
+def test_binding_with_a_degenerate_source_triangle(body, target):
+    """A source vertex whose only triangle has no area (a duplicate point) takes the gradient of
+    the nearest valid triangle: the identity and rigid motions stay exact, nothing is NaN."""
+    rest, poses, faces = body
+    extra = len(rest)
+    two_rest = np.concatenate([rest, rest[:1]])
+    two_faces = np.concatenate([faces, [[extra, 0, faces[0][1]]]])
+    t = CrossTopologyTransfer(two_rest, two_faces, target[0], target[1], sampling="binding")
+    assert _rel(t(two_rest), target[0]) < 1e-9
+    R = random_rotation(np.random.default_rng(4))
+    assert _rel(centred(t(two_rest @ R.T)), centred(target[0] @ R.T)) < 1e-9
+    X = t(np.concatenate([poses[2], poses[2][:1]]))
+    assert np.isfinite(X).all()
 
 
 def test_multi_component_target_and_source(body):
@@ -207,6 +288,11 @@ def test_same_topology_still_works(body):
     assert _rel(t(rest), rest) < 1e-9
     # Onto its own rest the transfer reproduces the pose (up to the blend's smoothing).
     assert metrics.rigid_error(t(poses[3]), poses[3]) < 1e-3
+    # A source no coarser than the target: the binding has nothing to correct, it reads the
+    # source as "vertices" does.
+    plain = CrossTopologyTransfer(rest, faces, rest, faces, correspondence=t.correspondence,
+                                  sampling="vertices")
+    assert np.array_equal(t(poses[3]), plain(poses[3]))
 
 
 def test_bad_calls_have_one_message(transfers, body, target, corr):
