@@ -118,7 +118,7 @@ def pose_times(meshes, repeats=7):
     lv, lf = meshes["low"]
     fv, ff = meshes["full"]
     corr = correspond(lv[0, 0], lf, fv[1, 0], ff)
-    calls = {"vertices": CrossTopologyTransfer(lv[0, 0], lf, fv[1, 0], ff, correspondence=corr),
+    calls = {"default": CrossTopologyTransfer(lv[0, 0], lf, fv[1, 0], ff, correspondence=corr),
              "triangles": CrossTopologyTransfer(lv[0, 0], lf, fv[1, 0], ff, correspondence=corr,
                                                 sampling="triangles"),
              "same": Transfer(fv[0, 0], fv[1, 0], ff)}
@@ -159,8 +159,8 @@ def summary(rows):
 
 
 def table(summary_rows) -> str:
-    lines = [("| transfer | cross, vertices (default) (mm) | cross, triangles (mm) | "
-              "same topology, same pairs (mm) | ratio vertices | ratio triangles | "
+    lines = [("| transfer | cross, default sampling (mm) | cross, triangles (mm) | "
+              "same topology, same pairs (mm) | ratio default | ratio triangles | "
               "correspondence (s, median) | worst residual | every triangle covered | "
               "semantic error (mm) | on the torso (mm) |"),
              "|---|---:|---:|---:|---:|---:|---:|---:|:---:|---:|---:|"]
@@ -194,8 +194,9 @@ def main():
         return
     times = pose_times(meshes)
     timing = (f"Per pose (13,718-vertex target, median of 7, interleaved): cross-topology "
-              f"{times['vertices']:.1f} ms (vertices), {times['triangles']:.1f} ms (triangles), "
-              f"same-topology {times['same']:.1f} ms ({times['vertices'] / times['same']:.2f}x, "
+              f"{times['default']:.1f} ms (default sampling), {times['triangles']:.1f} ms "
+              f"(triangles), "
+              f"same-topology {times['same']:.1f} ms ({times['default'] / times['same']:.2f}x, "
               f"{times['triangles'] / times['same']:.2f}x). Correspondence full -> full "
               f"(27k triangles each, s0 -> s1): {times['full_to_full']:.2f} s. "
               f"1-minute load average after: "
@@ -206,7 +207,7 @@ def main():
 
 
 def write(text, timing, machine, split, rows):
-    per_pair = [("| direction | pair | vertices (mm) | triangles (mm) | same topology (mm) | "
+    per_pair = [("| direction | pair | default (mm) | triangles (mm) | same topology (mm) | "
                  "correspondence (s) | residual | semantic (mm) |"),
                 "|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
