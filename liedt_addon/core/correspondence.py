@@ -42,6 +42,7 @@ from .alignment import align
 from .closest_point import ClosestPoints, triangle_normals, vertex_normals
 from .errors import CorrespondenceError, LiedtError
 from .lie_group import corner_indices
+from .orientation import agreeing_faces
 from .surface_fit import barycentric_rows, fit
 
 # The bounds of a usable correspondence, as shares of the target's bounding-box diagonal: the
@@ -251,6 +252,7 @@ def correspond(source_rest, source_faces, target_rest, target_faces, markers=Non
 
 def _correspond(source_rest, source_faces, target_rest, target_faces, markers, progress):
     src, sf, tgt, tf = _validated(source_rest, source_faces, target_rest, target_faces)
+    digests = mesh_digest(src, sf), mesh_digest(tgt, tf)  # of the meshes as given
     m = _checked_markers(markers, len(src), len(tgt))
     _check_area("source", src, sf)
     _check_area("target", tgt, tf)
@@ -271,8 +273,12 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
             f"the source and target rest shapes do not overlap after alignment: their mean "
             f"distance is {100 * align_res:.1f}% of the target's size (limit "
             f"{100 * ALIGNMENT_LIMIT:.0f}%); they are probably different kinds of shape")
-    target_surface = ClosestPoints(tgt, tf)
     start = sim(src)
+    # The normal tests below presume both meshes wind the same way round: pieces that face the
+    # other way (a mesh exported inside out, an inverted eye) are turned over for the fit and the
+    # maps only (the maps name vertices and triangles, not corners).
+    sf, tf = agreeing_faces(start, sf, tgt, tf)[:2]
+    target_surface = ClosestPoints(tgt, tf)
     guides = _guides(start, sf, tgt, tf, diag) if GUIDE_WEIGHT > 0 else None
     stage("fit", 0.1)
     fitted = fit(start, sf, target_surface, tgt, tf, m,
@@ -292,7 +298,7 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
     triangle_map = _triangle_map(source_surface, sf, target_surface, tgt, tf, penalty)
     stage("done", 1.0)
     return Correspondence(triangle_map, vertex_map, distance, residual, sim.as_tuple(), fitted,
-                          align_res, mesh_digest(src, sf), mesh_digest(tgt, tf))
+                          align_res, *digests)
 
 
 def _guides(start, sf, tgt, tf, diag):
