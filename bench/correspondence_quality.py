@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from cross_topology_core import SPLITS, load, mean_error, semantic
+from cross_topology_core import SPLITS, load, mean_error, row_groups, semantic
 from machine import describe
 
 from liedt_addon.core import CrossTopologyTransfer, Transfer, correspond
@@ -104,24 +104,18 @@ def summary(rows) -> str:
     lines = [("| direction | pairs | semantic (mm) | torso (mm) | p90 (mm) | transfer (mm) | "
              "same topology (mm) | ratio | correspondence (s, median) | worst residual | "
              "covered |"), "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|:---:|"]
-    for direction in ("low -> full", "full -> low"):
-        for label, pick in (("different subjects", lambda r: r["a"] != r["b"]),
-                            ("same subject", lambda r: r["a"] == r["b"])):
-            sel = [r for r in rows if r["direction"] == direction and pick(r)]
-            if not sel:
-                continue
-
-            def mm(key, sel=sel):
-                return f"{1000 * np.mean([r[key] for r in sel]):.2f}" if key in sel[0] else ""
-            ratio = ""
-            if "same" in sel[0]:
-                cross, same = (np.mean([r[k] for r in sel]) for k in ("cross", "same"))
-                ratio = f"{cross / same:.3f}"
-            lines.append(f"| {direction} | {label} ({len(sel)}) | {mm('mean')} | {mm('torso')} | "
-                         f"{mm('p90')} | {mm('cross')} | {mm('same')} | {ratio} | "
-                         f"{np.median([r['corr_s'] for r in sel]):.2f} | "
-                         f"{max(r['residual'] for r in sel):.4f} | "
-                         f"{'yes' if all(r['covered'] for r in sel) else 'NO'} |")
+    for direction, label, sel in row_groups(rows):
+        def mm(key, sel=sel):
+            return f"{1000 * np.mean([r[key] for r in sel]):.2f}" if key in sel[0] else ""
+        ratio = ""
+        if "same" in sel[0]:
+            cross, same = (np.mean([r[k] for r in sel]) for k in ("cross", "same"))
+            ratio = f"{cross / same:.3f}"
+        lines.append(f"| {direction} | {label} ({len(sel)}) | {mm('mean')} | {mm('torso')} | "
+                     f"{mm('p90')} | {mm('cross')} | {mm('same')} | {ratio} | "
+                     f"{np.median([r['corr_s'] for r in sel]):.2f} | "
+                     f"{max(r['residual'] for r in sel):.4f} | "
+                     f"{'yes' if all(r['covered'] for r in sel) else 'NO'} |")
     return "\n".join(lines)
 
 

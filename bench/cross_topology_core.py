@@ -136,25 +136,31 @@ def pose_times(meshes, repeats=7):
     return {**{k: float(np.median(v)) for k, v in runs.items()}, "full_to_full": full_to_full}
 
 
-def summary(rows):
-    out = []
+def row_groups(rows):
+    """(direction, "different subjects" or "same subject", the rows) of each group that has rows,
+    the directions in the tables' order."""
     for direction in ("low -> full", "full -> low"):
         for label, group in (("different subjects", lambda r: r["a"] != r["b"]),
                              ("same subject", lambda r: r["a"] == r["b"])):
             sel = [r for r in rows if r["direction"] == direction and group(r)]
-            if not sel:
-                continue
-            cross = np.mean([r["cross"] for r in sel])
-            blend = np.mean([r["blend"] for r in sel])
-            same = np.mean([r["same"] for r in sel]) if sel[0]["same"] is not None else None
-            out.append((f"{direction}, {label} ({len(sel)})", 1000 * cross, 1000 * blend,
-                        None if same is None else 1000 * same,
-                        None if same is None else cross / same,
-                        None if same is None else blend / same,
-                        np.median([r["corr_s"] for r in sel]), max(r["residual"] for r in sel),
-                        all(r["covered"] for r in sel),
-                        1000 * np.mean([r["semantic"] for r in sel]),
-                        1000 * np.mean([r["torso"] for r in sel])))
+            if sel:
+                yield direction, label, sel
+
+
+def summary(rows):
+    out = []
+    for direction, label, sel in row_groups(rows):
+        cross = np.mean([r["cross"] for r in sel])
+        blend = np.mean([r["blend"] for r in sel])
+        same = np.mean([r["same"] for r in sel]) if sel[0]["same"] is not None else None
+        out.append((f"{direction}, {label} ({len(sel)})", 1000 * cross, 1000 * blend,
+                    None if same is None else 1000 * same,
+                    None if same is None else cross / same,
+                    None if same is None else blend / same,
+                    np.median([r["corr_s"] for r in sel]), max(r["residual"] for r in sel),
+                    all(r["covered"] for r in sel),
+                    1000 * np.mean([r["semantic"] for r in sel]),
+                    1000 * np.mean([r["torso"] for r in sel])))
     return out
 
 
