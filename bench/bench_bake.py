@@ -131,6 +131,10 @@ def main():
     parser.add_argument("--joint-aware", action=argparse.BooleanOptionalAction, default=True,
                         help="the operator's Joint-Aware option (default on, as in the panel)")
     parser.add_argument("--workers", type=int, help="transfer threads (default: the operator's)")
+    # A shape-key re-bake ("warm") of thousands of frames evaluates the earlier bake's keys at every
+    # frame: Blender's cost grows with the square of their number (bake_limits.playback_warning).
+    parser.add_argument("--modes", type=lambda s: s.split(","), default=["cold", "warm"],
+                        help="cold, warm or both (comma-separated)")
     parser.add_argument("--characters", type=int, default=10)
     parser.add_argument("--character-frames", type=int, default=100)
     add_code_argument(parser)
@@ -153,7 +157,7 @@ def main():
     results = {"cold": [], "warm": []}
     with tempfile.TemporaryDirectory() as folder:
         path = os.path.join(folder, "bake.pc2")
-        for mode in ("cold", "warm"):
+        for mode in args.modes:
             for _ in range(args.runs):
                 if mode == "cold":
                     clear_cache()
@@ -194,8 +198,8 @@ def main():
           f" {'warm ms/frame':>13} |")
     print(f"|{'-' * 39}|{'-' * 9}|{'-' * 15}|{'-' * 9}|{'-' * 15}|")
     for label, key in rows:
-        cold = statistics.median(r[key] for r in results["cold"])
-        warm = statistics.median(r[key] for r in results["warm"])
+        cold, warm = (statistics.median(r[key] for r in results[mode]) if results[mode]
+                      else float("nan") for mode in ("cold", "warm"))
         print(f"| {label:<37} | {cold:7.3f} | {1e3 * cold / n:13.2f} | {warm:7.3f} |"
               f" {1e3 * warm / n:13.2f} |")
     cold_total = statistics.median(r["wall"] for r in results["cold"])

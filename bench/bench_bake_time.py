@@ -1,7 +1,9 @@
 # SPDX-FileCopyrightText: 2026 liedt contributors
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Benchmark: a bake's cost per frame and target triangle, the coefficient behind the time estimate
-a bake gives before its first frame (``blender/operators/bake_limits.SECONDS_PER_TRIANGLE``).
+a bake gives before its first frame (``blender/operators/bake_limits.SECONDS_PER_TRIANGLE``), and
+with ``--playback 500,1000,2000`` the time a frame change takes with that many keyed shape keys
+(``bake_limits.KEY_PLAYBACK_SECONDS``, times keys squared).
 
 Run:  .venv-bpy45/bin/python bench/bench_bake_time.py [--runs 3] [--short 10] [--long 40]
 
@@ -69,15 +71,50 @@ def bake(folder, frames, joint_aware):
     return elapsed
 
 
+def playback(counts, frames=10):
+    """Seconds a frame change takes with n keyed shape keys (one per frame, as a shape-key bake
+    writes them) on the 13.7k body: the coefficient behind ``bake_limits.playback_warning``."""
+    from liedt_addon.blender.operators import bake_animation
+
+    data = np.load(ROOT / "tests" / "data" / BODIES["13.7k"])
+    rows = []
+    for n in counts:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        obj = bpy.data.objects.new("Target", mesh_io.new_mesh("Target", data["verts"][1, 0],
+                                                               data["faces"]))
+        bpy.context.scene.collection.objects.link(obj)
+        keys = list(range(1, n + 1))
+        bake_animation._write_frame_shape_keys(obj, keys, [f"k{f:05d}" for f in keys],
+                                               (data["verts"][1, 1 + f % 8] for f in keys), 1)
+        scene = bpy.context.scene
+        times = []
+        for frame in range(n // 2, n // 2 + frames):
+            started = time.perf_counter()
+            scene.frame_set(frame)
+            times.append(time.perf_counter() - started)
+        median = statistics.median(times)
+        rows.append((n, median, median / n ** 2))
+    print("| keyed shape keys | s per frame change (median) | s / keys^2 |")
+    print("|---:|---:|---:|")
+    for n, median, coefficient in rows:
+        print(f"| {n:,} | {median:.4f} | {coefficient:.2e} |")
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--short", type=int, default=10)
     parser.add_argument("--long", type=int, default=40)
+    parser.add_argument("--playback", type=lambda s: [int(x) for x in s.split(",")],
+                        metavar="N,N,...",
+                        help="instead: a frame change's time with N keyed shape keys")
     args = parser.parse_args()
     print(describe_machine())
     print(f"load average before: {os.getloadavg()[0]:.2f}; OPENBLAS_NUM_THREADS="
           f"{os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
+    if args.playback:
+        playback(args.playback)
+        leave(0)
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         for body, path in BODIES.items():

@@ -397,6 +397,41 @@ def test_the_bake_dialog_shows_the_estimate_for_its_current_options(small, monke
     assert bake_animation.dialog_time_warning(op, scene) is None
 
 
+def test_a_long_shape_key_bake_says_first_that_it_will_play_back_slowly(small, monkeypatch,
+                                                                         capfd, tmp_path):
+    # A controlled coefficient: 30 frames as shape keys would take 0.9 s a frame to show.
+    monkeypatch.setattr(bake_limits, "KEY_PLAYBACK_SECONDS", 1e-3)
+    assert bpy.ops.liedt.bake_animation(source_rest="Rest", source_pose="Pose", target="Target",
+                                        frame_start=1, frame_end=30, output="SHAPE_KEYS",
+                                        joint_aware=False) == {"FINISHED"}
+    lines = capfd.readouterr().out.splitlines()
+    warning = ("liedt: WARNING: 30 frames as shape keys will play back slowly (Blender reads "
+               "every key to show a frame: about 900 ms per frame); a PC2, Alembic or USD cache "
+               "plays any length at full speed")
+    assert warning in lines
+    assert lines.index(warning) < lines.index("liedt: bake: 0/30")
+    # A cache plays at any length: no warning.
+    assert bpy.ops.liedt.bake_animation(source_rest="Rest", source_pose="Pose", target="Target",
+                                        frame_start=1, frame_end=30, joint_aware=False,
+                                        filepath=str(tmp_path / "b.pc2")) == {"FINISHED"}
+    assert not [line for line in capfd.readouterr().out.splitlines() if "play back" in line]
+
+
+def test_the_playback_warning_follows_the_frames_and_the_output():
+    assert bake_limits.playback_warning(500, "SHAPE_KEYS") is None  # 10 ms a frame
+    assert bake_limits.playback_warning(10_000, "PC2") is None
+    assert bake_limits.playback_warning(10_000, "ALEMBIC") is None
+    assert "about 4.0 s per frame" in bake_limits.playback_warning(10_000, "SHAPE_KEYS")
+    assert "about 160 ms per frame" in bake_limits.playback_warning(2_000, "SHAPE_KEYS")
+    # The dialog's, for its options as they are set now.
+    op = SimpleNamespace(use_scene_range=False, frame_start=1, frame_end=2_000,
+                         output="SHAPE_KEYS")
+    assert bake_animation.dialog_playback_warning(op, bpy.context.scene).startswith(
+        "2000 frames as shape keys will play back slowly")
+    op.output = "PC2"
+    assert bake_animation.dialog_playback_warning(op, bpy.context.scene) is None
+
+
 def test_the_time_estimate_and_its_advice():
     rate = bake_limits.SECONDS_PER_TRIANGLE
     assert bake_limits.time_need(100, [(1000, True), (2000, False)]) == pytest.approx(

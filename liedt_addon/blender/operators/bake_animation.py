@@ -76,12 +76,14 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         layout.prop(self, "space")
         layout.prop(self, "object_motion")
         layout.prop(self, "joint_aware")
-        # The dialog is the question: a bake that will run for minutes says so before OK.
-        warning = dialog_time_warning(self, context.scene)
-        if warning:
-            box = layout.box()
-            for k, line in enumerate(textwrap.wrap(warning, 56)):
-                box.label(text=line, icon="ERROR" if k == 0 else "BLANK1")
+        # The dialog is the question: a bake that will run for minutes, or whose shape keys will
+        # play slowly, says so before OK.
+        for warning in (dialog_time_warning(self, context.scene),
+                        dialog_playback_warning(self, context.scene)):
+            if warning:
+                box = layout.box()
+                for k, line in enumerate(textwrap.wrap(warning, 56)):
+                    box.label(text=line, icon="ERROR" if k == 0 else "BLANK1")
 
     @checks.cancels_on_input_error
     def execute(self, context):
@@ -265,11 +267,13 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     def _announce_time(self, jobs):
         """A bake estimated to run for minutes says so before its first frame (the panel asked
         already, in the dialog: see draw)."""
-        warning = bake_limits.time_warning(len(jobs[0].frames), bake_limits.job_time_targets(jobs))
-        if warning and not self.interactive:
-            self.report({"WARNING"}, warning)
-            if bpy.app.background:  # reports print when the operator ends: this is before
-                print(f"liedt: WARNING: {warning}", flush=True)
+        n_frames = len(jobs[0].frames)
+        for warning in (bake_limits.time_warning(n_frames, bake_limits.job_time_targets(jobs)),
+                        bake_limits.playback_warning(n_frames, self.output)):
+            if warning and not self.interactive:
+                self.report({"WARNING"}, warning)
+                if bpy.app.background:  # reports print when the operator ends: this is before
+                    print(f"liedt: WARNING: {warning}", flush=True)
 
     def _target_job(self, context, rest, rest_topology, rest_co, animated, animated_topology,
                     target, first, last):
@@ -376,14 +380,23 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         return names
 
 
+def _dialog_frames(op, scene):
+    first, last = ((scene.frame_start, scene.frame_end) if op.use_scene_range
+                   else (op.frame_start, op.frame_end))
+    return max(last - first + 1, 0)
+
+
 def dialog_time_warning(op, scene):
     """The dialog's time estimate for the options as they are now set in it (frames, Joint-Aware),
     for the targets read when it opened; None for a bake of less than a minute."""
-    first, last = ((scene.frame_start, scene.frame_end) if op.use_scene_range
-                   else (op.frame_start, op.frame_end))
     joint = op.joint_aware and op.method != "OFFSET"
-    return bake_limits.time_warning(max(last - first + 1, 0),
+    return bake_limits.time_warning(_dialog_frames(op, scene),
                                     [(n, joint) for n in getattr(op, "_triangles", ())])
+
+
+def dialog_playback_warning(op, scene):
+    """The dialog's playback warning for its current frames and output (None: it plays fine)."""
+    return bake_limits.playback_warning(_dialog_frames(op, scene), op.output)
 
 
 def _target_triangles(op, context):

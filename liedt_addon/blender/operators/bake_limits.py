@@ -111,6 +111,27 @@ def time_warning(n_frames, targets):
     return f"{text}: bake a shorter frame range to make it faster"
 
 
+# Blender reads every key of a Key to show a frame and finds each animated key's curve by its name
+# among all of them: a frame change with n keyed shape keys on the 13.7k body took 0.16 s at
+# n = 2,000 and 0.68 s at 4,000 (bench/bench_bake_time.py --playback, bpy 4.5.17, load 1.7; 5.2 s
+# at 10,000 under more load), this times n^2. A shape-key bake whose result would show slower than
+# SLOW_FRAME_SECONDS (from about 1,000 frames) says so first.
+KEY_PLAYBACK_SECONDS = 4.0e-8
+SLOW_FRAME_SECONDS = 1.0 / 24.0
+
+
+def playback_warning(n_frames, output):
+    """The announcement of a shape-key bake whose result will play slowly (None otherwise), with
+    the outputs that do not."""
+    seconds = KEY_PLAYBACK_SECONDS * n_frames ** 2
+    if output != "SHAPE_KEYS" or seconds < SLOW_FRAME_SECONDS:
+        return None
+    shown = f"{seconds:.1f} s" if seconds >= 0.95 else f"{1000 * seconds:.0f} ms"
+    return (f"{n_frames} frames as shape keys will play back slowly (Blender reads every key to "
+            f"show a frame: about {shown} per frame); a PC2, Alembic or USD cache plays any "
+            f"length at full speed")
+
+
 def job_time_targets(jobs):
     """(triangles, Joint-Aware per frame) of each job, for :func:`time_warning`."""
     return [(job.inputs.topology.n_triangles,
