@@ -245,19 +245,8 @@ class CreaseRepair:
         if idx is None:
             N, inv_count, a, b = self.neighbourhoods, self.inv_count, rest, X
         else:
-            N = self.neighbourhoods[idx]
+            N, (a, b) = metrics.touched_columns(self.neighbourhoods[idx], rest, X)
             sa, n_rest, inv_count = (v[..., idx] for v in (sa, n_rest, self.inv_count))
-            touched = np.zeros(len(X), dtype=bool)
-            touched[N.indices] = True
-            if not touched.all():
-                # Columns renumbered in order: the sums add the same terms in the same order.
-                cols = np.flatnonzero(touched)
-                position = np.cumsum(touched) - 1
-                N = sp.csr_matrix((N.data, position[N.indices], N.indptr),
-                                  shape=(N.shape[0], len(cols)))
-                a, b = rest[cols], X[cols]
-            else:
-                a, b = rest, X
         prod = np.empty((len(b), 12))
         prod[:, :9] = (a[:, :, None] * b[:, None, :]).reshape(len(b), 9)
         prod[:, 9:] = b

@@ -107,19 +107,27 @@ def triangle_neighbourhoods(faces, n_vertices: int):
     return N
 
 
+def touched_columns(N: sp.csr_matrix, *per_vertex: np.ndarray):
+    """(N, arrays) restricted to the vertices (columns) some row of N touches: N's columns
+    renumbered in order, so products add the same terms in the same order, and the rows of each
+    (V, ...) array of ``per_vertex`` kept for them. N and the arrays as given when every vertex
+    is touched."""
+    touched = np.zeros(N.shape[1], dtype=bool)
+    touched[N.indices] = True
+    if touched.all():
+        return N, per_vertex
+    cols = np.flatnonzero(touched)
+    compact = sp.csr_matrix((N.data, (np.cumsum(touched) - 1)[N.indices], N.indptr),
+                            shape=(N.shape[0], len(cols)))
+    return compact, tuple(a[cols] for a in per_vertex)
+
+
 def neighbourhood_rotations(X, rest, neighbourhoods, rows=None) -> np.ndarray:
     """Kabsch rotations (no reflection) (n, 3, 3) of the neighbourhoods (rows of the sparse (N, V)
     0/1 matrix ``neighbourhoods``, all or ``rows``) from ``rest`` to X, both (V, 3) float64."""
-    N = neighbourhoods if rows is None else neighbourhoods[rows]
+    N = neighbourhoods
     if rows is not None:
-        # Only the vertices these neighbourhoods touch (columns renumbered in order, so the sums
-        # add the same terms in the same order).
-        touched = np.zeros(len(X), dtype=bool)
-        touched[N.indices] = True
-        cols = np.flatnonzero(touched)
-        N = sp.csr_matrix((N.data, (np.cumsum(touched) - 1)[N.indices], N.indptr),
-                          shape=(N.shape[0], len(cols)))
-        X, rest = X[cols], rest[cols]
+        N, (X, rest) = touched_columns(neighbourhoods[rows], X, rest)
     count = np.maximum(np.asarray(N.sum(axis=1)).ravel(), 1.0)
     # Cross-covariance of each neighbourhood from sums over its vertices, all triangles at once:
     # H = sum a b^T - (sum a)(sum b)^T / n.
