@@ -277,8 +277,7 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
     # The normal tests below presume both meshes wind the same way round: pieces that face the
     # other way (a mesh exported inside out, an inverted eye) are turned over for the fit and the
     # maps only (the maps name vertices and triangles, not corners).
-    sf, tf = agreeing_faces(start, sf, tgt, tf)[:2]
-    target_surface = ClosestPoints(tgt, tf)
+    sf, tf, _, _, target_surface = agreeing_faces(start, sf, tgt, tf)
     guides = _guides(start, sf, tgt, tf, diag) if GUIDE_WEIGHT > 0 else None
     stage("fit", 0.1)
     fitted = fit(start, sf, target_surface, tgt, tf, m,

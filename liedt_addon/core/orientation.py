@@ -74,10 +74,11 @@ def _turned(faces: np.ndarray, labels: np.ndarray, flip: np.ndarray) -> np.ndarr
 
 
 def agreeing_faces(source_vertices, source_faces, target_vertices, target_faces):
-    """(source faces, target faces, source pieces turned, target pieces turned): both meshes'
-    faces with every piece that faces the other way turned over (copies; the inputs when nothing
-    turns). The target first, against the source as given; then the source against that target,
-    so that only the relative orientation matters. The vertices must already be aligned."""
+    """(source faces, target faces, source pieces turned, target pieces turned, the target's
+    ClosestPoints with those faces): both meshes' faces with every piece that faces the other way
+    turned over (copies; the inputs when nothing turns). The target first, against the source as
+    given; then the source against that target, so that only the relative orientation matters.
+    The vertices must already be aligned."""
     source = ClosestPoints(source_vertices, source_faces)
     target = ClosestPoints(target_vertices, target_faces)
     target_labels = pieces(target_faces, len(target_vertices))
@@ -89,4 +90,4 @@ def agreeing_faces(source_vertices, source_faces, target_vertices, target_faces)
     flip_source = _flips(source, source_labels, target)
     if flip_source.any():
         source_faces = _turned(source_faces, source_labels, flip_source)
-    return source_faces, target_faces, int(flip_source.sum()), int(flip_target.sum())
+    return source_faces, target_faces, int(flip_source.sum()), int(flip_target.sum()), target

@@ -34,14 +34,14 @@ def test_pieces_are_joined_by_shared_vertices():
 
 def test_agreeing_meshes_are_left_as_they_are(bodies):
     fv, ff, lv, lf = bodies
-    s, t, ns, nt = agreeing_faces(lv, lf, fv, ff)
+    s, t, ns, nt, _ = agreeing_faces(lv, lf, fv, ff)
     assert (ns, nt) == (0, 0)
     assert s is lf and t is ff
 
 
 def test_a_reversed_target_is_turned_back(bodies):
     fv, ff, lv, lf = bodies
-    s, t, ns, nt = agreeing_faces(lv, lf, fv, ff[:, ::-1].copy())
+    s, t, ns, nt, _ = agreeing_faces(lv, lf, fv, ff[:, ::-1].copy())
     # The body, and the mouth piece and the two eyes (inside the head they meet surfaces facing
     # both ways, undecided: they follow the body).
     assert (ns, nt) == (0, 4)
@@ -59,7 +59,7 @@ def test_one_reversed_piece_is_turned_and_only_that_one(anny_low):
     faces = np.vstack([f, f + v.shape[2]])
     second = np.arange(len(faces)) >= len(f)
     source = reversed_rows(faces, second)
-    s, t, ns, nt = agreeing_faces(sv, source, tv, faces)
+    s, t, ns, nt, _ = agreeing_faces(sv, source, tv, faces)
     assert (ns, nt) == (0, 1)
     assert s is source
     assert same_winding(t, source).all()
