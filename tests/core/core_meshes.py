@@ -1,8 +1,23 @@
 # SPDX-FileCopyrightText: 2026 liedt contributors
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Small synthetic meshes and transforms for the core tests."""
+"""Small synthetic meshes and transforms for the core tests, and a target's solver parts."""
 
 import numpy as np
+
+from liedt_addon.core.least_squares import edge_weights
+from liedt_addon.core.placement import mesh_components
+from liedt_addon.core.triangle_transfer import valid_triangles
+
+
+def solver_parts(rest, faces, weighting):
+    """(edge weights, solved vertices) of a target as TargetSolver builds them: one anchor per
+    component left out of the unknowns."""
+    mask = valid_triangles(rest, faces)
+    weights = edge_weights(rest, faces, weighting, mask)
+    components, used = mesh_components(faces, weights[-1], len(rest))
+    free = used.copy()
+    free[[c[0] for c in components]] = False
+    return weights, np.flatnonzero(free)
 
 
 def grid_mesh(n=6, m=5, seed=0, jitter=0.1):

@@ -8,26 +8,19 @@ calls."""
 
 import numpy as np
 import pytest
-from core_meshes import grid_mesh, random_rotation
+from core_meshes import grid_mesh, random_rotation, solver_parts
 
 from liedt_addon.core import Transfer, factorisations
 from liedt_addon.core.factorisations import qdldl_ldl
 from liedt_addon.core.joint_weights import JointWeights
-from liedt_addon.core.least_squares import LeastSquaresSystem, ReweightedSystem, edge_weights
-from liedt_addon.core.placement import mesh_components
-from liedt_addon.core.triangle_transfer import valid_triangles
+from liedt_addon.core.least_squares import LeastSquaresSystem, ReweightedSystem
 
 ADAPTIVE = {"method": "lie", "frame": "global", "weighting": "gradient", "adaptive": True}
 
 
 def _systems(rest, faces, weighting):
     """The reweightable system of a target (what TargetSolver builds) and its ingredients."""
-    mask = valid_triangles(rest, faces)
-    weights = edge_weights(rest, faces, weighting, mask)
-    components, used = mesh_components(faces, weights[-1], len(rest))
-    free = used.copy()
-    free[[c[0] for c in components]] = False
-    solved = np.flatnonzero(free)
+    weights, solved = solver_parts(rest, faces, weighting)
     system = LeastSquaresSystem(faces, len(rest), weights[:3], solved, reweightable=True)
     return system, weights, solved
 

@@ -13,28 +13,17 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from core_meshes import random_rotation
+from core_meshes import random_rotation, solver_parts
 
 from liedt_addon.core import Transfer, factorisations
 from liedt_addon.core.creases import JOINT_CANDIDATE
 from liedt_addon.core.factorisations import cholmod, qdldl_ldl, superlu
 from liedt_addon.core.joint_weights import JOINT_ITERATIONS, JointWeights
-from liedt_addon.core.least_squares import IteratedSystem, LeastSquaresSystem, edge_weights
-from liedt_addon.core.placement import mesh_components
+from liedt_addon.core.least_squares import IteratedSystem, LeastSquaresSystem
 from liedt_addon.core.triangle_transfer import (
     GlobalFrameLieTriangleTransfer,
     LieTriangleTransfer,
-    valid_triangles,
 )
-
-
-def _parts(rest, faces, weighting):
-    mask = valid_triangles(rest, faces)
-    weights = edge_weights(rest, faces, weighting, mask)
-    components, used = mesh_components(faces, weights[-1], len(rest))
-    free = used.copy()
-    free[[c[0] for c in components]] = False
-    return weights, np.flatnonzero(free)
 
 
 def _bent(anny_low, a=0, b=1, q=5):
@@ -61,7 +50,7 @@ def _energy(X, T4, faces, weights, f):
 def test_the_iteration_converges_to_the_reweighted_solution_lowering_its_energy(anny_low,
                                                                                 weighting):
     V, F, T4, f = _bent(anny_low)
-    weights, solved = _parts(V[1, 0], F, weighting)
+    weights, solved = solver_parts(V[1, 0], F, weighting)
     base = LeastSquaresSystem(F, len(V[1, 0]), weights[:3], solved, iterative=True)
     exact = LeastSquaresSystem(F, len(V[1, 0]), [m * f for m in weights[:3]], solved).solve(T4)
     scale = np.abs(exact).max()
@@ -79,7 +68,7 @@ def test_the_adaptive_transfer_is_scipy_preconditioned_cg_from_the_plain_solutio
     unweighted solution, JOINT_ITERATIONS steps; factors from JOINT_CANDIDATE up count as 1."""
     V, F, T4, f = _bent(anny_low)
     t = Transfer(V[0, 0], V[1, 0], F, adaptive=True, repair_creases=False)
-    weights, solved = _parts(V[1, 0], F, t.solver.weighting)
+    weights, solved = solver_parts(V[1, 0], F, t.solver.weighting)
     f = np.where(f < JOINT_CANDIDATE, f, 1.0)
     n_v, N = len(V[1, 0]), len(F)
     rows = np.arange(2 * N)
