@@ -19,24 +19,22 @@ corners, so they serve the meshes as given.
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from .closest_point import ClosestPoints
+from .placement import mesh_components
 
 VOTE_TRIM = 4.0
 VOTE_MARGIN = 0.2
 
 
 def pieces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
-    """(N,) connected-piece label of every triangle (pieces joined by shared vertices)."""
-    n = len(faces)
-    rows = np.repeat(np.arange(n), 3)
-    # Triangles and vertices as one graph: a triangle is linked to its three corners.
-    graph = coo_matrix((np.ones(3 * n), (rows, n + faces.ravel())), shape=(n + n_vertices,) * 2)
-    _, labels = connected_components(graph, directed=False)
-    _, labels = np.unique(labels[:n], return_inverse=True)
-    return labels
+    """(N,) connected-piece label of every triangle (pieces joined by shared vertices; 0 the
+    largest), from :func:`.placement.mesh_components`."""
+    components, _ = mesh_components(faces, np.ones(len(faces), dtype=bool), n_vertices)
+    label = np.zeros(n_vertices, dtype=np.intp)
+    for k, vertices in enumerate(components):
+        label[vertices] = k
+    return label[faces[:, 0]]
 
 
 def _votes(surface: ClosestPoints, labels: np.ndarray, other: ClosestPoints) -> np.ndarray:
