@@ -81,8 +81,8 @@ def check_disk_together(jobs):
 # Seconds per frame and target triangle of a bake (frame evaluation, transfer and writing; the
 # factorisation excluded), Joint-Aware on and off, on the 2-core project machine: a 10,000-frame
 # shape-key bake of the 13.7k-vertex body took 198 s with Joint-Aware (bench/bench_bake.py, load
-# 2), 0.72 us per triangle; without, about two thirds of that (docs/bake-time.md). Joint-Aware adds a
-# second back-substitution and the crease repair to every frame, on the same factor.
+# 2), 0.72 us per triangle; without, about two thirds of that (docs/bake-time.md). Joint-Aware
+# adds a second back-substitution and the crease repair to every frame, on the same factor.
 SECONDS_PER_TRIANGLE = {True: 0.75e-6, False: 0.5e-6}
 # From this estimate on, a bake is announced before its first frame (asked in the panel).
 LONG_BAKE_SECONDS = 60.0
