@@ -117,13 +117,6 @@ class Fit:
                 f"distance {self.mean_mm:.2f} mm")
 
 
-def _correspondence_bytes(corr):
-    total = np.asarray(corr.distance).nbytes
-    for matrix in (corr.triangle_map, corr.vertex_map):
-        total += matrix.data.nbytes + matrix.indices.nbytes + matrix.indptr.nbytes
-    return int(total)
-
-
 def _markers_digest(markers):
     if markers is None or len(markers) == 0:
         return b""
@@ -197,7 +190,7 @@ def correspondence(source_topology, source_rest, target_topology, target_rest, m
             _save(corr, path)
     if path:
         _synced[key, path] = _stamp(path)
-    _store(key, fit, _correspondence_bytes(fit.correspondence))
+    _store(key, fit, fit.correspondence.nbytes)
     return fit
 
 

@@ -99,11 +99,23 @@ class Correspondence:
     ``distance`` (Vt,) each target vertex's distance to the fitted source surface; ``residual``
     the mean of it over the target's bounding-box diagonal; ``alignment_residual`` the symmetric
     residual after the alignment (same unit); ``similarity`` (scale, R, t) source -> target;
-    ``fitted_source`` (Vs, 3) the source rest after the fit (in the target's space)."""
+    ``fitted_source`` (Vs, 3) the source rest after the fit (in the target's space).
+
+    ``triangle_map`` may be given as a function of no arguments that returns it, with
+    ``n_triangles`` (Nt, Ns): it is then built on first use. Only the "triangles" sampling and a
+    few fallback rows of "vertices" read it, and from a 27k-triangle source onto a 27k-triangle
+    target it was a quarter of :func:`correspond`'s time."""
 
     def __init__(self, triangle_map, vertex_map, distance, residual, similarity, fitted_source,
-                 alignment_residual, source_digest, target_digest):
-        self.triangle_map = sp.csr_matrix(triangle_map)
+                 alignment_residual, source_digest, target_digest, n_triangles=None):
+        if callable(triangle_map):
+            if n_triangles is None:
+                raise TypeError("a deferred triangle_map needs n_triangles (Nt, Ns)")
+            self._triangle_map, self._build_triangle_map = None, triangle_map
+            self.n_triangles = tuple(int(n) for n in n_triangles)
+        else:
+            self._triangle_map, self._build_triangle_map = sp.csr_matrix(triangle_map), None
+            self.n_triangles = self._triangle_map.shape
         self.vertex_map = sp.csr_matrix(vertex_map)
         self.distance = np.asarray(distance, dtype=np.float64)
         self.residual = float(residual)
@@ -114,10 +126,29 @@ class Correspondence:
         self.source_digest, self.target_digest = source_digest, target_digest
 
     @property
+    def triangle_map(self) -> sp.csr_matrix:
+        """(Nt, Ns) CSR, rows summing to 1 (module docstring); built here on first use when
+        :func:`correspond` deferred it."""
+        if self._triangle_map is None:
+            with threads.limited():
+                self._triangle_map = self._build_triangle_map()
+            self._build_triangle_map = None
+        return self._triangle_map
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the arrays held (a deferred triangle map counts once it is built)."""
+        held = [self.distance, self.fitted_source]
+        for M in (self._triangle_map, self.vertex_map):
+            if M is not None:
+                held += [M.data, M.indices, M.indptr]
+        return int(sum(a.nbytes for a in held))
+
+    @property
     def shape(self) -> tuple[int, int, int, int]:
         """(source vertices, source triangles, target vertices, target triangles)."""
-        return (self.vertex_map.shape[1], self.triangle_map.shape[1], self.vertex_map.shape[0],
-                self.triangle_map.shape[0])
+        return (self.vertex_map.shape[1], self.n_triangles[1], self.vertex_map.shape[0],
+                self.n_triangles[0])
 
     def matches(self, source_rest, source_faces, target_rest, target_faces) -> bool:
         """Whether this correspondence was built for exactly these rest meshes."""
@@ -294,10 +325,14 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
             f"{100 * residual:.2f}% of its size away from the fitted source (limit "
             f"{100 * RESIDUAL_LIMIT:.1f}%); the shapes differ too much (markers may help)")
     vertex_map = barycentric_rows(tri, bary, sf, len(src))
-    triangle_map = _triangle_map(source_surface, sf, target_surface, tgt, tf, penalty)
     stage("done", 1.0)
-    return Correspondence(triangle_map, vertex_map, distance, residual, sim.as_tuple(), fitted,
-                          align_res, *digests)
+    # Deferred: the default sampling does not read it. It holds the engine's own copies of the
+    # meshes (a caller changing its arrays afterwards cannot change it), not their KD-trees.
+    return Correspondence(
+        lambda: _triangle_map(ClosestPoints(fitted, sf), sf, ClosestPoints(tgt, tf), tgt, tf,
+                              penalty), vertex_map,
+        distance, residual, sim.as_tuple(), fitted, align_res, *digests,
+        n_triangles=(len(tf), len(sf)))
 
 
 def _guides(start, sf, tgt, tf, diag):

@@ -678,14 +678,14 @@ class CrossTopologyTransfer:
                     # block) would be overwritten: skip it (its placeholder frames stay finite).
                     kernel.rest_valid = kernel.rest_valid.copy()
                     kernel.rest_valid[rows] = True
-                    # Only the source triangles those rows name (a pose then costs next to
-                    # nothing more).
-                    M = corr.triangle_map[rows]
-                    cols = np.unique(M.indices)
                     if isinstance(source_map, SurfaceBinding):
                         # The binding's field has a gradient everywhere: its own, cheaper.
                         fallback = FieldFallback(source_map, target_rest, self.target_faces[rows])
                     else:
+                        # Only the source triangles those rows name (a pose then costs next to
+                        # nothing more).
+                        M = corr.triangle_map[rows]
+                        cols = np.unique(M.indices)
                         fallback = BlendedTransfer(
                             source_rest, self.source_faces[cols], target_rest,
                             self.target_faces[rows], M[:, cols], corr.vertex_map,

@@ -68,9 +68,10 @@ def test_correspondences_cached_by_content_and_counted(addon, anny_low, monkeypa
     corr = fit.correspondence
     nbytes = [size for key, (value, size) in transfer_cache._cache.items()
               if key[0] == "correspondence" and value.correspondence is corr]
-    assert nbytes == [corr.distance.nbytes + sum(
-        m.data.nbytes + m.indices.nbytes + m.indptr.nbytes
-        for m in (corr.triangle_map, corr.vertex_map))]
+    # Without a file the triangle map is never built (the Blender layer reads the binding).
+    vm = corr.vertex_map
+    assert nbytes == [corr.distance.nbytes + corr.fitted_source.nbytes + vm.data.nbytes
+                      + vm.indices.nbytes + vm.indptr.nbytes]
     lie, _ = transfer_cache.prepared_cross_transfer(source, source_rest, target, target_rest,
                                                     "lie")
     assert transfer_cache.prepared_cross_transfer(source, source_rest, target, target_rest,

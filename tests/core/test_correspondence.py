@@ -8,7 +8,8 @@ import pytest
 import scipy.sparse as sp
 from core_meshes import random_rotation
 
-from liedt_addon.core import Correspondence, CorrespondenceError, correspond
+from liedt_addon.core import (Correspondence, CorrespondenceError, CrossTopologyTransfer,
+                               correspond)
 from liedt_addon.core.closest_point import ClosestPoints, project_on_triangles
 
 
@@ -191,6 +192,27 @@ def test_save_load_and_matches(tmp_path, low_body, fine_body, low_to_fine):
     assert not back.matches(*fine_body, *low_body)
     with pytest.raises(CorrespondenceError, match="built for other rest meshes"):
         back.check(other, low_body[1], *fine_body)
+
+
+def test_the_triangle_map_is_built_on_first_use_from_the_meshes_as_they_were(
+        low_body, fine_body, low_to_fine):
+    src, sf = (a.copy() for a in low_body)
+    tgt, tf = (a.copy() for a in fine_body)
+    corr = correspond(src, sf, tgt, tf)
+    held = corr.nbytes
+    # The default (binding) transfer never reads it.
+    CrossTopologyTransfer(src, sf, tgt, tf, correspondence=corr)(src * 1.5)
+    assert corr.nbytes == held
+    # Changing the caller's arrays in between changes nothing.
+    src += 0.05
+    tgt[::2] *= 1.1
+    tf[:] = tf[:, [0, 2, 1]]
+    sf[:] = sf[::-1]
+    M = corr.triangle_map
+    assert corr.nbytes == held + M.data.nbytes + M.indices.nbytes + M.indptr.nbytes
+    assert corr.shape == (len(src), len(sf), len(tgt), len(tf)) == low_to_fine.shape
+    assert M.shape == low_to_fine.triangle_map.shape
+    assert (M != low_to_fine.triangle_map).nnz == 0
 
 
 def test_load_refuses_a_file_that_is_not_a_correspondence(tmp_path):
