@@ -25,6 +25,10 @@ from .placement import mesh_components
 
 VOTE_TRIM = 4.0
 VOTE_MARGIN = 0.2
+# Triangles of a piece that vote at most (evenly spread over its triangles): a mean cosine of
+# that many is within a few hundredths of the whole piece's, far inside the margin, and a 27k-
+# triangle body votes in a tenth of the time.
+VOTE_SAMPLES = 2000
 
 
 def pieces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
@@ -37,16 +41,28 @@ def pieces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     return label[faces[:, 0]]
 
 
+def _voters(labels: np.ndarray, n_pieces: int) -> np.ndarray:
+    """Indices of the triangles that vote: every one of a piece of at most ``VOTE_SAMPLES``,
+    every k-th of a larger one."""
+    order = np.argsort(labels, kind="stable")
+    counts = np.bincount(labels, minlength=n_pieces)
+    rank = np.arange(len(labels)) - np.repeat(np.cumsum(counts) - counts, counts)
+    stride = np.repeat(np.maximum(1, -(-counts // VOTE_SAMPLES)), counts)
+    return np.sort(order[rank % stride == 0])
+
+
 def _votes(surface: ClosestPoints, labels: np.ndarray, other: ClosestPoints) -> np.ndarray:
-    """Per piece of ``surface``: the area-weighted mean agreement (cosine) of its triangles'
-    normals with the closest triangles' of ``other``, over the near pairs (0 without any)."""
-    tri, _, _, distance, _ = other.query(surface.centroids)
-    cosine = np.einsum("ij,ij->i", surface.normals, other.normals[tri])
-    near = distance <= VOTE_TRIM * max(float(np.median(distance)), 1e-30)
-    weight = surface.areas * near
+    """Per piece of ``surface``: the area-weighted mean agreement (cosine) of its voting
+    triangles' normals with the closest triangles' of ``other``, over the near pairs (0 without
+    any)."""
     n_pieces = int(labels.max()) + 1 if len(labels) else 0
-    total = np.bincount(labels, weights=weight, minlength=n_pieces)
-    agreement = np.bincount(labels, weights=weight * cosine, minlength=n_pieces)
+    voters = _voters(labels, n_pieces)
+    tri, _, _, distance, _ = other.query(surface.centroids[voters])
+    cosine = np.einsum("ij,ij->i", surface.normals[voters], other.normals[tri])
+    near = distance <= VOTE_TRIM * max(float(np.median(distance)), 1e-30)
+    weight = surface.areas[voters] * near
+    total = np.bincount(labels[voters], weights=weight, minlength=n_pieces)
+    agreement = np.bincount(labels[voters], weights=weight * cosine, minlength=n_pieces)
     return np.divide(agreement, total, out=np.zeros(n_pieces), where=total > 0)
 
 
