@@ -39,11 +39,14 @@ def triangle_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Area-weighted unit vertex normals (V, 3); a vertex in no triangle with area gets zero."""
-    fn, area = triangle_normals(vertices, faces)
+    return _summed_normals(*triangle_normals(vertices, faces), faces, len(vertices))
+
+
+def _summed_normals(fn, area, faces, n_vertices) -> np.ndarray:
     weighted = fn * area[:, None]
     flat = faces.ravel()
     n = np.stack([np.bincount(flat, weights=np.repeat(weighted[:, j], 3),
-                              minlength=len(vertices)) for j in range(3)], axis=1)
+                              minlength=n_vertices) for j in range(3)], axis=1)
     length = np.linalg.norm(n, axis=1)
     return np.divide(n, length[:, None], out=np.zeros_like(n), where=length[:, None] > 0)
 
@@ -96,6 +99,15 @@ class ClosestPoints:
         self.centroids = sum(vertices[c] for c in self._corners) / 3.0
         self._P = np.ascontiguousarray(vertices.T)
         self.candidates = min(candidates, len(faces))
+
+    def vertex_normals(self) -> np.ndarray:
+        """:func:`vertex_normals` of this surface, from the triangle normals it holds."""
+        return _summed_normals(self.normals, self.areas, self.faces, len(self.vertices))
+
+    def vertex_areas(self) -> np.ndarray:
+        """(V,) a third of the area of each vertex's triangles."""
+        return np.bincount(self.faces.ravel(), weights=np.repeat(self.areas / 3.0, 3),
+                           minlength=len(self.vertices))
 
     @cached_property
     def tree(self) -> cKDTree:

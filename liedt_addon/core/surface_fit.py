@@ -190,10 +190,11 @@ def fit(start: np.ndarray, source_faces: np.ndarray, target: ClosestPoints,
     for step, alpha in enumerate(levels):
         if progress is not None:
             progress(step / len(levels))
-        mass = vertex_areas(Y, source_faces)[fwd]
-        mass /= max(mass.sum(), np.finfo(float).tiny)
-        normals = vertex_normals(Y, source_faces)[fwd]
+        # One pass over the fitted triangles for the closest points, the masses and the normals.
         fitted = ClosestPoints(Y, source_faces)
+        mass = fitted.vertex_areas()[fwd]
+        mass /= max(mass.sum(), np.finfo(float).tiny)
+        normals = fitted.vertex_normals()[fwd]
         if step % STEPS_PER_LEVEL == 0:
             # Candidate triangles once per level (approximate nearest centroids); the level's
             # other steps, which move the surface less, project onto the same candidates.
