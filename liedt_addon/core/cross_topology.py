@@ -62,6 +62,7 @@ from .lie_group import (
     gp_log,
     inplane_deformation,
 )
+from .orientation import outward_faces
 from .solver import (
     _TRIANGLE_TRANSFERS,
     POSE_CHUNK,
@@ -381,8 +382,10 @@ class SurfaceBinding:
     def __init__(self, correspondence: Correspondence, source_rest, source_faces, target_rest,
                  target_faces):
         W = self.vertex_map = correspondence.vertex_map
-        self.source_faces = source_faces
-        self._corners = corner_indices(source_faces)
+        # Normals out of the source whichever way it was wound: "below the surface" (the cap
+        # below) is then the same side for a source exported inside out.
+        self.source_faces = outward_faces(source_rest, source_faces)
+        self._corners = corner_indices(self.source_faces)
         n_target, n_source = W.shape
         scale = correspondence.similarity[0]
         h_target = _mean_edge_lengths(target_rest, target_faces, n_target)

@@ -87,6 +87,19 @@ def _turned(faces: np.ndarray, labels: np.ndarray, flip: np.ndarray) -> np.ndarr
     return out
 
 
+def outward_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``faces`` with every piece whose signed volume is negative (wound inside out) turned over,
+    so that its normals point out (a copy; the input when nothing turns). The signed volume is
+    that of a closed piece; for an open one (a garment) it is that of the surface closed through
+    the origin, which is still the side its normals mostly face for a shell around its centre."""
+    labels = pieces(faces, len(vertices))
+    a, b, c = (vertices[faces[:, i]] - vertices.mean(axis=0) for i in range(3))
+    volume = np.bincount(labels, weights=np.einsum("ij,ij->i", a, np.cross(b, c)),
+                         minlength=int(labels.max()) + 1 if len(labels) else 0)
+    flip = volume < 0
+    return _turned(faces, labels, flip) if flip.any() else faces
+
+
 def agreeing_faces(source_vertices, source_faces, target_vertices, target_faces):
     """(source faces, target faces, source pieces turned, target pieces turned, the target's
     ClosestPoints with those faces): both meshes' faces with every piece that faces the other way

@@ -5,6 +5,8 @@ of the Anny bodies (low-res subject 0 -> low-res subject 1, pose 4)."""
 import numpy as np
 import pytest
 
+from test_correspondence import subdivided
+
 from liedt_addon.core import CrossTopologyTransfer, metrics
 
 POSE = 4
@@ -45,3 +47,16 @@ def test_a_source_with_a_fin_and_a_doubled_face_transfers_as_the_clean_one(pair)
     assert metrics.rigid_error(X, truth) < 1.02 * metrics.rigid_error(clean, truth)
     # The extra triangle moves the fit a little (0.7 mm measured), nothing more.
     assert np.linalg.norm(X - clean, axis=1).mean() < 2e-3
+
+
+def test_a_coarse_source_wound_inside_out_transfers_as_the_clean_one(anny_low):
+    # Onto a finer target the binding offsets each target vertex along the source's normals and
+    # caps offsets *below* the source: that side must not depend on how the source was wound
+    # (before, the cap acted above a source exported inside out: up to 5-19 mm apart per vertex).
+    v, f = anny_low["verts"].astype(np.float64), anny_low["faces"].astype(np.int64)
+    target, target_faces = subdivided(v[1, 0], f)
+    clean = CrossTopologyTransfer(v[0, 0], f, target, target_faces)
+    assert clean._binding.active  # the source is the coarser mesh: the offsets are in play
+    inside_out = CrossTopologyTransfer(v[0, 0], f[:, ::-1].copy(), target, target_faces)
+    X, Y = clean(v[0, POSE]), inside_out(v[0, POSE])
+    assert np.abs(X - Y).max() < 1e-9

@@ -5,7 +5,7 @@ known pieces of the Anny bodies, never read from the code under test."""
 import numpy as np
 import pytest
 
-from liedt_addon.core.orientation import agreeing_faces, pieces
+from liedt_addon.core.orientation import agreeing_faces, outward_faces, pieces
 
 
 def reversed_rows(faces, rows):
@@ -63,3 +63,14 @@ def test_one_reversed_piece_is_turned_and_only_that_one(anny_low):
     assert (ns, nt) == (0, 1)
     assert s is source
     assert same_winding(t, source).all()
+
+
+def test_outward_faces_turn_each_inside_out_piece_and_only_it(bodies):
+    # The full body's four closed pieces wind outward; with the body and one eye (pieces 0 and 2)
+    # inside out, exactly those two come back outward.
+    fv, ff, _, _ = bodies
+    assert outward_faces(fv, ff) is ff
+    label = pieces(ff, len(fv))
+    inside_out = np.flatnonzero(np.isin(label, [0, 2]))
+    turned = outward_faces(fv, reversed_rows(ff, inside_out))
+    assert same_winding(turned, ff).all()
