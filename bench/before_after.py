@@ -5,11 +5,14 @@ side: ``before`` is another tree (e.g. ``git -C /work/main archive HEAD | tar -x
 ``after`` this one. Each run is a fresh interpreter that imports ``liedt_addon`` from its tree and
 prints one JSON object of seconds per scenario (the script's ``--json`` mode)."""
 
+import importlib
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -32,6 +35,16 @@ def use_code(argv):
         sys.path.insert(0, str(Path(argv[argv.index("--code") + 1]).resolve()))
     else:
         sys.path.insert(0, str(REPO))
+
+
+def before_core(tree):
+    """(``liedt_addon.core`` of another tree imported as ``liedt_before.core``, its temporary
+    folder): both cores in one process, so variants can be interleaved call by call."""
+    tmp = Path(tempfile.mkdtemp())
+    shutil.copytree(Path(tree) / "liedt_addon", tmp / "liedt_before",
+                    ignore=shutil.ignore_patterns("blender", "samples", "__pycache__"))
+    sys.path.insert(0, str(tmp))
+    return importlib.import_module("liedt_before.core"), tmp
 
 
 def clear_cache():

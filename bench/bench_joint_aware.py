@@ -19,11 +19,9 @@ average at the start and end of each mesh, and the BLAS threads are printed with
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import shutil
 import sys
-import tempfile
 import time
 from functools import partial
 from pathlib import Path
@@ -34,6 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from before_after import before_core
 from bench_core import subdivide
 from machine import describe
 
@@ -46,14 +45,6 @@ def body(subdivisions: int):
     for _ in range(subdivisions):
         V, F = subdivide(V, F)
     return V[0, 0], V[1, 0], F, V[0, 1:]
-
-
-def before_core(tree: str):
-    tmp = Path(tempfile.mkdtemp())
-    shutil.copytree(Path(tree) / "liedt_addon", tmp / "liedt_before",
-                    ignore=shutil.ignore_patterns("blender", "samples", "__pycache__"))
-    sys.path.insert(0, str(tmp))
-    return importlib.import_module("liedt_before.core"), tmp
 
 
 def measure(name, engines, repeats, batches, poses):

@@ -13,6 +13,7 @@ to that truth; "torso" is the part of it on the vertices of the trunk (A's rest,
     .venv-bpy45/bin/python bench/correspondence_quality.py --split tune --pairs 6 --transfer
     .venv-bpy45/bin/python bench/correspondence_quality.py --set correspondence.GUIDE_WEIGHT=0
     .venv-bpy45/bin/python bench/correspondence_quality.py --times    # correspondence seconds
+    .venv-bpy45/bin/python bench/correspondence_quality.py --times --before /tmp/rev --rounds 5
     .venv-bpy45/bin/python bench/correspondence_quality.py --smoke    # the test suite's run
 
 ``--transfer`` adds the transfer error of the same pairs (default sampling, the split's poses)
@@ -36,6 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from before_after import before_core
 from cross_topology_core import SPLITS, load, mean_error, row_groups, semantic
 from machine import describe
 
@@ -131,24 +133,28 @@ def correlation(rows) -> str:
             f"same-topology error r = {np.corrcoef(s, e)[0, 1]:.2f}.")
 
 
-def times(meshes, variants, rounds=3) -> str:
-    """Median seconds of correspond() per case and variant ({name: {module.CONSTANT: value}}),
-    interleaved in one process (the machine's load moves every variant alike)."""
+def times(meshes, variants, rounds=3, before=None) -> str:
+    """Median seconds of correspond() per case and variant ({name: {module.CONSTANT: value}};
+    ``before``: (name, another tree's core) for one more, that tree's default), interleaved in one
+    process (the machine's load moves every variant alike)."""
     lv, lf = meshes["low"]
     fv, ff = meshes["full"]
     cases = {"low -> full (2.5k -> 27k triangles)": (lv[0, 0], lf, fv[1, 0], ff),
              "full -> low (27k -> 2.5k)": (fv[0, 0], ff, lv[1, 0], lf),
              "full -> full (27k -> 27k)": (fv[0, 0], ff, fv[1, 0], ff)}
-    seconds = {(v, c): [] for v in variants for c in cases}
+    calls = {name: (settings, correspond) for name, settings in variants.items()}
+    if before is not None:
+        calls[before[0]] = ({}, before[1].correspond)
+    seconds = {(v, c): [] for v in calls for c in cases}
     for _ in range(rounds):
-        for name, settings in variants.items():
+        for name, (settings, function) in calls.items():
             with constants(settings):
                 for case, args in cases.items():
                     t0 = time.perf_counter()
-                    correspond(*args)
+                    function(*args)
                     seconds[(name, case)].append(time.perf_counter() - t0)
     lines = ["| variant | " + " | ".join(cases) + " |", "|---|" + "---:|" * len(cases)]
-    for name in variants:
+    for name in calls:
         lines.append(f"| {name} | " + " | ".join(f"{np.median(seconds[(name, c)]):.2f}"
                                                  for c in cases) + " |")
     return "\n".join(lines) + (f"\n\nMedian of {rounds}, interleaved; 1-minute load average "
@@ -208,6 +214,10 @@ def main():
                         help="also write the table into docs/cross-topology.md, section LABEL")
     parser.add_argument("--times", action="store_true",
                         help="only the correspondence times, guided and not, interleaved")
+    parser.add_argument("--before", metavar="TREE",
+                        help="with --times: also another checkout's correspondence (e.g. "
+                             "`git archive REV liedt_addon | tar -x -C /tmp/rev`), interleaved")
+    parser.add_argument("--rounds", type=int, default=3, help="with --times: rounds")
     parser.add_argument("--smoke", action="store_true",
                         help="one pair and one same-subject pair (the test suite's run)")
     args = parser.parse_args()
@@ -225,8 +235,13 @@ def main():
     what = (f"{describe()}. Command: `bench/correspondence_quality.py "
             f"{' '.join(sys.argv[1:])}`.")
     if args.times:
+        before = None
+        if args.before:
+            before = (f"before ({Path(args.before).name}, guided)",
+                      before_core(args.before)[0])
         text = times(meshes, {"guided (default)": {},
-                              "no guides": {"correspondence.GUIDE_WEIGHT": 0.0}})
+                              "no guides": {"correspondence.GUIDE_WEIGHT": 0.0}},
+                     args.rounds, before)
         print(text)
         if args.write:
             write_section(args.write, f"{what}\n\n{text}")
