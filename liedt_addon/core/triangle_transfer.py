@@ -177,12 +177,15 @@ class _TriangleTransfer:
             tk = None if t is None else np.asarray(t)[sl]
             ok = (self._transfer(pe1, pe2, tk, out, sl) if dist is None
                   else self._transfer(pe1, pe2, tk, out, sl, dist[sl]))
-            bad = ~(ok & self.rest_valid[sl])
-            if bad.any():
-                tt = 1.0 if tk is None else tk
+            bad = np.flatnonzero(~(ok & self.rest_valid[sl]))
+            if len(bad):
+                # Copied offsets at those triangles only (the whole block through np.where cost
+                # about 1 ms a pose on a body whose eyes' re-sampled triangles are degenerate).
+                tt = 1.0 if tk is None else tk[bad]
+                at = start + bad
                 for j, (pe, se, te) in enumerate(((pe1, self.src_f1, self.tgt_f1),
                                                   (pe2, self.src_f2, self.tgt_f2))):
-                    out[:, j] = np.where(bad, te[:, sl] + tt * (pe - se[:, sl]), out[:, j])
+                    out[:, j, bad] = te[:, at] + tt * (pe[:, bad] - se[:, at])
 
 
 class LieTriangleTransfer(_TriangleTransfer):
