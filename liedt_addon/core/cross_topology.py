@@ -382,6 +382,7 @@ class SurfaceBinding:
     def __init__(self, correspondence: Correspondence, source_rest, source_faces, target_rest,
                  target_faces):
         W = self.vertex_map = correspondence.vertex_map
+        self._kept_gradients = None
         # Normals out of the source whichever way it was wound: "below the surface" (the cap
         # below) is then the same side for a source exported inside out.
         self.source_faces = outward_faces(source_rest, source_faces)
@@ -422,6 +423,7 @@ class SurfaceBinding:
         other = object.__new__(type(self))
         other.__dict__.update(self.__dict__)
         other._rest = source_rest
+        other._kept_gradients = None
         normal = self._normals(source_rest)
         other._points = self.vertex_map @ source_rest + self.offsets[:, None] * normal
         other._points_t = np.ascontiguousarray(other._points.T)
@@ -464,13 +466,21 @@ class SurfaceBinding:
         return N / np.where(length > 0, length, 1.0)[:, None]
 
     def vertex_gradients(self, p) -> np.ndarray:
-        """(Vs, 3, 3) Q_b of the source posed at ``p`` (Vs, 3) (of a :meth:`bound` binding)."""
+        """(Vs, 3, 3) Q_b of the source posed at ``p`` (Vs, 3) (of a :meth:`bound` binding; not
+        to be changed: the last pose's are kept, as :class:`FieldFallback` reads the same pose
+        again)."""
+        kept = self._kept_gradients
+        if kept is not None and np.array_equal(kept[0], p):
+            return kept[1]
         e1, e2 = first_edges(p, self._corners)
         # Q = V' V^-1 component-first (3, 3, Ns) (batched 3x3 products measured 5-10x slower),
         # averaged at the source's vertices.
         V = np.stack([e1, e2, _fourth_edge(e1, e2)])
         Q = (V[:, :, None, :] * self._v_inv_t[:, None, :, :]).sum(axis=0)
-        return (self._average @ Q.reshape(9, -1).T).reshape(-1, 3, 3)
+        Qv = (self._average @ Q.reshape(9, -1).T).reshape(-1, 3, 3)
+        # Replaced whole, never edited: a call on another thread sees an old or a new pair.
+        self._kept_gradients = (np.array(p), Qv)
+        return Qv
 
     def __matmul__(self, P):
         return self.many(np.asarray(P)[None])[0]
