@@ -325,3 +325,16 @@ def test_progress_names_the_correspondence_then_the_solver_stages(body, target):
     assert names[:3] == ["alignment", "fit", "maps"]
     assert names.index("factorisation") > names.index("maps")
     assert stages.count("done") == 1 and stages[-1] == "done"
+
+
+def test_a_pose_changed_in_place_is_read_anew(body, target, corr, transfers):
+    # The binding and the fallback remember the last pose they read (by content, not identity).
+    rest, poses, faces = body
+    t = transfers()
+    assert t._binding.active
+    pose = poses[2].copy()
+    first = t(pose)
+    pose[:] = poses[4]
+    fresh = CrossTopologyTransfer(rest, faces, target[0], target[1], correspondence=corr)
+    assert np.array_equal(t(pose), fresh(poses[4]))
+    assert not np.allclose(first, fresh(poses[4]))
