@@ -199,6 +199,9 @@ OPTIONS = {
     "fit_range_mm": Option("float", "Colour Range (mm)", "Fit distance shown as the top colour; "
                            "0: the largest fit distance", 0.0, remember=True,
                            extra={"min": 0.0, "soft_max": 200.0}),
+    "marker_name": Option("string", "Marker Name", "Name of the marker's vertex groups (the "
+                          f"'{MARKER_PREFIX}' prefix is added); empty: the next free number",
+                          ""),
     "show_in_viewport": Option("bool", "Show in Viewport", "Switch the 3D views of this screen to "
                                "Solid shading coloured by attribute", True, remember=True),
 }

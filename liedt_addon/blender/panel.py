@@ -78,6 +78,7 @@ class VIEW3D_PT_liedt(bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("liedt.compare_reference", icon="MOD_DATA_TRANSFER")
         row.operator("liedt.show_correspondence", text="Correspondence", icon="MOD_MESHDEFORM")
+        row.operator("liedt.add_marker", text="Add Marker", icon="PIVOT_CURSOR")
 
 
 CLASSES = (VIEW3D_PT_liedt,)

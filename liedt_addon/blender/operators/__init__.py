@@ -2,6 +2,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The add-on's operators, one per module; ``CLASSES`` is their registration order."""
 
+from .add_marker import LIEDT_OT_add_marker
 from .bake_animation import LIEDT_OT_bake_animation
 from .compare_reference import LIEDT_OT_compare_reference
 from .from_selection import LIEDT_OT_from_selection
@@ -18,6 +19,7 @@ CLASSES = (
     LIEDT_OT_live_preview,
     LIEDT_OT_compare_reference,
     LIEDT_OT_show_correspondence,
+    LIEDT_OT_add_marker,
     LIEDT_OT_from_selection,
     LIEDT_OT_swap_sources,
 )
