@@ -8,8 +8,7 @@ import pytest
 import scipy.sparse as sp
 from core_meshes import random_rotation
 
-from liedt_addon.core import (Correspondence, CorrespondenceError, CrossTopologyTransfer,
-                               correspond)
+from liedt_addon.core import Correspondence, CorrespondenceError, CrossTopologyTransfer, correspond
 from liedt_addon.core.closest_point import ClosestPoints, project_on_triangles
 
 

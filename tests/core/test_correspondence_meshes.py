@@ -4,7 +4,6 @@ of the Anny bodies (low-res subject 0 -> low-res subject 1, pose 4)."""
 
 import numpy as np
 import pytest
-
 from test_correspondence import subdivided
 
 from liedt_addon.core import CrossTopologyTransfer, metrics
