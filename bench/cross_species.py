@@ -151,14 +151,9 @@ def figure(meshes, results, path):
             for c in range(3):
                 render.add_mesh(scene, f"cell_{r}_{c}", layout.placed[r][c], faces[c])
         text = 0.05
-        top = layout.bounds[1][1] + 0.08
-        for c, label in enumerate(columns):
-            render.add_text(scene, label, (layout.col_centres[c], -1.0, top), size=text)
-        label_x = layout.bounds[0][0] - 0.05
-        for r, q in enumerate(FIGURE_POSES):
-            render.add_text(scene, f"pose {q:02d}", (label_x, -1.0, layout.row_bases[r]
-                                                     + 0.45 * layout.row_height), size=text,
-                            align="RIGHT")
+        label_x, top = render.add_grid_labels(scene, layout, columns,
+                                              [f"pose {q:02d}" for q in FIGURE_POSES], text,
+                                              0.08, 0.05)
         render.frame_camera(scene, [label_x - 0.4, layout.bounds[0][1]],
                             [layout.bounds[1][0] + 0.05, top + text], margin=0.02,
                             pixel_width=1500)

@@ -827,14 +827,9 @@ def make_figure(ev, path, pair, poses):
                 colors = None if err is None else render.error_colors(err * 1e3, 0.0, error_range)
                 render.add_mesh(scene, f"cell_{r}_{c}", layout.placed[r][c], faces, colors=colors)
         text = 0.09
-        top = layout.bounds[1][1] + 0.12
-        for c, label in enumerate(columns):
-            render.add_text(scene, label, (layout.col_centres[c], -1.0, top), size=text)
-        label_x = layout.bounds[0][0] - 0.1
-        for r, q in enumerate(poses):
-            render.add_text(scene, ev.full.poses[q].split("_", 1)[1].replace("_", " "),
-                            (label_x, -1.0, layout.row_bases[r] + 0.45 * layout.row_height),
-                            size=text, align="RIGHT")
+        label_x, top = render.add_grid_labels(
+            scene, layout, columns,
+            [ev.full.poses[q].split("_", 1)[1].replace("_", " ") for q in poses], text, 0.12, 0.1)
         bar_x = layout.bounds[1][0] + 0.25
         lo = [label_x - 0.9, layout.bounds[0][1]]
         render.add_color_bar(scene, 0.0, error_range, (bar_x, -1.0, lo[1]), 0.09,

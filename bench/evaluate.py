@@ -426,15 +426,9 @@ def render_grid(path, rows, faces, pose_names, poses, style, resolution, error_r
                 render.add_mesh(scene, f"grid_{r}_{c}", layout.placed[r][c], faces, colors=colors,
                                 color=(0.8, 0.8, 0.8))
         text = 0.11
-        label_x = layout.bounds[0][0] - 0.1
-        for r, (label, _, _) in enumerate(rows):
-            render.add_text(scene, label,
-                            (label_x, -1.0, layout.row_bases[r] + 0.45 * layout.row_height),
-                            size=text, align="RIGHT")
-        top = layout.bounds[1][1] + 0.12
-        for c, q in enumerate(poses):
-            render.add_text(scene, pose_label(pose_names[q]), (layout.col_centres[c], -1.0, top),
-                            size=text)
+        label_x, top = render.add_grid_labels(
+            scene, layout, [pose_label(pose_names[q]) for q in poses],
+            [label for label, _, _ in rows], text, 0.12, 0.1)
         lo = [label_x - 1.1, layout.bounds[0][1]]
         hi = [layout.bounds[1][0], top + text]
         if error_range is not None:

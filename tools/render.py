@@ -253,6 +253,19 @@ def grid_layout(shapes, gap=0.12, yaw_deg=0.0):
     return GridLayout(placed, col_centres, row_bases, height, (tuple(lo), tuple(hi)))
 
 
+def add_grid_labels(scene, layout, column_labels, row_labels, size, top_gap, left_gap):
+    """Headings over the columns of a ``grid_layout`` and labels left of its rows (right-aligned,
+    a little under each row's middle height); returns (the labels' x, the headings' z)."""
+    top = layout.bounds[1][1] + top_gap
+    for c, label in enumerate(column_labels):
+        add_text(scene, label, (layout.col_centres[c], -1.0, top), size=size)
+    label_x = layout.bounds[0][0] - left_gap
+    for r, label in enumerate(row_labels):
+        add_text(scene, label, (label_x, -1.0, layout.row_bases[r] + 0.45 * layout.row_height),
+                 size=size, align="RIGHT")
+    return label_x, top
+
+
 def add_rectangles(scene, name, rects, colors, depth=0.0):
     """One flat mesh of axis-aligned rectangles (x0, z0, x1, z1) in the plane y = depth, facing -Y,
     each with its own sRGB colour (N, 3)."""
