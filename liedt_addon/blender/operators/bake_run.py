@@ -13,7 +13,7 @@ import weakref
 from concurrent.futures import ThreadPoolExecutor
 
 from ...core import pc2
-from .. import cache_export, preview
+from .. import cache_export, drivers, preview
 from .bake_job import bake_steps, run_to_end
 
 
@@ -39,6 +39,37 @@ def cancel_all():
             bpy.context.workspace.status_text_set(None)
 
 
+class QuietKeyCurves:
+    """The targets' shape-key F-curves muted while a bake steps through its frames, unmuted after
+    (done, cancelled or failed). Blender evaluates every keyed shape key at each frame change, at
+    a cost growing with the square of their number (about 4e-8 n^2 s: 150 ms a frame over 2,000
+    keys, 4 s over 10,000), and a re-bake onto a target that holds an earlier bake's keys paid
+    it at every frame: hours over 10,000 frames. The bake reads only the animated source, so the
+    targets' key curves play no part in it; an action the source's own keys use is left alone,
+    and curves muted before stay muted."""
+
+    def __init__(self, jobs):
+        source_keys = getattr(jobs[0].animated.data, "shape_keys", None)
+        source_anim = None if source_keys is None else source_keys.animation_data
+        source_action = None if source_anim is None else source_anim.action
+        self.curves = []
+        for target in {job.inputs.target for job in jobs}:
+            keys = target.data.shape_keys
+            anim = None if keys is None else keys.animation_data
+            if anim is None or anim.action is None or anim.action == source_action:
+                continue
+            for curve in drivers.action_fcurves(keys):
+                if not curve.mute and curve.data_path.startswith("key_blocks["):
+                    curve.mute = True
+                    self.curves.append(curve)
+
+    def restore(self):
+        curves, self.curves = self.curves, []
+        for curve in curves:
+            with contextlib.suppress(ReferenceError):  # removed meanwhile (a modal bake)
+                curve.mute = False
+
+
 class BakeRun:
     """A checked bake being run: its frame loop (:func:`bake_steps`) over every target's job, their
     PC2 writers and the scene frame to restore. ``step()`` advances it, ``cancel()`` stops it with
@@ -60,6 +91,7 @@ class BakeRun:
         self.started = time.perf_counter()
         self._cancelled = False
         self._setup = None
+        self._quiet = None
         if setup_thread:
             self.stage = "starting"
             self._setup_pool = ThreadPoolExecutor(max_workers=1)
@@ -81,6 +113,7 @@ class BakeRun:
         self._steps = bake_steps(context, jobs, self.writers)
         preview.pause()
         self._paused = True
+        self._quiet = QuietKeyCurves(jobs)
 
     def _prepare_all(self):
         for job in self.jobs:
@@ -177,6 +210,8 @@ class BakeRun:
             job.scratch = ""
 
     def _restore_frame(self):
+        if self._quiet is not None:
+            self._quiet.restore()
         if self._paused:  # previews show the restored frame again
             self._paused = False
             preview.resume()

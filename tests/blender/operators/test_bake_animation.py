@@ -14,7 +14,7 @@ import threading
 import bpy
 import numpy as np
 import pytest
-from bpy_helpers import build_mesh_object, data_snapshot
+from bpy_helpers import animate_by_shape_key, build_mesh_object, data_snapshot
 from bpy_helpers import default_transfer as transfer  # the operators' defaults
 from rig_scene import rig_body
 
@@ -322,6 +322,82 @@ def test_baked_key_curves_are_the_ones_keyframe_insert_makes(scene_setup):
                                            rtol=0, atol=1e-6, err_msg=f"{name} {attribute}")
         for t in np.arange(FIRST - 2, FIRST + 7, 0.25):
             assert got.evaluate(t) == pytest.approx(curve.evaluate(t), abs=1e-6), (name, t)
+
+
+def _record_mutes(target, log):
+    def record(scene, *_):
+        log.append((scene.frame_current, {n: c.mute for n, c in _value_curves(target).items()}))
+    return record
+
+
+@pytest.mark.parametrize("fails", [False, True])
+def test_a_rebake_steps_its_frames_with_the_targets_key_curves_muted(scene_setup, fails):
+    """Blender evaluates every keyed shape key at each frame change (quadratic in their number),
+    so a re-bake onto an earlier bake's keys mutes the target's key curves while it steps the
+    source's frames, and leaves them as they were after it, done or failed."""
+    target = scene_setup["target"]
+    target.shape_key_add(name="Basis", from_mix=False)
+    for name in ("smile", "frown"):
+        target.shape_key_add(name=name, from_mix=False).keyframe_insert("value", frame=1)
+    kwargs = {"source_rest": "source_rest", "source_pose": "source_anim", "target": "target",
+              "frame_start": FIRST, "frame_end": LAST, "output": "SHAPE_KEYS",
+              "overwrite": True}
+    assert bpy.ops.liedt.bake_animation(**kwargs) == {"FINISHED"}
+    _value_curves(target)["frown"].mute = True  # muted by the user: stays so
+    if fails:  # the source's topology changes at frame 8, found mid-bake
+        subsurf = scene_setup["animated"].modifiers.new("Subdivision", "SUBSURF")
+        for frame, levels in ((1, 0), (7, 0), (8, 1)):
+            subsurf.levels = levels
+            subsurf.keyframe_insert("levels", frame=frame)
+    bpy.context.scene.frame_set(1)
+    log = []
+    handler = _record_mutes(target, log)
+    bpy.app.handlers.frame_change_pre.append(handler)
+    try:
+        if fails:
+            with pytest.raises(RuntimeError, match="At frame 8"):
+                bpy.ops.liedt.bake_animation(**kwargs, strength=0.5)
+        else:
+            assert bpy.ops.liedt.bake_animation(**kwargs, strength=0.5) == {"FINISHED"}
+    finally:
+        bpy.app.handlers.frame_change_pre.remove(handler)
+    stepped = [frame for frame, _ in log[:-1]]
+    assert stepped == list(range(FIRST, 9 if fails else LAST + 1))
+    assert all(all(mutes.values()) for _, mutes in log[:-1])  # every frame the bake evaluated
+    assert log[-1][0] == 1  # the frame restored, with the curves as they were
+    assert {n: m for n, m in log[-1][1].items() if "liedt" not in n} == {"smile": False,
+                                                                         "frown": True}
+    after = {n: c.mute for n, c in _value_curves(target).items()}
+    assert after == {"smile": False, "frown": True,
+                     **{f"liedt_f{f:04d}": False for f in range(FIRST, LAST + 1)}}
+
+
+def test_a_key_action_the_source_shares_with_the_target_stays_playing(scene_setup, tmp_path):
+    # Drivers + Same Action gives the target the source's key action itself: muting the target's
+    # curves would freeze the source, and the bake would read one pose.
+    setup = scene_setup
+    animated, target = setup["animated"], setup["target"]
+    animate_by_shape_key(animated, setup["verts"][2], keys=((FIRST, 0.0), (LAST, 1.0)))
+    target.shape_key_add(name="Basis", from_mix=False)
+    target.shape_key_add(name="pose", from_mix=False)
+    target.data.shape_keys.animation_data_create()
+    target.data.shape_keys.animation_data.action = \
+        animated.data.shape_keys.animation_data.action
+    log = []
+    handler = _record_mutes(animated, log)
+    bpy.app.handlers.frame_change_pre.append(handler)
+    try:
+        assert bpy.ops.liedt.bake_animation(
+            source_rest="source_rest", source_pose="source_anim", target="target",
+            frame_start=FIRST, frame_end=LAST, output="PC2",
+            filepath=str(tmp_path / "b.pc2")) == {"FINISHED"}
+    finally:
+        bpy.app.handlers.frame_change_pre.remove(handler)
+    assert log and not any(any(mutes.values()) for _, mutes in log)
+    samples, _ = pc2.read_pc2(tmp_path / "b.pc2")
+    expected = expected_frames(setup, range(FIRST, LAST + 1))
+    for frame in range(FIRST, LAST + 1):
+        np.testing.assert_allclose(samples[frame - FIRST], expected[frame], rtol=0, atol=ATOL)
 
 
 def test_shape_key_names_clash_needs_overwrite(scene_setup):
