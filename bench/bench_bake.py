@@ -179,7 +179,7 @@ def main():
     n = args.frames
     if args.json:
         print(json.dumps({f"bake {n} frames, {mode}, {key}": statistics.median(
-            r[key] for r in results[mode]) for mode in results for key in ("wall", "transfer")}))
+            r[key] for r in results[mode]) for mode in args.modes for key in ("wall", "transfer")}))
         return
     print(f"bench_bake: {n} frames, {len(verts[0])} vertices, {len(faces)} triangles, "
           f"{args.bones}-bone armature, method {args.method}, batch {args.batch_size}, "
