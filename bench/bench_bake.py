@@ -202,9 +202,13 @@ def main():
                       else float("nan") for mode in ("cold", "warm"))
         print(f"| {label:<37} | {cold:7.3f} | {1e3 * cold / n:13.2f} | {warm:7.3f} |"
               f" {1e3 * warm / n:13.2f} |")
-    cold_total = statistics.median(r["wall"] for r in results["cold"])
-    verdict = "OK" if cold_total <= TARGET_SECONDS else "OVER"
-    print(f"target: cold total <= {TARGET_SECONDS:.1f} s -> {cold_total:.2f} s {verdict}")
+    for mode in args.modes:  # a shape-key warm run after the first re-bakes over its keys
+        print(f"{mode} runs, wall s in order: "
+              + ", ".join(f"{r['wall']:.1f}" for r in results[mode]))
+    if results["cold"]:
+        cold_total = statistics.median(r["wall"] for r in results["cold"])
+        verdict = "OK" if cold_total <= TARGET_SECONDS else "OVER"
+        print(f"target: cold total <= {TARGET_SECONDS:.1f} s -> {cold_total:.2f} s {verdict}")
     if args.characters > 0:
         many_characters(args, verts, faces, timer)
 
