@@ -15,7 +15,9 @@ accuracy), and the locally inverted (creased) triangles of each result.
     .venv-bpy45/bin/python bench/cross_species.py --data DIR --markers FILE --figure out/x.png
 
 ``DIR`` holds ``cat-poses/`` and ``lion-poses/`` (Sumner's archives unpacked); ``FILE`` is
-``markers-cat-lion.yml``. ``--write`` puts the table into docs/cross-species.md.
+``markers-cat-lion.yml``. ``--write`` puts the table into docs/cross-species.md. ``--smoke`` (the
+test suite's run) writes two Anny bodies in that layout into a temporary folder and measures
+them: the low-res subject 0 as the cat, subject 1 on the subdivided mesh as the lion, two poses.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from liedt_addon.core import CorrespondenceError, CrossTopologyTransfer, corresp
 
 POSES = range(1, 10)
 FIGURE_POSES = (2, 5, 8)
+SMOKE_POSES = range(1, 3)
 
 
 def read_obj(path):
@@ -62,13 +65,38 @@ def read_markers(path):
     return np.asarray(pairs, np.int64)
 
 
-def load(data):
+def load(data, poses=POSES):
     data = Path(data)
     cat_rest, cat_faces = read_obj(data / "cat-poses" / "cat-reference.obj")
     lion_rest, lion_faces = read_obj(data / "lion-poses" / "lion-reference.obj")
-    cats = np.stack([read_obj(data / "cat-poses" / f"cat-{q:02d}.obj")[0] for q in POSES])
-    lions = np.stack([read_obj(data / "lion-poses" / f"lion-{q:02d}.obj")[0] for q in POSES])
+    cats = np.stack([read_obj(data / "cat-poses" / f"cat-{q:02d}.obj")[0] for q in poses])
+    lions = np.stack([read_obj(data / "lion-poses" / f"lion-{q:02d}.obj")[0] for q in poses])
     return cat_rest, cat_faces, cats, lion_rest, lion_faces, lions
+
+
+def write_obj(path, verts, faces):
+    with open(path, "w") as fh:
+        fh.writelines(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in verts)
+        fh.writelines(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in faces)
+
+
+def write_smoke_data(folder):
+    """The --smoke case in the layout of Sumner's data; returns (data folder, marker file)."""
+    from bench_core import subdivide
+
+    d = np.load(ROOT / "tests" / "data" / "anny_lowres_1229v.npz")
+    verts, faces = d["verts"].astype(np.float64), d["faces"].astype(np.int64)
+    lion, lion_faces = subdivide(verts[1], faces)
+    folder = Path(folder)
+    for name, shapes, tris in (("cat", verts[0], faces), ("lion", lion, lion_faces)):
+        (folder / f"{name}-poses").mkdir(parents=True)
+        write_obj(folder / f"{name}-poses" / f"{name}-reference.obj", shapes[0], tris)
+        for q in SMOKE_POSES:
+            write_obj(folder / f"{name}-poses" / f"{name}-{q:02d}.obj", shapes[q], tris)
+    markers = folder / "markers.yml"
+    # The subdivision keeps the original vertices first: vertex i is the same point on both.
+    markers.write_text("markers:\n" + "".join(f'  - "{i}:{i}"\n' for i in (0, 400, 800)))
+    return folder, markers
 
 
 def measure(meshes, markers):
@@ -105,7 +133,7 @@ def measure(meshes, markers):
     return rows, results, float(np.mean(published)), diag
 
 
-def table(rows, published_creased, diag) -> str:
+def table(rows, published_creased, diag, poses) -> str:
     lines = [("| markers | method | correspondence (s) | fit residual (% of diagonal) | per pose "
              "(ms) | distance to the published lion (% of diagonal, mean / worst pose) | creased "
              "triangles per pose |"), "|---|---|---:|---:|---:|---:|---:|"]
@@ -119,7 +147,8 @@ def table(rows, published_creased, diag) -> str:
                      f"{r['creased']:.1f} |")
     lines.append(f"| | Sumner & Popovic's published lions | | | | 0 | {published_creased:.1f} |")
     return "\n".join(lines) + (
-        f"\n\nThe lion's bounding-box diagonal is {diag:.3g} units; cat poses 01-09. Distances "
+        f"\n\nThe lion's bounding-box diagonal is {diag:.3g} units; cat poses {poses[0]:02d}-"
+        f"{poses[-1]:02d}. Distances "
         "after rigid alignment (`metrics.rigid_error`). Creased: locally inverted triangles "
         "(`metrics.locally_inverted_triangles`) against the lion's rest.")
 
@@ -177,18 +206,29 @@ def write(text):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", required=True, help="folder with cat-poses/ and lion-poses/")
-    ap.add_argument("--markers", required=True, help="markers-cat-lion.yml")
+    ap.add_argument("--data", help="folder with cat-poses/ and lion-poses/")
+    ap.add_argument("--markers", help="markers-cat-lion.yml")
+    ap.add_argument("--smoke", action="store_true", help="two Anny bodies instead (see above)")
     ap.add_argument("--figure", help="also render a figure to this PNG (outside the repository)")
     ap.add_argument("--write", action="store_true", help="write docs/cross-species.md")
     args = ap.parse_args(argv)
-    meshes = load(args.data)
-    markers = read_markers(args.markers)
+    if args.smoke:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as folder:
+            data, marker_file = write_smoke_data(folder)
+            meshes, markers = load(data, SMOKE_POSES), read_markers(marker_file)
+        poses = SMOKE_POSES
+    elif not (args.data and args.markers):
+        ap.error("--data and --markers are needed (or --smoke)")
+    else:
+        poses = POSES
+        meshes, markers = load(args.data, poses), read_markers(args.markers)
     print(f"{describe()}; {len(markers)} markers; cat {len(meshes[0])} vertices / "
           f"{len(meshes[1])} triangles, lion {len(meshes[3])} / {len(meshes[4])}", flush=True)
     rows, results, published, diag = measure(meshes, markers)
     text = (f"{describe()}; 1-minute load average after: {os.getloadavg()[0]:.1f}.\n\n"
-            + table(rows, published, diag))
+            + table(rows, published, diag, poses))
     print(text)
     if args.write:
         write(text)

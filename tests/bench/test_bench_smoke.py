@@ -37,6 +37,7 @@ SMOKE = {
     "bench_solvers.py": (["--smoke"], ["| mesh | triangles | unknowns | factorisation |"]),
     "bench_threads.py": (["--sizes", "27k", "--rounds", "1"], ["| triangles | factorisation |"]),
     "correspondence_quality.py": (["--smoke"], ["| direction | pairs | semantic (mm) |"]),
+    "cross_species.py": (["--smoke"], ["| markers | method | correspondence (s) |"]),
     "cross_topology_core.py": (["--smoke"], ["| transfer | cross, default sampling (mm) |"]),
     "cross_topology_sampling.py": (["--smoke"], ["| transfer | binding (mm) | vertices (mm) |",
                                                  "| transfer | sampling | plain (mm) |"]),
