@@ -1,7 +1,9 @@
 # SPDX-FileCopyrightText: 2026 liedt contributors
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Fixtures for the packaging tests: the built Linux extension zip and a bpy venv without SciPy."""
+"""Fixtures for the packaging tests: the extension zips (built once per run, for every test that
+reads one) and a bpy venv without SciPy."""
 
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -12,18 +14,35 @@ import pytest
 # This folder on sys.path whatever pytest's import mode, for the helper module below, which puts
 # tools/ (build_extension) on it too.
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import packaging_helpers  # noqa: F401
+import packaging_helpers
 
 
 @pytest.fixture(scope="session")
-def linux_zip(tmp_path_factory):
-    """The linux-x64 extension zip built from this checkout (wheels cached in wheels_cache/)."""
+def frozen_addon(tmp_path_factory):
+    """A copy of the add-on sources, so that rebuilds compare the same input even while the
+    checkout is being edited."""
+    copy = tmp_path_factory.mktemp("src") / "liedt_addon"
+    shutil.copytree(packaging_helpers.REPO_ROOT / "liedt_addon", copy,
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    return copy
+
+
+@pytest.fixture(scope="session")
+def every_zip(tmp_path_factory, frozen_addon):
+    """{platform: zip} of every platform in the manifest (wheels cached in wheels_cache/), each
+    validated by this bpy's Blender tooling. One build of every platform serves every test that
+    reads a zip: building them is most of the packaging tests' time."""
     import build_extension
 
-    out = tmp_path_factory.mktemp("dist")
-    zips = build_extension.build(["linux-x64"], output_dir=out,
-                                 staging_root=tmp_path_factory.mktemp("staging"))
-    return zips["linux-x64"]
+    return build_extension.build(output_dir=tmp_path_factory.mktemp("dist"),
+                                 staging_root=tmp_path_factory.mktemp("staging"),
+                                 addon_dir=frozen_addon, blender_validation=True)
+
+
+@pytest.fixture(scope="session")
+def linux_zip(every_zip):
+    """The linux-x64 extension zip (of :func:`every_zip`)."""
+    return every_zip["linux-x64"]
 
 
 # Hidden from the no-SciPy view of this venv: what the extension must bring itself, and the

@@ -4,7 +4,6 @@
 SciPy wheels (Python 3.11 and 3.13, nothing Blender ships), and rebuilding gives the same bytes."""
 
 import hashlib
-import shutil
 import tomllib
 import zipfile
 from pathlib import Path
@@ -42,22 +41,6 @@ def sha256(path):
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-@pytest.fixture(scope="session")
-def frozen_addon(tmp_path_factory):
-    """A copy of the add-on sources, so that rebuilds compare the same input even while the
-    checkout is being edited."""
-    copy = tmp_path_factory.mktemp("src") / "liedt_addon"
-    shutil.copytree(REPO_ROOT / "liedt_addon", copy, ignore=shutil.ignore_patterns("__pycache__"))
-    return copy
-
-
-@pytest.fixture(scope="session")
-def all_zips(tmp_path_factory, frozen_addon):
-    out = tmp_path_factory.mktemp("dist_all")
-    return build_extension.build(output_dir=out, staging_root=tmp_path_factory.mktemp("stage_all"),
-                                 addon_dir=frozen_addon)
-
-
 def test_repository_manifest():
     manifest = tomllib.loads((REPO_ROOT / "blender_manifest.toml").read_text())
     assert manifest["id"] == "liedt"
@@ -70,10 +53,10 @@ def test_repository_manifest():
     assert not any("numpy" in w for w in manifest["wheels"])
 
 
-def test_one_zip_per_platform_with_its_scipy_qdldl_cholespy_and_threadpoolctl_wheels(all_zips):
-    assert sorted(all_zips) == sorted(PLATFORM_WHEEL_SUFFIX)
+def test_one_zip_per_platform_with_its_scipy_qdldl_cholespy_and_threadpoolctl_wheels(every_zip):
+    assert sorted(every_zip) == sorted(PLATFORM_WHEEL_SUFFIX)
     version = tomllib.loads((REPO_ROOT / "blender_manifest.toml").read_text())["version"]
-    for platform, zip_path in all_zips.items():
+    for platform, zip_path in every_zip.items():
         assert zip_path.name == f"liedt-{version}-{platform}.zip"
         with zipfile.ZipFile(zip_path) as zf:
             names = zf.namelist()
@@ -107,11 +90,11 @@ def test_one_zip_per_platform_with_its_scipy_qdldl_cholespy_and_threadpoolctl_wh
             licence_texts)
 
 
-def test_rebuild_is_byte_identical(all_zips, frozen_addon, tmp_path):
+def test_rebuild_is_byte_identical(every_zip, frozen_addon, tmp_path):
     again = build_extension.build(["macos-arm64", "linux-x64"], output_dir=tmp_path / "out",
                                   staging_root=tmp_path / "stage", addon_dir=frozen_addon)
     for platform, zip_path in again.items():
-        assert sha256(zip_path) == sha256(all_zips[platform]), platform
+        assert sha256(zip_path) == sha256(every_zip[platform]), platform
     # Idempotent in place: building over an existing output gives the same file again.
     first = sha256(again["linux-x64"])
     build_extension.build(["linux-x64"], output_dir=tmp_path / "out", staging_root=tmp_path / "st",

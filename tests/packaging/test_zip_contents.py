@@ -23,7 +23,6 @@ import zipfile
 from pathlib import Path
 
 import build_extension
-import pytest
 from packaging_helpers import REPO_ROOT, clean_env
 
 CACHE = REPO_ROOT / "wheels_cache"
@@ -69,13 +68,6 @@ def wheel_project(filename):
 def zip_wheels(zip_path):
     with zipfile.ZipFile(zip_path) as zf:
         return {n[len("wheels/"):]: zf.read(n) for n in zf.namelist() if n.endswith(".whl")}
-
-
-@pytest.fixture(scope="module")
-def every_zip(tmp_path_factory):
-    out = tmp_path_factory.mktemp("dist_contents")
-    return build_extension.build(output_dir=out, blender_validation=True,
-                                 staging_root=tmp_path_factory.mktemp("stage_contents"))
 
 
 def test_the_program_check_sees_the_metis_programs_of_the_pypi_wheels():
