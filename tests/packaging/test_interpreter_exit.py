@@ -7,7 +7,9 @@ add-on avoids both (liedt_addon.cli.BPY_EXIT_BROKEN says how)."""
 
 import subprocess
 import sys
+import tempfile
 import threading
+import time
 from pathlib import Path
 
 import bpy
@@ -44,17 +46,58 @@ def test_unregister_leaves_what_register_found():
     assert leftovers() == before
 
 
-def exit_code(mode, timeout=120):
-    """The script's exit code; None when it hangs in the exit (killed after ``timeout`` s)."""
+# A process is deadlocked when every one of its threads sleeps on a lock (a futex) and it gains
+# no CPU time over this many consecutive polls (POLL_SECONDS apart): one still exiting, however
+# slowly under load, is runnable or gains CPU time. The last count only ends a process that does
+# neither (a spin), so that it cannot hang the run.
+DEADLOCK_POLLS = 20
+POLL_SECONDS = 0.05
+MAX_POLLS = 2400
+
+
+def deadlock_state(pid):
+    """The process's CPU ticks when every thread sleeps on a futex, else None (also where /proc
+    does not say: then only MAX_POLLS ends a hang)."""
+    ticks = 0
     try:
-        run = subprocess.run([sys.executable, str(REPRO), mode], cwd=REPO_ROOT,
-                             env=clean_env(PYTHONPATH=str(REPO_ROOT)), capture_output=True,
-                             text=True, timeout=timeout, check=False)
-    except subprocess.TimeoutExpired as hung:
-        assert "EXIT_REPRO_DONE" in (hung.stdout or b"").decode(), "hung before the exit"
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+            if fields[0] != "S" or "futex" not in (task / "wchan").read_text():
+                return None
+            ticks += int(fields[11]) + int(fields[12])  # utime, stime
+    except OSError:
         return None
-    assert "EXIT_REPRO_DONE" in run.stdout, run.stdout + run.stderr
-    return run.returncode
+    return ticks
+
+
+def exit_code(mode):
+    """The script's exit code; None when it deadlocks in the exit (then killed)."""
+    with tempfile.TemporaryFile("w+") as log:
+        process = subprocess.Popen([sys.executable, str(REPRO), mode], cwd=REPO_ROOT,
+                                   env=clean_env(PYTHONPATH=str(REPO_ROOT)), stdout=log,
+                                   stderr=subprocess.STDOUT, text=True)
+        try:
+            code, last, unchanged = None, None, 0
+            for _ in range(MAX_POLLS):
+                code = process.poll()
+                if code is not None:
+                    break
+                state = deadlock_state(process.pid)
+                unchanged = unchanged + 1 if state is not None and state == last else 0
+                last = state
+                if unchanged >= DEADLOCK_POLLS:
+                    break
+                time.sleep(POLL_SECONDS)
+        finally:
+            if process.poll() is None:
+                process.kill()
+            process.wait()
+        log.seek(0)
+        output = log.read()
+    assert "EXIT_REPRO_DONE" in output, "ended or hung before the exit: " + output
+    assert code is not None or unchanged >= DEADLOCK_POLLS, (
+        f"neither exited nor deadlocked after {MAX_POLLS} polls: {output}")
+    return code
 
 
 # What Blender's bpy modules do by themselves: the crashes liedt has to avoid.
@@ -63,7 +106,7 @@ def test_exit_of_the_bpy_module_without_liedt(mode):
     version = tuple(bpy.app.version[:2])
     crashes = {"plain": (), "callback": ((4, 2),), "operator": ((4, 2),)}[mode]
     if mode == "operator" and version == (4, 5):  # crashes or hangs in its exit handlers
-        assert exit_code(mode, timeout=30) in (SIGSEGV, None)
+        assert exit_code(mode) in (SIGSEGV, None)
         return
     assert exit_code(mode) == (SIGSEGV if version in crashes else 0)
 
