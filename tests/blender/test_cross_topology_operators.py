@@ -348,8 +348,6 @@ def test_show_correspondence_and_file(scene, tmp_path, capsys, monkeypatch):
 def test_modal_bake_fits_on_its_setup_thread(scene, tmp_path, monkeypatch):
     """The UI bake prepares on a worker thread: for a target of another mesh that is the fit too,
     reported by stage, and the frames are the engine's through it."""
-    import time
-
     from liedt_addon.blender.operators import bake_animation
 
     verts, faces = scene
@@ -371,14 +369,21 @@ def test_modal_bake_fits_on_its_setup_thread(scene, tmp_path, monkeypatch):
     jobs[0].inputs.fit = None
     transfer_cache.clear()  # as the modal bake finds it: nothing fitted or factorised
     fits = FitCounter(monkeypatch)
+    shown = []  # (stage started on the setup thread, the run's stage for the panel just after)
+    on_stage = bake_animation.BakeRun._on_stage
+
+    def recorded(run, name, fraction):
+        on_stage(run, name, fraction)
+        shown.append((name, run.stage))
+    monkeypatch.setattr(bake_animation.BakeRun, "_on_stage", recorded)
     run = bake_animation.BakeRun(bpy.context, jobs, setup_thread=True)
-    stages = set()
-    deadline = time.monotonic() + 300
-    while not run.step():
-        stages.add(run.stage)
-        assert time.monotonic() < deadline
-        time.sleep(0.005)
-    assert fits.calls == 1 and len(stages - {""}) >= 2  # the fit's and factorisation's stages
+    assert run._setup.exception() is None  # the fit and factorisation end by themselves
+    # Then one step takes the finished setup and one per frame (3) or written batch.
+    assert any(run.step() for _ in range(20)), "the bake did not finish in 20 steps"
+    assert fits.calls == 1
+    assert [name for name, _ in shown][:2] == ["alignment", "fit"]  # the fit's stages, then
+    assert "factorisation" in [name for name, _ in shown]  # the target's factorisation
+    assert all(name == stage for name, stage in shown), shown
     assert "fitted in" in jobs[0].inputs.cross_report()
     frames = []
     for frame in (1, 2, 3):
