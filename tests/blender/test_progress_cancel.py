@@ -179,7 +179,7 @@ def test_esc_during_the_factorisation_stops_it_at_the_next_stage(scene, tmp_path
         def stage(name, fraction):
             if name == "factorisation":  # hold the setup here until the test has pressed ESC
                 reached.set()
-                gate.wait(30)
+                gate.wait()
             progress(name, fraction)
         return real(topology, target_rest, method, adaptive, stage, release_gil)
 
@@ -187,14 +187,17 @@ def test_esc_during_the_factorisation_stops_it_at_the_next_stage(scene, tmp_path
     before = data_snapshot()
     run = BakeRun(bpy.context, job, setup_thread=True)
     setup = run._setup
-    op = _Op(run)
-    assert reached.wait(30)
-    assert op.modal(bpy.context, SimpleNamespace(type="TIMER", timer=op._timer)) == {
-        "RUNNING_MODAL"}
-    assert run.stage == "assembly"  # the last stage that started
-    assert op.modal(bpy.context, SimpleNamespace(type="ESC", timer=None)) == {"CANCELLED"}
-    gate.set()
-    assert isinstance(setup.exception(timeout=30), bake_run.BakeCancelled)
+    try:
+        while not reached.wait(0.01):  # the setup reaches the factorisation or fails before it
+            assert not setup.done(), setup.exception()
+        op = _Op(run)
+        assert op.modal(bpy.context, SimpleNamespace(type="TIMER", timer=op._timer)) == {
+            "RUNNING_MODAL"}
+        assert run.stage == "assembly"  # the last stage that started
+        assert op.modal(bpy.context, SimpleNamespace(type="ESC", timer=None)) == {"CANCELLED"}
+    finally:
+        gate.set()  # never leave the setup thread held
+    assert isinstance(setup.exception(), bake_run.BakeCancelled)  # it ends at its next stage
     assert transfer_cache.size() == 0  # the abandoned setup kept nothing
     assert os.listdir(tmp_path) == []
     assert data_snapshot() == before
