@@ -32,7 +32,13 @@ NEEDS_DISTRIBUTED = ("the batch tool needs Dask distributed "
 
 ROOT = Path(__file__).resolve().parents[2]
 N_FRAMES = 24
-TIMEOUT = 120  # seconds for any one batch run or cluster start
+# Only so that a hung batch run cannot hang the test run (each takes seconds): a run is
+# killed after this many seconds.
+TIMEOUT = 120
+# Polls (POLL_SECONDS apart) of a cluster start whose processes are alive but neither ready nor
+# ended: again only so that a hung start cannot hang the test run.
+MAX_POLLS = 1200
+POLL_SECONDS = 0.1
 
 
 def process_env():
@@ -108,7 +114,8 @@ class DaskProcesses:
             [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
              "--port", "0", "--no-dashboard", "--scheduler-file", self.scheduler_file],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        self._wait(lambda: os.path.exists(self.scheduler_file), "scheduler file")
+        self.workers = []
+        self._wait(lambda: os.path.exists(self.scheduler_file), "the scheduler file")
         with open(self.scheduler_file) as f:
             self.address = json.load(f)["address"]
         self.workers = [subprocess.Popen(
@@ -118,20 +125,25 @@ class DaskProcesses:
             for i in range(n_workers)]
         from distributed import Client
 
-        with Client(self.address, timeout="30s") as client:
-            client.wait_for_workers(n_workers, timeout=TIMEOUT)
+        with Client(self.address) as client:
+            self._wait(lambda: len(client.scheduler_info()["workers"]) >= n_workers,
+                       f"{n_workers} workers")
 
     def _wait(self, condition, what):
-        deadline = time.monotonic() + TIMEOUT
-        while not condition():
-            if time.monotonic() > deadline or self.scheduler.poll() is not None:
-                raise RuntimeError(f"dask {what} did not appear")
-            time.sleep(0.1)
+        """Until ``condition()``; an error as soon as one of the processes has ended."""
+        for _ in range(MAX_POLLS):
+            if condition():
+                return
+            ended = [p.args[2] for p in [self.scheduler, *self.workers] if p.poll() is not None]
+            if ended:
+                raise RuntimeError(f"{', '.join(ended)} ended before {what} appeared")
+            time.sleep(POLL_SECONDS)
+        raise RuntimeError(f"{what} did not appear in {MAX_POLLS} polls, processes alive")
 
     def kill_worker(self, pid):
         worker = next(w for w in self.workers if w.pid == pid)
         worker.send_signal(signal.SIGKILL)
-        worker.wait(timeout=30)
+        worker.wait()  # a killed process ends
 
     def stop(self):
         # Workers hold no state worth a graceful close (their outputs are renamed into place).
