@@ -15,9 +15,18 @@ import liedt_addon
 DATA = Path(__file__).resolve().parents[1] / "data"
 
 
-@pytest.fixture
-def addon():
+@pytest.fixture(scope="module")
+def factory_settings():
+    """Blender's factory settings, the preferences included, once per test module (no test here
+    changes a preference; the batch tests, earlier in the same run, do)."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+@pytest.fixture
+def addon(factory_settings):
+    # The empty factory scene for each test: the factory startup file without resetting the
+    # preferences, a seventh of read_factory_settings' 50 ms.
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     liedt_addon.register()
     yield bpy.context.scene.liedt
     liedt_addon.unregister()

@@ -18,9 +18,18 @@ for extra in ("blender", "cli"):  # bpy_helpers, cli_helpers
     sys.path.insert(0, str(REPO_ROOT / "tests" / extra))
 
 
-@pytest.fixture
-def addon():
+@pytest.fixture(scope="module")
+def factory_settings():
+    """Blender's factory settings, the preferences included, once per test module (no test here
+    changes a preference; the batch tests, earlier in the same run, do)."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+@pytest.fixture
+def addon(factory_settings):
+    # The empty factory scene for each test: the factory startup file without resetting the
+    # preferences, a seventh of read_factory_settings' 50 ms.
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     liedt_addon.register()
     yield
     liedt_addon.unregister()
