@@ -99,3 +99,13 @@ def DefaultTransfer(*args, **kwargs):  # named like the class core.Transfer it s
 
     kwargs.setdefault("adaptive", True)
     return core.Transfer(*args, **kwargs)
+
+
+def read_png(path):
+    """(height, width, 4) float32 pixels of a PNG file, read through bpy.data.images."""
+    image = bpy.data.images.load(str(path))
+    try:
+        w, h = image.size
+        return np.array(image.pixels[:], dtype=np.float32).reshape(h, w, 4)
+    finally:
+        bpy.data.images.remove(image)

@@ -1,7 +1,8 @@
 # SPDX-FileCopyrightText: 2026 liedt contributors
 # SPDX-License-Identifier: GPL-3.0-or-later
 """liedt.compare_reference (per-vertex error stored as attributes, figures reported), the headless
-render helpers, and the bench's driver of Blender's built-in Transfer Shape Key."""
+render helpers, and the bench's driver of Blender's built-in Transfer Shape Key
+(bench/evaluate.py end to end: tests/bench/test_evaluate_quick.py)."""
 
 import math
 import os
@@ -11,7 +12,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 import pytest
-from bpy_helpers import build_mesh_object, data_snapshot
+from bpy_helpers import build_mesh_object, data_snapshot, read_png
 
 from liedt_addon.blender.operators import compare_reference as operators_compare
 
@@ -239,15 +240,6 @@ def test_error_colors_map():
         operators_compare.error_colors(np.zeros(2), 1.0, 1.0)
 
 
-def read_png(path):
-    image = bpy.data.images.load(str(path))
-    try:
-        w, h = image.size
-        return np.array(image.pixels[:], dtype=np.float32).reshape(h, w, 4)
-    finally:
-        bpy.data.images.remove(image)
-
-
 def test_render_grid_workbench_headless(addon, anny_low, tmp_path):
     """Two bodies, a label and a colour bar render headless; the scene and everything in it are
     removed afterwards and the user's data is untouched."""
@@ -297,42 +289,3 @@ def test_builtin_transfer_driver_reproduces_pose(addon, anny_low):
     # Offset mode is target rest + (source pose - source rest): checked against that formula.
     np.testing.assert_allclose(X, verts[2, 0] + verts[0, 3] - verts[0, 0], atol=1e-5)
     assert len(target.data.shape_keys.key_blocks) == 1  # only the Basis the operator added
-
-
-def table_rows(markdown, title):
-    """{first cell: [other cells]} of the markdown table that follows the line ``title``."""
-    lines = markdown.splitlines()
-    start = lines.index(title) + 2
-    rows = {}
-    for line in lines[start + 2:]:
-        if not line.startswith("|"):
-            break
-        cells = [c.strip() for c in line.strip("|").split("|")]
-        rows[cells[0]] = cells[1:]
-    return rows
-
-
-def test_evaluate_quick_writes_report_and_figures(tmp_path):
-    """bench/evaluate.py --quick end to end on the low-res body: every method in the tables,
-    Blender's Offset mode scoring exactly like liedt's offset method, figures rendered."""
-    sys.path.insert(0, os.fspath(ROOT / "bench"))
-    try:
-        import evaluate
-    finally:
-        sys.path.remove(os.fspath(ROOT / "bench"))
-    data = ROOT / "tests" / "data" / "anny_lowres_1229v.npz"
-    assert evaluate.main(["--quick", "--data", os.fspath(data), "--out", os.fspath(tmp_path)]) == 0
-    report = (tmp_path / "results.md").read_text()
-    standard = next(line for line in report.splitlines() if line.startswith("Standard protocol ("))
-    rows = table_rows(report, standard)
-    assert set(rows) == set(evaluate.LABELS.values())
-    offset = rows[evaluate.LABELS["offset"]]
-    blender_offset = rows[evaluate.LABELS["blender_OFFSET"]]
-    assert offset[:6] == blender_offset[:6]  # same errors; only the time differs
-    mean = {name: float(cells[0]) for name, cells in rows.items()}
-    assert all(math.isfinite(v) and v > 0 for v in mean.values())
-    assert mean[evaluate.LABELS["lie"]] < mean[evaluate.LABELS["offset"]]
-    for name in ("grid_shaded", "grid_error", "grid_detail", "error_per_pose"):
-        assert f"figures/{name}.png" in report
-        pixels = read_png(tmp_path / "figures" / f"{name}.png")[..., :3]
-        assert (pixels < 0.9).any(axis=2).mean() > 0.02  # drawn on, not a blank page
