@@ -2,9 +2,9 @@
 # Each creates the pinned virtual environments it needs on first use (README, "Two commands"; details in docs/development.md).
 #
 # Test matrix = the Blender releases users run today, one venv per bpy module, each bpy installed once:
-#   .venv-bpy42  bpy 4.2.23 (oldest supported 4.2 LTS), Python 3.11, numpy 1.26  all but the core
+#   .venv-bpy42  bpy 4.2.23 (oldest supported 4.2 LTS), Python 3.11, numpy 1.26  Blender layer, CLI, packaging
 #   .venv-bpy45  bpy 4.5.17 (newest 4.5 LTS),          Python 3.11, numpy 1.26  everything; dev venv
-#   .venv-bpy53  bpy 5.3.1  (newest 5.x),              Python 3.13, numpy 2.5   all but tests/batch, tests/bench
+#   .venv-bpy53  bpy 5.3.1  (newest 5.x),              Python 3.13, numpy 2.5   all but tests/batch, bench, tools
 # The development venv (ruff, benches, demo, evaluation, extension build) is .venv-bpy45.
 
 .PHONY: test test-bpy42 test-bpy45 test-bpy53 pythons demo evaluate lint bench bench-batch extension install clean
@@ -76,12 +76,15 @@ test: pythons
 test-bpy45: $(VENV45)/.installed $(SETUPTOOLS_WHEEL)
 	@$(call timed,bpy 4.5.17 / Python 3.11 / numpy 1.26 (all tests),$(PY45) -m pytest -q -p no:cacheprovider)
 
+# The batch runner (Dask), the benches, the demo and bench/evaluate.py are run with the development
+# venv (4.5) only, and tested there.
 test-bpy53: $(VENV53)/.installed $(SETUPTOOLS_WHEEL)
-	@$(call timed,bpy 5.3.1 / Python 3.13 / numpy 2.5 (all but the batch runner and the bench smoke runs),$(PY53) -m pytest -q -p no:cacheprovider --ignore=tests/batch --ignore=tests/bench)
+	@$(call timed,bpy 5.3.1 / Python 3.13 / numpy 2.5 (all but the batch runner and the development tools),$(PY53) -m pytest -q -p no:cacheprovider --ignore=tests/batch --ignore=tests/bench --ignore=tests/tools)
 
-# The core is the same code on the same Python 3.11 and numpy 1.26 as in the 4.5 run.
+# The core, and the tests marked bpy_independent (the build tool, pip install), are the same code on
+# the same Python 3.11 and numpy 1.26 as in the 4.5 run.
 test-bpy42: $(VENV42)/.installed $(SETUPTOOLS_WHEEL)
-	@$(call timed,bpy 4.2.23 / Python 3.11 / numpy 1.26 (Blender layer + command line + packaging),$(PY42) -m pytest -q -p no:cacheprovider tests/blender tests/cli tests/packaging)
+	@$(call timed,bpy 4.2.23 / Python 3.11 / numpy 1.26 (Blender layer + command line + packaging),$(PY42) -m pytest -q -p no:cacheprovider -m "not bpy_independent" tests/blender tests/cli tests/packaging)
 
 # --- development (the bpy 4.5 LTS venv) ------------------------------------------------------------
 # Transfers poses between the bundled sample bodies; writes out/demo/liedt_demo.blend and .png.

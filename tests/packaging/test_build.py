@@ -12,6 +12,10 @@ import build_extension
 import pytest
 from packaging_helpers import REPO_ROOT
 
+# The build tool and the manifest: not again in the 4.2 run (the Python 3.11 of 4.5's). Each
+# zip's validation by this Blender's tooling is the every_zip fixture's, which 4.2 runs too.
+pytestmark = pytest.mark.bpy_independent
+
 PLATFORM_WHEEL_SUFFIX = {
     "linux-x64": "manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl",
     "windows-x64": "win_amd64.whl",

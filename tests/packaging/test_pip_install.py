@@ -10,7 +10,11 @@ import sys
 import tomllib
 from pathlib import Path
 
+import pytest
 from packaging_helpers import DATA, REPO_ROOT, clean_env
+
+# pip, the core and the metadata, no bpy: not again in the 4.2 run (the Python 3.11 of 4.5's).
+pytestmark = pytest.mark.bpy_independent
 
 CACHE = REPO_ROOT / "wheels_cache"
 

@@ -23,6 +23,7 @@ import zipfile
 from pathlib import Path
 
 import build_extension
+import pytest
 from packaging_helpers import REPO_ROOT, clean_env
 
 CACHE = REPO_ROOT / "wheels_cache"
@@ -70,6 +71,7 @@ def zip_wheels(zip_path):
         return {n[len("wheels/"):]: zf.read(n) for n in zf.namelist() if n.endswith(".whl")}
 
 
+@pytest.mark.bpy_independent
 def test_the_program_check_sees_the_metis_programs_of_the_pypi_wheels():
     """The check can fail: the PyPI cholespy wheels' bin/ holds programs (ELF, Mach-O), their
     extension modules and shared libraries are not programs."""
@@ -82,6 +84,7 @@ def test_the_program_check_sees_the_metis_programs_of_the_pypi_wheels():
         assert {"bin", "lib", "include"} <= {p.split("/")[0] for p in files}
 
 
+@pytest.mark.bpy_independent
 def test_each_zip_installs_only_allowed_names_and_no_program(every_zip):
     assert sorted(every_zip) == sorted(build_extension.BLENDER_PLATFORMS)
     for platform, zip_path in every_zip.items():
@@ -99,6 +102,7 @@ def test_each_zip_installs_only_allowed_names_and_no_program(every_zip):
             assert not programs, (platform, filename, programs)
 
 
+@pytest.mark.bpy_independent
 def test_repacked_wheels_are_valid_and_say_what_was_removed(every_zip):
     repacked = {name: data for zip_path in every_zip.values()
                 for name, data in zip_wheels(zip_path).items() if "+liedt1-" in name}
@@ -131,6 +135,7 @@ def test_repacked_wheels_are_valid_and_say_what_was_removed(every_zip):
                 assert "bin/gpmetis" in note and "lib/libmetis.a" in note, name
 
 
+@pytest.mark.bpy_independent
 def test_no_batch_runner_and_nothing_rewrites_sys_path(every_zip):
     rewrites = re.compile(r"sys\.path\s*(\[[^\]]*\]\s*=|=|\.(insert|append|extend|remove|pop|"
                           r"clear)\b|\+=)|site\.addsitedir")
@@ -160,6 +165,7 @@ def test_our_platform_mapping_is_blenders(every_zip):
                     == blender_ext.blender_platforms_from_wheel_platform(platform_field)), entry
 
 
+@pytest.mark.bpy_independent
 def test_a_plain_python_builds_the_same_zip(linux_zip, tmp_path):
     """`make extension` without the development venv: the interpreter this venv was made from
     (no bpy) builds the Linux zip from the cached wheels, byte for byte the validated one."""
