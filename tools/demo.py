@@ -3,6 +3,8 @@
 """The demo: transfer poses between the bundled CC0 sample bodies, save a .blend, render a PNG.
 
     python tools/demo.py [OUTPUT_DIR]        # with the bpy module (`make demo`)
+    python tools/demo.py OUTPUT_DIR --width 600   # a smaller picture (the test's; the render
+                                                  # takes most of the demo's time)
 
 The source body carries its poses as shape keys; ``liedt.transfer_pose`` moves each onto the target
 body as a new object and ``liedt.transfer_shape_keys`` moves them all as shape keys, exactly as an
@@ -26,6 +28,7 @@ sys.path[:0] = [str(HERE.parent), str(HERE)]  # the add-on and tools/render.py, 
 
 SAMPLES = HERE / "samples" / "anny_demo.npz"
 DEFAULT_OUT = Path("out") / "demo"
+DEFAULT_WIDTH = 1800  # pixels of the comparison picture
 
 
 def _mesh_object(name, verts, faces):
@@ -51,7 +54,7 @@ def _without_egl_noise(captured):
     return b"".join(kept)
 
 
-def _render(bpy, png, rows, faces, labels):
+def _render(bpy, png, rows, faces, labels, width):
     import render
 
     from liedt_addon.cli_files import held_output
@@ -67,8 +70,9 @@ def _render(bpy, png, rows, faces, labels):
     text = 0.07
     for c, label in enumerate(labels):
         render.add_text(scene, label, (layout.col_centres[c], -1.0, z1 + 1.2 * text), size=text)
-    render.frame_camera(scene, (x0, z0), (x1, z1 + 2.4 * text), pixel_width=1800)
-    print("liedt demo: rendering the comparison picture (about 30 s on 2 cores without a GPU) ...",
+    render.frame_camera(scene, (x0, z0), (x1, z1 + 2.4 * text), pixel_width=width)
+    print(f"liedt demo: rendering the comparison picture, {width} pixels wide (about 30 s on 2 "
+          f"cores without a GPU at {DEFAULT_WIDTH}) ...",
           flush=True)
     with held_output(replay=_without_egl_noise):
         seconds = render.render_to_file(scene, str(png))
@@ -76,7 +80,7 @@ def _render(bpy, png, rows, faces, labels):
     return seconds
 
 
-def run(out_dir: str | os.PathLike | None = None) -> int:
+def run(out_dir: str | os.PathLike | None = None, width: int = DEFAULT_WIDTH) -> int:
     import bpy
 
     from liedt_addon import core, register, unregister
@@ -134,7 +138,7 @@ def run(out_dir: str | os.PathLike | None = None) -> int:
         png = out / "liedt_demo.png"
         render_s = _render(bpy, png, rows, F,
                            ["source rest", "source pose", "target rest", "liedt result",
-                            "ground truth"])
+                            "ground truth"], width)
     finally:
         unregister()
 
@@ -172,7 +176,21 @@ def run(out_dir: str | os.PathLike | None = None) -> int:
     return 0
 
 
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("out_dir", nargs="?", default=None, metavar="OUTPUT_DIR",
+                        help=f"where the .blend and the PNG go (default {DEFAULT_OUT})")
+    parser.add_argument("--width", type=int, default=DEFAULT_WIDTH, metavar="PIXELS",
+                        help=f"width of the rendered picture (default {DEFAULT_WIDTH})")
+    args = parser.parse_args(argv)
+    if args.width < 16:
+        parser.error(f"--width must be at least 16 pixels, got {args.width}")
+    return run(args.out_dir, args.width)
+
+
 if __name__ == "__main__":
     from liedt_addon.cli import leave
 
-    leave(run(sys.argv[1] if len(sys.argv) > 1 else None))
+    leave(main())
