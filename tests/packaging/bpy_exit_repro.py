@@ -3,7 +3,7 @@
 """Blender's bpy module exit bug without liedt (see tests/conftest.py):
 
     python bpy_exit_repro.py callback   # a property with a Python poll callback, registered then
-                                        # unregistered: rc 139 on bpy 4.2, hangs on 4.5, 0 on 5.x
+                                        # unregistered: rc 139 on bpy 4.2, 0 on 4.5.17 and 5.x
     python bpy_exit_repro.py plain      # the same without a callback: rc 0 everywhere
     python bpy_exit_repro.py operator   # an operator class left registered: rc 139 on 4.2 and 4.5
     python bpy_exit_repro.py liedt      # liedt_addon.register() then unregister(): rc 0
