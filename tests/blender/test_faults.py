@@ -349,7 +349,9 @@ def test_a_cache_folder_that_cannot_be_made_is_refused(small, tmp_path):
 
 def test_disabling_the_addon_mid_bake_removes_its_temporary_files(small, tmp_path):
     job = SimpleNamespace(path=str(tmp_path / "b.pc2"), n_vertices=1229, frames=[1, 2, 3],
-                          output="PC2", new_folders=[str(tmp_path)], scratch="")
+                          output="PC2", new_folders=[str(tmp_path)], scratch="",
+                          animated=bpy.data.objects["Pose"],
+                          inputs=SimpleNamespace(target=bpy.data.objects["Target"]))
     run = bake_run.BakeRun(bpy.context, [job])  # a bake with its PC2 writer open, as mid-bake
     assert [n for n in os.listdir(tmp_path) if n.endswith(".pc2.tmp")]
     liedt_addon.unregister()
