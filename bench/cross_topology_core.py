@@ -16,6 +16,8 @@ these); held-out split: p02, p04, p06, p08, the poses reported.
     .venv-bpy45/bin/python bench/cross_topology_core.py --split tune
     .venv-bpy45/bin/python bench/cross_topology_core.py --write      # -> docs/cross-topology.md
     .venv-bpy45/bin/python bench/cross_topology_core.py --pairs 4    # the first 4 pairs only
+    .venv-bpy45/bin/python bench/cross_topology_core.py --pose-times /tmp/before  # per pose only,
+        # against another checkout (git archive HEAD liedt_addon | tar -x -C /tmp/before)
 """
 
 from __future__ import annotations
@@ -112,16 +114,22 @@ def run(meshes, poses, n_pairs=None, log=print, same_subjects=5):
     return rows
 
 
-def pose_times(meshes, repeats=7):
+def pose_times(meshes, repeats=7, cores=None):
     """Median ms per pose: cross low -> full (both samplings) against same-topology full -> full
-    (the same target), interleaved in one process."""
+    (the same target), interleaved in one process. ``cores``: {label: liedt core module}; with
+    more than one, every label's calls are interleaved too and the keys are "label: call"."""
+    cores = cores or {"": sys.modules["liedt_addon.core"]}
     lv, lf = meshes["low"]
     fv, ff = meshes["full"]
-    corr = correspond(lv[0, 0], lf, fv[1, 0], ff)
-    calls = {"default": CrossTopologyTransfer(lv[0, 0], lf, fv[1, 0], ff, correspondence=corr),
-             "triangles": CrossTopologyTransfer(lv[0, 0], lf, fv[1, 0], ff, correspondence=corr,
-                                                sampling="triangles"),
-             "same": Transfer(fv[0, 0], fv[1, 0], ff)}
+    calls = {}
+    for label, core in cores.items():
+        corr = core.correspond(lv[0, 0], lf, fv[1, 0], ff)
+        prefix = f"{label}: " if len(cores) > 1 else ""
+        calls[prefix + "default"] = core.CrossTopologyTransfer(lv[0, 0], lf, fv[1, 0], ff,
+                                                               correspondence=corr)
+        calls[prefix + "triangles"] = core.CrossTopologyTransfer(
+            lv[0, 0], lf, fv[1, 0], ff, correspondence=corr, sampling="triangles")
+        calls[prefix + "same"] = core.Transfer(fv[0, 0], fv[1, 0], ff)
     runs = {name: [] for name in calls}
     t0 = time.perf_counter()
     correspond(fv[0, 0], ff, fv[1, 0], ff)
@@ -129,11 +137,33 @@ def pose_times(meshes, repeats=7):
     for k in range(repeats):
         p = 1 + k % 8
         for name, call in calls.items():
-            pose = fv[0, p] if name == "same" else lv[0, p]
+            pose = fv[0, p] if name.endswith("same") else lv[0, p]
             t0 = time.perf_counter()
             call(pose)
             runs[name].append(1000 * (time.perf_counter() - t0))
     return {**{k: float(np.median(v)) for k, v in runs.items()}, "full_to_full": full_to_full}
+
+
+def pose_times_table(meshes, before, repeats):
+    """Per pose, this tree against ``before`` interleaved call by call: a table to print."""
+    from before_after import before_core
+    old, tmp = before_core(before)
+    try:
+        load_start = os.getloadavg()[0]
+        times = pose_times(meshes, repeats, {"before": old, "after": sys.modules[
+            "liedt_addon.core"]})
+    finally:
+        import shutil
+        shutil.rmtree(tmp, ignore_errors=True)
+    lines = ["| tree | same topology (ms) | cross, default sampling (ms) | ratio | "
+             "cross, triangles (ms) | ratio |", "|---|---:|---:|---:|---:|---:|"]
+    for label in ("before", "after"):
+        same, default, tri = (times[f"{label}: {k}"] for k in ("same", "default", "triangles"))
+        lines.append(f"| {label} | {same:.2f} | {default:.2f} | {default / same:.3f} | "
+                     f"{tri:.2f} | {tri / same:.3f} |")
+    return ("\n".join(lines) + f"\n\nLow-res s0 onto full s1 (13,718 vertices), median of "
+            f"{repeats} per call, interleaved; 1-minute load average {load_start:.1f} at the "
+            f"start, {os.getloadavg()[0]:.1f} at the end; BLAS held to one thread by the engine.")
 
 
 def row_groups(rows):
@@ -188,8 +218,15 @@ def main():
     parser.add_argument("--write", action="store_true", help="write docs/cross-topology.md")
     parser.add_argument("--smoke", action="store_true",
                         help="one pair, one same-subject pair, one pose (the test suite's run)")
+    parser.add_argument("--pose-times", type=Path, metavar="BEFORE_TREE",
+                        help="only the per-pose times, against another checkout, interleaved")
+    parser.add_argument("--repeats", type=int, default=31, help="calls per variant (--pose-times)")
     args = parser.parse_args()
     meshes = load()
+    if args.pose_times:
+        print(describe())
+        print(pose_times_table(meshes, args.pose_times, args.repeats))
+        return
     poses = SPLITS[args.split][:1] if args.smoke else SPLITS[args.split]
     machine = describe()
     print(machine)

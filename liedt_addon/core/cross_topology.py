@@ -392,7 +392,10 @@ class SurfaceBinding:
         h_target = _mean_edge_lengths(target_rest, target_faces, n_target)
         used = h_target > 0
         coarser = scale * (W @ _mean_edge_lengths(source_rest, source_faces, n_source))[used]
-        self.weight = float(np.clip(np.median(coarser / h_target[used]) - 1.0, 0.0, 1.0))
+        weight = float(np.clip(np.median(coarser / h_target[used]) - 1.0, 0.0, 1.0))
+        # A source as fine as the target comes out a rounding error coarser (6.7e-16 onto its
+        # own rest): read as "vertices", as promised, not through a field of weight 1e-16.
+        self.weight = weight if weight > 1e-6 else 0.0
         self.active = self.weight > 0
         if not self.active:
             return
@@ -425,8 +428,13 @@ class SurfaceBinding:
         other._rest = source_rest
         other._kept_gradients = None
         normal = self._normals(source_rest)
-        other._points = self.vertex_map @ source_rest + self.offsets[:, None] * normal
-        other._points_t = np.ascontiguousarray(other._points.T)
+        points = self.vertex_map @ source_rest + self.offsets[:, None] * normal
+        # The bound points do not move, so the field's read is linear in (p_b, Q_b) with fixed
+        # coefficients: [W, g X0 W, g X1 W, g X2 W] (X_j the diagonal of the points' j-th
+        # coordinates, g the weight), one sparse product of three columns per pose.
+        W = sp.csr_matrix(self.vertex_map)
+        other._field = sp.hstack(
+            [W] + [sp.diags(self.weight * points[:, j]) @ W for j in range(3)], format="csr")
         other._prepare_field(source_rest)
         return other
 
@@ -487,23 +495,15 @@ class SurfaceBinding:
 
     def many(self, P: np.ndarray) -> np.ndarray:
         """``binding @ P`` for a batch (K, Vs, 3) (of a :meth:`bound` binding)."""
-        W = self.vertex_map
-        out = np.empty((len(P), W.shape[0], 3))
-        gamma = self.weight
-        for k, p in enumerate(P):
+        columns = []
+        for p in P:
             Qv = self.vertex_gradients(p)
-            columns = [p - (Qv * self._rest[:, None, :]).sum(axis=2), Qv.reshape(len(Qv), 9)]
-            if gamma < 1.0:
-                columns.append(p)
-            # One sparse product for every column the target's vertices read, then component-
-            # first rows: c + (sum_b w_b Q_b) x as nine products of contiguous rows.
-            read = np.ascontiguousarray((W @ np.concatenate(columns, axis=1)).T)
-            x = self._points_t
-            smooth = np.stack([read[i] + read[3 + 3 * i] * x[0] + read[4 + 3 * i] * x[1]
-                               + read[5 + 3 * i] * x[2] for i in range(3)], axis=1)
-            # A source barely coarser than the target: partly the plain re-sampling.
-            out[k] = smooth if gamma == 1.0 else gamma * smooth + (1.0 - gamma) * read[12:].T
-        return out
+            # Rows in the blocks of _field: p - g Q_b S_b (g Q S + (1 - g) p of the plain
+            # re-sampling, a source barely coarser than the target), then Q_b's columns.
+            c = p - self.weight * (Qv * self._rest[:, None, :]).sum(axis=2)
+            columns.append(np.concatenate([c, Qv[:, :, 0], Qv[:, :, 1], Qv[:, :, 2]]))
+        read = self._field @ np.concatenate(columns, axis=1)       # (Vt, 3K)
+        return read.reshape(len(read), len(P), 3).transpose(1, 0, 2)
 
 
 class RememberedMap:
