@@ -113,8 +113,11 @@ class Fit:
 
     def report(self):
         """The INFO line every operator gives for a transfer through this correspondence."""
-        return (f"different mesh: transferred through a correspondence {self.how()}, mean fit "
+        line = (f"different mesh: transferred through a correspondence {self.how()}, mean fit "
                 f"distance {self.mean_mm:.2f} mm")
+        if self.correspondence.same_surface:
+            line += "; one surface at two resolutions: bound to it directly, not fitted"
+        return line
 
 
 def _markers_digest(markers):

@@ -23,6 +23,10 @@ on the fitted source surface:
   therefore averages the many fine source triangles it covers, and a fine target triangle still
   gets one source triangle at least: every row has weights.
 
+Two rest meshes that are one surface at two resolutions (a level of detail, a retopology) skip
+the fit: the alignment is refined onto that surface instead (:mod:`~.same_surface`), the maps read
+the aligned source, and ``same_surface`` says so.
+
 The fit is checked: shapes that do not overlap after the alignment (``ALIGNMENT_LIMIT``) or whose
 fit stays far from the target (``RESIDUAL_LIMIT``) raise :class:`~.errors.CorrespondenceError`;
 nothing is returned then.
@@ -37,7 +41,7 @@ import tempfile
 import numpy as np
 import scipy.sparse as sp
 
-from . import landmarks, threads, validation
+from . import landmarks, same_surface, threads, validation
 from .alignment import align
 from .closest_point import ClosestPoints, triangle_normals, vertex_normals
 from .errors import CorrespondenceError, LiedtError
@@ -99,7 +103,9 @@ class Correspondence:
     ``distance`` (Vt,) each target vertex's distance to the fitted source surface; ``residual``
     the mean of it over the target's bounding-box diagonal; ``alignment_residual`` the symmetric
     residual after the alignment (same unit); ``similarity`` (scale, R, t) source -> target;
-    ``fitted_source`` (Vs, 3) the source rest after the fit (in the target's space).
+    ``fitted_source`` (Vs, 3) the source rest after the fit (in the target's space);
+    ``same_surface``: the two rest meshes were found to be one surface at two resolutions
+    (:mod:`~.same_surface`), so the source was not fitted, only aligned more closely.
 
     ``triangle_map`` may be given as a function of no arguments that returns it, with
     ``n_triangles`` (Nt, Ns): it is then built on first use. Only the "triangles" sampling and a
@@ -107,7 +113,8 @@ class Correspondence:
     target it was a quarter of :func:`correspond`'s time."""
 
     def __init__(self, triangle_map, vertex_map, distance, residual, similarity, fitted_source,
-                 alignment_residual, source_digest, target_digest, n_triangles=None):
+                 alignment_residual, source_digest, target_digest, n_triangles=None,
+                 same_surface=False):
         if callable(triangle_map):
             if n_triangles is None:
                 raise TypeError("a deferred triangle_map needs n_triangles (Nt, Ns)")
@@ -124,6 +131,7 @@ class Correspondence:
         self.fitted_source = np.asarray(fitted_source, dtype=np.float64)
         self.alignment_residual = float(alignment_residual)
         self.source_digest, self.target_digest = source_digest, target_digest
+        self.same_surface = bool(same_surface)
 
     @property
     def triangle_map(self) -> sp.csr_matrix:
@@ -180,7 +188,8 @@ class Correspondence:
                   "scale": np.array(self.similarity[0]), "rotation": self.similarity[1],
                   "translation": self.similarity[2], "fitted_source": self.fitted_source,
                   "source_digest": np.array(self.source_digest),
-                  "target_digest": np.array(self.target_digest)}
+                  "target_digest": np.array(self.target_digest),
+                  "same_surface": np.array(self.same_surface)}
         for name, M in (("triangle_map", self.triangle_map), ("vertex_map", self.vertex_map)):
             arrays.update({f"{name}_data": M.data, f"{name}_indices": M.indices,
                            f"{name}_indptr": M.indptr, f"{name}_shape": np.array(M.shape)})
@@ -211,7 +220,8 @@ class Correspondence:
                 return cls(maps[0], maps[1], d["distance"], float(d["residual"]),
                            (float(d["scale"]), d["rotation"], d["translation"]),
                            d["fitted_source"], float(d["alignment_residual"]),
-                           str(d["source_digest"]), str(d["target_digest"]))
+                           str(d["source_digest"]), str(d["target_digest"]),
+                           same_surface="same_surface" in d.files and bool(d["same_surface"]))
         except CorrespondenceError:
             raise
         except (OSError, KeyError, ValueError, TypeError) as exc:
@@ -304,15 +314,22 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
             f"the source and target rest shapes do not overlap after alignment: their mean "
             f"distance is {100 * align_res:.1f}% of the target's size (limit "
             f"{100 * ALIGNMENT_LIMIT:.0f}%); they are probably different kinds of shape")
+    # One surface at two resolutions: no fit, which could only slide the source along it.
+    same = same_surface.refined(src, sf, tgt, tf, sim)
+    if same is not None:
+        sim = same
     start = sim(src)
     # The normal tests below presume both meshes wind the same way round: pieces that face the
     # other way (a mesh exported inside out, an inverted eye) are turned over for the fit and the
     # maps only (the maps name vertices and triangles, not corners).
     sf, tf, _, _, target_surface = agreeing_faces(start, sf, tgt, tf)
-    guides = _guides(start, sf, tgt, tf, diag) if GUIDE_WEIGHT > 0 else None
     stage("fit", 0.1)
-    fitted = fit(start, sf, target_surface, tgt, tf, m,
-                 progress=lambda f: stage("fit", 0.1 + 0.7 * f), guides=guides).fitted
+    if same is not None:
+        fitted = start
+    else:
+        guides = _guides(start, sf, tgt, tf, diag) if GUIDE_WEIGHT > 0 else None
+        fitted = fit(start, sf, target_surface, tgt, tf, m,
+                     progress=lambda f: stage("fit", 0.1 + 0.7 * f), guides=guides).fitted
     stage("maps", 0.8)
     source_surface = ClosestPoints(fitted, sf)
     penalty = MAP_NORMAL_PENALTY * diag
@@ -332,7 +349,7 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
         lambda: _triangle_map(ClosestPoints(fitted, sf), sf, ClosestPoints(tgt, tf), tgt, tf,
                               penalty), vertex_map,
         distance, residual, sim.as_tuple(), fitted, align_res, *digests,
-        n_triangles=(len(tf), len(sf)))
+        n_triangles=(len(tf), len(sf)), same_surface=same is not None)
 
 
 def _guides(start, sf, tgt, tf, diag):

@@ -402,6 +402,14 @@ class SurfaceBinding:
         rows = np.concatenate(self._corners)
         self._incidence = sp.csr_matrix((np.ones(len(rows)), (rows, np.tile(
             np.arange(len(source_faces)), 3))), shape=(n_source, len(source_faces)))
+        if correspondence.same_surface:
+            # One surface: each target vertex bound where it is, its whole offset from the
+            # source's surface kept (Surface Deform's binding, through the refined similarity),
+            # so the re-sampled rest is the target's own.
+            _, R, t = correspondence.similarity
+            self.shift = self.weight * ((target_rest - t) @ R / scale - W @ source_rest)
+            return
+        self.shift = None
         fitted = correspondence.fitted_source
         normal = self._normals(fitted)
         offset = np.einsum("ij,ij->i", target_rest - W @ fitted, normal) / scale
@@ -427,8 +435,11 @@ class SurfaceBinding:
         other.__dict__.update(self.__dict__)
         other._rest = source_rest
         other._kept_gradients = None
-        normal = self._normals(source_rest)
-        points = self.vertex_map @ source_rest + self.offsets[:, None] * normal
+        if self.shift is not None:
+            points = self.vertex_map @ source_rest + self.shift
+        else:
+            points = (self.vertex_map @ source_rest
+                      + self.offsets[:, None] * self._normals(source_rest))
         # The bound points do not move, so the field's read is linear in (p_b, Q_b) with fixed
         # coefficients: [W, g X0 W, g X1 W, g X2 W] (X_j the diagonal of the points' j-th
         # coordinates, g the weight), one sparse product of three columns per pose.
