@@ -85,6 +85,22 @@ class FitCounter:
         monkeypatch.setattr(core, "correspond", counted)
 
 
+def test_the_same_body_at_another_resolution_is_bound_to_it_and_the_report_says_so(scene,
+                                                                                   capsys):
+    verts, faces = scene
+    decimated("LOD", verts[0, 0], faces)  # the source's own body, decimated
+    for target, same in (("LOD", True), ("Target", False)):
+        assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                           target=target, output_name=f"{target}_posed") \
+            == {"FINISHED"}
+        out = capsys.readouterr().out
+        assert re.search(rf"'{target}': different mesh: transferred through a correspondence", out)
+        assert ("one surface at two resolutions: bound to it directly, not fitted" in out) == same
+        want = engine(bpy.data.objects["SrcRest"], bpy.data.objects[target], verts[0, 3])
+        np.testing.assert_allclose(positions_of(bpy.data.objects[f"{target}_posed"]), want,
+                                   atol=ATOL)
+
+
 def test_pose_onto_another_mesh_then_reused(scene, capsys, monkeypatch):
     verts, _faces = scene
     fits = FitCounter(monkeypatch)
