@@ -99,6 +99,13 @@ def test_the_same_body_at_another_resolution_is_bound_to_it_and_the_report_says_
         want = engine(bpy.data.objects["SrcRest"], bpy.data.objects[target], verts[0, 3])
         np.testing.assert_allclose(positions_of(bpy.data.objects[f"{target}_posed"]), want,
                                    atol=ATOL)
+        # Correspondence (the viewport's look at it) says the same, in its report and summary.
+        assert bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target=target) \
+            == {"FINISHED"}
+        out = capsys.readouterr().out
+        assert ("one surface at two resolutions: bound to it directly, not fitted" in out) == same
+        summary = bpy.data.objects[target]["liedt_correspondence"]
+        assert bool(summary["same_surface"]) == same
 
 
 def test_pose_onto_another_mesh_then_reused(scene, capsys, monkeypatch):

@@ -75,7 +75,8 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
         target[SUMMARY_PROPERTY] = {
             "source": source.name, "mean_mm": fit.mean_mm, "max_mm": fit.max_mm,
             "residual": float(fit.correspondence.residual), "seconds": fit.seconds,
-            "markers": n_markers, "color_range_mm": float(top_mm)}
+            "markers": n_markers, "color_range_mm": float(top_mm),
+            "same_surface": fit.correspondence.same_surface}
         if self.show_in_viewport:
             compare_reference.show_attribute_colors(context)
         self.source_rest, self.target = source.name, target.name
@@ -83,5 +84,7 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
             f"Correspondence '{source.name}' -> '{target.name}' ({fit.how()}): fit distance "
             f"mean {fit.mean_mm:.2f} mm, max {fit.max_mm:.2f} mm, residual "
             f"{fit.correspondence.residual:.3g}, {n_markers} markers (colour: "
-            f"0..{top_mm:.1f} mm)"))
+            f"0..{top_mm:.1f} mm)"
+            + ("; one surface at two resolutions: bound to it directly, not fitted"
+               if fit.correspondence.same_surface else "")))
         return {"FINISHED"}
