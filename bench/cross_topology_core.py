@@ -155,8 +155,8 @@ def pose_times_table(meshes, before, repeats):
     finally:
         import shutil
         shutil.rmtree(tmp, ignore_errors=True)
-    lines = ["| tree | same topology (ms) | cross, default sampling (ms) | ratio | "
-             "cross, triangles (ms) | ratio |", "|---|---:|---:|---:|---:|---:|"]
+    lines = [("| tree | same topology (ms) | cross, default sampling (ms) | ratio | "
+              "cross, triangles (ms) | ratio |"), "|---|---:|---:|---:|---:|---:|"]
     for label in ("before", "after"):
         same, default, tri = (times[f"{label}: {k}"] for k in ("same", "default", "triangles"))
         lines.append(f"| {label} | {same:.2f} | {default:.2f} | {default / same:.3f} | "

@@ -6,10 +6,10 @@ Then the correspondence needs no non-rigid fit: the fit can only slide the sourc
 surface (about 1 mm on one Anny body at its two resolutions), and the alignment, made for
 characters of other shapes, is off by 0.01-0.06 degrees and 0.07% of scale, which a pose's
 displacements carry (0.35-0.4 mm on the same body). So the similarity is refined by iterated
-closest points (point to plane) of the coarser mesh's vertices onto the finer mesh's surface (a coarse mesh's
-vertices lie on the fine surface it was made from; the fine vertices lie off the coarse chords),
-and the pair is the same surface when those vertices end close to it and the finer mesh has no
-part the coarser one lacks (docs/cross-topology-sampling.md)."""
+closest points (point to plane) of the coarser mesh's vertices onto the finer mesh's surface (a
+coarse mesh's vertices lie on the fine surface it was made from; the fine vertices lie off the
+coarse chords), and the pair is the same surface when those vertices end close to it and the
+finer mesh has no part the coarser one lacks (docs/cross-topology.md)."""
 
 from __future__ import annotations
 

@@ -7,8 +7,13 @@ the ground truth; and nothing else is taken for it (other subjects, a part of th
 import numpy as np
 import pytest
 
-from liedt_addon.core import Correspondence, CrossTopologyTransfer, correspond, metrics
-from liedt_addon.core import same_surface
+from liedt_addon.core import (
+    Correspondence,
+    CrossTopologyTransfer,
+    correspond,
+    metrics,
+    same_surface,
+)
 from liedt_addon.core.alignment import align, rotation_angle
 
 
