@@ -96,7 +96,13 @@ class Geodesics:
             cell = np.sqrt(area / GEODESIC_NODES)
             _, first = np.unique(np.floor(vertices / cell).astype(np.int64), axis=0,
                                  return_index=True)
-            nodes = np.sort(first)
+            # Every connected piece needs a node of its own, or its vertices have no owner
+            # (dijkstra's -9999): a small piece (an eye, a loose triangle) whose cells all start
+            # with another piece's vertices would have none.
+            _, labels = csgraph.connected_components(graph, directed=False)
+            _, piece_first = np.unique(labels, return_index=True)
+            nodes = np.union1d(first, piece_first[~np.isin(np.arange(len(piece_first)),
+                                                           labels[first])])
             offset, _, owner = csgraph.dijkstra(graph, directed=False, indices=nodes,
                                                 min_only=True, return_predecessors=True)
             slot = np.full(n, -1, dtype=np.int64)

@@ -67,3 +67,28 @@ def test_far_tips_do_not_pair(body):
     geo = landmarks.Geodesics(v, f)
     shifted = v + np.array([0.0, 0.0, 1.0])  # half the body's height off
     assert len(landmarks.paired_tips(geo, geo, shifted, np.linalg.norm(np.ptp(v, axis=0)))) == 0
+
+
+def test_a_small_piece_in_the_main_pieces_cells_still_has_a_node(anny_low):
+    # Above GEODESIC_NODES vertices the graph is coarsened to grid cells, each cell's first vertex
+    # its node. A small piece whose cells all start with the body's vertices (a loose triangle
+    # listed last, as Blender's Decimate left an eye of the full body) had no node: its vertices'
+    # owner was dijkstra's -9999, an IndexError below 9,999 vertices and a wrong node above.
+    from test_correspondence import subdivided
+
+    from liedt_addon.core import correspond
+
+    v, f = subdivided(anny_low["verts"][1, 0].astype(np.float64),
+                      anny_low["faces"].astype(np.int64))
+    assert landmarks.GEODESIC_NODES < len(v) < 9999
+    n = len(v)
+    V = np.concatenate([v, v[100] + 1e-4 * np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]])])
+    F = np.concatenate([f, [[n, n + 1, n + 2]]])
+    geo = landmarks.Geodesics(V, F)
+    assert (geo.node_of >= 0).all()
+    # The loose triangle's vertices belong to a node of their own piece.
+    assert (geo._nodes[geo.node_of[n:]] >= n).all()
+    # And the correspondence that measures it (another subject: fitted, guided) goes through.
+    corr = correspond(anny_low["verts"][0, 0].astype(np.float64),
+                      anny_low["faces"].astype(np.int64), V, F)
+    assert not corr.same_surface and corr.vertex_map.shape == (n + 3, 1229)
