@@ -24,10 +24,12 @@ from .closest_point import ClosestPoints
 REFINE_STEPS = 10
 # Stop once a step moves the mean distance by less than this share of it.
 CONVERGED = 1e-3
-# The bounds, as shares of the finer mesh's mean edge length: the mean and the 99th percentile
-# of the coarser mesh's vertices' distances to the finer surface. The Anny body at its two
-# resolutions measured 0.001 and 0.007 (0.012 and 0.08 mm of 11.8 mm edges); two different
-# subjects 0.9 and 2.9 or more.
+# The bounds of the mean and the 99th percentile of the coarser mesh's vertices' distances to the
+# finer surface, as shares of the geometric mean of the two meshes' mean edge lengths (a
+# decimated mesh's vertices leave the surface by more the coarser it is). The Anny body at its
+# two resolutions (11.8 and 49 mm edges) measured 0.0005 and 0.003; two different subjects a
+# mean of 0.2 or more before refining; Blender's Decimate of the full body to 10% 0.04 and 0.13,
+# to 5% 0.06 and 0.18 (taken as another body).
 MEAN_LIMIT = 0.05
 P99_LIMIT = 0.25
 # No part of the finer mesh farther than this many of the coarser mesh's mean edge lengths from
@@ -78,7 +80,7 @@ def refined(source_rest, source_faces, target_rest, target_faces,
     h_source = similarity.scale * mean_edge_length(source_rest, source_faces)
     h_target = mean_edge_length(target_rest, target_faces)
     source_coarser = h_source >= h_target
-    h_fine = min(h_source, h_target)
+    unit = float(np.sqrt(h_source * h_target))
     # The coarser mesh's vertices are moved onto the finer surface: the source's by the
     # similarity onto the target's, or the target's by its inverse onto the source's (``move``
     # maps those vertices into the fixed surface's frame; ``unit`` its lengths into the target's).
@@ -96,7 +98,7 @@ def refined(source_rest, source_faces, target_rest, target_faces,
         return p, closest, surface.normals[tri], d * (1.0 if source_coarser else 1.0 / move.scale)
 
     p, closest, normals, d = distances(move)
-    if d.mean() > HOPELESS * MEAN_LIMIT * h_fine:
+    if d.mean() > HOPELESS * MEAN_LIMIT * unit:
         return None
     for _ in range(REFINE_STEPS):
         candidate = move.then(_plane_step(p, closest, normals))
@@ -107,7 +109,7 @@ def refined(source_rest, source_faces, target_rest, target_faces,
         move, (p, closest, normals, d) = candidate, result
         if improvement < CONVERGED * d.mean():
             break
-    if d.mean() > MEAN_LIMIT * h_fine or np.percentile(d, 99) > P99_LIMIT * h_fine:
+    if d.mean() > MEAN_LIMIT * unit or np.percentile(d, 99) > P99_LIMIT * unit:
         return None
     sim = move if source_coarser else _inverse(move)
     # The finer mesh covered by the coarser one: no limb, garment or piece beyond it.
