@@ -440,12 +440,14 @@ class SurfaceBinding:
         else:
             points = (self.vertex_map @ source_rest
                       + self.offsets[:, None] * self._normals(source_rest))
-        # The bound points do not move, so the field's read is linear in (p_b, Q_b) with fixed
-        # coefficients: [W, g X0 W, g X1 W, g X2 W] (X_j the diagonal of the points' j-th
-        # coordinates, g the weight), one sparse product of three columns per pose.
+        # The bound points x do not move, so the field's read is linear in (p_b, Q_b) with fixed
+        # coefficients: sum_b w_b p_b + g sum_j sum_b w_b (x_j - S_bj) Q_b[:, j] (g the weight),
+        # one sparse product of three columns per pose. Stored by columns: measured 0.38 against
+        # 0.62 ms by rows at 13.7k target vertices.
         W = sp.csr_matrix(self.vertex_map)
         other._field = sp.hstack(
-            [W] + [sp.diags(self.weight * points[:, j]) @ W for j in range(3)], format="csr")
+            [W] + [self.weight * (sp.diags(points[:, j]) @ W - W @ sp.diags(source_rest[:, j]))
+                   for j in range(3)], format="csc")
         other._prepare_field(source_rest)
         return other
 
@@ -506,14 +508,13 @@ class SurfaceBinding:
 
     def many(self, P: np.ndarray) -> np.ndarray:
         """``binding @ P`` for a batch (K, Vs, 3) (of a :meth:`bound` binding)."""
-        columns = []
-        for p in P:
-            Qv = self.vertex_gradients(p)
-            # Rows in the blocks of _field: p - g Q_b S_b (g Q S + (1 - g) p of the plain
-            # re-sampling, a source barely coarser than the target), then Q_b's columns.
-            c = p - self.weight * (Qv * self._rest[:, None, :]).sum(axis=2)
-            columns.append(np.concatenate([c, Qv[:, :, 0], Qv[:, :, 1], Qv[:, :, 2]]))
-        read = self._field @ np.concatenate(columns, axis=1)       # (Vt, 3K)
+        n = len(self._rest)
+        columns = np.empty((4, n, 3 * len(P)))
+        for k, p in enumerate(P):
+            # The blocks of _field: p_b, then Q_b's columns.
+            columns[0, :, 3 * k:3 * k + 3] = p
+            columns[1:, :, 3 * k:3 * k + 3] = self.vertex_gradients(p).transpose(2, 0, 1)
+        read = self._field @ columns.reshape(4 * n, -1)                # (Vt, 3K)
         return read.reshape(len(read), len(P), 3).transpose(1, 0, 2)
 
 
