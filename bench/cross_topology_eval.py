@@ -661,14 +661,24 @@ def targets(ev, cases):
             t = float(np.median(by[key].rows["liedt_lie_0"].correspondence))
             out.append((f"correspondence, {by[key].title}: <= 2 s", f"{t:.2f} s (median)",
                         t <= 2.0))
-    if "low_to_full" in by and "liedt_lie_0" in by["low_to_full"].rows \
-            and "reference_lie_0" in by["low_to_full"].rows:
-        c = by["low_to_full"]
-        r = np.median(c.rows["liedt_lie_0"].per_pose) / np.median(
-            c.rows["reference_lie_0"].per_pose)
+    timed = getattr(ev, "pose_times", None)
+    if timed is not None:
+        # Interleaved call by call (the tables' per-pose column is not: each row is timed in its
+        # own loop, and its ratio moved from 1.20x to 1.49x between runs of the same code).
+        r = timed["default"] / timed["same"]
         out.append(("per pose <= 1.2x the same-topology path at the same target size (full)",
-                    f"{r:.2f}x (medians)", r <= 1.2))
+                    (f"{r:.2f}x ({timed['default']:.1f} against {timed['same']:.1f} ms, "
+                     f"medians of {timed['repeats']} interleaved calls)"), r <= 1.2))
     return out
+
+
+def interleaved_pose_times(repeats=31):
+    """Per pose, cross low -> full against the shared mesh at the same target, interleaved
+    (bench/cross_topology_core.py's timing: low-res s0 onto full s1)."""
+    import cross_topology_core
+
+    times = cross_topology_core.pose_times(cross_topology_core.load(), repeats)
+    return {**times, "repeats": repeats}
 
 
 def print_tables(ev, cases):
@@ -721,7 +731,9 @@ def write_report(ev, cases, path, command, start_load, end_load, figure_note, se
          "and poses (Surface Deform and the peer against liedt Lie with default options). "
          "Times are medians: correspondence per pair, setup per pair (liedt: "
          "`CrossTopologyTransfer` given the correspondence; same topology: `Transfer`; Surface "
-         "Deform: the bind; peer: building its transfer matrices), per pose one call."),
+         "Deform: the bind; peer: building its transfer matrices), per pose one call, each row "
+         "in a loop of its own; the per-pose target below is timed apart, the cross-topology and "
+         "the shared-mesh calls interleaved (`bench/cross_topology_core.py`'s timing)."),
         "",
         ("liedt: `correspond()` then `CrossTopologyTransfer(..., correspondence=...)`, without "
          "markers, default options except the method and Joint-Aware (`adaptive=True`) as named. "
@@ -924,6 +936,8 @@ def main(argv=None):
         log(f"wrote {path}" + (f" ({len(pending)} cases to go)" if pending else ""))
 
     cases = ev.run(after_case=report)
+    if "liedt" in args.rows and not args.quick:
+        ev.pose_times = interleaved_pose_times()
     print_tables(ev, cases)
     log(f"load average {start_load:.1f} at start, {load_average():.1f} at the end")
     report(cases, [])

@@ -25,7 +25,8 @@ on the fitted source surface:
 
 Two rest meshes that are one surface at two resolutions (a level of detail, a retopology) skip
 the fit: the alignment is refined onto that surface instead (:mod:`~.same_surface`), the maps read
-the aligned source, and ``same_surface`` says so.
+the aligned source, and ``same_surface`` says so (markers, if given, are then not needed and not
+used).
 
 The fit is checked: shapes that do not overlap after the alignment (``ALIGNMENT_LIMIT``) or whose
 fit stays far from the target (``RESIDUAL_LIMIT``) raise :class:`~.errors.CorrespondenceError`;
