@@ -376,6 +376,10 @@ class SurfaceBinding:
       target or finer is read as "vertices" reads it (there the fit's gap is the fit's own error,
       and the smooth field measured worse).
 
+    One surface at two resolutions (``correspondence.same_surface``, no fit): the whole offset is
+    kept instead, tangential part and depth alike, so the re-sampled rest is the target's own
+    (the limits above are for a source fitted onto another shape).
+
     Exact for the identity pose, rigid motions and uniform scalings of the source (Q_b is then I,
     R or cI, the offsets constants)."""
 
