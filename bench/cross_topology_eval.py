@@ -143,11 +143,18 @@ def component_labels(n_vertices, faces):
 def voxel_remesh(rest, faces, voxel_size):
     """Blender's Remesh modifier (voxel mode) then Triangulate, evaluated headless:
     (V, 3) vertices, (N, 3) triangles."""
-    obj = mesh_io.new_mesh_object("liedt_remesh_input", rest, faces)
+    return modified(rest, faces, [("REMESH", {"mode": "VOXEL", "voxel_size": voxel_size})])
+
+
+def modified(rest, faces, modifiers):
+    """The mesh ``rest``/``faces`` through Blender's modifiers (``[(type, {setting: value})]``)
+    then Triangulate, evaluated headless: (V, 3) vertices, (N, 3) triangles."""
+    obj = mesh_io.new_mesh_object("liedt_modified_input", rest, faces)
     try:
-        remesh = obj.modifiers.new("remesh", "REMESH")
-        remesh.mode = "VOXEL"
-        remesh.voxel_size = voxel_size
+        for kind, settings in modifiers:
+            modifier = obj.modifiers.new(kind.lower(), kind)
+            for name, value in settings.items():
+                setattr(modifier, name, value)
         obj.modifiers.new("triangulate", "TRIANGULATE")
         depsgraph = bpy.context.evaluated_depsgraph_get()
         evaluated = obj.evaluated_get(depsgraph)

@@ -377,8 +377,9 @@ class SurfaceBinding:
       and the smooth field measured worse).
 
     One surface at two resolutions (``correspondence.same_surface``, no fit): the whole offset is
-    kept instead, tangential part and depth alike, so the re-sampled rest is the target's own
-    (the limits above are for a source fitted onto another shape).
+    kept instead, tangential part and depth alike, so the re-sampled rest is the target's own,
+    and offsets and field act with clip(2 median(h_s / h_t) - 1, 0, 1): in full from a source as
+    coarse as the target (the limits above are for a source fitted onto another shape).
 
     Exact for the identity pose, rigid motions and uniform scalings of the source (Q_b is then I,
     R or cI, the offsets constants)."""
@@ -396,7 +397,15 @@ class SurfaceBinding:
         h_target = _mean_edge_lengths(target_rest, target_faces, n_target)
         used = h_target > 0
         coarser = scale * (W @ _mean_edge_lengths(source_rest, source_faces, n_source))[used]
-        weight = float(np.clip(np.median(coarser / h_target[used]) - 1.0, 0.0, 1.0))
+        ratio = float(np.median(coarser / h_target[used]))
+        if correspondence.same_surface:
+            # One surface: the offsets are exact, not a fit's gap, so they and the field act in
+            # full from a source as coarse as the target (Decimate of the full body to 10-20%,
+            # from the low-res one, tuning poses: 0.75 / 0.51 -> 0.37 / 0.38 mm), and not for a
+            # source twice as fine (full -> low-res: 0.04 mm, 0.07 with them).
+            weight = float(np.clip(2.0 * ratio - 1.0, 0.0, 1.0))
+        else:
+            weight = float(np.clip(ratio - 1.0, 0.0, 1.0))
         # A source as fine as the target comes out a rounding error coarser (6.7e-16 onto its
         # own rest): read as "vertices", as promised, not through a field of weight 1e-16.
         self.weight = weight if weight > 1e-6 else 0.0

@@ -288,11 +288,14 @@ def test_same_topology_still_works(body):
     assert _rel(t(rest), rest) < 1e-9
     # Onto its own rest the transfer reproduces the pose (up to the blend's smoothing).
     assert metrics.rigid_error(t(poses[3]), poses[3]) < 1e-3
-    # A source no coarser than the target: the binding has nothing to correct, it reads the
-    # source as "vertices" does.
+    # Onto its own rest the source is one surface with the target, each vertex bound to itself
+    # with no offset: the binding's field reads it where it is, as "vertices" does (to rounding:
+    # the closest point of a vertex on its own mesh is its own corner to 1e-16).
+    assert t.correspondence.same_surface
     plain = CrossTopologyTransfer(rest, faces, rest, faces, correspondence=t.correspondence,
                                   sampling="vertices")
-    assert np.array_equal(t(poses[3]), plain(poses[3]))
+    size = np.linalg.norm(rest.max(0) - rest.min(0))
+    assert np.abs(t(poses[3]) - plain(poses[3])).max() < 1e-12 * size
 
 
 def test_bad_calls_have_one_message(transfers, body, target, corr):
