@@ -19,6 +19,7 @@ alignment (``metrics.rigid_error``).
 
     .venv-bpy45/bin/python bench/same_surface_checks.py            # prints the table
     .venv-bpy45/bin/python bench/same_surface_checks.py --write    # docs/same-surface.md
+    .venv-bpy45/bin/python bench/same_surface_checks.py --smoke    # one of each, one pose
 """
 
 from __future__ import annotations
@@ -68,36 +69,41 @@ def surface_deform_error(source, sf, target, tf, posed, truths):
         sd.close()
 
 
-def cases(full, low):
+def cases(full, low, smoke=False):
     """(label, source rest, faces, target rest, faces, posed sources, ground truths)."""
     fv, ff, lv, lf = full.verts, full.faces, low.verts, low.faces
-    for ratio in DECIMATIONS:
+    poses = POSES[:1] if smoke else POSES
+    for ratio in DECIMATIONS[:1] if smoke else DECIMATIONS:
         target, tf = modified(fv[0, 0], ff, [("DECIMATE", {"ratio": ratio})])
         embedding = Embedding(target, fv[0, 0], ff)
-        truths = [embedding.read(fv[0, q]) for q in POSES]
+        truths = [embedding.read(fv[0, q]) for q in poses]
         for name, sv, sf in (("full", fv, ff), ("low-res", lv, lf)):
             yield (f"Decimate {ratio:.0%} of full s0 ({len(target)} vertices), from {name} s0",
-                   sv[0, 0], sf, target, tf, [sv[0, q] for q in POSES], truths)
-    for s in SUBDIVIDED_SUBJECTS:
-        for level in SUBDIVISION_LEVELS:
+                   sv[0, 0], sf, target, tf, [sv[0, q] for q in poses], truths)
+    for s in SUBDIVIDED_SUBJECTS[:1] if smoke else SUBDIVIDED_SUBJECTS:
+        for level in SUBDIVISION_LEVELS[:1] if smoke else SUBDIVISION_LEVELS:
             settings = [("SUBSURF", {"levels": level})]
             target, tf = modified(lv[s, 0], lf, settings)
-            truths = [modified(lv[s, q], lf, settings)[0] for q in POSES]
+            truths = [modified(lv[s, q], lf, settings)[0] for q in poses]
             yield ((f"Subdivision Surface level {level} of low-res s{s} ({len(target)} vertices), "
-                   f"from low-res s{s}"), lv[s, 0], lf, target, tf, [lv[s, q] for q in POSES],
+                   f"from low-res s{s}"), lv[s, 0], lf, target, tf, [lv[s, q] for q in poses],
                    truths)
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--write", action="store_true", help="write docs/same-surface.md")
+    parser.add_argument("--smoke", action="store_true",
+                        help="one decimation, one subdivision, one pose (the test suite's run)")
     args = parser.parse_args()
+    if args.smoke and args.write:
+        parser.error("--smoke does not write the page")
     full = Meshes(ROOT / "tests" / "data" / "anny_full_13718v.npz", "full")
     low = Meshes(ROOT / "tests" / "data" / "anny_lowres_1229v.npz", "low")
     machine, start = describe(), time.perf_counter()
     rows = [("| target, source | one surface | liedt (mm) | liedt, fitted (mm) | "
             "Surface Deform (mm) |"), "|---|:---:|---:|---:|---:|"]
-    for label, src, sf, tgt, tf, posed, truths in cases(full, low):
+    for label, src, sf, tgt, tf, posed, truths in cases(full, low, args.smoke):
         error, same = liedt_error(src, sf, tgt, tf, posed, truths)
         fitted, _ = liedt_error(src, sf, tgt, tf, posed, truths, one_surface=False)
         sd = surface_deform_error(src, sf, tgt, tf, posed, truths)
