@@ -111,13 +111,15 @@ class Fit:
             how = f"fitted in {self.seconds:.2f} s"
         return how + (f", saved to {self.path}" if self.saved else "")
 
+    def surface_note(self):
+        """What the reports add for one surface at two resolutions ("" otherwise)."""
+        return ("; one surface at two resolutions: bound to it directly, not fitted"
+                if self.correspondence.same_surface else "")
+
     def report(self):
         """The INFO line every operator gives for a transfer through this correspondence."""
-        line = (f"different mesh: transferred through a correspondence {self.how()}, mean fit "
-                f"distance {self.mean_mm:.2f} mm")
-        if self.correspondence.same_surface:
-            line += "; one surface at two resolutions: bound to it directly, not fitted"
-        return line
+        return (f"different mesh: transferred through a correspondence {self.how()}, mean fit "
+                f"distance {self.mean_mm:.2f} mm" + self.surface_note())
 
 
 def _markers_digest(markers):

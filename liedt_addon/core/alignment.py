@@ -48,6 +48,10 @@ class Similarity:
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return self.scale * (x @ self.R.T) + self.t
 
+    def inverse(self) -> Similarity:
+        """x -> R^T (x - t) / scale."""
+        return Similarity(1.0 / self.scale, self.R.T, -(self.R.T @ self.t) / self.scale)
+
     def then(self, other: Similarity) -> Similarity:
         """other after self."""
         return Similarity(other.scale * self.scale, other.R @ self.R,

@@ -17,6 +17,7 @@ import numpy as np
 
 from .alignment import Similarity
 from .closest_point import ClosestPoints
+from .lie_group import so3_exp
 
 # Iterated closest-point steps at most (point-to-plane): from the alignment of one body at two
 # resolutions the mean distance stops moving after a few (0.01 mm, against 0.3-0.6 mm after the
@@ -45,20 +46,6 @@ def mean_edge_length(vertices: np.ndarray, faces: np.ndarray) -> float:
     return float(np.sqrt((e * e).sum(axis=2)).mean())
 
 
-def _inverse(sim: Similarity) -> Similarity:
-    return Similarity(1.0 / sim.scale, sim.R.T, -(sim.R.T @ sim.t) / sim.scale)
-
-
-def _rotation(w: np.ndarray) -> np.ndarray:
-    """Rodrigues: the rotation by |w| radians about w."""
-    angle = float(np.linalg.norm(w))
-    if angle == 0.0:
-        return np.eye(3)
-    k = w / angle
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
-
-
 def _plane_step(p: np.ndarray, closest: np.ndarray, normals: np.ndarray) -> Similarity:
     """The small similarity that best moves points ``p`` onto the tangent planes (``closest``,
     ``normals``) of their closest points: point-to-plane, linearised in rotation, scale and shift
@@ -69,7 +56,7 @@ def _plane_step(p: np.ndarray, closest: np.ndarray, normals: np.ndarray) -> Simi
     A = np.column_stack([np.cross(q, normals), np.einsum("ij,ij->i", q, normals), normals])
     b = -np.einsum("ij,ij->i", p - closest, normals)
     u = np.linalg.lstsq(A, b, rcond=None)[0]
-    scale, R = 1.0 + u[3], _rotation(u[:3])
+    scale, R = 1.0 + u[3], so3_exp(u[:3])
     return Similarity(scale, R, centre + u[4:] - scale * (R @ centre))
 
 
@@ -90,7 +77,7 @@ def refined(source_rest, source_faces, target_rest, target_faces,
         points, move = source_rest[np.unique(source_faces)], similarity
     else:
         surface = ClosestPoints(source_rest, source_faces)
-        points, move = target_rest[np.unique(target_faces)], _inverse(similarity)
+        points, move = target_rest[np.unique(target_faces)], similarity.inverse()
 
     def distances(move):
         p = move(points)
@@ -111,7 +98,7 @@ def refined(source_rest, source_faces, target_rest, target_faces,
             break
     if d.mean() > MEAN_LIMIT * unit or np.percentile(d, 99) > P99_LIMIT * unit:
         return None
-    sim = move if source_coarser else _inverse(move)
+    sim = move if source_coarser else move.inverse()
     # The finer mesh covered by the coarser one: no limb, garment or piece beyond it.
     moved = sim(source_rest)
     if source_coarser:

@@ -84,7 +84,5 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
             f"Correspondence '{source.name}' -> '{target.name}' ({fit.how()}): fit distance "
             f"mean {fit.mean_mm:.2f} mm, max {fit.max_mm:.2f} mm, residual "
             f"{fit.correspondence.residual:.3g}, {n_markers} markers (colour: "
-            f"0..{top_mm:.1f} mm)"
-            + ("; one surface at two resolutions: bound to it directly, not fitted"
-               if fit.correspondence.same_surface else "")))
+            f"0..{top_mm:.1f} mm)" + fit.surface_note()))
         return {"FINISHED"}
