@@ -16,8 +16,9 @@ from (``SAMPLINGS``):
 - "binding" (the default, :class:`SurfaceBinding`): where the source is the coarser mesh, each
   target vertex bound to the source as Blender's Surface Deform binds (barycentric point plus a
   normal offset, so the re-sampled rest lies on the target's surface instead of the source's flat
-  triangles) and carried by a smooth field of per-vertex gradients; then as "vertices". A source
-  as fine as the target or finer is read exactly as "vertices" reads it.
+  triangles) and carried by the frames of its nearest source triangles (on one surface at two
+  resolutions by a smooth field of per-vertex gradients); then as "vertices". A source as fine
+  as the target or finer is read exactly as "vertices" reads it.
 - "vertices": the source re-sampled at the target's vertices by ``vertex_map``,
   then the same-topology kernel from the re-sampled source rest; target triangles that land on a
   degenerate or nearly degenerate re-sampled triangle take the blend below
@@ -90,6 +91,17 @@ NEAR_DEGENERATE = 1e-4
 
 # Bases (source rest, target rest) prepared besides the constructor's, as TargetSolver keeps them.
 BASES_CACHE_SIZE = 8
+
+# The binding's frame read (a source fitted onto another shape): each bound point follows its
+# FRAME_TRIANGLES nearest source triangles, weighted by 1 / max(distance, FRAME_FLOOR h)^FRAME_POWER
+# (h the source's mean edge length). Chosen on the tuning split against the smooth field the
+# fitted binding had before (k 4-16, power 2-4, floor 0.05-0.2): Blender's Subdivision Surface of
+# the low-res cage 0.85-0.96 -> 0.54-0.72 mm; different subjects low -> full 1.158x -> 1.169x the
+# same-topology error (a tie: the six pairs moved by -0.01 to +0.09); k = 8 gave 0.55-0.68 mm and
+# 1.166x but 0.14 ms more a pose (1.19x the shared mesh's time against 1.17x).
+FRAME_TRIANGLES = 4
+FRAME_POWER = 4
+FRAME_FLOOR = 0.1
 
 
 # -- unit quaternions, component-first (4, n): w, x, y, z --------------------------------------
@@ -349,6 +361,55 @@ def _mean_edge_lengths(rest, faces, n_vertices) -> np.ndarray:
     return np.divide(total, count, out=np.zeros(n_vertices), where=count > 0)
 
 
+def frame_read(points, rest, faces) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """(A (V, Vs), B (V, N)): ``points`` (V, 3) bound to the mesh ``rest`` (Vs, 3), ``faces``
+    (N, 3) as Surface Deform binds to its polygons, read on a pose P as ``A @ P + B @ F`` with F
+    (N, 3) the posed triangles' fourth edges (Sumner's n / sqrt|n|).
+
+    Each point is written in the frames (e1, e2, n / sqrt|n|) of its ``FRAME_TRIANGLES`` nearest
+    triangles (exact point-triangle distances among as many nearest centroids), x = a + u e1 +
+    v e2 + w n4, and follows the weighted mean of what those frames give on the pose: the
+    deformation of each triangle, its rotation, stretch and the turn of its normal, carries the
+    point whatever its distance from the surface. Linear in the posed positions but for F. Exact
+    for rigid motions and uniform scalings (each frame turns or scales with them). Triangles of
+    shape quality below 1e-3 (slivers, whose frames would magnify any bend) are left out while
+    others exist."""
+    from scipy.spatial import cKDTree
+
+    from .closest_point import project_on_triangles
+
+    a, b, c = (rest[faces[:, i]] for i in range(3))
+    quality = _shape_quality(rest, faces)
+    usable = np.flatnonzero(quality >= 1e-3)
+    if not len(usable):
+        usable = np.flatnonzero(quality > 0)
+    if not len(usable):
+        raise CorrespondenceError("the source rest has no triangle with an area")
+    k = min(FRAME_TRIANGLES, len(usable))
+    _, near = cKDTree(((a + b + c) / 3.0)[usable]).query(points, k)
+    tri = usable[np.asarray(near).reshape(len(points), k)].ravel()
+    x = np.repeat(points, k, axis=0)
+    u, v, w = project_on_triangles(x.T, a[tri].T, b[tri].T, c[tri].T)
+    foot = u[:, None] * a[tri] + v[:, None] * b[tri] + w[:, None] * c[tri]
+    h = float(np.mean([np.linalg.norm(q - p, axis=1).mean() for p, q in ((a, b), (b, c), (c, a))]))
+    distance = np.maximum(np.linalg.norm(x - foot, axis=1), FRAME_FLOOR * h)
+    weight = distance.reshape(-1, k) ** -float(FRAME_POWER)
+    weight /= weight.sum(axis=1, keepdims=True)
+    # Frames of a thousandth of the weight change nothing but the cost of a pose.
+    weight[weight < 1e-3] = 0.0
+    weight = (weight / weight.sum(axis=1, keepdims=True)).ravel()
+    e1, e2 = b[tri] - a[tri], c[tri] - a[tri]
+    frames = np.stack([e1, e2, _fourth_edge(e1.T, e2.T).T], axis=2)       # (V k, 3, 3) columns
+    coef = np.linalg.solve(frames, (x - a[tri])[:, :, None])[:, :, 0]     # (u, v, w) per frame
+    rows = np.repeat(np.arange(len(points)), k)
+    A = sp.csr_matrix((np.concatenate([weight * (1.0 - coef[:, 0] - coef[:, 1]),
+                                       weight * coef[:, 0], weight * coef[:, 1]]),
+                       (np.tile(rows, 3), np.concatenate([faces[tri, i] for i in range(3)]))),
+                      shape=(len(points), len(rest)))
+    B = sp.csr_matrix((weight * coef[:, 2], (rows, tri)), shape=(len(points), len(faces)))
+    return A, B
+
+
 class SurfaceBinding:
     """The source's posed vertices put on the target's for ``sampling="binding"`` (``binding @
     P``: (Vs, 3) -> (Vt, 3); :meth:`many` for (K, Vs, 3)), where the source is the coarser mesh.
@@ -358,11 +419,16 @@ class SurfaceBinding:
     Surface Deform binds: its barycentric point x on the source plus its signed offset d along the
     source's smooth normal there, measured once from the fitted source surface to the target rest
     (the correspondence's frame, divided by its scale into the source's): the re-sampled rest lies
-    on the target's own surface. And the bound point moves with a smooth field, sum_b w_b (P_b +
-    Q_b (x + d n - S_b)) over the source vertices b of its barycentric row, Q_b the area-weighted
-    mean of the deformation gradients (Sumner's, with the fourth vertex) of the valid source
-    triangles around b (around the nearest valid triangle where none is): the gradient varies
-    inside each source triangle instead of jumping at its edges.
+    on the target's own surface. The bound point x + d n then moves with the frames of its nearest
+    source triangles (:func:`frame_read`, Surface Deform's kind of read: each triangle's rotation,
+    stretch and the turn of its normal carry the offset), or, on one surface at two resolutions,
+    with a smooth field, sum_b w_b (P_b + Q_b (x + d n - S_b)) over the source vertices b of its
+    barycentric row, Q_b the area-weighted mean of the deformation gradients (Sumner's, with the
+    fourth vertex) of the valid source triangles around b (around the nearest valid triangle where
+    none is): the gradient varies inside each source triangle instead of jumping at its edges.
+    Chosen on the tuning split: the field is the closer on one surface (the same subject low ->
+    full 0.24-0.29 mm against 0.28-0.34 for the frames), the frames on a cage's subdivision
+    (0.54-0.72 mm against 0.85-0.96), a tie across subjects (1.169x against 1.158x).
 
     Two limits, both chosen on the tuning split (docs/cross-topology-sampling.md):
 
@@ -381,13 +447,12 @@ class SurfaceBinding:
     and offsets and field act with clip(2 median(h_s / h_t) - 1, 0, 1): in full from a source as
     coarse as the target (the limits above are for a source fitted onto another shape).
 
-    Exact for the identity pose, rigid motions and uniform scalings of the source (Q_b is then I,
-    R or cI, the offsets constants)."""
+    Exact for the identity pose, rigid motions and uniform scalings of the source (Q_b and each
+    frame's map are then I, R or cI, the offsets constants)."""
 
     def __init__(self, correspondence: Correspondence, source_rest, source_faces, target_rest,
                  target_faces):
         W = self.vertex_map = correspondence.vertex_map
-        self._kept_gradients = None
         # Normals out of the source whichever way it was wound: "below the surface" (the cap
         # below) is then the same side for a source exported inside out.
         self.source_faces = outward_faces(source_rest, source_faces)
@@ -447,20 +512,28 @@ class SurfaceBinding:
         other = object.__new__(type(self))
         other.__dict__.update(self.__dict__)
         other._rest = source_rest
-        other._kept_gradients = None
         if self.shift is not None:
             points = self.vertex_map @ source_rest + self.shift
         else:
             points = (self.vertex_map @ source_rest
                       + self.offsets[:, None] * self._normals(source_rest))
-        # The bound points x do not move, so the field's read is linear in (p_b, Q_b) with fixed
-        # coefficients: sum_b w_b p_b + g sum_j sum_b w_b (x_j - S_bj) Q_b[:, j] (g the weight),
-        # one sparse product of three columns per pose. Stored by columns: measured 0.38 against
-        # 0.62 ms by rows at 13.7k target vertices.
         W = sp.csr_matrix(self.vertex_map)
-        other._field = sp.hstack(
-            [W] + [self.weight * (sp.diags(points[:, j]) @ W - W @ sp.diags(source_rest[:, j]))
-                   for j in range(3)], format="csc")
+        if self.shift is None:
+            # Fitted onto another shape: the frame read, one fixed pair of sparse matrices.
+            # Stored by columns, [A B] against [P; F]: one product, measured 0.48 against 0.90
+            # ms for A and B by rows at 13.7k target vertices.
+            A, B = frame_read(points, source_rest, self.source_faces)
+            other._frames = sp.hstack([self.weight * A + (1.0 - self.weight) * W,
+                                       self.weight * B], format="csc")
+        else:
+            # The bound points x do not move, so the field's read is linear in (p_b, Q_b) with
+            # fixed coefficients: sum_b w_b p_b + g sum_j sum_b w_b (x_j - S_bj) Q_b[:, j] (g the
+            # weight), one sparse product of three columns per pose. Stored by columns: measured
+            # 0.38 against 0.62 ms by rows at 13.7k target vertices.
+            other._field = sp.hstack(
+                [W] + [self.weight * (sp.diags(points[:, j]) @ W - W @ sp.diags(source_rest[:, j]))
+                       for j in range(3)], format="csc")
+        # The field's gradients also serve FieldFallback, either way.
         other._prepare_field(source_rest)
         return other
 
@@ -499,22 +572,20 @@ class SurfaceBinding:
         length = np.sqrt(np.einsum("ij,ij->i", N, N))
         return N / np.where(length > 0, length, 1.0)[:, None]
 
-    def vertex_gradients(self, p) -> np.ndarray:
-        """(Vs, 3, 3) Q_b of the source posed at ``p`` (Vs, 3) (of a :meth:`bound` binding; not
-        to be changed: the last pose's are kept, as :class:`FieldFallback` reads the same pose
-        again)."""
-        kept = self._kept_gradients
-        if kept is not None and np.array_equal(kept[0], p):
-            return kept[1]
-        e1, e2 = first_edges(p, self._corners)
-        # Q = V' V^-1 component-first (3, 3, Ns) (batched 3x3 products measured 5-10x slower),
-        # averaged at the source's vertices.
+    def triangle_gradients(self, p, triangles=slice(None)) -> np.ndarray:
+        """(n, 9) Sumner's Q = V' V^-1 of the source ``triangles`` posed at ``p`` (Vs, 3) (of a
+        :meth:`bound` binding), row-major."""
+        corners = [c[triangles] for c in self._corners]
+        e1, e2 = first_edges(p, corners)
+        # Component-first (3, 3, n): batched 3x3 products measured 5-10x slower.
         V = np.stack([e1, e2, _fourth_edge(e1, e2)])
-        Q = (V[:, :, None, :] * self._v_inv_t[:, None, :, :]).sum(axis=0)
-        Qv = (self._average @ Q.reshape(9, -1).T).reshape(-1, 3, 3)
-        # Replaced whole, never edited: a call on another thread sees an old or a new pair.
-        self._kept_gradients = (np.array(p), Qv)
-        return Qv
+        Q = (V[:, :, None, :] * self._v_inv_t[:, None, :, triangles]).sum(axis=0)
+        return Q.reshape(9, -1).T
+
+    def vertex_gradients(self, p) -> np.ndarray:
+        """(Vs, 3, 3) Q_b of the source posed at ``p`` (Vs, 3) (of a :meth:`bound` binding): the
+        area-weighted means of :meth:`triangle_gradients` at the source's vertices."""
+        return (self._average @ self.triangle_gradients(p)).reshape(-1, 3, 3)
 
     def __matmul__(self, P):
         return self.many(np.asarray(P)[None])[0]
@@ -522,6 +593,13 @@ class SurfaceBinding:
     def many(self, P: np.ndarray) -> np.ndarray:
         """``binding @ P`` for a batch (K, Vs, 3) (of a :meth:`bound` binding)."""
         n = len(self._rest)
+        if self.shift is None:
+            columns = np.empty((n + len(self.source_faces), 3 * len(P)))   # [P; F] per pose
+            for k, p in enumerate(P):
+                columns[:n, 3 * k:3 * k + 3] = p
+                columns[n:, 3 * k:3 * k + 3] = _fourth_edge(*first_edges(p, self._corners)).T
+            read = self._frames @ columns                                   # (Vt, 3K)
+            return read.reshape(len(read), len(P), 3).transpose(1, 0, 2)
         columns = np.empty((4, n, 3 * len(P)))
         for k, p in enumerate(P):
             # The blocks of _field: p_b, then Q_b's columns.
@@ -561,12 +639,17 @@ class FieldFallback:
     averaged over the triangle's corners, acting on the target triangle's rest edges (strength:
     along the geodesic of its polar parts, R^t (U)^t). A pose costs one small sparse product,
     where the blend measured about 1 ms of Python overhead for any number of rows. Exact for the
-    identity, rigid motions and uniform scalings, as the field is."""
+    identity, rigid motions and uniform scalings, as the field is. Only the source triangles
+    around the rows' source vertices are read (147 rows of a 13.7k body: 0.27 ms a pose for
+    all 2.5k source triangles' gradients before)."""
 
     def __init__(self, binding: SurfaceBinding, target_rest, faces):
         used, corners = np.unique(faces, return_inverse=True)
         self.binding = binding
-        self._map = sp.csr_matrix(binding.vertex_map[used])
+        # The rows' vertices' mean gradient straight from the source triangles' (map @ average).
+        reach = sp.csr_matrix(binding.vertex_map[used] @ binding._average)
+        self._triangles = np.unique(reach.indices)
+        self._map = sp.csr_matrix(reach[:, self._triangles])
         self._corners = corners.reshape(faces.shape)
         self.edges = first_edges(target_rest, corner_indices(faces))
 
@@ -574,8 +657,9 @@ class FieldFallback:
         n = len(self._corners)
         T4 = np.empty((3, 2, n, Pv.shape[1]))
         for k in range(Pv.shape[1]):
-            Qv = self.binding.vertex_gradients(np.ascontiguousarray(Pv[:, k].T))
-            at_vertices = (self._map @ Qv.reshape(len(Qv), 9)).reshape(-1, 3, 3)
+            Q = self.binding.triangle_gradients(np.ascontiguousarray(Pv[:, k].T),
+                                                self._triangles)
+            at_vertices = (self._map @ Q).reshape(-1, 3, 3)
             Q = at_vertices[self._corners].mean(axis=1)               # (n, 3, 3)
             if t is not None:
                 Q = _geodesic_power(Q, np.broadcast_to(np.asarray(t, float), (n,)))
