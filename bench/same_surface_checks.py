@@ -13,7 +13,8 @@ of the low-res body, each posed by an exact ground truth; writes docs/same-surfa
   vertices are fixed combinations of the cage's). Source: that low-res body.
 
 Rows: liedt as it runs (``correspondence.same_surface`` decides), liedt with the one-surface
-check switched off (the fitted path), Blender's Surface Deform (bound at rest, default
+check switched off (the fitted path), liedt with ``sampling="frames"`` (the binding read by the
+frames of the nearest source triangles), Blender's Surface Deform (bound at rest, default
 settings); held-out poses p02, p04, p06, p08. Error: mean per-vertex distance after rigid
 alignment (``metrics.rigid_error``).
 
@@ -47,13 +48,13 @@ SUBDIVISION_LEVELS = (1, 2)
 SUBDIVIDED_SUBJECTS = (0, 3)
 
 
-def liedt_error(source, sf, target, tf, posed, truths, one_surface=True):
+def liedt_error(source, sf, target, tf, posed, truths, one_surface=True, sampling="binding"):
     """(mean error over the poses, whether the pair was taken as one surface)."""
     real = same_surface.refined
     if not one_surface:
         same_surface.refined = lambda *args, **kwargs: None
     try:
-        t = CrossTopologyTransfer(source, sf, target, tf)
+        t = CrossTopologyTransfer(source, sf, target, tf, sampling=sampling)
     finally:
         same_surface.refined = real
     errors = [metrics.rigid_error(t(p), truth) for p, truth in zip(posed, truths)]
@@ -102,13 +103,15 @@ def main():
     low = Meshes(ROOT / "tests" / "data" / "anny_lowres_1229v.npz", "low")
     machine, start = describe(), time.perf_counter()
     rows = [("| target, source | one surface | liedt (mm) | liedt, fitted (mm) | "
-            "Surface Deform (mm) |"), "|---|:---:|---:|---:|---:|"]
+             "liedt, sampling=\"frames\" (mm) | Surface Deform (mm) |"),
+            "|---|:---:|---:|---:|---:|---:|"]
     for label, src, sf, tgt, tf, posed, truths in cases(full, low, args.smoke):
         error, same = liedt_error(src, sf, tgt, tf, posed, truths)
         fitted, _ = liedt_error(src, sf, tgt, tf, posed, truths, one_surface=False)
+        frames, _ = liedt_error(src, sf, tgt, tf, posed, truths, sampling="frames")
         sd = surface_deform_error(src, sf, tgt, tf, posed, truths)
         rows.append(f"| {label} | {'yes' if same else 'no'} | {1e3 * error:.3f} | "
-                    f"{1e3 * fitted:.3f} | {1e3 * sd:.3f} |")
+                    f"{1e3 * fitted:.3f} | {1e3 * frames:.3f} | {1e3 * sd:.3f} |")
         print(rows[-1], flush=True)
     table = "\n".join(rows)
     if not args.write:

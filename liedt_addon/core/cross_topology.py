@@ -16,9 +16,11 @@ from (``SAMPLINGS``):
 - "binding" (the default, :class:`SurfaceBinding`): where the source is the coarser mesh, each
   target vertex bound to the source as Blender's Surface Deform binds (barycentric point plus a
   normal offset, so the re-sampled rest lies on the target's surface instead of the source's flat
-  triangles) and carried by the frames of its nearest source triangles (on one surface at two
-  resolutions by a smooth field of per-vertex gradients); then as "vertices". A source as fine
-  as the target or finer is read exactly as "vertices" reads it.
+  triangles) and carried by a smooth field of per-vertex gradients; then as "vertices". A source
+  as fine as the target or finer is read exactly as "vertices" reads it.
+- "frames": the same binding, each bound point carried instead by the frames of its nearest
+  source triangles (:func:`frame_read`, Surface Deform's kind of read): 40% closer on a cage's
+  subdivided render mesh, 1% further on the Anny bodies across subjects.
 - "vertices": the source re-sampled at the target's vertices by ``vertex_map``,
   then the same-topology kernel from the re-sampled source rest; target triangles that land on a
   degenerate or nearly degenerate re-sampled triangle take the blend below
@@ -83,7 +85,7 @@ __all__ = ["CrossTopologyTransfer"]
 # triangles its triangle_map row names (worse, docs/cross-topology.md). Chosen on the tuning split
 # (docs/cross-topology-sampling.md): binding 1.11x the same-topology error low -> full against
 # 1.12x for vertices, the same subject 0.42 mm against 0.76 mm; full -> low one path (1.14x).
-SAMPLINGS = ("binding", "vertices", "triangles")
+SAMPLINGS = ("binding", "frames", "vertices", "triangles")
 
 # A re-sampled triangle whose shape quality (_shape_quality) is below this share of its target
 # triangle's is read from the fallback, as a degenerate one is.
@@ -92,13 +94,11 @@ NEAR_DEGENERATE = 1e-4
 # Bases (source rest, target rest) prepared besides the constructor's, as TargetSolver keeps them.
 BASES_CACHE_SIZE = 8
 
-# The binding's frame read (a source fitted onto another shape): each bound point follows its
-# FRAME_TRIANGLES nearest source triangles, weighted by 1 / max(distance, FRAME_FLOOR h)^FRAME_POWER
-# (h the source's mean edge length). Chosen on the tuning split against the smooth field the
-# fitted binding had before (k 4-16, power 2-4, floor 0.05-0.2): Blender's Subdivision Surface of
-# the low-res cage 0.85-0.96 -> 0.54-0.72 mm; different subjects low -> full 1.158x -> 1.169x the
-# same-topology error (a tie: the six pairs moved by -0.01 to +0.09); k = 8 gave 0.55-0.68 mm and
-# 1.166x but 0.14 ms more a pose (1.19x the shared mesh's time against 1.17x).
+# sampling="frames": each bound point follows its FRAME_TRIANGLES nearest source triangles,
+# weighted by 1 / max(distance, FRAME_FLOOR h)^FRAME_POWER (h the source's mean edge length).
+# Chosen on the tuning split (k 4-16, power 2-4, floor 0.05-0.2; docs/cross-topology-sampling.md):
+# Blender's Subdivision Surface of the low-res cage 0.85-0.96 mm with the binding's smooth field,
+# 0.54-0.72 with these; k = 8 gave 0.55-0.68 mm but 0.14 ms more a pose at a 13.7k target.
 FRAME_TRIANGLES = 4
 FRAME_POWER = 4
 FRAME_FLOOR = 0.1
@@ -419,16 +419,18 @@ class SurfaceBinding:
     Surface Deform binds: its barycentric point x on the source plus its signed offset d along the
     source's smooth normal there, measured once from the fitted source surface to the target rest
     (the correspondence's frame, divided by its scale into the source's): the re-sampled rest lies
-    on the target's own surface. The bound point x + d n then moves with the frames of its nearest
-    source triangles (:func:`frame_read`, Surface Deform's kind of read: each triangle's rotation,
-    stretch and the turn of its normal carry the offset), or, on one surface at two resolutions,
-    with a smooth field, sum_b w_b (P_b + Q_b (x + d n - S_b)) over the source vertices b of its
-    barycentric row, Q_b the area-weighted mean of the deformation gradients (Sumner's, with the
-    fourth vertex) of the valid source triangles around b (around the nearest valid triangle where
-    none is): the gradient varies inside each source triangle instead of jumping at its edges.
-    Chosen on the tuning split: the field is the closer on one surface (the same subject low ->
-    full 0.24-0.29 mm against 0.28-0.34 for the frames), the frames on a cage's subdivision
-    (0.54-0.72 mm against 0.85-0.96), a tie across subjects (1.169x against 1.158x).
+    on the target's own surface. The bound point x + d n then moves with a smooth field, sum_b
+    w_b (P_b + Q_b (x + d n - S_b)) over the source vertices b of its barycentric row, Q_b the
+    area-weighted mean of the deformation gradients (Sumner's, with the fourth vertex) of the
+    valid source triangles around b (around the nearest valid triangle where none is): the
+    gradient varies inside each source triangle instead of jumping at its edges. With ``frames``
+    it moves with the frames of its nearest source triangles instead (:func:`frame_read`, Surface
+    Deform's kind of read: each triangle's rotation, stretch and the turn of its normal carry the
+    point). Measured: the field is the closer on one surface (the same subject low -> full
+    0.24-0.29 mm against 0.28-0.34, tuning poses) and on the Anny bodies across subjects (held
+    out: 1.25x the same-topology error against 1.27x, the largest vertex error 146 against 180
+    mm), the frames on a cage's subdivided render mesh (held out: 1.20-1.34 mm against
+    2.03-2.21).
 
     Two limits, both chosen on the tuning split (docs/cross-topology-sampling.md):
 
@@ -451,8 +453,9 @@ class SurfaceBinding:
     frame's map are then I, R or cI, the offsets constants)."""
 
     def __init__(self, correspondence: Correspondence, source_rest, source_faces, target_rest,
-                 target_faces):
+                 target_faces, frames: bool = False):
         W = self.vertex_map = correspondence.vertex_map
+        self.frames = bool(frames)
         # Normals out of the source whichever way it was wound: "below the surface" (the cap
         # below) is then the same side for a source exported inside out.
         self.source_faces = outward_faces(source_rest, source_faces)
@@ -518,9 +521,8 @@ class SurfaceBinding:
             points = (self.vertex_map @ source_rest
                       + self.offsets[:, None] * self._normals(source_rest))
         W = sp.csr_matrix(self.vertex_map)
-        if self.shift is None:
-            # Fitted onto another shape: the frame read, one fixed pair of sparse matrices.
-            # Stored by columns, [A B] against [P; F]: one product, measured 0.48 against 0.90
+        if self.frames:
+            # The frame read, one fixed sparse matrix. Stored by columns, [A B] against [P; F]: one product, measured 0.48 against 0.90
             # ms for A and B by rows at 13.7k target vertices.
             A, B = frame_read(points, source_rest, self.source_faces)
             other._frames = sp.hstack([self.weight * A + (1.0 - self.weight) * W,
@@ -593,7 +595,7 @@ class SurfaceBinding:
     def many(self, P: np.ndarray) -> np.ndarray:
         """``binding @ P`` for a batch (K, Vs, 3) (of a :meth:`bound` binding)."""
         n = len(self._rest)
-        if self.shift is None:
+        if self.frames:
             columns = np.empty((n + len(self.source_faces), 3 * len(P)))   # [P; F] per pose
             for k, p in enumerate(P):
                 columns[:n, 3 * k:3 * k + 3] = p
@@ -712,7 +714,8 @@ class CrossTopologyTransfer:
     with :func:`~.correspondence.correspond` and ``markers`` when None; one built for other meshes
     is refused). ``method`` "lie" (default) or "sumner"; ``weighting``, ``frame``, ``adaptive``,
     ``repair_creases``, ``release_gil`` as in :class:`~.transfer.Transfer`, on the target.
-    ``sampling``: one of ``SAMPLINGS`` ("binding", the default; "vertices"; "triangles").
+    ``sampling``: one of ``SAMPLINGS`` ("binding", the default; "frames", for a cage's subdivided
+    render mesh; "vertices"; "triangles").
     ``progress(stage, fraction)``: the correspondence's stages, then the solver's; raising from it
     cancels (nothing is built).
     """
@@ -767,10 +770,11 @@ class CrossTopologyTransfer:
         meshes' own."""
         corr = self.correspondence
         source_map = corr.vertex_map
-        if self.sampling == "binding":
+        if self.sampling in ("binding", "frames"):
             if self._binding is None:
                 self._binding = SurfaceBinding(corr, self.source_rest, self.source_faces,
-                                               self.target_rest, self.target_faces)
+                                               self.target_rest, self.target_faces,
+                                               frames=self.sampling == "frames")
             if self._binding.active:
                 source_map = self._binding.bound(source_rest)
         mapped = source_map @ source_rest

@@ -66,7 +66,9 @@ OPTIONS = [{"method": "lie"}, {"method": "lie", "frame": "canonical"}, {"method"
            {"method": "sumner", "sampling": "triangles"},
            {"method": "lie", "frame": "canonical", "sampling": "triangles"},
            {"method": "lie", "sampling": "vertices"}, {"method": "sumner", "sampling": "vertices"},
-           {"method": "lie", "sampling": "vertices", "adaptive": True}]
+           {"method": "lie", "sampling": "vertices", "adaptive": True},
+           {"method": "lie", "sampling": "frames"}, {"method": "sumner", "sampling": "frames"},
+           {"method": "lie", "sampling": "frames", "adaptive": True}]
 
 
 def _rel(a, b):
@@ -106,7 +108,7 @@ def test_rigid_motion_of_the_source_moves_the_target_rest_rigidly(transfers, bod
     assert _rel(centred(X), centred(target[0] @ R.T)) < 1e-9
 
 
-@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+@pytest.mark.parametrize("sampling", ["vertices", "binding", "frames"])
 def test_uniform_scale_of_the_pose_scales_the_target(transfers, body, target, sampling):
     X = transfers(method="lie", sampling=sampling)(2.5 * body[0])
     assert _rel(centred(X), 2.5 * centred(target[0])) < 1e-9
@@ -115,7 +117,7 @@ def test_uniform_scale_of_the_pose_scales_the_target(transfers, body, target, sa
     assert _rel(centred(same), 2.5 * centred(body[0])) < 1e-9
 
 
-@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+@pytest.mark.parametrize("sampling", ["vertices", "binding", "frames"])
 def test_strength_is_geodesic(transfers, body, target, sampling):
     t = transfers(method="lie", sampling=sampling)
     assert _rel(t(body[1][2], strength=0.0), target[0]) < 1e-9
@@ -128,7 +130,7 @@ def test_strength_is_geodesic(transfers, body, target, sampling):
     assert _rel(centred(X), centred(target[0] @ half.T)) < 1e-9
 
 
-@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+@pytest.mark.parametrize("sampling", ["vertices", "binding", "frames"])
 def test_per_vertex_weights_scale_the_transfer(transfers, body, target, sampling):
     t = transfers(method="lie", sampling=sampling)
     posed = body[1][3]
@@ -141,7 +143,7 @@ def test_per_vertex_weights_scale_the_transfer(transfers, body, target, sampling
     assert not np.allclose(half, full) and not np.allclose(half, target[0])
 
 
-@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+@pytest.mark.parametrize("sampling", ["vertices", "binding", "frames"])
 def test_batch_equals_single_poses(transfers, body, sampling):
     t = transfers(method="lie", sampling=sampling)
     batch = t(body[1][:5])
@@ -150,7 +152,7 @@ def test_batch_equals_single_poses(transfers, body, sampling):
         assert np.allclose(batch[k], t(body[1][k]), rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("sampling", ["vertices", "binding"])
+@pytest.mark.parametrize("sampling", ["vertices", "binding", "frames"])
 def test_other_bases_reuse_the_correspondence(transfers, body, target, sampling):
     t = transfers(method="lie", sampling=sampling)
     # A target base replaced for the call: the identity pose gives that base.
@@ -246,12 +248,12 @@ def test_frame_read_carries_points_off_the_surface_with_rigid_motions_and_scalin
                                1.7 * points @ R.T + [0.3, -1.0, 2.0], atol=1e-12)
 
 
-def test_binding_reads_a_smoothed_subdivision_by_its_triangles(anny_low):
+def test_frames_read_a_smoothed_subdivision_closer_than_the_field(anny_low):
     """A render mesh made from the low-res body by a fixed linear stencil (midpoint subdivision,
     then two Laplacian steps: 4.7 mm inside the cage on average, as a subdivision surface lies),
     posed by the same stencil on the posed body, the squat and the sit (held-out poses): read by
-    the frames of the nearest source triangles the binding measured 1.82 / 1.63 mm; the smooth
-    field of vertex-averaged gradients it used before, 2.75 / 2.51 mm."""
+    the frames of the nearest source triangles ("frames") 1.82 / 1.63 mm were measured, by the
+    binding's smooth field (the default) 2.75 / 2.51 mm."""
     import scipy.sparse as sp
 
     v, f = anny_low["verts"].astype(np.float64), anny_low["faces"].astype(np.int64)
@@ -266,10 +268,16 @@ def test_binding_reads_a_smoothed_subdivision_by_its_triangles(anny_low):
 
     def render(P):
         return stencil @ subdivided(P, f)[0]
-    t = CrossTopologyTransfer(v[1, 0], f, render(v[1, 0]), fine_faces)
-    assert not t.correspondence.same_surface
-    errors = [metrics.rigid_error(t(v[1, q]), render(v[1, q])) for q in (4, 8)]
-    assert np.mean(errors) < 2.0e-3
+    corr = correspond(v[1, 0], f, render(v[1, 0]), fine_faces)
+    assert not corr.same_surface
+
+    def error(sampling):
+        t = CrossTopologyTransfer(v[1, 0], f, render(v[1, 0]), fine_faces, correspondence=corr,
+                                  sampling=sampling)
+        return np.mean([metrics.rigid_error(t(v[1, q]), render(v[1, q])) for q in (4, 8)])
+    frames = error("frames")
+    assert frames < 2.0e-3
+    assert frames < 0.8 * error("binding")
 
 
 def test_degenerate_and_nearly_degenerate_resampled_triangles_stay_exact(low_to_full):
