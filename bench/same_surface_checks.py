@@ -103,7 +103,7 @@ def main():
     low = Meshes(ROOT / "tests" / "data" / "anny_lowres_1229v.npz", "low")
     machine, start = describe(), time.perf_counter()
     rows = [("| target, source | one surface | liedt (mm) | liedt, fitted (mm) | "
-             "liedt, sampling=\"frames\" (mm) | Surface Deform (mm) |"),
+             'liedt, sampling="frames" (mm) | Surface Deform (mm) |'),
             "|---|:---:|---:|---:|---:|---:|"]
     for label, src, sf, tgt, tf, posed, truths in cases(full, low, args.smoke):
         error, same = liedt_error(src, sf, tgt, tf, posed, truths)

@@ -28,6 +28,11 @@ the fit: the alignment is refined onto that surface instead (:mod:`~.same_surfac
 the aligned source, and ``same_surface`` says so (markers, if given, are then not needed and not
 used).
 
+A target already placed on the source (a garment, an accessory, a cage's subdivided render mesh)
+is bound in place instead (``correspond(..., in_place=True)``): no alignment and no fit, each
+target vertex on its closest point of the source surface as given, ``in_place`` set. Its bound is
+``IN_PLACE_LIMIT``.
+
 The fit is checked: shapes that do not overlap after the alignment (``ALIGNMENT_LIMIT``) or whose
 fit stays far from the target (``RESIDUAL_LIMIT``) raise :class:`~.errors.CorrespondenceError`;
 nothing is returned then.
@@ -57,6 +62,10 @@ from .surface_fit import barycentric_rows, fit
 # after alignment (tests/core/test_correspondence.py).
 ALIGNMENT_LIMIT = 0.06
 RESIDUAL_LIMIT = 0.02
+# Bound in place, the mean distance of the target vertices to the source surface as placed, as a
+# share of the source's bounding-box diagonal: a garment or a cage's render mesh lies within a few
+# per cent (a subdivided Anny cage 0.3%); a character beside the source is many times it.
+IN_PLACE_LIMIT = 0.1
 # Quadrature points per target triangle in the forward samples (barycentric coordinates): the
 # centroid and three points towards the corners for a target with fewer triangles than the source
 # (each spans several source triangles), the centroid alone for a finer one (measured on three
@@ -106,7 +115,8 @@ class Correspondence:
     residual after the alignment (same unit); ``similarity`` (scale, R, t) source -> target;
     ``fitted_source`` (Vs, 3) the source rest after the fit (in the target's space);
     ``same_surface``: the two rest meshes were found to be one surface at two resolutions
-    (:mod:`~.same_surface`), so the source was not fitted, only aligned more closely.
+    (:mod:`~.same_surface`), so the source was not fitted, only aligned more closely;
+    ``in_place``: the target was bound to the source where it was placed (no alignment, no fit).
 
     ``triangle_map`` may be given as a function of no arguments that returns it, with
     ``n_triangles`` (Nt, Ns): it is then built on first use. Only the "triangles" sampling and a
@@ -115,7 +125,7 @@ class Correspondence:
 
     def __init__(self, triangle_map, vertex_map, distance, residual, similarity, fitted_source,
                  alignment_residual, source_digest, target_digest, n_triangles=None,
-                 same_surface=False):
+                 same_surface=False, in_place=False):
         if callable(triangle_map):
             if n_triangles is None:
                 raise TypeError("a deferred triangle_map needs n_triangles (Nt, Ns)")
@@ -133,6 +143,7 @@ class Correspondence:
         self.alignment_residual = float(alignment_residual)
         self.source_digest, self.target_digest = source_digest, target_digest
         self.same_surface = bool(same_surface)
+        self.in_place = bool(in_place)
 
     @property
     def triangle_map(self) -> sp.csr_matrix:
@@ -190,7 +201,8 @@ class Correspondence:
                   "translation": self.similarity[2], "fitted_source": self.fitted_source,
                   "source_digest": np.array(self.source_digest),
                   "target_digest": np.array(self.target_digest),
-                  "same_surface": np.array(self.same_surface)}
+                  "same_surface": np.array(self.same_surface),
+                  "in_place": np.array(self.in_place)}
         for name, M in (("triangle_map", self.triangle_map), ("vertex_map", self.vertex_map)):
             arrays.update({f"{name}_data": M.data, f"{name}_indices": M.indices,
                            f"{name}_indptr": M.indptr, f"{name}_shape": np.array(M.shape)})
@@ -222,7 +234,8 @@ class Correspondence:
                            (float(d["scale"]), d["rotation"], d["translation"]),
                            d["fitted_source"], float(d["alignment_residual"]),
                            str(d["source_digest"]), str(d["target_digest"]),
-                           same_surface="same_surface" in d.files and bool(d["same_surface"]))
+                           same_surface="same_surface" in d.files and bool(d["same_surface"]),
+                           in_place="in_place" in d.files and bool(d["in_place"]))
         except CorrespondenceError:
             raise
         except (OSError, KeyError, ValueError, TypeError) as exc:
@@ -278,18 +291,53 @@ def _check_area(name, rest, faces):
 
 
 def correspond(source_rest, source_faces, target_rest, target_faces, markers=None,
-               progress=None) -> Correspondence:
+               progress=None, in_place: bool = False) -> Correspondence:
     """The correspondence from the source rest mesh to the target rest mesh (module docstring).
 
     ``markers``: optional (M, 2) integer (source vertex, target vertex) pairs, for hard cases:
     with three or more they give the alignment, and every step of the fit holds them heavily.
     ``progress(stage, fraction)``: called as "alignment", "fit" (several times), "maps" and
-    ("done", 1.0) start; raising from it cancels (nothing is returned)."""
+    ("done", 1.0) start; raising from it cancels (nothing is returned). ``in_place``: the target
+    is already where it belongs on the source (a garment, an accessory, a cage's render mesh):
+    bind it there, no alignment and no fit (markers are then refused: nothing would use them)."""
     # BLAS at one thread, as around every engine call: with two, the fit's round-off moved which
     # triangle some points project onto (a map entry by up to 0.75, a result by up to 4.5 mm).
     with threads.limited():
+        if in_place:
+            return _bound_in_place(source_rest, source_faces, target_rest, target_faces,
+                                   markers, progress)
         return _correspond(source_rest, source_faces, target_rest, target_faces, markers,
                            progress)
+
+
+def _bound_in_place(source_rest, source_faces, target_rest, target_faces, markers, progress):
+    src, sf, tgt, tf = _validated(source_rest, source_faces, target_rest, target_faces)
+    digests = mesh_digest(src, sf), mesh_digest(tgt, tf)
+    if markers is not None and len(markers):
+        raise CorrespondenceError("markers pair a source fitted onto the target; a target bound "
+                                  "in place is not fitted: leave the markers out")
+    _check_area("source", src, sf)
+    _check_area("target", tgt, tf)
+    if progress is not None:
+        progress("maps", 0.0)
+    tri, bary, _, distance, _ = ClosestPoints(src, sf).query(tgt)
+    diag = float(np.linalg.norm(src.max(axis=0) - src.min(axis=0)))
+    residual = float(distance.mean()) / diag
+    if residual > IN_PLACE_LIMIT:
+        raise CorrespondenceError(
+            f"the target is not placed on the source: its mean distance from the source's "
+            f"surface is {100 * residual:.1f}% of the source's size (limit "
+            f"{100 * IN_PLACE_LIMIT:.0f}%); move it onto the source to bind it in place, or fit "
+            f"it (another character)")
+    if progress is not None:
+        progress("done", 1.0)
+    penalty = MAP_NORMAL_PENALTY * diag
+    return Correspondence(
+        lambda: _triangle_map(ClosestPoints(src, sf), sf, ClosestPoints(tgt, tf), tgt, tf,
+                              penalty),
+        barycentric_rows(tri, bary, sf, len(src)), distance, residual,
+        (1.0, np.eye(3), np.zeros(3)), src, 0.0, *digests, n_triangles=(len(tf), len(sf)),
+        in_place=True)
 
 
 def _correspond(source_rest, source_faces, target_rest, target_faces, markers, progress):

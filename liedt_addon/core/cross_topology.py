@@ -455,7 +455,9 @@ class SurfaceBinding:
     def __init__(self, correspondence: Correspondence, source_rest, source_faces, target_rest,
                  target_faces, frames: bool = False):
         W = self.vertex_map = correspondence.vertex_map
-        self.frames = bool(frames)
+        # Bound in place the offsets are the placement itself (a garment 1-5 cm off the body),
+        # read by frames: a cage's render mesh 0.54-0.63 mm so, 1.54-1.75 by the field.
+        self.frames = bool(frames) or correspondence.in_place
         # Normals out of the source whichever way it was wound: "below the surface" (the cap
         # below) is then the same side for a source exported inside out.
         self.source_faces = outward_faces(source_rest, source_faces)
@@ -466,7 +468,10 @@ class SurfaceBinding:
         used = h_target > 0
         coarser = scale * (W @ _mean_edge_lengths(source_rest, source_faces, n_source))[used]
         ratio = float(np.median(coarser / h_target[used]))
-        if correspondence.same_surface:
+        if correspondence.in_place:
+            # Bound in place: the offsets are where the target is, whatever the resolutions.
+            weight = 1.0
+        elif correspondence.same_surface:
             # One surface: the offsets are exact, not a fit's gap, so they and the field act in
             # full from a source as coarse as the target (Decimate of the full body to 10-20%,
             # from the low-res one, tuning poses: 0.75 / 0.51 -> 0.37 / 0.38 mm), and not for a
@@ -483,10 +488,10 @@ class SurfaceBinding:
         rows = np.concatenate(self._corners)
         self._incidence = sp.csr_matrix((np.ones(len(rows)), (rows, np.tile(
             np.arange(len(source_faces)), 3))), shape=(n_source, len(source_faces)))
-        if correspondence.same_surface:
-            # One surface: each target vertex bound where it is, its whole offset from the
-            # source's surface kept (Surface Deform's binding, through the refined similarity),
-            # so the re-sampled rest is the target's own.
+        if correspondence.same_surface or correspondence.in_place:
+            # One surface, or bound in place: each target vertex bound where it is, its whole
+            # offset from the source's surface kept (Surface Deform's binding, through the refined
+            # similarity or none), so the re-sampled rest is the target's own.
             _, R, t = correspondence.similarity
             self.shift = self.weight * ((target_rest - t) @ R / scale - W @ source_rest)
             return
@@ -522,8 +527,8 @@ class SurfaceBinding:
                       + self.offsets[:, None] * self._normals(source_rest))
         W = sp.csr_matrix(self.vertex_map)
         if self.frames:
-            # The frame read, one fixed sparse matrix. Stored by columns, [A B] against [P; F]: one product, measured 0.48 against 0.90
-            # ms for A and B by rows at 13.7k target vertices.
+            # The frame read, one fixed sparse matrix [A B] against [P; F], stored by columns:
+            # measured 0.48 against 0.90 ms for A and B by rows at 13.7k target vertices.
             A, B = frame_read(points, source_rest, self.source_faces)
             other._frames = sp.hstack([self.weight * A + (1.0 - self.weight) * W,
                                        self.weight * B], format="csc")
