@@ -108,6 +108,10 @@ def _add_common(parser, *, output_help, required):
                         help="a target of another mesh than the source's: the correspondence "
                         "file (.npz) to load when it exists and was fitted for these rest meshes, "
                         "else to write after the fit ({target} = the target's name)")
+    parser.add_argument("--bind-in-place", action="store_true",
+                        help="a target of another mesh already placed on the source (a garment, "
+                        "an accessory, a cage's render mesh): bind it where it is instead of "
+                        "aligning and fitting it")
     required.add_argument("--output", "-o", required=True, metavar="PATH", help=output_help)
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the output file if it exists")
@@ -208,6 +212,8 @@ def _common_operator_options(args):
                "strength": args.strength, "mask_vertex_group": args.mask}
     if args.correspondence:
         options["correspondence_file"] = os.path.abspath(args.correspondence)
+    if args.bind_in_place:
+        options["correspondence"] = "IN_PLACE"
     return options
 
 

@@ -52,6 +52,11 @@ Job file (TOML; relative paths are relative to the job file)::
     name = "eve"
     mesh = "eve.ply"                   # OBJ, PLY, glTF, FBX or USD
 
+    [[target]]
+    name = "eve_shirt"
+    mesh = "eve_shirt.ply"
+    bind_in_place = true               # placed on the clips' rest: bound there, not fitted
+
 Each (clip, target) pair is one task writing ``folder/name``: a PC2 point cache (frames in clip
 order; an animation's cache starts at its first frame), a .blend holding the target's mesh with
 one shape key per frame, or an Alembic / USD cache of the target (named as in the job file, with

@@ -66,6 +66,9 @@ class Target:
     blend: str = ""
     object: str = ""
     mesh: str = ""
+    # Another mesh than a clip's, already placed on its rest (a garment): bound in place, not
+    # fitted (core.correspond(in_place=True)).
+    bind_in_place: bool = False
 
     @property
     def label(self):
@@ -105,7 +108,7 @@ class Job:
 
 _CLIP_KEYS = {"name", "blend", "object", "rest_object", "frames", "shape_keys", "rest", "poses",
               "file", "fps"}
-_TARGET_KEYS = {"name", "blend", "object", "mesh"}
+_TARGET_KEYS = {"name", "blend", "object", "mesh", "bind_in_place"}
 _OUTPUT_KEYS = {"folder", "name", "method", "strength", "key_prefix", "joint_aware"}
 
 
@@ -268,16 +271,20 @@ def _clip(table, label, base):
 def _target(table, label, base):
     _unknown(table, _TARGET_KEYS, label)
     name = table["name"]
+    in_place = table.get("bind_in_place", False)
+    if not isinstance(in_place, bool):
+        raise JobFileError(f"{label} bind_in_place must be true or false")
     if "blend" in table:
         if "mesh" in table:
             raise JobFileError(f"{label}: give either 'blend' + 'object' or 'mesh'")
         blend = _file(_string(table, "blend", label), label, "blend", base, (".blend",))
-        return Target(name, blend=blend, object=_string(table, "object", label, required=True))
+        return Target(name, blend=blend, object=_string(table, "object", label, required=True),
+                      bind_in_place=in_place)
     if "mesh" in table:
         if "object" in table:
             raise JobFileError(f"{label}: 'object' needs 'blend'")
         return Target(name, mesh=_file(_string(table, "mesh", label), label, "mesh", base,
-                                       TARGET_SUFFIXES))
+                                       TARGET_SUFFIXES), bind_in_place=in_place)
     raise JobFileError(f"{label}: give 'blend' + 'object' or 'mesh'")
 
 

@@ -86,9 +86,11 @@ def _cross_transfer(task: Task, target, clip):
     def build():
         started = time.perf_counter()
         source_faces = scene_io.triangulate(clip.topology, clip.source_rest)
+        corr = core.correspond(clip.source_rest, source_faces, target.rest, target.faces,
+                               in_place=task.target.bind_in_place)
         transfer = core.CrossTopologyTransfer(clip.source_rest, source_faces, target.rest,
                                               target.faces, method=task.method,
-                                              adaptive=task.joint_aware)
+                                              adaptive=task.joint_aware, correspondence=corr)
         return transfer, time.perf_counter() - started
 
     return _cached(_cross, (task.target_key, h.hexdigest()), build,

@@ -72,6 +72,13 @@ PREVIEW_ACTION_ITEMS = (
     ("ON", "On", "Turn the live preview on (again, with the current settings)"),
     ("OFF", "Off", "Turn the live preview off, leaving the target as it was"),
 )
+CORRESPONDENCE_ITEMS = (
+    ("FIT", "Fit", ("Another character: align the source with the target and fit it onto the "
+                    "target's shape")),
+    ("IN_PLACE", "Bind in Place", ("The target is already placed on the source (a garment, an "
+                                   "accessory, a cage's render mesh): bind it where it is, with "
+                                   "no alignment or fit")),
+)
 SOURCE_POSE_TYPE_ITEMS = (
     ("OBJECT", "Object", "The source pose is a separate mesh object"),
     ("SHAPE_KEY", "Shape Key", "The source pose is a shape key of the source rest object"),
@@ -191,6 +198,9 @@ OPTIONS = {
     "color_range_mm": Option("float", "Colour Range (mm)", "Error shown as the top colour; 0: the "
                              "maximum error of this comparison", 0.0, remember=True,
                              extra={"min": 0.0, "soft_max": 200.0}),
+    "correspondence": Option("enum", "Correspondence", "How a target of another mesh than the "
+                             "source's is put in correspondence with it", "FIT",
+                             CORRESPONDENCE_ITEMS),
     "correspondence_file": Option(
         "path", "Correspondence File", "Targets of another mesh than the source's: a "
         "correspondence file (.npz) used when it exists and was fitted for these rest meshes, "
@@ -208,12 +218,13 @@ OPTIONS = {
 
 # What every operator that reads transfer_inputs.read_transfer_inputs takes (besides the sources).
 TRANSFER_OPTIONS = ("target", "targets", "target_collection", "space", "method", "joint_aware",
-                    "strength", "mask_vertex_group", "correspondence_file")
+                    "strength", "mask_vertex_group", "correspondence", "correspondence_file")
 
 # Options shown in the panel (and kept in the scene).
 PANEL_OPTIONS = ("source_rest", "source_pose_type", "source_pose", "source_shape_key", "target",
                  "targets", "target_collection", "space", "method", "joint_aware",
-                 "strength", "mask_vertex_group", "use_modifiers", "pose_output", "output_name",
+                 "strength", "mask_vertex_group", "use_modifiers", "correspondence", "pose_output",
+                 "output_name",
                  "overwrite", "keep_target_shape_keys", "name_filter", "key_animation")
 
 

@@ -53,6 +53,7 @@ class VIEW3D_PT_liedt(bpy.types.Panel):
             col.prop(settings, "mask_vertex_group", text="Mask")
         col.prop(settings, "use_modifiers")
         col.prop(settings, "space")
+        col.prop(settings, "correspondence")
 
         layout.separator()
         col = layout.column()

@@ -50,6 +50,7 @@ class PreviewSettings:
     made_key: bool = False  # the target had no shape keys: stop removes the whole Key
     active_index: int = 0   # the target's active shape key before the preview
     joint_aware: bool = True  # the core's adaptive joint weights, as Transfer Pose and Bake
+    in_place: bool = False  # a target of another mesh bound in place (not fitted), as they do
     target_uid: int = 0
     source_rest_uid: int = 0
     animated_uid: int = 0
@@ -266,7 +267,8 @@ def _read_inputs(target, settings):
         world=settings.world)
     inputs.source_rest_co = inputs.source_space(inputs.source_rest_co)
     inputs.target_rest_co = inputs.target_space(inputs.target_rest_co)
-    set_source_mesh(inputs, mesh_io.mesh_topology(source_rest.data))  # another mesh: markers too
+    # Another mesh: the markers too (read again), and bound in place as when it started.
+    set_source_mesh(inputs, mesh_io.mesh_topology(source_rest.data), in_place=settings.in_place)
     return _Prepared(inputs, (source_co, target_co))
 
 

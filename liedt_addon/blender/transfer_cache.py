@@ -100,26 +100,31 @@ class Fit:
         return float(np.max(self.correspondence.distance)) * 1e3
 
     def how(self):
-        """Where it came from: "fitted in 1.20 s", "fitted in 1.20 s (reused)", "loaded from
-        PATH", with ", saved to PATH" when written now."""
+        """Where it came from: "fitted in 1.20 s" ("bound" in place), "fitted in 1.20 s
+        (reused)", "loaded from PATH", with ", saved to PATH" when written now."""
+        made = "bound" if self.correspondence.in_place else "fitted"
         if self.origin == "file":
             how = f"loaded from {self.path}"
         elif self.origin == "cached":
-            how = (f"fitted in {self.seconds:.2f} s (reused)" if self.seconds
+            how = (f"{made} in {self.seconds:.2f} s (reused)" if self.seconds
                    else "loaded from a file earlier (reused)")
         else:
-            how = f"fitted in {self.seconds:.2f} s"
+            how = f"{made} in {self.seconds:.2f} s"
         return how + (f", saved to {self.path}" if self.saved else "")
 
     def surface_note(self):
-        """What the reports add for one surface at two resolutions ("" otherwise)."""
+        """What the reports add for one surface at two resolutions or a target bound in place
+        ("" otherwise)."""
+        if self.correspondence.in_place:
+            return "; bound in place on the source, not fitted"
         return ("; one surface at two resolutions: bound to it directly, not fitted"
                 if self.correspondence.same_surface else "")
 
     def report(self):
         """The INFO line every operator gives for a transfer through this correspondence."""
-        return (f"different mesh: transferred through a correspondence {self.how()}, mean fit "
-                f"distance {self.mean_mm:.2f} mm" + self.surface_note())
+        distance = "distance" if self.correspondence.in_place else "fit distance"
+        return (f"different mesh: transferred through a correspondence {self.how()}, mean "
+                f"{distance} {self.mean_mm:.2f} mm" + self.surface_note())
 
 
 def _markers_digest(markers):
@@ -129,15 +134,16 @@ def _markers_digest(markers):
                            digest_size=16).digest()
 
 
-def _pair_key(source_topology, source_rest, target_topology, target_rest, markers):
+def _pair_key(source_topology, source_rest, target_topology, target_rest, markers, in_place):
     return (source_topology.digest(), _positions_digest(source_rest), target_topology.digest(),
-            _positions_digest(target_rest), _markers_digest(markers))
+            _positions_digest(target_rest), _markers_digest(markers), bool(in_place))
 
 
-def _loaded(path, meshes):
-    """The correspondence in ``path`` if that file exists and was fitted for ``meshes`` (source
-    rest, source triangles, target rest, target triangles), else None. A file that is not a
-    correspondence is refused rather than overwritten."""
+def _loaded(path, meshes, in_place=False):
+    """The correspondence in ``path`` if that file exists and was made for ``meshes`` (source
+    rest, source triangles, target rest, target triangles) the same way (fitted, or bound
+    ``in_place``), else None. A file that is not a correspondence is refused rather than
+    overwritten."""
     if not path or not os.path.exists(path):
         return None
     try:
@@ -147,18 +153,19 @@ def _loaded(path, meshes):
     except (OSError, ValueError, KeyError, EOFError) as err:
         raise core.CorrespondenceError(f"Correspondence file {path} cannot be read as a "
                                        f"correspondence ({err}): give another path") from None
-    return loaded if loaded.matches(*meshes) else None
+    return loaded if loaded.matches(*meshes) and loaded.in_place == bool(in_place) else None
 
 
 def correspondence(source_topology, source_rest, target_topology, target_rest, markers=None,
-                   path="", progress=None):
+                   path="", progress=None, in_place=False):
     """The :class:`Fit` of the source rest (Vs, 3) onto the target rest (Vt, 3), meshes given by
-    their topologies; ``markers`` (M, 2) source/target vertex pairs or None. Cached per pair of
-    rest meshes; ``path``: a correspondence file used when it exists and fits these meshes,
-    else written after the fit. May raise ``core.CorrespondenceError`` (nothing cached or written).
+    their topologies; ``markers`` (M, 2) source/target vertex pairs or None; ``in_place``: bound
+    where the target is placed, not fitted (``core.correspond``). Cached per pair of rest meshes
+    and way; ``path``: a correspondence file used when it exists and fits these meshes, else
+    written after the fit. May raise ``core.CorrespondenceError`` (nothing cached or written).
     """
     key = ("correspondence", *_pair_key(source_topology, source_rest, target_topology,
-                                        target_rest, markers))
+                                        target_rest, markers, in_place))
     entry = _cache.get(key)
     stamp = _stamp(path) if path else None
     if entry is not None and (not path or (stamp is not None
@@ -169,7 +176,7 @@ def correspondence(source_topology, source_rest, target_topology, target_rest, m
     target_rest = validation.vertices("target_rest", target_rest)
     meshes = (source_rest, mesh_io.triangulate(source_topology, source_rest), target_rest,
               mesh_io.triangulate(target_topology, target_rest))
-    loaded = _loaded(path, meshes)
+    loaded = _loaded(path, meshes, in_place)
     if entry is not None:
         _cache.move_to_end(key)
         fit = entry[0]
@@ -184,7 +191,8 @@ def correspondence(source_topology, source_rest, target_topology, target_rest, m
             raise core.CorrespondenceError(_failed[key])
         started = time.perf_counter()
         try:
-            corr = core.correspond(*meshes, markers=markers, progress=progress)
+            corr = core.correspond(*meshes, markers=markers, progress=progress,
+                                   in_place=in_place)
         except core.CorrespondenceError as err:
             _failed[key] = str(err)
             while len(_failed) > MAX_FAILED:
@@ -227,16 +235,16 @@ def _save(corr, path):
 
 def prepared_cross_transfer(source_topology, source_rest, target_topology, target_rest, method,
                             adaptive=False, markers=None, path="", progress=None,
-                            release_gil=False):
+                            release_gil=False, in_place=False):
     """(core ``CrossTopologyTransfer``, :class:`Fit`) for a target whose mesh differs from the
     source's: the correspondence from :func:`correspondence`, the transfer prepared (factorised)
     once per pair of rest meshes, method and joint-aware choice. Calls pass their bases like a
     direct ``Transfer``'s. May raise ``core.LiedtError``."""
     adaptive = bool(adaptive) and method != "offset"
     fit = correspondence(source_topology, source_rest, target_topology, target_rest, markers,
-                         path, progress)
+                         path, progress, in_place)
     key = ("cross", *_pair_key(source_topology, source_rest, target_topology, target_rest,
-                               markers), method, adaptive)
+                               markers, in_place), method, adaptive)
     entry = _cache.get(key)
     if entry is not None and entry[0].correspondence is fit.correspondence:
         _cache.move_to_end(key)

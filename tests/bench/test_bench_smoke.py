@@ -46,6 +46,7 @@ SMOKE = {
     "formats_support.py": (["--probe"], ["JSON"]),  # this venv's row of docs/formats.md
     "joint_aware.py": (["--smoke"], ["| setting | mean (mm) |"]),
     "same_surface_checks.py": (["--smoke"], ["| target, source | one surface | liedt (mm) |"]),
+    "in_place_checks.py": (["--smoke"], ["| target, source | liedt fitted (mm) |"]),
     "quality.py": (["--smoke", "--out", "{tmp}/quality.md", "--cache", "{tmp}/cache"],
                    ["file:quality.md"]),
     "weighting.py": (["--smoke"], ["| weighting | method | mean error (mm) |"]),

@@ -79,3 +79,39 @@ def test_pose_onto_an_obj_of_another_mesh(addon, anny_low, tmp_path, capsys):
     for name in ("first.obj", "second.obj"):
         np.testing.assert_allclose(read_obj_vertices(tmp_path / name), want @ axes,
                                    atol=5 * OBJ_TOL)
+
+
+def test_bind_in_place_onto_an_obj_garment(addon, anny_low, tmp_path, capsys):
+    """``--bind-in-place``: a shirt placed on the source body (its torso 2 cm out along the
+    normals, another mesh) is bound where it is; the saved correspondence says so, and the result
+    is the engine's through it."""
+    from liedt_addon.core.closest_point import vertex_normals
+
+    verts, faces = anny_low
+    rest, faces = verts[0, 0].astype(np.float64), faces.astype(np.int64)
+    z = rest[:, 2]
+    centre = rest[faces].mean(axis=1)[:, 2]
+    kept = faces[(centre > z.min() + 0.45 * np.ptp(z)) & (centre < z.min() + 0.75 * np.ptp(z))]
+    used, corners = np.unique(kept, return_inverse=True)
+    shirt = (rest + 0.02 * vertex_normals(rest, faces))[used]
+    files = {"a_rest": write_obj(tmp_path / "a_rest.obj", rest, faces),
+             "a_pose": write_obj(tmp_path / "a_pose.obj", verts[0, 3], faces),
+             "shirt": write_obj(tmp_path / "shirt.obj", shirt, corners.reshape(kept.shape))}
+    corr_path = tmp_path / "shirt.npz"
+    transfer_cache.clear()
+    assert cli.main(["pose", "--source-rest", files["a_rest"], "--source-pose", files["a_pose"],
+                     "--target", files["shirt"], "--bind-in-place", "--correspondence",
+                     str(corr_path), "--output", str(tmp_path / "posed.obj")]) == 0
+    assert "bound in place on the source, not fitted" in capsys.readouterr().out
+    corr = core.Correspondence.load(str(corr_path))
+    assert corr.in_place
+    source_rest, source_topo = imported(files["a_rest"])
+    source_pose, _ = imported(files["a_pose"])
+    target_rest, target_topo = imported(files["shirt"])
+    want = core.CrossTopologyTransfer(
+        source_rest, mesh_io.triangulate(source_topo, source_rest), target_rest,
+        mesh_io.triangulate(target_topo, target_rest), adaptive=True,
+        correspondence=corr)(source_pose)
+    axes = np.linalg.lstsq(target_rest, shirt, rcond=None)[0]
+    np.testing.assert_allclose(read_obj_vertices(tmp_path / "posed.obj"), want @ axes,
+                               atol=5 * OBJ_TOL)

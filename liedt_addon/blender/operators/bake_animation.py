@@ -40,7 +40,7 @@ from .transfer_inputs import (
                   "space", "method", "joint_aware", "strength", "mask_vertex_group", "frame_start",
                   "frame_end", "use_scene_range", "bake_output", "filepath", "shape_key_prefix",
                   "overwrite", "use_modifiers", "batch_size", "object_motion", "bake_modal",
-                  "correspondence_file", use_modifiers=True)
+                  "correspondence", "correspondence_file", use_modifiers=True)
 class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     """Bake the source's animation over a frame range onto the target (PC2, Alembic, USD, keys)"""
 
@@ -58,7 +58,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
     def _fill_unset_options(self, context):
         """Options the caller did not set follow the panel's settings and the scene's range."""
         resolve(self, panel_settings(context), "method", "joint_aware", "strength",
-                "mask_vertex_group", "space")
+                "mask_vertex_group", "space", "correspondence")
         for name in ("frame_start", "frame_end"):
             if not self.properties.is_property_set(name):
                 setattr(self, name, getattr(context.scene, name))
@@ -292,7 +292,8 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             world=use_world_space(self.space, rest, rest_co, target, target_co))
         inputs.source_rest_co = inputs.source_space(rest_co)
         inputs.target_rest_co = inputs.target_space(target_co)
-        set_source_mesh(inputs, rest_topology, self.correspondence_file)
+        set_source_mesh(inputs, rest_topology, self.correspondence_file,
+                        in_place=self.correspondence == "IN_PLACE")
         job = BakeJob(inputs, animated, list(range(first, last + 1)), self.output,
                       self.batch_size, carry_motion=self.object_motion == "CARRY")
         # The size check comes before anything per frame: a huge range is refused at once.

@@ -12,7 +12,7 @@ from .transfer_inputs import read_transfer_inputs, usable_object
 
 
 @operator_options("source_rest", "source_pose", "target", "space", "method", "joint_aware",
-                  "strength", "mask_vertex_group", "preview_action")
+                  "strength", "mask_vertex_group", "correspondence", "preview_action")
 class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
     """Make the target follow the animated source while scrubbing or playing, without baking
     (a preview shape key rewritten on every frame change; off leaves the target as it was)"""
@@ -57,7 +57,7 @@ class LIEDT_OT_live_preview(checks.SceneOperator, bpy.types.Operator):
         preview_settings = preview.PreviewSettings(
             target=target.name, source_rest=rest.name, animated=animated.name,
             method=inputs.method, strength=inputs.strength, mask=mask or "",
-            joint_aware=inputs.joint_aware)
+            joint_aware=inputs.joint_aware, in_place=inputs.in_place)
         preview_settings.identify(target, rest, animated)
         # On again: the running preview is replaced only once the new one is known to work.
         preview.start(context, preview_settings, inputs, replace=running)

@@ -30,7 +30,8 @@ DISTANCE_COLOR_ATTRIBUTE = "liedt_fit_distance_color"
 SUMMARY_PROPERTY = "liedt_correspondence"
 
 
-@operator_options("source_rest", "target", "space", "correspondence_file", "fit_range_mm",
+@operator_options("source_rest", "target", "space", "correspondence", "correspondence_file",
+                  "fit_range_mm",
                   "show_in_viewport")
 class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
     """Fit (or reuse) the correspondence between the source rest and a target of another mesh and
@@ -49,7 +50,7 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
         topology = mesh_io.mesh_topology(target.data)
         checks.has_faces(target, topology)
         source_topology = mesh_io.mesh_topology(source.data)
-        space = resolve(self, settings, "space")
+        space, mode = resolve(self, settings, "space", "correspondence")
         source_co = mesh_io.rest_positions(source).astype(np.float64)
         target_co = mesh_io.rest_positions(target).astype(np.float64)
         inputs = TransferInputs(
@@ -58,7 +59,8 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
             world=use_world_space(space, source, source_co, target, target_co))
         inputs.source_rest_co = inputs.source_space(source_co)
         inputs.target_rest_co = inputs.target_space(target_co)
-        set_source_mesh(inputs, source_topology, self.correspondence_file)
+        set_source_mesh(inputs, source_topology, self.correspondence_file,
+                        in_place=mode == "IN_PLACE")
         if not inputs.cross:
             raise InputError(f"Source rest '{source.name}' and target '{target.name}' have the "
                              "same mesh: transfers between them are direct, with no "
@@ -66,7 +68,7 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
         with naming_the_pair(inputs):
             fit = transfer_cache.correspondence(
                 inputs.source_topology, inputs.source_rest_co, topology, inputs.target_rest_co,
-                inputs.markers, inputs.correspondence_file)
+                inputs.markers, inputs.correspondence_file, in_place=inputs.in_place)
         distance_m = np.asarray(fit.correspondence.distance, np.float64)
         top_mm = self.fit_range_mm if self.fit_range_mm > 0 else fit.max_mm
         compare_reference.store_error(target.data, distance_m, max(top_mm, 1e-6),
@@ -76,7 +78,8 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
             "source": source.name, "mean_mm": fit.mean_mm, "max_mm": fit.max_mm,
             "residual": float(fit.correspondence.residual), "seconds": fit.seconds,
             "markers": n_markers, "color_range_mm": float(top_mm),
-            "same_surface": fit.correspondence.same_surface}
+            "same_surface": fit.correspondence.same_surface,
+            "in_place": fit.correspondence.in_place}
         if self.show_in_viewport:
             compare_reference.show_attribute_colors(context)
         self.source_rest, self.target = source.name, target.name

@@ -34,6 +34,7 @@ class TransferInputs:
     # through a correspondence), None when they share a mesh (the direct path).
     source_topology: object = None
     markers: object = None      # (M, 2) marker vertex pairs (source, target) or None
+    in_place: bool = False      # bound where it is placed on the source, not fitted
     correspondence_file: str = ""  # absolute path, "" for none
     fit: object = None          # the transfer_cache.Fit used, once prepared (different meshes)
 
@@ -68,7 +69,7 @@ class TransferInputs:
                 transfer, fit = transfer_cache.prepared_cross_transfer(
                     self.source_topology, self.source_rest_co, self.topology,
                     self.target_rest_co, self.method, self.joint_aware, self.markers,
-                    self.correspondence_file, progress, release_gil)
+                    self.correspondence_file, progress, release_gil, self.in_place)
             if self.fit is None:  # the report tells how this operation got it (fit or reuse)
                 self.fit = fit
             return transfer
@@ -165,8 +166,8 @@ def read_transfer_inputs(op, context, several_targets=True, joint_aware=None):
     source_rest = usable_object(op, settings, "source_rest", "Source rest")
     targets = read_targets(op, settings, several_targets)
     source_topo = mesh_io.mesh_topology(source_rest.data)
-    method, strength, mask, space = resolve(op, settings, "method", "strength",
-                                            "mask_vertex_group", "space")
+    method, strength, mask, space, mode = resolve(op, settings, "method", "strength",
+                                                  "mask_vertex_group", "space", "correspondence")
     if joint_aware is None:
         joint_aware = resolve(op, settings, "joint_aware")
     source_rest_co = mesh_io.rest_positions(source_rest).astype(np.float64)
@@ -184,7 +185,8 @@ def read_transfer_inputs(op, context, several_targets=True, joint_aware=None):
             weights=checks.mask_weights(target, mask), joint_aware=bool(joint_aware), world=world)
         inputs.source_rest_co = inputs.source_space(source_rest_co)
         inputs.target_rest_co = inputs.target_space(target_rest_co)
-        set_source_mesh(inputs, source_topo, getattr(op, "correspondence_file", ""))
+        set_source_mesh(inputs, source_topo, getattr(op, "correspondence_file", ""),
+                        in_place=mode == "IN_PLACE")
         all_inputs.append(inputs)
     correspondence_files_distinct(all_inputs)
     op.source_rest = source_rest.name
@@ -203,16 +205,18 @@ def naming_the_pair(inputs):
                                 f"{err}") from None
 
 
-def set_source_mesh(inputs, source_topology, correspondence_file=""):
+def set_source_mesh(inputs, source_topology, correspondence_file="", in_place=False):
     """Record the source rest's mesh on ``inputs``: nothing more when it is the target's (the
-    direct path), else its topology, the marker pairs and the correspondence file (``{target}``
-    filled in, made absolute) for the transfer through a correspondence. The source must have
-    faces; marker groups must pair up."""
+    direct path), else its topology, the marker pairs (none when bound ``in_place``: nothing is
+    fitted) and the correspondence file (``{target}`` filled in, made absolute) for the transfer
+    through a correspondence. The source must have faces; marker groups must pair up."""
     checks.has_faces(inputs.source_rest, source_topology, "Source rest")
     if mesh_io.same_mesh(inputs.topology, source_topology):
         return
     inputs.source_topology = source_topology
-    inputs.markers = markers.marker_pairs(inputs.source_rest, inputs.target)
+    inputs.in_place = bool(in_place)
+    if not in_place:
+        inputs.markers = markers.marker_pairs(inputs.source_rest, inputs.target)
     if correspondence_file:
         setting = correspondence_file.replace("{target}", bpy.path.clean_name(inputs.target.name))
         inputs.correspondence_file = correspondence_path(setting)

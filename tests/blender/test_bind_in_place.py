@@ -1,0 +1,132 @@
+# SPDX-FileCopyrightText: 2026 liedt contributors
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Correspondence "Bind in Place": a garment placed on the source follows it through every operator
+that takes a target, with the engine's result (a direct core call bound in place), a report that
+says so, the live preview showing what Transfer Pose writes, a fitted correspondence of the same
+meshes kept apart from it, and a target off the source refused with nothing created."""
+
+import re
+
+import bpy
+import numpy as np
+import pytest
+from bpy_helpers import animate_by_shape_key, build_mesh_object, data_snapshot, key_co, positions_of
+
+from liedt_addon import core
+from liedt_addon.blender import mesh_io, transfer_cache
+from liedt_addon.core.closest_point import vertex_normals
+
+ATOL = 1e-5  # float32 storage of the results
+IN_PLACE_INFO = re.compile(r"'Shirt': different mesh: transferred through a correspondence "
+                           r"bound in \d+\.\d\d s( \(reused\))?, mean distance \d+\.\d\d mm; "
+                           r"bound in place on the source, not fitted")
+
+
+def shirt(verts, faces, posed=None):
+    """The low-res body's triangles between 45% and 75% of its height, 2 cm out along its normals:
+    (vertices, triangles) of another mesh, placed on the body; built on ``posed`` (the same
+    triangles) when given: the shirt's exact posed shape, by a rule that is not the binding's."""
+    z = verts[:, 2]
+    centre = verts[faces].mean(axis=1)[:, 2]
+    kept = faces[(centre > z.min() + 0.45 * np.ptp(z)) & (centre < z.min() + 0.75 * np.ptp(z))]
+    used, corners = np.unique(kept, return_inverse=True)
+    body = verts if posed is None else posed
+    return (body + 0.02 * vertex_normals(body, faces))[used], corners.reshape(kept.shape)
+
+
+@pytest.fixture
+def scene(addon, anny_low):
+    verts, faces = anny_low
+    build_mesh_object("SrcRest", verts[0, 0], faces)
+    build_mesh_object("SrcPose", verts[0, 3], faces)
+    build_mesh_object("Shirt", *shirt(verts[0, 0].astype(np.float64), faces.astype(np.int64)))
+    transfer_cache.clear()
+    return verts, faces
+
+
+def engine(poses, **kwargs):
+    """The engine's transfer of ``poses`` onto the shirt bound in place, called directly."""
+    source, target = bpy.data.objects["SrcRest"], bpy.data.objects["Shirt"]
+    source_topo, target_topo = (mesh_io.mesh_topology(o.data) for o in (source, target))
+    source_rest = mesh_io.rest_positions(source).astype(np.float64)
+    target_rest = mesh_io.rest_positions(target).astype(np.float64)
+    meshes = (source_rest, mesh_io.triangulate(source_topo, source_rest), target_rest,
+              mesh_io.triangulate(target_topo, target_rest))
+    transfer = core.CrossTopologyTransfer(*meshes, adaptive=kwargs.pop("adaptive", True),
+                                          correspondence=core.correspond(*meshes, in_place=True))
+    return transfer(np.asarray(poses, np.float64), **kwargs)
+
+
+def test_a_garment_bound_in_place_follows_the_body(scene, capsys):
+    """The shirt follows the posed body within 1.2 mm of the same shirt built on it (fitted as
+    another character it lands 97 mm off: the fit is for characters, not garments)."""
+    verts, faces = scene
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Shirt", output_name="posed",
+                                       correspondence="IN_PLACE") == {"FINISHED"}
+    assert IN_PLACE_INFO.search(capsys.readouterr().out)
+    result = positions_of(bpy.data.objects["posed"])
+    np.testing.assert_allclose(result, engine(verts[0, 3]), atol=ATOL)
+    truth, _ = shirt(verts[0, 0].astype(np.float64), faces.astype(np.int64),
+                     verts[0, 3].astype(np.float64))
+    assert core.metrics.rigid_error(result, truth) < 2e-3
+    # Its look in the viewport says how it was made; the fitted one is its own cache entry.
+    assert bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="Shirt",
+                                             correspondence="IN_PLACE") == {"FINISHED"}
+    assert "bound in place on the source, not fitted" in capsys.readouterr().out
+    summary = bpy.data.objects["Shirt"]["liedt_correspondence"]
+    assert bool(summary["in_place"]) and not bool(summary["same_surface"])
+    assert 15.0 < summary["mean_mm"] < 25.0  # 2 cm off a coarse body's surface
+    assert bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="Shirt") \
+        == {"FINISHED"}
+    assert "bound in place" not in capsys.readouterr().out
+    assert not bool(bpy.data.objects["Shirt"]["liedt_correspondence"]["in_place"])
+
+
+def test_the_panel_setting_reaches_shape_keys_bake_and_the_live_preview(scene, tmp_path, capsys):
+    verts, faces = scene
+    settings = bpy.context.scene.liedt
+    settings.source_rest = bpy.data.objects["SrcRest"]
+    settings.target = bpy.data.objects["Shirt"]
+    settings.correspondence = "IN_PLACE"
+    rest = bpy.data.objects["SrcRest"]
+    rest.shape_key_add(name="Basis", from_mix=False)
+    key = rest.shape_key_add(name="P1", from_mix=False)
+    key.points.foreach_set("co", verts[0, 5].astype(np.float32).ravel())
+    assert bpy.ops.liedt.transfer_shape_keys() == {"FINISHED"}
+    assert IN_PLACE_INFO.search(capsys.readouterr().out)
+    shirt_obj = bpy.data.objects["Shirt"]
+    np.testing.assert_allclose(key_co(shirt_obj.data.shape_keys.key_blocks["P1"]),
+                               engine(verts[0, 5]), atol=ATOL)
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (3, 1.0)))
+    path = tmp_path / "shirt.pc2"
+    assert bpy.ops.liedt.bake_animation(source_pose="Anim", frame_start=2, frame_end=2,
+                                        filepath=str(path)) == {"FINISHED"}
+    assert IN_PLACE_INFO.search(capsys.readouterr().out)
+    bpy.context.scene.frame_set(2)
+    posed = mesh_io.read_positions(anim.evaluated_get(bpy.context.evaluated_depsgraph_get()).data)
+    want = engine(posed)
+    np.testing.assert_allclose(core.pc2.read_pc2(path)[0][0], want, atol=ATOL)
+    bpy.context.scene.frame_set(1)
+    assert bpy.ops.liedt.live_preview(source_pose="Anim", action="ON") == {"FINISHED"}
+    assert IN_PLACE_INFO.search(capsys.readouterr().out)
+    settings.correspondence = "FIT"  # the running preview keeps how it started
+    bpy.context.scene.frame_set(2)
+    np.testing.assert_allclose(key_co(shirt_obj.data.shape_keys.key_blocks["liedt preview"]),
+                               want, atol=ATOL)
+    assert bpy.ops.liedt.live_preview(action="OFF") == {"FINISHED"}
+
+
+def test_a_target_off_the_source_is_one_error_with_nothing_created(scene):
+    shirt_obj = bpy.data.objects["Shirt"]
+    for v in shirt_obj.data.vertices:
+        v.co.x += 1.0
+    before = data_snapshot()
+    with pytest.raises(RuntimeError) as error:
+        bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose", target="Shirt",
+                                    correspondence="IN_PLACE")
+    lines = [line for line in str(error.value).splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in lines[0]
+    assert "the target is not placed on the source" in lines[0]
+    assert data_snapshot() == before
