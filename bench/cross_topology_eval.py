@@ -28,6 +28,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 for _path in (os.path.join(ROOT, "bench"), os.path.join(ROOT, "tools"), ROOT):
@@ -255,6 +256,28 @@ class SurfaceDeform:
             data = obj.data
             bpy.data.objects.remove(obj)
             bpy.data.meshes.remove(data)
+
+    @classmethod
+    def mean_error(cls, source_rest, source_faces, target_rest, target_faces, posed, truths):
+        """Surface Deform's mean ``metrics.rigid_error`` over the poses against their truths."""
+        sd = cls(source_rest, source_faces, target_rest, target_faces)
+        try:
+            return float(np.mean([metrics.rigid_error(sd(p), truth)
+                                  for p, truth in zip(posed, truths)]))
+        finally:
+            sd.close()
+
+
+def write_checks_page(path, title, link, docstring, machine, seconds, table):
+    """A generated page of checks: its title, where the method is described (``link``), the
+    bench's docstring between its first paragraph and its commands, the machine, the table."""
+    path.write_text(
+        f"# {title}\n\nWritten by `bench/{Path(sys.argv[0]).name}`; do not edit by hand. "
+        f"{link}\n\n"
+        + docstring.split("\n\n", 1)[1].split("\n\n    .venv")[0].strip() + "\n\n"
+        f"Machine: {machine}; run took {seconds:.0f} s (1-minute load average "
+        f"{os.getloadavg()[0]:.1f} at the end).\n\n" + table + "\n")
+    print(f"wrote {path}")
 
 
 # -- the run ---------------------------------------------------------------------------------------

@@ -26,7 +26,6 @@ alignment (``metrics.rigid_error``).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -37,7 +36,7 @@ for _path in (str(ROOT), str(Path(__file__).resolve().parent)):
         sys.path.insert(0, _path)
 
 import numpy as np
-from cross_topology_eval import Embedding, Meshes, SurfaceDeform, modified
+from cross_topology_eval import Embedding, Meshes, SurfaceDeform, modified, write_checks_page
 from machine import describe
 
 from liedt_addon.core import CrossTopologyTransfer, metrics, same_surface
@@ -59,15 +58,6 @@ def liedt_error(source, sf, target, tf, posed, truths, one_surface=True, samplin
         same_surface.refined = real
     errors = [metrics.rigid_error(t(p), truth) for p, truth in zip(posed, truths)]
     return float(np.mean(errors)), t.correspondence.same_surface
-
-
-def surface_deform_error(source, sf, target, tf, posed, truths):
-    sd = SurfaceDeform(source, sf, target, tf)
-    try:
-        return float(np.mean([metrics.rigid_error(sd(p), truth)
-                              for p, truth in zip(posed, truths)]))
-    finally:
-        sd.close()
 
 
 def cases(full, low, smoke=False):
@@ -109,7 +99,7 @@ def main():
         error, same = liedt_error(src, sf, tgt, tf, posed, truths)
         fitted, _ = liedt_error(src, sf, tgt, tf, posed, truths, one_surface=False)
         frames, _ = liedt_error(src, sf, tgt, tf, posed, truths, sampling="frames")
-        sd = surface_deform_error(src, sf, tgt, tf, posed, truths)
+        sd = SurfaceDeform.mean_error(src, sf, tgt, tf, posed, truths)
         rows.append(f"| {label} | {'yes' if same else 'no'} | {1e3 * error:.3f} | "
                     f"{1e3 * fitted:.3f} | {1e3 * frames:.3f} | {1e3 * sd:.3f} |")
         print(rows[-1], flush=True)
@@ -117,16 +107,11 @@ def main():
     if not args.write:
         print(table)
         return 0
-    doc = ROOT / "docs" / "same-surface.md"
-    doc.write_text(
-        "# One surface at two resolutions: checks on meshes not in the repository\n\n"
-        "Written by `bench/same_surface_checks.py`; do not edit by hand. What the check is and "
-        "how it was chosen: [cross-topology.md](cross-topology.md), step 1.\n\n"
-        + __doc__.split("\n\n", 1)[1].split("\n\n    .venv")[0].strip() + "\n\n"
-        f"Machine: {machine}; run took {time.perf_counter() - start:.0f} s "
-        f"(1-minute load average {os.getloadavg()[0]:.1f} at the end).\n\n"
-        + table + "\n")
-    print(f"wrote {doc}")
+    write_checks_page(ROOT / "docs" / "same-surface.md",
+                      "One surface at two resolutions: checks on meshes not in the repository",
+                      "What the check is and how it was chosen: "
+                      "[cross-topology.md](cross-topology.md), step 1.",
+                      __doc__, machine, time.perf_counter() - start, table)
     return 0
 
 

@@ -25,6 +25,25 @@ def subdivided(vertices, faces):
     return verts, new
 
 
+def render_mesh(rest, faces):
+    """(render(P), triangles): a cage's render mesh made by a fixed linear stencil, midpoint
+    subdivision then two Laplacian steps (on the low-res body 4.7 mm inside the cage on average,
+    as a subdivision surface lies); ``render(P)`` is it on any pose P of the cage, exactly."""
+    import scipy.sparse as sp
+
+    fine_faces = subdivided(rest, faces)[1]
+    edges = np.concatenate([fine_faces[:, [0, 1]], fine_faces[:, [1, 2]], fine_faces[:, [2, 0]]])
+    n = int(fine_faces.max()) + 1
+    adjacency = sp.csr_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())),
+                              shape=(n, n))
+    adjacency.data[:] = 1.0
+    step = 0.5 * sp.identity(n) + 0.5 * sp.diags(1.0 / adjacency.sum(axis=1).A1) @ adjacency
+
+    def render(P):
+        return step @ (step @ subdivided(P, faces)[0])
+    return render, fine_faces
+
+
 def cube_surface(n=6, size=0.4):
     """A closed cube of 6 n x n grids (vertices not welded along the edges)."""
     g = np.linspace(-1.0, 1.0, n)

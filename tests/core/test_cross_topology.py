@@ -5,7 +5,7 @@
 import numpy as np
 import pytest
 from core_meshes import centred, random_rotation
-from test_correspondence import subdivided
+from test_correspondence import render_mesh, subdivided
 
 from liedt_addon.core import (
     CorrespondenceError,
@@ -254,20 +254,8 @@ def test_frames_read_a_smoothed_subdivision_closer_than_the_field(anny_low):
     posed by the same stencil on the posed body, the squat and the sit (held-out poses): read by
     the frames of the nearest source triangles ("frames") 1.82 / 1.63 mm were measured, by the
     binding's smooth field (the default) 2.75 / 2.51 mm."""
-    import scipy.sparse as sp
-
     v, f = anny_low["verts"].astype(np.float64), anny_low["faces"].astype(np.int64)
-    fine_rest, fine_faces = subdivided(v[1, 0], f)
-    edges = np.concatenate([fine_faces[:, [0, 1]], fine_faces[:, [1, 2]], fine_faces[:, [2, 0]]])
-    n = len(fine_rest)
-    adjacency = sp.csr_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())),
-                              shape=(n, n))
-    adjacency.data[:] = 1.0
-    step = 0.5 * sp.identity(n) + 0.5 * sp.diags(1.0 / adjacency.sum(axis=1).A1) @ adjacency
-    stencil = step @ step
-
-    def render(P):
-        return stencil @ subdivided(P, f)[0]
+    render, fine_faces = render_mesh(v[1, 0], f)
     corr = correspond(v[1, 0], f, render(v[1, 0]), fine_faces)
     assert not corr.same_surface
 

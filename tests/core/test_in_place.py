@@ -8,7 +8,7 @@ with it, are refused with one message; the mode survives a file."""
 import numpy as np
 import pytest
 from core_meshes import centred, random_rotation
-from test_correspondence import subdivided
+from test_correspondence import render_mesh
 
 from liedt_addon.core import (
     Correspondence,
@@ -95,19 +95,8 @@ def test_a_render_mesh_bound_in_place_is_closer_than_fitted(bodies):
     """A cage's render mesh: midpoint subdivision of the low-res body, then two Laplacian steps
     (4.7 mm inside the cage), posed by the same stencil. Bound in place the squat and the sit
     measured 1.01 / 0.95 mm; fitted (the default) 2.75 / 2.51 mm."""
-    import scipy.sparse as sp
-
     lv, lf, _, _ = bodies
-    fine, fine_faces = subdivided(lv[1, 0], lf)
-    edges = np.concatenate([fine_faces[:, [0, 1]], fine_faces[:, [1, 2]], fine_faces[:, [2, 0]]])
-    n = len(fine)
-    adjacency = sp.csr_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())),
-                              shape=(n, n))
-    adjacency.data[:] = 1.0
-    step = 0.5 * sp.identity(n) + 0.5 * sp.diags(1.0 / adjacency.sum(axis=1).A1) @ adjacency
-
-    def render(P):
-        return step @ (step @ subdivided(P, lf)[0])
+    render, fine_faces = render_mesh(lv[1, 0], lf)
     rest = render(lv[1, 0])
 
     def error(corr):

@@ -84,7 +84,8 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
             compare_reference.show_attribute_colors(context)
         self.source_rest, self.target = source.name, target.name
         self.report({"INFO"}, (
-            f"Correspondence '{source.name}' -> '{target.name}' ({fit.how()}): fit distance "
+            f"Correspondence '{source.name}' -> '{target.name}' ({fit.how()}): "
+            f"{'distance' if fit.correspondence.in_place else 'fit distance'} "
             f"mean {fit.mean_mm:.2f} mm, max {fit.max_mm:.2f} mm, residual "
             f"{fit.correspondence.residual:.3g}, {n_markers} markers (colour: "
             f"0..{top_mm:.1f} mm)" + fit.surface_note()))
