@@ -48,7 +48,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import landmarks, same_surface, threads, validation
-from .alignment import align
+from .alignment import align, surface_samples
 from .closest_point import ClosestPoints, triangle_normals, vertex_normals
 from .errors import CorrespondenceError, LiedtError
 from .lie_group import corner_indices
@@ -66,6 +66,15 @@ RESIDUAL_LIMIT = 0.02
 # share of the source's bounding-box diagonal: a garment or a cage's render mesh lies within a few
 # per cent (a subdivided Anny cage 0.3%); a character beside the source is many times it.
 IN_PLACE_LIMIT = 0.1
+# Two whole characters overlap after the alignment: the share of either surface's area lying
+# farther than COVERAGE_REACH of the target's diagonal from the other mesh stays at most 0.03 on
+# the Anny pairs (both resolutions, the voxel remeshes) and 0.009 for Sumner's cat and lion; a
+# shirt against the body 0.55, half a body against a whole one 0.34-0.38. Above COVERAGE_LIMIT
+# the fit would drag the uncovered part onto whatever is nearest (a body onto a shirt: 97 mm
+# off): refused, naming binding in place. Read on COVERAGE_SAMPLES area-weighted samples a side.
+COVERAGE_REACH = 0.05
+COVERAGE_LIMIT = 0.15
+COVERAGE_SAMPLES = 2000
 # Quadrature points per target triangle in the forward samples (barycentric coordinates): the
 # centroid and three points towards the corners for a target with fewer triangles than the source
 # (each spans several source triangles), the centroid alone for a finer one (measured on three
@@ -372,6 +381,7 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
     # other way (a mesh exported inside out, an inverted eye) are turned over for the fit and the
     # maps only (the maps name vertices and triangles, not corners).
     sf, tf, _, _, target_surface = agreeing_faces(start, sf, tgt, tf)
+    _check_coverage(start, sf, target_surface, tgt, tf, diag)
     stage("fit", 0.1)
     if same is not None:
         fitted = start
@@ -399,6 +409,32 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
                               penalty), vertex_map,
         distance, residual, sim.as_tuple(), fitted, align_res, *digests,
         n_triangles=(len(tf), len(sf)), same_surface=same is not None)
+
+
+def _uncovered(points, faces, other: ClosestPoints, reach) -> float:
+    """Share of the surface (``points``, ``faces``) farther than ``reach`` from ``other``, on at
+    most COVERAGE_SAMPLES of its area-weighted samples (evenly strided)."""
+    samples, weights = surface_samples(points, faces)
+    step = max(1, len(samples) // COVERAGE_SAMPLES)
+    samples, weights = samples[::step], weights[::step]
+    far = other.query(samples)[3] > reach
+    return float(weights[far].sum() / weights.sum())
+
+
+def _check_coverage(start, sf, target_surface, tgt, tf, diag):
+    """CorrespondenceError unless the aligned source and the target cover each other (module
+    constants COVERAGE_*): a garment, an accessory or part of a body is not another character."""
+    reach = COVERAGE_REACH * diag
+    source_far = _uncovered(start, sf, target_surface, reach)
+    target_far = _uncovered(tgt, tf, ClosestPoints(start, sf), reach)
+    if max(source_far, target_far) > COVERAGE_LIMIT:
+        raise CorrespondenceError(
+            f"after the alignment {100 * source_far:.0f}% of the source's surface and "
+            f"{100 * target_far:.0f}% of the target's lie farther than "
+            f"{100 * COVERAGE_REACH:.0f}% of the target's size from the other mesh (limit "
+            f"{100 * COVERAGE_LIMIT:.0f}%): they are not two whole characters of one kind; a "
+            f"garment, an accessory or a render mesh already placed on the source can be bound "
+            f"in place instead of fitted")
 
 
 def _guides(start, sf, tgt, tf, diag):

@@ -58,9 +58,14 @@ def engine(poses, **kwargs):
 
 
 def test_a_garment_bound_in_place_follows_the_body(scene, capsys):
-    """The shirt follows the posed body within 1.2 mm of the same shirt built on it (fitted as
-    another character it lands 97 mm off: the fit is for characters, not garments)."""
+    """The shirt follows the posed body within 1.2 mm of the same shirt built on it; fitted as
+    another character it is refused, the message naming binding in place."""
     verts, faces = scene
+    before = data_snapshot()
+    with pytest.raises(RuntimeError, match="No correspondence from source rest 'SrcRest' onto "
+                       "target 'Shirt' .*can be bound in place instead of fitted"):
+        bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose", target="Shirt")
+    assert data_snapshot() == before
     assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
                                        target="Shirt", output_name="posed",
                                        correspondence="IN_PLACE") == {"FINISHED"}
@@ -70,17 +75,16 @@ def test_a_garment_bound_in_place_follows_the_body(scene, capsys):
     truth, _ = shirt(verts[0, 0].astype(np.float64), faces.astype(np.int64),
                      verts[0, 3].astype(np.float64))
     assert core.metrics.rigid_error(result, truth) < 2e-3
-    # Its look in the viewport says how it was made; the fitted one is its own cache entry.
+    # Its look in the viewport says how it was made; the fitted one is its own cache entry
+    # (refused, as above: not the bound one reused).
     assert bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="Shirt",
                                              correspondence="IN_PLACE") == {"FINISHED"}
     assert "bound in place on the source, not fitted" in capsys.readouterr().out
     summary = bpy.data.objects["Shirt"]["liedt_correspondence"]
     assert bool(summary["in_place"]) and not bool(summary["same_surface"])
     assert 15.0 < summary["mean_mm"] < 25.0  # 2 cm off a coarse body's surface
-    assert bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="Shirt") \
-        == {"FINISHED"}
-    assert "bound in place" not in capsys.readouterr().out
-    assert not bool(bpy.data.objects["Shirt"]["liedt_correspondence"]["in_place"])
+    with pytest.raises(RuntimeError, match="not two whole characters"):
+        bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="Shirt")
 
 
 def test_the_panel_setting_reaches_shape_keys_bake_and_the_live_preview(scene, tmp_path, capsys):

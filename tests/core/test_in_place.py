@@ -107,6 +107,29 @@ def test_a_render_mesh_bound_in_place_is_closer_than_fitted(bodies):
     assert in_place < 0.6 * error(correspond(lv[1, 0], lf, rest, fine_faces))
 
 
+def test_a_garment_or_half_a_body_is_refused_by_the_fit_naming_binding_in_place(bodies):
+    """A shirt made from the low-res body passes the alignment's overlap bound, and the fit then
+    dragged the whole body onto it (97 mm off the shirt's own posed shape); half a body against a
+    whole one likewise. Both are refused: they do not cover each other after the alignment."""
+    lv, lf, _, _ = bodies
+    rest = lv[0, 0]
+    z = rest[:, 2]
+    centre = rest[lf].mean(axis=1)[:, 2]
+    band = lf[(centre > z.min() + 0.45 * np.ptp(z)) & (centre < z.min() + 0.75 * np.ptp(z))]
+    used, corners = np.unique(band, return_inverse=True)
+    shirt_rest = (rest + SHIRT_OFFSET * vertex_normals(rest, lf))[used]
+    upper = lf[centre > np.median(z)]
+    kept, upper_corners = np.unique(upper, return_inverse=True)
+    for pair in ((rest, lf, shirt_rest, corners.reshape(band.shape)),
+                 (rest, lf, rest[kept], upper_corners.reshape(upper.shape)),
+                 (rest[kept], upper_corners.reshape(upper.shape), lv[1, 0], lf)):
+        with pytest.raises(CorrespondenceError,
+                           match=r"lie farther than 5% .* not two whole characters .* bound in "
+                                 r"place instead of fitted"):
+            correspond(*pair)
+    assert correspond(rest, lf, shirt_rest, corners.reshape(band.shape), in_place=True).in_place
+
+
 def test_a_target_off_the_source_or_markers_are_refused(bodies, shirt):
     lv, lf, fv, _ = bodies
     make, faces = shirt
