@@ -98,8 +98,12 @@ BASES_CACHE_SIZE = 8
 # weighted by 1 / max(distance, FRAME_FLOOR h)^FRAME_POWER (h the source's mean edge length).
 # Chosen on the tuning split (k 4-16, power 2-4, floor 0.05-0.2; docs/cross-topology-sampling.md):
 # Blender's Subdivision Surface of the low-res cage 0.85-0.96 mm with the binding's smooth field,
-# 0.54-0.72 with these; k = 8 gave 0.55-0.68 mm but 0.14 ms more a pose at a 13.7k target.
+# 0.55-0.68 with these (the k nearest by exact distance among 8 candidates; the k nearest
+# centroids gave 0.54-0.72); k = 8 the same, at 0.14 ms more a pose at a 13.7k target.
 FRAME_TRIANGLES = 4
+# On one surface at two resolutions the binding reads this share by the frames of each point's
+# nearest source triangle, the rest by the smooth field (see SurfaceBinding).
+SAME_SURFACE_FRAMES = 0.5
 FRAME_POWER = 4
 FRAME_FLOOR = 0.1
 
@@ -361,13 +365,14 @@ def _mean_edge_lengths(rest, faces, n_vertices) -> np.ndarray:
     return np.divide(total, count, out=np.zeros(n_vertices), where=count > 0)
 
 
-def frame_read(points, rest, faces) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+def frame_read(points, rest, faces, k: int = 0) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     """(A (V, Vs), B (V, N)): ``points`` (V, 3) bound to the mesh ``rest`` (Vs, 3), ``faces``
     (N, 3) as Surface Deform binds to its polygons, read on a pose P as ``A @ P + B @ F`` with F
     (N, 3) the posed triangles' fourth edges (Sumner's n / sqrt|n|).
 
-    Each point is written in the frames (e1, e2, n / sqrt|n|) of its ``FRAME_TRIANGLES`` nearest
-    triangles (exact point-triangle distances among as many nearest centroids), x = a + u e1 +
+    Each point is written in the frames (e1, e2, n / sqrt|n|) of its ``k`` (default
+    ``FRAME_TRIANGLES``) nearest triangles (by exact point-triangle distance, among at least
+    ``closest_point.CANDIDATES`` nearest centroids), x = a + u e1 +
     v e2 + w n4, and follows the weighted mean of what those frames give on the pose: the
     deformation of each triangle, its rotation, stretch and the turn of its normal, carries the
     point whatever its distance from the surface. Linear in the posed positions but for F. Exact
@@ -376,7 +381,7 @@ def frame_read(points, rest, faces) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     others exist."""
     from scipy.spatial import cKDTree
 
-    from .closest_point import project_on_triangles
+    from .closest_point import CANDIDATES, project_on_triangles
 
     a, b, c = (rest[faces[:, i]] for i in range(3))
     quality = _shape_quality(rest, faces)
@@ -385,15 +390,20 @@ def frame_read(points, rest, faces) -> tuple[sp.csr_matrix, sp.csr_matrix]:
         usable = np.flatnonzero(quality > 0)
     if not len(usable):
         raise CorrespondenceError("the source rest has no triangle with an area")
-    k = min(FRAME_TRIANGLES, len(usable))
-    _, near = cKDTree(((a + b + c) / 3.0)[usable]).query(points, k)
-    tri = usable[np.asarray(near).reshape(len(points), k)].ravel()
-    x = np.repeat(points, k, axis=0)
+    k = min(k or FRAME_TRIANGLES, len(usable))
+    m = min(max(k, CANDIDATES), len(usable))
+    _, near = cKDTree(((a + b + c) / 3.0)[usable]).query(points, m)
+    tri = usable[np.asarray(near).reshape(len(points), m)].ravel()
+    x = np.repeat(points, m, axis=0)
     u, v, w = project_on_triangles(x.T, a[tri].T, b[tri].T, c[tri].T)
     foot = u[:, None] * a[tri] + v[:, None] * b[tri] + w[:, None] * c[tri]
+    gap = np.linalg.norm(x - foot, axis=1).reshape(-1, m)
+    nearest = np.argsort(gap, axis=1, kind="stable")[:, :k]
+    tri = np.take_along_axis(tri.reshape(-1, m), nearest, axis=1).ravel()
+    x = np.repeat(points, k, axis=0)
     h = float(np.mean([np.linalg.norm(q - p, axis=1).mean() for p, q in ((a, b), (b, c), (c, a))]))
-    distance = np.maximum(np.linalg.norm(x - foot, axis=1), FRAME_FLOOR * h)
-    weight = distance.reshape(-1, k) ** -float(FRAME_POWER)
+    distance = np.maximum(np.take_along_axis(gap, nearest, axis=1), FRAME_FLOOR * h)
+    weight = distance ** -float(FRAME_POWER)
     weight /= weight.sum(axis=1, keepdims=True)
     # Frames of a thousandth of the weight change nothing but the cost of a pose.
     weight[weight < 1e-3] = 0.0
@@ -424,13 +434,15 @@ class SurfaceBinding:
     area-weighted mean of the deformation gradients (Sumner's, with the fourth vertex) of the
     valid source triangles around b (around the nearest valid triangle where none is): the
     gradient varies inside each source triangle instead of jumping at its edges. With ``frames``
-    it moves with the frames of its nearest source triangles instead (:func:`frame_read`, Surface
-    Deform's kind of read: each triangle's rotation, stretch and the turn of its normal carry the
-    point). Measured: the field is the closer on one surface (the same subject low -> full
-    0.24-0.29 mm against 0.28-0.34, tuning poses) and on the Anny bodies across subjects (held
-    out: 1.25x the same-topology error against 1.27x, the largest vertex error 146 against 180
-    mm), the frames on a cage's subdivided render mesh (held out: 1.20-1.34 mm against
-    2.03-2.21).
+    (and bound in place) it moves with the frames of its nearest source triangles instead
+    (:func:`frame_read`, Surface Deform's kind of read: each triangle's rotation, stretch and the
+    turn of its normal carry the point); on one surface at two resolutions with the mean of the
+    two, ``SAME_SURFACE_FRAMES`` of it by the frame of its nearest source triangle. Measured: the
+    field is the closer on the Anny bodies across subjects (held out: 1.25x the same-topology
+    error against 1.27x, the largest vertex error 146 against 180 mm), the frames on a cage's
+    subdivided render mesh (held out: 1.20-1.34 mm against 2.03-2.21), the mean of the two on one
+    surface (the same subject low -> full, tuning poses: 0.230 mm, the field 0.270, the frames
+    0.310; shares 0.3 / 0.7: 0.234 / 0.248; held out 0.632 -> 0.548 mm).
 
     Two limits, both chosen on the tuning split (docs/cross-topology-sampling.md):
 
@@ -457,7 +469,14 @@ class SurfaceBinding:
         W = self.vertex_map = correspondence.vertex_map
         # Bound in place the offsets are the placement itself (a garment 1-5 cm off the body),
         # read by frames: a cage's render mesh 0.54-0.63 mm so, 1.54-1.75 by the field.
-        self.frames = bool(frames) or correspondence.in_place
+        # The share of the read made by the frames (of how many nearest triangles; 0: the
+        # default), the rest by the field.
+        self.frames, self.frame_triangles = 0.0, 0
+        if frames or correspondence.in_place:
+            self.frames = 1.0
+        elif correspondence.same_surface:
+            # One triangle: a mesh onto its own rest then reads every vertex back exactly.
+            self.frames, self.frame_triangles = float(SAME_SURFACE_FRAMES), 1
         # Normals out of the source whichever way it was wound: "below the surface" (the cap
         # below) is then the same side for a source exported inside out.
         self.source_faces = outward_faces(source_rest, source_faces)
@@ -526,20 +545,23 @@ class SurfaceBinding:
             points = (self.vertex_map @ source_rest
                       + self.offsets[:, None] * self._normals(source_rest))
         W = sp.csr_matrix(self.vertex_map)
-        if self.frames:
-            # The frame read, one fixed sparse matrix [A B] against [P; F], stored by columns:
-            # measured 0.48 against 0.90 ms for A and B by rows at 13.7k target vertices.
-            A, B = frame_read(points, source_rest, self.source_faces)
-            other._frames = sp.hstack([self.weight * A + (1.0 - self.weight) * W,
-                                       self.weight * B], format="csc")
-        else:
-            # The bound points x do not move, so the field's read is linear in (p_b, Q_b) with
-            # fixed coefficients: sum_b w_b p_b + g sum_j sum_b w_b (x_j - S_bj) Q_b[:, j] (g the
-            # weight), one sparse product of three columns per pose. Stored by columns: measured
-            # 0.38 against 0.62 ms by rows at 13.7k target vertices.
-            other._field = sp.hstack(
-                [W] + [self.weight * (sp.diags(points[:, j]) @ W - W @ sp.diags(source_rest[:, j]))
-                       for j in range(3)], format="csc")
+        share, g = self.frames, self.weight
+        # Both reads are linear in fixed blocks of the pose, so they are one fixed sparse matrix
+        # against [P; Q_1; Q_2; Q_3; F] (the blocks each uses), one product a pose, stored by
+        # columns (0.38 against 0.62 ms by rows at 13.7k target vertices, for the field).
+        blocks = [sp.csr_matrix(W.shape)]
+        if share < 1:
+            # The bound points x do not move: the field's read is sum_b w_b p_b + g sum_j sum_b
+            # w_b (x_j - S_bj) Q_b[:, j] (g the weight).
+            blocks[0] = blocks[0] + (1.0 - share) * W
+            blocks += [(1.0 - share) * g * (sp.diags(points[:, j]) @ W
+                                            - W @ sp.diags(source_rest[:, j])) for j in range(3)]
+        if share > 0:
+            # The frames': A p + B F (frame_read), F the posed fourth edges.
+            A, B = frame_read(points, source_rest, self.source_faces, self.frame_triangles)
+            blocks[0] = blocks[0] + share * (g * A + (1.0 - g) * W)
+            blocks.append(share * g * B)
+        other._read = sp.hstack(blocks, format="csc")
         # The field's gradients also serve FieldFallback, either way.
         other._prepare_field(source_rest)
         return other
@@ -600,19 +622,17 @@ class SurfaceBinding:
     def many(self, P: np.ndarray) -> np.ndarray:
         """``binding @ P`` for a batch (K, Vs, 3) (of a :meth:`bound` binding)."""
         n = len(self._rest)
-        if self.frames:
-            columns = np.empty((n + len(self.source_faces), 3 * len(P)))   # [P; F] per pose
-            for k, p in enumerate(P):
-                columns[:n, 3 * k:3 * k + 3] = p
-                columns[n:, 3 * k:3 * k + 3] = _fourth_edge(*first_edges(p, self._corners)).T
-            read = self._frames @ columns                                   # (Vt, 3K)
-            return read.reshape(len(read), len(P), 3).transpose(1, 0, 2)
-        columns = np.empty((4, n, 3 * len(P)))
+        field, frames = self.frames < 1, self.frames > 0
+        columns = np.empty((n + 3 * n * field + len(self.source_faces) * frames, 3 * len(P)))
         for k, p in enumerate(P):
-            # The blocks of _field: p_b, then Q_b's columns.
-            columns[0, :, 3 * k:3 * k + 3] = p
-            columns[1:, :, 3 * k:3 * k + 3] = self.vertex_gradients(p).transpose(2, 0, 1)
-        read = self._field @ columns.reshape(4 * n, -1)                # (Vt, 3K)
+            cols = columns[:, 3 * k:3 * k + 3]
+            cols[:n] = p
+            if field:  # Q_b's columns
+                cols[n:4 * n] = self.vertex_gradients(p).transpose(2, 0, 1).reshape(3 * n, 3)
+            if frames:  # the fourth edges
+                cols[len(cols) - len(self.source_faces):] = \
+                    _fourth_edge(*first_edges(p, self._corners)).T
+        read = self._read @ columns                                         # (Vt, 3K)
         return read.reshape(len(read), len(P), 3).transpose(1, 0, 2)
 
 
