@@ -440,7 +440,7 @@ class SurfaceBinding:
     two, ``SAME_SURFACE_FRAMES`` of it by the frame of its nearest source triangle. Measured: the
     field is the closer on the Anny bodies across subjects (held out: 1.25x the same-topology
     error against 1.27x, the largest vertex error 146 against 180 mm), the frames on a cage's
-    subdivided render mesh (held out: 1.20-1.34 mm against 2.03-2.21), the mean of the two on one
+    subdivided render mesh (held out: 1.20-1.31 mm against 2.03-2.21), the mean of the two on one
     surface (the same subject low -> full, tuning poses: 0.230 mm, the field 0.270, the frames
     0.310; shares 0.3 / 0.7: 0.234 / 0.248; held out 0.632 -> 0.548 mm).
 
