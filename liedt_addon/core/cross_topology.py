@@ -16,8 +16,9 @@ from (``SAMPLINGS``):
 - "binding" (the default, :class:`SurfaceBinding`): where the source is the coarser mesh, each
   target vertex bound to the source as Blender's Surface Deform binds (barycentric point plus a
   normal offset, so the re-sampled rest lies on the target's surface instead of the source's flat
-  triangles) and carried by a smooth field of per-vertex gradients; then as "vertices". A source
-  as fine as the target or finer is read exactly as "vertices" reads it.
+  triangles) and carried by a smooth field of per-vertex gradients (on one surface at two
+  resolutions half by it, half by the frame of the nearest source triangle); then as
+  "vertices". A source as fine as the target or finer is read exactly as "vertices" reads it.
 - "frames": the same binding, each bound point carried instead by the frames of its nearest
   source triangles (:func:`frame_read`, Surface Deform's kind of read): 40% closer on a cage's
   subdivided render mesh, 1% further on the Anny bodies across subjects.
@@ -101,11 +102,11 @@ BASES_CACHE_SIZE = 8
 # 0.55-0.68 with these (the k nearest by exact distance among 8 candidates; the k nearest
 # centroids gave 0.54-0.72); k = 8 the same, at 0.14 ms more a pose at a 13.7k target.
 FRAME_TRIANGLES = 4
-# On one surface at two resolutions the binding reads this share by the frames of each point's
-# nearest source triangle, the rest by the smooth field (see SurfaceBinding).
-SAME_SURFACE_FRAMES = 0.5
 FRAME_POWER = 4
 FRAME_FLOOR = 0.1
+# On one surface at two resolutions the binding reads this share by the frame of each point's
+# nearest source triangle, the rest by the smooth field (see SurfaceBinding).
+SAME_SURFACE_FRAMES = 0.5
 
 
 # -- unit quaternions, component-first (4, n): w, x, y, z --------------------------------------
@@ -467,10 +468,10 @@ class SurfaceBinding:
     def __init__(self, correspondence: Correspondence, source_rest, source_faces, target_rest,
                  target_faces, frames: bool = False):
         W = self.vertex_map = correspondence.vertex_map
-        # Bound in place the offsets are the placement itself (a garment 1-5 cm off the body),
-        # read by frames: a cage's render mesh 0.54-0.63 mm so, 1.54-1.75 by the field.
         # The share of the read made by the frames (of how many nearest triangles; 0: the
-        # default), the rest by the field.
+        # default), the rest by the field. Bound in place the offsets are the placement itself
+        # (a garment 1-5 cm off the body), read by frames: a cage's render mesh 0.50-0.57 mm so,
+        # 1.54-1.75 by the field.
         self.frames, self.frame_triangles = 0.0, 0
         if frames or correspondence.in_place:
             self.frames = 1.0
