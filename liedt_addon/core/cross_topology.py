@@ -540,6 +540,7 @@ class SurfaceBinding:
         other = object.__new__(type(self))
         other.__dict__.update(self.__dict__)
         other._rest = source_rest
+        other.kept_gradients = None
         if self.shift is not None:
             points = self.vertex_map @ source_rest + self.shift
         else:
@@ -629,7 +630,11 @@ class SurfaceBinding:
             cols = columns[:, 3 * k:3 * k + 3]
             cols[:n] = p
             if field:  # Q_b's columns
-                cols[n:4 * n] = self.vertex_gradients(p).transpose(2, 0, 1).reshape(3 * n, 3)
+                Qv = self.vertex_gradients(p)
+                # Kept for FieldFallback, which reads the same pose next. Replaced whole, never
+                # edited: a call on another thread sees an old or a new pair.
+                self.kept_gradients = (np.array(p), Qv)
+                cols[n:4 * n] = Qv.transpose(2, 0, 1).reshape(3 * n, 3)
             if frames:  # the fourth edges
                 cols[len(cols) - len(self.source_faces):] = \
                     _fourth_edge(*first_edges(p, self._corners)).T
@@ -667,15 +672,17 @@ class FieldFallback:
     averaged over the triangle's corners, acting on the target triangle's rest edges (strength:
     along the geodesic of its polar parts, R^t (U)^t). A pose costs one small sparse product,
     where the blend measured about 1 ms of Python overhead for any number of rows. Exact for the
-    identity, rigid motions and uniform scalings, as the field is. Only the source triangles
-    around the rows' source vertices are read (147 rows of a 13.7k body: 0.27 ms a pose for
-    all 2.5k source triangles' gradients before)."""
+    identity, rigid motions and uniform scalings, as the field is. It takes the binding's own
+    vertex gradients of the pose where the binding's read made them (the field's), else reads
+    only the source triangles around its rows' source vertices (147 rows of a 13.7k body: the
+    gradients of all 2.5k source triangles cost 0.27 ms a pose)."""
 
     def __init__(self, binding: SurfaceBinding, target_rest, faces):
         used, corners = np.unique(faces, return_inverse=True)
         self.binding = binding
+        self._vertex_map = sp.csr_matrix(binding.vertex_map[used])
         # The rows' vertices' mean gradient straight from the source triangles' (map @ average).
-        reach = sp.csr_matrix(binding.vertex_map[used] @ binding._average)
+        reach = sp.csr_matrix(self._vertex_map @ binding._average)
         self._triangles = np.unique(reach.indices)
         self._map = sp.csr_matrix(reach[:, self._triangles])
         self._corners = corners.reshape(faces.shape)
@@ -685,9 +692,13 @@ class FieldFallback:
         n = len(self._corners)
         T4 = np.empty((3, 2, n, Pv.shape[1]))
         for k in range(Pv.shape[1]):
-            Q = self.binding.triangle_gradients(np.ascontiguousarray(Pv[:, k].T),
-                                                self._triangles)
-            at_vertices = (self._map @ Q).reshape(-1, 3, 3)
+            p = np.ascontiguousarray(Pv[:, k].T)
+            kept = self.binding.kept_gradients
+            if kept is not None and np.array_equal(kept[0], p):
+                at_vertices = (self._vertex_map @ kept[1].reshape(-1, 9)).reshape(-1, 3, 3)
+            else:
+                Q = self.binding.triangle_gradients(p, self._triangles)
+                at_vertices = (self._map @ Q).reshape(-1, 3, 3)
             Q = at_vertices[self._corners].mean(axis=1)               # (n, 3, 3)
             if t is not None:
                 Q = _geodesic_power(Q, np.broadcast_to(np.asarray(t, float), (n,)))
