@@ -150,7 +150,7 @@ def cache_not_played_elsewhere(path, target, abspath):
                                  f"'{modifier.name}' of '{obj.name}': choose another path")
 
 
-def world_space_invertible(obj, label):
+def world_space_invertible(obj, label, remedy="fix its scale or use Space: Local"):
     """World space applies the object's rotation and scale and undoes them on the result: a zero
     (or vanishing) scale on an axis cannot be undone."""
     linear = np.array(obj.matrix_world, np.float64)[:3, :3]
@@ -158,7 +158,7 @@ def world_space_invertible(obj, label):
     if abs(float(np.linalg.det(linear))) <= 1e-12 * size ** 3:
         scale = ", ".join(f"{v:g}" for v in obj.matrix_world.to_scale())
         raise InputError(f"{label} '{obj.name}' has a zero scale on an axis (scale {scale}): "
-                         "world space cannot be undone on it; fix its scale or use Space: Local")
+                         f"world space cannot be undone on it; {remedy}")
 
 
 # Blender stores an operator's float in single precision: inf arrives as the largest float32.

@@ -102,11 +102,17 @@ class _Prepared:
     rest: tuple  # (source rest, target rest) local positions, float32, as read
 
     def current(self, settings, target):
-        """True while the source and target rests are still the ones read."""
+        """True while the source and target rests are still the ones read (and, for a target
+        bound in place, where it is placed on the source)."""
+        from .operators.transfer_inputs import placement  # the operators import this module
+
         source_rest, target_rest = self.rest
-        return (self.inputs.source_rest == settings.object("source_rest")
-                and _same(mesh_io.rest_positions(self.inputs.source_rest), source_rest)
-                and _same(mesh_io.rest_positions(target), target_rest))
+        inputs = self.inputs
+        return (inputs.source_rest == settings.object("source_rest")
+                and _same(mesh_io.rest_positions(inputs.source_rest), source_rest)
+                and _same(mesh_io.rest_positions(target), target_rest)
+                and (inputs.placement is None
+                     or _same(placement(inputs.source_rest, target), inputs.placement)))
 
     def transfer(self, posed, animated):
         inputs = self.inputs

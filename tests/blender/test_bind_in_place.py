@@ -134,3 +134,59 @@ def test_a_target_off_the_source_is_one_error_with_nothing_created(scene):
     assert len(lines) == 1 and "Traceback" not in lines[0]
     assert "the target is not placed on the source" in lines[0]
     assert data_snapshot() == before
+
+
+def test_bound_where_it_is_placed_whatever_the_objects_origins(scene, capsys):
+    """The shirt's object moved and turned, its mesh moved back so that it is where it was in the
+    scene (a garment with its own origin); the body's object moved too: bound in place it gives
+    the same result in the scene as with both at the origin, written in its own local frame."""
+    from mathutils import Matrix
+
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Shirt", output_name="at_origin",
+                                       correspondence="IN_PLACE") == {"FINISHED"}
+    at_origin = positions_of(bpy.data.objects["at_origin"])
+    shirt_obj, body = bpy.data.objects["Shirt"], bpy.data.objects["SrcRest"]
+    move = Matrix.Translation((0.3, -0.2, 1.0)) @ Matrix.Rotation(0.7, 4, "Z")
+    shirt_obj.data.transform(move.inverted())
+    shirt_obj.matrix_world = move
+    lift = Matrix.Translation((0.0, 0.0, 0.5))
+    for obj in (body, bpy.data.objects["SrcPose"]):
+        obj.data.transform(lift.inverted())
+        obj.matrix_world = lift
+    bpy.context.view_layer.update()
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Shirt", output_name="moved",
+                                       correspondence="IN_PLACE") == {"FINISHED"}
+    capsys.readouterr()
+    moved = bpy.data.objects["moved"]
+    world = positions_of(moved) @ np.array(move)[:3, :3].T + np.array(move)[:3, 3]
+    np.testing.assert_allclose(world, at_origin, atol=1e-5)
+
+
+def test_the_live_preview_notices_the_garment_moved_on_the_body(scene):
+    """Bound in place, where the shirt sits on the body is an input: moving its object re-binds
+    the running preview on the next frame (as Transfer Pose would bind it now), not the old
+    placement's result."""
+    from mathutils import Matrix
+
+    verts, faces = scene
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (3, 1.0)))
+    assert bpy.ops.liedt.live_preview(source_rest="SrcRest", source_pose="Anim", target="Shirt",
+                                      correspondence="IN_PLACE", action="ON") == {"FINISHED"}
+    shirt_obj = bpy.data.objects["Shirt"]
+    bpy.context.scene.frame_set(2)
+    shirt_obj.matrix_world = Matrix.Translation((0.0, 0.01, 0.0))  # 1 cm further out
+    bpy.context.view_layer.update()
+    bpy.context.scene.frame_set(3)
+    posed = mesh_io.read_positions(anim.evaluated_get(bpy.context.evaluated_depsgraph_get()).data)
+    shown = key_co(shirt_obj.data.shape_keys.key_blocks["liedt preview"])
+    build_mesh_object("Pose3", posed, faces)
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="Pose3",
+                                       target="Shirt", output_name="now",
+                                       correspondence="IN_PLACE") == {"FINISHED"}
+    np.testing.assert_allclose(shown, positions_of(bpy.data.objects["now"]), atol=ATOL)
+    # Not the old placement's binding (the engine on the shirt's local rest, where it was).
+    assert np.abs(shown - engine(posed)).max() > 1e-3
+    assert bpy.ops.liedt.live_preview(target="Shirt", action="OFF") == {"FINISHED"}

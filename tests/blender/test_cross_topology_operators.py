@@ -415,3 +415,25 @@ def test_modal_bake_fits_on_its_setup_thread(scene, tmp_path, monkeypatch):
             anim.evaluated_get(bpy.context.evaluated_depsgraph_get()).data))
     want = engine(bpy.data.objects["SrcRest"], bpy.data.objects["Target"], np.stack(frames))
     np.testing.assert_allclose(pc2.read_pc2(path)[0], want, atol=ATOL)
+
+
+def test_auto_space_with_a_turned_object_of_another_mesh(scene, capsys):
+    """A target of another mesh whose object is turned 90 degrees and its mesh turned back (a Y-up
+    import): Space Auto compares the two rest shapes without a shared vertex order (it raised a
+    ValueError on the vertex counts before), picks world space, and the result in the scene is the
+    one with neither turned."""
+    from mathutils import Matrix
+
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Target", output_name="plain") == {"FINISHED"}
+    plain = positions_of(bpy.data.objects["plain"])
+    target = bpy.data.objects["Target"]
+    turn = Matrix.Rotation(np.pi / 2, 4, "X")
+    target.data.transform(turn.inverted())
+    target.matrix_world = turn
+    bpy.context.view_layer.update()
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Target", output_name="turned") == {"FINISHED"}
+    capsys.readouterr()
+    turned = positions_of(bpy.data.objects["turned"]) @ np.array(turn)[:3, :3].T
+    np.testing.assert_allclose(turned, plain, atol=1e-5)

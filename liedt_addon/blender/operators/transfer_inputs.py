@@ -2,8 +2,10 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The inputs every transfer operator reads the same way: source rest, targets (one or several),
 method, strength, mask and space, resolved (operator value, else the panel's), checked and read as
-arrays. In world space every array here is multiplied by its object's rotation/scale; results are
-brought back with :meth:`TransferInputs.to_target_local`."""
+arrays. In world space every array here is multiplied by its object's rotation/scale; a target
+bound in place is read in the source rest's own frame (its whole placement relative to the source,
+translation too: binding where it is depends on it); results are brought back with
+:meth:`TransferInputs.to_target_local`."""
 
 import contextlib
 import os
@@ -35,6 +37,8 @@ class TransferInputs:
     source_topology: object = None
     markers: object = None      # (M, 2) marker vertex pairs (source, target) or None
     in_place: bool = False      # bound where it is placed on the source, not fitted
+    # Bound in place: (4, 4) target local -> source rest local (the source's own frame), else None.
+    placement: object = None
     correspondence_file: str = ""  # absolute path, "" for none
     fit: object = None          # the transfer_cache.Fit used, once prepared (different meshes)
 
@@ -52,9 +56,13 @@ class TransferInputs:
         return _linear(obj or self.source_rest, positions) if self.world else positions
 
     def target_space(self, positions):
+        if self.placement is not None:
+            return _affine(self.placement, positions)
         return _linear(self.target, positions) if self.world else positions
 
     def to_target_local(self, positions):
+        if self.placement is not None:
+            return _affine(np.linalg.inv(self.placement), positions)
         if not self.world:
             return positions
         inverse = np.linalg.inv(np.array(self.target.matrix_world, np.float64)[:3, :3])
@@ -93,6 +101,13 @@ class TransferInputs:
             target_rest=self.target_rest_co if target_rest is None else target_rest)
 
 
+def _affine(matrix, positions):
+    positions = np.asarray(positions, np.float64)
+    if np.array_equal(matrix, np.eye(4)):
+        return positions  # as read, bit for bit (-0.0 + 0.0 would be +0.0)
+    return positions @ matrix[:3, :3].T + matrix[:3, 3]
+
+
 def _linear(obj, positions):
     linear = np.array(obj.matrix_world, np.float64)[:3, :3]
     return np.asarray(positions, np.float64) @ linear.T
@@ -112,9 +127,19 @@ def use_world_space(space, source, source_co, target, target_co):
     if np.allclose(np.array(source.matrix_world)[:3, :3], np.array(target.matrix_world)[:3, :3],
                    atol=1e-6):
         return False
-    local = np.abs(_shape(source_co) - _shape(target_co)).mean()
-    world = np.abs(_shape(_linear(source, source_co)) - _shape(_linear(target, target_co))).mean()
+    local = _mismatch(_shape(source_co), _shape(target_co))
+    world = _mismatch(_shape(_linear(source, source_co)), _shape(_linear(target, target_co)))
     return _checked_world(bool(world < 0.5 * local), source, target)
+
+
+def _mismatch(a, b):
+    """How far two normalised shapes are apart: per vertex on one mesh, else (meshes of other
+    vertex counts) the mean distance to the nearest point of the other, both ways."""
+    if a.shape == b.shape:
+        return float(np.abs(a - b).mean())
+    from scipy.spatial import cKDTree
+
+    return float(cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
 
 
 def _checked_world(world, source, target):
@@ -215,11 +240,31 @@ def set_source_mesh(inputs, source_topology, correspondence_file="", in_place=Fa
         return
     inputs.source_topology = source_topology
     inputs.in_place = bool(in_place)
-    if not in_place:
+    if in_place:
+        # Where the target is placed on the source is the binding: the target rest in the
+        # source rest's frame, whatever the two objects' origins, rotations and scales.
+        for obj, label in ((inputs.source_rest, "Source"), (inputs.target, "Target")):
+            checks.world_space_invertible(obj, label, "fix its scale to bind in place")
+        inputs.world = False
+        inputs.placement = placement(inputs.source_rest, inputs.target)
+        inputs.source_rest_co = mesh_io.rest_positions(inputs.source_rest).astype(np.float64)
+        inputs.target_rest_co = inputs.target_space(
+            mesh_io.rest_positions(inputs.target).astype(np.float64))
+    else:
         inputs.markers = markers.marker_pairs(inputs.source_rest, inputs.target)
     if correspondence_file:
         setting = correspondence_file.replace("{target}", bpy.path.clean_name(inputs.target.name))
         inputs.correspondence_file = correspondence_path(setting)
+
+
+def placement(source, target):
+    """(4, 4) the target's local coordinates -> the source's: where it is placed on it (exactly
+    the identity for objects placed alike: inv(M) M rounds, and the positions then would too)."""
+    source_matrix = np.array(source.matrix_world, np.float64)
+    target_matrix = np.array(target.matrix_world, np.float64)
+    if np.array_equal(source_matrix, target_matrix):
+        return np.eye(4)
+    return np.linalg.inv(source_matrix) @ target_matrix
 
 
 def correspondence_path(setting):
