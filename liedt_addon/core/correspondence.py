@@ -381,11 +381,11 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
     # other way (a mesh exported inside out, an inverted eye) are turned over for the fit and the
     # maps only (the maps name vertices and triangles, not corners).
     sf, tf, _, _, target_surface = agreeing_faces(start, sf, tgt, tf)
-    _check_coverage(start, sf, target_surface, tgt, tf, diag)
     stage("fit", 0.1)
     if same is not None:
-        fitted = start
+        fitted = start  # one surface: refined() has already found each covering the other
     else:
+        _check_coverage(start, sf, target_surface, tgt, tf, diag)
         guides = _guides(start, sf, tgt, tf, diag) if GUIDE_WEIGHT > 0 else None
         fitted = fit(start, sf, target_surface, tgt, tf, m,
                      progress=lambda f: stage("fit", 0.1 + 0.7 * f), guides=guides).fitted
