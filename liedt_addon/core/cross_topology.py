@@ -67,6 +67,7 @@ from .lie_group import (
     inplane_deformation,
 )
 from .orientation import outward_faces
+from .same_surface import mean_edge_length
 from .solver import (
     _TRIANGLE_TRANSFERS,
     POSE_CHUNK,
@@ -402,7 +403,7 @@ def frame_read(points, rest, faces, k: int = 0) -> tuple[sp.csr_matrix, sp.csr_m
     nearest = np.argsort(gap, axis=1, kind="stable")[:, :k]
     tri = np.take_along_axis(tri.reshape(-1, m), nearest, axis=1).ravel()
     x = np.repeat(points, k, axis=0)
-    h = float(np.mean([np.linalg.norm(q - p, axis=1).mean() for p, q in ((a, b), (b, c), (c, a))]))
+    h = mean_edge_length(rest, faces)
     distance = np.maximum(np.take_along_axis(gap, nearest, axis=1), FRAME_FLOOR * h)
     weight = distance ** -float(FRAME_POWER)
     weight /= weight.sum(axis=1, keepdims=True)
