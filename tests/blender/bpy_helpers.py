@@ -8,6 +8,8 @@ import hashlib
 import bpy
 import numpy as np
 
+from liedt_addon.core.closest_point import vertex_normals
+
 
 def build_mesh_object(name, verts, polygons, collection=None):
     """Mesh object from vertices and a list of polygons (any sizes) via from_pydata."""
@@ -109,3 +111,15 @@ def read_png(path):
         return np.array(image.pixels[:], dtype=np.float32).reshape(h, w, 4)
     finally:
         bpy.data.images.remove(image)
+
+
+def shirt(verts, faces, posed=None):
+    """A shirt: the body's triangles between 45% and 75% of its height, 2 cm out along its normals:
+    (vertices, triangles) of another mesh, placed on the body; built on ``posed`` (the same
+    triangles) when given: the shirt's exact posed shape, by a rule that is not the binding's."""
+    z = verts[:, 2]
+    centre = verts[faces].mean(axis=1)[:, 2]
+    kept = faces[(centre > z.min() + 0.45 * np.ptp(z)) & (centre < z.min() + 0.75 * np.ptp(z))]
+    used, corners = np.unique(kept, return_inverse=True)
+    body = verts if posed is None else posed
+    return (body + 0.02 * vertex_normals(body, faces))[used], corners.reshape(kept.shape)

@@ -10,28 +10,22 @@ import re
 import bpy
 import numpy as np
 import pytest
-from bpy_helpers import animate_by_shape_key, build_mesh_object, data_snapshot, key_co, positions_of
+from bpy_helpers import (
+    animate_by_shape_key,
+    build_mesh_object,
+    data_snapshot,
+    key_co,
+    positions_of,
+    shirt,
+)
 
 from liedt_addon import core
 from liedt_addon.blender import mesh_io, transfer_cache
-from liedt_addon.core.closest_point import vertex_normals
 
 ATOL = 1e-5  # float32 storage of the results
 IN_PLACE_INFO = re.compile(r"'Shirt': different mesh: transferred through a correspondence "
                            r"bound in \d+\.\d\d s( \(reused\))?, mean distance \d+\.\d\d mm; "
                            r"bound in place on the source, not fitted")
-
-
-def shirt(verts, faces, posed=None):
-    """The low-res body's triangles between 45% and 75% of its height, 2 cm out along its normals:
-    (vertices, triangles) of another mesh, placed on the body; built on ``posed`` (the same
-    triangles) when given: the shirt's exact posed shape, by a rule that is not the binding's."""
-    z = verts[:, 2]
-    centre = verts[faces].mean(axis=1)[:, 2]
-    kept = faces[(centre > z.min() + 0.45 * np.ptp(z)) & (centre < z.min() + 0.75 * np.ptp(z))]
-    used, corners = np.unique(kept, return_inverse=True)
-    body = verts if posed is None else posed
-    return (body + 0.02 * vertex_normals(body, faces))[used], corners.reshape(kept.shape)
 
 
 @pytest.fixture

@@ -6,7 +6,7 @@ the result the engine's through that correspondence."""
 
 import bpy
 import numpy as np
-from bpy_helpers import build_mesh_object, positions_of
+from bpy_helpers import build_mesh_object, positions_of, shirt
 
 from liedt_addon import cli, core
 from liedt_addon.blender import mesh_io, transfer_cache
@@ -85,18 +85,12 @@ def test_bind_in_place_onto_an_obj_garment(addon, anny_low, tmp_path, capsys):
     """``--bind-in-place``: a shirt placed on the source body (its torso 2 cm out along the
     normals, another mesh) is bound where it is; the saved correspondence says so, and the result
     is the engine's through it."""
-    from liedt_addon.core.closest_point import vertex_normals
-
     verts, faces = anny_low
     rest, faces = verts[0, 0].astype(np.float64), faces.astype(np.int64)
-    z = rest[:, 2]
-    centre = rest[faces].mean(axis=1)[:, 2]
-    kept = faces[(centre > z.min() + 0.45 * np.ptp(z)) & (centre < z.min() + 0.75 * np.ptp(z))]
-    used, corners = np.unique(kept, return_inverse=True)
-    shirt = (rest + 0.02 * vertex_normals(rest, faces))[used]
+    shirt_rest, shirt_faces = shirt(rest, faces)
     files = {"a_rest": write_obj(tmp_path / "a_rest.obj", rest, faces),
              "a_pose": write_obj(tmp_path / "a_pose.obj", verts[0, 3], faces),
-             "shirt": write_obj(tmp_path / "shirt.obj", shirt, corners.reshape(kept.shape))}
+             "shirt": write_obj(tmp_path / "shirt.obj", shirt_rest, shirt_faces)}
     corr_path = tmp_path / "shirt.npz"
     transfer_cache.clear()
     assert cli.main(["pose", "--source-rest", files["a_rest"], "--source-pose", files["a_pose"],
@@ -112,6 +106,6 @@ def test_bind_in_place_onto_an_obj_garment(addon, anny_low, tmp_path, capsys):
         source_rest, mesh_io.triangulate(source_topo, source_rest), target_rest,
         mesh_io.triangulate(target_topo, target_rest), adaptive=True,
         correspondence=corr)(source_pose)
-    axes = np.linalg.lstsq(target_rest, shirt, rcond=None)[0]
+    axes = np.linalg.lstsq(target_rest, shirt_rest, rcond=None)[0]
     np.testing.assert_allclose(read_obj_vertices(tmp_path / "posed.obj"), want @ axes,
                                atol=5 * OBJ_TOL)

@@ -28,21 +28,25 @@ def bodies(anny_low, anny_full):
             anny_full["verts"].astype(np.float64), anny_full["faces"].astype(np.int64))
 
 
-@pytest.fixture(scope="module")
-def shirt(bodies):
-    """A shirt of another topology: the full-resolution body's triangles between 45% and 75% of
-    its height, pushed 2 cm out along the body's normals. ``make(P)`` builds it on any pose P of
-    the full body: its exact posed shape, by a rule that is not the binding's."""
-    _, _, fv, ff = bodies
-    z = fv[0, 0][:, 2]
-    low, high = z.min() + 0.45 * np.ptp(z), z.min() + 0.75 * np.ptp(z)
-    centre = fv[0, 0][ff].mean(axis=1)[:, 2]
-    kept = ff[(centre > low) & (centre < high)]
+def shirt_of(rest, faces):
+    """(make, triangles): a shirt of another topology, the body's triangles between 45% and 75%
+    of its height pushed 2 cm out along its normals. ``make(P)`` builds it on any pose P of the
+    body: its exact posed shape, by a rule that is not the binding's."""
+    z = rest[:, 2]
+    centre = rest[faces].mean(axis=1)[:, 2]
+    kept = faces[(centre > z.min() + 0.45 * np.ptp(z)) & (centre < z.min() + 0.75 * np.ptp(z))]
     used, corners = np.unique(kept, return_inverse=True)
 
     def make(P):
-        return (P + SHIRT_OFFSET * vertex_normals(P, ff))[used]
+        return (P + SHIRT_OFFSET * vertex_normals(P, faces))[used]
     return make, corners.reshape(kept.shape)
+
+
+@pytest.fixture(scope="module")
+def shirt(bodies):
+    """The shirt of the full-resolution body s0 (``shirt_of``)."""
+    _, _, fv, ff = bodies
+    return shirt_of(fv[0, 0], ff)
 
 
 def test_a_shirt_follows_the_body_it_was_placed_on(bodies, shirt):
@@ -113,21 +117,18 @@ def test_a_garment_or_half_a_body_is_refused_by_the_fit_naming_binding_in_place(
     whole one likewise. Both are refused: they do not cover each other after the alignment."""
     lv, lf, _, _ = bodies
     rest = lv[0, 0]
-    z = rest[:, 2]
-    centre = rest[lf].mean(axis=1)[:, 2]
-    band = lf[(centre > z.min() + 0.45 * np.ptp(z)) & (centre < z.min() + 0.75 * np.ptp(z))]
-    used, corners = np.unique(band, return_inverse=True)
-    shirt_rest = (rest + SHIRT_OFFSET * vertex_normals(rest, lf))[used]
-    upper = lf[centre > np.median(z)]
+    make, shirt_faces = shirt_of(rest, lf)
+    shirt_rest = make(rest)
+    upper = lf[rest[lf].mean(axis=1)[:, 2] > np.median(rest[:, 2])]
     kept, upper_corners = np.unique(upper, return_inverse=True)
-    for pair in ((rest, lf, shirt_rest, corners.reshape(band.shape)),
+    for pair in ((rest, lf, shirt_rest, shirt_faces),
                  (rest, lf, rest[kept], upper_corners.reshape(upper.shape)),
                  (rest[kept], upper_corners.reshape(upper.shape), lv[1, 0], lf)):
         with pytest.raises(CorrespondenceError,
                            match=r"lie farther than 5% .* not two whole characters .* bound in "
                                  r"place instead of fitted"):
             correspond(*pair)
-    assert correspond(rest, lf, shirt_rest, corners.reshape(band.shape), in_place=True).in_place
+    assert correspond(rest, lf, shirt_rest, shirt_faces, in_place=True).in_place
 
 
 def test_a_target_off_the_source_or_markers_are_refused(bodies, shirt):
