@@ -36,8 +36,7 @@ class TransferInputs:
     # through a correspondence), None when they share a mesh (the direct path).
     source_topology: object = None
     markers: object = None      # (M, 2) marker vertex pairs (source, target) or None
-    in_place: bool = False      # bound where it is placed on the source, not fitted
-    # Bound in place: (4, 4) target local -> source rest local (the source's own frame), else None.
+    # Bound in place (not fitted): (4, 4) target local -> source rest local, else None.
     placement: object = None
     correspondence_file: str = ""  # absolute path, "" for none
     fit: object = None          # the transfer_cache.Fit used, once prepared (different meshes)
@@ -46,6 +45,11 @@ class TransferInputs:
     def cross(self):
         """The target's mesh differs from the source's."""
         return self.source_topology is not None
+
+    @property
+    def in_place(self):
+        """The target is bound where it is placed on the source, not fitted."""
+        return self.placement is not None
 
     @property
     def source_vertex_count(self):
@@ -239,7 +243,6 @@ def set_source_mesh(inputs, source_topology, correspondence_file="", in_place=Fa
     if mesh_io.same_mesh(inputs.topology, source_topology):
         return
     inputs.source_topology = source_topology
-    inputs.in_place = bool(in_place)
     if in_place:
         # Where the target is placed on the source is the binding: the target rest in the
         # source rest's frame, whatever the two objects' origins, rotations and scales.
