@@ -342,8 +342,7 @@ def _bound_in_place(source_rest, source_faces, target_rest, target_faces, marker
         progress("done", 1.0)
     penalty = MAP_NORMAL_PENALTY * diag
     return Correspondence(
-        lambda: _triangle_map(ClosestPoints(src, sf), sf, ClosestPoints(tgt, tf), tgt, tf,
-                              penalty),
+        _deferred_triangle_map(src, sf, tgt, tf, penalty),
         barycentric_rows(tri, bary, sf, len(src)), distance, residual,
         (1.0, np.eye(3), np.zeros(3)), src, 0.0, *digests, n_triangles=(len(tf), len(sf)),
         in_place=True)
@@ -402,13 +401,19 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
             f"{100 * RESIDUAL_LIMIT:.1f}%); the shapes differ too much (markers may help)")
     vertex_map = barycentric_rows(tri, bary, sf, len(src))
     stage("done", 1.0)
-    # Deferred: the default sampling does not read it. It holds the engine's own copies of the
-    # meshes (a caller changing its arrays afterwards cannot change it), not their KD-trees.
     return Correspondence(
-        lambda: _triangle_map(ClosestPoints(fitted, sf), sf, ClosestPoints(tgt, tf), tgt, tf,
-                              penalty), vertex_map,
+        _deferred_triangle_map(fitted, sf, tgt, tf, penalty), vertex_map,
         distance, residual, sim.as_tuple(), fitted, align_res, *digests,
         n_triangles=(len(tf), len(sf)), same_surface=same is not None)
+
+
+def _deferred_triangle_map(source, sf, tgt, tf, penalty):
+    """The triangle map of ``source`` (the fitted or placed source rest) onto the target, built
+    when called. Deferred: the default sampling does not read it. It holds the engine's own
+    copies of the meshes (a caller changing its arrays afterwards cannot change it), not their
+    KD-trees."""
+    return lambda: _triangle_map(ClosestPoints(source, sf), sf, ClosestPoints(tgt, tf), tgt, tf,
+                                 penalty)
 
 
 def _uncovered(points, faces, other: ClosestPoints, reach) -> float:
