@@ -125,7 +125,9 @@ class Correspondence:
     ``fitted_source`` (Vs, 3) the source rest after the fit (in the target's space);
     ``same_surface``: the two rest meshes were found to be one surface at two resolutions
     (:mod:`~.same_surface`), so the source was not fitted, only aligned more closely;
-    ``in_place``: the target was bound to the source where it was placed (no alignment, no fit).
+    ``in_place``: the target was bound to the source where it was placed (no alignment, no fit);
+    ``markers`` (M, 2) the (source vertex, target vertex) pairs it was asked to fit with (M = 0 for
+    none; None: not known, a file written before they were recorded), see :meth:`made_with`.
 
     ``triangle_map`` may be given as a function of no arguments that returns it, with
     ``n_triangles`` (Nt, Ns): it is then built on first use. Only the "triangles" sampling and a
@@ -134,7 +136,7 @@ class Correspondence:
 
     def __init__(self, triangle_map, vertex_map, distance, residual, similarity, fitted_source,
                  alignment_residual, source_digest, target_digest, n_triangles=None,
-                 same_surface=False, in_place=False):
+                 same_surface=False, in_place=False, markers=()):
         if callable(triangle_map):
             if n_triangles is None:
                 raise TypeError("a deferred triangle_map needs n_triangles (Nt, Ns)")
@@ -153,6 +155,17 @@ class Correspondence:
         self.source_digest, self.target_digest = source_digest, target_digest
         self.same_surface = bool(same_surface)
         self.in_place = bool(in_place)
+        self.markers = None if markers is None else \
+            np.asarray(markers, dtype=np.int64).reshape(-1, 2)
+
+    def made_with(self, markers) -> bool:
+        """Whether this correspondence was asked for with these markers ((M, 2) pairs, in any
+        order; None or empty: none). A file that did not record them (older than the record)
+        counts as made without."""
+        def pairs(m):
+            m = np.zeros((0, 2), np.int64) if m is None else np.asarray(m, np.int64).reshape(-1, 2)
+            return np.unique(m, axis=0)
+        return np.array_equal(pairs(self.markers), pairs(markers))
 
     @property
     def triangle_map(self) -> sp.csr_matrix:
@@ -212,6 +225,8 @@ class Correspondence:
                   "target_digest": np.array(self.target_digest),
                   "same_surface": np.array(self.same_surface),
                   "in_place": np.array(self.in_place)}
+        if self.markers is not None:
+            arrays["markers"] = self.markers
         for name, M in (("triangle_map", self.triangle_map), ("vertex_map", self.vertex_map)):
             arrays.update({f"{name}_data": M.data, f"{name}_indices": M.indices,
                            f"{name}_indptr": M.indptr, f"{name}_shape": np.array(M.shape)})
@@ -244,7 +259,8 @@ class Correspondence:
                            d["fitted_source"], float(d["alignment_residual"]),
                            str(d["source_digest"]), str(d["target_digest"]),
                            same_surface="same_surface" in d.files and bool(d["same_surface"]),
-                           in_place="in_place" in d.files and bool(d["in_place"]))
+                           in_place="in_place" in d.files and bool(d["in_place"]),
+                           markers=d["markers"] if "markers" in d.files else None)
         except CorrespondenceError:
             raise
         except (OSError, KeyError, ValueError, TypeError) as exc:
@@ -404,7 +420,8 @@ def _correspond(source_rest, source_faces, target_rest, target_faces, markers, p
     return Correspondence(
         _deferred_triangle_map(fitted, sf, tgt, tf, penalty), vertex_map,
         distance, residual, sim.as_tuple(), fitted, align_res, *digests,
-        n_triangles=(len(tf), len(sf)), same_surface=same is not None)
+        n_triangles=(len(tf), len(sf)), same_surface=same is not None,
+        markers=() if m is None else m)
 
 
 def _deferred_triangle_map(source, sf, tgt, tf, penalty):

@@ -161,6 +161,27 @@ def test_markers_are_honoured(low_body, fine_body):
     assert np.linalg.norm(got - src[markers[:, 0]], axis=1).max() < 1e-3
 
 
+def test_the_markers_asked_for_are_recorded_and_saved(tmp_path, low_body, fine_body,
+                                                      low_to_fine):
+    """A correspondence says which markers it was made with, in any order, through a file too:
+    a saved fit is not taken for one with other markers. A file written before markers were
+    recorded reads as made without."""
+    markers = np.array([[500, 500], [10, 10]])
+    corr = correspond(*low_body, *fine_body, markers=markers)
+    assert corr.made_with(markers[::-1]) and not corr.made_with(None)
+    assert not corr.made_with(markers[:1]) and not corr.made_with([[10, 10], [500, 501]])
+    assert low_to_fine.made_with(None) and low_to_fine.made_with(np.zeros((0, 2), int))
+    assert not low_to_fine.made_with(markers)
+    back = Correspondence.load(corr.save(tmp_path / "marked"))
+    assert back.made_with(markers) and not back.made_with(None)
+    with np.load(low_to_fine.save(tmp_path / "plain")) as d:
+        older = {k: d[k] for k in d.files if k != "markers"}
+    assert "markers" in np.load(tmp_path / "plain.npz").files
+    np.savez(tmp_path / "older.npz", **older)
+    old = Correspondence.load(tmp_path / "older.npz")
+    assert old.markers is None and old.made_with(None) and not old.made_with(markers)
+
+
 @pytest.mark.parametrize("markers, message", [
     (np.array([[0, 99999]]), "markers: pair 0 names target vertex 99999"),
     (np.array([[-1, 0]]), "markers: pair 0 names source vertex -1"),
