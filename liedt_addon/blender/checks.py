@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import core
 from ..core import memory, validation
-from . import mesh_io
+from . import mesh_io, transfer_cache
 
 
 class InputError(Exception):
@@ -96,6 +96,29 @@ def mesh_not_shared(target, sources):
                 f"{label} '{obj.name}' and target '{target.name}' share the mesh "
                 f"'{target.data.name}': writing shape keys to the target would change the source; "
                 "make the target single-user first (Object > Relations > Make Single User)")
+
+
+def finite_rest(obj, label, positions):
+    """A rest shape with a NaN or infinite coordinate is refused naming its object (the engine's
+    own message would not say which of several targets)."""
+    bad = ~np.isfinite(positions).all(axis=1)
+    if bad.any():
+        raise InputError(f"{label} '{obj.name}' has a NaN or infinite coordinate at vertex "
+                         f"{int(np.flatnonzero(bad)[0])} of its rest shape: fix or remove that "
+                         "vertex")
+
+
+def meshes_not_shared(targets):
+    """Shape keys for two targets sharing one mesh (linked duplicates) would be written twice into
+    it: refuse before anything is written."""
+    for i, obj in enumerate(targets):
+        for other in targets[:i]:
+            if other.data == obj.data:
+                raise InputError(
+                    f"Targets '{other.name}' and '{obj.name}' share the mesh '{obj.data.name}' "
+                    "(linked duplicates): their shape keys would be written twice into it; give "
+                    "one of them, or make them single-user first (Object > Relations > Make "
+                    "Single User)")
 
 
 def in_view_layer(obj, label, view_layer):
@@ -358,14 +381,20 @@ class SceneOperator:
 
 def cancels_on_input_error(execute):
     """Decorate ``Operator.execute``: an InputError or core error (a user mistake, raised before
-    anything changed) becomes an ERROR report and CANCELLED; any other exception propagates."""
+    anything changed) becomes an ERROR report and CANCELLED; any other exception propagates.
+    Correspondence files are written only when the operation succeeds (a refused one leaves
+    none behind)."""
 
     @functools.wraps(execute)
     def wrapper(self, context):
         try:
-            return execute(self, context)
+            with transfer_cache.files_on_success() as failures:
+                result = execute(self, context)
         except (InputError, core.LiedtError) as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
+        for failure in failures:  # after the results were written: said, not undone
+            self.report({"WARNING"}, failure)
+        return result
 
     return wrapper

@@ -203,9 +203,10 @@ OPTIONS = {
                              CORRESPONDENCE_ITEMS),
     "correspondence_file": Option(
         "path", "Correspondence File", "Targets of another mesh than the source's: a "
-        "correspondence file (.npz) used when it exists and was fitted for these rest meshes, "
-        "else written after the fit ({target} = the target's name; empty: none, the fit is only "
-        "kept in memory)", ""),
+        "correspondence file (.npz) used when it exists and was made for these rest meshes, "
+        "markers and Correspondence choice, else written (replacing it) once the operation "
+        "succeeds ({target} = the target's name; empty: none, the fit is only kept in memory)",
+        ""),
     "fit_range_mm": Option("float", "Colour Range (mm)", "Fit distance shown as the top colour; "
                            "0: the largest fit distance", 0.0, remember=True,
                            extra={"min": 0.0, "soft_max": 200.0}),

@@ -10,11 +10,14 @@ and positions of both, and the markers), so an edited rest shape fits again; the
 ``core.CrossTopologyTransfer`` built on it is cached per method like a direct one. Both count in
 the same memory budget."""
 
+import contextlib
 import hashlib
 import os
+import tempfile
+import threading
 import time
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -90,19 +93,41 @@ class Fit:
     origin: str             # "fitted" now, "cached" (reused) or "file" (loaded from ``path``)
     path: str = ""          # the correspondence file read or written, "" for none
     saved: bool = False     # written to ``path`` now
+    replaced: str = ""      # what the file written over had been made for ("" none there)
+    # Metres per unit of the correspondence's distances (the space the rest meshes were given
+    # in: an object scaled 0.01, as FBX imports are, measures in centimetres).
+    metres: float = 1.0
+
+    def in_metres(self, metres):
+        """This Fit with its distances read as ``metres`` per unit."""
+        return replace(self, metres=float(metres))
+
+    @property
+    def distance_m(self):
+        """(Vt,) each target vertex's distance from the fitted (or placed) source, in metres."""
+        return np.asarray(self.correspondence.distance, np.float64) * self.metres
 
     @property
     def mean_mm(self):
-        return float(np.mean(self.correspondence.distance)) * 1e3
+        return float(np.mean(self.distance_m)) * 1e3
 
     @property
     def max_mm(self):
-        return float(np.max(self.correspondence.distance)) * 1e3
+        return float(np.max(self.distance_m)) * 1e3
+
+    @property
+    def fitted(self):
+        """The source was fitted onto the target (not bound in place, not one surface)."""
+        return not (self.correspondence.in_place or self.correspondence.same_surface)
+
+    @property
+    def distance_name(self):
+        return "fit distance" if self.fitted else "distance"
 
     def how(self):
         """Where it came from: "fitted in 1.20 s" ("bound" in place), "fitted in 1.20 s
         (reused)", "loaded from PATH", with ", saved to PATH" when written now."""
-        made = "bound" if self.correspondence.in_place else "fitted"
+        made = "fitted" if self.fitted else "bound"
         if self.origin == "file":
             how = f"loaded from {self.path}"
         elif self.origin == "cached":
@@ -110,7 +135,10 @@ class Fit:
                    else "loaded from a file earlier (reused)")
         else:
             how = f"{made} in {self.seconds:.2f} s"
-        return how + (f", saved to {self.path}" if self.saved else "")
+        if not self.saved:
+            return how
+        return how + f", saved to {self.path}" + (
+            f" (replacing a correspondence made for {self.replaced})" if self.replaced else "")
 
     def surface_note(self):
         """What the reports add for one surface at two resolutions or a target bound in place
@@ -122,9 +150,8 @@ class Fit:
 
     def report(self):
         """The INFO line every operator gives for a transfer through this correspondence."""
-        distance = "distance" if self.correspondence.in_place else "fit distance"
         return (f"different mesh: transferred through a correspondence {self.how()}, mean "
-                f"{distance} {self.mean_mm:.2f} mm" + self.surface_note())
+                f"{self.distance_name} {self.mean_mm:.2f} mm" + self.surface_note())
 
 
 def _markers_digest(markers):
@@ -139,13 +166,13 @@ def _pair_key(source_topology, source_rest, target_topology, target_rest, marker
             _positions_digest(target_rest), _markers_digest(markers), bool(in_place))
 
 
-def _loaded(path, meshes, in_place=False):
-    """The correspondence in ``path`` if that file exists and was made for ``meshes`` (source
-    rest, source triangles, target rest, target triangles) the same way (fitted, or bound
-    ``in_place``), else None. A file that is not a correspondence is refused rather than
-    overwritten."""
+def _loaded(path, meshes, in_place=False, markers=None):
+    """(correspondence, "") from ``path`` if that file exists and was made for ``meshes`` (source
+    rest, source triangles, target rest, target triangles) the same way (fitted with these
+    ``markers``, or bound ``in_place``); else (None, what it was made for instead: "" when there
+    is no file). A file that is not a correspondence is refused rather than overwritten."""
     if not path or not os.path.exists(path):
-        return None
+        return None, ""
     try:
         loaded = core.Correspondence.load(path)
     except core.CorrespondenceError:
@@ -153,39 +180,45 @@ def _loaded(path, meshes, in_place=False):
     except (OSError, ValueError, KeyError, EOFError) as err:
         raise core.CorrespondenceError(f"Correspondence file {path} cannot be read as a "
                                        f"correspondence ({err}): give another path") from None
-    return loaded if loaded.matches(*meshes) and loaded.in_place == bool(in_place) else None
+    if not loaded.matches(*meshes):
+        return None, "other rest meshes"
+    if loaded.in_place != bool(in_place):
+        return None, ("a target bound in place" if loaded.in_place else "a fitted target")
+    if not loaded.made_with(markers):
+        return None, "other markers"
+    return loaded, ""
 
 
 def correspondence(source_topology, source_rest, target_topology, target_rest, markers=None,
                    path="", progress=None, in_place=False):
     """The :class:`Fit` of the source rest (Vs, 3) onto the target rest (Vt, 3), meshes given by
     their topologies; ``markers`` (M, 2) source/target vertex pairs or None; ``in_place``: bound
-    where the target is placed, not fitted (``core.correspond``). Cached per pair of rest meshes
-    and way; ``path``: a correspondence file used when it exists and fits these meshes, else
-    written after the fit. May raise ``core.CorrespondenceError`` (nothing cached or written).
-    """
+    where the target is placed, not fitted (``core.correspond``). Cached per pair of rest meshes,
+    markers and way; ``path``: a correspondence file, used when it exists and was made for these
+    meshes, markers and way (it then replaces what is cached: the file is the user's word), else
+    written with this one (inside :func:`files_on_success`, only once the operation succeeds). May
+    raise ``core.CorrespondenceError`` (nothing cached or written)."""
     key = ("correspondence", *_pair_key(source_topology, source_rest, target_topology,
                                         target_rest, markers, in_place))
     entry = _cache.get(key)
     stamp = _stamp(path) if path else None
-    if entry is not None and (not path or (stamp is not None
-                                           and _synced.get((key, path)) == stamp)):
+    if entry is not None and (not path or _queued(path, key) or (
+            stamp is not None and _synced.get((key, path)) == stamp)):
         _cache.move_to_end(key)  # (the file, if any, unchanged since it was read or written)
         return Fit(entry[0].correspondence, entry[0].seconds, "cached", path)
     source_rest = validation.vertices("source_rest", source_rest)
     target_rest = validation.vertices("target_rest", target_rest)
     meshes = (source_rest, mesh_io.triangulate(source_topology, source_rest), target_rest,
               mesh_io.triangulate(target_topology, target_rest))
-    loaded = _loaded(path, meshes, in_place)
-    if entry is not None:
-        _cache.move_to_end(key)
-        fit = entry[0]
-        if loaded is None:  # the file is missing or was fitted for other meshes
-            _save(fit.correspondence, path)
-        _synced[key, path] = _stamp(path)
-        return Fit(fit.correspondence, fit.seconds, "cached", path, saved=loaded is None)
+    loaded, other = _loaded(path, meshes, in_place, markers)
     if loaded is not None:
         fit = Fit(loaded, 0.0, "file", path)
+        _synced[key, path] = stamp
+    elif entry is not None:  # the file is missing or was made for something else
+        _cache.move_to_end(key)
+        fit = entry[0]
+        _save(fit.correspondence, path, key)
+        return Fit(fit.correspondence, fit.seconds, "cached", path, saved=True, replaced=other)
     else:
         if key in _failed:  # these very meshes did not fit before: the same answer, at once
             raise core.CorrespondenceError(_failed[key])
@@ -198,11 +231,10 @@ def correspondence(source_topology, source_rest, target_topology, target_rest, m
             while len(_failed) > MAX_FAILED:
                 del _failed[next(iter(_failed))]
             raise
-        fit = Fit(corr, time.perf_counter() - started, "fitted", path, saved=bool(path))
+        fit = Fit(corr, time.perf_counter() - started, "fitted", path, saved=bool(path),
+                  replaced=other)
         if path:
-            _save(corr, path)
-    if path:
-        _synced[key, path] = _stamp(path)
+            _save(corr, path, key)
     _store(key, fit, fit.correspondence.nbytes)
     return fit
 
@@ -225,12 +257,63 @@ def _stamp(path):
     return st.st_mtime_ns, st.st_size
 
 
-def _save(corr, path):
+def _save(corr, path, key):
+    """Write ``corr`` to ``path`` now, or inside :func:`files_on_success` when the block ends
+    (the path checked writable now, so a mistake still stops the operation before it writes)."""
+    queued = getattr(_pending, "files", None)
+    if queued is None:
+        _write(corr, path, key)
+        return
+    try:
+        fd, probe = tempfile.mkstemp(suffix=".npz", dir=os.path.dirname(os.path.abspath(path)))
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise core.CorrespondenceError(f"Cannot write the correspondence file {path}: "
+                                       f"{err.strerror or err}") from None
+    queued[path] = (corr, key)
+
+
+def _write(corr, path, key):
     try:
         corr.save(path)
     except OSError as err:
         raise core.CorrespondenceError(f"Cannot write the correspondence file {path}: "
                                        f"{err.strerror or err}") from None
+    _synced[key, path] = _stamp(path)
+
+
+def _queued(path, key):
+    queued = getattr(_pending, "files", None)
+    return queued is not None and path in queued and queued[path][1] == key
+
+
+# Correspondence files waiting for the end of the operation that made them (per thread).
+_pending = threading.local()
+
+
+@contextlib.contextmanager
+def files_on_success():
+    """Correspondence files written by the calls inside are written when the block ends without
+    an exception, and none if it raises: an operation refused at its third target leaves no file
+    of its first behind. Yields a list that receives the messages of writes that failed at the
+    end (the operation has written its results by then: the caller reports them). The outermost
+    block of a thread writes; a block inside it changes nothing."""
+    if getattr(_pending, "files", None) is not None:
+        yield []
+        return
+    _pending.files, failures = {}, []
+    try:
+        yield failures
+    except BaseException:
+        _pending.files = None
+        raise
+    queued, _pending.files = _pending.files, None
+    for path, (corr, key) in queued.items():
+        try:
+            _write(corr, path, key)
+        except core.CorrespondenceError as err:
+            failures.append(str(err))
 
 
 def prepared_cross_transfer(source_topology, source_rest, target_topology, target_rest, method,
