@@ -245,11 +245,14 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             checks.same_topology(rest, rest_topology, "source rest", animated, animated_topology,
                                  "animated source")
         rest_co = mesh_io.rest_positions(rest).astype(np.float64)
+        checks.finite_rest(rest, "Source rest", rest_co)
         jobs = []
         for target in targets:
             jobs.append(self._target_job(context, rest, rest_topology, rest_co, animated,
                                          animated_topology, target, first, last))
-        if self.output != "SHAPE_KEYS":
+        if self.output == "SHAPE_KEYS":
+            checks.meshes_not_shared([job.inputs.target for job in jobs])
+        else:
             checks.cache_paths_distinct([(job.inputs.target.name, job.path) for job in jobs])
             bake_limits.check_disk_together(jobs)
         correspondence_files_distinct([job.inputs for job in jobs])
@@ -283,6 +286,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         evaluated = animated.evaluated_get(context.evaluated_depsgraph_get()).data
         checks.evaluated_vertex_count(animated, len(evaluated.vertices), rest_topology.n_vertices)
         target_co = mesh_io.rest_positions(target).astype(np.float64)
+        checks.finite_rest(target, "Target", target_co)
         inputs = TransferInputs(
             source_rest=rest, target=target, topology=topology, source_rest_co=rest_co,
             target_rest_co=target_co, method=METHODS[self.method],

@@ -53,6 +53,8 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
         space, mode = resolve(self, settings, "space", "correspondence")
         source_co = mesh_io.rest_positions(source).astype(np.float64)
         target_co = mesh_io.rest_positions(target).astype(np.float64)
+        checks.finite_rest(source, "Source rest", source_co)
+        checks.finite_rest(target, "Target", target_co)
         inputs = TransferInputs(
             source_rest=source, target=target, topology=topology, source_rest_co=source_co,
             target_rest_co=target_co, method="lie", strength=1.0, weights=None,
@@ -69,11 +71,15 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
             fit = transfer_cache.correspondence(
                 inputs.source_topology, inputs.source_rest_co, topology, inputs.target_rest_co,
                 inputs.markers, inputs.correspondence_file, in_place=inputs.in_place)
-        distance_m = np.asarray(fit.correspondence.distance, np.float64)
+        fit = fit.in_metres(inputs.metres_per_unit())
+        distance_m = fit.distance_m
         top_mm = self.fit_range_mm if self.fit_range_mm > 0 else fit.max_mm
         compare_reference.store_error(target.data, distance_m, max(top_mm, 1e-6),
                                       DISTANCE_ATTRIBUTE, DISTANCE_COLOR_ATTRIBUTE)
         n_markers = 0 if inputs.markers is None else len(inputs.markers)
+        markers_text = f"{n_markers} markers"
+        if fit.correspondence.same_surface and n_markers:  # not fitted: nothing uses them
+            markers_text, n_markers = f"{n_markers} markers not used", 0
         target[SUMMARY_PROPERTY] = {
             "source": source.name, "mean_mm": fit.mean_mm, "max_mm": fit.max_mm,
             "residual": float(fit.correspondence.residual), "seconds": fit.seconds,
@@ -85,8 +91,8 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
         self.source_rest, self.target = source.name, target.name
         self.report({"INFO"}, (
             f"Correspondence '{source.name}' -> '{target.name}' ({fit.how()}): "
-            f"{'distance' if fit.correspondence.in_place else 'fit distance'} "
+            f"{fit.distance_name} "
             f"mean {fit.mean_mm:.2f} mm, max {fit.max_mm:.2f} mm, residual "
-            f"{fit.correspondence.residual:.3g}, {n_markers} markers (colour: "
+            f"{fit.correspondence.residual:.3g}, {markers_text} (colour: "
             f"0..{top_mm:.1f} mm)" + fit.surface_note()))
         return {"FINISHED"}

@@ -83,10 +83,22 @@ class TransferInputs:
                     self.target_rest_co, self.method, self.joint_aware, self.markers,
                     self.correspondence_file, progress, release_gil, self.in_place)
             if self.fit is None:  # the report tells how this operation got it (fit or reuse)
-                self.fit = fit
+                self.fit = fit.in_metres(self.metres_per_unit())
             return transfer
         return transfer_cache.prepared_transfer(self.topology, self.target_rest_co, self.method,
                                                 self.joint_aware, progress, release_gil)
+
+    def metres_per_unit(self):
+        """Metres per unit of the space the rest shapes are given to the engine in (its
+        distances' unit): the target's local space, the world's in world space, the source
+        rest's local space bound in place; times the scene's Unit Scale."""
+        if self.world and not self.in_place:
+            scale = 1.0
+        else:
+            obj = self.source_rest if self.in_place else self.target
+            scale = abs(float(np.linalg.det(np.array(obj.matrix_world, np.float64)[:3, :3])))
+            scale = scale ** (1.0 / 3.0) if scale > 0 else 1.0
+        return scale * bpy.context.scene.unit_settings.scale_length
 
     def cross_report(self):
         """The INFO line of a transfer through a correspondence (None on a shared mesh)."""
@@ -200,12 +212,14 @@ def read_transfer_inputs(op, context, several_targets=True, joint_aware=None):
     if joint_aware is None:
         joint_aware = resolve(op, settings, "joint_aware")
     source_rest_co = mesh_io.rest_positions(source_rest).astype(np.float64)
+    checks.finite_rest(source_rest, "Source rest", source_rest_co)
     all_inputs = []
     for target in targets:
         checks.distinct(source_rest, "Source rest", target, "target")
         target_topo = mesh_io.mesh_topology(target.data)
         checks.has_faces(target, target_topo)
         target_rest_co = mesh_io.rest_positions(target).astype(np.float64)
+        checks.finite_rest(target, "Target", target_rest_co)
         world = use_world_space(space, source_rest, source_rest_co, target, target_rest_co)
         inputs = TransferInputs(
             source_rest=source_rest, target=target, topology=target_topo,

@@ -129,6 +129,8 @@ class LIEDT_OT_transfer_pose(checks.SceneOperator, bpy.types.Operator):
                                                        (pose_obj, "Source pose")])
                 _plan_shape_key(plan, name, bool(overwrite), pose_label)
             plans.append(plan)
+        if kind != "NEW_OBJECT":
+            checks.meshes_not_shared([plan.inputs.target for plan in plans])
         return plans, warnings
 
     @staticmethod

@@ -39,6 +39,7 @@ class LIEDT_OT_transfer_shape_keys(checks.SceneOperator, bpy.types.Operator):
             checks.mesh_not_shared(target, [(source, "Source")])
             drivers.check_share(source, target, key_animation)
             plans.append((inputs, plan_jobs(source, target, pattern or "*", bool(overwrite))))
+        checks.meshes_not_shared([inputs.target for inputs in all_inputs])
         self.name_filter = pattern or "*"
         if len(plans) > 1 and not overwrite:
             for inputs, jobs in plans:
