@@ -55,14 +55,15 @@ def _fresh_attribute(attributes, name, data_type):
 
 
 def set_color_attribute(mesh, colors, name):
-    """Write (V, 4) sRGB colours to a point FLOAT_COLOR attribute and make it the displayed one."""
+    """Write (V, 4) sRGB colours to a point FLOAT_COLOR attribute and make it the one the
+    viewport shows (the active one). The render colour attribute stays the mesh's own: a material
+    reading the character's vertex colours keeps rendering them, not a heat map."""
     colors = np.ascontiguousarray(colors, dtype=np.float32)
     if colors.shape != (len(mesh.vertices), 4):
         raise ValueError(f"colors must be ({len(mesh.vertices)}, 4), got {colors.shape}")
     attr = _fresh_attribute(mesh.color_attributes, name, "FLOAT_COLOR")
     attr.data.foreach_set("color_srgb", colors.ravel())
     mesh.color_attributes.active_color_name = name
-    mesh.color_attributes.render_color_index = mesh.color_attributes.active_color_index
     return attr
 
 

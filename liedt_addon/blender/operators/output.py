@@ -6,6 +6,14 @@ like it, and the Mesh Cache modifier that plays a PC2 bake."""
 import bpy
 
 from .. import mesh_io
+from . import compare_reference, show_correspondence
+
+# What Compare with Reference and Show Correspondence keep on the object they measured: about its
+# rest shape and that object, stale on a posed copy of it.
+ANALYSIS_ATTRIBUTES = (compare_reference.ERROR_ATTRIBUTE, compare_reference.ERROR_COLOR_ATTRIBUTE,
+                       show_correspondence.DISTANCE_ATTRIBUTE,
+                       show_correspondence.DISTANCE_COLOR_ATTRIBUTE)
+ANALYSIS_PROPERTIES = (compare_reference.SUMMARY_PROPERTY, show_correspondence.SUMMARY_PROPERTY)
 
 # Modifiers cannot hold custom properties: the name marks the one liedt manages, so "overwrite"
 # never touches a user's own Mesh Cache modifier.
@@ -93,6 +101,7 @@ def posed_copy(context, target, positions, name, replace=None, keep_shape_keys=N
         # batch_remove frees the copied Key datablock (shape_key_clear leaves it orphaned).
         bpy.data.batch_remove([mesh.shape_keys])
     mesh_io.write_positions(mesh, positions)
+    _without_analysis(new_obj, mesh)
     # A liedt Mesh Cache left by an earlier bake would replace these positions on playback.
     cache = liedt_mesh_cache(new_obj)
     if cache is not None:
@@ -107,3 +116,14 @@ def posed_copy(context, target, positions, name, replace=None, keep_shape_keys=N
     mesh.name = new_obj.name
     _make_active(context, new_obj)
     return new_obj
+
+
+def _without_analysis(obj, mesh):
+    """The copy without the target's measurements (fit distance, error and their colours)."""
+    for name in ANALYSIS_ATTRIBUTES:
+        attribute = mesh.attributes.get(name)
+        if attribute is not None:
+            mesh.attributes.remove(attribute)
+    for name in ANALYSIS_PROPERTIES:
+        if name in obj:
+            del obj[name]
