@@ -28,6 +28,7 @@ import numpy as np
 from bpy.app.handlers import persistent
 
 from . import checks, mesh_io
+from .options import MARKER_PREFIX
 
 PREVIEW_KEY = "liedt preview"
 PREVIEW_PROPERTY = "liedt_preview"
@@ -96,27 +97,62 @@ def _objects_by_uid():
 @dataclass
 class _Prepared:
     """One preview's rest shapes as read (the factorisation is transfer_cache's); ``rest`` keeps
-    the raw local arrays so that an edited rest is noticed (:meth:`current`)."""
+    the raw local arrays so that an edited rest is noticed, ``placed`` what else the read
+    depended on (:func:`_placed`), so that a change of it is too (:meth:`current`)."""
 
     inputs: object  # TransferInputs
     rest: tuple  # (source rest, target rest) local positions, float32, as read
+    placed: tuple = ()
+
+    def __post_init__(self):
+        self.placed = _placed(self.inputs)
 
     def current(self, settings, target):
-        """True while the source and target rests are still the ones read (and, for a target
-        bound in place, where it is placed on the source)."""
-        from .operators.transfer_inputs import placement  # the operators import this module
-
+        """True while the source and target rests are still the ones read, and what else the
+        read depended on is as it was."""
         source_rest, target_rest = self.rest
         inputs = self.inputs
         return (inputs.source_rest == settings.object("source_rest")
                 and _same(mesh_io.rest_positions(inputs.source_rest), source_rest)
                 and _same(mesh_io.rest_positions(target), target_rest)
-                and (inputs.placement is None
-                     or _same(placement(inputs.source_rest, target), inputs.placement)))
+                and _placed(inputs) == self.placed)
 
     def transfer(self, posed, animated):
         inputs = self.inputs
         return inputs.to_target_local(inputs.transfer(inputs.source_space(posed, animated)))
+
+
+def _matrix(m):
+    return tuple(np.array(m, np.float64).ravel().tolist())
+
+
+def _placed(inputs):
+    """What the inputs were read with besides the rest shapes: in world space the two objects'
+    rotations and scales; another mesh's marker groups (by name: Add Marker tells the preview
+    itself when it adds one, :func:`forget`); bound in place, the target's own transform (its
+    location, rotation and scale, its parent) and the source rest's, so that a garment moved on
+    the body binds again, and one parented to the animated body does not bind again each frame
+    (its world matrix moves with the animation; the bake binds once too)."""
+    source, target = inputs.source_rest, inputs.target
+    out = []
+    if inputs.world:
+        out += [_matrix(np.array(o.matrix_world)[:3, :3]) for o in (source, target)]
+    if inputs.cross:
+        out += [tuple(sorted(g.name for g in o.vertex_groups if g.name.startswith(MARKER_PREFIX)))
+                for o in (source, target)]
+    if inputs.in_place:
+        out += [_matrix(target.matrix_basis), _matrix(target.matrix_parent_inverse),
+                target.parent.session_uid if target.parent is not None else None,
+                _matrix(source.matrix_world)]
+    return tuple(out)
+
+
+def forget(*objects):
+    """Read again, at the next frame, every preview whose source rest or target is one of
+    ``objects`` (an operator changed what the preview read from them)."""
+    for uid, prepared in list(_prepared.items()):
+        if prepared.inputs.source_rest in objects or prepared.inputs.target in objects:
+            del _prepared[uid]
 
 
 def _same(a, b):

@@ -14,7 +14,7 @@ import bmesh
 import bpy
 import numpy as np
 
-from .. import checks, mesh_io
+from .. import checks, mesh_io, preview
 from ..checks import InputError
 from ..options import MARKER_PREFIX, operator_options
 from ..properties import settings as panel_settings
@@ -105,6 +105,7 @@ class LIEDT_OT_add_marker(checks.SceneOperator, bpy.types.Operator):
             for obj, group in made:
                 obj.vertex_groups.remove(group)
             raise
+        preview.forget(source, target)  # a live preview of the pair fits again with it
         self.report({"INFO"}, f"Marker '{name}': source rest '{source.name}' vertex {pair[0]} "
                               f"<-> target '{target.name}' vertex {pair[1]} "
                               f"({_marker_count(source)} on the source rest)")
