@@ -89,12 +89,20 @@ class _TargetStream:
             self.baked[first:first + len(result)] = result
 
     def _with_motion(self, result, frame_matrices, first_matrix):
-        """Each frame moved as the source object moved since the first frame: its rotation about
-        the target's origin, its travel scaled by the characters' size ratio."""
+        """Each frame moved as the source object moved since the first frame: another character
+        turns about its own origin and travels as far as its size is to the source's; a target
+        bound in place on the source moves with it exactly (turned about the source's origin,
+        its whole travel), as a garment on the body."""
         t = self.target_matrix
         inverse = np.linalg.inv(t)
         origin = t[:3, 3]
         moved = np.empty_like(result)
+        if self.job.inputs.in_place:
+            first_full_inverse = np.linalg.inv(first_matrix)
+            for k, (x, m) in enumerate(zip(result, frame_matrices)):
+                local = inverse @ m @ first_full_inverse @ t  # target local -> itself, moved
+                moved[k] = x @ local[:3, :3].T + local[:3, 3]
+            return moved
         first_inverse = np.linalg.inv(first_matrix[:3, :3])
         for k, (x, m) in enumerate(zip(result, frame_matrices)):
             rotation = m[:3, :3] @ first_inverse
