@@ -131,18 +131,6 @@ def test_target_without_faces(scene):
                      **_replace(target="Cloud"))
 
 
-def test_core_error_is_passed_through(scene):
-    """A target rest the core rejects (a non-finite coordinate): the core's own message."""
-    verts, faces = scene
-    broken = verts[2, 0].copy()
-    broken[5] = np.nan
-    build_mesh_object("Broken", broken, faces)
-    with pytest.raises(LiedtError) as core_error:
-        transfer(verts[0, 0], verts[0, 3], broken, faces)
-    assert_cancelled(bpy.ops.liedt.transfer_pose, str(core_error.value),
-                     **_replace(target="Broken"))
-
-
 def test_empty_pickers_in_panel_mode(scene, addon):
     """No names and no pickers: the panel path reports the empty picker."""
     assert_cancelled(bpy.ops.liedt.transfer_pose, "Source rest is not set")
@@ -194,17 +182,6 @@ def test_relative_key_cycle(scene):
     keys["P1"].relative_key = keys["P3"]
     assert_cancelled(bpy.ops.liedt.transfer_shape_keys, "form a cycle",
                      source_rest="SrcRest", target="Target")
-
-
-def test_shape_keys_core_error_is_passed_through(scene):
-    verts, faces = scene
-    broken = verts[2, 0].copy()
-    broken[0] = np.inf
-    build_mesh_object("Broken", broken, faces)
-    with pytest.raises(LiedtError) as core_error:
-        transfer(verts[0, 0], verts[0, 1], broken, faces)
-    assert_cancelled(bpy.ops.liedt.transfer_shape_keys, str(core_error.value),
-                     source_rest="SrcRest", target="Broken")
 
 
 def test_object_in_edit_mode(scene):
@@ -278,3 +255,30 @@ def test_bad_thread_count_in_the_environment_is_one_error(scene, monkeypatch, op
     monkeypatch.setenv("LIEDT_THREADS", "0")
     assert_cancelled(getattr(bpy.ops.liedt, operator),
                      "LIEDT_THREADS must be a positive whole number of threads, got '0'", **kwargs)
+
+
+def test_a_non_finite_rest_names_its_object_among_several_targets(scene, anny_low):
+    """A NaN or inf in one target's rest shape (which the core rejects too, naming only its
+    array): the message names that target, whichever operator and however many targets, and
+    nothing changed."""
+    verts, faces = anny_low
+    broken = verts[2, 0].copy()
+    broken[5] = np.nan
+    build_mesh_object("Broken", broken, faces)
+    infinite = verts[2, 0].copy()
+    infinite[0] = np.inf
+    build_mesh_object("Infinite", infinite, faces)
+    with pytest.raises(LiedtError, match="non-finite coordinate"):
+        transfer(verts[0, 0], verts[0, 3], broken, faces)
+    message = "Target 'Broken' has a NaN or infinite coordinate at vertex 5 of its rest shape"
+    assert_cancelled(bpy.ops.liedt.transfer_pose, message, **_replace(target="Broken"))
+    assert_cancelled(bpy.ops.liedt.transfer_pose, message, source_rest="SrcRest",
+                     source_pose="SrcPose", targets="Target, Broken")
+    assert_cancelled(bpy.ops.liedt.bake_animation, message, source_rest="SrcRest",
+                     source_pose="SrcPose", targets="Target, Broken", frame_start=1, frame_end=1,
+                     output="SHAPE_KEYS")
+    assert_cancelled(bpy.ops.liedt.show_correspondence, message, source_rest="SrcRest",
+                     target="Broken")
+    assert_cancelled(bpy.ops.liedt.transfer_shape_keys,
+                     "Target 'Infinite' has a NaN or infinite coordinate at vertex 0",
+                     source_rest="SrcRest", target="Infinite")

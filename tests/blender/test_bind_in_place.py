@@ -184,3 +184,69 @@ def test_the_live_preview_notices_the_garment_moved_on_the_body(scene):
     # Not the old placement's binding (the engine on the shirt's local rest, where it was).
     assert np.abs(shown - engine(posed)).max() > 1e-3
     assert bpy.ops.liedt.live_preview(target="Shirt", action="OFF") == {"FINISHED"}
+
+
+def test_a_garment_parented_to_the_walking_body_is_previewed_as_baked(scene, tmp_path):
+    """The shirt parented to the animated body, which walks 1 m while it deforms (the source rest
+    stays put): the bake binds it once, and the live preview shows the bake's frames, binding once
+    too (its placement moves with the parent, not by the user)."""
+    from liedt_addon.core import pc2
+
+    verts, faces = scene
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (4, 1.0)))
+    for frame, x in ((1, 0.0), (4, 1.0)):
+        anim.location.x = x
+        anim.keyframe_insert("location", frame=frame)
+    shirt_obj = bpy.data.objects["Shirt"]
+    shirt_obj.parent = anim
+    bpy.context.scene.frame_set(1)
+    path = tmp_path / "shirt.pc2"
+    assert bpy.ops.liedt.bake_animation(source_rest="SrcRest", source_pose="Anim",
+                                        target="Shirt", frame_start=1, frame_end=4,
+                                        filepath=str(path), correspondence="IN_PLACE") \
+        == {"FINISHED"}
+    baked = pc2.read_pc2(path)[0]
+    shirt_obj.modifiers.remove(shirt_obj.modifiers[0])
+    assert bpy.ops.liedt.live_preview(source_rest="SrcRest", source_pose="Anim", target="Shirt",
+                                      correspondence="IN_PLACE", action="ON") == {"FINISHED"}
+    entries = transfer_cache.size()
+    for frame in (2, 3, 4):
+        bpy.context.scene.frame_set(frame)
+        shown = key_co(shirt_obj.data.shape_keys.key_blocks["liedt preview"])
+        np.testing.assert_allclose(shown, baked[frame - 1], atol=ATOL)
+    assert transfer_cache.size() == entries  # bound and factorised once
+    assert bpy.ops.liedt.live_preview(target="Shirt", action="OFF") == {"FINISHED"}
+
+
+def test_carry_moves_a_garment_bound_in_place_with_the_body(scene, tmp_path):
+    """Object Motion: Carry. The body's object travels 1 m and turns a quarter about its own
+    origin; the shirt bound in place (its object with an origin of its own) moves exactly with it,
+    as a garment on the body (not by the size ratio and about its own origin, as another
+    character beside the source would)."""
+    from mathutils import Matrix
+
+    from liedt_addon.core import pc2
+
+    verts, faces = scene
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    shirt_obj = bpy.data.objects["Shirt"]
+    own = Matrix.Translation((0.3, 0.0, 1.0))
+    shirt_obj.data.transform(own.inverted())
+    shirt_obj.matrix_world = own
+    for frame, (x, turn) in ((1, (0.0, 0.0)), (3, (1.0, np.pi / 2))):
+        anim.location.x, anim.rotation_euler.z = x, turn
+        anim.keyframe_insert("location", frame=frame)
+        anim.keyframe_insert("rotation_euler", frame=frame)
+    bpy.context.scene.frame_set(1)
+    path = tmp_path / "shirt.pc2"
+    assert bpy.ops.liedt.bake_animation(source_rest="SrcRest", source_pose="Anim",
+                                        target="Shirt", frame_start=1, frame_end=3,
+                                        filepath=str(path), correspondence="IN_PLACE",
+                                        object_motion="CARRY") == {"FINISHED"}
+    last = pc2.read_pc2(path)[0][2].astype(np.float64)
+    rest_world = positions_of(shirt_obj) + np.array(own)[:3, 3]
+    moved = Matrix.Translation((1.0, 0.0, 0.0)) @ Matrix.Rotation(np.pi / 2, 4, "Z")
+    want_world = rest_world @ np.array(moved)[:3, :3].T + np.array(moved)[:3, 3]
+    # The body is not deformed: the shirt's rest, moved as the body moved (its local frame).
+    np.testing.assert_allclose(last + np.array(own)[:3, 3], want_world, atol=1e-4)

@@ -437,3 +437,226 @@ def test_auto_space_with_a_turned_object_of_another_mesh(scene, capsys):
     capsys.readouterr()
     turned = positions_of(bpy.data.objects["turned"]) @ np.array(turn)[:3, :3].T
     np.testing.assert_allclose(turned, plain, atol=1e-5)
+
+
+def test_the_same_body_at_another_resolution_is_reported_as_bound_not_fitted(scene, capsys):
+    """Not fitted, so neither "fitted in" nor "fit distance", and markers are said to be unused
+    (the engine does not use them there)."""
+    verts, faces = scene
+    source, lod = bpy.data.objects["SrcRest"], decimated("LOD", verts[0, 0], faces)
+    head = int(np.argmax(verts[0, 0][:, 2]))
+    source.vertex_groups.new(name="liedt_marker_head").add([head], 1.0, "REPLACE")
+    nearest = int(np.argmin(((positions_of(lod) - verts[0, 0][head]) ** 2).sum(1)))
+    lod.vertex_groups.new(name="liedt_marker_head").add([nearest], 1.0, "REPLACE")
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="LOD") == {"FINISHED"}
+    out = capsys.readouterr().out
+    assert re.search(r"'LOD': different mesh: transferred through a correspondence bound in "
+                     r"\d+\.\d\d s, mean distance \d+\.\d\d mm; one surface", out)
+    assert bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="LOD") == {"FINISHED"}
+    out = capsys.readouterr().out
+    assert re.search(r"\(bound in \d+\.\d\d s \(reused\)\): distance mean .* 1 markers not used",
+                     out)
+    assert "fit distance" not in out and lod["liedt_correspondence"]["markers"] == 0
+
+
+def test_distances_are_reported_in_metres_whatever_the_object_scale(scene, capsys):
+    """A target imported in centimetres (object scale 0.01, the mesh 100x: FBX's way) is the same
+    character: the fit distance in the report, the attribute and the summary are the same
+    millimetres as for the target in metres, with the scene's Unit Scale applied too."""
+    target = bpy.data.objects["Target"]
+    assert bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="Target") \
+        == {"FINISHED"}
+    metres = dict(target["liedt_correspondence"])
+    capsys.readouterr()
+    cm = bpy.data.objects.new("TargetCM", target.data.copy())
+    bpy.context.scene.collection.objects.link(cm)
+    cm.data.transform(np.diag([100.0, 100.0, 100.0, 1.0]).tolist())
+    cm.scale = (0.01, 0.01, 0.01)
+    bpy.context.view_layer.update()
+    assert bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="TargetCM",
+                                             space="LOCAL") == {"FINISHED"}
+    summary = cm["liedt_correspondence"]
+    # The fit of a 100x target is not bit for bit the same fit: within 2%.
+    assert summary["mean_mm"] == pytest.approx(metres["mean_mm"], rel=0.02)
+    stored = np.empty(len(cm.data.vertices), np.float32)
+    cm.data.attributes["liedt_fit_distance_mm"].data.foreach_get("value", stored)
+    assert stored.mean() == pytest.approx(metres["mean_mm"], rel=0.02)
+    out = capsys.readouterr().out
+    mean = float(re.search(r"fit distance mean (\d+\.\d\d) mm", out).group(1))
+    assert mean == pytest.approx(metres["mean_mm"], rel=0.02)
+    bpy.context.scene.unit_settings.scale_length = 0.5  # one unit is half a metre
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Target") == {"FINISHED"}
+    mean = float(re.search(r"mean fit distance (\d+\.\d\d) mm",
+                           capsys.readouterr().out).group(1))
+    assert mean == pytest.approx(0.5 * metres["mean_mm"], abs=0.01)
+
+
+def test_show_correspondence_leaves_the_render_colours_and_posed_copies_clean(scene):
+    """The fit distance is shown in the viewport (the active colour attribute); a material reading
+    the character's own vertex colours still renders them, and a posed copy made afterwards does
+    not carry the target's measurements."""
+    target = bpy.data.objects["Target"]
+    own = target.data.color_attributes.new("Col", "FLOAT_COLOR", "POINT")
+    target.data.color_attributes.active_color = own
+    target.data.color_attributes.render_color_index = 0
+    assert bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="Target") \
+        == {"FINISHED"}
+    colors = target.data.color_attributes
+    assert colors.active_color_name == "liedt_fit_distance_color"
+    assert colors[colors.render_color_index].name == "Col"
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       target="Target", output_name="posed") == {"FINISHED"}
+    posed = bpy.data.objects["posed"]
+    assert [a.name for a in posed.data.color_attributes] == ["Col"]
+    assert "liedt_fit_distance_mm" not in posed.data.attributes
+    assert "liedt_correspondence" not in posed and "liedt_correspondence" in target
+
+
+def test_a_file_made_with_other_markers_is_not_reused(scene, tmp_path, capsys, monkeypatch):
+    """Markers added after a correspondence file was written: the next transfer fits with them
+    (the file says what it was made with), says it replaced the file, and the fit without them is
+    not taken for one with them afterwards either."""
+    verts, _faces = scene
+    fits = FitCounter(monkeypatch)
+    source, target = bpy.data.objects["SrcRest"], bpy.data.objects["Target"]
+    path = tmp_path / "corr.npz"
+    kwargs = {"source_rest": "SrcRest", "source_pose": "SrcPose", "target": "Target"}
+    assert bpy.ops.liedt.transfer_pose(**kwargs, correspondence_file=str(path)) == {"FINISHED"}
+    head = int(np.argmax(verts[0, 0][:, 2]))
+    source.vertex_groups.new(name="liedt_marker_head").add([head], 1.0, "REPLACE")
+    nearest = int(np.argmin(((positions_of(target) - verts[1, 0][head]) ** 2).sum(1)))
+    target.vertex_groups.new(name="liedt_marker_head").add([nearest], 1.0, "REPLACE")
+    pairs = markers.marker_pairs(source, target)
+    transfer_cache.clear()  # a new session
+    capsys.readouterr()
+    assert bpy.ops.liedt.transfer_pose(**kwargs, correspondence_file=str(path),
+                                       output_name="marked") == {"FINISHED"}
+    assert fits.calls == 2
+    assert f"saved to {path} (replacing a correspondence made for other markers)" \
+        in capsys.readouterr().out
+    assert core.Correspondence.load(path).made_with(pairs)
+    want = engine(source, target, verts[0, 3], markers=pairs)
+    np.testing.assert_allclose(positions_of(bpy.data.objects["marked"]), want, atol=ATOL)
+    assert bpy.ops.liedt.transfer_pose(**kwargs, output_name="again") == {"FINISHED"}
+    np.testing.assert_allclose(positions_of(bpy.data.objects["again"]), want, atol=ATOL)
+    assert fits.calls == 2
+
+
+def test_a_matching_file_is_used_over_the_fit_the_session_holds(scene, tmp_path, capsys,
+                                                                monkeypatch):
+    """A correspondence file for these very meshes written elsewhere (another machine's fit,
+    here a shorter stiffness schedule): given as the file, it is what the transfer uses, though
+    the session fitted the pair already."""
+    from liedt_addon.core import surface_fit
+
+    verts, _faces = scene
+    source, target = bpy.data.objects["SrcRest"], bpy.data.objects["Target"]
+    kwargs = {"source_rest": "SrcRest", "source_pose": "SrcPose", "target": "Target"}
+    assert bpy.ops.liedt.transfer_pose(**kwargs, output_name="session") == {"FINISHED"}
+    source_topo, target_topo = (mesh_io.mesh_topology(o.data) for o in (source, target))
+    source_rest = mesh_io.rest_positions(source).astype(np.float64)
+    target_rest = mesh_io.rest_positions(target).astype(np.float64)
+    meshes = (source_rest, mesh_io.triangulate(source_topo, source_rest), target_rest,
+              mesh_io.triangulate(target_topo, target_rest))
+    with monkeypatch.context() as patch:
+        patch.setattr(surface_fit, "STIFFNESS", surface_fit.STIFFNESS[:4])
+        elsewhere = core.correspond(*meshes)
+    path = elsewhere.save(tmp_path / "elsewhere.npz")
+    capsys.readouterr()
+    assert bpy.ops.liedt.transfer_pose(**kwargs, correspondence_file=path,
+                                       output_name="from_file") == {"FINISHED"}
+    assert f"correspondence loaded from {path}" in capsys.readouterr().out
+    want = core.CrossTopologyTransfer(*meshes, adaptive=True, correspondence=elsewhere)(
+        verts[0, 3])
+    got = positions_of(bpy.data.objects["from_file"])
+    np.testing.assert_allclose(got, want, atol=ATOL)
+    assert np.abs(got - positions_of(bpy.data.objects["session"])).max() > 10 * ATOL
+
+
+@pytest.mark.parametrize("operator", ["transfer_pose", "transfer_shape_keys", "bake_animation"])
+def test_a_refused_operation_writes_no_correspondence_file(scene, tmp_path, operator):
+    """Several targets, the second refused: the first target's correspondence file is not written
+    (nor an existing one replaced); the same operation without the refused target writes it."""
+    verts, faces = scene
+    cube = [[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)]
+    quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
+    build_mesh_object("Cube", cube, quads)
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (2, 1.0)))
+    kwargs = {"transfer_pose": {"source_pose": "SrcPose"}, "transfer_shape_keys": {},
+              "bake_animation": {"source_pose": "Anim", "frame_start": 1, "frame_end": 2,
+                                 "output": "SHAPE_KEYS"}}[operator]
+    op = getattr(bpy.ops.liedt, operator)
+    files = str(tmp_path / "{target}.npz")
+    before = data_snapshot()
+    with pytest.raises(RuntimeError, match="No correspondence from source rest 'SrcRest' onto "
+                       "target 'Cube'"):
+        op(source_rest="SrcRest", targets="Target, Cube", correspondence_file=files, **kwargs)
+    assert list(tmp_path.iterdir()) == [] and data_snapshot() == before
+    assert op(source_rest="SrcRest", targets="Target", correspondence_file=files, **kwargs) \
+        == {"FINISHED"}
+    assert [p.name for p in tmp_path.iterdir()] == ["Target.npz"]
+
+
+def _preview_against_transfer_pose(verts, faces, anim, target, **kwargs):
+    """(the preview key now, what Transfer Pose writes from the same evaluated pose)."""
+    shown = key_co(target.data.shape_keys.key_blocks["liedt preview"])
+    posed = mesh_io.read_positions(anim.evaluated_get(bpy.context.evaluated_depsgraph_get()).data)
+    name = f"Pose{bpy.context.scene.frame_current}"
+    build_mesh_object(name, posed, faces)
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose=name, target="Target",
+                                       output_name=f"{name}_now", **kwargs) == {"FINISHED"}
+    return shown, positions_of(bpy.data.objects[f"{name}_now"])
+
+
+def test_the_live_preview_notices_a_turned_object_in_world_space(scene):
+    """In world space the objects' rotations are inputs of the read: the target turned while the
+    preview runs is read again on the next frame, as Transfer Pose reads it then."""
+    verts, faces = scene
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (3, 1.0)))
+    target = bpy.data.objects["Target"]
+    bpy.context.scene.frame_set(1)
+    assert bpy.ops.liedt.live_preview(source_rest="SrcRest", source_pose="Anim", target="Target",
+                                      space="WORLD", action="ON") == {"FINISHED"}
+    bpy.context.scene.frame_set(2)
+    target.rotation_euler.z = 0.8
+    bpy.context.view_layer.update()
+    bpy.context.scene.frame_set(3)
+    shown, now = _preview_against_transfer_pose(verts, faces, anim, target, space="WORLD")
+    np.testing.assert_allclose(shown, now, atol=ATOL)
+    assert bpy.ops.liedt.live_preview(target="Target", action="OFF") == {"FINISHED"}
+
+
+def test_the_live_preview_fits_again_with_a_marker_added_while_it_runs(scene):
+    """Add Marker during a preview of the pair: the next frame is the fit with the marker, as
+    Transfer Pose makes it; so is a marker pair made by hand (vertex groups)."""
+    verts, faces = scene
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (4, 1.0)))
+    source, target = bpy.data.objects["SrcRest"], bpy.data.objects["Target"]
+    bpy.context.scene.frame_set(1)
+    assert bpy.ops.liedt.live_preview(source_rest="SrcRest", source_pose="Anim", target="Target",
+                                      action="ON") == {"FINISHED"}
+    head = int(np.argmax(verts[0, 0][:, 2]))
+    for obj, vertex in ((source, head), (target, int(np.argmin(
+            ((positions_of(target) - verts[1, 0][head]) ** 2).sum(1))))):
+        for v in obj.data.vertices:
+            v.select = v.index == vertex
+    assert bpy.ops.liedt.add_marker(source_rest="SrcRest", target="Target",
+                                    marker_name="head") == {"FINISHED"}
+    bpy.context.scene.frame_set(2)
+    shown, now = _preview_against_transfer_pose(verts, faces, anim, target)
+    np.testing.assert_allclose(shown, now, atol=ATOL)
+    hand = int(np.argmax(verts[0, 0][:, 0]))
+    source.vertex_groups.new(name="liedt_marker_hand").add([hand], 1.0, "REPLACE")
+    target.vertex_groups.new(name="liedt_marker_hand").add(
+        [int(np.argmin(((positions_of(target) - verts[1, 0][hand]) ** 2).sum(1)))], 1.0,
+        "REPLACE")
+    bpy.context.scene.frame_set(3)
+    shown, now = _preview_against_transfer_pose(verts, faces, anim, target)
+    np.testing.assert_allclose(shown, now, atol=ATOL)
+    assert len(markers.marker_pairs(source, target)) == 2
+    assert bpy.ops.liedt.live_preview(target="Target", action="OFF") == {"FINISHED"}

@@ -6,6 +6,8 @@ nothing unless every target passes its checks. Before this: one target per call,
 refused more than three meshes, the cache kept 4 prepared targets and every bake defaulted to the
 same //liedt_bake.pc2."""
 
+import re
+
 import bpy
 import numpy as np
 import pytest
@@ -187,3 +189,32 @@ def test_shape_key_bake_onto_several_targets(crowd):
         for i, target in enumerate(crowd["targets"]):
             want = transfer(verts[0, 0], posed, verts[i + 1, 0], faces)
             np.testing.assert_allclose(evaluated_positions(target), want, atol=2e-6)
+
+
+def test_targets_sharing_one_mesh_get_no_keys_twice(crowd):
+    """Two targets that are linked duplicates (one mesh): shape-key outputs would write every key
+    twice into it (P and P.001), so they cancel with one message and nothing changed; new objects
+    are copies, harmless."""
+    twin = bpy.data.objects.new("B_twin", bpy.data.objects["B"].data)
+    bpy.context.scene.collection.objects.link(twin)
+    rest = crowd["rest"]
+    rest.shape_key_add(name="Basis", from_mix=False)
+    rest.shape_key_add(name="smile", from_mix=False)
+    anim = build_mesh_object("A_anim", crowd["verts"][0, 0], crowd["faces"])
+    anim.shape_key_add(name="Basis", from_mix=False)
+    anim.shape_key_add(name="pose", from_mix=False).value = 1.0
+    before = data_snapshot()
+    message = ("Targets 'B' and 'B_twin' share the mesh 'B' (linked duplicates): their shape keys "
+               "would be written twice into it")
+    for op, kwargs in ((bpy.ops.liedt.transfer_shape_keys, {}),
+                       (bpy.ops.liedt.transfer_pose, {"source_pose": "A_pose",
+                                                      "output": "SHAPE_KEY"}),
+                       (bpy.ops.liedt.bake_animation, {"source_pose": "A_anim",
+                                                       "output": "SHAPE_KEYS", "frame_start": 1,
+                                                       "frame_end": 2})):
+        with pytest.raises(RuntimeError, match=re.escape(message)):
+            op(source_rest="A", targets="B, C, B_twin", **kwargs)
+        assert data_snapshot() == before
+    assert bpy.ops.liedt.transfer_pose(source_rest="A", source_pose="A_pose",
+                                       targets="B, B_twin", output_name="run") == {"FINISHED"}
+    assert {"B_run", "B_twin_run"} <= set(bpy.data.objects.keys())
