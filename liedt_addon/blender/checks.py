@@ -300,9 +300,12 @@ def joint_aware_cost_warning(inputs, n_poses):
             "as fast (slightly less accurate at the joints)")
 
 
-def object_motion_warning(animated, distance):
+def object_motion_warning(animated, distance, targets=None):
+    """``targets``: those the motion is not carried to (None: every target)."""
+    which = ("the targets" if targets is None else
+             ", ".join(f"'{t.name}'" for t in targets))
     return (f"Source '{animated.name}' moves by {distance:.3g} m over the bake as an object; "
-            "that motion is not carried to the targets (Object Motion: Carry carries it)")
+            f"that motion is not carried to {which} (Object Motion: Carry carries it)")
 
 
 def key_animation_report(carried, not_carried):

@@ -250,3 +250,37 @@ def test_carry_moves_a_garment_bound_in_place_with_the_body(scene, tmp_path):
     want_world = rest_world @ np.array(moved)[:3, :3].T + np.array(moved)[:3, 3]
     # The body is not deformed: the shirt's rest, moved as the body moved (its local frame).
     np.testing.assert_allclose(last + np.array(own)[:3, 3], want_world, atol=1e-4)
+
+
+def test_object_motion_is_not_added_to_a_garment_its_parent_moves(scene, tmp_path, capsys):
+    """The shirt parented to the walking body moves with it already: Object Motion: Carry adds
+    nothing more (it moved it twice), and Report does not warn that the motion is lost."""
+    from liedt_addon.core import pc2
+
+    verts, faces = scene
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (3, 1.0)))
+    for frame, x in ((1, 0.0), (3, 1.0)):
+        anim.location.x = x
+        anim.keyframe_insert("location", frame=frame)
+    shirt_obj = bpy.data.objects["Shirt"]
+    shirt_obj.parent = anim
+    bpy.context.scene.frame_set(1)
+    baked = {}
+    for motion in ("REPORT", "CARRY"):
+        path = tmp_path / f"{motion}.pc2"
+        assert bpy.ops.liedt.bake_animation(source_rest="SrcRest", source_pose="Anim",
+                                            target="Shirt", frame_start=1, frame_end=3,
+                                            filepath=str(path), correspondence="IN_PLACE",
+                                            object_motion=motion, overwrite=True) \
+            == {"FINISHED"}
+        assert "over the bake as an object" not in capsys.readouterr().out
+        baked[motion] = pc2.read_pc2(path)[0]
+    np.testing.assert_allclose(baked["CARRY"], baked["REPORT"], atol=ATOL)
+    # Unparented, the same walk is reported, and carried.
+    shirt_obj.parent = None
+    assert bpy.ops.liedt.bake_animation(source_rest="SrcRest", source_pose="Anim",
+                                        target="Shirt", frame_start=1, frame_end=3,
+                                        filepath=str(tmp_path / "alone.pc2"),
+                                        correspondence="IN_PLACE", overwrite=True) == {"FINISHED"}
+    assert "that motion is not carried to 'Shirt'" in capsys.readouterr().out

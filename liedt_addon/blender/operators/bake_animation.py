@@ -164,9 +164,10 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         for job, positions in zip(run.jobs, run.baked):
             self._write(job, positions, run.frame)
         first = run.jobs[0]
-        if first.motion_distance > 0.0 and self.object_motion != "CARRY":
+        left = [job.inputs.target for job in run.jobs if not job.motion_followed]
+        if first.motion_distance > 0.0 and self.object_motion != "CARRY" and left:
             self.report({"WARNING"}, checks.object_motion_warning(first.animated,
-                                                                  first.motion_distance))
+                                                                  first.motion_distance, left))
 
     def _write(self, job, baked, current_frame):
         target = job.inputs.target

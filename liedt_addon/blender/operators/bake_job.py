@@ -47,6 +47,7 @@ class BakeJob:
     new_folders: list[str] = field(default_factory=list)  # PC2: folders of the path to create
     carry_motion: bool = False  # add the source object's motion since the first frame
     motion_distance: float = 0.0  # set by the bake: how far the source object travelled
+    motion_followed: bool = False  # set by the bake: the target travelled with it (a parent)
 
     @property
     def n_vertices(self):
@@ -79,37 +80,39 @@ class _TargetStream:
             batch = batch @ source_linear.T
         return pool.submit(_serially, self.solve, batch)
 
-    def finish(self, first, result, matrices):
+    def finish(self, first, result, matrices, target_matrices):
         result = self.job.inputs.to_target_local(result)
         if self.job.carry_motion:
-            result = self._with_motion(result, matrices[first:first + len(result)], matrices[0])
+            frames = slice(first, first + len(result))
+            result = self._with_motion(result, matrices[frames], matrices[0],
+                                       target_matrices[frames])
         if self.writer is not None:
             self.writer.write(result)
         if self.baked is not None:
             self.baked[first:first + len(result)] = result
 
-    def _with_motion(self, result, frame_matrices, first_matrix):
+    def _with_motion(self, result, frame_matrices, first_matrix, target_frames):
         """Each frame moved as the source object moved since the first frame: another character
         turns about its own origin and travels as far as its size is to the source's; a target
         bound in place on the source moves with it exactly (turned about the source's origin,
-        its whole travel), as a garment on the body."""
+        its whole travel), as a garment on the body. Written in the target's frame at that frame
+        (``target_frames``), so what its own parent already moves it by is not added twice (a
+        garment parented to the source's rig)."""
         t = self.target_matrix
-        inverse = np.linalg.inv(t)
         origin = t[:3, 3]
         moved = np.empty_like(result)
-        if self.job.inputs.in_place:
-            first_full_inverse = np.linalg.inv(first_matrix)
-            for k, (x, m) in enumerate(zip(result, frame_matrices)):
-                local = inverse @ m @ first_full_inverse @ t  # target local -> itself, moved
-                moved[k] = x @ local[:3, :3].T + local[:3, 3]
-            return moved
+        first_full_inverse = np.linalg.inv(first_matrix)
         first_inverse = np.linalg.inv(first_matrix[:3, :3])
-        for k, (x, m) in enumerate(zip(result, frame_matrices)):
-            rotation = m[:3, :3] @ first_inverse
-            travel = self.scale * (m[:3, 3] - first_matrix[:3, 3])
-            world = x @ t[:3, :3].T + origin
-            world = (world - origin) @ rotation.T + origin + travel
-            moved[k] = world @ inverse[:3, :3].T + inverse[:3, 3]
+        for k, (x, m, now) in enumerate(zip(result, frame_matrices, target_frames)):
+            if self.job.inputs.in_place:
+                motion = m @ first_full_inverse
+            else:
+                motion = np.eye(4)
+                motion[:3, :3] = m[:3, :3] @ first_inverse
+                travel = self.scale * (m[:3, 3] - first_matrix[:3, 3])
+                motion[:3, 3] = origin - motion[:3, :3] @ origin + travel
+            local = np.linalg.inv(now) @ motion @ t  # target local -> itself, moved
+            moved[k] = x @ local[:3, :3].T + local[:3, 3]
         return moved
 
 
@@ -140,14 +143,16 @@ def bake_steps(context, jobs, writers):
     animated = first_job.animated
     streams = [_TargetStream(job, writer, len(frames)) for job, writer in zip(jobs, writers)]
     matrices = np.empty((len(frames), 4, 4), np.float64)
+    # Each target's placement per frame (a parent may move it): see _TargetStream._with_motion.
+    target_matrices = np.empty((len(streams), len(frames), 4, 4), np.float64)
     pending = deque()  # (first index, [future per target]) in frame order
     chunk_of = {}
     written = 0
 
     def finish_oldest(progress):
         first, futures = pending.popleft()
-        for stream, future in zip(streams, futures):
-            stream.finish(first, future.result(), matrices)
+        for i, (stream, future) in enumerate(zip(streams, futures)):
+            stream.finish(first, future.result(), matrices, target_matrices[i])
         done = first + len(chunk_of[first])
         progress.update(done, "frames")
         return done
@@ -168,6 +173,11 @@ def bake_steps(context, jobs, writers):
                         raise checks.InputError(f"At frame {frame}: {err}") from None
                     batch[k] = mesh_io.read_positions(mesh)
                     matrices[first + k] = np.array(evaluated.matrix_world, np.float64)
+                    depsgraph = context.evaluated_depsgraph_get()
+                    for i, stream in enumerate(streams):
+                        target_matrices[i, first + k] = np.array(
+                            stream.job.inputs.target.evaluated_get(depsgraph).matrix_world,
+                            np.float64)
                     yield written, len(frames)
                 # The source's orientation at the first frame: its later object motion is not
                 # part of the deformation (see carry_motion).
@@ -185,6 +195,10 @@ def bake_steps(context, jobs, writers):
                 for future in futures:
                     future.cancel()
     distance = float(np.linalg.norm(matrices[:, :3, 3] - matrices[0, :3, 3], axis=1).max())
-    for job in jobs:
+    for job, placed in zip(jobs, target_matrices):
+        # A target whose parent moved it with the source has the motion already.
+        own = float(np.linalg.norm((placed[:, :3, 3] - placed[0, :3, 3])
+                                   - (matrices[:, :3, 3] - matrices[0, :3, 3]), axis=1).max())
         job.motion_distance = distance
+        job.motion_followed = own <= 1e-6 * max(distance, 1e-30) + 1e-9
     return [stream.baked for stream in streams]
