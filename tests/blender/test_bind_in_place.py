@@ -186,21 +186,27 @@ def test_the_live_preview_notices_the_garment_moved_on_the_body(scene):
     assert bpy.ops.liedt.live_preview(target="Shirt", action="OFF") == {"FINISHED"}
 
 
+def shirt_on_walking_body(verts, faces, last):
+    """"Anim" deforms to pose 3 and walks 1 m along X over frames 1..``last``, the shirt parented
+    to it (the source rest stays put); the scene at frame 1. Returns the shirt."""
+    anim = build_mesh_object("Anim", verts[0, 0], faces)
+    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (last, 1.0)))
+    for frame, x in ((1, 0.0), (last, 1.0)):
+        anim.location.x = x
+        anim.keyframe_insert("location", frame=frame)
+    shirt_obj = bpy.data.objects["Shirt"]
+    shirt_obj.parent = anim
+    bpy.context.scene.frame_set(1)
+    return shirt_obj
+
+
 def test_a_garment_parented_to_the_walking_body_is_previewed_as_baked(scene, tmp_path):
     """The shirt parented to the animated body, which walks 1 m while it deforms (the source rest
     stays put): the bake binds it once, and the live preview shows the bake's frames, binding once
     too (its placement moves with the parent, not by the user)."""
     from liedt_addon.core import pc2
 
-    verts, faces = scene
-    anim = build_mesh_object("Anim", verts[0, 0], faces)
-    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (4, 1.0)))
-    for frame, x in ((1, 0.0), (4, 1.0)):
-        anim.location.x = x
-        anim.keyframe_insert("location", frame=frame)
-    shirt_obj = bpy.data.objects["Shirt"]
-    shirt_obj.parent = anim
-    bpy.context.scene.frame_set(1)
+    shirt_obj = shirt_on_walking_body(*scene, last=4)
     path = tmp_path / "shirt.pc2"
     assert bpy.ops.liedt.bake_animation(source_rest="SrcRest", source_pose="Anim",
                                         target="Shirt", frame_start=1, frame_end=4,
@@ -257,15 +263,7 @@ def test_object_motion_is_not_added_to_a_garment_its_parent_moves(scene, tmp_pat
     nothing more (it moved it twice), and Report does not warn that the motion is lost."""
     from liedt_addon.core import pc2
 
-    verts, faces = scene
-    anim = build_mesh_object("Anim", verts[0, 0], faces)
-    animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (3, 1.0)))
-    for frame, x in ((1, 0.0), (3, 1.0)):
-        anim.location.x = x
-        anim.keyframe_insert("location", frame=frame)
-    shirt_obj = bpy.data.objects["Shirt"]
-    shirt_obj.parent = anim
-    bpy.context.scene.frame_set(1)
+    shirt_obj = shirt_on_walking_body(*scene, last=3)
     baked = {}
     for motion in ("REPORT", "CARRY"):
         path = tmp_path / f"{motion}.pc2"

@@ -37,6 +37,13 @@ def decimated(name, verts, faces, ratio=0.5):
     return obj
 
 
+def unit_cube(name):
+    """A mesh object of a unit cube (six quads): no body fits onto it."""
+    cube = [[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)]
+    quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
+    return build_mesh_object(name, cube, quads)
+
+
 @pytest.fixture
 def scene(addon, anny_low):
     """SrcRest/SrcPose (subject 0 at rest and pose 3, shape keys P1, P2), Target (subject 1,
@@ -269,9 +276,7 @@ def test_failed_fit_is_one_error_with_nothing_created(scene, tmp_path, monkeypat
     remembered for these meshes: the later operators do not fit again."""
     fits = FitCounter(monkeypatch)
     verts, faces = scene
-    cube = [[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)]
-    quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
-    build_mesh_object("Cube", cube, quads)
+    unit_cube("Cube")
     anim = build_mesh_object("Anim", verts[0, 0], faces)
     animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (3, 1.0)))
     corr = {"correspondence_file": str(tmp_path / "corr.npz")}
@@ -580,9 +585,7 @@ def test_a_refused_operation_writes_no_correspondence_file(scene, tmp_path, oper
     """Several targets, the second refused: the first target's correspondence file is not written
     (nor an existing one replaced); the same operation without the refused target writes it."""
     verts, faces = scene
-    cube = [[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)]
-    quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
-    build_mesh_object("Cube", cube, quads)
+    unit_cube("Cube")
     anim = build_mesh_object("Anim", verts[0, 0], faces)
     animate_by_shape_key(anim, verts[0, 3], keys=((1, 0.0), (2, 1.0)))
     kwargs = {"transfer_pose": {"source_pose": "SrcPose"}, "transfer_shape_keys": {},
