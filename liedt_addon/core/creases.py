@@ -193,11 +193,15 @@ class CreaseRepair:
     nonzeros per triangle."""
 
     def __init__(self, faces: np.ndarray, n_vertices: int, loose=(), passes: int = CREASE_PASSES,
-                 rings: int = CREASE_RINGS):
+                 rings: int = CREASE_RINGS, welded_faces: np.ndarray | None = None):
+        """``welded_faces``: the faces with the duplicates of a split mesh's seams replaced by
+        their representatives (:mod:`.seams`): the neighbourhoods reach across the seams, as on
+        the unsplit mesh (None: ``faces``)."""
         self.faces, self.n_vertices = faces, n_vertices
         self._corners = corner_indices(faces)
         self.passes, self.rings = passes, rings
-        self.neighbourhoods = _neighbourhoods(faces, n_vertices, np.asarray(loose, dtype=np.intp))
+        self.neighbourhoods = _neighbourhoods(faces if welded_faces is None else welded_faces,
+                                              n_vertices, np.asarray(loose, dtype=np.intp))
         self.count = np.asarray(self.neighbourhoods.sum(axis=1)).ravel()
         self.inv_count = np.divide(1.0, self.count, out=np.zeros_like(self.count),
                                    where=self.count > 0)
@@ -261,13 +265,14 @@ class CreaseRepair:
         return mask
 
     def repair(self, system, T4: np.ndarray, X: np.ndarray, rest: np.ndarray,
-               source_rest: np.ndarray, posed: np.ndarray, joint=None) -> np.ndarray:
+               source_rest: np.ndarray, posed: np.ndarray, joint=None,
+               offsets=None) -> np.ndarray:
         """X (V, 3, K) = system.solve(T4) for posed sources ``posed`` (K, V, 3) of
         ``source_rest``, with the triangles that fold in X but not in their source pose (the
         source's own creases are meant to transfer) repaired; X itself when none does.
         ``rest``: the target rest of the transfer. ``joint``: the poses' joint factors (K, N) of an
         adaptive solve, or None; with them only the triangles below ``FOLD_CANDIDATE`` are
-        looked at."""
+        looked at. ``offsets``: the seams' (``system.solve``), or None."""
         among = None if joint is None else np.asarray(joint) < FOLD_CANDIDATE
         todo = list(range(X.shape[2]))
         out = X
@@ -291,8 +296,9 @@ class CreaseRepair:
             for k, mask in fixes:
                 regions.append(self._grow(mask))
                 self._replace(replaced[..., k], regions[-1], out[:, :, k], rest)
+            seamed = () if offsets is None else (np.ascontiguousarray(offsets[..., cols]),)
             out[:, :, cols] = system.repair_solve(np.ascontiguousarray(replaced[..., cols]),
-                                                  out[:, :, cols], regions, cols)
+                                                  out[:, :, cols], regions, cols, *seamed)
             todo = cols
         return out
 
@@ -319,12 +325,13 @@ class CreaseRepair:
 
 
 def solve(system, T4: np.ndarray, repair: CreaseRepair | None, target_rest: np.ndarray,
-          source_rest: np.ndarray, posed: np.ndarray, joint=None) -> np.ndarray:
-    """``system.solve(T4)`` for the posed sources ``posed`` (K, V, 3), repaired by ``repair``
-    (None: as solved; see :meth:`CreaseRepair.repair`, also for ``joint``)."""
-    X = system.solve(T4)
+          source_rest: np.ndarray, posed: np.ndarray, joint=None, offsets=None) -> np.ndarray:
+    """``system.solve(T4, offsets)`` for the posed sources ``posed`` (K, V, 3), repaired by
+    ``repair`` (None: as solved; see :meth:`CreaseRepair.repair`, also for ``joint``;
+    ``offsets``: the seams', :meth:`.least_squares.LeastSquaresSystem.solve`)."""
+    X = system.solve(T4) if offsets is None else system.solve(T4, offsets)
     return X if repair is None else repair.repair(system, T4, X, target_rest, source_rest, posed,
-                                                  joint)
+                                                  joint, offsets)
 
 
 def checked(repair_creases, adaptive: bool) -> bool:

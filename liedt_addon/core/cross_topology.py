@@ -827,7 +827,8 @@ class CrossTopologyTransfer:
             else:
                 kernel = _TRIANGLE_TRANSFERS[self.method, self.frame](
                     mapped, target_rest, self.target_faces,
-                    solver._target_valid if target_rest is self.target_rest else None)
+                    solver._target_valid if target_rest is self.target_rest else None,
+                    solver.distinct())
                 # Target triangles whose vertices land on a degenerate triangle of the source
                 # (two on one point, or in a line) have no deformation to read there: they take
                 # the blend of the source triangles their triangle_map row names instead, which
@@ -856,10 +857,7 @@ class CrossTopologyTransfer:
                             corr.similarity[1], self.method, self.frame)
                     source_map = RememberedMap(source_map, POSE_CHUNK)
                     kernel = ResampledTransfer(kernel, source_map, rows, fallback)
-            joint = None
-            if self.adaptive:
-                from .joint_weights import JointWeights
-                joint = JointWeights(mapped, self.target_faces, solver._weighted)
+            joint = solver.joint_weights(mapped) if self.adaptive else None
             pair = PreparedPair(kernel, solver._placement.rest_terms(mapped, target_rest),
                                 mapped, target_rest, joint, source_map=source_map)
             # Else the solver hands the kernel the posed vertices it has already put on the

@@ -39,10 +39,12 @@ class JointWeights:
     Triangles outside ``mask`` (no weight in the solve) take no part in the averaging, so such a
     triangle acts exactly as if it were absent; triangles degenerate in the source rest have no
     distortion to measure and count as rigid. Everything but the posed frames is computed once;
-    a batch of poses (K, V, 3) gives (K, N) in one pass."""
+    a batch of poses (K, V, 3) gives (K, N) in one pass. ``welded_faces``: the faces with the
+    duplicates of a split target's seams replaced by their representatives (:mod:`.seams`), for
+    the averaging only: it reaches across the seams, as on the unsplit mesh (None: ``faces``)."""
 
     def __init__(self, source_rest, faces, mask=None, distortion: float = JOINT_DISTORTION,
-                 smoothing: int = JOINT_SMOOTHING):
+                 smoothing: int = JOINT_SMOOTHING, welded_faces=None):
         n = len(faces)
         self.faces, self.distortion, self.smoothing = faces, distortion, smoothing
         self.mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
@@ -52,7 +54,8 @@ class JointWeights:
         self.average = None
         if smoothing:
             rows = np.repeat(np.arange(n), 3)
-            T = sp.csr_matrix((self.mask[rows].astype(float), (rows, faces.ravel())),
+            shared = faces if welded_faces is None else welded_faces
+            T = sp.csr_matrix((self.mask[rows].astype(float), (rows, shared.ravel())),
                               shape=(n, len(source_rest)))
             A = (T @ T.T).tocsr()
             deg = np.asarray(A.sum(axis=1)).ravel()

@@ -26,6 +26,12 @@ without qdldl, the whole matrix already permuted by the ordering of the base Sup
 (orderings depend on the pattern only, so it is the ordering a fresh factorisation would choose).
 A re-weighted system then costs one sparse mat-vec and one numeric factorisation; the right-hand
 side operator G^T (M f) is the unweighted one applied to f-scaled target edges.
+
+Seams (:mod:`.seams`, coincident vertices of a split mesh): each duplicate takes its
+representative's unknown in the assembly (the welded mesh's matrix), and every solve takes the
+duplicates' per-pose ``offsets`` (D, 3, K) (None: all zero), subtracts their edges from the target
+edges of the triangles that touch one and puts each duplicate at its representative plus its
+offset. Without seams nothing of this runs.
 """
 
 from __future__ import annotations
@@ -98,8 +104,11 @@ class LeastSquaresSystem:
 
     def __init__(self, faces: np.ndarray, n_vertices: int, weights, solved: np.ndarray,
                  progress=None, reweightable: bool = False, factorisation: str | None = None,
-                 release_gil: bool = False, iterative: bool = False):
+                 release_gil: bool = False, iterative: bool = False, seams=None):
         m00, m01, m11 = weights
+        # ``seams``: a :class:`.seams.Seams` whose duplicates are not in ``solved`` (each solved as
+        # its representative), or None.
+        self.seams = seams
         n_tris = len(faces)
         self.n_vertices = n_vertices
         n = len(solved)
@@ -117,6 +126,8 @@ class LeastSquaresSystem:
         itype = np.int32 if max(n_vertices, 2 * n_tris) < 2**31 - 1 else np.int64
         pos = np.full(n_vertices, n, dtype=itype)
         pos[solved] = np.arange(n, dtype=itype)
+        if seams is not None:
+            pos[seams.dups] = pos[seams.reps]
         corners = [pos[faces[:, i]] for i in range(3)]
         del pos
 
@@ -202,6 +213,8 @@ class LeastSquaresSystem:
         if iterative and factor is not None:
             where = np.full(n_vertices, n, dtype=itype)
             where[solved] = np.arange(n, dtype=itype)
+            if seams is not None:
+                where[seams.dups] = where[seams.reps]
             self._gather = [np.take(where, faces[:, i]) for i in range(3)]
             self._A, self._Bt = full, rhs.T.tocsr()
 
@@ -217,11 +230,13 @@ class LeastSquaresSystem:
             return self
         return ReweightedSystem(self, factors)
 
-    def repair_solve(self, T4: np.ndarray, X: np.ndarray, regions, poses) -> np.ndarray:
+    def repair_solve(self, T4: np.ndarray, X: np.ndarray, regions, poses,
+                     offsets=None) -> np.ndarray:
         """The crease repair's second solve: the least-squares solution of the target edges T4
         (in which the repaired triangles' edges are replaced; X, ``regions``, ``poses``: for
-        systems whose energy depends on the pose, :meth:`IteratedSystem.repair_solve`)."""
-        return self.solve(T4)
+        systems whose energy depends on the pose, :meth:`IteratedSystem.repair_solve`;
+        ``offsets``: the seams', as in :meth:`solve`)."""
+        return self.solve(T4, offsets)
 
     def iterated(self, factors: np.ndarray, iterations: int):
         """The re-weighted energy of ``factors`` (N, K) > 0 (one column per pose) solved by
@@ -257,19 +272,29 @@ class LeastSquaresSystem:
         threads.in_parts(coordinates, 3, 3 if N >= THREAD_MIN_TRIANGLES else 1)
         return b
 
-    def _vertices(self, x: np.ndarray, K: int) -> np.ndarray:
+    def _vertices(self, x: np.ndarray, K: int, offsets=None) -> np.ndarray:
         X = np.zeros((self.n_vertices, 3 * K))
         X[self.solved] = x
+        if self.seams is not None:
+            self.seams.expand(X, offsets)
         return X.reshape(self.n_vertices, 3, K)
 
-    def solve(self, T4: np.ndarray) -> np.ndarray:
+    def _seamed(self, T4: np.ndarray, offsets) -> np.ndarray:
+        """T4 as the welded unknowns see it: less the edges of the seams' offsets (if any)."""
+        return T4 if offsets is None else self.seams.adjusted(T4, offsets)
+
+    def solve(self, T4: np.ndarray, offsets=None) -> np.ndarray:
         """Vertices (V, 3, K) best matching target edges T4 (3, 2, N, K) (coordinate, edge,
         triangle, pose). Each component comes out with its anchor at the origin; unused vertices
-        are zero."""
+        are zero. ``offsets`` (D, 3, K): the seams' duplicates from their representatives
+        (:meth:`.seams.Seams.offsets`; None: zero)."""
         K = T4.shape[3]
         if self._factor is None:
-            return np.zeros((self.n_vertices, 3, K))
-        return self._vertices(self._solve_factor(self._right_hand_sides(T4)), K)
+            if self.seams is None:
+                return np.zeros((self.n_vertices, 3, K))
+            return self._vertices(np.zeros((0, 3 * K)), K, offsets)
+        T4 = self._seamed(T4, offsets)
+        return self._vertices(self._solve_factor(self._right_hand_sides(T4)), K, offsets)
 
 
 class _Scatter:
@@ -333,23 +358,24 @@ class ReweightedSystem:
             with_singular_message(lambda: base._work.update(self._matrix), n)
         base._work_values = self._token
 
-    def repair_solve(self, T4: np.ndarray, X: np.ndarray, regions, poses) -> np.ndarray:
+    def repair_solve(self, T4: np.ndarray, X: np.ndarray, regions, poses,
+                     offsets=None) -> np.ndarray:
         """As :meth:`LeastSquaresSystem.repair_solve`: the re-weighted solve of T4."""
-        return self.solve(T4)
+        return self.solve(T4, offsets)
 
-    def solve(self, T4: np.ndarray) -> np.ndarray:
+    def solve(self, T4: np.ndarray, offsets=None) -> np.ndarray:
         """As :meth:`LeastSquaresSystem.solve`, for the re-weighted energy."""
         base, K = self.base, T4.shape[3]
-        b = base._right_hand_sides(T4, self._edge_factors)
+        b = base._right_hand_sides(base._seamed(T4, offsets), self._edge_factors)
         if self._lu is not None:
             perm = base._scatter.perm
             x = np.empty_like(b)
             x[perm] = b
-            return base._vertices(self._lu.solve(x)[perm], K)
+            return base._vertices(self._lu.solve(x)[perm], K, offsets)
         with base._work_lock:
             if base._work_values is not self._token:
                 self._factorise_work()  # another system's values are in the factor now
-            return base._vertices(base._work.solve(b), K)
+            return base._vertices(base._work.solve(b), K, offsets)
 
 
 class IteratedSystem:
@@ -383,12 +409,13 @@ class IteratedSystem:
         return ([np.take(c, J) for c in self.base._gather], rows, g2[:, None],
                 self.base._Bt[rows].T)
 
-    def solve(self, T4: np.ndarray) -> np.ndarray:
+    def solve(self, T4: np.ndarray, offsets=None) -> np.ndarray:
         """As :meth:`LeastSquaresSystem.solve`, for the re-weighted energy of each pose (T4's
         last axis: the factors' columns)."""
         base, K, N = self.base, T4.shape[3], T4.shape[2]
         if K != self.factors.shape[1]:
             raise ValueError("internal error: one column of factors per pose")
+        T4 = base._seamed(T4, offsets)
         T = T4.reshape(3, 2 * N, K)
         b = base._right_hand_sides(T4)
         x = base._solve_factor(b.copy(order="F"))
@@ -415,15 +442,18 @@ class IteratedSystem:
             x += alpha * p
             if step < self.iterations - 1:
                 r -= alpha * q
-        return base._vertices(x, K)
+        return base._vertices(x, K, offsets)
 
-    def repair_solve(self, T4: np.ndarray, X: np.ndarray, regions, poses) -> np.ndarray:
+    def repair_solve(self, T4: np.ndarray, X: np.ndarray, regions, poses,
+                     offsets=None) -> np.ndarray:
         """The crease repair's second solve (:meth:`.creases.CreaseRepair.repair`): X (V, 3, K)
         corrected so that the triangles ``regions`` (one mask (N,) per pose) match their new
         target edges T4 at full weight while every other edge keeps what it has in X:
         X + A^-1 B_R (T_R - G_R X), one back-substitution. (Re-iterating the re-weighted energy
-        would give the repaired triangles their small joint factors and barely move them.)"""
+        would give the repaired triangles their small joint factors and barely move them.)
+        ``offsets``: the seams', as in :meth:`LeastSquaresSystem.solve` (X has them already)."""
         base, K = self.base, T4.shape[3]
+        T4 = base._seamed(T4, offsets)
         T = T4.reshape(3, 2 * T4.shape[2], K)
         x = np.asfortranarray(X.reshape(self.n_vertices, 3 * K)[self.solved])
         d = np.zeros_like(x)
@@ -431,7 +461,7 @@ class IteratedSystem:
         for j, region in enumerate(regions):
             R = np.flatnonzero(region)
             d[:, j::K] = -self._edge_term(x, j, K, *self._terms(R, np.ones(2 * len(R)), N), T)
-        return base._vertices(x + base._solve_factor(d), K)
+        return base._vertices(x + base._solve_factor(d), K, offsets)
 
     def _joint_term(self, x: np.ndarray, k: int, K: int, T=None) -> np.ndarray:
         """B_J ((1 - f) (G_J x - T_J)) (n, 3) with the joints J and factors f of pose k, for its

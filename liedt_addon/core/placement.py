@@ -20,15 +20,25 @@ from .fits import scale_ratio, similarity_fit
 NEIGHBOURHOOD_SIZE = 24
 
 
-def mesh_components(faces: np.ndarray, mask: np.ndarray, n_vertices: int):
-    """Vertex index arrays of the connected components of the triangles ``mask``, largest first,
-    and the (V,) mask of vertices in any of them."""
+def used_vertices(faces: np.ndarray, mask: np.ndarray, n_vertices: int) -> np.ndarray:
+    """(V,) mask of the vertices of the triangles ``mask``."""
     used = np.zeros(n_vertices, dtype=bool)
+    used[faces[mask].ravel()] = True
+    return used
+
+
+def mesh_components(faces: np.ndarray, mask: np.ndarray, n_vertices: int, links=None):
+    """Vertex index arrays of the connected components of the triangles ``mask``, largest first,
+    and the (V,) mask of vertices in any of them. ``links``: (a, b) index arrays of vertex pairs
+    that also connect (a split mesh's seams, :mod:`.seams`; their vertices count as used)."""
+    used = used_vertices(faces, mask, n_vertices)
     weighted = faces[mask]
-    used[weighted.ravel()] = True
+    rows, cols = weighted.ravel(), weighted[:, [1, 2, 0]].ravel()
+    if links is not None:
+        used[links[0]] = used[links[1]] = True
+        rows, cols = np.concatenate([rows, links[0]]), np.concatenate([cols, links[1]])
     adj = sp.csr_matrix(
-        (np.ones(3 * len(weighted), dtype=np.int32),
-         (weighted.ravel(), weighted[:, [1, 2, 0]].ravel())),
+        (np.ones(len(rows), dtype=np.int32), (rows, cols)),
         shape=(n_vertices, n_vertices),
     )
     del weighted
@@ -54,9 +64,14 @@ class ComponentPlacement:
       scaled targets, rigid motions or uniform scalings of the source, and every strength of those.
     - Vertices in no weighted triangle copy their source offset, scaled by the whole mesh's size
       ratio.
+
+    ``distinct``: (V,) mask of the vertices that count in the means, sizes and neighbourhoods (the
+    duplicates of a split mesh's seams left out, :mod:`.seams`: each point counts once, as on the
+    unsplit mesh); None: all. The duplicates are still placed with their component.
     """
 
-    def __init__(self, components: list[np.ndarray], used: np.ndarray, target_rest: np.ndarray):
+    def __init__(self, components: list[np.ndarray], used: np.ndarray, target_rest: np.ndarray,
+                 distinct: np.ndarray | None = None):
         n = len(target_rest)
         self.components = components
         self.loose = np.flatnonzero(~used)
@@ -64,6 +79,15 @@ class ComponentPlacement:
         for i, comp in enumerate(components):
             label[comp] = i
         self.label = np.maximum(label, 0)  # loose vertices are overwritten after the shift
+        # With seams, the size ratio of their offsets (``seams.Seams.offsets``): all the counted
+        # vertices.
+        self._sized = None
+        if distinct is not None:
+            components = [c[distinct[c]] for c in components]
+            used = used & distinct
+            self._sized = np.flatnonzero(used)
+        # The vertices of each component that count (all of them without seams).
+        self._counted = components
         sizes = np.array([len(c) for c in components], dtype=float)
         idx = np.flatnonzero(used)
         self.mean_op = sp.csr_matrix((1.0 / sizes[label[idx]], (label[idx], idx)),
@@ -92,14 +116,16 @@ class ComponentPlacement:
         """Quantities of :meth:`place` that depend only on the two rest shapes (compute once)."""
         mesh = self.mesh
         terms = {"loose_scale": scale_ratio(target_rest[mesh], source_rest[mesh])}
+        if self._sized is not None:
+            terms["seam_scale"] = scale_ratio(target_rest[self._sized], source_rest[self._sized])
         if self.components:
             terms["src_c"] = self.mean_op @ source_rest
             terms["tgt_c"] = self.mean_op @ target_rest
-            root = self.components[0]
+            root = self._counted[0]
             terms["root_sigma"] = scale_ratio(target_rest[root], source_rest[root])
             children = []
             for ci, nb in enumerate(self.neighbourhoods, start=1):
-                pts = np.concatenate([nb, self.components[ci]])
+                pts = np.concatenate([nb, self._counted[ci]])
                 children.append((
                     nb, scale_ratio(target_rest[pts], source_rest[pts]),
                     terms["src_c"][ci] - source_rest[nb].mean(axis=0),
@@ -148,7 +174,8 @@ class ComponentPlacement:
         return out
 
 
-def pin_masked(placed: np.ndarray, target_rest: np.ndarray, weights: np.ndarray) -> np.ndarray:
+def pin_masked(placed: np.ndarray, target_rest: np.ndarray, weights: np.ndarray,
+               distinct: np.ndarray | None = None) -> np.ndarray:
     """``placed`` (K, V, 3) or (V, 3) pinned by its mask ``weights`` (V,), as Blender's shape-key
     vertex groups pin: weight 0 stays exactly at the target rest (an artist's mask protects a
     region), weight 1 is the transfer, and the result follows the weights as smoothly as they are
@@ -159,8 +186,11 @@ def pin_masked(placed: np.ndarray, target_rest: np.ndarray, weights: np.ndarray)
     the whole result is moved rigidly so that the masked region, weighted by 1 - weight, best sits
     at the rest (the body is placed by what is held, not by the pose's travel); then each vertex's
     remaining displacement is scaled by its weight. Without the first step the band between
-    masked and free vertices would have to absorb the travel."""
+    masked and free vertices would have to absorb the travel. ``distinct``: (V,) mask of the
+    vertices the fit counts (a split mesh's seams count each point once); None: all."""
     held = 1.0 - weights
+    if distinct is not None:
+        held = np.where(distinct, held, 0.0)
     if held.sum() <= 0.0:
         return placed
     single = placed.ndim == 2

@@ -30,7 +30,8 @@ from .errors import LiedtError, ParameterError
 from .factorisations import qdldl_ldl
 from .joint_weights import JOINT_ITERATIONS, JointWeights
 from .least_squares import WEIGHTINGS, LeastSquaresSystem, edge_weights
-from .placement import ComponentPlacement, mesh_components, pin_masked
+from .placement import ComponentPlacement, mesh_components, pin_masked, used_vertices
+from .seams import Seams
 from .triangle_transfer import (
     GlobalFrameLieTriangleTransfer,
     LieTriangleTransfer,
@@ -153,7 +154,8 @@ class TargetSolver:
                          f"the crease repair of a mesh of {n_tris:,} triangles")
             with memory.guard("the crease repair's setup"), memory.small_pages():
                 self._creases = creases.CreaseRepair(self.faces, self.n_vertices,
-                                                     self._placement.loose)
+                                                     self._placement.loose,
+                                                     welded_faces=self._welded_faces())
 
     def _build(self, target_rest, faces, method, weighting, progress, frame, adaptive,
                release_gil) -> None:
@@ -165,6 +167,9 @@ class TargetSolver:
         self._pairs: OrderedDict[tuple[bytes, bytes], PreparedPair] = OrderedDict()
         self._system = self._placement = self._weighted = self._target_valid = None
         self._target_key = None
+        # Coincident vertices of a split target (UV seams, hard edges) solved as one surface
+        # (:mod:`.seams`); None without any (then nothing of the solve changes).
+        self.seams = None
         if method == "offset":
             return
         # The target rest's content when its valid triangles were found (a base edited in place
@@ -179,19 +184,46 @@ class TargetSolver:
             # Also what the kernels of this target rest need of its canonical frames.
             mask = self._target_valid = valid_triangles(target_rest, faces)
             weights = edge_weights(target_rest, faces, weighting, mask)
-            components, used = mesh_components(faces, weights[-1], self.n_vertices)
+            seams = Seams.find(target_rest, faces)
+            if seams is not None:
+                seams = seams.among(used_vertices(faces, weights[-1], self.n_vertices))
+            self.seams = seams
+            components, used = mesh_components(
+                faces, weights[-1], self.n_vertices,
+                None if seams is None else (seams.dups, seams.reps))
+            # A component's lowest vertex: never a seam's duplicate (a group's representative is
+            # its lowest index and in the same component).
             anchors = np.array([c[0] for c in components], dtype=np.int64)
             free = used.copy()
             free[anchors] = False
+            if seams is not None:
+                free[seams.dups] = False  # solved as their representatives
             # Adaptive solves iterate on this one factor per pose (``iterated``); the joint weights
             # average over the triangles that have a weight.
             self._system = LeastSquaresSystem(faces, self.n_vertices, weights[:3],
                                               np.flatnonzero(free), self._stage,
-                                              release_gil=release_gil, iterative=adaptive)
+                                              release_gil=release_gil, iterative=adaptive,
+                                              seams=seams)
             self._weighted = weights[-1] if adaptive else None
             del weights
             self._stage("placement")
-            self._placement = ComponentPlacement(components, used, target_rest)
+            self._placement = ComponentPlacement(
+                components, used, target_rest, None if seams is None else seams.distinct())
+
+    def _welded_faces(self):
+        """The faces with the seams' duplicates replaced by their representatives, for what reads
+        the mesh's neighbourhoods (joint weights, crease repair); None without seams."""
+        return None if self.seams is None else self.seams.welded_faces
+
+    def distinct(self):
+        """(V,) mask of the vertices that are not a seam's duplicate (:mod:`.seams`), for fits
+        over the whole rest shapes; None without seams."""
+        return None if self.seams is None else self.seams.distinct()
+
+    def joint_weights(self, source_rest) -> JointWeights:
+        """The joint weights of this target's triangles for ``source_rest`` (on its vertices)."""
+        return JointWeights(source_rest, self.faces, self._weighted,
+                            welded_faces=self._welded_faces())
 
     def _reweighted(self, factors: np.ndarray):
         """The system of this target with each triangle's weight times ``factors`` (K, N) > 0 (one
@@ -241,10 +273,9 @@ class TargetSolver:
                 pair = PreparedPair(None, None, src, tgt)
             else:
                 known = self._target_valid if key[1] == self._target_key else None
-                kernel = _TRIANGLE_TRANSFERS[self.method, self.frame](src, tgt, self.faces,
-                                                                      known)
-                joint = (JointWeights(src, self.faces, self._weighted) if self.adaptive
-                         else None)
+                kernel = _TRIANGLE_TRANSFERS[self.method, self.frame](
+                    src, tgt, self.faces, known, self.distinct())
+                joint = self.joint_weights(src) if self.adaptive else None
                 pair = PreparedPair(kernel, self._placement.rest_terms(src, tgt), src, tgt, joint)
         if finish:
             self._stage("done", 1.0)
@@ -287,11 +318,13 @@ class TargetSolver:
         """The transfer of validated inputs (``_checked``)."""
         # Without numpy's huge-page hint (memory.small_pages): a first batch of 16 poses at 440k
         # triangles cost 168 instead of 139 ms per pose with it.
+        if w is not None and self.seams is not None:
+            w = self.seams.averaged(w)  # one weight per point: the mask cannot open a seam
         with memory.small_pages():
             out = self._run(pair, posed, s, w)
         if w is None or self.method == "offset":  # offsets are scaled per vertex already
             return out
-        return pin_masked(out, pair.target_rest, w)
+        return pin_masked(out, pair.target_rest, w, self.distinct())
 
     def _run(self, pair: PreparedPair, posed, s, w) -> np.ndarray:
         """:meth:`_transfer`'s work, inside its memory setting."""
@@ -320,14 +353,16 @@ class TargetSolver:
                     # target's (a shared mesh, or a source re-sampled onto the target's vertices).
                     Kv = (Pv if source_posed is posed or pair.kernel_on_target else
                           np.ascontiguousarray(source_posed[k:k + chunk].transpose(2, 0, 1)))
+                    offsets = None if self.seams is None else self.seams.offsets(
+                        tgt, src, posed[k:k + chunk], vertex_strength, pair.terms["seam_scale"])
                     if pair.joint is None:
                         T4 = pair.kernel.target_edges(Kv, tri_strength)
                         X = creases.solve(self._system, T4, self._creases, tgt, src,
-                                          posed[k:k + chunk])
+                                          posed[k:k + chunk], offsets=offsets)
                     else:
                         T4, factors = self._joint_edges(pair, Kv, tri_strength, posed[k:k + chunk])
                         X = creases.solve(self._reweighted(factors), T4, self._creases, tgt, src,
-                                          posed[k:k + chunk], factors)
+                                          posed[k:k + chunk], factors, offsets)
                     out[k:k + chunk] = self._placement.place(
                         X, src, Pv, tgt, vertex_strength, pair.terms)
         if not np.isfinite(out).all():

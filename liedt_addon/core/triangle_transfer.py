@@ -104,8 +104,10 @@ class _TriangleTransfer:
     USES_TARGET_AXES = True
 
     def __init__(self, source_rest: np.ndarray, target_rest: np.ndarray, faces: np.ndarray,
-                 target_valid: np.ndarray | None = None):
-        """``target_valid``: ``valid_triangles(target_rest, faces)`` if the caller has it."""
+                 target_valid: np.ndarray | None = None, distinct: np.ndarray | None = None):
+        """``target_valid``: ``valid_triangles(target_rest, faces)`` if the caller has it.
+        ``distinct``: (V,) mask of the vertices a fit over the whole rest shapes counts (a split
+        mesh's seams count each point once, :mod:`.seams`); None: all."""
         self.faces = faces
         self._corners = corner_indices(faces)
         # Rest edges component-first (3, N) only: every other per-triangle array derives from them
@@ -355,8 +357,9 @@ class GlobalFrameLieTriangleTransfer(LieTriangleTransfer):
 
     USES_TARGET_AXES = False
 
-    def __init__(self, source_rest, target_rest, faces, target_valid=None):
-        self.G = kabsch_rotation(source_rest, target_rest)
+    def __init__(self, source_rest, target_rest, faces, target_valid=None, distinct=None):
+        self.G = (kabsch_rotation(source_rest, target_rest) if distinct is None else
+                  kabsch_rotation(source_rest[distinct], target_rest[distinct]))
         super().__init__(source_rest, target_rest, faces, target_valid)
 
     def _prepare(self, src_axes, tgt_axes):
