@@ -44,6 +44,10 @@ from scipy.spatial import cKDTree
 # defaults to 0.1 mm). Vertices merged by mistake would still follow what the source does
 # between them (their offset c), never be glued against the source.
 SEAM_TOLERANCE = 1e-6
+# Projections within the tolerance of this many others make the search a KD-tree's instead.
+_MAX_CROWD = 32
+# The direction the search sorts along (``coincident``): (1, phi, phi^2), normalised.
+_OBLIQUE = np.array([1.0, 1.618033988749895, 2.618033988749895]) / 3.2360679774997894
 
 
 def coincident(rest: np.ndarray, tolerance: float = SEAM_TOLERANCE):
@@ -51,17 +55,44 @@ def coincident(rest: np.ndarray, tolerance: float = SEAM_TOLERANCE):
     within ``tolerance`` times its bounding-box diagonal of each other (chained: a group is a
     connected set of such pairs), each duplicate with its group's lowest index; None when no two
     vertices coincide. Non-finite vertices take part in no group."""
-    finite = np.isfinite(rest).all(axis=1)
-    idx = np.flatnonzero(finite)
-    if len(idx) < 2:
+    idx = None
+    pts = rest
+    if not np.isfinite(rest).all():
+        idx = np.flatnonzero(np.isfinite(rest).all(axis=1))
+        pts = rest[idx]
+    if len(pts) < 2:
         return None
-    pts = rest[idx]
-    diagonal = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
-    pairs = cKDTree(pts).query_pairs(tolerance * diagonal, output_type="ndarray")
+    by_axis = np.ascontiguousarray(pts.T)  # (3, V): its reductions are 10x faster than (V, 3)'s
+    radius = tolerance * float(np.linalg.norm(by_axis.max(axis=1) - by_axis.min(axis=1)))
+    # Points within ``radius`` of each other are within it along any direction: in the order of
+    # their projections, every pair k places apart whose projections are within ``radius`` is a
+    # candidate (k = 1, 2, ... until none is), checked in 3D. A mesh costs one sort and a few
+    # passes (measured on the 13.7k-vertex body: 1.0 ms, against 8 ms for a KD-tree's pairs).
+    # The direction is oblique: a mirror-symmetric mesh's plane of symmetry (its vertices share
+    # x = 0) is not a crowd of candidates.
+    proj = _OBLIQUE @ by_axis
+    order = np.argsort(proj, kind="stable")
+    ordered = proj[order]
+    found = []
+    for k in range(1, len(order)):
+        near = np.flatnonzero(ordered[k:] - ordered[:-k] <= radius)
+        if not len(near):
+            break
+        if k > _MAX_CROWD:
+            # Many points on one plane across the direction (never seen on a modelled mesh):
+            # a KD-tree of them all, whose cost does not depend on the direction.
+            found = [cKDTree(pts).query_pairs(radius, output_type="ndarray")]
+            break
+        a, b = order[near], order[near + k]
+        gap = by_axis[:, a] - by_axis[:, b]
+        keep = np.einsum("ij,ij->j", gap, gap) <= radius * radius
+        found.append(np.stack([a[keep], b[keep]], axis=1))
+    pairs = np.concatenate(found) if found else np.empty((0, 2), dtype=np.intp)
     if not len(pairs):
         return None
     n = len(rest)
-    pairs = idx[pairs]
+    if idx is not None:
+        pairs = idx[pairs]
     graph = sp.csr_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])),
                           shape=(n, n))
     _, labels = connected_components(graph, directed=False)

@@ -349,3 +349,27 @@ def test_the_tolerance_is_relative_to_the_mesh_size():
                                     P[3:4] + [0.0, 0.0, 10 * SEAM_TOLERANCE]])
         dups, reps = coincident(Q)
         assert list(dups) == [20, 21, 22] and list(reps) == [0, 1, 2]
+
+
+def test_the_search_finds_what_a_kdtree_finds(full_split):
+    """``coincident`` sorts along one direction instead of building a KD-tree of every vertex:
+    the same groups, also for points crowded on a plane across that direction."""
+    from scipy.spatial import cKDTree
+
+    from liedt_addon.core import seams
+
+    V, _F, _faces, orig = full_split
+    rng = np.random.default_rng(0)
+    u = np.cross(seams._OBLIQUE, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(seams._OBLIQUE, u)
+    plane = rng.standard_normal((2000, 1)) * u + rng.standard_normal((2000, 1)) * w
+    for P in (V[1, 0][orig], np.concatenate([plane, plane[:5], plane[7:9]])):
+        radius = SEAM_TOLERANCE * np.linalg.norm(np.ptp(P, axis=0))
+        pairs = cKDTree(P).query_pairs(radius, output_type="ndarray")
+        dups, reps = coincident(P)
+        # Every KD-tree pair is one group (the same representative), and nothing else is found.
+        rep_of = np.arange(len(P))
+        rep_of[dups] = reps
+        assert (rep_of[pairs[:, 0]] == rep_of[pairs[:, 1]]).all()
+        assert np.array_equal(np.unique(pairs), np.unique(np.r_[dups, reps]))
