@@ -44,6 +44,8 @@ from scipy.spatial import cKDTree
 # defaults to 0.1 mm). Vertices merged by mistake would still follow what the source does
 # between them (their offset c), never be glued against the source.
 SEAM_TOLERANCE = 1e-6
+# Relative motions of two duplicates below this times the source's size are round-off, not motion.
+NOISE = 1e-12
 # Projections within the tolerance of this many others make the search a KD-tree's instead.
 _MAX_CROWD = 32
 # The direction the search sorts along (``coincident``): (1, phi, phi^2), normalised.
@@ -115,7 +117,7 @@ class Seams:
     def __init__(self, dups: np.ndarray, reps: np.ndarray, faces: np.ndarray, n_vertices: int,
                  tolerance: float = SEAM_TOLERANCE):
         self.tolerance = tolerance
-        self._one_point = None
+        self._cache = None  # (target rest, source rest, their terms): ``_rest_terms``
         self.dups, self.reps = np.asarray(dups, dtype=np.int64), np.asarray(reps, dtype=np.int64)
         self.n_vertices, self._faces = n_vertices, faces
         d = len(self.dups)
@@ -159,35 +161,47 @@ class Seams:
         (K, V, 3) of ``source_rest`` (both on the target's vertices), ``vertex_strength`` (V,)
         the transfer's strength per vertex and ``scale`` the target/source size ratio; None when
         they are all exactly zero (a real seam: its sides are one point of the source)."""
+        rest, follow, apart, noise = self._rest_terms(target_rest, source_rest)
+        d, r = self.dups[follow], self.reps[follow]
+        motion = posed[:, d] - posed[:, r]
+        motion -= apart
+        # Round-off of a map whose rows for the two vertices differ in their last bits (4e-16 m
+        # on 32 duplicates of the split body through a correspondence) is no motion: it would
+        # cost every pose the adjusted target edges (1.4 ms of 9.7 at 27k triangles).
+        motion[np.einsum("kdi,kdi->kd", motion, motion) <= noise] = 0.0
+        moving = motion.any()
+        if not moving and rest is None:
+            return None
+        K = len(posed)
+        c = np.zeros((len(self.dups), 3, K)) if rest is None else np.repeat(rest[:, :, None], K,
+                                                                             axis=2)
+        if moving:
+            s = 0.5 * (vertex_strength[d] + vertex_strength[r]) * scale
+            c[follow] += (s[:, None] * motion).transpose(1, 2, 0)
+        return c
+
+    def _rest_terms(self, target_rest: np.ndarray, source_rest: np.ndarray):
+        """What :meth:`offsets` needs of the rest shapes (kept for the last pair seen: a prepared
+        pair's): the target's rest offsets (D, 3) (None: all zero), the duplicates that follow the
+        source (indices), their source rest offsets and the squared round-off bound of a motion.
+
+        Only where the source has the two vertices at one point of its rest too (its own seam, or
+        lips it opens) does the pose say what happens between them. Elsewhere the two sides read
+        different parts of the source: a correspondence fitted to a split target (measured: 546 of
+        3724 duplicates of the split Anny body read source points 0.01 to 9 edge lengths, up to
+        58 mm, from their representative's) or a source not split where the target is; those stay
+        shut, one surface solved from the triangles of both sides."""
+        cached = self._cache
+        if cached is not None and cached[0] is target_rest and cached[1] is source_rest:
+            return cached[2]
         d, r = self.dups, self.reps
         rest = target_rest[d] - target_rest[r]
         apart = source_rest[d] - source_rest[r]
-        motion = (posed[:, d] - posed[:, r]) - apart
-        s = 0.5 * (vertex_strength[d] + vertex_strength[r]) * scale
-        # Only where the source has the two vertices at one point of its rest too (its own seam, or
-        # lips it opens) does the pose say what happens between them. Elsewhere the two sides read
-        # different parts of the source: a correspondence fitted to a split target (measured:
-        # 546 of 3724 duplicates of the split Anny body read source points 0.01 to 9 edge lengths,
-        # up to 58 mm, from their representative's) or a source not split where the target is;
-        # those stay shut, as one surface solved from the triangles of both sides.
-        s = np.where(self.one_point(source_rest), s, 0.0)
-        c = rest + s[:, None] * motion
-        if not c.any():
-            return None
-        return np.ascontiguousarray(c.transpose(1, 2, 0))
-
-    def one_point(self, source_rest: np.ndarray) -> np.ndarray:
-        """(D,) mask of the duplicates whose point of ``source_rest`` (on the target's vertices)
-        is their representative's, within ``SEAM_TOLERANCE`` of its size (kept for the last rest
-        seen: a prepared pair's)."""
-        cached = self._one_point
-        if cached is not None and cached[0] is source_rest:
-            return cached[1]
-        diagonal = np.linalg.norm(np.ptp(source_rest, axis=0))
-        gap = np.linalg.norm(source_rest[self.dups] - source_rest[self.reps], axis=1)
-        mask = gap <= self.tolerance * diagonal
-        self._one_point = (source_rest, mask)
-        return mask
+        diagonal = float(np.linalg.norm(np.ptp(source_rest, axis=0)))
+        follow = np.flatnonzero(np.linalg.norm(apart, axis=1) <= self.tolerance * diagonal)
+        terms = (rest if rest.any() else None, follow, apart[follow], (NOISE * diagonal) ** 2)
+        self._cache = (target_rest, source_rest, terms)
+        return terms
 
     def adjusted(self, T4: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """Target edges T4 (3, 2, N, K) less the edges of the offsets (D, 3, K) at the triangles
