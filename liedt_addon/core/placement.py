@@ -100,16 +100,18 @@ class ComponentPlacement:
         for ci, comp in enumerate(components):
             if ci:
                 centre = target_rest[comp].mean(axis=0)
-                dist, idx = [], []
+                dist, near = [], []
                 for tree, placed in zip(trees, components[:ci]):
                     d, j = tree.query(centre, k=min(NEIGHBOURHOOD_SIZE, len(placed)))
                     dist.append(np.atleast_1d(d))
-                    idx.append(placed[np.atleast_1d(j)])
-                dist, idx = np.concatenate(dist), np.concatenate(idx)
+                    near.append(placed[np.atleast_1d(j)])
+                dist, near = np.concatenate(dist), np.concatenate(near)
                 self.neighbourhoods.append(
-                    idx[np.argsort(dist, kind="stable")[:NEIGHBOURHOOD_SIZE]])
+                    near[np.argsort(dist, kind="stable")[:NEIGHBOURHOOD_SIZE]])
             if ci < len(components) - 1:
                 trees.append(cKDTree(target_rest[comp]))
+        # Loose vertices are scaled by the size ratio of every vertex that counts (the loop above
+        # once overwrote this with the last component's neighbourhood).
         self.mesh = idx if len(idx) else np.arange(n)
 
     def rest_terms(self, source_rest, target_rest) -> dict:

@@ -38,6 +38,33 @@ def test_loose_vertices_follow_their_offset():
     np.testing.assert_allclose(X[25:], S01[25:] + [1.0, 2.0, 3.0], atol=1e-12)
 
 
+def test_loose_vertices_scale_with_the_whole_mesh_beside_several_components():
+    """A loose vertex moves by the source's offset scaled by the target's size over the source's
+    (RMS radius of all the vertices that are in triangles), also when the mesh has several
+    pieces: it was the ratio of the last piece's neighbourhood alone. Here the first piece is
+    twice its source's size about its own centre and the second as it was, the pieces apart as in
+    the source, so the neighbourhood's ratio (2) and the whole mesh's differ."""
+    P, F = grid_mesh(5, 5)
+    second = P + [5.0, 0.0, 0.0]
+    loose = np.array([[2.0, 8.0, 0.0]])
+    source = np.vstack([P, second, loose])
+    faces = np.vstack([F, F + len(P)])
+    target = source.copy()
+    centre = P.mean(axis=0)
+    target[:len(P)] = centre + 2.0 * (P - centre)
+    moved = source.copy()
+    moved[-1] += [0.0, 0.0, 1.0]  # only the loose vertex moves
+    used = np.arange(2 * len(P))
+
+    def rms(points):
+        return np.sqrt(((points - points.mean(axis=0)) ** 2).sum(axis=1).mean())
+
+    ratio = rms(target[used]) / rms(source[used])
+    assert abs(ratio - 2.0) > 0.3  # the whole mesh's ratio is not the first piece's
+    X = transfer(source, moved, target, faces)
+    np.testing.assert_allclose(X[-1], target[-1] + [0.0, 0.0, ratio], atol=1e-9)
+
+
 def test_duplicate_vertices_and_seams_are_fine():
     """A seam: the grid cut along a column, with that column duplicated (as a UV split does)."""
     P, F = grid_mesh(6, 5)
@@ -54,7 +81,7 @@ def test_duplicate_vertices_and_seams_are_fine():
     S01[dup] = S01[seam]
     X = transfer(P2, S01, P2 * 1.3, F2)
     assert np.isfinite(X).all()
-    np.testing.assert_allclose(X[dup], X[seam], atol=0.05)
+    np.testing.assert_allclose(X[dup], X[seam], atol=1e-12)  # the seam stays shut
 
 
 def _collapse(shape, face):
