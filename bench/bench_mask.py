@@ -33,7 +33,7 @@ from liedt_addon.core import Transfer, solver
 def measure(verts, faces, method, pinned):
     real = solver.pin_masked
     if not pinned:
-        solver.pin_masked = lambda placed, _rest, _weights: placed
+        solver.pin_masked = lambda placed, _rest, _weights, _distinct=None: placed
     try:
         rows = []
         edges = _edges(faces)
