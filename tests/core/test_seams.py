@@ -74,21 +74,24 @@ def seam_gap(X, orig) -> float:
     return float(np.linalg.norm(X - X[..., first, :], axis=-1).max())
 
 
+def split_body(data, subject):
+    """(verts, faces, split faces, original vertex of each split vertex): the body split at the
+    sharp edges of ``subject``'s rest."""
+    V = data["verts"].astype(np.float64)
+    F = data["faces"].astype(np.int64)
+    faces, orig = split(F, sharp_edges(V[subject, 0], F))
+    return V, F, faces, orig
+
+
 @pytest.fixture(scope="module")
 def low(anny_low):
-    V = anny_low["verts"].astype(np.float64)
-    F = anny_low["faces"].astype(np.int64)
-    faces, orig = split(F, sharp_edges(V[0, 0], F))
-    return V, F, faces, orig
+    return split_body(anny_low, 0)
 
 
 @pytest.fixture(scope="module")
 def full_split(anny_full):
     """Subject 1's full-resolution body split at its sharp edges (as t08 of the review)."""
-    V = anny_full["verts"].astype(np.float64)
-    F = anny_full["faces"].astype(np.int64)
-    faces, orig = split(F, sharp_edges(V[1, 0], F))
-    return V, F, faces, orig
+    return split_body(anny_full, 1)
 
 
 def test_the_split_meshes_have_seams(low, full_split):
