@@ -328,11 +328,91 @@ def correspond(source_rest, source_faces, target_rest, target_faces, markers=Non
     # BLAS at one thread, as around every engine call: with two, the fit's round-off moved which
     # triangle some points project onto (a map entry by up to 0.75, a result by up to 4.5 mm).
     with threads.limited():
+        welded = _Welded.of(source_rest, source_faces, target_rest, target_faces, markers)
+        if welded is not None:
+            return welded.expand(correspond(*welded.meshes, welded.markers, progress, in_place))
         if in_place:
             return _bound_in_place(source_rest, source_faces, target_rest, target_faces,
                                    markers, progress)
         return _correspond(source_rest, source_faces, target_rest, target_faces, markers,
                            progress)
+
+
+class _Welded:
+    """Two rest meshes with their coincident vertices welded (a mesh split at UV seams or hard
+    edges, as glTF and FBX imports are): the correspondence is made between the welded meshes,
+    whose pieces are whole again, and read back onto the meshes as given (:meth:`expand`). Split
+    at its sharp edges, a decimated Anny body came apart into pieces that the alignment, the
+    guides (no main piece) and the fit each took on their own: fit distance 3.1 -> 15.8 mm."""
+
+    def __init__(self, meshes, welds, markers):
+        self.original = meshes
+        self.welds = welds  # per mesh: (kept original vertices, welded index of every vertex)
+        self.meshes = []
+        for (rest, faces), weld in zip(meshes, welds):
+            if weld is None:
+                self.meshes += [rest, faces]
+            else:
+                kept, index = weld
+                self.meshes += [rest[kept], index[faces]]
+        self.asked = markers  # recorded as asked, on the meshes as given
+        self.markers = markers
+        if markers is not None and len(markers):
+            m = np.array(markers, dtype=np.int64)
+            for col, weld in enumerate(welds):
+                if weld is not None:
+                    m[:, col] = weld[1][m[:, col]]
+            self.markers = m
+
+    @classmethod
+    def of(cls, source_rest, source_faces, target_rest, target_faces, markers):
+        """The welded pair, or None when neither mesh has coincident vertices (the meshes are
+        then used as they are, bit for bit)."""
+        from .seams import coincident
+
+        src, sf, tgt, tf = _validated(source_rest, source_faces, target_rest, target_faces)
+        _checked_markers(markers, len(src), len(tgt))  # named on the meshes as given
+        welds = []
+        for rest in (src, tgt):
+            found = coincident(rest)
+            if found is None:
+                welds.append(None)
+                continue
+            dups, reps = found
+            representative = np.arange(len(rest))
+            representative[dups] = reps
+            kept = np.ones(len(rest), dtype=bool)
+            kept[dups] = False
+            rank = np.cumsum(kept) - 1
+            welds.append((np.flatnonzero(kept), rank[representative]))
+        if welds == [None, None]:
+            return None
+        return cls(((src, sf), (tgt, tf)), welds, markers)
+
+    def expand(self, corr: Correspondence) -> Correspondence:
+        """``corr`` of the welded meshes, on the meshes as given: each duplicate target vertex
+        reads as its representative, each welded source vertex is its representative's (the
+        triangles are the same ones, in the same order)."""
+        (src, sf), (tgt, tf) = self.original
+        source_weld, target_weld = self.welds
+        vertex_map, distance, fitted = corr.vertex_map, corr.distance, corr.fitted_source
+        if target_weld is not None:
+            vertex_map, distance = vertex_map[target_weld[1]], distance[target_weld[1]]
+        if source_weld is not None:
+            kept, index = source_weld
+            columns = sp.csr_matrix((np.ones(len(kept)), (np.arange(len(kept)), kept)),
+                                    shape=(len(kept), len(src)))
+            vertex_map, fitted = vertex_map @ columns, fitted[index]
+        triangle_map = corr._triangle_map
+        if triangle_map is None:
+            triangle_map = corr._build_triangle_map
+        return Correspondence(
+            triangle_map, sp.csr_matrix(vertex_map), distance, corr.residual, corr.similarity,
+            fitted, corr.alignment_residual, mesh_digest(src, sf), mesh_digest(tgt, tf),
+            n_triangles=corr.n_triangles, same_surface=corr.same_surface,
+            in_place=corr.in_place,
+            markers=_checked_markers(self.asked, len(src), len(tgt)) if self.asked is not None
+            and len(self.asked) else ())
 
 
 def _bound_in_place(source_rest, source_faces, target_rest, target_faces, markers, progress):

@@ -22,6 +22,7 @@ import numpy as np
 
 from .closest_point import ClosestPoints
 from .placement import mesh_components
+from .seams import coincident
 
 VOTE_TRIM = 4.0
 VOTE_MARGIN = 0.2
@@ -91,8 +92,17 @@ def outward_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """``faces`` with every piece whose signed volume is negative (wound inside out) turned over,
     so that its normals point out (a copy; the input when nothing turns). The signed volume is
     that of a closed piece; for an open one (a garment) it is that of the surface closed through
-    the origin, which is still the side its normals mostly face for a shell around its centre."""
-    labels = pieces(faces, len(vertices))
+    the origin, which is still the side its normals mostly face for a shell around its centre.
+    A mesh split at seams (coincident vertices) is one piece across them: its small split pieces,
+    open, could not tell their side alone (456 of the low-res body's 2,454 triangles split at its
+    sharp edges turned inside out)."""
+    seams = coincident(vertices)
+    joined = faces
+    if seams is not None:
+        representative = np.arange(len(vertices))
+        representative[seams[0]] = seams[1]
+        joined = representative[faces]
+    labels = pieces(joined, len(vertices))
     a, b, c = (vertices[faces[:, i]] - vertices.mean(axis=0) for i in range(3))
     volume = np.bincount(labels, weights=np.einsum("ij,ij->i", a, np.cross(b, c)),
                          minlength=int(labels.max()) + 1 if len(labels) else 0)

@@ -167,9 +167,10 @@ def test_a_reweighted_system_keeps_its_seams(low):
 @pytest.mark.parametrize("adaptive", [False, True])
 def test_seams_stay_shut_through_a_correspondence(anny_low, full_split, sampling, adaptive):
     """Low-res source (unsplit) onto another subject's full-res body split at its sharp edges
-    (the review's t08: 15 mm open before). The fitted correspondence reads 546 of the 3724
-    duplicates at source points away from their representative's (up to 58 mm: the fit moves
-    the split pieces apart); those seams stay shut too."""
+    (the review's t08: 15 mm open before). Fitted to the split mesh as it was, the
+    correspondence read 546 of the 3724 duplicates at source points away from their
+    representative's (up to 58 mm: the fit moved the split pieces apart); it is made between
+    the welded meshes now (test below), and those seams stay shut either way."""
     Vl = anny_low["verts"].astype(np.float64)
     Fl = anny_low["faces"].astype(np.int64)
     V, F, faces, orig = full_split
@@ -186,6 +187,51 @@ def test_seams_stay_shut_through_a_correspondence(anny_low, full_split, sampling
     err = np.linalg.norm(out - truth, axis=-1).mean()
     err_unsplit = np.linalg.norm(unsplit - truth, axis=-1).mean()
     assert err < 1.1 * err_unsplit
+
+
+@pytest.mark.parametrize("sampling", ["binding", "vertices", "triangles"])
+def test_a_split_mesh_corresponds_and_transfers_as_its_unsplit_original(anny_low, full_split,
+                                                                        sampling):
+    """The correspondence is made between the welded meshes: onto a split target its maps are
+    the unsplit target's read at every copy (fitted to the split pieces as they were, the fit
+    distance of a split decimated body was 5x the unsplit one's), from a split source they read
+    the same points, markers are named on the meshes as given, and the transfers through them
+    are the unsplit ones at every point."""
+    Vl = anny_low["verts"].astype(np.float64)
+    Fl = anny_low["faces"].astype(np.int64)
+    V, F, faces, orig = full_split
+    _, first = np.unique(orig, return_index=True)
+    source_faces, source_orig = split(Fl, sharp_edges(Vl[0, 0], Fl))
+    # Two markers where they belong: low-res vertices and the nearest full-res vertex of the
+    # target subject to the same vertex of its low-res body.
+    picked = np.array([5, 600])
+    nearest = np.argmin(((V[1, 0][None] - Vl[1, 0][picked][:, None]) ** 2).sum(-1), axis=1)
+    markers = np.stack([picked, nearest], axis=1)
+    plain = correspond(Vl[0, 0], Fl, V[1, 0], F, markers=markers)
+    onto_split = correspond(Vl[0, 0], Fl, V[1, 0][orig], faces,
+                            markers=np.stack([picked, first[nearest]], axis=1))
+    assert onto_split.matches(Vl[0, 0], Fl, V[1, 0][orig], faces)
+    assert (onto_split.vertex_map != plain.vertex_map[orig]).nnz == 0
+    np.testing.assert_array_equal(onto_split.distance, plain.distance[orig])
+    assert onto_split.residual == plain.residual
+    _, source_first = np.unique(source_orig, return_index=True)
+    source_markers = np.stack([source_first[markers[:, 0]], markers[:, 1]], axis=1)
+    from_split = correspond(Vl[0, 0][source_orig], source_faces, V[1, 0], F,
+                            markers=source_markers)
+    assert from_split.made_with(source_markers) and not from_split.made_with(markers)
+    np.testing.assert_allclose(from_split.vertex_map @ Vl[0, 0][source_orig],
+                               plain.vertex_map @ Vl[0, 0], atol=1e-15, rtol=0)
+    poses = Vl[0, [3, 4]]
+    want = CrossTopologyTransfer(Vl[0, 0], Fl, V[1, 0], F, correspondence=plain,
+                                 sampling=sampling)(poses)
+    got = CrossTopologyTransfer(Vl[0, 0], Fl, V[1, 0][orig], faces, correspondence=onto_split,
+                                sampling=sampling)(poses)
+    np.testing.assert_allclose(got[:, first], want, atol=1e-9, rtol=0)
+    assert seam_gap(got, orig) < SHUT
+    got = CrossTopologyTransfer(Vl[0, 0][source_orig], source_faces, V[1, 0], F,
+                                correspondence=from_split, sampling=sampling)(
+                                    poses[:, source_orig])
+    np.testing.assert_allclose(got, want, atol=1e-9, rtol=0)
 
 
 def test_seams_stay_shut_on_a_decimated_split_target_through_a_correspondence(anny_low):
