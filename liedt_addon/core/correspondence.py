@@ -53,6 +53,7 @@ from .closest_point import ClosestPoints, triangle_normals, vertex_normals
 from .errors import CorrespondenceError, LiedtError
 from .lie_group import corner_indices
 from .orientation import agreeing_faces
+from .seams import representatives
 from .surface_fit import barycentric_rows, fit
 
 # The bounds of a usable correspondence, as shares of the target's bounding-box diagonal: the
@@ -368,21 +369,15 @@ class _Welded:
     def of(cls, source_rest, source_faces, target_rest, target_faces, markers):
         """The welded pair, or None when neither mesh has coincident vertices (the meshes are
         then used as they are, bit for bit)."""
-        from .seams import coincident
-
         src, sf, tgt, tf = _validated(source_rest, source_faces, target_rest, target_faces)
         _checked_markers(markers, len(src), len(tgt))  # named on the meshes as given
         welds = []
         for rest in (src, tgt):
-            found = coincident(rest)
-            if found is None:
+            representative = representatives(rest)
+            if representative is None:
                 welds.append(None)
                 continue
-            dups, reps = found
-            representative = np.arange(len(rest))
-            representative[dups] = reps
-            kept = np.ones(len(rest), dtype=bool)
-            kept[dups] = False
+            kept = representative == np.arange(len(rest))
             rank = np.cumsum(kept) - 1
             welds.append((np.flatnonzero(kept), rank[representative]))
         if welds == [None, None]:

@@ -68,7 +68,7 @@ from .lie_group import (
 )
 from .orientation import outward_faces
 from .same_surface import mean_edge_length
-from .seams import coincident
+from .seams import representatives
 from .solver import (
     _TRIANGLE_TRANSFERS,
     POSE_CHUNK,
@@ -508,13 +508,11 @@ class SurfaceBinding:
         if not self.active:
             return
         rows = np.concatenate(self._corners)
-        seams = coincident(source_rest)
-        if seams is not None:
+        representative = representatives(source_rest)
+        if representative is not None:
             # A source split at seams: each point's normal and gradient average the triangles of
             # every side (the correspondence reads representatives only, see correspond()); the
             # triangles keep their own corners, so a pose that opens a seam is read as it is.
-            representative = np.arange(n_source)
-            representative[seams[0]] = seams[1]
             rows = representative[rows]
         self._incidence = sp.csr_matrix((np.ones(len(rows)), (rows, np.tile(
             np.arange(len(source_faces)), 3))), shape=(n_source, len(source_faces)))

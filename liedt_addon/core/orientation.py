@@ -22,7 +22,7 @@ import numpy as np
 
 from .closest_point import ClosestPoints
 from .placement import mesh_components
-from .seams import coincident
+from .seams import representatives
 
 VOTE_TRIM = 4.0
 VOTE_MARGIN = 0.2
@@ -96,12 +96,8 @@ def outward_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     A mesh split at seams (coincident vertices) is one piece across them: its small split pieces,
     open, could not tell their side alone (456 of the low-res body's 2,454 triangles split at its
     sharp edges turned inside out)."""
-    seams = coincident(vertices)
-    joined = faces
-    if seams is not None:
-        representative = np.arange(len(vertices))
-        representative[seams[0]] = seams[1]
-        joined = representative[faces]
+    representative = representatives(vertices)
+    joined = faces if representative is None else representative[faces]
     labels = pieces(joined, len(vertices))
     a, b, c = (vertices[faces[:, i]] - vertices.mean(axis=0) for i in range(3))
     volume = np.bincount(labels, weights=np.einsum("ij,ij->i", a, np.cross(b, c)),

@@ -108,6 +108,17 @@ def coincident(rest: np.ndarray, tolerance: float = SEAM_TOLERANCE):
     return members[dup].astype(np.int64), reps[dup]
 
 
+def representatives(rest: np.ndarray, tolerance: float = SEAM_TOLERANCE):
+    """(V,) each vertex's group representative (itself when it coincides with no other), or None
+    when no two vertices of ``rest`` coincide (``coincident``)."""
+    found = coincident(rest, tolerance)
+    if found is None:
+        return None
+    representative = np.arange(len(rest))
+    representative[found[0]] = found[1]
+    return representative
+
+
 class Seams:
     """The coincident vertices of one target topology (see the module docstring): ``dups``,
     ``reps`` (D,) each duplicate with its representative, ``welded_faces`` (faces naming
