@@ -356,9 +356,9 @@ class _Welded:
             else:
                 kept, index = weld
                 self.meshes += [rest[kept], index[faces]]
-        self.asked = markers  # recorded as asked, on the meshes as given
+        self.asked = markers  # checked, as asked on the meshes as given (None: none)
         self.markers = markers
-        if markers is not None and len(markers):
+        if markers is not None:
             m = np.array(markers, dtype=np.int64)
             for col, weld in enumerate(welds):
                 if weld is not None:
@@ -370,7 +370,7 @@ class _Welded:
         """The welded pair, or None when neither mesh has coincident vertices (the meshes are
         then used as they are, bit for bit)."""
         src, sf, tgt, tf = _validated(source_rest, source_faces, target_rest, target_faces)
-        _checked_markers(markers, len(src), len(tgt))  # named on the meshes as given
+        markers = _checked_markers(markers, len(src), len(tgt))  # on the meshes as given
         welds = []
         for rest in (src, tgt):
             representative = representatives(rest)
@@ -405,9 +405,7 @@ class _Welded:
             triangle_map, sp.csr_matrix(vertex_map), distance, corr.residual, corr.similarity,
             fitted, corr.alignment_residual, mesh_digest(src, sf), mesh_digest(tgt, tf),
             n_triangles=corr.n_triangles, same_surface=corr.same_surface,
-            in_place=corr.in_place,
-            markers=_checked_markers(self.asked, len(src), len(tgt)) if self.asked is not None
-            and len(self.asked) else ())
+            in_place=corr.in_place, markers=() if self.asked is None else self.asked)
 
 
 def _bound_in_place(source_rest, source_faces, target_rest, target_faces, markers, progress):

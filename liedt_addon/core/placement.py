@@ -79,13 +79,9 @@ class ComponentPlacement:
         for i, comp in enumerate(components):
             label[comp] = i
         self.label = np.maximum(label, 0)  # loose vertices are overwritten after the shift
-        # With seams, the size ratio of their offsets (``seams.Seams.offsets``): all the counted
-        # vertices.
-        self._sized = None
         if distinct is not None:
             components = [c[distinct[c]] for c in components]
             used = used & distinct
-            self._sized = np.flatnonzero(used)
         # The vertices of each component that count (all of them without seams).
         self._counted = components
         sizes = np.array([len(c) for c in components], dtype=float)
@@ -110,16 +106,15 @@ class ComponentPlacement:
                     near[np.argsort(dist, kind="stable")[:NEIGHBOURHOOD_SIZE]])
             if ci < len(components) - 1:
                 trees.append(cKDTree(target_rest[comp]))
-        # Loose vertices are scaled by the size ratio of every vertex that counts (the loop above
-        # once overwrote this with the last component's neighbourhood).
+        # The whole mesh's size ratio is that of every vertex that counts (the loop above once
+        # overwrote this with the last component's neighbourhood).
         self.mesh = idx if len(idx) else np.arange(n)
 
     def rest_terms(self, source_rest, target_rest) -> dict:
         """Quantities of :meth:`place` that depend only on the two rest shapes (compute once)."""
         mesh = self.mesh
-        terms = {"loose_scale": scale_ratio(target_rest[mesh], source_rest[mesh])}
-        if self._sized is not None:
-            terms["seam_scale"] = scale_ratio(target_rest[self._sized], source_rest[self._sized])
+        # The whole mesh's size ratio: loose vertices' offsets and the seams' (``seams.Seams``).
+        terms = {"mesh_scale": scale_ratio(target_rest[mesh], source_rest[mesh])}
         if self.components:
             terms["src_c"] = self.mean_op @ source_rest
             terms["tgt_c"] = self.mean_op @ target_rest
@@ -171,7 +166,7 @@ class ComponentPlacement:
             out = np.moveaxis(Xv, 2, 0) + shift[:, self.label]
         if len(self.loose):
             lv = self.loose
-            out[:, lv] = target_rest[lv] + (terms["loose_scale"] * vertex_strength[lv])[:, None] * (
+            out[:, lv] = target_rest[lv] + (terms["mesh_scale"] * vertex_strength[lv])[:, None] * (
                 Pv[..., lv].transpose(1, 2, 0) - source_rest[lv])
         return out
 

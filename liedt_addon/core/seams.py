@@ -146,6 +146,8 @@ class Seams:
         members = np.unique(np.concatenate([self.dups, self.reps]))
         self._members = members
         self._count = np.bincount(self._group[members], minlength=n_vertices)
+        self._distinct = np.ones(n_vertices, dtype=bool)
+        self._distinct[self.dups] = False
 
     @classmethod
     def find(cls, rest: np.ndarray, faces: np.ndarray, tolerance: float = SEAM_TOLERANCE):
@@ -242,7 +244,5 @@ class Seams:
         return out
 
     def distinct(self) -> np.ndarray:
-        """(V,) mask of the vertices that are not duplicates (one per point)."""
-        keep = np.ones(self.n_vertices, dtype=bool)
-        keep[self.dups] = False
-        return keep
+        """(V,) mask of the vertices that are not duplicates (one per point; read only)."""
+        return self._distinct

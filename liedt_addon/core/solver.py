@@ -354,7 +354,7 @@ class TargetSolver:
                     Kv = (Pv if source_posed is posed or pair.kernel_on_target else
                           np.ascontiguousarray(source_posed[k:k + chunk].transpose(2, 0, 1)))
                     offsets = None if self.seams is None else self.seams.offsets(
-                        tgt, src, posed[k:k + chunk], vertex_strength, pair.terms["seam_scale"])
+                        tgt, src, posed[k:k + chunk], vertex_strength, pair.terms["mesh_scale"])
                     if pair.joint is None:
                         T4 = pair.kernel.target_edges(Kv, tri_strength)
                         X = creases.solve(self._system, T4, self._creases, tgt, src,

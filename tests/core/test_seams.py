@@ -315,7 +315,7 @@ def test_a_separating_mouth_on_a_body(low):
     out = t(posed)
     d, r = seams.dups[:40], seams.reps[:40]
     sep = np.linalg.norm(out[d] - out[r], axis=1)
-    scale = t._pair.terms["seam_scale"]
+    scale = t._pair.terms["mesh_scale"]
     np.testing.assert_allclose(sep, scale * np.linalg.norm(posed[d] - posed[r], axis=1),
                                atol=1e-9)
     others = np.setdiff1d(np.arange(len(seams.dups)), np.arange(40))
