@@ -98,14 +98,17 @@ def mesh_not_shared(target, sources):
                 "make the target single-user first (Object > Relations > Make Single User)")
 
 
-def finite_rest(obj, label, positions):
-    """A rest shape with a NaN or infinite coordinate is refused naming its object (the engine's
-    own message would not say which of several targets)."""
+def checked_rest(obj, label):
+    """The rest positions (V, 3) float64 of ``obj``; one with a NaN or infinite coordinate is
+    refused naming its object (the engine's own message would not say which of several
+    targets)."""
+    positions = mesh_io.rest_positions(obj).astype(np.float64)
     bad = ~np.isfinite(positions).all(axis=1)
     if bad.any():
         raise InputError(f"{label} '{obj.name}' has a NaN or infinite coordinate at vertex "
                          f"{int(np.flatnonzero(bad)[0])} of its rest shape: fix or remove that "
                          "vertex")
+    return positions
 
 
 def meshes_not_shared(targets):

@@ -269,8 +269,7 @@ def _save(corr, path, key):
         os.close(fd)
         os.unlink(probe)
     except OSError as err:
-        raise core.CorrespondenceError(f"Cannot write the correspondence file {path}: "
-                                       f"{err.strerror or err}") from None
+        raise _unwritable(path, err) from None
     queued[path] = (corr, key)
 
 
@@ -278,9 +277,13 @@ def _write(corr, path, key):
     try:
         corr.save(path)
     except OSError as err:
-        raise core.CorrespondenceError(f"Cannot write the correspondence file {path}: "
-                                       f"{err.strerror or err}") from None
+        raise _unwritable(path, err) from None
     _synced[key, path] = _stamp(path)
+
+
+def _unwritable(path, err):
+    return core.CorrespondenceError(f"Cannot write the correspondence file {path}: "
+                                    f"{err.strerror or err}")
 
 
 def _queued(path, key):

@@ -15,7 +15,6 @@ import re
 import textwrap
 
 import bpy
-import numpy as np
 
 from ... import core
 from ...core import pc2
@@ -245,8 +244,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         if animated_topology is not None:
             checks.same_topology(rest, rest_topology, "source rest", animated, animated_topology,
                                  "animated source")
-        rest_co = mesh_io.rest_positions(rest).astype(np.float64)
-        checks.finite_rest(rest, "Source rest", rest_co)
+        rest_co = checks.checked_rest(rest, "Source rest")
         jobs = []
         for target in targets:
             jobs.append(self._target_job(context, rest, rest_topology, rest_co, animated,
@@ -286,8 +284,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
         checks.has_faces(target, topology)
         evaluated = animated.evaluated_get(context.evaluated_depsgraph_get()).data
         checks.evaluated_vertex_count(animated, len(evaluated.vertices), rest_topology.n_vertices)
-        target_co = mesh_io.rest_positions(target).astype(np.float64)
-        checks.finite_rest(target, "Target", target_co)
+        target_co = checks.checked_rest(target, "Target")
         inputs = TransferInputs(
             source_rest=rest, target=target, topology=topology, source_rest_co=rest_co,
             target_rest_co=target_co, method=METHODS[self.method],

@@ -165,7 +165,8 @@ def bake_steps(context, jobs, writers):
                 batch = np.empty((len(chunk), n_vertices, 3), np.float32)
                 for k, frame in enumerate(chunk):
                     scene.frame_set(frame)
-                    evaluated = animated.evaluated_get(context.evaluated_depsgraph_get())
+                    depsgraph = context.evaluated_depsgraph_get()
+                    evaluated = animated.evaluated_get(depsgraph)
                     mesh = evaluated.data
                     try:
                         checks.evaluated_vertex_count(animated, len(mesh.vertices), n_vertices)
@@ -173,7 +174,6 @@ def bake_steps(context, jobs, writers):
                         raise checks.InputError(f"At frame {frame}: {err}") from None
                     batch[k] = mesh_io.read_positions(mesh)
                     matrices[first + k] = np.array(evaluated.matrix_world, np.float64)
-                    depsgraph = context.evaluated_depsgraph_get()
                     for i, stream in enumerate(streams):
                         target_matrices[i, first + k] = np.array(
                             stream.job.inputs.target.evaluated_get(depsgraph).matrix_world,

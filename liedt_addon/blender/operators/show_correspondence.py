@@ -10,7 +10,6 @@ transfer that follows fits nothing, and a correspondence file given here is read
 transfers do."""
 
 import bpy
-import numpy as np
 
 from .. import checks, mesh_io, transfer_cache
 from ..checks import InputError
@@ -51,10 +50,8 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
         checks.has_faces(target, topology)
         source_topology = mesh_io.mesh_topology(source.data)
         space, mode = resolve(self, settings, "space", "correspondence")
-        source_co = mesh_io.rest_positions(source).astype(np.float64)
-        target_co = mesh_io.rest_positions(target).astype(np.float64)
-        checks.finite_rest(source, "Source rest", source_co)
-        checks.finite_rest(target, "Target", target_co)
+        source_co = checks.checked_rest(source, "Source rest")
+        target_co = checks.checked_rest(target, "Target")
         inputs = TransferInputs(
             source_rest=source, target=target, topology=topology, source_rest_co=source_co,
             target_rest_co=target_co, method="lie", strength=1.0, weights=None,

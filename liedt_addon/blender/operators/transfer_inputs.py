@@ -211,15 +211,13 @@ def read_transfer_inputs(op, context, several_targets=True, joint_aware=None):
                                                   "mask_vertex_group", "space", "correspondence")
     if joint_aware is None:
         joint_aware = resolve(op, settings, "joint_aware")
-    source_rest_co = mesh_io.rest_positions(source_rest).astype(np.float64)
-    checks.finite_rest(source_rest, "Source rest", source_rest_co)
+    source_rest_co = checks.checked_rest(source_rest, "Source rest")
     all_inputs = []
     for target in targets:
         checks.distinct(source_rest, "Source rest", target, "target")
         target_topo = mesh_io.mesh_topology(target.data)
         checks.has_faces(target, target_topo)
-        target_rest_co = mesh_io.rest_positions(target).astype(np.float64)
-        checks.finite_rest(target, "Target", target_rest_co)
+        target_rest_co = checks.checked_rest(target, "Target")
         world = use_world_space(space, source_rest, source_rest_co, target, target_rest_co)
         inputs = TransferInputs(
             source_rest=source_rest, target=target, topology=target_topo,
