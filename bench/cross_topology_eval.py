@@ -280,6 +280,34 @@ def write_checks_page(path, title, link, docstring, machine, seconds, table):
     print(f"wrote {path}")
 
 
+def checks_main(docstring, page, title, link, smoke_help, header, cases, row):
+    """The command line of a checks bench (``same_surface_checks``, ``in_place_checks``):
+    ``--write`` docs/``page``, ``--smoke`` (``smoke_help``); the Anny meshes loaded, one table
+    row ``row(*case)`` per case of ``cases(full, low, smoke)`` printed as it is measured, under
+    the ``header`` rows; the table printed, or written with :func:`write_checks_page`."""
+    parser = argparse.ArgumentParser(description=docstring.splitlines()[0])
+    parser.add_argument("--write", action="store_true", help=f"write docs/{page}")
+    parser.add_argument("--smoke", action="store_true", help=smoke_help)
+    args = parser.parse_args()
+    if args.smoke and args.write:
+        parser.error("--smoke does not write the page")
+    data = Path(ROOT) / "tests" / "data"
+    full = Meshes(data / "anny_full_13718v.npz", "full")
+    low = Meshes(data / "anny_lowres_1229v.npz", "low")
+    machine, start = describe_machine(), time.perf_counter()
+    rows = list(header)
+    for case in cases(full, low, args.smoke):
+        rows.append(row(*case))
+        print(rows[-1], flush=True)
+    table = "\n".join(rows)
+    if not args.write:
+        print(table)
+        return 0
+    write_checks_page(Path(ROOT) / "docs" / page, title, link, docstring, machine,
+                      time.perf_counter() - start, table)
+    return 0
+
+
 # -- the run ---------------------------------------------------------------------------------------
 
 class Row:

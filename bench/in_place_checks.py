@@ -23,9 +23,7 @@ Error: mean per-vertex distance after rigid alignment (``metrics.rigid_error``).
 
 from __future__ import annotations
 
-import argparse
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,8 +32,7 @@ for _path in (str(ROOT), str(Path(__file__).resolve().parent)):
         sys.path.insert(0, _path)
 
 import numpy as np
-from cross_topology_eval import Meshes, SurfaceDeform, modified, write_checks_page
-from machine import describe
+from cross_topology_eval import SurfaceDeform, checks_main, modified
 
 from liedt_addon.core import CorrespondenceError, CrossTopologyTransfer, correspond, metrics
 from liedt_addon.core.closest_point import vertex_normals
@@ -84,6 +81,8 @@ def cases(full, low, smoke=False):
                      f"vertices), from low-res s{s}")
             yield (label, low.verts[s, 0], low.faces, target, tf,
                    [low.verts[s, q] for q in poses], truths)
+    if smoke:  # one subdivision is the smoke run
+        return
     for s in subjects:
         shirt = Shirt(full.verts[s, 0], full.faces)
         target = shirt.on(full.verts[s, 0])
@@ -98,36 +97,20 @@ def _mm(value):
     return "refused" if value is None else f"{1e3 * value:.3f}"
 
 
+def row(label, src, sf, tgt, tf, posed, truths):
+    fitted = liedt_error(src, sf, tgt, tf, posed, truths, in_place=False)
+    in_place = liedt_error(src, sf, tgt, tf, posed, truths, in_place=True)
+    sd = SurfaceDeform.mean_error(src, sf, tgt, tf, posed, truths)
+    return f"| {label} | {_mm(fitted)} | {_mm(in_place)} | {_mm(sd)} |"
+
+
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--write", action="store_true", help="write docs/in-place.md")
-    parser.add_argument("--smoke", action="store_true",
-                        help="one subdivision, one shirt source, one pose (the test suite's run)")
-    args = parser.parse_args()
-    if args.smoke and args.write:
-        parser.error("--smoke does not write the page")
-    full = Meshes(ROOT / "tests" / "data" / "anny_full_13718v.npz", "full")
-    low = Meshes(ROOT / "tests" / "data" / "anny_lowres_1229v.npz", "low")
-    machine, start = describe(), time.perf_counter()
-    rows = [("| target, source | liedt fitted (mm) | liedt bound in place (mm) | "
-             "Surface Deform (mm) |"), "|---|---:|---:|---:|"]
-    for label, src, sf, tgt, tf, posed, truths in cases(full, low, args.smoke):
-        fitted = liedt_error(src, sf, tgt, tf, posed, truths, in_place=False)
-        in_place = liedt_error(src, sf, tgt, tf, posed, truths, in_place=True)
-        sd = SurfaceDeform.mean_error(src, sf, tgt, tf, posed, truths)
-        rows.append(f"| {label} | {_mm(fitted)} | {_mm(in_place)} | {_mm(sd)} |")
-        print(rows[-1], flush=True)
-        if args.smoke:
-            break
-    table = "\n".join(rows)
-    if not args.write:
-        print(table)
-        return 0
-    write_checks_page(ROOT / "docs" / "in-place.md",
-                      "Targets bound in place: checks on meshes not in the repository",
-                      "What binding in place is: [cross-topology.md](cross-topology.md).",
-                      __doc__, machine, time.perf_counter() - start, table)
-    return 0
+    return checks_main(
+        __doc__, "in-place.md", "Targets bound in place: checks on meshes not in the repository",
+        "What binding in place is: [cross-topology.md](cross-topology.md).",
+        "one subdivision, one pose (the test suite's run)",
+        ["| target, source | liedt fitted (mm) | liedt bound in place (mm) | Surface Deform (mm) |",
+         "|---|---:|---:|---:|"], cases, row)
 
 
 if __name__ == "__main__":

@@ -25,9 +25,7 @@ alignment (``metrics.rigid_error``).
 
 from __future__ import annotations
 
-import argparse
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,8 +34,7 @@ for _path in (str(ROOT), str(Path(__file__).resolve().parent)):
         sys.path.insert(0, _path)
 
 import numpy as np
-from cross_topology_eval import Embedding, Meshes, SurfaceDeform, modified, write_checks_page
-from machine import describe
+from cross_topology_eval import Embedding, SurfaceDeform, checks_main, modified
 
 from liedt_addon.core import CrossTopologyTransfer, metrics, same_surface
 
@@ -81,38 +78,24 @@ def cases(full, low, smoke=False):
                    truths)
 
 
+def row(label, src, sf, tgt, tf, posed, truths):
+    error, same = liedt_error(src, sf, tgt, tf, posed, truths)
+    fitted, _ = liedt_error(src, sf, tgt, tf, posed, truths, one_surface=False)
+    frames, _ = liedt_error(src, sf, tgt, tf, posed, truths, sampling="frames")
+    sd = SurfaceDeform.mean_error(src, sf, tgt, tf, posed, truths)
+    return (f"| {label} | {'yes' if same else 'no'} | {1e3 * error:.3f} | {1e3 * fitted:.3f} | "
+            f"{1e3 * frames:.3f} | {1e3 * sd:.3f} |")
+
+
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--write", action="store_true", help="write docs/same-surface.md")
-    parser.add_argument("--smoke", action="store_true",
-                        help="one decimation, one subdivision, one pose (the test suite's run)")
-    args = parser.parse_args()
-    if args.smoke and args.write:
-        parser.error("--smoke does not write the page")
-    full = Meshes(ROOT / "tests" / "data" / "anny_full_13718v.npz", "full")
-    low = Meshes(ROOT / "tests" / "data" / "anny_lowres_1229v.npz", "low")
-    machine, start = describe(), time.perf_counter()
-    rows = [("| target, source | one surface | liedt (mm) | liedt, fitted (mm) | "
-             'liedt, sampling="frames" (mm) | Surface Deform (mm) |'),
-            "|---|:---:|---:|---:|---:|---:|"]
-    for label, src, sf, tgt, tf, posed, truths in cases(full, low, args.smoke):
-        error, same = liedt_error(src, sf, tgt, tf, posed, truths)
-        fitted, _ = liedt_error(src, sf, tgt, tf, posed, truths, one_surface=False)
-        frames, _ = liedt_error(src, sf, tgt, tf, posed, truths, sampling="frames")
-        sd = SurfaceDeform.mean_error(src, sf, tgt, tf, posed, truths)
-        rows.append(f"| {label} | {'yes' if same else 'no'} | {1e3 * error:.3f} | "
-                    f"{1e3 * fitted:.3f} | {1e3 * frames:.3f} | {1e3 * sd:.3f} |")
-        print(rows[-1], flush=True)
-    table = "\n".join(rows)
-    if not args.write:
-        print(table)
-        return 0
-    write_checks_page(ROOT / "docs" / "same-surface.md",
-                      "One surface at two resolutions: checks on meshes not in the repository",
-                      "What the check is and how it was chosen: "
-                      "[cross-topology.md](cross-topology.md), step 1.",
-                      __doc__, machine, time.perf_counter() - start, table)
-    return 0
+    return checks_main(
+        __doc__, "same-surface.md",
+        "One surface at two resolutions: checks on meshes not in the repository",
+        "What the check is and how it was chosen: [cross-topology.md](cross-topology.md), step 1.",
+        "one decimation, one subdivision, one pose (the test suite's run)",
+        [("| target, source | one surface | liedt (mm) | liedt, fitted (mm) | "
+          'liedt, sampling="frames" (mm) | Surface Deform (mm) |'),
+         "|---|:---:|---:|---:|---:|---:|"], cases, row)
 
 
 if __name__ == "__main__":
