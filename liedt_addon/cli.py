@@ -212,8 +212,9 @@ def _common_operator_options(args):
                "strength": args.strength, "mask_vertex_group": args.mask}
     if args.correspondence:
         options["correspondence_file"] = os.path.abspath(args.correspondence)
-    if args.bind_in_place:
-        options["correspondence"] = "IN_PLACE"
+    # Scripts say what they mean, as a job file's targets do: fitted unless bound in place (the
+    # panel's Auto decides per target).
+    options["correspondence"] = "IN_PLACE" if args.bind_in_place else "FIT"
     return options
 
 

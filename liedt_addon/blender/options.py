@@ -73,6 +73,9 @@ PREVIEW_ACTION_ITEMS = (
     ("OFF", "Off", "Turn the live preview off, leaving the target as it was"),
 )
 CORRESPONDENCE_ITEMS = (
+    ("AUTO", "Auto", ("Each target of another mesh as it is: bound in place where it is placed on "
+                      "the source and covers only part of it (a garment, an accessory), else "
+                      "fitted as another character")),
     ("FIT", "Fit", ("Another character: align the source with the target and fit it onto the "
                     "target's shape")),
     ("IN_PLACE", "Bind in Place", ("The target is already placed on the source (a garment, an "
@@ -199,7 +202,7 @@ OPTIONS = {
                              "maximum error of this comparison", 0.0, remember=True,
                              extra={"min": 0.0, "soft_max": 200.0}),
     "correspondence": Option("enum", "Correspondence", "How a target of another mesh than the "
-                             "source's is put in correspondence with it", "FIT",
+                             "source's is put in correspondence with it", "AUTO",
                              CORRESPONDENCE_ITEMS),
     "correspondence_file": Option(
         "path", "Correspondence File", "Targets of another mesh than the source's: a "

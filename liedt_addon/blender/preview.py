@@ -310,7 +310,8 @@ def _read_inputs(target, settings):
     inputs.source_rest_co = inputs.source_space(inputs.source_rest_co)
     inputs.target_rest_co = inputs.target_space(inputs.target_rest_co)
     # Another mesh: the markers too (read again), and bound in place as when it started.
-    set_source_mesh(inputs, mesh_io.mesh_topology(source_rest.data), in_place=settings.in_place)
+    set_source_mesh(inputs, mesh_io.mesh_topology(source_rest.data),
+                    correspondence="IN_PLACE" if settings.in_place else "FIT")
     return _Prepared(inputs, (source_co, target_co))
 
 

@@ -11,7 +11,7 @@
 """
 
 from . import metrics
-from .correspondence import Correspondence, correspond
+from .correspondence import Correspondence, correspond, placed_on_source
 from .cross_topology import CrossTopologyTransfer
 from .errors import (
     CorrespondenceError,
@@ -42,6 +42,7 @@ __all__ = [
     "Transfer",
     "correspond",
     "metrics",
+    "placed_on_source",
     "transfer",
     "triangulate_polygons",
 ]

@@ -76,6 +76,10 @@ IN_PLACE_LIMIT = 0.1
 COVERAGE_REACH = 0.05
 COVERAGE_LIMIT = 0.15
 COVERAGE_SAMPLES = 2000
+# A part placed on the source (``placed_on_source``) has at most this share of its area farther
+# than COVERAGE_REACH from it (a garment: none; another body turned where the source stands: 19%
+# and more).
+PLACED_OFF = 0.05
 # Quadrature points per target triangle in the forward samples (barycentric coordinates): the
 # centroid and three points towards the corners for a target with fewer triangles than the source
 # (each spans several source triangles), the centroid alone for a finer one (measured on three
@@ -408,6 +412,30 @@ class _Welded:
             in_place=corr.in_place, markers=() if self.asked is None else self.asked)
 
 
+def placed_on_source(source_rest, source_faces, target_rest, target_faces) -> bool:
+    """Whether a target of another mesh, given in the source rest's frame, is a part placed on
+    the source, to bind in place (a garment, an accessory), rather than another character to fit:
+    it lies on the source (on average within ``IN_PLACE_LIMIT`` of the source's size of its
+    surface, and at most ``PLACED_OFF`` of its area farther than ``COVERAGE_REACH`` of that size)
+    and covers only part of it (more than ``COVERAGE_LIMIT`` of the source's area farther
+    than that from the target: the fit refuses such a pair). Another character covers the source
+    where it stands on it, and its limbs leave it where it stands turned; a render mesh of the
+    source is whole too: all three are for the fit (ask for a render mesh to be bound in place).
+    Measured on the Anny bodies: a shirt 2 cm off the body leaves 55% of it uncovered and lies on
+    it everywhere; another body at the same place leaves at most 4% of the source uncovered (and
+    has up to 8% of its own area off it), turned there by 0.8 rad 25-27% but with 19-31% off."""
+    src, sf, tgt, tf = _validated(source_rest, source_faces, target_rest, target_faces)
+    diag = float(np.linalg.norm(src.max(axis=0) - src.min(axis=0)))
+    if diag <= 0:
+        return False
+    reach = COVERAGE_REACH * diag
+    distance, weights = _sample_distances(tgt, tf, ClosestPoints(src, sf))
+    if float(weights @ distance) > IN_PLACE_LIMIT * diag \
+            or float(weights[distance > reach].sum()) > PLACED_OFF:
+        return False  # not on the source: the common case, a character beside it, ends here
+    return _uncovered(src, sf, ClosestPoints(tgt, tf), reach) > COVERAGE_LIMIT
+
+
 def _bound_in_place(source_rest, source_faces, target_rest, target_faces, markers, progress):
     src, sf, tgt, tf = _validated(source_rest, source_faces, target_rest, target_faces)
     digests = mesh_digest(src, sf), mesh_digest(tgt, tf)
@@ -506,14 +534,19 @@ def _deferred_triangle_map(source, sf, tgt, tf, penalty):
                                  penalty)
 
 
-def _uncovered(points, faces, other: ClosestPoints, reach) -> float:
-    """Share of the surface (``points``, ``faces``) farther than ``reach`` from ``other``, on at
-    most COVERAGE_SAMPLES of its area-weighted samples (evenly strided)."""
+def _sample_distances(points, faces, other: ClosestPoints):
+    """(Distances from ``other``, area weights summing to 1) of at most COVERAGE_SAMPLES of the
+    surface's (``points``, ``faces``) area-weighted samples (evenly strided)."""
     samples, weights = surface_samples(points, faces)
     step = max(1, len(samples) // COVERAGE_SAMPLES)
     samples, weights = samples[::step], weights[::step]
-    far = other.query(samples)[3] > reach
-    return float(weights[far].sum() / weights.sum())
+    return other.query(samples)[3], weights / weights.sum()
+
+
+def _uncovered(points, faces, other: ClosestPoints, reach) -> float:
+    """Share of the surface (``points``, ``faces``) farther than ``reach`` from ``other``."""
+    distance, weights = _sample_distances(points, faces, other)
+    return float(weights[distance > reach].sum())
 
 
 def _check_coverage(start, sf, target_surface, tgt, tf, diag):

@@ -58,7 +58,8 @@ def test_a_garment_bound_in_place_follows_the_body(scene, capsys):
     before = data_snapshot()
     with pytest.raises(RuntimeError, match="No correspondence from source rest 'SrcRest' onto "
                        "target 'Shirt' .*can be bound in place instead of fitted"):
-        bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose", target="Shirt")
+        bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose", target="Shirt",
+                                    correspondence="FIT")
     assert data_snapshot() == before
     assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
                                        target="Shirt", output_name="posed",
@@ -78,7 +79,8 @@ def test_a_garment_bound_in_place_follows_the_body(scene, capsys):
     assert bool(summary["in_place"]) and not bool(summary["same_surface"])
     assert 15.0 < summary["mean_mm"] < 25.0  # 2 cm off a coarse body's surface
     with pytest.raises(RuntimeError, match="not two whole characters"):
-        bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="Shirt")
+        bpy.ops.liedt.show_correspondence(source_rest="SrcRest", target="Shirt",
+                                          correspondence="FIT")
 
 
 def test_the_panel_setting_reaches_shape_keys_bake_and_the_live_preview(scene, tmp_path, capsys):
@@ -282,3 +284,34 @@ def test_object_motion_is_not_added_to_a_garment_its_parent_moves(scene, tmp_pat
                                         filepath=str(tmp_path / "alone.pc2"),
                                         correspondence="IN_PLACE", overwrite=True) == {"FINISHED"}
     assert "that motion is not carried to 'Shirt'" in capsys.readouterr().out
+
+
+def test_auto_binds_the_garment_and_fits_the_character_in_one_transfer(scene, anny_full, capsys):
+    """Correspondence Auto (the default): one Transfer Pose onto a shirt on the body and another
+    character beside it binds the shirt in place and fits the character, each as its own choice
+    gives it; marker groups ask for the fit."""
+    full_verts, full_faces = anny_full
+    other = build_mesh_object("Other", full_verts[1, 0], full_faces)
+    other.location = (1.5, 0.0, 0.0)
+    assert bpy.context.scene.liedt.correspondence == "AUTO"
+    assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                       targets="Shirt, Other", output_name="auto") \
+        == {"FINISHED"}
+    out = capsys.readouterr().out
+    assert IN_PLACE_INFO.search(out)
+    assert re.search(r"'Other': different mesh: transferred through a correspondence fitted", out)
+    assert re.search(r"'Other': .*bound in place", out) is None
+    auto = {name: positions_of(bpy.data.objects[f"{name}_auto"]) for name in ("Shirt", "Other")}
+    for name, mode in (("Shirt", "IN_PLACE"), ("Other", "FIT")):
+        assert bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose",
+                                           target=name, output_name=f"{name}_own",
+                                           correspondence=mode) == {"FINISHED"}
+        np.testing.assert_array_equal(auto[name], positions_of(bpy.data.objects[f"{name}_own"]))
+    # A marker pair on the shirt: the user asks for a fit, which refuses a shirt (bound in
+    # place, the markers would be refused instead).
+    for obj in (bpy.data.objects["SrcRest"], bpy.data.objects["Shirt"]):
+        obj.vertex_groups.new(name="liedt_marker_1").add([0], 1.0, "REPLACE")
+    with pytest.raises(RuntimeError, match="No correspondence from source rest 'SrcRest' onto "
+                       "target 'Shirt'") as refused:
+        bpy.ops.liedt.transfer_pose(source_rest="SrcRest", source_pose="SrcPose", target="Shirt")
+    assert "overlap after alignment" in str(refused.value)

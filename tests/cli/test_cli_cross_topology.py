@@ -93,6 +93,12 @@ def test_bind_in_place_onto_an_obj_garment(addon, anny_low, tmp_path, capsys):
              "shirt": write_obj(tmp_path / "shirt.obj", shirt_rest, shirt_faces)}
     corr_path = tmp_path / "shirt.npz"
     transfer_cache.clear()
+    # Without the flag a script fits the target, as a job file's target is (the panel's Auto
+    # would bind it): refused, nothing written.
+    assert cli.main(["pose", "--source-rest", files["a_rest"], "--source-pose", files["a_pose"],
+                     "--target", files["shirt"], "--output", str(tmp_path / "fitted.obj")]) == 2
+    assert "not two whole characters" in capsys.readouterr().err
+    assert not (tmp_path / "fitted.obj").exists()
     assert cli.main(["pose", "--source-rest", files["a_rest"], "--source-pose", files["a_pose"],
                      "--target", files["shirt"], "--bind-in-place", "--correspondence",
                      str(corr_path), "--output", str(tmp_path / "posed.obj")]) == 0

@@ -16,6 +16,7 @@ from liedt_addon.core import (
     CrossTopologyTransfer,
     correspond,
     metrics,
+    placed_on_source,
 )
 from liedt_addon.core.closest_point import vertex_normals
 
@@ -155,3 +156,27 @@ def test_the_mode_survives_a_file_and_older_files_read_as_fitted(bodies, shirt, 
         older = {k: d[k] for k in d.files if k != "in_place"}
     np.savez(tmp_path / "older.npz", **older)
     assert not Correspondence.load(tmp_path / "older.npz").in_place
+
+
+def test_what_is_placed_on_the_source_is_told_from_another_character(bodies, shirt):
+    """``placed_on_source`` (Correspondence: Auto): a part sitting on the source is bound in
+    place; another character is fitted wherever it stands, and so is a whole render mesh."""
+    lv, lf, fv, ff = bodies
+    make, faces = shirt
+    low_make, low_faces = shirt_of(lv[2, 0], lf)
+    assert placed_on_source(fv[0, 0], ff, make(fv[0, 0]), faces)
+    assert placed_on_source(lv[2, 0], lf, low_make(lv[2, 0]), low_faces)
+    assert placed_on_source(100.0 * fv[0, 0], ff, 100.0 * make(fv[0, 0]), faces)  # centimetres
+    # Another character at the same place, turned there too, or the same body at another
+    # resolution.
+    for b in range(1, 5):
+        assert not placed_on_source(lv[0, 0], lf, fv[b, 0], ff)
+        for angle in (0.8, np.pi / 2):
+            c, s = np.cos(angle), np.sin(angle)
+            turned = fv[b, 0] @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+            assert not placed_on_source(lv[0, 0], lf, turned, ff)
+    assert not placed_on_source(lv[0, 0], lf, fv[0, 0], ff)
+    render, fine_faces = render_mesh(lv[1, 0], lf)
+    assert not placed_on_source(lv[1, 0], lf, render(lv[1, 0]), fine_faces)
+    # A shirt off the body is not on it (the fit then refuses it as not a whole character).
+    assert not placed_on_source(fv[0, 0], ff, make(fv[0, 0]) + [1.0, 0.0, 0.0], faces)

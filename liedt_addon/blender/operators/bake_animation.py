@@ -294,8 +294,7 @@ class LIEDT_OT_bake_animation(checks.SceneOperator, bpy.types.Operator):
             world=use_world_space(self.space, rest, rest_co, target, target_co))
         inputs.source_rest_co = inputs.source_space(rest_co)
         inputs.target_rest_co = inputs.target_space(target_co)
-        set_source_mesh(inputs, rest_topology, self.correspondence_file,
-                        in_place=self.correspondence == "IN_PLACE")
+        set_source_mesh(inputs, rest_topology, self.correspondence_file, self.correspondence)
         job = BakeJob(inputs, animated, list(range(first, last + 1)), self.output,
                       self.batch_size, carry_motion=self.object_motion == "CARRY")
         # The size check comes before anything per frame: a huge range is refused at once.

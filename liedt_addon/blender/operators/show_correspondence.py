@@ -58,8 +58,7 @@ class LIEDT_OT_show_correspondence(checks.SceneOperator, bpy.types.Operator):
             world=use_world_space(space, source, source_co, target, target_co))
         inputs.source_rest_co = inputs.source_space(source_co)
         inputs.target_rest_co = inputs.target_space(target_co)
-        set_source_mesh(inputs, source_topology, self.correspondence_file,
-                        in_place=mode == "IN_PLACE")
+        set_source_mesh(inputs, source_topology, self.correspondence_file, mode)
         if not inputs.cross:
             raise InputError(f"Source rest '{source.name}' and target '{target.name}' have the "
                              "same mesh: transfers between them are direct, with no "

@@ -226,8 +226,7 @@ def read_transfer_inputs(op, context, several_targets=True, joint_aware=None):
             weights=checks.mask_weights(target, mask), joint_aware=bool(joint_aware), world=world)
         inputs.source_rest_co = inputs.source_space(source_rest_co)
         inputs.target_rest_co = inputs.target_space(target_rest_co)
-        set_source_mesh(inputs, source_topo, getattr(op, "correspondence_file", ""),
-                        in_place=mode == "IN_PLACE")
+        set_source_mesh(inputs, source_topo, getattr(op, "correspondence_file", ""), mode)
         all_inputs.append(inputs)
     correspondence_files_distinct(all_inputs)
     op.source_rest = source_rest.name
@@ -246,16 +245,20 @@ def naming_the_pair(inputs):
                                 f"{err}") from None
 
 
-def set_source_mesh(inputs, source_topology, correspondence_file="", in_place=False):
+def set_source_mesh(inputs, source_topology, correspondence_file="", correspondence="FIT"):
     """Record the source rest's mesh on ``inputs``: nothing more when it is the target's (the
-    direct path), else its topology, the marker pairs (none when bound ``in_place``: nothing is
+    direct path), else its topology, the marker pairs (none when bound in place: nothing is
     fitted) and the correspondence file (``{target}`` filled in, made absolute) for the transfer
-    through a correspondence. The source must have faces; marker groups must pair up."""
+    through a correspondence. ``correspondence``: "FIT", "IN_PLACE" or "AUTO" (bound in place
+    when it is placed on the source, ``placed_on_source``). The source must have faces; marker
+    groups must pair up."""
     checks.has_faces(inputs.source_rest, source_topology, "Source rest")
     if mesh_io.same_mesh(inputs.topology, source_topology):
         return
     inputs.source_topology = source_topology
-    if in_place:
+    if correspondence == "AUTO":
+        correspondence = "IN_PLACE" if placed_on_source(inputs) else "FIT"
+    if correspondence == "IN_PLACE":
         # Where the target is placed on the source is the binding: the target rest in the
         # source rest's frame, whatever the two objects' origins, rotations and scales.
         for obj, label in ((inputs.source_rest, "Source"), (inputs.target, "Target")):
@@ -270,6 +273,26 @@ def set_source_mesh(inputs, source_topology, correspondence_file="", in_place=Fa
     if correspondence_file:
         setting = correspondence_file.replace("{target}", bpy.path.clean_name(inputs.target.name))
         inputs.correspondence_file = correspondence_path(setting)
+
+
+def placed_on_source(inputs):
+    """Correspondence Auto: whether the target (of another mesh) is a part placed on the source
+    (a garment, an accessory: ``core.placed_on_source``), to bind in place; else it is fitted as
+    another character. Marker groups ask for the fit, and so does a placement that cannot be
+    undone (a zero scale, which binding in place refuses)."""
+    source, target = inputs.source_rest, inputs.target
+    if markers.marker_pairs(source, target) is not None:
+        return False
+    try:
+        for obj in (source, target):
+            checks.world_space_invertible(obj, "")
+    except checks.InputError:
+        return False
+    source_co = mesh_io.rest_positions(source).astype(np.float64)
+    target_co = _affine(placement(source, target),
+                        mesh_io.rest_positions(target).astype(np.float64))
+    return core.placed_on_source(source_co, mesh_io.triangulate(inputs.source_topology, source_co),
+                                 target_co, mesh_io.triangulate(inputs.topology, target_co))
 
 
 def placement(source, target):
