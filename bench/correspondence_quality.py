@@ -15,6 +15,7 @@ to that truth; "torso" is the part of it on the vertices of the trunk (A's rest,
     .venv-bpy45/bin/python bench/correspondence_quality.py --times    # correspondence seconds
     .venv-bpy45/bin/python bench/correspondence_quality.py --times --before /tmp/rev --rounds 5
     .venv-bpy45/bin/python bench/correspondence_quality.py --smoke    # the test suite's run
+    .venv-bpy45/bin/python bench/correspondence_quality.py --transfer --pelvis-markers 4
 
 ``--transfer`` adds the transfer error of the same pairs (default sampling, the split's poses)
 and its ratio to the same-topology transfer, and the correlation of the two over the pairs.
@@ -67,6 +68,46 @@ def peer_markers(meshes, n=32):
             dist = np.minimum(dist, np.linalg.norm(points - points[chosen[-1]], axis=1))
         picked = body[src_res][chosen]
         _, nearest = cKDTree(meshes[tgt_res][0][a, 0]).query(src[picked])
+        return np.stack([picked, nearest], axis=1).astype(np.int64)
+    return markers
+
+
+def pelvis_markers(meshes, n, jitter=0.0):
+    """markers(src_res, a, b): n farthest-point vertices of subject a's body between 35% and 55%
+    of its height and within 13% of the height of its axis (the pelvis; the A-pose hands hanging
+    beside it are left out), paired as ``peer_markers`` pairs, or with ``jitter`` (metres) with a
+    vertex between half of it and all of it away from there (a marker placed by hand; the nearest
+    one where none is that near, as on the coarse mesh)."""
+    body = {"low": np.arange(meshes["low"][0].shape[2]),
+            "full": np.load(ROOT / "tests" / "data" / "anny_full_13718v.npz")["body_vertex_ids"]}
+
+    def markers(src_res, a, b):
+        tgt_res = "full" if src_res == "low" else "low"
+        src = meshes[src_res][0][a, 0]
+        points = src[body[src_res]]
+        z = points[:, 2]
+        h = float(np.ptp(z))
+        band = (z > z.min() + 0.35 * h) & (z < z.min() + 0.55 * h)
+        axis = points[band, :2].mean(axis=0)
+        band &= np.linalg.norm(points[:, :2] - axis, axis=1) < 0.13 * h
+        ids = body[src_res][band]
+        pts = src[ids]
+        chosen = [int(np.argmax(pts[:, 2]))]
+        dist = np.linalg.norm(pts - pts[chosen[0]], axis=1)
+        for _ in range(n - 1):
+            chosen.append(int(np.argmax(dist)))
+            dist = np.minimum(dist, np.linalg.norm(pts - pts[chosen[-1]], axis=1))
+        picked = ids[chosen]
+        other = meshes[tgt_res][0][a, 0]
+        tree = cKDTree(other)
+        _, nearest = tree.query(src[picked])
+        if jitter > 0:
+            rng = np.random.default_rng(7 * a + n)
+            for k, p in enumerate(src[picked]):
+                near = np.asarray(tree.query_ball_point(p, jitter), dtype=np.int64)
+                near = near[np.linalg.norm(other[near] - p, axis=1) > 0.5 * jitter]
+                if len(near):
+                    nearest[k] = int(rng.choice(near))
         return np.stack([picked, nearest], axis=1).astype(np.int64)
     return markers
 
@@ -210,6 +251,10 @@ def main():
                              "e.g. correspondence.GUIDE_WEIGHT=0")
     parser.add_argument("--markers", action="store_true",
                         help="with the 32 markers the public peer gets (cross_topology_eval.py)")
+    parser.add_argument("--pelvis-markers", type=int, default=0, metavar="N",
+                        help="with N markers on the pelvis (pelvis_markers)")
+    parser.add_argument("--marker-jitter", type=float, default=0.0, metavar="METRES",
+                        help="with --pelvis-markers: each placed up to this far off")
     parser.add_argument("--write", metavar="LABEL",
                         help="also write the table into docs/cross-topology.md, section LABEL")
     parser.add_argument("--times", action="store_true",
@@ -246,8 +291,11 @@ def main():
         if args.write:
             write_section(args.write, f"{what}\n\n{text}")
         return
+    markers = peer_markers(meshes) if args.markers else None
+    if args.pelvis_markers:
+        markers = pelvis_markers(meshes, args.pelvis_markers, args.marker_jitter)
     rows = run(meshes, SPLITS[args.split], PAIRS[:args.pairs], args.transfer, args.same,
-               markers=peer_markers(meshes) if args.markers else None)
+               markers=markers)
     text = (f"{summary(rows)}\n\n{correlation(rows)} Poses: the {args.split} split; "
             f"1-minute load average after: {os.getloadavg()[0]:.1f}.")
     print(text)
