@@ -39,7 +39,15 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from before_after import before_core
-from cross_topology_core import SPLITS, load, mean_error, row_groups, semantic
+from cross_topology_core import (
+    SPLITS,
+    load,
+    mean_error,
+    pelvis_vertices,
+    placed_markers,
+    row_groups,
+    semantic,
+)
 from machine import describe
 
 from liedt_addon.core import CrossTopologyTransfer, Transfer, correspond
@@ -73,42 +81,17 @@ def peer_markers(meshes, n=32):
 
 
 def pelvis_markers(meshes, n, jitter=0.0):
-    """markers(src_res, a, b): n farthest-point vertices of subject a's body between 35% and 55%
-    of its height and within 13% of the height of its axis (the pelvis; the A-pose hands hanging
-    beside it are left out), paired as ``peer_markers`` pairs, or with ``jitter`` (metres) with a
-    vertex between half of it and all of it away from there (a marker placed by hand; the nearest
-    one where none is that near, as on the coarse mesh)."""
+    """markers(src_res, a, b): n markers on the pelvis of subject a (``pelvis_vertices``), paired
+    as ``peer_markers`` pairs, or with ``jitter`` (metres) each placed off (``placed_markers``)."""
     body = {"low": np.arange(meshes["low"][0].shape[2]),
             "full": np.load(ROOT / "tests" / "data" / "anny_full_13718v.npz")["body_vertex_ids"]}
 
     def markers(src_res, a, b):
         tgt_res = "full" if src_res == "low" else "low"
         src = meshes[src_res][0][a, 0]
-        points = src[body[src_res]]
-        z = points[:, 2]
-        h = float(np.ptp(z))
-        band = (z > z.min() + 0.35 * h) & (z < z.min() + 0.55 * h)
-        axis = points[band, :2].mean(axis=0)
-        band &= np.linalg.norm(points[:, :2] - axis, axis=1) < 0.13 * h
-        ids = body[src_res][band]
-        pts = src[ids]
-        chosen = [int(np.argmax(pts[:, 2]))]
-        dist = np.linalg.norm(pts - pts[chosen[0]], axis=1)
-        for _ in range(n - 1):
-            chosen.append(int(np.argmax(dist)))
-            dist = np.minimum(dist, np.linalg.norm(pts - pts[chosen[-1]], axis=1))
-        picked = ids[chosen]
-        other = meshes[tgt_res][0][a, 0]
-        tree = cKDTree(other)
-        _, nearest = tree.query(src[picked])
-        if jitter > 0:
-            rng = np.random.default_rng(7 * a + n)
-            for k, p in enumerate(src[picked]):
-                near = np.asarray(tree.query_ball_point(p, jitter), dtype=np.int64)
-                near = near[np.linalg.norm(other[near] - p, axis=1) > 0.5 * jitter]
-                if len(near):
-                    nearest[k] = int(rng.choice(near))
-        return np.stack([picked, nearest], axis=1).astype(np.int64)
+        picked = pelvis_vertices(src, body[src_res], n)
+        placed = placed_markers(src[picked], meshes[tgt_res][0][a, 0], jitter, 7 * a + n)
+        return np.stack([picked, placed], axis=1).astype(np.int64)
     return markers
 
 

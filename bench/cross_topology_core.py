@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -59,6 +60,42 @@ def torso_mask(rest: np.ndarray) -> np.ndarray:
     centre = rest[(z > lo + 0.5 * h) & (z < lo + 0.8 * h)].mean(axis=0)
     radial = np.linalg.norm(rest[:, :2] - centre[:2], axis=1)
     return (z > lo + 0.5 * h) & (z < lo + 0.8 * h) & (radial < 0.14 * h)
+
+
+def pelvis_vertices(rest, body, n):
+    """n farthest-point vertices (indices into ``rest``) of the pelvis of an A-pose body (Z up):
+    the ``body`` vertices between 35% and 55% of the height, within 13% of the height of the
+    band's axis (the hands hanging beside it are left out)."""
+    points = rest[body]
+    z = points[:, 2]
+    h = float(np.ptp(z))
+    band = (z > z.min() + 0.35 * h) & (z < z.min() + 0.55 * h)
+    axis = points[band, :2].mean(axis=0)
+    band &= np.linalg.norm(points[:, :2] - axis, axis=1) < 0.13 * h
+    ids = body[band]
+    pts = rest[ids]
+    chosen = [int(np.argmax(pts[:, 2]))]
+    dist = np.linalg.norm(pts - pts[chosen[0]], axis=1)
+    for _ in range(n - 1):
+        chosen.append(int(np.argmax(dist)))
+        dist = np.minimum(dist, np.linalg.norm(pts - pts[chosen[-1]], axis=1))
+    return ids[chosen]
+
+
+def placed_markers(places, other, jitter=0.0, seed=0):
+    """The vertices of ``other`` (V, 3) a marker at each of ``places`` (n, 3) goes to: the nearest,
+    or with ``jitter`` (metres) one between half of it and all of it away (a marker placed by
+    hand; the nearest where none is that near, as on a coarse mesh)."""
+    tree = cKDTree(other)
+    nearest = tree.query(places)[1]
+    if jitter > 0:
+        rng = np.random.default_rng(seed)
+        for k, p in enumerate(places):
+            near = np.asarray(tree.query_ball_point(p, jitter), dtype=np.int64)
+            near = near[np.linalg.norm(other[near] - p, axis=1) > 0.5 * jitter]
+            if len(near):
+                nearest[k] = int(rng.choice(near))
+    return nearest
 
 
 def semantic(corr, truth, source_rest) -> dict:

@@ -37,6 +37,7 @@ for _path in (os.path.join(ROOT, "bench"), os.path.join(ROOT, "tools"), ROOT):
 
 import bpy
 import numpy as np
+from cross_topology_core import pelvis_vertices, placed_markers  # bench/cross_topology_core.py
 from machine import describe as describe_machine  # bench/machine.py
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -52,6 +53,10 @@ VARIANT_LABELS = {("lie", False): "Lie", ("lie", True): "Lie, Joint-Aware",
                   ("sumner", False): "Sumner", ("sumner", True): "Sumner, Joint-Aware"}
 N_MARKERS = 32
 MARKER_CASES = ("low_to_full", "full_to_low")  # where the marker-based peer runs
+# Markers a rigger places on the pelvis by hand (cross_topology_core.pelvis_vertices, each 1-2 cm
+# off its place), on every case across subjects.
+N_PELVIS, PELVIS_JITTER = 6, 0.02
+PELVIS_CASES = ("low_to_full", "full_to_low", "low_to_remesh", "full_to_remesh")
 VOXEL_SIZE = 0.012  # metres: 17k-25k vertices on the five Anny bodies
 FULL_FILE = os.path.join(ROOT, "tests", "data", "anny_full_13718v.npz")
 LOW_FILE = os.path.join(ROOT, "tests", "data", "anny_lowres_1229v.npz")
@@ -487,21 +492,40 @@ class Evaluation:
                 + ", ".join(f"{VARIANT_LABELS[v]} {row.mean(self.keys(a, b)) * 1e3:.2f} mm"
                             for v, row in rows.items()))
             if case.key in MARKER_CASES and not self.args.quick:
-                self.run_liedt_markers(case, a, b, correspond, CrossTopologyTransfer)
+                # The peer's 32 markers, default options: like with like beside the peer.
+                self.run_liedt_markers(case, a, b, "liedt_markers",
+                                       f"liedt Lie, the peer's {N_MARKERS} markers",
+                                       peer_markers(self.mesh(case.source),
+                                                    self.mesh(case.target), a))
+            if case.key in PELVIS_CASES and not self.args.quick:
+                self.run_liedt_markers(case, a, b, "liedt_pelvis",
+                                       f"liedt Lie, {N_PELVIS} markers on the pelvis placed by "
+                                       "hand (1-2 cm off)", self.pelvis_markers(case, a, b))
 
-    def run_liedt_markers(self, case, a, b, correspond, CrossTopologyTransfer):
-        """liedt with the peer's 32 markers, default options: like with like beside the peer."""
-        row = case.rows.setdefault("liedt_markers", Row(
-            f"liedt Lie, the peer's {N_MARKERS} markers", "liedt", reference="reference_lie_0"))
-        src, tgt = self.mesh(case.source), self.mesh(case.target)
-        src_rest, tgt_rest = src.verts[a, 0], tgt.verts[b, 0]
+    def pelvis_markers(self, case, a, b):
+        """A rigger's few markers on the pelvis: subject a's pelvis vertices at the source's
+        resolution, each paired with a target vertex 1-2 cm from where that vertex truly is on
+        subject b (b's own vertex at the source's resolution, on its surface to 1-2 mm)."""
+        src = self.mesh(case.source)
+        picked = pelvis_vertices(src.verts[a, 0], src.body_vertices, N_PELVIS)
+        placed = placed_markers(src.verts[b, 0, picked], self.rest(case.target, b),
+                                PELVIS_JITTER, 7 * a + b)
+        return np.stack([picked, placed], axis=1)
+
+    def run_liedt_markers(self, case, a, b, key, label, markers):
+        """liedt with these markers, default options, as row ``key``."""
+        from liedt_addon.core import CrossTopologyTransfer, correspond
+
+        row = case.rows.setdefault(key, Row(label, "liedt", reference="reference_lie_0"))
+        src = self.mesh(case.source)
+        src_rest, tgt_rest = src.verts[a, 0], self.rest(case.target, b)
+        tgt_faces = self.faces(case.target, b)
         start = time.perf_counter()
-        corr = correspond(src_rest, src.faces, tgt_rest, tgt.faces,
-                          markers=peer_markers(src, tgt, a))
+        corr = correspond(src_rest, src.faces, tgt_rest, tgt_faces, markers=markers)
         row.correspondence.append(time.perf_counter() - start)
         row.notes.append((getattr(corr, "residual", float("nan")), uncovered_triangles(corr)))
         start = time.perf_counter()
-        solver = CrossTopologyTransfer(src_rest, src.faces, tgt_rest, tgt.faces,
+        solver = CrossTopologyTransfer(src_rest, src.faces, tgt_rest, tgt_faces,
                                        correspondence=corr)
         row.setup.append(time.perf_counter() - start)
         for q in self.poses:
@@ -795,6 +819,11 @@ def write_report(ev, cases, path, command, start_load, end_load, figure_note, se
         "",
         ("liedt: `correspond()` then `CrossTopologyTransfer(..., correspondence=...)`, without "
          "markers, default options except the method and Joint-Aware (`adaptive=True`) as named. "
+         f"The row with {N_PELVIS} markers on the pelvis: what a rigger's few markers give "
+         "(`cross_topology_core.pelvis_vertices`: farthest points of A's body between 35% and "
+         "55% of its height, the hands left out), each paired with a target vertex "
+         f"{PELVIS_JITTER * 50:.0f}-{PELVIS_JITTER * 100:.0f} cm from where that vertex truly "
+         "is on B, as a hand places it (the nearest vertex where none is that near). "
          "Surface Deform: Blender's modifier with its default settings, the target bound to the "
          "source at rest, then the source moved to the pose and the evaluated target read, "
          f"headless (bpy {bpy.app.version_string})."),
