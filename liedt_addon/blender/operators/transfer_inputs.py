@@ -256,8 +256,12 @@ def set_source_mesh(inputs, source_topology, correspondence_file="", corresponde
     if mesh_io.same_mesh(inputs.topology, source_topology):
         return
     inputs.source_topology = source_topology
+    pairs = None if correspondence == "IN_PLACE" else \
+        markers.marker_pairs(inputs.source_rest, inputs.target)
     if correspondence == "AUTO":
-        correspondence = "IN_PLACE" if placed_on_source(inputs) else "FIT"
+        # Marker groups ask for the fit (they pair a fitted source).
+        correspondence = "FIT" if pairs is not None or not placed_on_source(inputs) \
+            else "IN_PLACE"
     if correspondence == "IN_PLACE":
         # Where the target is placed on the source is the binding: the target rest in the
         # source rest's frame, whatever the two objects' origins, rotations and scales.
@@ -269,7 +273,7 @@ def set_source_mesh(inputs, source_topology, correspondence_file="", corresponde
         inputs.target_rest_co = inputs.target_space(
             mesh_io.rest_positions(inputs.target).astype(np.float64))
     else:
-        inputs.markers = markers.marker_pairs(inputs.source_rest, inputs.target)
+        inputs.markers = pairs
     if correspondence_file:
         setting = correspondence_file.replace("{target}", bpy.path.clean_name(inputs.target.name))
         inputs.correspondence_file = correspondence_path(setting)
@@ -278,11 +282,9 @@ def set_source_mesh(inputs, source_topology, correspondence_file="", corresponde
 def placed_on_source(inputs):
     """Correspondence Auto: whether the target (of another mesh) is a part placed on the source
     (a garment, an accessory: ``core.placed_on_source``), to bind in place; else it is fitted as
-    another character. Marker groups ask for the fit, and so does a placement that cannot be
-    undone (a zero scale, which binding in place refuses)."""
+    another character. A placement that cannot be undone (a zero scale, which binding in place
+    refuses) asks for the fit too."""
     source, target = inputs.source_rest, inputs.target
-    if markers.marker_pairs(source, target) is not None:
-        return False
     try:
         for obj in (source, target):
             checks.world_space_invertible(obj, "")
