@@ -41,6 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from before_after import before_core
 from cross_topology_core import (
     SPLITS,
+    farthest_points,
     load,
     mean_error,
     pelvis_vertices,
@@ -68,13 +69,7 @@ def peer_markers(meshes, n=32):
     def markers(src_res, a, b):
         tgt_res = "full" if src_res == "low" else "low"
         src = meshes[src_res][0][a, 0]
-        points = src[body[src_res]]
-        chosen = [int(np.argmax(points[:, 2]))]
-        dist = np.linalg.norm(points - points[chosen[0]], axis=1)
-        for _ in range(n - 1):
-            chosen.append(int(np.argmax(dist)))
-            dist = np.minimum(dist, np.linalg.norm(points - points[chosen[-1]], axis=1))
-        picked = body[src_res][chosen]
+        picked = body[src_res][farthest_points(src[body[src_res]], n)]
         _, nearest = cKDTree(meshes[tgt_res][0][a, 0]).query(src[picked])
         return np.stack([picked, nearest], axis=1).astype(np.int64)
     return markers

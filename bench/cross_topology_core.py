@@ -62,6 +62,16 @@ def torso_mask(rest: np.ndarray) -> np.ndarray:
     return (z > lo + 0.5 * h) & (z < lo + 0.8 * h) & (radial < 0.14 * h)
 
 
+def farthest_points(points, k):
+    """k well-spread indices into ``points``: greedy farthest-point sampling from the highest."""
+    chosen = [int(np.argmax(points[:, 2]))]
+    dist = np.linalg.norm(points - points[chosen[0]], axis=1)
+    for _ in range(k - 1):
+        chosen.append(int(np.argmax(dist)))
+        dist = np.minimum(dist, np.linalg.norm(points - points[chosen[-1]], axis=1))
+    return np.array(chosen)
+
+
 def pelvis_vertices(rest, body, n):
     """n farthest-point vertices (indices into ``rest``) of the pelvis of an A-pose body (Z up):
     the ``body`` vertices between 35% and 55% of the height, within 13% of the height of the
@@ -73,13 +83,7 @@ def pelvis_vertices(rest, body, n):
     axis = points[band, :2].mean(axis=0)
     band &= np.linalg.norm(points[:, :2] - axis, axis=1) < 0.13 * h
     ids = body[band]
-    pts = rest[ids]
-    chosen = [int(np.argmax(pts[:, 2]))]
-    dist = np.linalg.norm(pts - pts[chosen[0]], axis=1)
-    for _ in range(n - 1):
-        chosen.append(int(np.argmax(dist)))
-        dist = np.minimum(dist, np.linalg.norm(pts - pts[chosen[-1]], axis=1))
-    return ids[chosen]
+    return ids[farthest_points(rest[ids], n)]
 
 
 def placed_markers(places, other, jitter=0.0, seed=0):

@@ -37,7 +37,11 @@ for _path in (os.path.join(ROOT, "bench"), os.path.join(ROOT, "tools"), ROOT):
 
 import bpy
 import numpy as np
-from cross_topology_core import pelvis_vertices, placed_markers  # bench/cross_topology_core.py
+from cross_topology_core import (  # bench/cross_topology_core.py
+    farthest_points,
+    pelvis_vertices,
+    placed_markers,
+)
 from machine import describe as describe_machine  # bench/machine.py
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -204,16 +208,6 @@ class RemeshTarget:
 
 
 # -- markers for the peer --------------------------------------------------------------------------
-
-def farthest_points(points, k):
-    """k well-spread indices: greedy farthest-point sampling from the highest point."""
-    chosen = [int(np.argmax(points[:, 2]))]
-    dist = np.linalg.norm(points - points[chosen[0]], axis=1)
-    for _ in range(k - 1):
-        chosen.append(int(np.argmax(dist)))
-        dist = np.minimum(dist, np.linalg.norm(points - points[chosen[-1]], axis=1))
-    return np.array(chosen)
-
 
 def peer_markers(src, tgt, a):
     """32 marker pairs (source vertex, target vertex): well-spread vertices of source subject a's
